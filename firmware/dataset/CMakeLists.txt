@@ -1,0 +1,1 @@
+# dataset and map I/O: pmd_dataset

@@ -1,0 +1,18 @@
+#include "metrology/core/status.hpp"
+
+namespace pmd {
+
+const char* to_string(ErrorCode code) {
+  switch (code) {
+    case ErrorCode::kInvalidArgument: return "invalid argument";
+    case ErrorCode::kNotFound: return "not found";
+    case ErrorCode::kIo: return "i/o error";
+    case ErrorCode::kFormat: return "format error";
+    case ErrorCode::kDegenerate: return "degenerate";
+    case ErrorCode::kNumerical: return "numerical failure";
+    case ErrorCode::kInternal: return "internal error";
+  }
+  return "unknown";
+}
+
+}  // namespace pmd

@@ -1,0 +1,78 @@
+// Typed errors at module boundaries. Every rejected input names the field
+// (a key path such as "camera.K" or a file name) and the reason, so a tool
+// can print exactly one line: "<field>: <reason>".
+#pragma once
+
+#include <cassert>
+#include <string>
+#include <utility>
+#include <variant>
+
+namespace pmd {
+
+enum class ErrorCode {
+  kInvalidArgument,  // a value is out of its allowed range or malformed
+  kNotFound,         // a file or key that must exist does not
+  kIo,               // the operating system refused a read or write
+  kFormat,           // a file exists but does not follow its format
+  kDegenerate,       // the data cannot determine the answer
+  kNumerical,        // a solver failed to converge or factorize
+  kInternal,
+};
+
+const char* to_string(ErrorCode code);
+
+struct Error {
+  ErrorCode code = ErrorCode::kInternal;
+  std::string field;   // what was wrong: key path, file, argument
+  std::string reason;  // why, in words a user can act on
+
+  // The single line a tool prints.
+  std::string message() const { return field.empty() ? reason : field + ": " + reason; }
+};
+
+inline Error invalid(std::string field, std::string reason) {
+  return {ErrorCode::kInvalidArgument, std::move(field), std::move(reason)};
+}
+
+// A value or an Error. Small on purpose: C++20 has no std::expected.
+template <class T>
+class [[nodiscard]] Expected {
+ public:
+  Expected(T value) : v_(std::move(value)) {}          // NOLINT: implicit by design
+  Expected(Error error) : v_(std::move(error)) {}      // NOLINT: implicit by design
+
+  bool ok() const { return v_.index() == 0; }
+  explicit operator bool() const { return ok(); }
+
+  T& value() & { assert(ok()); return std::get<0>(v_); }
+  const T& value() const& { assert(ok()); return std::get<0>(v_); }
+  T&& value() && { assert(ok()); return std::get<0>(std::move(v_)); }
+  T& operator*() & { return value(); }
+  const T& operator*() const& { return value(); }
+  T* operator->() { return &value(); }
+  const T* operator->() const { return &value(); }
+
+  const Error& error() const { assert(!ok()); return std::get<1>(v_); }
+
+ private:
+  std::variant<T, Error> v_;
+};
+
+// Success or an Error.
+class [[nodiscard]] Status {
+ public:
+  Status() = default;
+  Status(Error error) : error_(std::move(error)), ok_(false) {}  // NOLINT: implicit by design
+  static Status Ok() { return {}; }
+
+  bool ok() const { return ok_; }
+  explicit operator bool() const { return ok_; }
+  const Error& error() const { assert(!ok_); return error_; }
+
+ private:
+  Error error_;
+  bool ok_ = true;
+};
+
+}  // namespace pmd

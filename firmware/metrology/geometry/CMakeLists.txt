@@ -1,0 +1,1 @@
+target_sources(pmd_metrology PRIVATE camera.cpp screen.cpp)

@@ -1,0 +1,1 @@
+# optical forward model: pmd_sim
