@@ -7,3 +7,4 @@ function(pmd_add_test name)
 endfunction()
 
 add_subdirectory(unit)
+add_subdirectory(bench)

@@ -1,10 +1,15 @@
 # Pure computation: no I/O, no threads of its own, no globals. Builds with
-# Eigen, OpenCV core/calib3d, Ceres and SuiteSparse only.
-add_library(pmd_metrology STATIC)
-target_include_directories(pmd_metrology PUBLIC ${PROJECT_SOURCE_DIR}/firmware)
-target_link_libraries(pmd_metrology PUBLIC Eigen3::Eigen opencv_core opencv_calib3d pmd_cholmod)
-pmd_warnings(pmd_metrology)
+# Eigen, OpenCV core/calib3d, Ceres and SuiteSparse only. One static library
+# per module so each builds and tests on its own.
+function(pmd_metrology_module name)
+  add_library(${name} STATIC ${ARGN})
+  target_include_directories(${name} PUBLIC ${PROJECT_SOURCE_DIR}/firmware)
+  pmd_warnings(${name})
+endfunction()
 
-foreach(part core geometry fringe integration reconstruction analysis calibration)
+pmd_metrology_module(pmd_core core/status.cpp geometry/camera.cpp geometry/screen.cpp)
+target_link_libraries(pmd_core PUBLIC Eigen3::Eigen)
+
+foreach(part fringe integration reconstruction analysis calibration)
   add_subdirectory(${part})
 endforeach()

@@ -1,1 +1,1 @@
-# sources of metrology/calibration are added here with target_sources(pmd_metrology PRIVATE ...)
+# pmd_metrology_module(pmd_calibration ...) goes here

@@ -1,1 +1,2 @@
-# sources of metrology/fringe are added here with target_sources(pmd_metrology PRIVATE ...)
+pmd_metrology_module(pmd_fringe pattern.cpp)
+target_link_libraries(pmd_fringe PUBLIC pmd_core)

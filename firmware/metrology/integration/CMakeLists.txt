@@ -1,1 +1,1 @@
-# sources of metrology/integration are added here with target_sources(pmd_metrology PRIVATE ...)
+# pmd_metrology_module(pmd_integration ...) goes here

@@ -1,1 +1,1 @@
-# sources of metrology/reconstruction are added here with target_sources(pmd_metrology PRIVATE ...)
+# pmd_metrology_module(pmd_reconstruction ...) goes here

@@ -1,1 +1,0 @@
-target_sources(pmd_metrology PRIVATE status.cpp)

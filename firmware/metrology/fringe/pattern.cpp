@@ -1,0 +1,102 @@
+#include "metrology/fringe/pattern.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+#include <sstream>
+
+namespace pmd {
+
+double FringeFrame::phase_shift() const { return 2.0 * std::numbers::pi * step / steps; }
+
+double FringeFrame::value(double a) const {
+  return mean + amp * std::cos(2.0 * std::numbers::pi * a / period_px + phase_shift());
+}
+
+std::vector<FringeFrame> FringeSequence::frames() const {
+  std::vector<FringeFrame> out;
+  for (Axis axis : {Axis::kU, Axis::kV})
+    for (double T : axis == Axis::kU ? periods_u_px : periods_v_px)
+      for (int n = 0; n < steps; ++n) out.push_back({axis, T, n, steps, mean, amp});
+  return out;
+}
+
+FringeSequence default_sequence(int width_px, int height_px) {
+  // Coarse period 1/16 larger than the panel: the phase of a pixel at the
+  // panel edge stays a safe distance from the 2*pi wrap. Middle period is
+  // chosen so each step of the ladder multiplies by <= 16, which keeps the
+  // order decision robust at 1 % intensity noise.
+  auto ladder = [](int extent) {
+    const double coarse = std::ceil(extent * 17.0 / 16.0);
+    return std::vector<double>{coarse, std::max(32.0, std::round(std::sqrt(coarse * 32.0))), 32.0};
+  };
+  return FringeSequence{ladder(width_px), ladder(height_px), 8, 0.5, 0.45};
+}
+
+Status validate(const FringeSequence& seq, int width_px, int height_px) {
+  if (seq.steps < 3) return invalid("steps", "phase shifting needs at least 3 steps, got " + std::to_string(seq.steps));
+  if (!(seq.amp > 0) || seq.mean - seq.amp < 0 || seq.mean + seq.amp > 1)
+    return invalid("amp", "mean +- amp must stay inside 0..1 with amp > 0");
+  for (Axis axis : {Axis::kU, Axis::kV}) {
+    const auto& periods = axis == Axis::kU ? seq.periods_u_px : seq.periods_v_px;
+    const std::string field = std::string("periods_") + to_char(axis) + "_px";
+    if (periods.empty()) return invalid(field, "needs at least one period");
+    for (double T : periods)
+      if (!(T > 0)) return invalid(field, "periods must be > 0");
+    const double extent = axis == Axis::kU ? width_px : height_px;
+    const double coarsest = *std::max_element(periods.begin(), periods.end());
+    if (coarsest < extent) {
+      std::ostringstream os;
+      os << "coarsest period " << coarsest << " px is shorter than the screen (" << extent
+         << " px); absolute coordinates need one period covering the screen";
+      return invalid(field, os.str());
+    }
+  }
+  return Status::Ok();
+}
+
+std::vector<std::uint8_t> pattern_profile(const FringeFrame& f, int extent_px, double gamma) {
+  std::vector<std::uint8_t> out(static_cast<std::size_t>(std::max(extent_px, 0)));
+  for (int a = 0; a < extent_px; ++a) {
+    const double linear = std::clamp(f.value(a), 0.0, 1.0);
+    out[static_cast<std::size_t>(a)] = static_cast<std::uint8_t>(std::lround(255.0 * std::pow(linear, 1.0 / gamma)));
+  }
+  return out;
+}
+
+std::vector<std::uint8_t> pattern_image(const FringeFrame& f, int width_px, int height_px, double gamma) {
+  const bool along_u = f.axis == Axis::kU;
+  const auto profile = pattern_profile(f, along_u ? width_px : height_px, gamma);
+  std::vector<std::uint8_t> img(static_cast<std::size_t>(width_px) * static_cast<std::size_t>(height_px));
+  for (int y = 0; y < height_px; ++y)
+    for (int x = 0; x < width_px; ++x)
+      img[static_cast<std::size_t>(y) * static_cast<std::size_t>(width_px) + static_cast<std::size_t>(x)] =
+          profile[static_cast<std::size_t>(along_u ? x : y)];
+  return img;
+}
+
+double parasitic_phase_error_rad(double h_mm, double period_px, double pitch_mm, double m2_over_m1) {
+  // Eq. 19: the rear reflection is displaced by at most 2h on the screen.
+  const double dphi = std::min(4.0 * std::numbers::pi * h_mm / (period_px * pitch_mm), std::numbers::pi);
+  // Eq. 21 with M1 = 1, M2 = m2_over_m1, maximised over displacements up to
+  // that bound: delta(x) peaks at cos x = -M2 (value asin M2) and grows
+  // monotonically before it.
+  const double m = std::clamp(m2_over_m1, 0.0, 1.0);
+  if (m < 1.0 && dphi >= std::acos(-m)) return std::asin(m);
+  return std::atan2(m * std::sin(dphi), 1.0 + m * std::cos(dphi));
+}
+
+std::vector<std::string> period_rule_warnings(const FringeSequence& seq) {
+  std::vector<std::string> out;
+  for (Axis axis : {Axis::kU, Axis::kV})
+    for (double T : axis == Axis::kU ? seq.periods_u_px : seq.periods_v_px)
+      if (T < kMinSafePeriodPx) {
+        std::ostringstream os;
+        os << "periods_" << to_char(axis) << "_px: period " << T << " px is below " << kMinSafePeriodPx
+           << " px; rear-surface (parasitic) reflections may bias the phase (paper section 6.3)";
+        out.push_back(os.str());
+      }
+  return out;
+}
+
+}  // namespace pmd

@@ -1,1 +1,0 @@
-target_sources(pmd_metrology PRIVATE camera.cpp screen.cpp)

@@ -1,0 +1,13 @@
+# Google Benchmark executables, one per module. Each reports its time next
+# to a baseline measured in the same run (see docs/performance.md).
+function(pmd_add_bench name)
+  add_executable(${name} ${ARGN})
+  target_link_libraries(${name} PRIVATE benchmark::benchmark)
+  pmd_warnings(${name})
+endfunction()
+
+foreach(part fringe sim integration reconstruction analysis calibration)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${part}/CMakeLists.txt)
+    add_subdirectory(${part})
+  endif()
+endforeach()
