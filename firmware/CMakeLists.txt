@@ -1,4 +1,5 @@
 # Dependencies point one way: metrology <- sim <- hal <- controller.
+# dataset/ (file formats) sits beside sim: both build on metrology.
 add_subdirectory(metrology)
-add_subdirectory(sim)
 add_subdirectory(dataset)
+add_subdirectory(sim)

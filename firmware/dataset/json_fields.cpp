@@ -1,0 +1,124 @@
+#include "dataset/json_fields.hpp"
+
+#include <cmath>
+
+namespace pmd::jf {
+
+std::string join(const std::string& path, const std::string& key) { return path.empty() ? key : path + "." + key; }
+std::string index(const std::string& path, std::size_t i) { return path + "[" + std::to_string(i) + "]"; }
+
+Expected<const json*> member(const json& obj, const std::string& key, const std::string& path) {
+  if (!obj.is_object()) return Error{ErrorCode::kFormat, path.empty() ? "(top level)" : path, "must be a JSON object"};
+  auto it = obj.find(key);
+  if (it == obj.end() || it->is_null()) return Error{ErrorCode::kFormat, join(path, key), "missing"};
+  return &*it;
+}
+
+const json* optional_member(const json& obj, const std::string& key) {
+  if (!obj.is_object()) return nullptr;
+  auto it = obj.find(key);
+  if (it == obj.end() || it->is_null()) return nullptr;
+  return &*it;
+}
+
+namespace {
+Error wrong_type(const std::string& field, const char* expected) {
+  return Error{ErrorCode::kFormat, field, std::string("must be ") + expected};
+}
+}  // namespace
+
+Expected<double> number(const json& obj, const std::string& key, const std::string& path) {
+  PMD_TRY_ASSIGN(const json* v, member(obj, key, path));
+  if (!v->is_number()) return wrong_type(join(path, key), "a number");
+  const double d = v->get<double>();
+  if (!std::isfinite(d)) return wrong_type(join(path, key), "a finite number");
+  return d;
+}
+
+Expected<double> number_or(const json& obj, const std::string& key, const std::string& path, double fallback) {
+  if (!optional_member(obj, key)) return fallback;
+  return number(obj, key, path);
+}
+
+Expected<int> integer(const json& obj, const std::string& key, const std::string& path) {
+  PMD_TRY_ASSIGN(const json* v, member(obj, key, path));
+  if (!v->is_number_integer()) {
+    if (v->is_number_float()) {
+      const double d = v->get<double>();
+      if (std::isfinite(d) && d == std::floor(d) && std::abs(d) < 2e9) return static_cast<int>(d);
+    }
+    return wrong_type(join(path, key), "an integer");
+  }
+  const auto i = v->get<long long>();
+  if (i < -2000000000LL || i > 2000000000LL) return wrong_type(join(path, key), "an integer of sensible size");
+  return static_cast<int>(i);
+}
+
+Expected<int> integer_or(const json& obj, const std::string& key, const std::string& path, int fallback) {
+  if (!optional_member(obj, key)) return fallback;
+  return integer(obj, key, path);
+}
+
+Expected<bool> boolean_or(const json& obj, const std::string& key, const std::string& path, bool fallback) {
+  const json* v = optional_member(obj, key);
+  if (!v) return fallback;
+  if (!v->is_boolean()) return wrong_type(join(path, key), "true or false");
+  return v->get<bool>();
+}
+
+Expected<std::string> string(const json& obj, const std::string& key, const std::string& path) {
+  PMD_TRY_ASSIGN(const json* v, member(obj, key, path));
+  if (!v->is_string()) return wrong_type(join(path, key), "a string");
+  return v->get<std::string>();
+}
+
+Expected<std::string> string_or(const json& obj, const std::string& key, const std::string& path, std::string fallback) {
+  if (!optional_member(obj, key)) return fallback;
+  return string(obj, key, path);
+}
+
+Expected<std::vector<double>> number_list(const json& obj, const std::string& key, const std::string& path,
+                                          std::size_t min_n) {
+  PMD_TRY_ASSIGN(const json* v, member(obj, key, path));
+  if (!v->is_array()) return wrong_type(join(path, key), "an array of numbers");
+  std::vector<double> out;
+  for (const auto& e : *v) {
+    if (!e.is_number() || !std::isfinite(e.get<double>())) return wrong_type(join(path, key), "an array of finite numbers");
+    out.push_back(e.get<double>());
+  }
+  if (out.size() < min_n)
+    return Error{ErrorCode::kFormat, join(path, key), "needs at least " + std::to_string(min_n) + " numbers"};
+  return out;
+}
+
+Expected<std::vector<double>> numbers(const json& obj, const std::string& key, const std::string& path, std::size_t n) {
+  PMD_TRY_ASSIGN(std::vector<double> out, number_list(obj, key, path));
+  if (out.size() != n)
+    return Error{ErrorCode::kFormat, join(path, key),
+                 "must hold exactly " + std::to_string(n) + " numbers, got " + std::to_string(out.size())};
+  return out;
+}
+
+Expected<Eigen::Matrix3d> matrix3(const json& obj, const std::string& key, const std::string& path) {
+  PMD_TRY_ASSIGN(std::vector<double> v, numbers(obj, key, path, 9));
+  Eigen::Matrix3d m;
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) m(r, c) = v[static_cast<std::size_t>(3 * r + c)];
+  return m;
+}
+
+Expected<Eigen::Vector3d> vector3(const json& obj, const std::string& key, const std::string& path) {
+  PMD_TRY_ASSIGN(std::vector<double> v, numbers(obj, key, path, 3));
+  return Eigen::Vector3d(v[0], v[1], v[2]);
+}
+
+json to_json(const Eigen::Matrix3d& m) {
+  json a = json::array();
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) a.push_back(m(r, c));
+  return a;
+}
+
+json to_json(const Eigen::Vector3d& v) { return json::array({v.x(), v.y(), v.z()}); }
+
+}  // namespace pmd::jf

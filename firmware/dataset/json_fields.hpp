@@ -1,0 +1,61 @@
+// Typed reads of JSON fields with errors that name the full key path
+// ("camera.K", "frames[3].axis"). Used by every reader of our JSON formats
+// (dataset, scene, result, calibration) so that each reports bad input the
+// same way.
+#pragma once
+
+#include <array>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+#include <nlohmann/json.hpp>
+
+#include "metrology/core/status.hpp"
+
+namespace pmd::jf {
+
+using nlohmann::json;
+
+// "a" + "b" -> "a.b"; "" + "b" -> "b".
+std::string join(const std::string& path, const std::string& key);
+std::string index(const std::string& path, std::size_t i);
+
+// A required member; missing or null is an error.
+Expected<const json*> member(const json& obj, const std::string& key, const std::string& path);
+// An optional member; null counts as absent.
+const json* optional_member(const json& obj, const std::string& key);
+
+Expected<double> number(const json& obj, const std::string& key, const std::string& path);
+Expected<double> number_or(const json& obj, const std::string& key, const std::string& path, double fallback);
+Expected<int> integer(const json& obj, const std::string& key, const std::string& path);
+Expected<int> integer_or(const json& obj, const std::string& key, const std::string& path, int fallback);
+Expected<bool> boolean_or(const json& obj, const std::string& key, const std::string& path, bool fallback);
+Expected<std::string> string(const json& obj, const std::string& key, const std::string& path);
+Expected<std::string> string_or(const json& obj, const std::string& key, const std::string& path, std::string fallback);
+// An array of exactly n finite numbers.
+Expected<std::vector<double>> numbers(const json& obj, const std::string& key, const std::string& path, std::size_t n);
+// An array of any length >= min_n of finite numbers.
+Expected<std::vector<double>> number_list(const json& obj, const std::string& key, const std::string& path, std::size_t min_n = 0);
+
+Expected<Eigen::Matrix3d> matrix3(const json& obj, const std::string& key, const std::string& path);
+Expected<Eigen::Vector3d> vector3(const json& obj, const std::string& key, const std::string& path);
+
+json to_json(const Eigen::Matrix3d& m);  // row-major, 9 numbers
+json to_json(const Eigen::Vector3d& v);
+
+}  // namespace pmd::jf
+
+// Propagate an error from an Expected/Status expression; bind the value.
+#define PMD_TRY_ASSIGN(lhs, expr)                  \
+  auto PMD_CONCAT(pmd_try_, __LINE__) = (expr);    \
+  if (!PMD_CONCAT(pmd_try_, __LINE__).ok()) return PMD_CONCAT(pmd_try_, __LINE__).error(); \
+  lhs = std::move(PMD_CONCAT(pmd_try_, __LINE__).value())
+#define PMD_TRY(expr)                                                              \
+  do {                                                                             \
+    auto pmd_try_status = (expr);                                                  \
+    if (!pmd_try_status.ok()) return pmd_try_status.error();                       \
+  } while (0)
+#define PMD_CONCAT_INNER(a, b) a##b
+#define PMD_CONCAT(a, b) PMD_CONCAT_INNER(a, b)
