@@ -2,7 +2,10 @@ pmd_add_test(test_geometry geometry/test_camera.cpp geometry/test_screen.cpp)
 target_link_libraries(test_geometry PRIVATE pmd_core)
 
 # Each module's tests live in their own folder with their own CMakeLists.txt.
-foreach(part fringe sim integration reconstruction analysis calibration dataset plot cli)
+# PMD_TEST_PARTS narrows the set while a module is being written.
+set(PMD_TEST_PARTS "fringe;sim;integration;reconstruction;analysis;calibration;dataset;plot;cli;accuracy"
+    CACHE STRING "test folders to build")
+foreach(part ${PMD_TEST_PARTS})
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${part}/CMakeLists.txt)
     add_subdirectory(${part})
   endif()

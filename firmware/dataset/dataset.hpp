@@ -1,0 +1,69 @@
+// The offline dataset directory (../shared/spec/dataset-format.md):
+// dataset.json plus frames/ of grayscale PNGs.
+#pragma once
+
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "metrology/core/grid.hpp"
+#include "metrology/core/status.hpp"
+#include "metrology/fringe/decode.hpp"
+#include "metrology/fringe/pattern.hpp"
+#include "metrology/geometry/camera.hpp"
+#include "metrology/geometry/screen.hpp"
+
+namespace pmd {
+
+inline constexpr const char* kDatasetFormat = "pmd-dataset/1";
+
+struct WaferInfo {
+  double diameter_mm = 300.0;
+  double nominal_z_mm = 0.0;
+  double seed_x_mm = 0.0, seed_y_mm = 0.0;
+};
+
+struct DatasetFrame {
+  FringeFrame shown;
+  std::string file;  // relative to the dataset directory
+};
+
+struct Dataset {
+  CameraModel camera;
+  int bit_depth = 12;
+  ScreenModel screen;
+  std::optional<WaferInfo> wafer;  // absent in calibration (mirror) datasets
+  std::vector<DatasetFrame> frames;
+  nlohmann::json truth = nlohmann::json::object();
+};
+
+enum class DatasetKind {
+  kMeasurement,  // camera and screen poses and the wafer block are required
+  kCalibration,  // poses and wafer may be null or absent
+};
+
+// Reads and validates dataset.json in `dir`. Errors name the file and the
+// key path, e.g. "DIR/dataset.json: frames[3].axis: must be \"u\" or \"v\"".
+Expected<Dataset> read_dataset(const std::filesystem::path& dir, DatasetKind kind = DatasetKind::kMeasurement);
+
+// Loads every frame, checking that it exists, decodes, matches the camera
+// size and fits the bit depth. Errors name the frame file.
+Expected<std::vector<Image<std::uint16_t>>> load_frames(const std::filesystem::path& dir, const Dataset& ds);
+
+// Frames paired with what was shown, for decode().
+std::vector<CapturedFrame> captured_frames(const Dataset& ds, const std::vector<Image<std::uint16_t>>& images);
+
+nlohmann::json dataset_to_json(const Dataset& ds);
+
+// Writes the whole dataset atomically (the directory appears complete or not
+// at all). ds.frames[i].file names where images[i] goes.
+Status write_dataset(const std::filesystem::path& dir, const Dataset& ds,
+                     const std::vector<Image<std::uint16_t>>& images);
+
+// Conventional frame file name: "frames/u_T4080_n3.png".
+std::string frame_file_name(const FringeFrame& f);
+
+}  // namespace pmd

@@ -1,0 +1,18 @@
+// Result directories (../shared/spec/dataset-format.md "Result"): the grid
+// block and summary.json helpers.
+#pragma once
+
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "metrology/core/grid.hpp"
+#include "metrology/core/status.hpp"
+
+namespace pmd {
+
+nlohmann::json grid_to_json(const Grid& g);
+// Validates: nx, ny >= 1; dx, dy > 0; finite origin.
+Expected<Grid> grid_from_json(const nlohmann::json& j, const std::string& path);
+
+}  // namespace pmd

@@ -1,0 +1,91 @@
+// Phase decoding and temporal unwrapping (DESIGN.md "Fringes").
+//
+// For each (axis, period) group of N equally shifted frames, the
+// least-squares N-step estimate per camera pixel is
+//   phase      = atan2(-sum I_n sin d_n, sum I_n cos d_n),  d_n = 2*pi*n/N
+//   modulation = (2/N) * sqrt(S^2 + C^2),  background = mean of I_n
+// and the residual of that fit estimates the pixel's intensity noise.
+// Temporal unwrapping starts from the coarsest period (which covers the
+// screen, so its phase is already absolute) and walks to finer periods,
+// choosing each fringe order from the previous estimate; a pixel whose
+// order choice is ambiguous is rejected. The absolute screen coordinate is
+// the inverse-variance weighted mean of every period's estimate.
+#pragma once
+
+#include <cstdint>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "metrology/core/grid.hpp"
+#include "metrology/core/status.hpp"
+#include "metrology/fringe/pattern.hpp"
+
+namespace pmd {
+
+struct DecodeOptions {
+  // Minimum fringe modulation B of every period, as a fraction of full
+  // scale. Below it the phase is noise (no wafer, stage, dust).
+  double min_modulation_fs = 0.02;
+  // A pixel is rejected when, at the finer period, the coarser estimate sits
+  // further than this fraction of the finer period from the nearest order.
+  // 0.5 would never reject; 0.25 leaves 4 sigma for sigma = T/16.
+  double max_order_residual = 0.25;
+  // Valid mask is eroded by this many pixels: at the rim of the wafer the
+  // lens blur mixes dark stage into the fringe and biases the phase.
+  int erode_px = 2;
+};
+
+// Decoded phase of one (axis, period) group, on the camera grid.
+struct PhaseMap {
+  Image<float> phase;       // wrapped, [0, 2*pi)
+  Image<float> modulation;  // B, counts
+  Image<float> background;  // A, counts
+  Image<float> noise;       // residual intensity sigma, counts (0 when N == 3)
+  Image<std::uint8_t> clipped;  // 1 if any step hit 0 or the maximum count
+};
+
+// Least-squares N-step decode of one group. `steps[n]` is the frame of step
+// n; all frames have the same size. max_count = 2^bit_depth - 1.
+PhaseMap decode_phase(std::span<const Image<std::uint16_t>* const> steps, int max_count);
+
+// Why a pixel was rejected (a bit set per reason).
+enum RejectReason : std::uint8_t {
+  kRejectNone = 0,
+  kRejectLowModulation = 1,
+  kRejectClipped = 2,
+  kRejectOrder = 4,     // fringe orders of two periods disagree
+  kRejectEroded = 8,    // within erode_px of a rejected pixel
+};
+
+struct DecodeStats {
+  std::size_t pixels = 0, valid = 0, low_modulation = 0, clipped = 0, order_errors = 0, eroded = 0;
+};
+
+struct DecodeResult {
+  Image<float> u, v;              // absolute screen coordinates, px; NaN where rejected
+  Image<float> sigma_u, sigma_v;  // 1-sigma uncertainty of u and v from the fit residuals, px
+  Image<float> modulation;        // smallest B over all groups, fraction of full scale
+  Image<std::uint8_t> reject;     // RejectReason bits, 0 = valid
+  DecodeStats stats;
+  std::vector<std::string> warnings;  // e.g. the section 6.3 period rule
+};
+
+// One captured frame and what was displayed for it.
+struct CapturedFrame {
+  FringeFrame shown;
+  const Image<std::uint16_t>* image = nullptr;
+};
+
+// Groups frames by (axis, period), checks that each group is a complete set
+// of 0..N-1 steps of one N >= 3 with equal mean/amp, that both axes are
+// present and their coarsest period covers the screen, and decodes.
+// Errors name the field: "frames[i].step", "frames[i].axis", "period_px",
+// "steps", "image" (size mismatch), "bit_depth".
+Expected<DecodeResult> decode(std::span<const CapturedFrame> frames, int bit_depth, int screen_width_px,
+                              int screen_height_px, const DecodeOptions& options = {});
+
+// Vectorisable atan2 with |error| < 5e-7 rad, result in (-pi, pi].
+float fast_atan2(float y, float x);
+
+}  // namespace pmd

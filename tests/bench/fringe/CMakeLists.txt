@@ -1,0 +1,2 @@
+pmd_add_bench(bench_fringe bench_decode.cpp)
+target_link_libraries(bench_fringe PRIVATE pmd_fringe)

@@ -1,0 +1,72 @@
+// Decode + unwrap of a 1920x1200 sequence, 2 axes x 3 periods x 8 steps
+// (48 frames), against a memcpy of the same frame bytes in the same run.
+#include <cstring>
+#include <numbers>
+#include <random>
+
+#include <benchmark/benchmark.h>
+
+#include "metrology/fringe/decode.hpp"
+
+namespace {
+
+using namespace pmd;
+
+constexpr int kW = 1920, kH = 1200;
+
+struct Data {
+  std::vector<FringeFrame> shown;
+  std::vector<Image<std::uint16_t>> images;
+  std::vector<CapturedFrame> captured;
+};
+
+const Data& data() {
+  static const Data d = [] {
+    Data out;
+    const FringeSequence seq = default_sequence(3840, 2160);
+    std::mt19937 rng(7);
+    std::normal_distribution<float> noise(0.0f, 12.0f);
+    for (const FringeFrame& f : seq.frames()) {
+      Image<std::uint16_t> img(kW, kH);
+      for (int y = 0; y < kH; ++y)
+        for (int x = 0; x < kW; ++x) {
+          const double a = f.axis == Axis::kU ? 200.0 + 1.7 * x : 150.0 + 1.6 * y;
+          const double I = 3500.0 * f.value(a) + noise(rng);
+          img(x, y) = static_cast<std::uint16_t>(std::clamp(I, 0.0, 4095.0));
+        }
+      out.shown.push_back(f);
+      out.images.push_back(std::move(img));
+    }
+    for (std::size_t i = 0; i < out.shown.size(); ++i) out.captured.push_back({out.shown[i], &out.images[i]});
+    return out;
+  }();
+  return d;
+}
+
+void BM_MemcpyFrames(benchmark::State& state) {
+  const Data& d = data();
+  std::vector<std::uint16_t> dst(static_cast<std::size_t>(kW) * kH);
+  for (auto _ : state) {
+    for (const auto& img : d.images) {
+      std::memcpy(dst.data(), img.data.data(), img.data.size() * sizeof(std::uint16_t));
+      benchmark::DoNotOptimize(dst.data());
+      benchmark::ClobberMemory();
+    }
+  }
+  state.SetBytesProcessed(static_cast<std::int64_t>(state.iterations()) * 48 * kW * kH * 2);
+}
+BENCHMARK(BM_MemcpyFrames)->Unit(benchmark::kMillisecond)->MinTime(1.0);
+
+void BM_DecodeUnwrap(benchmark::State& state) {
+  const Data& d = data();
+  for (auto _ : state) {
+    auto r = decode(d.captured, 12, 3840, 2160);
+    benchmark::DoNotOptimize(r);
+  }
+  state.SetBytesProcessed(static_cast<std::int64_t>(state.iterations()) * 48 * kW * kH * 2);
+}
+BENCHMARK(BM_DecodeUnwrap)->Unit(benchmark::kMillisecond)->MinTime(2.0);
+
+}  // namespace
+
+BENCHMARK_MAIN();

@@ -1,0 +1,188 @@
+#include "metrology/fringe/decode.hpp"
+
+#include <cmath>
+#include <numbers>
+#include <random>
+
+#include <gtest/gtest.h>
+
+namespace pmd {
+namespace {
+
+constexpr int kW = 64, kH = 48;
+constexpr int kScreenW = 3840, kScreenH = 2160;
+
+// Each camera pixel looks at a known screen point; intensities follow the
+// fringe model exactly (16-bit, so quantization is negligible).
+double true_u(int x, int y) { return 100.0 + 57.3 * x + 3.1 * y; }
+double true_v(int x, int y) { return 80.0 + 2.2 * x + 41.7 * y; }
+
+struct Sequence {
+  std::vector<FringeFrame> shown;
+  std::vector<Image<std::uint16_t>> images;
+  std::vector<CapturedFrame> captured() const {
+    std::vector<CapturedFrame> c;
+    for (std::size_t i = 0; i < shown.size(); ++i) c.push_back({shown[i], &images[i]});
+    return c;
+  }
+};
+
+Sequence make_sequence(const FringeSequence& seq, int bit_depth, double noise_counts, unsigned seed = 1) {
+  Sequence s;
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> noise(0.0, noise_counts);
+  const double full = (1 << bit_depth) - 1;
+  for (const FringeFrame& f : seq.frames()) {
+    Image<std::uint16_t> img(kW, kH);
+    for (int y = 0; y < kH; ++y)
+      for (int x = 0; x < kW; ++x) {
+        const double a = f.axis == Axis::kU ? true_u(x, y) : true_v(x, y);
+        double I = 0.9 * full * f.value(a) + (noise_counts > 0 ? noise(rng) : 0.0);
+        img(x, y) = static_cast<std::uint16_t>(std::clamp(std::round(I), 0.0, full));
+      }
+    s.shown.push_back(f);
+    s.images.push_back(std::move(img));
+  }
+  return s;
+}
+
+TEST(FastAtan2, ErrorBelowHalfMicroradian) {
+  double worst = 0;
+  for (int i = 0; i < 200000; ++i) {
+    const double t = 2.0 * std::numbers::pi * i / 200000.0;
+    for (double r : {1e-3, 1.0, 3000.0}) {
+      const float y = static_cast<float>(r * std::sin(t)), x = static_cast<float>(r * std::cos(t));
+      const double err = std::remainder(fast_atan2(y, x) - std::atan2(static_cast<double>(y), static_cast<double>(x)),
+                                        2.0 * std::numbers::pi);
+      worst = std::max(worst, std::abs(err));
+    }
+  }
+  EXPECT_LT(worst, 5e-7);
+}
+
+TEST(Decode, RecoversAbsoluteScreenCoordinates) {
+  const Sequence s = make_sequence(default_sequence(kScreenW, kScreenH), 16, 0.0);
+  const auto c = s.captured();
+  auto r = decode(c, 16, kScreenW, kScreenH);
+  ASSERT_TRUE(r.ok()) << r.error().message();
+  double worst = 0;
+  for (int y = 0; y < kH; ++y)
+    for (int x = 0; x < kW; ++x) {
+      ASSERT_EQ(r->reject(x, y), 0) << x << "," << y;
+      worst = std::max({worst, std::abs(r->u(x, y) - true_u(x, y)), std::abs(r->v(x, y) - true_v(x, y))});
+    }
+  EXPECT_LT(worst, 2e-3);
+  EXPECT_EQ(r->stats.valid, static_cast<std::size_t>(kW * kH));
+  EXPECT_NEAR(r->modulation(3, 3), 0.9 * 0.45, 1e-3);
+}
+
+TEST(Decode, UncertaintyMatchesScatter) {
+  // 12-bit, 0.5 % of full scale noise: the reported sigma_u agrees with the
+  // actual error scatter and with sqrt(2/N) sigma / B.
+  const FringeSequence seq = default_sequence(kScreenW, kScreenH);
+  double sum_e2 = 0, sum_s2 = 0, n = 0;
+  for (unsigned seed = 1; seed <= 4; ++seed) {
+    const Sequence s = make_sequence(seq, 12, 0.005 * 4095, seed);
+    const auto c = s.captured();
+    auto r = decode(c, 12, kScreenW, kScreenH, DecodeOptions{.erode_px = 0});
+    ASSERT_TRUE(r.ok());
+    ASSERT_EQ(r->stats.order_errors, 0u);
+    for (int y = 0; y < kH; ++y)
+      for (int x = 0; x < kW; ++x) {
+        const double e = r->u(x, y) - true_u(x, y);
+        sum_e2 += e * e;
+        sum_s2 += r->sigma_u(x, y) * r->sigma_u(x, y);
+        n += 1;
+      }
+  }
+  const double rms = std::sqrt(sum_e2 / n), reported = std::sqrt(sum_s2 / n);
+  // Theory for the fused estimate (B = 0.9*0.45 of full scale everywhere).
+  double info = 0;
+  for (double T : seq.periods_u_px) {
+    const double s = T / (2 * std::numbers::pi) * std::sqrt(2.0 / seq.steps) * 0.005 / (0.9 * 0.45);
+    info += 1.0 / (s * s);
+  }
+  const double theory = 1.0 / std::sqrt(info);
+  EXPECT_NEAR(rms, theory, 0.1 * theory);
+  EXPECT_NEAR(reported, theory, 0.1 * theory);
+}
+
+TEST(Decode, RejectsPixelsWhoseOrdersDisagree) {
+  Sequence s = make_sequence(default_sequence(kScreenW, kScreenH), 16, 0.0);
+  // Corrupt the coarsest u period at pixel (10, 10): shift its phase by a
+  // third of the middle period, so the middle order becomes ambiguous.
+  const FringeSequence seq = default_sequence(kScreenW, kScreenH);
+  const double shift = seq.periods_u_px[1] / 3.0;
+  for (std::size_t i = 0; i < s.shown.size(); ++i) {
+    const FringeFrame& f = s.shown[i];
+    if (f.axis == Axis::kU && f.period_px == seq.periods_u_px[0])
+      s.images[i](10, 10) = static_cast<std::uint16_t>(std::round(0.9 * 65535 * f.value(true_u(10, 10) + shift)));
+  }
+  const auto c = s.captured();
+  auto r = decode(c, 16, kScreenW, kScreenH, DecodeOptions{.erode_px = 0});
+  ASSERT_TRUE(r.ok());
+  EXPECT_TRUE(r->reject(10, 10) & kRejectOrder);
+  EXPECT_TRUE(std::isnan(r->u(10, 10)));
+  EXPECT_EQ(r->stats.order_errors, 1u);
+  EXPECT_EQ(r->reject(11, 10), 0);
+}
+
+TEST(Decode, MasksLowModulationAndClippingAndErodes) {
+  Sequence s = make_sequence(default_sequence(kScreenW, kScreenH), 12, 0.0);
+  for (auto& img : s.images) {
+    img(5, 5) = 100;    // no fringe: modulation 0
+    img(30, 20) = 4095; // saturated in every frame
+  }
+  const auto c = s.captured();
+  auto r = decode(c, 12, kScreenW, kScreenH, DecodeOptions{.erode_px = 1});
+  ASSERT_TRUE(r.ok());
+  EXPECT_TRUE(r->reject(5, 5) & kRejectLowModulation);
+  EXPECT_TRUE(r->reject(30, 20) & kRejectClipped);
+  EXPECT_EQ(r->reject(6, 6), kRejectEroded);
+  EXPECT_EQ(r->reject(7, 7), 0);
+  EXPECT_EQ(r->stats.eroded, 16u);
+}
+
+Error decode_error(const Sequence& s, int screen_w = kScreenW) {
+  const auto c = s.captured();
+  auto r = decode(c, 12, screen_w, kScreenH);
+  EXPECT_FALSE(r.ok());
+  return r.ok() ? Error{} : r.error();
+}
+
+TEST(Decode, BadInputNamesTheField) {
+  const FringeSequence seq = default_sequence(kScreenW, kScreenH);
+  {
+    FringeSequence two = seq;
+    two.steps = 2;
+    EXPECT_EQ(decode_error(make_sequence(two, 12, 0)).field, "frames[0].steps");
+  }
+  {
+    Sequence s = make_sequence(seq, 12, 0);
+    s.shown.erase(s.shown.begin() + 3);
+    s.images.erase(s.images.begin() + 3);
+    EXPECT_EQ(decode_error(s).field, "steps");
+  }
+  {
+    Sequence s = make_sequence(seq, 12, 0);
+    s.shown[4].step = 3;
+    EXPECT_EQ(decode_error(s).field, "frames[4].step");
+  }
+  {
+    Sequence s = make_sequence(seq, 12, 0);
+    s.images[7] = Image<std::uint16_t>(kW + 1, kH);
+    EXPECT_EQ(decode_error(s).field, "frames[7].file");
+  }
+  {
+    // A screen wider than the coarsest period: phase is not absolute.
+    EXPECT_EQ(decode_error(make_sequence(seq, 12, 0), 5000).field, "period_px");
+  }
+  {
+    FringeSequence u_only = seq;
+    u_only.periods_v_px.clear();
+    EXPECT_EQ(decode_error(make_sequence(u_only, 12, 0)).field, "axis");
+  }
+}
+
+}  // namespace
+}  // namespace pmd
