@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
+#include <limits>
 #include <map>
 #include <numbers>
 #include <utility>
@@ -40,26 +42,84 @@ float fast_atan2(float y, float x) { return atan2_poly(y, x); }
 
 namespace {
 
-// One step's contribution to the per-pixel sums of a row.
-void accumulate(const std::uint16_t* __restrict r, const std::uint16_t* __restrict r0, float cn, float sn, int W,
-                float* __restrict c, float* __restrict s, float* __restrict a, float* __restrict q,
-                std::uint16_t* __restrict lo, std::uint16_t* __restrict hi) {
-  for (int x = 0; x < W; ++x) {
-    const float d = static_cast<float>(r[x]) - static_cast<float>(r0[x]);
-    c[x] += d * cn;
-    s[x] += d * sn;
-    a[x] += d;
-    q[x] += d * d;
-    lo[x] = std::min(lo[x], r[x]);
-    hi[x] = std::max(hi[x], r[x]);
+// Per-pixel sums of one row over all N steps, 8 pixels at a time so the
+// accumulators stay in registers while the N rows stream through.
+// Intensities are shifted by the first step's value so that the sum of
+// squares stays small enough in float for the residual; the shift does not
+// change C and S because the shifts d_n are equally spaced.
+constexpr int kBlock = 4;
+
+// GCC/Clang vector extensions: 4 lanes, lowered to SSE2 on x86-64 and NEON
+// on ARM, without target-specific intrinsics. Four lanes keep all six
+// accumulators in registers (eight spilled to the stack).
+using u16x4 = std::uint16_t __attribute__((vector_size(8)));
+using f32x4 = float __attribute__((vector_size(16)));
+
+inline f32x4 load4(const std::uint16_t* p) {
+  u16x4 v;
+  std::memcpy(&v, p, sizeof v);
+  return __builtin_convertvector(v, f32x4);
+}
+inline void store4(float* p, f32x4 v) { std::memcpy(p, &v, sizeof v); }
+
+void accumulate_block(const std::uint16_t* const* rows, std::size_t N, const float* cosd, const float* sind, int x0,
+                      float* __restrict C, float* __restrict S, float* __restrict A, float* __restrict Q,
+                      float* __restrict LO, float* __restrict HI) {
+  const f32x4 f0 = load4(rows[0] + x0);
+  f32x4 c = {}, s = {}, a = {}, q = {}, lo = f0, hi = f0;
+  for (std::size_t n = 1; n < N; ++n) {
+    const f32x4 f = load4(rows[n] + x0);
+    const f32x4 d = f - f0;
+    c += d * cosd[n];
+    s += d * sind[n];
+    a += d;
+    q += d * d;
+    lo = f < lo ? f : lo;
+    hi = f > hi ? f : hi;
   }
+  store4(C + x0, c);
+  store4(S + x0, s);
+  store4(A + x0, a);
+  store4(Q + x0, q);
+  store4(LO + x0, lo);
+  store4(HI + x0, hi);
+}
+
+// The same for one pixel (row tails).
+void accumulate_one(const std::uint16_t* const* rows, std::size_t N, const float* cosd, const float* sind, int x,
+                    float* C, float* S, float* A, float* Q, float* LO, float* HI) {
+  const float r0 = rows[0][x];
+  float c = 0, s = 0, a = 0, q = 0, lo = r0, hi = r0;
+  for (std::size_t n = 1; n < N; ++n) {
+    const float r = rows[n][x];
+    const float d = r - r0;
+    c += d * cosd[n];
+    s += d * sind[n];
+    a += d;
+    q += d * d;
+    lo = std::min(lo, r);
+    hi = std::max(hi, r);
+  }
+  C[x] = c;
+  S[x] = s;
+  A[x] = a;
+  Q[x] = q;
+  LO[x] = lo;
+  HI[x] = hi;
+}
+
+void accumulate_row(const std::uint16_t* const* rows, std::size_t N, const float* cosd, const float* sind, int W,
+                    float* C, float* S, float* A, float* Q, float* LO, float* HI) {
+  int x0 = 0;
+  for (; x0 + kBlock <= W; x0 += kBlock) accumulate_block(rows, N, cosd, sind, x0, C, S, A, Q, LO, HI);
+  for (; x0 < W; ++x0) accumulate_one(rows, N, cosd, sind, x0, C, S, A, Q, LO, HI);
 }
 
 // Phase, modulation, background and residual noise of a row from its sums.
 void finish(const float* __restrict c, const float* __restrict s, const float* __restrict a,
-            const float* __restrict q, const std::uint16_t* __restrict lo, const std::uint16_t* __restrict hi,
-            const std::uint16_t* __restrict r0, float fN, std::uint16_t max_count, int W, float* __restrict ph,
-            float* __restrict md, float* __restrict bg, float* __restrict ns, std::uint8_t* __restrict cl) {
+            const float* __restrict q, const float* __restrict lo, const float* __restrict hi,
+            const std::uint16_t* __restrict r0, float fN, float max_count, int W, float* __restrict ph,
+            float* __restrict md, float* __restrict bg, float* __restrict ns, std::uint32_t* __restrict cl) {
   const float dof = fN > 3.0f ? fN - 3.0f : 1.0f;
   const float b_scale = 4.0f / (fN * fN);
   for (int x = 0; x < W; ++x) {
@@ -71,7 +131,7 @@ void finish(const float* __restrict c, const float* __restrict s, const float* _
     bg[x] = static_cast<float>(r0[x]) + mean_d;
     const float rss = q[x] - fN * mean_d * mean_d - 0.5f * fN * B2;
     ns[x] = std::sqrt(std::max(rss, 0.0f) / dof);
-    cl[x] = static_cast<std::uint8_t>((lo[x] == 0) | (hi[x] >= max_count));
+    cl[x] = (lo[x] <= 0.0f) | (hi[x] >= max_count);
   }
 }
 
@@ -83,10 +143,11 @@ struct RowDecoder {
   std::size_t N = 0;
   std::vector<float> cosd, sind;
   std::vector<float> C, S, A, Q;
-  std::vector<std::uint16_t> lo, hi;
+  std::vector<float> lo, hi;  // darkest and brightest step
+  std::vector<const std::uint16_t*> rows;
   // Outputs for the current row.
   std::vector<float> phase, modulation, background, noise;
-  std::vector<std::uint8_t> clipped;
+  std::vector<std::uint32_t> clipped;  // 1 if any step hit 0 or the maximum
 
   RowDecoder(std::size_t steps, int width) : N(steps), cosd(steps), sind(steps) {
     for (std::size_t n = 0; n < N; ++n) {
@@ -104,27 +165,18 @@ struct RowDecoder {
   void run(const Image<std::uint16_t>* const* steps, int y, std::uint16_t max_count) {
     const int W = steps[0]->width;
     const std::size_t off = static_cast<std::size_t>(y) * static_cast<std::size_t>(W);
-    const std::uint16_t* r0 = steps[0]->data.data() + off;
-    float* __restrict c_ = C.data();
-    float* __restrict s_ = S.data();
-    float* __restrict a_ = A.data();
-    float* __restrict q_ = Q.data();
-    std::uint16_t* __restrict lo_ = lo.data();
-    std::uint16_t* __restrict hi_ = hi.data();
-    std::fill(C.begin(), C.end(), 0.0f);
-    std::fill(S.begin(), S.end(), 0.0f);
-    std::fill(A.begin(), A.end(), 0.0f);
-    std::fill(Q.begin(), Q.end(), 0.0f);
-    std::copy(r0, r0 + W, lo.begin());
-    std::copy(r0, r0 + W, hi.begin());
-    // Intensities are shifted by the first step's value so that the sum of
-    // squares stays small enough in float for the residual; the shift does
-    // not change C and S because the shifts d_n are equally spaced.
-    for (std::size_t n = 0; n < N; ++n) {
-      const std::uint16_t* __restrict r = steps[n]->data.data() + off;
-      accumulate(r, r0, cosd[n], sind[n], W, c_, s_, a_, q_, lo_, hi_);
-    }
-    finish(c_, s_, a_, q_, lo_, hi_, r0, static_cast<float>(N), max_count, W, phase.data(), modulation.data(),
+    rows.resize(N);
+    for (std::size_t n = 0; n < N; ++n) rows[n] = steps[n]->data.data() + off;
+    accumulate_row(rows.data(), N, cosd.data(), sind.data(), W, C.data(), S.data(), A.data(), Q.data(), lo.data(),
+                   hi.data());
+    const std::uint16_t* r0 = rows[0];
+    float* c_ = C.data();
+    float* s_ = S.data();
+    float* a_ = A.data();
+    float* q_ = Q.data();
+    const float* lo_ = lo.data();
+    const float* hi_ = hi.data();
+    finish(c_, s_, a_, q_, lo_, hi_, r0, static_cast<float>(N), static_cast<float>(max_count), W, phase.data(), modulation.data(),
            background.data(), noise.data(), clipped.data());
   }
 };
@@ -156,6 +208,76 @@ struct Group {
   int steps;
   std::vector<const Image<std::uint16_t>*> frames;  // index = step
 };
+
+// Rounds to the nearest integer without SSE4.1's roundps, so the loops
+// below vectorise on the x86-64 baseline: adding and subtracting 1.5*2^23
+// leaves the integer part for |x| < 2^22 (screen coordinates are far less).
+inline float round_fast(float x) {
+  constexpr float kMagic = 12582912.0f;
+  return (x + kMagic) - kMagic;
+}
+
+struct UnwrapScratch {
+  std::vector<float> prev, sum_w, sum_wu, sum_w2s2;
+  std::vector<std::uint32_t> bad;  // lane width of float, so the loops vectorise
+  explicit UnwrapScratch(int W)
+      : prev(static_cast<std::size_t>(W)), sum_w(prev.size()), sum_wu(prev.size()), sum_w2s2(prev.size()),
+        bad(prev.size()) {}
+};
+
+// Temporal unwrapping of one row of one axis: groups coarsest first. The
+// coarsest period is absolute; its representative nearest the screen centre
+// is taken, so the wrap falls off the panel. Each finer period takes the
+// order nearest the previous estimate and flags the pixel when that choice
+// is ambiguous. The estimates are fused with inverse-variance weights
+// (sigma_k is proportional to T_k / B_k).
+void unwrap_row(const std::vector<RowDecoder>& rows, const std::vector<Group*>& groups, float extent, float max_resid,
+                float min_mod, int W, UnwrapScratch& sc, float* __restrict mod_row, std::uint8_t* __restrict rej_row,
+                float* __restrict coord, float* __restrict sigma) {
+  float* __restrict prev = sc.prev.data();
+  float* __restrict sw = sc.sum_w.data();
+  float* __restrict swu = sc.sum_wu.data();
+  float* __restrict sw2s2 = sc.sum_w2s2.data();
+  std::uint32_t* __restrict bad = sc.bad.data();
+  std::fill(sc.sum_w.begin(), sc.sum_w.end(), 0.0f);
+  std::fill(sc.sum_wu.begin(), sc.sum_wu.end(), 0.0f);
+  std::fill(sc.sum_w2s2.begin(), sc.sum_w2s2.end(), 0.0f);
+  std::fill(sc.bad.begin(), sc.bad.end(), 0u);
+  for (std::size_t k = 0; k < rows.size(); ++k) {
+    const RowDecoder& r = rows[k];
+    const float* __restrict ph = r.phase.data();
+    const float* __restrict md = r.modulation.data();
+    const float* __restrict ns = r.noise.data();
+    const std::uint32_t* __restrict cl = r.clipped.data();
+    const float T = static_cast<float>(groups[k]->period), invT = 1.0f / T;
+    const float T_over_2pi = T / kTwoPi;
+    const float noise_gain = T_over_2pi * std::sqrt(2.0f / static_cast<float>(r.N));
+    const bool first = k == 0;
+    const float resid_k = first ? std::numeric_limits<float>::infinity() : max_resid;
+    for (int x = 0; x < W; ++x) {
+      const float B = md[x];
+      mod_row[x] = std::min(mod_row[x], B);
+      const float frac = T_over_2pi * ph[x];
+      const float orders = first ? (0.5f * extent - frac) * invT : (prev[x] - frac) * invT;
+      const float m = round_fast(orders);
+      bad[x] |= (cl[x] ? std::uint32_t{kRejectClipped} : 0u) | (std::fabs(orders - m) > resid_k ? std::uint32_t{kRejectOrder} : 0u);
+      const float uk = frac + m * T;
+      prev[x] = uk;
+      const float w = (B * invT) * (B * invT);
+      const float sk = noise_gain * ns[x] / B;
+      sw[x] += w;
+      swu[x] += w * uk;
+      sw2s2[x] += w * w * sk * sk;
+    }
+  }
+  for (int x = 0; x < W; ++x) {
+    // Low modulation makes the order test meaningless: report it alone.
+    const std::uint32_t b = mod_row[x] < min_mod ? (bad[x] & ~std::uint32_t{kRejectOrder}) | kRejectLowModulation : bad[x];
+    rej_row[x] = static_cast<std::uint8_t>(rej_row[x] | b);
+    coord[x] = swu[x] / sw[x];
+    sigma[x] = std::sqrt(sw2s2[x]) / sw[x];
+  }
+}
 
 // Erodes the valid set (reject == 0) by r pixels (square element).
 void erode(Image<std::uint8_t>& reject, int r, DecodeStats& stats) {
@@ -269,6 +391,7 @@ Expected<DecodeResult> decode(std::span<const CapturedFrame> frames, int bit_dep
   for (int a = 0; a < 2; ++a)
     for (const Group* g : axes[a]) rows[a].emplace_back(g->frames.size(), W);
   const auto maxc = static_cast<std::uint16_t>(max_count);
+  UnwrapScratch scratch(W);
 
   for (int y = 0; y < H; ++y) {
     const std::size_t off = static_cast<std::size_t>(y) * static_cast<std::size_t>(W);
@@ -280,45 +403,7 @@ Expected<DecodeResult> decode(std::span<const CapturedFrame> frames, int bit_dep
       const float extent = static_cast<float>(a == 0 ? screen_width_px : screen_height_px);
       float* coord = (a == 0 ? res.u : res.v).data.data() + off;
       float* sigma = (a == 0 ? res.sigma_u : res.sigma_v).data.data() + off;
-      for (int x = 0; x < W; ++x) {
-        const auto i = static_cast<std::size_t>(x);
-        std::uint8_t bad = 0;
-        float minB = mod_row[x];
-        float sum_w = 0, sum_wu = 0, sum_w2s2 = 0, prev = 0;
-        for (std::size_t k = 0; k < K; ++k) {
-          const RowDecoder& r = rows[a][k];
-          const float B = r.modulation[i];
-          minB = std::min(minB, B);
-          bad = static_cast<std::uint8_t>(bad | (r.clipped[i] ? kRejectClipped : 0));
-          const float T = static_cast<float>(axes[a][k]->period);
-          const float frac = T * r.phase[i] / kTwoPi;
-          float uk;
-          if (k == 0) {
-            // The coarsest period is absolute; take the representative
-            // nearest the screen centre, so the wrap falls off the panel.
-            uk = frac + T * std::round((0.5f * extent - frac) / T);
-          } else {
-            const float orders = (prev - frac) / T;
-            const float m = std::round(orders);
-            bad = static_cast<std::uint8_t>(bad | (std::fabs(orders - m) > max_resid ? kRejectOrder : 0));
-            uk = frac + m * T;
-          }
-          prev = uk;
-          // Inverse-variance weights: sigma_k is proportional to T/B.
-          const float w = (B / T) * (B / T);
-          const float sk = T / kTwoPi * std::sqrt(2.0f / static_cast<float>(r.N)) * r.noise[i] / B;
-          sum_w += w;
-          sum_wu += w * uk;
-          sum_w2s2 += w * w * sk * sk;
-        }
-        bad = static_cast<std::uint8_t>(bad | (minB < min_mod ? kRejectLowModulation : 0));
-        mod_row[x] = minB;
-        // Low modulation makes the order test meaningless: report it alone.
-        if (bad & kRejectLowModulation) bad = static_cast<std::uint8_t>(bad & ~kRejectOrder);
-        rej_row[x] = static_cast<std::uint8_t>(rej_row[x] | bad);
-        coord[x] = sum_wu / sum_w;
-        sigma[x] = std::sqrt(sum_w2s2) / sum_w;
-      }
+      unwrap_row(rows[a], axes[a], extent, max_resid, min_mod, W, scratch, mod_row, rej_row, coord, sigma);
     }
   }
 
