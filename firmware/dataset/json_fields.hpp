@@ -47,15 +47,3 @@ json to_json(const Eigen::Vector3d& v);
 
 }  // namespace pmd::jf
 
-// Propagate an error from an Expected/Status expression; bind the value.
-#define PMD_TRY_ASSIGN(lhs, expr)                  \
-  auto PMD_CONCAT(pmd_try_, __LINE__) = (expr);    \
-  if (!PMD_CONCAT(pmd_try_, __LINE__).ok()) return PMD_CONCAT(pmd_try_, __LINE__).error(); \
-  lhs = std::move(PMD_CONCAT(pmd_try_, __LINE__).value())
-#define PMD_TRY(expr)                                                              \
-  do {                                                                             \
-    auto pmd_try_status = (expr);                                                  \
-    if (!pmd_try_status.ok()) return pmd_try_status.error();                       \
-  } while (0)
-#define PMD_CONCAT_INNER(a, b) a##b
-#define PMD_CONCAT(a, b) PMD_CONCAT_INNER(a, b)

@@ -76,3 +76,20 @@ class [[nodiscard]] Status {
 };
 
 }  // namespace pmd
+
+// Propagate an error from an Expected/Status expression; bind the value.
+// __COUNTER__ gives each expansion its own temporary, so the macros nest
+// (a PMD_TRY inside a lambda passed to another PMD_TRY).
+#define PMD_TRY_ASSIGN(lhs, expr) PMD_TRY_ASSIGN_IMPL(lhs, expr, PMD_CONCAT(pmd_try_, __COUNTER__))
+#define PMD_TRY_ASSIGN_IMPL(lhs, expr, tmp) \
+  auto tmp = (expr);                         \
+  if (!tmp.ok()) return tmp.error();         \
+  lhs = std::move(tmp.value())
+#define PMD_TRY(expr) PMD_TRY_IMPL(expr, PMD_CONCAT(pmd_try_, __COUNTER__))
+#define PMD_TRY_IMPL(expr, tmp)          \
+  do {                                   \
+    auto tmp = (expr);                   \
+    if (!tmp.ok()) return tmp.error();   \
+  } while (0)
+#define PMD_CONCAT_INNER(a, b) a##b
+#define PMD_CONCAT(a, b) PMD_CONCAT_INNER(a, b)

@@ -271,8 +271,9 @@ void unwrap_row(const std::vector<RowDecoder>& rows, const std::vector<Group*>& 
     }
   }
   for (int x = 0; x < W; ++x) {
-    // Low modulation makes the order test meaningless: report it alone.
-    const std::uint32_t b = mod_row[x] < min_mod ? (bad[x] & ~std::uint32_t{kRejectOrder}) | kRejectLowModulation : bad[x];
+    // Low modulation (no wafer, stage, dust) makes the other tests
+    // meaningless (a dark pixel sits at 0 counts): report it alone.
+    const std::uint32_t b = mod_row[x] < min_mod ? std::uint32_t{kRejectLowModulation} : bad[x];
     rej_row[x] = static_cast<std::uint8_t>(rej_row[x] | b);
     coord[x] = swu[x] / sw[x];
     sigma[x] = std::sqrt(sw2s2[x]) / sw[x];

@@ -53,7 +53,7 @@ PhaseMap decode_phase(std::span<const Image<std::uint16_t>* const> steps, int ma
 enum RejectReason : std::uint8_t {
   kRejectNone = 0,
   kRejectLowModulation = 1,
-  kRejectClipped = 2,
+  kRejectClipped = 2,   // a step hit 0 or the maximum count (modulation was adequate)
   kRejectOrder = 4,     // fringe orders of two periods disagree
   kRejectEroded = 8,    // within erode_px of a rejected pixel
 };

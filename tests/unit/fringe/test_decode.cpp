@@ -131,7 +131,8 @@ TEST(Decode, MasksLowModulationAndClippingAndErodes) {
   Sequence s = make_sequence(default_sequence(kScreenW, kScreenH), 12, 0.0);
   for (auto& img : s.images) {
     img(5, 5) = 100;    // no fringe: modulation 0
-    img(30, 20) = 4095; // saturated in every frame
+    // Overexposed: the bright steps saturate, the fringe is still there.
+    img(30, 20) = static_cast<std::uint16_t>(std::min(2 * img(30, 20), 4095));
   }
   const auto c = s.captured();
   auto r = decode(c, 12, kScreenW, kScreenH, DecodeOptions{.erode_px = 1});

@@ -1,0 +1,23 @@
+// pmd-lab subcommands. Each registers its options on the CLI11 app and
+// returns a callback that runs it; main() maps errors to exit codes.
+#pragma once
+
+#include <functional>
+
+#include <CLI/CLI.hpp>
+
+#include "metrology/core/status.hpp"
+
+namespace pmd::lab {
+
+using Command = std::function<Status()>;
+
+// Each adds a subcommand to `app` and stores its runner in `*run`.
+void add_decode(CLI::App& app, Command* run);
+void add_simulate(CLI::App& app, Command* run);
+
+// Exit status for an error: 2 for bad input (the user can fix it), 1 for a
+// failure of the machine (disk, solver).
+int exit_code(const Error& e);
+
+}  // namespace pmd::lab

@@ -1,0 +1,52 @@
+// pmd-lab: offline work on datasets and results
+// (../shared/spec/dataset-format.md "Command line").
+#include <cstdio>
+#include <exception>
+
+#include "pmd-lab/commands.hpp"
+
+namespace pmd::lab {
+
+int exit_code(const Error& e) {
+  switch (e.code) {
+    case ErrorCode::kIo:
+    case ErrorCode::kNumerical:
+    case ErrorCode::kInternal:
+      return 1;
+    default:
+      return 2;
+  }
+}
+
+}  // namespace pmd::lab
+
+int main(int argc, char** argv) {
+  using namespace pmd::lab;
+  CLI::App app{"pmd-lab: offline phase-measuring deflectometry (simulate, decode, process, integrate, stress)"};
+  app.require_subcommand(1);
+  Command run;
+  add_simulate(app, &run);
+  add_decode(app, &run);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    // One line, naming the argument; --help gives the full usage.
+    std::fprintf(stderr, "pmd-lab: %s\n", e.what());
+    return 2;
+  }
+  try {
+    const pmd::Status st = run();
+    if (!st.ok()) {
+      std::fprintf(stderr, "pmd-lab: %s\n", st.error().message().c_str());
+      return exit_code(st.error());
+    }
+    return 0;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "pmd-lab: internal error: %s\n", e.what());
+    return 1;
+  }
+}
