@@ -1,0 +1,191 @@
+#include "metrology/analysis/curvature.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstddef>
+#include <string>
+#include <vector>
+
+namespace pmd {
+
+namespace {
+
+Status check_slope_map(const Map& m, const char* field) {
+  if (m.grid.nx <= 0 || m.grid.ny <= 0) return invalid(field, "map is empty");
+  if (m.v.size() != m.grid.size())
+    return invalid(field, "holds " + std::to_string(m.v.size()) + " values for a " + std::to_string(m.grid.nx) +
+                              " x " + std::to_string(m.grid.ny) + " grid");
+  if (!(m.grid.dx_mm > 0.0) || !(m.grid.dy_mm > 0.0) || !std::isfinite(m.grid.dx_mm) ||
+      !std::isfinite(m.grid.dy_mm))
+    return invalid(std::string(field) + ".grid", "spacing dx, dy must be finite and > 0");
+  return Status::Ok();
+}
+
+}  // namespace
+
+Status validate(const CurvatureOptions& options) {
+  if (options.window < 3 || options.window % 2 == 0)
+    return invalid("window", "must be odd and >= 3 (got " + std::to_string(options.window) + ")");
+  if (options.window > 101) return invalid("window", "must be <= 101 (got " + std::to_string(options.window) + ")");
+  if (options.min_samples != 0 &&
+      (options.min_samples < 3 || options.min_samples > options.window * options.window))
+    return invalid("min_samples", "must be 0 (automatic) or between 3 and window^2 = " +
+                                      std::to_string(options.window * options.window) + " (got " +
+                                      std::to_string(options.min_samples) + ")");
+  return Status::Ok();
+}
+
+PointCurvature curvature_at(double zx, double zy, double zxx, double zxy, double zyy) {
+  const double E = 1.0 + zx * zx;
+  const double F = zx * zy;
+  const double G = 1.0 + zy * zy;
+  const double W = std::sqrt(1.0 + zx * zx + zy * zy);
+  const double L = zxx / W;
+  const double M = zxy / W;
+  const double N = zyy / W;
+  const double det1 = E * G - F * F;  // = W^2 > 0
+  PointCurvature c{};
+  c.kx = L / E;
+  c.ky = N / G;
+  c.mean = (E * N + G * L - 2.0 * F * M) / (2.0 * det1);
+  c.gaussian = (L * N - M * M) / det1;
+  const double disc = std::sqrt(std::max(0.0, c.mean * c.mean - c.gaussian));
+  c.k1 = c.mean + disc;
+  c.k2 = c.mean - disc;
+  // Geodesic torsion of the x direction: II(e1, e2) in the orthonormal
+  // tangent frame e1 = r_x/|r_x|, e2 perpendicular to it. Zero at an
+  // umbilic (sphere), z_xy for small slopes.
+  c.twist = (E * M - F * L) / (E * std::sqrt(det1));
+  return c;
+}
+
+CurvatureNoiseGain curvature_noise_gain(const Grid& grid, const CurvatureOptions& options) {
+  const double h = options.window / 2;
+  const double moment = options.window * h * (h + 1) * (2 * h + 1) / 3.0;  // sum of u^2 over the window
+  CurvatureNoiseGain g{};
+  g.kx_per_mm = 1.0 / (grid.dx_mm * std::sqrt(moment));
+  g.ky_per_mm = 1.0 / (grid.dy_mm * std::sqrt(moment));
+  g.mean_per_mm = 0.5 * std::hypot(g.kx_per_mm, g.ky_per_mm);
+  return g;
+}
+
+Expected<CurvatureMaps> curvature_from_slopes(const Map& sx, const Map& sy, const CurvatureOptions& options) {
+  if (Status s = check_slope_map(sx, "sx"); !s) return s.error();
+  if (Status s = check_slope_map(sy, "sy"); !s) return s.error();
+  if (!same_grid(sx.grid, sy.grid)) return invalid("sy", "is not on the grid of sx");
+  if (Status s = validate(options); !s) return s.error();
+
+  const Grid& g = sx.grid;
+  const int nx = g.nx, ny = g.ny;
+  const int h = options.window / 2;
+  const int min_samples =
+      options.min_samples > 0 ? options.min_samples : (options.window * options.window + 1) / 2;
+  const std::size_t n = g.size();
+
+  // Pass 1 (along x): per node, sums over di in [-h, h] of the valid
+  // samples of the row: count, di, di^2, s, di*s for both slopes. Offsets
+  // are local integers, so nothing cancels.
+  enum { kC0, kC1, kC2, kX0, kX1, kY0, kY1, kRowSums };
+  std::vector<double> row(n * kRowSums, 0.0);
+  std::vector<unsigned char> valid(n);
+  for (std::size_t k = 0; k < n; ++k) valid[k] = std::isfinite(sx.v[k]) && std::isfinite(sy.v[k]);
+
+  for (int j = 0; j < ny; ++j) {
+    const std::size_t base = g.index(0, j);
+    for (int i = 0; i < nx; ++i) {
+      double acc[kRowSums] = {};
+      const int lo = std::max(0, i - h), hi = std::min(nx - 1, i + h);
+      for (int ii = lo; ii <= hi; ++ii) {
+        const std::size_t k = base + static_cast<std::size_t>(ii);
+        if (!valid[k]) continue;
+        const double d = ii - i;
+        acc[kC0] += 1.0;
+        acc[kC1] += d;
+        acc[kC2] += d * d;
+        acc[kX0] += sx.v[k];
+        acc[kX1] += d * sx.v[k];
+        acc[kY0] += sy.v[k];
+        acc[kY1] += d * sy.v[k];
+      }
+      std::copy(acc, acc + kRowSums, &row[(base + static_cast<std::size_t>(i)) * kRowSums]);
+    }
+  }
+
+  CurvatureMaps out;
+  for (Map* m : {&out.kx, &out.ky, &out.mean, &out.gaussian, &out.k1, &out.k2, &out.twist}) *m = Map(g);
+
+  // Pass 2 (along y) and the 3x3 solves. Model per slope map, in index
+  // offsets (u, v) from the node: s = a + b u + c v.
+  enum { kN, kU, kV, kUU, kUV, kVV, kSx, kSxu, kSxv, kSy, kSyu, kSyv, kColSums };
+  std::vector<double> col(static_cast<std::size_t>(nx) * kColSums);
+  std::size_t produced = 0;
+  for (int j = 0; j < ny; ++j) {
+    std::fill(col.begin(), col.end(), 0.0);
+    const int lo = std::max(0, j - h), hi = std::min(ny - 1, j + h);
+    for (int jj = lo; jj <= hi; ++jj) {
+      const double d = jj - j;
+      const double* r = &row[g.index(0, jj) * kRowSums];
+      for (int i = 0; i < nx; ++i, r += kRowSums) {
+        double* c = &col[static_cast<std::size_t>(i) * kColSums];
+        c[kN] += r[kC0];
+        c[kU] += r[kC1];
+        c[kV] += d * r[kC0];
+        c[kUU] += r[kC2];
+        c[kUV] += d * r[kC1];
+        c[kVV] += d * d * r[kC0];
+        c[kSx] += r[kX0];
+        c[kSxu] += r[kX1];
+        c[kSxv] += d * r[kX0];
+        c[kSy] += r[kY0];
+        c[kSyu] += r[kY1];
+        c[kSyv] += d * r[kY0];
+      }
+    }
+    for (int i = 0; i < nx; ++i) {
+      const std::size_t k = g.index(i, j);
+      if (!valid[k]) continue;
+      const double* c = &col[static_cast<std::size_t>(i) * kColSums];
+      if (c[kN] < min_samples) continue;
+      // Normal matrix [[n, U, V], [U, UU, UV], [V, UV, VV]] by cofactors.
+      const double a00 = c[kN], a01 = c[kU], a02 = c[kV], a11 = c[kUU], a12 = c[kUV], a22 = c[kVV];
+      const double c00 = a11 * a22 - a12 * a12;
+      const double c01 = a02 * a12 - a01 * a22;
+      const double c02 = a01 * a12 - a02 * a11;
+      const double c11 = a00 * a22 - a02 * a02;
+      const double c12 = a01 * a02 - a00 * a12;
+      const double c22 = a00 * a11 - a01 * a01;
+      const double det = a00 * c00 + a01 * c01 + a02 * c02;
+      // The samples must span both axes: the centred second moments of u
+      // and v must not vanish (det = n * det(centred covariance)).
+      if (!(det > 1e-9 * a00 * std::max(1.0, a11) * std::max(1.0, a22))) continue;
+      const double inv = 1.0 / det;
+      auto solve = [&](double b0, double b1, double b2, double* x0, double* x1, double* x2) {
+        *x0 = (c00 * b0 + c01 * b1 + c02 * b2) * inv;
+        *x1 = (c01 * b0 + c11 * b1 + c12 * b2) * inv;
+        *x2 = (c02 * b0 + c12 * b1 + c22 * b2) * inv;
+      };
+      double zx, dsx_du, dsx_dv, zy, dsy_du, dsy_dv;
+      solve(c[kSx], c[kSxu], c[kSxv], &zx, &dsx_du, &dsx_dv);
+      solve(c[kSy], c[kSyu], c[kSyv], &zy, &dsy_du, &dsy_dv);
+      const double zxx = dsx_du / g.dx_mm;
+      const double zyy = dsy_dv / g.dy_mm;
+      // Mixed derivative seen by both slope maps; average the two.
+      const double zxy = 0.5 * (dsx_dv / g.dy_mm + dsy_du / g.dx_mm);
+      const PointCurvature p = curvature_at(zx, zy, zxx, zxy, zyy);
+      out.kx.v[k] = p.kx;
+      out.ky.v[k] = p.ky;
+      out.mean.v[k] = p.mean;
+      out.gaussian.v[k] = p.gaussian;
+      out.k1.v[k] = p.k1;
+      out.k2.v[k] = p.k2;
+      out.twist.v[k] = p.twist;
+      ++produced;
+    }
+  }
+  if (produced == 0)
+    return Error{ErrorCode::kDegenerate, "sx",
+                 "no node has enough valid slope samples in its window for a curvature"};
+  return out;
+}
+
+}  // namespace pmd

@@ -1,0 +1,75 @@
+// Curvature from measured slopes (paper section 6.2, eqs. 14 and 15).
+//
+// Input: the slope maps sx = dz/dx and sy = dz/dy (dimensionless) on one
+// grid, heights in mm, so curvatures come out in 1/mm. Sign convention
+// (DESIGN.md): positive when the surface is concave up (centre below the
+// edge as seen from the camera, z up), so z = r^2/(2R) with R > 0 has
+// curvature +1/R.
+//
+// The second derivatives are the gradients of least-squares planes fitted
+// to each slope map over a window x window block of grid nodes around every
+// node, using only the valid samples inside it (both slopes finite). A node
+// gets a value only where its own slopes are valid (holes are not filled),
+// at least `min_samples` valid samples are in its window, and they span
+// both axes. Near a hole or the wafer edge the window is simply one-sided.
+#pragma once
+
+#include "metrology/core/grid.hpp"
+#include "metrology/core/status.hpp"
+
+namespace pmd {
+
+struct CurvatureOptions {
+  // Nodes per side of the local fit window; odd, >= 3. 5 on a 0.5 mm grid
+  // smooths over 2.5 mm.
+  int window = 5;
+  // Fewest valid samples in a window for a result; 0 = automatic,
+  // (window*window + 1) / 2, i.e. at least half the window. Must be >= 3
+  // and <= window*window when given.
+  int min_samples = 0;
+};
+
+// Checks window and min_samples; names the field.
+Status validate(const CurvatureOptions& options);
+
+// All maps on the slopes' grid, 1/mm (gaussian: 1/mm^2), NaN = no data.
+struct CurvatureMaps {
+  Map kx;        // L/E: normal curvature along x (eq. 15)
+  Map ky;        // N/G: normal curvature along y (eq. 15)
+  Map mean;      // H = (EN + GL - 2FM) / (2(EG - F^2))  (eq. 14)
+  Map gaussian;  // K = (LN - M^2) / (EG - F^2)
+  Map k1;        // principal curvatures H +- sqrt(H^2 - K), k1 >= k2
+  Map k2;
+  // Twist: (E M - F L) / (E sqrt(EG - F^2)), the geodesic torsion of the x
+  // direction (off-diagonal of the second fundamental form in the orthonormal
+  // frame e1 = r_x/|r_x|, e2 normal to e1 in the tangent plane). Zero on a
+  // sphere, z_xy for small slopes; z = xy/R has twist 1/R at the origin.
+  Map twist;
+};
+
+// Fundamental forms from the derivatives at one point:
+//   E = 1 + zx^2, F = zx zy, G = 1 + zy^2, W = sqrt(1 + zx^2 + zy^2),
+//   L = zxx / W, M = zxy / W, N = zyy / W.
+struct PointCurvature {
+  double kx, ky, mean, gaussian, k1, k2, twist;
+};
+PointCurvature curvature_at(double zx, double zy, double zxx, double zxy, double zyy);
+
+// Noise propagation for the interior (full windows, small slopes): the
+// standard deviation of Kx, Ky and H per unit standard deviation of white,
+// independent slope noise in sx and sy, in 1/mm. For Kx it is
+// 1 / (dx sqrt(window * sum_{d=-h..h} d^2)), h = window / 2 (dy for Ky);
+// H = (Kx + Ky) / 2 adds the two in quadrature. E.g. window 5 on 0.5 mm:
+// 1 urad of slope noise gives 0.28e-3 1/m in Kx.
+struct CurvatureNoiseGain {
+  double kx_per_mm, ky_per_mm, mean_per_mm;
+};
+CurvatureNoiseGain curvature_noise_gain(const Grid& grid, const CurvatureOptions& options = {});
+
+// Errors: "sx"/"sy" empty or of different grids, grid spacing not > 0,
+// options invalid (see validate), and kDegenerate "sx" when no node gets a
+// value.
+Expected<CurvatureMaps> curvature_from_slopes(const Map& sx, const Map& sy,
+                                              const CurvatureOptions& options = {});
+
+}  // namespace pmd

@@ -1,0 +1,83 @@
+// Pictures for people: PNG heatmaps of maps (height, curvature, stress) and
+// camera-grid images, and line plots of profiles. Not an interchange format
+// (that is TIFF + JSON, see docs/dataset-format.md).
+//
+// Every writer encodes the whole PNG in memory, writes it to path + ".tmp",
+// fsyncs and renames it over `path`, so a reader never sees a partial file;
+// on failure it removes the temporary and returns kIo naming the path.
+#pragma once
+
+#include <optional>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "metrology/core/grid.hpp"
+#include "metrology/core/status.hpp"
+
+namespace pmd {
+
+enum class Colormap {
+  kAuto,       // kDiverging for a symmetric range, else kTurbo
+  kTurbo,      // OpenCV's turbo (rainbow-like, high contrast)
+  kViridis,    // perceptually uniform
+  kDiverging,  // blue (negative) - white (0) - red (positive), ColorBrewer RdBu
+};
+
+struct HeatmapOptions {
+  std::string title{};
+  std::string unit{};                   // colorbar unit, e.g. "um", "1/m", "MPa"
+  double scale = 1.0;                  // displayed value = map value * scale (1000: mm -> um)
+  double wafer_diameter_mm = 0.0;      // > 0: draw the wafer outline and the notch at -y (maps only)
+  bool symmetric = false;              // colour range [-m, m] about 0, m = max |value|
+  std::optional<double> vmin{}, vmax{};  // displayed units; override the automatic range
+  // > 0: the automatic range spans these percentiles (e.g. 0.5 -> 0.5 % .. 99.5 %),
+  // so a few edge outliers do not wash out the map; values beyond saturate.
+  double robust_percent = 0.0;
+  Colormap colormap = Colormap::kAuto;
+  int width_px = 900;                  // 400 .. 4000; the height follows the map's aspect
+  bool show_stats = true;              // subtitle with min / max / mean / PV / valid count
+  std::string x_label{}, y_label{};    // default "x (mm)", "y (mm)" (maps), "column (px)", "row (px)" (images)
+};
+
+struct ImageSize {
+  int width = 0, height = 0;
+};
+
+// Size of the PNG write_heatmap_png / write_image_heatmap_png will produce.
+ImageSize heatmap_image_size(const Grid& grid, const HeatmapOptions& options);
+ImageSize heatmap_image_size(int image_width, int image_height, const HeatmapOptions& options);
+
+// World-frame map, +y up (row 0, the smallest y, at the bottom), equal
+// scale on both axes, NaN light grey. Errors: "map" empty or inconsistent,
+// "width_px", "scale", "robust_percent", "vmin"/"vmax" (non-finite or
+// vmin >= vmax), kIo naming path.
+Status write_heatmap_png(const Map& map, const HeatmapOptions& options, const std::string& path);
+
+// Camera-grid image (e.g. decoded screen coordinate u or v per pixel),
+// row 0 at the top as the camera sees it. Non-finite values light grey.
+Status write_image_heatmap_png(const Image<float>& image, const HeatmapOptions& options, const std::string& path);
+
+struct PlotSeries {
+  std::string label{};                            // legend entry; empty = none
+  std::vector<std::pair<double, double>> points{};  // (x, y); non-finite points are skipped
+  bool dashed = false;                            // e.g. a reference instrument
+};
+
+struct ProfilePlotOptions {
+  std::string title{};
+  std::string x_label{};  // e.g. "x (mm)"
+  std::string y_label{};  // e.g. "sigma_x (MPa)"
+  int width_px = 900;   // 300 .. 4000
+  int height_px = 520;  // 200 .. 4000
+  std::optional<double> ymin{}, ymax{};
+};
+
+// Line plot of up to 8 series with axes, grid, tick labels and a legend.
+// A gap in x wider than 3 median spacings breaks the line (missing data
+// stays visible). Errors: "series" empty / no finite point / more than 8,
+// "width_px", "height_px", "ymin"/"ymax", kIo naming path.
+Status write_profile_png(const std::vector<PlotSeries>& series, const ProfilePlotOptions& options,
+                         const std::string& path);
+
+}  // namespace pmd

@@ -1,0 +1,258 @@
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <limits>
+
+#include "metrology/analysis/bow_warp.hpp"
+#include "metrology/analysis/maps.hpp"
+#include "metrology/analysis/report.hpp"
+#include "metrology/analysis/sphere.hpp"
+#include "synth.hpp"
+
+namespace pmd {
+namespace {
+
+using test::height_on_disc;
+using test::sphere_height;
+
+const Grid kGrid = Grid::centered(200.0, 0.5);
+
+TEST(FitSphere, RecoversRadiusOfAnExactSphere) {
+  for (double R : {2000.0, 1.0e5, -500.0, -3.0e4}) {
+    const Map z = height_on_disc(kGrid, 200.0, [R](double x, double y) { return sphere_height(R, x, y); });
+    auto f = fit_sphere(z);
+    ASSERT_TRUE(f.ok()) << f.error().message();
+    EXPECT_NEAR(f->radius_mm / R, 1.0, 1e-6) << "R = " << R;
+    EXPECT_NEAR(f->curvature_per_mm * R, 1.0, 1e-6) << "R = " << R;
+    EXPECT_LT(f->residual_rms_mm, 1e-9);
+    EXPECT_NEAR(f->center_z_mm / R, 1.0, 1e-6);
+    EXPECT_NEAR(f->center_x_mm, 0.0, 1e-6 * std::abs(R));
+    std::printf("fit_sphere R = %g mm: relative error %.2e, residual rms %.2e mm\n", R, f->radius_mm / R - 1.0,
+                f->residual_rms_mm);
+  }
+}
+
+TEST(FitSphere, ShiftedTiltedSphereAndNotAParaboloid) {
+  // Centre at (7, -4, 800 + 3): an exact sphere, far from a paraboloid at
+  // r = 100 mm (the paraboloid differs by r^4/(8R^3) = 24 um).
+  const double R = 800.0, cx = 7.0, cy = -4.0, cz = R + 3.0;
+  const Map z = height_on_disc(kGrid, 200.0, [&](double x, double y) {
+    return cz - std::sqrt(R * R - (x - cx) * (x - cx) - (y - cy) * (y - cy));
+  });
+  auto f = fit_sphere(z);
+  ASSERT_TRUE(f.ok());
+  EXPECT_NEAR(f->radius_mm, R, 1e-6 * R);
+  EXPECT_NEAR(f->center_x_mm, cx, 1e-6);
+  EXPECT_NEAR(f->center_y_mm, cy, 1e-6);
+  EXPECT_NEAR(f->center_z_mm, cz, 1e-6);
+  EXPECT_LT(f->residual_pv_mm, 1e-9);
+  // A paraboloid with the same vertex curvature does leave a residual.
+  const Map p = height_on_disc(kGrid, 200.0, [&](double x, double y) { return (x * x + y * y) / (2 * R); });
+  auto fp = fit_sphere(p);
+  ASSERT_TRUE(fp.ok());
+  EXPECT_GT(fp->residual_pv_mm, 1e-3);
+}
+
+TEST(FitSphere, PlaneHasZeroCurvatureAndResidualsAreMeasured) {
+  const Map plane = height_on_disc(kGrid, 200.0, [](double x, double y) { return 0.2 + 1e-3 * x - 2e-3 * y; });
+  auto f = fit_sphere(plane);
+  ASSERT_TRUE(f.ok());
+  EXPECT_NEAR(f->curvature_per_mm, 0.0, 1e-12);
+  EXPECT_GT(std::abs(f->radius_mm), 1e9);
+  EXPECT_LT(f->residual_rms_mm, 1e-9);
+  // A 1 um cosine ripple over the sphere shows up as ~2 um PV, ~0.7 um RMS.
+  const Map rip = height_on_disc(kGrid, 200.0, [](double x, double y) {
+    return sphere_height(5000.0, x, y) + 1e-3 * std::cos(2 * M_PI * x / 20.0) * std::cos(2 * M_PI * y / 20.0);
+  });
+  auto fr = fit_sphere(rip);
+  ASSERT_TRUE(fr.ok());
+  EXPECT_NEAR(fr->residual_pv_mm, 2e-3, 2e-4);
+  EXPECT_NEAR(fr->residual_rms_mm, 0.5e-3, 5e-5);
+  EXPECT_NEAR(fr->radius_mm, 5000.0, 5.0);
+}
+
+TEST(FitSphere, RejectsTooLittleData) {
+  Map z(kGrid);
+  auto f = fit_sphere(z);
+  ASSERT_FALSE(f.ok());
+  EXPECT_EQ(f.error().field, "height");
+  EXPECT_EQ(f.error().code, ErrorCode::kDegenerate);
+  for (int i = 0; i < kGrid.nx; ++i) z(i, 100) = 0.0;  // one line
+  f = fit_sphere(z);
+  ASSERT_FALSE(f.ok());
+  EXPECT_EQ(f.error().code, ErrorCode::kDegenerate);
+  EXPECT_FALSE(fit_sphere(Map{}).ok());
+}
+
+TEST(BowWarp, TiltedParaboloidBowIsTheSagittaAtTheThreePointRadius) {
+  const double R = 5000.0;
+  const auto surf = [R](double x, double y) { return (x * x + y * y) / (2 * R) + 1e-3 * x - 2e-3 * y + 0.1; };
+  const Map z = height_on_disc(kGrid, 200.0, surf);
+  BowWarpOptions o;
+  o.wafer_diameter_mm = 200.0;
+  o.edge_exclusion_mm = 3.0;
+  auto bw = bow_warp(z, o);
+  ASSERT_TRUE(bw.ok()) << bw.error().message();
+  const double ra = 97.0, sag = ra * ra / (2 * R);
+  // Concave up: the centre is below the three-point plane, bow < 0.
+  EXPECT_NEAR(bw->bow_mm, -sag, 2e-5);
+  EXPECT_DOUBLE_EQ(bw->analysed_radius_mm, ra);
+  // Best-fit plane: tilt removed, deviation spans centre (0) to rim (sag).
+  EXPECT_NEAR(bw->warp_mm, sag, 1e-9);
+  EXPECT_NEAR(bw->warp_plane.slope_x, 1e-3, 1e-12);
+  EXPECT_NEAR(bw->warp_plane.slope_y, -2e-3, 1e-12);
+  EXPECT_NEAR(bw->three_point_plane.slope_x, 1e-3, 1e-7);
+  // Three points at 90, 210, 330 deg on r = 97 mm.
+  EXPECT_NEAR(bw->reference_points[0].x_mm, 0.0, 1e-9);
+  EXPECT_NEAR(bw->reference_points[0].y_mm, ra, 1e-9);
+  EXPECT_NEAR(bw->reference_points[1].x_mm, -ra * std::sqrt(3.0) / 2, 1e-9);
+
+  // Convex up: bow > 0.
+  const Map zc = height_on_disc(kGrid, 200.0, [&](double x, double y) { return -surf(x, y); });
+  auto bwc = bow_warp(zc, o);
+  ASSERT_TRUE(bwc.ok());
+  EXPECT_NEAR(bwc->bow_mm, sag, 2e-5);
+
+  // Three-point warp reference: for a paraboloid the same plane up to offset.
+  o.warp_reference = WarpReference::kThreePoint;
+  auto bw3 = bow_warp(z, o);
+  ASSERT_TRUE(bw3.ok());
+  EXPECT_NEAR(bw3->warp_mm, sag, 2e-5);
+  EXPECT_NEAR(bw3->max_deviation_mm, 0.0, 2e-5);  // the rim lies on the three-point plane
+
+  // Edge exclusion moves the reference circle.
+  o.edge_exclusion_mm = 10.0;
+  o.warp_reference = WarpReference::kBestFitPlane;
+  auto bw10 = bow_warp(z, o);
+  ASSERT_TRUE(bw10.ok());
+  EXPECT_NEAR(bw10->bow_mm, -90.0 * 90.0 / (2 * R), 2e-5);
+  EXPECT_NEAR(bw10->warp_mm, 90.0 * 90.0 / (2 * R), 1e-9);
+  std::printf("bow %.6f mm (analytic %.6f), warp %.9f mm (analytic %.9f)\n", bw->bow_mm, -sag, bw->warp_mm, sag);
+}
+
+TEST(BowWarp, PureTiltHasNoBowAndNoWarp) {
+  const Map z = height_on_disc(kGrid, 200.0, [](double x, double y) { return 0.05 + 3e-3 * x + 1e-3 * y; });
+  for (auto ref : {WarpReference::kBestFitPlane, WarpReference::kThreePoint}) {
+    auto bw = bow_warp(z, {.wafer_diameter_mm = 200.0, .edge_exclusion_mm = 3.0, .warp_reference = ref});
+    ASSERT_TRUE(bw.ok());
+    EXPECT_NEAR(bw->warp_mm, 0.0, 1e-12);
+    EXPECT_NEAR(bw->bow_mm, 0.0, 1e-12);
+  }
+}
+
+TEST(BowWarp, SaddleWarpIsNotBow) {
+  // z = (x^2 - y^2) / (2R): large warp, yet zero bow.
+  const double R = 4000.0;
+  const Map z = height_on_disc(kGrid, 200.0, [R](double x, double y) { return (x * x - y * y) / (2 * R); });
+  auto bw = bow_warp(z, {.wafer_diameter_mm = 200.0, .edge_exclusion_mm = 3.0});
+  ASSERT_TRUE(bw.ok());
+  // Best-fit plane of a symmetric saddle is z = 0, so warp = 2 * 97^2 / (2R).
+  EXPECT_NEAR(bw->warp_mm, 97.0 * 97.0 / R, 1e-9);
+  // Points at 90/210/330 deg have heights -ra^2/(2R), ra^2/(4R), ra^2/(4R);
+  // they form an equilateral triangle about the origin, so the plane's value
+  // there is their mean, 0.
+  EXPECT_NEAR(bw->bow_mm, 0.0, 2e-5);
+}
+
+TEST(BowWarp, RejectsBadOptionsAndMissingData) {
+  const Map z = height_on_disc(kGrid, 200.0, [](double, double) { return 0.0; });
+  auto e = bow_warp(z, {.wafer_diameter_mm = 0.0});
+  ASSERT_FALSE(e.ok());
+  EXPECT_EQ(e.error().field, "wafer_diameter");
+  e = bow_warp(z, {.wafer_diameter_mm = 200.0, .edge_exclusion_mm = 100.0});
+  ASSERT_FALSE(e.ok());
+  EXPECT_EQ(e.error().field, "edge_exclusion");
+  e = bow_warp(z, {.wafer_diameter_mm = 200.0, .edge_exclusion_mm = -1.0});
+  ASSERT_FALSE(e.ok());
+  EXPECT_EQ(e.error().field, "edge_exclusion");
+  // Data only on a 150 mm disc, but a 200 mm wafer declared: reference points have no data.
+  const Map small = height_on_disc(kGrid, 150.0, [](double, double) { return 0.0; });
+  e = bow_warp(small, {.wafer_diameter_mm = 200.0, .edge_exclusion_mm = 3.0});
+  ASSERT_FALSE(e.ok());
+  EXPECT_EQ(e.error().field, "height");
+  EXPECT_EQ(e.error().code, ErrorCode::kDegenerate);
+  EXPECT_NE(e.error().reason.find("reference point"), std::string::npos);
+  Map holed = z;
+  holed(kGrid.nx / 2, kGrid.ny / 2) = kNaN;
+  e = bow_warp(holed, {.wafer_diameter_mm = 200.0, .edge_exclusion_mm = 3.0});
+  ASSERT_FALSE(e.ok());
+  EXPECT_NE(e.error().reason.find("centre"), std::string::npos);
+}
+
+TEST(Maps, EdgeExclusionCutsAtTheRadius) {
+  const Map z = height_on_disc(kGrid, 200.0, [](double, double) { return 1.0; });
+  const Map e = apply_edge_exclusion(z, 200.0, 5.0);
+  const int mid = kGrid.nx / 2;  // x = 0 at mid
+  EXPECT_TRUE(e.valid(mid + 190, mid));   // x = 95 mm: on the circle, kept
+  EXPECT_FALSE(e.valid(mid + 191, mid));  // x = 95.5 mm: excluded
+  EXPECT_TRUE(z.valid(mid + 191, mid));
+  EXPECT_FALSE(e.valid(mid + 135, mid + 135));  // r = 95.5 mm
+  EXPECT_TRUE(e.valid(mid + 134, mid + 134));   // r = 94.75 mm
+  const Map all = apply_edge_exclusion(z, 200.0, 100.0);
+  EXPECT_EQ(map_stats(all).count, 0u);
+}
+
+TEST(Maps, DifferenceNeedsOneGrid) {
+  Map a(kGrid, 2.0), b(kGrid, 0.5);
+  b(3, 4) = kNaN;
+  auto d = difference(a, b);
+  ASSERT_TRUE(d.ok());
+  EXPECT_DOUBLE_EQ((*d)(0, 0), 1.5);
+  EXPECT_TRUE(std::isnan((*d)(3, 4)));
+  Grid shifted = kGrid;
+  shifted.x0_mm += 0.25;
+  Map c(shifted, 0.0);
+  auto e = difference(a, c);
+  ASSERT_FALSE(e.ok());
+  EXPECT_EQ(e.error().field, "post");
+  EXPECT_NE(e.error().reason.find("differs from the pre grid"), std::string::npos);
+  Map coarse(Grid::centered(200.0, 1.0), 0.0);
+  EXPECT_FALSE(difference(coarse, a).ok());
+}
+
+TEST(Maps, BilinearProfilesAndStats) {
+  Grid g{-2.0, -1.0, 1.0, 0.5, 5, 5};  // x -2..2, y -1..1
+  const Map m = height_on_disc(g, 100.0, [](double x, double y) { return 3.0 * x + 10.0 * y; });
+  EXPECT_NEAR(sample_bilinear(m, 0.3, 0.2), 0.9 + 2.0, 1e-12);
+  EXPECT_TRUE(std::isnan(sample_bilinear(m, 2.5, 0.0)));
+  Map holed = m;
+  holed(2, 2) = kNaN;  // (0, 0)
+  EXPECT_TRUE(std::isnan(sample_bilinear(holed, 0.0, 0.0)));
+  EXPECT_NEAR(sample_bilinear(holed, 0.5, 0.0), 3.0, 1e-12);  // only the valid corner (1, 0)
+  const Profile px = profile_along_x(holed, 0.0);
+  ASSERT_EQ(px.size(), 4u);  // the NaN column is skipped
+  EXPECT_DOUBLE_EQ(px[0].first, -2.0);
+  EXPECT_DOUBLE_EQ(px[0].second, -6.0);
+  const Profile py = profile_along_y(m, 1.0);
+  ASSERT_EQ(py.size(), 5u);
+  EXPECT_NEAR(py[4].second, 3.0 + 10.0, 1e-12);
+  const Profile mid = profile_along_x(m, 0.25);  // between rows: interpolated
+  EXPECT_NEAR(mid[0].second, -6.0 + 2.5, 1e-12);
+  const MapStats st = map_stats(m);
+  EXPECT_EQ(st.count, 25u);
+  EXPECT_NEAR(st.mean, 0.0, 1e-12);
+  EXPECT_NEAR(st.pv(), 6.0 * 2 + 10.0 * 2, 1e-12);
+  EXPECT_NEAR(mean_within(m, 1.0, 0.0, 0.6), 3.0, 1e-12);  // (1,0) and (1,+-0.5)
+  EXPECT_TRUE(std::isnan(mean_within(m, 10.0, 0.0, 1.0)));
+}
+
+TEST(Report, ConvertsToReportingUnits) {
+  BowWarp bw;
+  bw.bow_mm = -0.0123;
+  bw.warp_mm = 0.0456;
+  SphereFit sf;
+  sf.radius_mm = 1.25e5;
+  sf.curvature_per_mm = 1.0 / 1.25e5;
+  sf.residual_rms_mm = 2e-4;
+  sf.residual_pv_mm = 1e-3;
+  const ShapeReport r = shape_report(bw, sf);
+  EXPECT_DOUBLE_EQ(r.bow_um, -12.3);
+  EXPECT_DOUBLE_EQ(r.warp_um, 45.6);
+  EXPECT_DOUBLE_EQ(r.radius_m, 125.0);
+  EXPECT_DOUBLE_EQ(r.curvature_per_m, 1.0 / 125.0);
+  EXPECT_DOUBLE_EQ(r.sphere_residual_rms_um, 0.2);
+}
+
+}  // namespace
+}  // namespace pmd
