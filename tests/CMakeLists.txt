@@ -7,4 +7,7 @@ function(pmd_add_test name)
 endfunction()
 
 add_subdirectory(unit)
+if("accuracy" IN_LIST PMD_TEST_PARTS)
+  add_subdirectory(accuracy)
+endif()
 add_subdirectory(bench)

@@ -1,1 +1,7 @@
-# optical forward model: pmd_sim
+# Optical forward model: scene -> camera frames (docs/simulator.md). Used by
+# the tests as ground truth and by the simulated HAL. Not metrology: it may
+# use threads and OpenCV imgproc.
+add_library(pmd_sim STATIC surface.cpp scene.cpp trace.cpp render.cpp)
+target_include_directories(pmd_sim PUBLIC ${PROJECT_SOURCE_DIR}/firmware)
+target_link_libraries(pmd_sim PUBLIC pmd_core pmd_fringe pmd_dataset opencv_core opencv_imgproc Threads::Threads)
+pmd_warnings(pmd_sim)

@@ -1,1 +1,2 @@
-# pmd_metrology_module(pmd_integration ...) goes here
+pmd_metrology_module(pmd_integration integrate.cpp stencils.cpp)
+target_link_libraries(pmd_integration PUBLIC pmd_core pmd_cholmod)

@@ -1,1 +1,4 @@
-# pmd_metrology_module(pmd_reconstruction ...) goes here
+# RC (and, for comparison, OC) reconstruction: decoded screen coordinates ->
+# slopes -> heights on the recipe's world grid.
+pmd_metrology_module(pmd_reconstruction sampling.cpp rc.cpp oc.cpp)
+target_link_libraries(pmd_reconstruction PUBLIC pmd_core pmd_integration)

@@ -1,0 +1,122 @@
+#include "metrology/reconstruction/rc.hpp"
+
+#include <chrono>
+#include <cmath>
+
+#include <Eigen/Dense>
+
+#include "metrology/reconstruction/deflectometry.hpp"
+#include "metrology/reconstruction/sampling.hpp"
+
+namespace pmd {
+
+Status validate(const RcOptions& o) {
+  if (!(o.grid.dx_mm > 0)) return invalid("grid.dx_mm", "spacing must be > 0");
+  if (!(o.grid.dy_mm > 0)) return invalid("grid.dy_mm", "spacing must be > 0");
+  if (o.grid.nx < 2 || o.grid.ny < 2) return invalid("grid", "needs at least 2x2 nodes");
+  if (!(o.aperture_mm > 0)) return invalid("aperture_mm", "must be > 0");
+  if (o.max_rounds < 1 || o.max_rounds > 100) return invalid("iterations", "must be 1..100");
+  if (!(o.tolerance_mm >= 0)) return invalid("tolerance_mm", "must be >= 0");
+  if (!std::isfinite(o.seed_x_mm) || !std::isfinite(o.seed_y_mm) || !std::isfinite(o.seed_z_mm))
+    return invalid("seed", "must be finite");
+  return Status::Ok();
+}
+
+void rc_slopes(const ScreenCoordinates& uv, const CameraModel& camera, const ScreenModel& screen, const Map& height,
+               Map* slope_x, Map* slope_y) {
+  const Grid& g = height.grid;
+  *slope_x = Map(g);
+  *slope_y = Map(g);
+  const Eigen::Vector3d C = camera.center_w();
+  const Eigen::Matrix3d R_cw = camera.R_wc.transpose();
+  for (int j = 0; j < g.ny; ++j)
+    for (int i = 0; i < g.nx; ++i) {
+      const double z = height(i, j);
+      if (!std::isfinite(z)) continue;
+      const Eigen::Vector3d T(g.x(i), g.y(j), z);
+      // Eq. 8: reproject, then phase-match: the screen point this camera
+      // pixel sees.
+      const Eigen::Vector2d px = project_world(camera, T);
+      double u, v;
+      if (!sample_uv(*uv.u, *uv.v, px.x(), px.y(), &u, &v)) continue;
+      const Eigen::Vector3d S = R_cw * (screen_point_camera(screen, u, v) - camera.t_wc);
+      const Eigen::Vector2d s = slopes_from_points(T, C, S);
+      (*slope_x)(i, j) = s.x();
+      (*slope_y)(i, j) = s.y();
+    }
+}
+
+Expected<RcResult> reconstruct_rc(const ScreenCoordinates& uv, const CameraModel& camera, const ScreenModel& screen,
+                                  const RcOptions& o, IntegrationCache* cache) {
+  PMD_TRY(validate(o));
+  PMD_TRY(validate(camera));
+  PMD_TRY(validate(screen));
+  if (!uv.u || !uv.v) return invalid("u", "decoded maps missing");
+  if (uv.u->width != camera.width || uv.u->height != camera.height)
+    return invalid("u", "decoded map is " + std::to_string(uv.u->width) + "x" + std::to_string(uv.u->height) +
+                            ", the camera is " + std::to_string(camera.width) + "x" + std::to_string(camera.height));
+  if (uv.v->width != uv.u->width || uv.v->height != uv.u->height) return invalid("v", "size differs from u");
+
+  IntegrationCache local_cache(2);
+  IntegrationCache* c = cache ? cache : &local_cache;
+
+  // Seed plane inside the aperture.
+  const double r2max = 0.25 * o.aperture_mm * o.aperture_mm;
+  Map z(o.grid);
+  for (int j = 0; j < o.grid.ny; ++j)
+    for (int i = 0; i < o.grid.nx; ++i) {
+      const double x = o.grid.x(i), y = o.grid.y(j);
+      if (x * x + y * y <= r2max * (1 + 1e-12)) z(i, j) = o.seed_z_mm;
+    }
+
+  RcResult res;
+  IntegrationOptions io;
+  io.method = o.integrator;
+  io.seed_x_mm = o.seed_x_mm;
+  io.seed_y_mm = o.seed_y_mm;
+  io.seed_z = o.seed_z_mm;
+  Map sx, sy;
+  for (int round = 1; round <= o.max_rounds; ++round) {
+    const auto t0 = std::chrono::steady_clock::now();
+    rc_slopes(uv, camera, screen, z, &sx, &sy);
+    IntegrationReport rep;
+    auto next = integrate(sx, sy, io, c, &rep);
+    if (!next.ok()) {
+      Error e = next.error();
+      if (e.field == "slope_x" || e.field == "slope_y")
+        return invalid("aperture", "no grid node reprojects onto decoded data (" + e.reason + ")");
+      return e;
+    }
+    double max_change = 0, lo = INFINITY, hi = -INFINITY;
+    for (std::size_t k = 0; k < z.v.size(); ++k) {
+      const double a = z.v[k], b = next->v[k];
+      if (!std::isfinite(a) || !std::isfinite(b)) continue;
+      const double d = b - a;
+      max_change = std::max(max_change, std::abs(d));
+      lo = std::min(lo, d);
+      hi = std::max(hi, d);
+    }
+    z = std::move(*next);
+    RcRound r;
+    r.round = round;
+    r.max_change_mm = max_change;
+    r.pv_change_mm = hi >= lo ? hi - lo : 0.0;
+    r.nodes = rep.samples_used;
+    r.cache_hit = rep.cache_hit;
+    r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    res.rounds.push_back(r);
+    res.integration = rep;
+    if (max_change < o.tolerance_mm) {
+      res.converged = true;
+      break;
+    }
+  }
+  // Slopes consistent with the returned heights.
+  rc_slopes(uv, camera, screen, z, &res.slope_x, &res.slope_y);
+  for (std::size_t k = 0; k < z.v.size(); ++k)
+    if (!std::isfinite(z.v[k])) res.slope_x.v[k] = res.slope_y.v[k] = kNaN;
+  res.height = std::move(z);
+  return res;
+}
+
+}  // namespace pmd

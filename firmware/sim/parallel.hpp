@@ -1,0 +1,39 @@
+// A tiny fork-join helper for the simulator (not for metrology, which owns
+// no threads). Splits [0, n) into `threads` contiguous chunks, runs
+// f(begin, end) on each, joins, and rethrows the first exception.
+#pragma once
+
+#include <algorithm>
+#include <exception>
+#include <thread>
+#include <vector>
+
+namespace pmd::sim::detail {
+
+template <class F>
+void parallel_chunks(int n, int threads, F&& f) {
+  threads = std::clamp(threads, 1, std::max(n, 1));
+  if (threads == 1) {
+    f(0, n, 0);
+    return;
+  }
+  std::vector<std::exception_ptr> errors(static_cast<std::size_t>(threads));
+  std::vector<std::thread> pool;
+  pool.reserve(static_cast<std::size_t>(threads));
+  for (int k = 0; k < threads; ++k) {
+    const int begin = static_cast<int>(static_cast<long long>(n) * k / threads);
+    const int end = static_cast<int>(static_cast<long long>(n) * (k + 1) / threads);
+    pool.emplace_back([&, begin, end, k] {
+      try {
+        f(begin, end, k);
+      } catch (...) {
+        errors[static_cast<std::size_t>(k)] = std::current_exception();
+      }
+    });
+  }
+  for (auto& t : pool) t.join();
+  for (auto& e : errors)
+    if (e) std::rethrow_exception(e);
+}
+
+}  // namespace pmd::sim::detail

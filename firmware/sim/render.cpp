@@ -1,0 +1,237 @@
+#include "sim/render.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <exception>
+#include <string>
+
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "dataset/json_fields.hpp"  // PMD_TRY
+#include "sim/parallel.hpp"
+#include "sim/rng.hpp"
+#include "sim/trace.hpp"
+
+namespace pmd::sim {
+
+namespace {
+
+// Interpolation cell between panel pixel centres for a coordinate inside
+// the panel (-0.5 .. n-0.5): clamped to the centres 0 .. n-1, so the half
+// pixel at each end shows the end pixel.
+void panel_cell(double a, int n, std::int32_t& i, float& f) {
+  const double c = std::clamp(a, 0.0, static_cast<double>(n - 1));
+  const int k = std::min(static_cast<int>(c), n - 2);
+  i = k;
+  f = static_cast<float>(c - k);
+}
+
+struct Entry {
+  std::uint32_t idx = 0;
+  std::int32_t iu = 0, iv = 0, iu2 = 0, iv2 = 0;
+  float fu = 0, fv = 0, fu2 = 0, fv2 = 0, w1 = 0, w2 = 0;
+};
+
+}  // namespace
+
+Expected<Renderer> Renderer::create(const Scene& scene, int threads) {
+  PMD_TRY(validate(scene));
+  if (threads < 1) return invalid("threads", "must be >= 1");
+  Renderer r;
+  r.scene_ = scene;
+  const RenderSettings& rs = scene.render;
+  r.lut_.resize(256);
+  for (int c = 0; c < 256; ++c) r.lut_[static_cast<std::size_t>(c)] = static_cast<float>(std::pow(c / 255.0, rs.panel_gamma));
+
+  const int W = scene.camera.width, H = scene.camera.height;
+  const int SW = scene.screen.width_px, SH = scene.screen.height_px;
+  const double gain = rs.exposure * scene.reflectance;
+  const double gain2 = scene.rear ? gain * scene.rear->m2_over_m1 : 0.0;
+  r.has_rear_ = scene.rear.has_value() && gain2 > 0;
+  std::vector<std::uint8_t> wafer(static_cast<std::size_t>(W) * static_cast<std::size_t>(H), 0);
+  const int workers = std::clamp(threads, 1, H);
+  std::vector<std::vector<Entry>> chunks(static_cast<std::size_t>(workers));
+  const Tracer tracer(scene);
+  try {
+    detail::parallel_chunks(H, workers, [&](int y0, int y1, int k) {
+      auto& out = chunks[static_cast<std::size_t>(k)];
+      for (int y = y0; y < y1; ++y)
+        for (int x = 0; x < W; ++x) {
+          const auto p = tracer.trace(Eigen::Vector2d(x, y));
+          if (!p) continue;
+          const std::size_t idx = static_cast<std::size_t>(y) * static_cast<std::size_t>(W) + static_cast<std::size_t>(x);
+          wafer[idx] = 1;
+          const bool rear = r.has_rear_ && p->has_rear && p->rear_on_panel;
+          if (!p->on_panel && !rear) continue;
+          Entry e;
+          e.idx = static_cast<std::uint32_t>(idx);
+          if (p->on_panel) {
+            panel_cell(p->uv.x(), SW, e.iu, e.fu);
+            panel_cell(p->uv.y(), SH, e.iv, e.fv);
+            e.w1 = static_cast<float>(gain);
+          }
+          if (rear) {
+            panel_cell(p->uv_rear.x(), SW, e.iu2, e.fu2);
+            panel_cell(p->uv_rear.y(), SH, e.iv2, e.fv2);
+            e.w2 = static_cast<float>(gain2);
+          }
+          out.push_back(e);
+        }
+    });
+  } catch (const std::exception& ex) {
+    return Error{ErrorCode::kInternal, "trace", ex.what()};
+  }
+
+  std::size_t n = 0;
+  for (const auto& c : chunks) n += c.size();
+  for (auto* v : {&r.iu_, &r.iv_, &r.iu2_, &r.iv2_}) v->reserve(n);
+  for (auto* v : {&r.fu_, &r.fv_, &r.fu2_, &r.fv2_, &r.w1_, &r.w2_}) v->reserve(n);
+  r.idx_.reserve(n);
+  for (const auto& c : chunks)
+    for (const Entry& e : c) {
+      r.idx_.push_back(e.idx);
+      r.iu_.push_back(e.iu);
+      r.iv_.push_back(e.iv);
+      r.fu_.push_back(e.fu);
+      r.fv_.push_back(e.fv);
+      r.w1_.push_back(e.w1);
+      if (r.has_rear_) {
+        r.iu2_.push_back(e.iu2);
+        r.iv2_.push_back(e.iv2);
+        r.fu2_.push_back(e.fu2);
+        r.fv2_.push_back(e.fv2);
+        r.w2_.push_back(e.w2);
+      }
+    }
+  r.base_.resize(wafer.size());
+  for (std::size_t i = 0; i < wafer.size(); ++i)
+    r.base_[i] = static_cast<float>(rs.dark_level_fs + (wafer[i] ? 0.0 : rs.stage_level_fs));
+  return r;
+}
+
+std::vector<float> Renderer::luminance(std::span<const std::uint8_t> codes) const {
+  std::vector<float> lum(codes.size());
+  for (std::size_t i = 0; i < codes.size(); ++i) lum[i] = lut_[codes[i]];
+  return lum;
+}
+
+Image<std::uint16_t> Renderer::profile_frame(Axis axis, std::span<const std::uint8_t> codes,
+                                             std::uint64_t frame_index) const {
+  const std::vector<float> lum = luminance(codes);
+  const float* L = lum.data();
+  const bool along_u = axis == Axis::kU;
+  const std::int32_t* ia = along_u ? iu_.data() : iv_.data();
+  const float* fa = along_u ? fu_.data() : fv_.data();
+  std::vector<float> img = base_;
+  const std::size_t n = idx_.size();
+  for (std::size_t e = 0; e < n; ++e) {
+    const float* l = L + ia[e];
+    img[idx_[e]] += w1_[e] * (l[0] + fa[e] * (l[1] - l[0]));
+  }
+  if (has_rear_) {
+    const std::int32_t* ib = along_u ? iu2_.data() : iv2_.data();
+    const float* fb = along_u ? fu2_.data() : fv2_.data();
+    for (std::size_t e = 0; e < n; ++e) {
+      const float* l = L + ib[e];
+      img[idx_[e]] += w2_[e] * (l[0] + fb[e] * (l[1] - l[0]));
+    }
+  }
+  return finish(img, frame_index);
+}
+
+Image<std::uint16_t> Renderer::render_frame(const FringeFrame& frame, std::uint64_t frame_index) const {
+  const bool along_u = frame.axis == Axis::kU;
+  const int extent = along_u ? scene_.screen.width_px : scene_.screen.height_px;
+  const std::vector<std::uint8_t> codes = pattern_profile(frame, extent, scene_.render.precomp_gamma);
+  return profile_frame(frame.axis, codes, frame_index);
+}
+
+Expected<Image<std::uint16_t>> Renderer::render_profile(Axis axis, std::span<const std::uint8_t> codes,
+                                                        std::uint64_t frame_index) const {
+  const bool along_u = axis == Axis::kU;
+  const int extent = along_u ? scene_.screen.width_px : scene_.screen.height_px;
+  if (codes.size() != static_cast<std::size_t>(extent))
+    return invalid("codes", "needs one code per panel " + std::string(along_u ? "column" : "row") + " (" +
+                                std::to_string(extent) + "), got " + std::to_string(codes.size()));
+  return profile_frame(axis, codes, frame_index);
+}
+
+Expected<Image<std::uint16_t>> Renderer::render_panel(std::span<const std::uint8_t> codes,
+                                                      std::uint64_t frame_index) const {
+  const std::size_t SW = static_cast<std::size_t>(scene_.screen.width_px);
+  const std::size_t SH = static_cast<std::size_t>(scene_.screen.height_px);
+  if (codes.size() != SW * SH)
+    return invalid("codes", "needs width_px*height_px = " + std::to_string(SW * SH) + " codes, got " +
+                                std::to_string(codes.size()));
+  const float* lut = lut_.data();
+  auto bilinear = [&](std::int32_t i, float fu, std::int32_t j, float fv) {
+    const std::uint8_t* row0 = codes.data() + static_cast<std::size_t>(j) * SW + static_cast<std::size_t>(i);
+    const std::uint8_t* row1 = row0 + SW;
+    const float a = lut[row0[0]] + fu * (lut[row0[1]] - lut[row0[0]]);
+    const float b = lut[row1[0]] + fu * (lut[row1[1]] - lut[row1[0]]);
+    return a + fv * (b - a);
+  };
+  std::vector<float> img = base_;
+  for (std::size_t e = 0; e < idx_.size(); ++e) {
+    img[idx_[e]] += w1_[e] * bilinear(iu_[e], fu_[e], iv_[e], fv_[e]);
+    if (has_rear_) img[idx_[e]] += w2_[e] * bilinear(iu2_[e], fu2_[e], iv2_[e], fv2_[e]);
+  }
+  return finish(img, frame_index);
+}
+
+Image<std::uint16_t> Renderer::finish(std::vector<float>& img, std::uint64_t frame_index) const {
+  const RenderSettings& rs = scene_.render;
+  const int W = scene_.camera.width, H = scene_.camera.height;
+  if (rs.blur_sigma_px > 0) {
+    cv::Mat m(H, W, CV_32F, img.data());
+    cv::GaussianBlur(m, m, cv::Size(0, 0), rs.blur_sigma_px, rs.blur_sigma_px, cv::BORDER_REFLECT_101);
+  }
+  const double maxc = static_cast<double>((1 << rs.bit_depth) - 1);
+  Image<std::uint16_t> out(W, H);
+  auto quantize = [maxc](double s) {
+    const double q = s * maxc + 0.5;
+    if (!(q > 0)) return std::uint16_t{0};
+    if (q >= maxc) return static_cast<std::uint16_t>(maxc);
+    return static_cast<std::uint16_t>(q);  // q > 0: truncation rounds s*maxc half up
+  };
+  const std::size_t n = img.size();
+  const float* in = img.data();
+  std::uint16_t* dst = out.data.data();
+  if (rs.read_noise_fs > 0 || rs.full_well_e > 0) {
+    Rng rng(frame_seed(rs.seed, frame_index));
+    const double dark = rs.dark_level_fs, read = rs.read_noise_fs;
+    if (rs.full_well_e > 0) {
+      const double read2 = read * read, inv_fw = 1.0 / rs.full_well_e;
+      for (std::size_t i = 0; i < n; ++i) {
+        const double s = in[i];
+        dst[i] = quantize(s + std::sqrt(read2 + std::max(s - dark, 0.0) * inv_fw) * rng.normal());
+      }
+    } else {
+      for (std::size_t i = 0; i < n; ++i) dst[i] = quantize(in[i] + read * rng.normal());
+    }
+  } else {
+    for (std::size_t i = 0; i < n; ++i) dst[i] = quantize(in[i]);
+  }
+  return out;
+}
+
+Expected<RenderedSequence> render(const Scene& scene, int threads) {
+  if (threads < 1) return invalid("threads", "must be >= 1");
+  PMD_TRY_ASSIGN(const Renderer renderer, Renderer::create(scene, threads));
+  RenderedSequence out;
+  out.frames = scene.sequence.frames();
+  out.images.resize(out.frames.size());
+  try {
+    detail::parallel_chunks(static_cast<int>(out.frames.size()), threads, [&](int b, int e, int) {
+      for (int k = b; k < e; ++k)
+        out.images[static_cast<std::size_t>(k)] =
+            renderer.render_frame(out.frames[static_cast<std::size_t>(k)], static_cast<std::uint64_t>(k));
+    });
+  } catch (const std::exception& ex) {
+    return Error{ErrorCode::kInternal, "render", ex.what()};
+  }
+  return out;
+}
+
+}  // namespace pmd::sim

@@ -1,0 +1,5 @@
+# Accuracy against analytic truth or published figures (docs/accuracy.md).
+pmd_add_test(test_accuracy_rc rc_section42.cpp)
+target_link_libraries(test_accuracy_rc PRIVATE pmd_reconstruction pmd_sim)
+pmd_add_test(test_accuracy_decode decode_sim.cpp)
+target_link_libraries(test_accuracy_decode PRIVATE pmd_fringe pmd_sim)

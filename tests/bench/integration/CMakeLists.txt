@@ -1,0 +1,2 @@
+pmd_add_bench(bench_integration bench_integration.cpp)
+target_link_libraries(bench_integration PRIVATE pmd_integration)
