@@ -1,5 +1,6 @@
 # Dependencies point one way: metrology <- sim <- hal <- controller.
 # dataset/ (file formats) sits beside sim: both build on metrology.
 add_subdirectory(metrology)
+add_subdirectory(pipeline)
 add_subdirectory(dataset)
 add_subdirectory(sim)

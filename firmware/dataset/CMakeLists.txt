@@ -5,3 +5,8 @@ target_include_directories(pmd_dataset PUBLIC ${PROJECT_SOURCE_DIR}/firmware)
 target_link_libraries(pmd_dataset PUBLIC pmd_core pmd_fringe nlohmann_json::nlohmann_json
                       PRIVATE opencv_core opencv_imgcodecs)
 pmd_warnings(pmd_dataset)
+
+# Result directories of measurements and stress (needs the pipeline types).
+add_library(pmd_results STATIC result_io.cpp)
+target_link_libraries(pmd_results PUBLIC pmd_dataset pmd_pipeline PRIVATE opencv_core)
+pmd_warnings(pmd_results)

@@ -15,6 +15,10 @@ using Command = std::function<Status()>;
 // Each adds a subcommand to `app` and stores its runner in `*run`.
 void add_decode(CLI::App& app, Command* run);
 void add_simulate(CLI::App& app, Command* run);
+void add_process(CLI::App& app, Command* run);
+void add_integrate(CLI::App& app, Command* run);
+void add_stress(CLI::App& app, Command* run);
+void add_calibrate(CLI::App& app, Command* run);  // calibrate camera | screen
 
 // Exit status for an error: 2 for bad input (the user can fix it), 1 for a
 // failure of the machine (disk, solver).

@@ -27,6 +27,10 @@ int main(int argc, char** argv) {
   Command run;
   add_simulate(app, &run);
   add_decode(app, &run);
+  add_process(app, &run);
+  add_integrate(app, &run);
+  add_stress(app, &run);
+  add_calibrate(app, &run);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {

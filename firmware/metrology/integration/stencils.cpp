@@ -14,7 +14,8 @@ void trapezoid(std::span<const double> s, double h, std::span<double> g) {
   for (std::size_t k = 0; k + 1 < s.size(); ++k) g[k] = 0.5 * h * (s[k] + s[k + 1]);
 }
 
-// Li et al. 2013, eq. (O(h^5) Southwell form), inner intervals only.
+// Li et al. 2013: the O(h^5) Southwell-form equation on inner intervals;
+// the first and last interval of a run keep the trapezoid.
 void hfli(std::span<const double> s, double h, std::span<double> g) {
   trapezoid(s, h, g);
   for (std::size_t k = 1; k + 2 < s.size(); ++k)

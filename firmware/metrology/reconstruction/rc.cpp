@@ -24,6 +24,11 @@ Status validate(const RcOptions& o) {
 
 void rc_slopes(const ScreenCoordinates& uv, const CameraModel& camera, const ScreenModel& screen, const Map& height,
                Map* slope_x, Map* slope_y) {
+  rc_slopes_with_margin(uv, camera, screen, height, 0.0, slope_x, slope_y);
+}
+
+void rc_slopes_with_margin(const ScreenCoordinates& uv, const CameraModel& camera, const ScreenModel& screen,
+                           const Map& height, double margin_px, Map* slope_x, Map* slope_y) {
   const Grid& g = height.grid;
   *slope_x = Map(g);
   *slope_y = Map(g);
@@ -39,6 +44,16 @@ void rc_slopes(const ScreenCoordinates& uv, const CameraModel& camera, const Scr
       const Eigen::Vector2d px = project_world(camera, T);
       double u, v;
       if (!sample_uv(*uv.u, *uv.v, px.x(), px.y(), &u, &v)) continue;
+      if (margin_px > 0) {
+        // The corners and edge midpoints of a square of half-side margin_px.
+        double du, dv;
+        bool inside = true;
+        for (int k = 0; k < 9 && inside; ++k) {
+          if (k == 4) continue;
+          inside = sample_uv(*uv.u, *uv.v, px.x() + (k % 3 - 1) * margin_px, px.y() + (k / 3 - 1) * margin_px, &du, &dv);
+        }
+        if (!inside) continue;
+      }
       const Eigen::Vector3d S = R_cw * (screen_point_camera(screen, u, v) - camera.t_wc);
       const Eigen::Vector2d s = slopes_from_points(T, C, S);
       (*slope_x)(i, j) = s.x();
@@ -78,7 +93,11 @@ Expected<RcResult> reconstruct_rc(const ScreenCoordinates& uv, const CameraModel
   Map sx, sy;
   for (int round = 1; round <= o.max_rounds; ++round) {
     const auto t0 = std::chrono::steady_clock::now();
-    rc_slopes(uv, camera, screen, z, &sx, &sy);
+    // The first round fixes the mask for all later ones: a node is kept only
+    // if its reprojection sits margin_px inside the decoded data, so the
+    // height updates (which move it by well under a pixel) do not push it
+    // out and the cached factorization stays valid.
+    rc_slopes_with_margin(uv, camera, screen, z, round == 1 ? o.mask_margin_px : 0.0, &sx, &sy);
     IntegrationReport rep;
     auto next = integrate(sx, sy, io, c, &rep);
     if (!next.ok()) {

@@ -36,6 +36,9 @@ struct RcOptions {
   Integrator integrator = Integrator::kSlih;
   double seed_x_mm = 0.0, seed_y_mm = 0.0;
   double seed_z_mm = 0.0;      // known height at the seed: the support plane
+  // Round 1 keeps a node only if its reprojection is this far inside the
+  // decoded data (camera px), so later rounds keep the same mask.
+  double mask_margin_px = 1.5;
 
   static RcOptions for_wafer(double diameter_mm, double spacing_mm) {
     RcOptions o;
@@ -74,5 +77,9 @@ Expected<RcResult> reconstruct_rc(const ScreenCoordinates& uv, const CameraModel
 // comparison.
 void rc_slopes(const ScreenCoordinates& uv, const CameraModel& camera, const ScreenModel& screen, const Map& height,
                Map* slope_x, Map* slope_y);
+// The same, keeping only nodes whose reprojection lies margin_px inside the
+// decoded data.
+void rc_slopes_with_margin(const ScreenCoordinates& uv, const CameraModel& camera, const ScreenModel& screen,
+                           const Map& height, double margin_px, Map* slope_x, Map* slope_y);
 
 }  // namespace pmd

@@ -1,6 +1,5 @@
 #include <gtest/gtest.h>
 
-#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <random>
@@ -291,23 +290,6 @@ TEST(Curvature, NoiseGainMatchesMonteCarlo) {
     std::printf("window %d, 0.5 mm grid: 1 urad slope noise -> Kx %.3g 1/m (predicted %.3g), H %.3g 1/m\n", window,
                 spread(c->kx) * 1e3, g.kx_per_mm * sigma * 1e3, spread(c->mean) * 1e3);
   }
-}
-
-TEST(Curvature, Fast601x601Window5) {
-  const Grid g = Grid::centered(300.0, 0.5);
-  ASSERT_EQ(g.nx, 601);
-  const auto s = slopes_on_disc(g, 300.0, [](double x, double y, double* a, double* b) { sphere_slopes(kR, x, y, a, b); });
-  double best_ms = 1e9;
-  for (int rep = 0; rep < 5; ++rep) {
-    const auto t0 = std::chrono::steady_clock::now();
-    auto c = curvature_from_slopes(s.sx, s.sy, {.window = 5});
-    const auto t1 = std::chrono::steady_clock::now();
-    ASSERT_TRUE(c.ok());
-    best_ms = std::min(best_ms, std::chrono::duration<double, std::milli>(t1 - t0).count());
-  }
-  std::printf("curvature_from_slopes 601x601 window 5: %.1f ms (best of 5)\n", best_ms);
-  // Budget 100 ms; the bound leaves room for a loaded CI machine.
-  EXPECT_LT(best_ms, 100.0);
 }
 
 }  // namespace

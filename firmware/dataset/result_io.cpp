@@ -1,0 +1,174 @@
+#include "dataset/result_io.hpp"
+
+#include <cmath>
+
+#include "dataset/files.hpp"
+#include "dataset/images.hpp"
+#include "dataset/json_fields.hpp"
+#include "dataset/result.hpp"
+
+namespace pmd {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+Map scaled(const Map& m, double k) {
+  Map out = m;
+  for (double& v : out.v) v *= k;
+  return out;
+}
+
+json number_or_null(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
+
+json profile_json(const Profile& p) {
+  json a = json::array();
+  for (const auto& [x, v] : p) a.push_back({x, v});
+  return a;
+}
+
+}  // namespace
+
+Status write_measurement_files(const fs::path& dir, const MeasurementResult& m, const json& extra) {
+  struct Out {
+    const char* name;
+    const Map* map;
+    double scale;
+    const char* unit;
+  };
+  const Out outs[] = {
+      {"height", &m.height, 1000.0, "um"},
+      {"slope_x", &m.slope_x, 1.0, "rad"},
+      {"slope_y", &m.slope_y, 1.0, "rad"},
+      {"curvature_x", &m.curvature.kx, 1000.0, "1/m"},
+      {"curvature_y", &m.curvature.ky, 1000.0, "1/m"},
+      {"mean_curvature", &m.curvature.mean, 1000.0, "1/m"},
+      {"gaussian_curvature", &m.curvature.gaussian, 1e6, "1/m^2"},
+      {"principal_curvature_1", &m.curvature.k1, 1000.0, "1/m"},
+      {"principal_curvature_2", &m.curvature.k2, 1000.0, "1/m"},
+      {"twist", &m.curvature.twist, 1000.0, "1/m"},
+  };
+  json maps = json::object();
+  for (const Out& o : outs) {
+    const std::string file = std::string(o.name) + ".tif";
+    PMD_TRY(write_map_tiff(dir / file, scaled(*o.map, o.scale)));
+    maps[o.name] = {{"file", file}, {"unit", o.unit}};
+  }
+  json rounds = json::array();
+  for (const RcRound& r : m.rounds)
+    rounds.push_back({{"round", r.round},
+                      {"max_change_um", r.max_change_mm * 1000.0},
+                      {"pv_change_um", r.pv_change_mm * 1000.0},
+                      {"nodes", r.nodes},
+                      {"cache_hit", r.cache_hit},
+                      {"seconds", r.seconds}});
+  json summary{
+      {"format", kResultFormat},
+      {"grid", grid_to_json(m.grid)},
+      {"maps", maps},
+      {"metrics",
+       {{"bow_um", number_or_null(m.shape.bow_um)},
+        {"warp_um", number_or_null(m.shape.warp_um)},
+        // A flat wafer has an infinite radius; JSON has no infinity, so the
+        // curvature (0 for flat) is the safe number to read.
+        {"radius_m", number_or_null(m.shape.radius_m)},
+        {"curvature_per_m", number_or_null(m.shape.curvature_per_m)},
+        {"sphere_residual_rms_um", number_or_null(m.shape.sphere_residual_rms_um)},
+        {"sphere_residual_pv_um", number_or_null(m.shape.sphere_residual_pv_um)},
+        {"iterations", m.rounds.size()},
+        {"converged", m.converged},
+        {"valid_fraction", m.valid_fraction}}},
+      {"rc_rounds", rounds},
+      {"integration",
+       {{"method_islands", m.integration.islands},
+        {"nodes", m.integration.samples_used},
+        {"dropped_nodes", m.integration.samples_dropped},
+        {"residual_rms_rad", m.integration.residual_rms}}},
+      {"decode",
+       {{"pixels", m.decode.pixels},
+        {"valid", m.decode.valid},
+        {"low_modulation", m.decode.low_modulation},
+        {"clipped", m.decode.clipped},
+        {"order_errors", m.decode.order_errors}}},
+      {"warnings", m.warnings},
+      {"timing_s", {{"decode", m.decode_s}, {"reconstruct", m.reconstruct_s}, {"analyse", m.analyse_s}}}};
+  for (auto it = extra.begin(); it != extra.end(); ++it) summary[it.key()] = it.value();
+  return write_text_atomic(dir / "summary.json", summary.dump(2) + "\n");
+}
+
+Expected<StoredMeasurement> read_measurement(const fs::path& dir) {
+  std::error_code ec;
+  if (!fs::is_directory(dir, ec)) return Error{ErrorCode::kNotFound, dir.string(), "no such result directory"};
+  const fs::path sfile = dir / "summary.json";
+  PMD_TRY_ASSIGN(std::string text, read_text(sfile));
+  StoredMeasurement s;
+  s.summary = json::parse(text, nullptr, false);
+  if (s.summary.is_discarded() || !s.summary.is_object())
+    return Error{ErrorCode::kFormat, sfile.string(), "not a JSON object"};
+  auto in_file = [&](Error e) {
+    e.field = sfile.string() + ": " + e.field;
+    return e;
+  };
+  auto fmt = jf::string(s.summary, "format", "");
+  if (!fmt.ok()) return in_file(fmt.error());
+  if (*fmt != kResultFormat) return Error{ErrorCode::kFormat, sfile.string() + ": format", "must be \"" + std::string(kResultFormat) + "\""};
+  auto g = jf::member(s.summary, "grid", "");
+  if (!g.ok()) return in_file(g.error());
+  auto grid = grid_from_json(**g, "grid");
+  if (!grid.ok()) return in_file(grid.error());
+  s.grid = *grid;
+  auto read = [&](const char* name, double to_internal) -> Expected<Map> {
+    auto maps = jf::member(s.summary, "maps", "");
+    if (!maps.ok()) return in_file(maps.error());
+    auto entry = jf::member(**maps, name, "maps");
+    if (!entry.ok()) return in_file(entry.error());
+    auto file = jf::string(**entry, "file", std::string("maps.") + name);
+    if (!file.ok()) return in_file(file.error());
+    PMD_TRY_ASSIGN(Map m, read_map_tiff(dir / *file, s.grid));
+    return scaled(m, to_internal);
+  };
+  PMD_TRY_ASSIGN(s.height, read("height", 1e-3));
+  PMD_TRY_ASSIGN(s.curvature.kx, read("curvature_x", 1e-3));
+  PMD_TRY_ASSIGN(s.curvature.ky, read("curvature_y", 1e-3));
+  PMD_TRY_ASSIGN(s.curvature.mean, read("mean_curvature", 1e-3));
+  s.curvature.gaussian = s.curvature.k1 = s.curvature.k2 = s.curvature.twist = Map(s.grid);
+  return s;
+}
+
+Status write_stress_files(const fs::path& dir, const Grid& grid, const StressMaps& stress, const Map& height_change_mm,
+                          const Map& mean_curvature_change, const StressSummary& sum, const json& extra) {
+  PMD_TRY(write_map_tiff(dir / "stress_x.tif", scaled(stress.sigma_x, 1e-6)));
+  PMD_TRY(write_map_tiff(dir / "stress_y.tif", scaled(stress.sigma_y, 1e-6)));
+  PMD_TRY(write_map_tiff(dir / "stress_mean.tif", scaled(stress.sigma_mean, 1e-6)));
+  PMD_TRY(write_map_tiff(dir / "height_change.tif", scaled(height_change_mm, 1000.0)));
+  PMD_TRY(write_map_tiff(dir / "mean_curvature_change.tif", scaled(mean_curvature_change, 1000.0)));
+  // Midline profiles for people and spreadsheets (what a Toho FLX scan gives).
+  std::string csv = "axis,position_mm,stress_mpa\n";
+  for (const auto& [x, v] : sum.profile_x_mpa) csv += "x," + std::to_string(x) + "," + std::to_string(v) + "\n";
+  for (const auto& [y, v] : sum.profile_y_mpa) csv += "y," + std::to_string(y) + "," + std::to_string(v) + "\n";
+  PMD_TRY(write_text_atomic(dir / "midline_profiles.csv", csv));
+  json summary{{"format", kResultFormat},
+               {"grid", grid_to_json(grid)},
+               {"maps",
+                {{"stress_x", {{"file", "stress_x.tif"}, {"unit", "MPa"}}},
+                 {"stress_y", {{"file", "stress_y.tif"}, {"unit", "MPa"}}},
+                 {"stress_mean", {{"file", "stress_mean.tif"}, {"unit", "MPa"}}},
+                 {"height_change", {{"file", "height_change.tif"}, {"unit", "um"}}},
+                 {"mean_curvature_change", {{"file", "mean_curvature_change.tif"}, {"unit", "1/m"}}}}},
+               {"metrics",
+                {{"stress_mean_mpa", number_or_null(sum.stress_mean_mpa)},
+                 {"stress_x_center_mpa", number_or_null(sum.stress_x_center_mpa)},
+                 {"stress_y_center_mpa", number_or_null(sum.stress_y_center_mpa)},
+                 {"stress_mean_center_mpa", number_or_null(sum.stress_mean_center_mpa)},
+                 {"stress_x_mean_mpa", number_or_null(sum.stress_x_mean_mpa)},
+                 {"stress_y_mean_mpa", number_or_null(sum.stress_y_mean_mpa)},
+                 {"stress_mean_std_mpa", number_or_null(sum.stress_mean_std_mpa)},
+                 {"valid_samples", sum.valid_samples}}},
+               {"profiles", {{"stress_x_along_x_mpa", profile_json(sum.profile_x_mpa)},
+                             {"stress_y_along_y_mpa", profile_json(sum.profile_y_mpa)}}}};
+  for (auto it = extra.begin(); it != extra.end(); ++it) summary[it.key()] = it.value();
+  return write_text_atomic(dir / "summary.json", summary.dump(2) + "\n");
+}
+
+}  // namespace pmd

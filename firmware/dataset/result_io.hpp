@@ -1,0 +1,44 @@
+// Result directories (../shared/spec/dataset-format.md "Result"): the maps
+// of a measurement as float32 TIFF in reporting units (height um, slopes
+// rad, curvature 1/m, stress MPa) plus summary.json.
+#pragma once
+
+#include <filesystem>
+
+#include <nlohmann/json.hpp>
+
+#include "metrology/analysis/curvature.hpp"
+#include "metrology/analysis/stoney.hpp"
+#include "metrology/core/grid.hpp"
+#include "metrology/core/status.hpp"
+#include "pipeline/measure.hpp"
+
+namespace pmd {
+
+inline constexpr const char* kResultFormat = "pmd-result/1";
+
+// Writes the maps and summary.json of a measurement into `dir` (an existing,
+// usually temporary, directory: see write_directory_atomic). `extra` is
+// merged into summary.json (source dataset, options, ...).
+Status write_measurement_files(const std::filesystem::path& dir, const MeasurementResult& m,
+                               const nlohmann::json& extra);
+
+// What a stress computation needs back from a result directory, in the
+// internal units (mm, 1/mm).
+struct StoredMeasurement {
+  Grid grid;
+  Map height;
+  CurvatureMaps curvature;  // kx, ky, mean (others NaN-filled)
+  nlohmann::json summary;
+};
+
+// Errors name the directory and file or key.
+Expected<StoredMeasurement> read_measurement(const std::filesystem::path& dir);
+
+// The stress maps, their difference inputs and summary.json of
+// `pmd-lab stress` into `dir`.
+Status write_stress_files(const std::filesystem::path& dir, const Grid& grid, const StressMaps& stress,
+                          const Map& height_change_mm, const Map& mean_curvature_change, const StressSummary& summary,
+                          const nlohmann::json& extra);
+
+}  // namespace pmd

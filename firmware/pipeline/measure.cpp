@@ -1,0 +1,89 @@
+#include "pipeline/measure.hpp"
+
+#include <chrono>
+#include <cmath>
+
+namespace pmd {
+
+namespace {
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+}  // namespace
+
+Status validate(const ProcessOptions& o) {
+  if (!(o.diameter_mm > 0)) return invalid("diameter_mm", "must be > 0");
+  if (!(o.grid_mm > 0)) return invalid("grid_mm", "grid spacing must be > 0");
+  if (o.grid_mm > 0.25 * o.diameter_mm) return invalid("grid_mm", "grid spacing is larger than a quarter of the wafer");
+  if (!(o.edge_exclusion_mm >= 0) || o.edge_exclusion_mm >= 0.5 * o.diameter_mm)
+    return invalid("edge_exclusion_mm", "must be >= 0 and below the wafer radius");
+  if (o.iterations < 1 || o.iterations > 100) return invalid("iterations", "must be 1..100");
+  PMD_TRY(validate(o.curvature));
+  return Status::Ok();
+}
+
+Expected<MeasurementResult> process_decoded(const DecodeResult& decoded, const CameraModel& camera,
+                                            const ScreenModel& screen, const ProcessOptions& o,
+                                            IntegrationCache* cache) {
+  PMD_TRY(validate(o));
+  MeasurementResult m;
+  m.decode = decoded.stats;
+  m.warnings = decoded.warnings;
+
+  auto t0 = std::chrono::steady_clock::now();
+  RcOptions rc = RcOptions::for_wafer(o.diameter_mm, o.grid_mm);
+  rc.max_rounds = o.iterations;
+  rc.tolerance_mm = o.tolerance_mm;
+  rc.integrator = o.integrator;
+  rc.seed_x_mm = o.seed_x_mm;
+  rc.seed_y_mm = o.seed_y_mm;
+  rc.seed_z_mm = o.seed_z_mm;
+  PMD_TRY_ASSIGN(RcResult r, reconstruct_rc({&decoded.u, &decoded.v}, camera, screen, rc, cache));
+  m.reconstruct_s = seconds_since(t0);
+  m.grid = rc.grid;
+  m.height = std::move(r.height);
+  m.slope_x = std::move(r.slope_x);
+  m.slope_y = std::move(r.slope_y);
+  m.rounds = std::move(r.rounds);
+  m.converged = r.converged;
+  m.integration = r.integration;
+  if (m.integration.samples_dropped > 0)
+    m.warnings.push_back(std::to_string(m.integration.samples_dropped) + " grid nodes in " +
+                         std::to_string(m.integration.islands - 1) +
+                         " island(s) not connected to the seed were left without height");
+
+  t0 = std::chrono::steady_clock::now();
+  PMD_TRY_ASSIGN(m.curvature, curvature_from_slopes(m.slope_x, m.slope_y, o.curvature));
+  const Map analysed = apply_edge_exclusion(m.height, o.diameter_mm, o.edge_exclusion_mm);
+  PMD_TRY_ASSIGN(m.sphere, fit_sphere(analysed));
+  BowWarpOptions bw;
+  bw.wafer_diameter_mm = o.diameter_mm;
+  bw.edge_exclusion_mm = o.edge_exclusion_mm;
+  PMD_TRY_ASSIGN(m.bow_warp, bow_warp(m.height, bw));
+  m.shape = shape_report(m.bow_warp, m.sphere);
+  std::size_t inside = 0, valid = 0;
+  const double r2 = 0.25 * o.diameter_mm * o.diameter_mm;
+  for (int j = 0; j < m.grid.ny; ++j)
+    for (int i = 0; i < m.grid.nx; ++i) {
+      if (m.grid.x(i) * m.grid.x(i) + m.grid.y(j) * m.grid.y(j) > r2) continue;
+      ++inside;
+      if (m.height.valid(i, j)) ++valid;
+    }
+  m.valid_fraction = inside ? static_cast<double>(valid) / static_cast<double>(inside) : 0.0;
+  m.analyse_s = seconds_since(t0);
+  return m;
+}
+
+Expected<MeasurementResult> process_frames(std::span<const CapturedFrame> frames, int bit_depth,
+                                           const CameraModel& camera, const ScreenModel& screen,
+                                           const ProcessOptions& o, IntegrationCache* cache) {
+  const auto t0 = std::chrono::steady_clock::now();
+  PMD_TRY_ASSIGN(DecodeResult d, decode(frames, bit_depth, screen.width_px, screen.height_px, o.decode));
+  const double decode_s = seconds_since(t0);
+  if (d.stats.valid == 0) return Error{ErrorCode::kDegenerate, "frames", "no pixel decoded (no fringes seen)"};
+  PMD_TRY_ASSIGN(MeasurementResult m, process_decoded(d, camera, screen, o, cache));
+  m.decode_s = decode_s;
+  return m;
+}
+
+}  // namespace pmd

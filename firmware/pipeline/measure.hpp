@@ -1,0 +1,66 @@
+// One wafer measurement, from fringe frames (or decoded screen coordinates)
+// to heights, slopes, curvature and shape metrics. Pure computation over
+// the metrology modules, shared by pmd-lab and pmdd; no file I/O.
+#pragma once
+
+#include <span>
+#include <string>
+#include <vector>
+
+#include "metrology/analysis/bow_warp.hpp"
+#include "metrology/analysis/curvature.hpp"
+#include "metrology/analysis/maps.hpp"
+#include "metrology/analysis/report.hpp"
+#include "metrology/analysis/sphere.hpp"
+#include "metrology/core/grid.hpp"
+#include "metrology/core/status.hpp"
+#include "metrology/fringe/decode.hpp"
+#include "metrology/geometry/camera.hpp"
+#include "metrology/geometry/screen.hpp"
+#include "metrology/integration/integrate.hpp"
+#include "metrology/reconstruction/rc.hpp"
+
+namespace pmd {
+
+struct ProcessOptions {
+  double diameter_mm = 300.0;       // wafer: the reconstruction aperture
+  double grid_mm = 0.5;             // RC grid spacing
+  double edge_exclusion_mm = 3.0;   // for bow, warp and the sphere fit
+  int iterations = 4;               // RC rounds (at most)
+  double tolerance_mm = 1e-6;       // RC stops earlier when heights change less
+  Integrator integrator = Integrator::kSlih;
+  double seed_x_mm = 0.0, seed_y_mm = 0.0, seed_z_mm = 0.0;  // known support height
+  DecodeOptions decode;
+  CurvatureOptions curvature;
+};
+
+Status validate(const ProcessOptions& options);
+
+struct MeasurementResult {
+  Grid grid;
+  Map height;              // mm
+  Map slope_x, slope_y;    // dimensionless
+  CurvatureMaps curvature; // 1/mm
+  std::vector<RcRound> rounds;
+  bool converged = false;
+  IntegrationReport integration;
+  DecodeStats decode;
+  SphereFit sphere;
+  BowWarp bow_warp;
+  ShapeReport shape;
+  double valid_fraction = 0;  // valid height nodes / grid nodes inside the aperture
+  std::vector<std::string> warnings;
+  double decode_s = 0, reconstruct_s = 0, analyse_s = 0;
+};
+
+// From decoded screen coordinates (the camera-grid maps of decode()).
+Expected<MeasurementResult> process_decoded(const DecodeResult& decoded, const CameraModel& camera,
+                                            const ScreenModel& screen, const ProcessOptions& options,
+                                            IntegrationCache* cache = nullptr);
+
+// From the captured frames: decode, then process_decoded().
+Expected<MeasurementResult> process_frames(std::span<const CapturedFrame> frames, int bit_depth,
+                                           const CameraModel& camera, const ScreenModel& screen,
+                                           const ProcessOptions& options, IntegrationCache* cache = nullptr);
+
+}  // namespace pmd
