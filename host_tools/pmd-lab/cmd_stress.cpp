@@ -23,7 +23,7 @@ struct StressArgs {
   double substrate_um = 0, film_nm = 0;
   double biaxial_gpa = 0, youngs_gpa = 0, poisson = 0;
   bool has_biaxial = false, has_youngs = false, has_poisson = false;
-  double center_radius_mm = 5.0;
+  double center_radius_mm = StressSummaryOptions{}.center_radius_mm;
 };
 
 Expected<double> modulus(const StressArgs& a) {

@@ -67,8 +67,12 @@ Expected<Map> stoney_stress(const Map& curvature_change_per_mm, const StoneyInpu
 
 struct StressSummaryOptions {
   // Centre values are the mean of the valid samples within this radius of
-  // the wafer centre (0, 0). 0 = bilinear value at the centre.
-  double center_radius_mm = 5.0;
+  // the wafer centre (0, 0). 0 = bilinear value at the centre. 15 mm: the
+  // mean of a second derivative over a disc is set by the slopes on its
+  // rim, so its noise falls as 1/radius; at 0.3 % intensity noise a 5 mm
+  // disc scatters by 3 MPa on a 200 mm wafer, 15 mm by well under 1 MPa
+  // (docs/accuracy.md). A uniform film gives the same value at any radius.
+  double center_radius_mm = 15.0;
 };
 
 // Reporting units (MPa, mm), as a Toho FLX-style comparison needs them.
