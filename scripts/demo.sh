@@ -1,15 +1,23 @@
 #!/usr/bin/env bash
-# The main job: simulate a 300 mm wafer on the default rig, decode its
-# fringes, and write the decoded screen-coordinate maps and their pictures.
+# The main job: a simulated 300 mm Si(100) wafer before and after a film
+# deposition (500 nm at 200 MPa), both measured on the default rig
+# (render, decode, RC reconstruction, curvature), then Stoney stress maps,
+# pictures and a summary.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ./scripts/build.sh >/dev/null
-LAB=build/default/host_tools/pmd-lab/pmd-lab
+LAB=${PMD_BUILD:-build/default}/host_tools/pmd-lab/pmd-lab
 OUT=${1:-out/demo}
 mkdir -p "$OUT"
-"$LAB" simulate firmware/sim/scenes/wafer300_bow_bump.json --out "$OUT/dataset"
-"$LAB" decode "$OUT/dataset" --out "$OUT/decoded"
+for stage in pre post; do
+  "$LAB" simulate "firmware/sim/scenes/wafer300_$stage.json" --out "$OUT/$stage/dataset"
+  "$LAB" decode "$OUT/$stage/dataset" --out "$OUT/$stage/decoded"
+  "$LAB" process "$OUT/$stage/dataset" --out "$OUT/$stage/result" --grid-mm 0.5
+done
+"$LAB" stress --pre "$OUT/pre/result" --post "$OUT/post/result" --out "$OUT/stress" \
+  --substrate-thickness-um 775 --film-thickness-nm 500 --material si100 --smoothing-mm 5
 echo
-echo "dataset:  $OUT/dataset (dataset.json + frames/)"
-echo "decoded:  $OUT/decoded (u.tif v.tif sigma_u.tif sigma_v.tif modulation.tif, summary.json)"
-echo "pictures: $OUT/decoded/u.png $OUT/decoded/v.png $OUT/decoded/modulation.png"
+echo "decoded screen coordinates: $OUT/{pre,post}/decoded/{u,v}.png (maps: *.tif)"
+echo "height and curvature:       $OUT/{pre,post}/result/{height,mean_curvature,curvature_x,curvature_y}.png"
+echo "film stress:                $OUT/stress/{stress_x,stress_y,stress_mean,midline_profiles}.png"
+echo "summary:                    $OUT/stress/summary.json (truth: 200 MPa tensile)"

@@ -71,8 +71,10 @@ Status write_directory_atomic(const fs::path& dir, const std::function<Status(co
   std::error_code ec;
   const fs::path target = dir.has_filename() ? dir : dir.parent_path();
   const fs::path parent = target.has_parent_path() ? target.parent_path() : fs::path(".");
-  if (!parent.empty() && !fs::is_directory(parent, ec))
-    return Error{ErrorCode::kNotFound, target.string(), "parent directory does not exist"};
+  // Like mkdir -p for the parents: an output path names where the result
+  // goes, and missing parents are not an error of the input.
+  if (!parent.empty() && !fs::is_directory(parent, ec) && !fs::create_directories(parent, ec))
+    return Error{ErrorCode::kIo, target.string(), "cannot create parent directory: " + ec.message()};
   if (fs::exists(target, ec) && !fs::is_directory(target, ec))
     return Error{ErrorCode::kInvalidArgument, target.string(), "exists and is not a directory"};
   const fs::path tmp = temp_name(target);

@@ -24,6 +24,7 @@ struct StressArgs {
   double biaxial_gpa = 0, youngs_gpa = 0, poisson = 0;
   bool has_biaxial = false, has_youngs = false, has_poisson = false;
   double center_radius_mm = StressSummaryOptions{}.center_radius_mm;
+  double smoothing_mm = 0.0;
 };
 
 Expected<double> modulus(const StressArgs& a) {
@@ -89,6 +90,10 @@ Status run(const StressArgs& a) {
                                std::to_string(pre.grid.nx) + "x" + std::to_string(pre.grid.ny) + " at " +
                                std::to_string(pre.grid.dx_mm) + " mm); measure both on one grid");
   post.height.grid = post.curvature.kx.grid = post.curvature.ky.grid = post.curvature.mean.grid = pre.grid;
+  if (!(a.smoothing_mm >= 0)) return invalid("--smoothing-mm", "must be >= 0");
+  if (a.smoothing_mm > 0)
+    for (StoredMeasurement* m : {&pre, &post})
+      for (Map* k : {&m->curvature.kx, &m->curvature.ky, &m->curvature.mean}) *k = box_smooth(*k, a.smoothing_mm);
   auto stress = stoney_stress(pre.curvature, post.curvature, in);
   if (!stress.ok()) return stress.error();
   auto dz = difference(post.height, pre.height);
@@ -103,7 +108,8 @@ Status run(const StressArgs& a) {
                               {{"biaxial_modulus_gpa", M * 1e-9},
                                {"substrate_thickness_um", a.substrate_um},
                                {"film_thickness_nm", a.film_nm},
-                               {"center_radius_mm", a.center_radius_mm}}}};
+                               {"center_radius_mm", a.center_radius_mm},
+                               {"smoothing_mm", a.smoothing_mm}}}};
   PMD_TRY(write_directory_atomic(a.out, [&](const fs::path& tmp) -> Status {
     PMD_TRY(write_stress_files(tmp, pre.grid, *stress, *dz, *dh, sum, extra));
     return write_pictures(tmp, *stress, sum, diameter);
@@ -131,6 +137,8 @@ void add_stress(CLI::App& app, Command* run_out) {
                                    "substrate Poisson ratio, with --youngs-gpa");
   sub->add_option("--material", a->material, "substrate from the table: si100 | si111");
   sub->add_option("--center-radius-mm", a->center_radius_mm, "radius averaged for the centre value");
+  sub->add_option("--smoothing-mm", a->smoothing_mm,
+                  "box mean of +-this half width applied to the curvature before Stoney (0 = raw per node)");
   sub->callback([a, run_out] { *run_out = [a] { return run(*a); }; });
 }
 

@@ -132,4 +132,35 @@ Profile profile_along_y(const Map& map, double x_mm) {
   return p;
 }
 
+Map box_smooth(const Map& map, double half_width_mm) {
+  const Grid& g = map.grid;
+  const int rx = static_cast<int>(std::floor(half_width_mm / g.dx_mm + 1e-9));
+  const int ry = static_cast<int>(std::floor(half_width_mm / g.dy_mm + 1e-9));
+  if (rx <= 0 && ry <= 0) return map;
+  // Summed-area tables of values and of valid counts, (nx+1) x (ny+1).
+  const auto W = static_cast<std::size_t>(g.nx + 1);
+  std::vector<double> sum(W * static_cast<std::size_t>(g.ny + 1), 0.0), cnt(sum.size(), 0.0);
+  auto at = [&](std::vector<double>& t, int i, int j) -> double& {
+    return t[static_cast<std::size_t>(j) * W + static_cast<std::size_t>(i)];
+  };
+  for (int j = 0; j < g.ny; ++j)
+    for (int i = 0; i < g.nx; ++i) {
+      const double v = map(i, j);
+      const bool ok = std::isfinite(v);
+      at(sum, i + 1, j + 1) = (ok ? v : 0.0) + at(sum, i, j + 1) + at(sum, i + 1, j) - at(sum, i, j);
+      at(cnt, i + 1, j + 1) = (ok ? 1.0 : 0.0) + at(cnt, i, j + 1) + at(cnt, i + 1, j) - at(cnt, i, j);
+    }
+  Map out(g);
+  for (int j = 0; j < g.ny; ++j)
+    for (int i = 0; i < g.nx; ++i) {
+      if (!map.valid(i, j)) continue;
+      const int i0 = std::max(0, i - rx), i1 = std::min(g.nx, i + rx + 1);
+      const int j0 = std::max(0, j - ry), j1 = std::min(g.ny, j + ry + 1);
+      const double n = at(cnt, i1, j1) - at(cnt, i0, j1) - at(cnt, i1, j0) + at(cnt, i0, j0);
+      const double s = at(sum, i1, j1) - at(sum, i0, j1) - at(sum, i1, j0) + at(sum, i0, j0);
+      out(i, j) = s / n;
+    }
+  return out;
+}
+
 }  // namespace pmd

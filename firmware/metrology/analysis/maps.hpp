@@ -22,6 +22,11 @@ Map apply_edge_exclusion(const Map& map, double diameter_mm, double exclusion_mm
 // grid (same_grid(), 1e-6 mm): otherwise an error naming "post" and both grids.
 Expected<Map> difference(const Map& post, const Map& pre);
 
+// Moving average over a square of +-half_width_mm (valid samples only, by
+// summed-area tables); NaN stays NaN. An evaluation length for maps that
+// are second derivatives of noisy data (curvature, stress).
+Map box_smooth(const Map& map, double half_width_mm);
+
 // Bilinear interpolation at (x, y) over the valid corners of the cell that
 // holds the point, weights renormalised over the valid ones; NaN outside the
 // grid or when no corner with non-zero weight is valid.

@@ -1,6 +1,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <random>
 #include <cstdio>
 #include <limits>
 
@@ -252,6 +253,35 @@ TEST(Report, ConvertsToReportingUnits) {
   EXPECT_DOUBLE_EQ(r.radius_m, 125.0);
   EXPECT_DOUBLE_EQ(r.curvature_per_m, 1.0 / 125.0);
   EXPECT_DOUBLE_EQ(r.sphere_residual_rms_um, 0.2);
+}
+
+TEST(Maps, BoxSmoothKeepsRampsAndHolesAndCutsNoise) {
+  const Grid g{-20.0, -20.0, 0.5, 0.5, 81, 81};
+  Map ramp(g), noise(g);
+  std::mt19937 rng(12345);
+  std::uniform_real_distribution<double> uni(-0.5, 0.5);
+  for (int j = 0; j < g.ny; ++j)
+    for (int i = 0; i < g.nx; ++i) {
+      ramp(i, j) = 3.0 + 0.2 * g.x(i) - 0.1 * g.y(j);
+      noise(i, j) = uni(rng);
+    }
+  ramp(40, 40) = kNaN;
+  const Map s = box_smooth(ramp, 2.0);
+  EXPECT_TRUE(std::isnan(s(40, 40)));
+  // Interior nodes away from the hole: a linear field is unchanged.
+  EXPECT_NEAR(s(20, 30), ramp(20, 30), 1e-12);
+  // A 9 x 9 window of white noise: the spread falls by about 9.
+  const Map n = box_smooth(noise, 2.0);
+  double a = 0, b = 0;
+  int c = 0;
+  for (int j = 10; j < 70; ++j)
+    for (int i = 10; i < 70; ++i) {
+      a += noise(i, j) * noise(i, j);
+      b += n(i, j) * n(i, j);
+      ++c;
+    }
+  EXPECT_NEAR(std::sqrt(a / b), 9.0, 1.0);
+  EXPECT_EQ(box_smooth(ramp, 0.0).v.size(), ramp.v.size());
 }
 
 }  // namespace
