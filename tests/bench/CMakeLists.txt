@@ -6,7 +6,7 @@ function(pmd_add_bench name)
   pmd_warnings(${name})
 endfunction()
 
-foreach(part fringe sim integration reconstruction analysis calibration)
+foreach(part fringe sim integration reconstruction analysis calibration pipeline)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${part}/CMakeLists.txt)
     add_subdirectory(${part})
   endif()

@@ -55,10 +55,14 @@ constexpr int kBlock = 4;
 using u16x4 = std::uint16_t __attribute__((vector_size(8)));
 using f32x4 = float __attribute__((vector_size(16)));
 
+using i32x4 = std::int32_t __attribute__((vector_size(16)));
+
 inline f32x4 load4(const std::uint16_t* p) {
   u16x4 v;
   std::memcpy(&v, p, sizeof v);
-  return __builtin_convertvector(v, f32x4);
+  // Through int32: GCC turns u16 -> i32 into an unpack and i32 -> f32 into
+  // one cvtdq2ps; a direct u16 -> f32 conversion goes lane by lane.
+  return __builtin_convertvector(__builtin_convertvector(v, i32x4), f32x4);
 }
 inline void store4(float* p, f32x4 v) { std::memcpy(p, &v, sizeof v); }
 
@@ -225,6 +229,33 @@ struct UnwrapScratch {
         bad(prev.size()) {}
 };
 
+// One period's step of the unwrapping for a row (see unwrap_row). A free
+// function with restrict pointers: inlined into its caller GCC 12 does not
+// vectorise it.
+__attribute__((noinline)) void unwrap_period(const float* __restrict ph, const float* __restrict md,
+                                             const float* __restrict ns, const std::uint32_t* __restrict cl, float T,
+                                             float noise_gain, float resid_k, int W, float* __restrict mod_row,
+                                             float* __restrict prev, float* __restrict sw, float* __restrict swu,
+                                             float* __restrict sw2s2, std::uint32_t* __restrict bad) {
+  const float invT = 1.0f / T, T_over_2pi = T / kTwoPi;
+  for (int x = 0; x < W; ++x) {
+    const float B = md[x];
+    mod_row[x] = std::min(mod_row[x], B);
+    const float frac = T_over_2pi * ph[x];
+    const float orders = (prev[x] - frac) * invT;
+    const float m = round_fast(orders);
+    // clipped is 0/1; shifts instead of selects keep the loop vectorised.
+    bad[x] |= (cl[x] << 1) | (static_cast<std::uint32_t>(std::fabs(orders - m) > resid_k) << 2);
+    const float uk = frac + m * T;
+    prev[x] = uk;
+    const float w = (B * invT) * (B * invT);
+    const float sk = noise_gain * ns[x] / B;
+    sw[x] += w;
+    swu[x] += w * uk;
+    sw2s2[x] += w * w * sk * sk;
+  }
+}
+
 // Temporal unwrapping of one row of one axis: groups coarsest first. The
 // coarsest period is absolute; its representative nearest the screen centre
 // is taken, so the wrap falls off the panel. Each finer period takes the
@@ -249,31 +280,22 @@ void unwrap_row(const std::vector<RowDecoder>& rows, const std::vector<Group*>& 
     const float* __restrict md = r.modulation.data();
     const float* __restrict ns = r.noise.data();
     const std::uint32_t* __restrict cl = r.clipped.data();
-    const float T = static_cast<float>(groups[k]->period), invT = 1.0f / T;
-    const float T_over_2pi = T / kTwoPi;
-    const float noise_gain = T_over_2pi * std::sqrt(2.0f / static_cast<float>(r.N));
+    const float T = static_cast<float>(groups[k]->period);
+    const float noise_gain = T / kTwoPi * std::sqrt(2.0f / static_cast<float>(r.N));
+    // The coarsest period takes the order nearest the screen centre and is
+    // never ambiguous.
     const bool first = k == 0;
+    if (first) std::fill(sc.prev.begin(), sc.prev.end(), 0.5f * extent);
     const float resid_k = first ? std::numeric_limits<float>::infinity() : max_resid;
-    for (int x = 0; x < W; ++x) {
-      const float B = md[x];
-      mod_row[x] = std::min(mod_row[x], B);
-      const float frac = T_over_2pi * ph[x];
-      const float orders = first ? (0.5f * extent - frac) * invT : (prev[x] - frac) * invT;
-      const float m = round_fast(orders);
-      bad[x] |= (cl[x] ? std::uint32_t{kRejectClipped} : 0u) | (std::fabs(orders - m) > resid_k ? std::uint32_t{kRejectOrder} : 0u);
-      const float uk = frac + m * T;
-      prev[x] = uk;
-      const float w = (B * invT) * (B * invT);
-      const float sk = noise_gain * ns[x] / B;
-      sw[x] += w;
-      swu[x] += w * uk;
-      sw2s2[x] += w * w * sk * sk;
-    }
+    unwrap_period(ph, md, ns, cl, T, noise_gain, resid_k, W, mod_row, prev, sw, swu, sw2s2, bad);
   }
   for (int x = 0; x < W; ++x) {
     // Low modulation (no wafer, stage, dust) makes the other tests
     // meaningless (a dark pixel sits at 0 counts): report it alone.
-    const std::uint32_t b = mod_row[x] < min_mod ? std::uint32_t{kRejectLowModulation} : bad[x];
+    // Written with masks rather than a select so the loop vectorises.
+    const std::uint32_t low = mod_row[x] < min_mod ? 1u : 0u;
+    static_assert(kRejectLowModulation == 1 && kRejectClipped == 2 && kRejectOrder == 4);
+    const std::uint32_t b = low | (bad[x] & (low - 1u));
     rej_row[x] = static_cast<std::uint8_t>(rej_row[x] | b);
     coord[x] = swu[x] / sw[x];
     sigma[x] = std::sqrt(sw2s2[x]) / sw[x];

@@ -1,0 +1,2 @@
+pmd_add_bench(bench_process bench_process.cpp)
+target_link_libraries(bench_process PRIVATE pmd_pipeline pmd_sim)

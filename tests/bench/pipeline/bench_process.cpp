@@ -1,0 +1,87 @@
+// Full `process` of a 300 mm wafer at 0.5 mm (about 283k grid nodes) from
+// decoded screen coordinates: 4 RC rounds, curvature, bow/warp/sphere, and
+// Stoney stress against a second measurement. Cold (first factorization)
+// and warm (cached factorization, the production case: same rig, same
+// wafer size, same mask) side by side, with a same-run baseline: one pass
+// over the decoded maps (read u and v, write one float per pixel).
+#include <cstring>
+
+#include <benchmark/benchmark.h>
+
+#include "metrology/analysis/stoney.hpp"
+#include "pipeline/measure.hpp"
+#include "sim/scene.hpp"
+#include "sim/surface.hpp"
+#include "sim/trace.hpp"
+
+namespace {
+
+using namespace pmd;
+
+struct Data {
+  sim::Scene scene;
+  DecodeResult decoded;
+  ProcessOptions options;
+};
+
+const Data& data() {
+  static const Data d = [] {
+    Data out;
+    out.scene = sim::default_scene(300.0);
+    auto bow = std::make_shared<sim::Biconic>();
+    bow->radius_x_mm = 60000.0;
+    bow->radius_y_mm = 90000.0;
+    out.scene.surface = bow;
+    // The exact screen coordinates stand in for decoded ones: the cost of
+    // the reconstruction does not depend on their noise.
+    const sim::TruthMaps t = sim::trace_all(out.scene);
+    out.decoded.u = t.u;
+    out.decoded.v = t.v;
+    out.options.diameter_mm = 300.0;
+    out.options.grid_mm = 0.5;
+    return out;
+  }();
+  return d;
+}
+
+void BM_BaselinePassOverDecodedMaps(benchmark::State& state) {
+  const Data& d = data();
+  std::vector<float> out(d.decoded.u.size());
+  for (auto _ : state) {
+    for (std::size_t i = 0; i < out.size(); ++i) out[i] = d.decoded.u.data[i] + d.decoded.v.data[i];
+    benchmark::DoNotOptimize(out.data());
+    benchmark::ClobberMemory();
+  }
+}
+BENCHMARK(BM_BaselinePassOverDecodedMaps)->Unit(benchmark::kMillisecond);
+
+void run_process(benchmark::State& state, bool warm) {
+  const Data& d = data();
+  auto M = biaxial_modulus_pa("si100");
+  const StoneyInputs in{*M, 0.775, 500e-6};
+  IntegrationCache cache;
+  if (warm) {
+    auto m = process_decoded(d.decoded, d.scene.camera, d.scene.screen, d.options, &cache);
+    if (!m.ok()) state.SkipWithError(m.error().message().c_str());
+  }
+  for (auto _ : state) {
+    if (!warm) cache.clear();
+    auto m = process_decoded(d.decoded, d.scene.camera, d.scene.screen, d.options, &cache);
+    if (!m.ok()) {
+      state.SkipWithError(m.error().message().c_str());
+      break;
+    }
+    auto s = stoney_stress(m->curvature, m->curvature, in);
+    benchmark::DoNotOptimize(s);
+    state.counters["nodes"] = static_cast<double>(m->integration.samples_used);
+  }
+}
+
+void BM_ProcessWarmCache(benchmark::State& state) { run_process(state, true); }
+void BM_ProcessColdCache(benchmark::State& state) { run_process(state, false); }
+BENCHMARK(BM_ProcessWarmCache)->Unit(benchmark::kMillisecond)->MinTime(2.0);
+BENCHMARK(BM_ProcessColdCache)->Unit(benchmark::kMillisecond)->Iterations(3);
+
+}  // namespace
+
+BENCHMARK_MAIN();
