@@ -27,6 +27,42 @@ void rc_slopes(const ScreenCoordinates& uv, const CameraModel& camera, const Scr
   rc_slopes_with_margin(uv, camera, screen, height, 0.0, slope_x, slope_y);
 }
 
+namespace {
+
+// Camera pixels whose whole neighbourhood of +-r pixels has decoded data
+// (both maps finite): a separable min filter over the validity mask.
+Image<std::uint8_t> inner_mask(const ScreenCoordinates& uv, int r) {
+  const int W = uv.u->width, H = uv.u->height;
+  Image<std::uint8_t> ok(W, H, 0), rows(W, H, 0);
+  for (std::size_t p = 0; p < ok.size(); ++p)
+    ok.data[p] = std::isfinite(uv.u->data[p]) && std::isfinite(uv.v->data[p]) ? 1 : 0;
+  // Run lengths of valid pixels ending at x, from both sides.
+  for (int y = 0; y < H; ++y) {
+    int run = 0;
+    std::vector<int> left(static_cast<std::size_t>(W));
+    for (int x = 0; x < W; ++x) left[static_cast<std::size_t>(x)] = run = ok(x, y) ? run + 1 : 0;
+    run = 0;
+    for (int x = W - 1; x >= 0; --x) {
+      run = ok(x, y) ? run + 1 : 0;
+      rows(x, y) = std::min(run, left[static_cast<std::size_t>(x)]) > r ? 1 : 0;
+    }
+  }
+  Image<std::uint8_t> out(W, H, 0);
+  for (int x = 0; x < W; ++x) {
+    int run = 0;
+    std::vector<int> up(static_cast<std::size_t>(H));
+    for (int y = 0; y < H; ++y) up[static_cast<std::size_t>(y)] = run = rows(x, y) ? run + 1 : 0;
+    run = 0;
+    for (int y = H - 1; y >= 0; --y) {
+      run = rows(x, y) ? run + 1 : 0;
+      out(x, y) = std::min(run, up[static_cast<std::size_t>(y)]) > r ? 1 : 0;
+    }
+  }
+  return out;
+}
+
+}  // namespace
+
 void rc_slopes_with_margin(const ScreenCoordinates& uv, const CameraModel& camera, const ScreenModel& screen,
                            const Map& height, double margin_px, Map* slope_x, Map* slope_y) {
   const Grid& g = height.grid;
@@ -34,6 +70,12 @@ void rc_slopes_with_margin(const ScreenCoordinates& uv, const CameraModel& camer
   *slope_y = Map(g);
   const Eigen::Vector3d C = camera.center_w();
   const Eigen::Matrix3d R_cw = camera.R_wc.transpose();
+  // With a margin, a node must reproject where every pixel within
+  // margin_px of it has decoded data, plus one pixel for the bilinear
+  // support that sample_uv falls back to: then any later shift of up to
+  // margin_px still samples.
+  Image<std::uint8_t> inner;
+  if (margin_px > 0) inner = inner_mask(uv, static_cast<int>(std::ceil(margin_px + 0.5)) + 1);
   for (int j = 0; j < g.ny; ++j)
     for (int i = 0; i < g.nx; ++i) {
       const double z = height(i, j);
@@ -42,18 +84,13 @@ void rc_slopes_with_margin(const ScreenCoordinates& uv, const CameraModel& camer
       // Eq. 8: reproject, then phase-match: the screen point this camera
       // pixel sees.
       const Eigen::Vector2d px = project_world(camera, T);
+      if (margin_px > 0) {
+        const double rx = std::round(px.x()), ry = std::round(px.y());
+        if (!(rx >= 0 && ry >= 0 && rx < inner.width && ry < inner.height)) continue;
+        if (!inner(static_cast<int>(rx), static_cast<int>(ry))) continue;
+      }
       double u, v;
       if (!sample_uv(*uv.u, *uv.v, px.x(), px.y(), &u, &v)) continue;
-      if (margin_px > 0) {
-        // The corners and edge midpoints of a square of half-side margin_px.
-        double du, dv;
-        bool inside = true;
-        for (int k = 0; k < 9 && inside; ++k) {
-          if (k == 4) continue;
-          inside = sample_uv(*uv.u, *uv.v, px.x() + (k % 3 - 1) * margin_px, px.y() + (k / 3 - 1) * margin_px, &du, &dv);
-        }
-        if (!inside) continue;
-      }
       const Eigen::Vector3d S = R_cw * (screen_point_camera(screen, u, v) - camera.t_wc);
       const Eigen::Vector2d s = slopes_from_points(T, C, S);
       (*slope_x)(i, j) = s.x();
