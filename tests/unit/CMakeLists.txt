@@ -1,4 +1,4 @@
-pmd_add_test(test_geometry geometry/test_camera.cpp geometry/test_screen.cpp)
+pmd_add_test(test_geometry geometry/test_camera.cpp geometry/test_screen.cpp geometry/test_mask.cpp)
 target_link_libraries(test_geometry PRIVATE pmd_core)
 
 # Each module's tests live in their own folder with their own CMakeLists.txt.

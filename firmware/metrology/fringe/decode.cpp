@@ -8,6 +8,8 @@
 #include <numbers>
 #include <utility>
 
+#include "metrology/core/mask.hpp"
+
 namespace pmd {
 
 namespace {
@@ -302,43 +304,19 @@ void unwrap_row(const std::vector<RowDecoder>& rows, const std::vector<Group*>& 
   }
 }
 
-// Erodes the valid set (reject == 0) by r pixels (square element).
-void erode(Image<std::uint8_t>& reject, int r, DecodeStats& stats) {
+// Erodes the valid set (reject == 0) by r pixels (square element); the
+// pixels it removes are marked kRejectEroded. The image border does not
+// erode: a pixel there saw the wafer as well as any other.
+void erode_valid(Image<std::uint8_t>& reject, int r, DecodeStats& stats) {
   if (r <= 0) return;
-  const int W = reject.width, H = reject.height;
-  // Distance to the nearest rejected pixel along rows, then columns,
-  // capped at r + 1: a separable Chebyshev erosion.
-  Image<std::uint8_t> row_ok(W, H, 0);
-  for (int y = 0; y < H; ++y) {
-    int run = r + 1;
-    std::vector<int> left(static_cast<std::size_t>(W));
-    for (int x = 0; x < W; ++x) {
-      run = reject(x, y) ? 0 : std::min(run + 1, r + 1);
-      left[static_cast<std::size_t>(x)] = run;
+  Image<std::uint8_t> valid(reject.width, reject.height);
+  for (std::size_t p = 0; p < valid.size(); ++p) valid.data[p] = reject.data[p] == 0 ? 1 : 0;
+  const Image<std::uint8_t> kept = erode(valid, r, Border::kValid);
+  for (std::size_t p = 0; p < valid.size(); ++p)
+    if (valid.data[p] && !kept.data[p]) {
+      reject.data[p] = kRejectEroded;
+      ++stats.eroded;
     }
-    run = r + 1;
-    for (int x = W - 1; x >= 0; --x) {
-      run = reject(x, y) ? 0 : std::min(run + 1, r + 1);
-      row_ok(x, y) = (std::min(run, left[static_cast<std::size_t>(x)]) > r) ? 1 : 0;
-    }
-  }
-  for (int x = 0; x < W; ++x) {
-    int run = r + 1;
-    std::vector<int> up(static_cast<std::size_t>(H));
-    for (int y = 0; y < H; ++y) {
-      run = row_ok(x, y) ? std::min(run + 1, r + 1) : 0;
-      up[static_cast<std::size_t>(y)] = run;
-    }
-    run = r + 1;
-    for (int y = H - 1; y >= 0; --y) {
-      run = row_ok(x, y) ? std::min(run + 1, r + 1) : 0;
-      const bool ok = std::min(run, up[static_cast<std::size_t>(y)]) > r;
-      if (!ok && reject(x, y) == 0) {
-        reject(x, y) = kRejectEroded;
-        ++stats.eroded;
-      }
-    }
-  }
 }
 
 }  // namespace
@@ -437,7 +415,7 @@ Expected<DecodeResult> decode(std::span<const CapturedFrame> frames, int bit_dep
     if (r & kRejectClipped) ++res.stats.clipped;
     if (r & kRejectOrder) ++res.stats.order_errors;
   }
-  erode(res.reject, options.erode_px, res.stats);
+  erode_valid(res.reject, options.erode_px, res.stats);
   for (std::size_t p = 0; p < res.reject.size(); ++p) {
     if (res.reject.data[p]) {
       res.u.data[p] = res.v.data[p] = res.sigma_u.data[p] = res.sigma_v.data[p] = nan;

@@ -5,6 +5,7 @@
 
 #include <Eigen/Dense>
 
+#include "metrology/core/mask.hpp"
 #include "metrology/reconstruction/deflectometry.hpp"
 #include "metrology/reconstruction/sampling.hpp"
 
@@ -29,36 +30,12 @@ void rc_slopes(const ScreenCoordinates& uv, const CameraModel& camera, const Scr
 
 namespace {
 
-// Camera pixels whose whole neighbourhood of +-r pixels has decoded data
-// (both maps finite): a separable min filter over the validity mask.
+// Camera pixels whose whole neighbourhood of +-r pixels has decoded data.
 Image<std::uint8_t> inner_mask(const ScreenCoordinates& uv, int r) {
-  const int W = uv.u->width, H = uv.u->height;
-  Image<std::uint8_t> ok(W, H, 0), rows(W, H, 0);
+  Image<std::uint8_t> ok(uv.u->width, uv.u->height, 0);
   for (std::size_t p = 0; p < ok.size(); ++p)
     ok.data[p] = std::isfinite(uv.u->data[p]) && std::isfinite(uv.v->data[p]) ? 1 : 0;
-  // Run lengths of valid pixels ending at x, from both sides.
-  for (int y = 0; y < H; ++y) {
-    int run = 0;
-    std::vector<int> left(static_cast<std::size_t>(W));
-    for (int x = 0; x < W; ++x) left[static_cast<std::size_t>(x)] = run = ok(x, y) ? run + 1 : 0;
-    run = 0;
-    for (int x = W - 1; x >= 0; --x) {
-      run = ok(x, y) ? run + 1 : 0;
-      rows(x, y) = std::min(run, left[static_cast<std::size_t>(x)]) > r ? 1 : 0;
-    }
-  }
-  Image<std::uint8_t> out(W, H, 0);
-  for (int x = 0; x < W; ++x) {
-    int run = 0;
-    std::vector<int> up(static_cast<std::size_t>(H));
-    for (int y = 0; y < H; ++y) up[static_cast<std::size_t>(y)] = run = rows(x, y) ? run + 1 : 0;
-    run = 0;
-    for (int y = H - 1; y >= 0; --y) {
-      run = rows(x, y) ? run + 1 : 0;
-      out(x, y) = std::min(run, up[static_cast<std::size_t>(y)]) > r ? 1 : 0;
-    }
-  }
-  return out;
+  return erode(ok, r, Border::kInvalid);
 }
 
 }  // namespace
