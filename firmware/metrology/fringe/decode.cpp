@@ -10,6 +10,15 @@
 
 #include "metrology/core/mask.hpp"
 
+// The hot loops are built twice, for AVX2 and for the x86-64 baseline, and
+// the loader picks one per CPU (GCC function multi-versioning): the
+// controller's CPU is not fixed, and the baseline build must run anywhere.
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+#define PMD_HOT_LOOP __attribute__((target_clones("avx2", "default")))
+#else
+#define PMD_HOT_LOOP
+#endif
+
 namespace pmd {
 
 namespace {
@@ -73,7 +82,26 @@ void accumulate_block(const std::uint16_t* const* rows, std::size_t N, const flo
                       float* __restrict LO, float* __restrict HI) {
   const f32x4 f0 = load4(rows[0] + x0);
   f32x4 c = {}, s = {}, a = {}, q = {}, lo = f0, hi = f0;
-  for (std::size_t n = 1; n < N; ++n) {
+  std::size_t n0 = 1;
+  if (N % 2 == 0) {
+    // Even N: steps n and n + N/2 have opposite cos and sin, so each pair
+    // costs one multiply-add per sum instead of two.
+    const std::size_t h = N / 2;
+    for (std::size_t n = 0; n < h; ++n) {
+      const f32x4 f1 = load4(rows[n] + x0), f2 = load4(rows[n + h] + x0);
+      const f32x4 d1 = f1 - f0, d2 = f2 - f0, e = d1 - d2;
+      c += e * cosd[n];
+      s += e * sind[n];
+      a += d1 + d2;
+      q += d1 * d1 + d2 * d2;
+      lo = f1 < lo ? f1 : lo;
+      hi = f1 > hi ? f1 : hi;
+      lo = f2 < lo ? f2 : lo;
+      hi = f2 > hi ? f2 : hi;
+    }
+    n0 = N;
+  }
+  for (std::size_t n = n0; n < N; ++n) {
     const f32x4 f = load4(rows[n] + x0);
     const f32x4 d = f - f0;
     c += d * cosd[n];
@@ -114,7 +142,7 @@ void accumulate_one(const std::uint16_t* const* rows, std::size_t N, const float
   HI[x] = hi;
 }
 
-void accumulate_row(const std::uint16_t* const* rows, std::size_t N, const float* cosd, const float* sind, int W,
+PMD_HOT_LOOP void accumulate_row(const std::uint16_t* const* rows, std::size_t N, const float* cosd, const float* sind, int W,
                     float* C, float* S, float* A, float* Q, float* LO, float* HI) {
   int x0 = 0;
   for (; x0 + kBlock <= W; x0 += kBlock) accumulate_block(rows, N, cosd, sind, x0, C, S, A, Q, LO, HI);
@@ -122,7 +150,7 @@ void accumulate_row(const std::uint16_t* const* rows, std::size_t N, const float
 }
 
 // Phase, modulation, background and residual noise of a row from its sums.
-void finish(const float* __restrict c, const float* __restrict s, const float* __restrict a,
+PMD_HOT_LOOP void finish(const float* __restrict c, const float* __restrict s, const float* __restrict a,
             const float* __restrict q, const float* __restrict lo, const float* __restrict hi,
             const std::uint16_t* __restrict r0, float fN, float max_count, int W, float* __restrict ph,
             float* __restrict md, float* __restrict bg, float* __restrict ns, std::uint32_t* __restrict cl) {
@@ -234,7 +262,7 @@ struct UnwrapScratch {
 // One period's step of the unwrapping for a row (see unwrap_row). A free
 // function with restrict pointers: inlined into its caller GCC 12 does not
 // vectorise it.
-__attribute__((noinline)) void unwrap_period(const float* __restrict ph, const float* __restrict md,
+__attribute__((noinline)) PMD_HOT_LOOP void unwrap_period(const float* __restrict ph, const float* __restrict md,
                                              const float* __restrict ns, const std::uint32_t* __restrict cl, float T,
                                              float noise_gain, float resid_k, int W, float* __restrict mod_row,
                                              float* __restrict prev, float* __restrict sw, float* __restrict swu,
