@@ -3,7 +3,8 @@
 // Slopes (float32 TIFF, NaN = no data) to heights in the unit of DX/DY.
 // The integration constant: height 0 at the valid sample nearest the grid
 // centre (or --seed-col/--seed-row). Islands not connected to that sample
-// are left NaN and reported (docs/integration.md).
+// are left NaN and reported, or with --islands reject the run fails
+// (docs/integration.md).
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -20,7 +21,7 @@ namespace fs = std::filesystem;
 namespace {
 
 struct IntegrateArgs {
-  std::string sx, sy, out, method = "slih";
+  std::string sx, sy, out, method = "slih", islands = "seed";
   double dx = 0, dy = 0;
   int seed_col = -1, seed_row = -1;
 };
@@ -29,6 +30,8 @@ Status run(const IntegrateArgs& a) {
   if (!(a.dx > 0)) return invalid("--dx", "spacing must be > 0");
   if (!(a.dy > 0)) return invalid("--dy", "spacing must be > 0");
   PMD_TRY_ASSIGN(Integrator method, parse_integrator(a.method));
+  auto islands = parse_island_policy(a.islands);
+  if (!islands.ok()) return invalid("--islands", islands.error().reason);
   PMD_TRY_ASSIGN(Image<float> sx, read_tiff(a.sx));
   PMD_TRY_ASSIGN(Image<float> sy, read_tiff(a.sy));
   if (sx.width != sy.width || sx.height != sy.height)
@@ -63,6 +66,7 @@ Status run(const IntegrateArgs& a) {
   o.seed_x_mm = g.x(si);
   o.seed_y_mm = g.y(sj);
   o.seed_snap_nodes = 0;
+  o.islands = *islands;
   IntegrationReport rep;
   auto z = integrate(mx, my, o, nullptr, &rep);
   if (!z.ok()) {
@@ -70,6 +74,7 @@ Status run(const IntegrateArgs& a) {
     if (e.field == "slope_x") e.field = a.sx;
     if (e.field == "slope_y") e.field = a.sy;
     if (e.field == "seed") e.field = "--seed-col/--seed-row";
+    if (e.field == "mask") e.field = a.sx + " (mask)";
     return e;
   }
   if (rep.samples_dropped > 0)
@@ -92,6 +97,8 @@ void add_integrate(CLI::App& app, Command* run_out) {
   sub->add_option("--dy", args->dy, "row spacing")->required();
   sub->add_option("--out", args->out, "height map to write (float32 TIFF + .json sidecar)")->required();
   sub->add_option("--method", args->method, "slih | sli | hfli | tfli");
+  sub->add_option("--islands", args->islands,
+                  "seed: integrate the seed's island, leave the others NaN (warned); reject: fail on several");
   sub->add_option("--seed-col", args->seed_col, "column of the zero-height sample");
   sub->add_option("--seed-row", args->seed_row, "row of the zero-height sample");
   sub->callback([args, run_out] { *run_out = [args] { return run(*args); }; });

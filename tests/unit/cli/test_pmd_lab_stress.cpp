@@ -190,6 +190,17 @@ TEST_F(LabStress, IntegrateIslandsKeepsTheSeedIslandAndSaysSo) {
   EXPECT_TRUE(std::isnan((*z)(30, 5)));  // the other island: no height relation to the seed
 }
 
+TEST_F(LabStress, IntegrateIslandsRejectedOnRequest) {
+  write_slopes(dir_ / "sx.tif", dir_ / "sy.tif", 40, 30, false, true);
+  const fs::path out = dir_ / "z.tif";
+  expect_bad("integrate --sx " + (dir_ / "sx.tif").string() + " --sy " + (dir_ / "sy.tif").string() +
+                 " --dx 1 --dy 1 --islands reject --out " + out.string(),
+             "sx.tif (mask)", out);
+  expect_bad("integrate --sx " + (dir_ / "sx.tif").string() + " --sy " + (dir_ / "sy.tif").string() +
+                 " --dx 1 --dy 1 --islands maybe --out " + out.string(),
+             "--islands", out);
+}
+
 TEST_F(LabStress, ProcessBadOptions) {
   const fs::path ds = fs::path(PMD_TEST_DATA) / "handmade";
   expect_bad("process " + ds.string() + " --out " + (dir_ / "r").string() + " --grid-mm 0", "grid_mm", dir_ / "r");
