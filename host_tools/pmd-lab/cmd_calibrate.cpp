@@ -1,15 +1,420 @@
-// pmd-lab calibrate camera | screen (issue 4). Placeholder until the
-// calibration module lands: the subcommand exists and says so.
+// pmd-lab calibrate camera | screen (issue 4; docs/calibration.md).
+//
+//   pmd-lab calibrate camera --board COLSxROWS --square-mm S --out camera.json IMAGE...
+//   pmd-lab calibrate screen --camera camera.json --pose DATASET --pose DATASET [--pose ...]
+//                            --out calibration.json [--stage DATASET --flat-thickness-mm T]
+//
+// `screen` decodes every mirror-pose dataset, runs the section 3 calibration
+// (closed form, inverse ray-trace adjustment, screen sag), optionally the
+// stage frame from a reference flat, and writes calibration.json plus a
+// directory of residual pictures next to it. Nothing is written unless the
+// whole calibration succeeds.
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <memory>
+#include <numbers>
+#include <sstream>
+
+#include "common/plot.hpp"
+#include "dataset/calibration_file.hpp"
+#include "dataset/dataset.hpp"
+#include "dataset/files.hpp"
+#include "dataset/images.hpp"
+#include "metrology/calibration/camera_intrinsics.hpp"
+#include "metrology/calibration/screen_calibration.hpp"
+#include "metrology/calibration/stage.hpp"
 #include "pmd-lab/commands.hpp"
+
+#ifndef PMD_VERSION_STRING
+#define PMD_VERSION_STRING "0.1.0"
+#endif
 
 namespace pmd::lab {
 
+namespace fs = std::filesystem;
+
+namespace {
+
+constexpr double kRad2Deg = 180.0 / std::numbers::pi;
+
+std::string fmt(double v, int prec = 4) {
+  std::ostringstream os;
+  os.precision(prec);
+  os << v;
+  return os.str();
+}
+
+// ---------------------------------------------------------------- camera
+
+struct CameraArgs {
+  std::string board, out;
+  double square_mm = 0;
+  std::vector<std::string> images;
+  bool fix_k3 = false;
+  int min_images = 4;
+};
+
+Expected<CheckerboardSpec> parse_board(const std::string& s, double square_mm) {
+  CheckerboardSpec b;
+  char x = 0;
+  std::istringstream is(s);
+  if (!(is >> b.cols >> x >> b.rows) || (x != 'x' && x != 'X') || !is.eof())
+    return invalid("--board", "must be COLSxROWS (inner corners), e.g. 9x6");
+  b.square_mm = square_mm;
+  PMD_TRY(validate(b));
+  return b;
+}
+
+Status run_camera(const CameraArgs& a) {
+  PMD_TRY_ASSIGN(CheckerboardSpec board, parse_board(a.board, a.square_mm));
+  std::vector<BoardImage> images;
+  for (const std::string& f : a.images) {
+    PMD_TRY_ASSIGN(Image<std::uint16_t> img, read_frame_png(f));
+    images.push_back({f, std::move(img), 16});
+  }
+  CameraCalibrationOptions o;
+  o.fix_k3 = a.fix_k3;
+  o.min_images = a.min_images;
+  PMD_TRY_ASSIGN(CameraCalibration cal, calibrate_camera(images, board, o));
+  CameraFile cf;
+  cf.camera = cal.camera;
+  cf.rms_px = cal.rms_px;
+  cf.std = {cal.std.fx, cal.std.fy, cal.std.cx, cal.std.cy, cal.std.dist};
+  cf.board_cols = board.cols;
+  cf.board_rows = board.rows;
+  cf.square_mm = board.square_mm;
+  for (const BoardView& v : cal.views) cf.images.push_back({v.name, v.detected, v.rms_px});
+  for (const std::string& f : a.images) {
+    PMD_TRY_ASSIGN(std::string h, sha256_file(f));
+    cf.sources.push_back({"board_image", f, h});
+  }
+  cf.created = iso8601_utc(std::chrono::system_clock::now());
+  cf.warnings = cal.warnings;
+  for (const std::string& w : cal.warnings) std::fprintf(stderr, "pmd-lab: warning: %s\n", w.c_str());
+  PMD_TRY(write_camera_file(a.out, cf));
+  const auto& K = cal.camera.K;
+  std::printf("camera %dx%d: fx %.2f +- %.2f  fy %.2f +- %.2f  cx %.2f +- %.2f  cy %.2f +- %.2f px\n",
+              cal.camera.width, cal.camera.height, K(0, 0), cal.std.fx, K(1, 1), cal.std.fy, K(0, 2), cal.std.cx,
+              K(1, 2), cal.std.cy);
+  std::printf("dist k1 %.5f k2 %.5f p1 %.6f p2 %.6f k3 %.5f; RMS reprojection %.3f px; %zu of %zu images detected\n",
+              cal.camera.dist[0], cal.camera.dist[1], cal.camera.dist[2], cal.camera.dist[3], cal.camera.dist[4],
+              cal.rms_px, images.size() - cal.undetected().size(), images.size());
+  std::printf("wrote %s\n", a.out.c_str());
+  return Status::Ok();
+}
+
+// ---------------------------------------------------------------- screen
+
+struct ScreenArgs {
+  std::string camera, out, pictures, stage, method = "inverse-ray";
+  std::vector<std::string> poses;
+  double flat_thickness_mm = 0, flat_diameter_mm = 300;
+  bool flat_no_notch = false, no_sag = false;
+  int stride = 8, sag_degree = 6, threads = 1;
+  double min_modulation = 0.02;
+};
+
+struct Decoded {
+  Dataset ds;
+  DecodeResult d;
+};
+
+Expected<Decoded> decode_dataset(const std::string& dir, double min_modulation) {
+  Decoded out;
+  PMD_TRY_ASSIGN(out.ds, read_dataset(dir, DatasetKind::kCalibration));
+  PMD_TRY_ASSIGN(std::vector<Image<std::uint16_t>> images, load_frames(dir, out.ds));
+  DecodeOptions o;
+  o.min_modulation_fs = min_modulation;
+  auto d = decode(captured_frames(out.ds, images), out.ds.bit_depth, out.ds.screen.width_px, out.ds.screen.height_px, o);
+  if (!d.ok()) {
+    Error e = d.error();
+    e.field = (fs::path(dir) / "dataset.json").string() + ": " + e.field;
+    return e;
+  }
+  out.d = std::move(*d);
+  return out;
+}
+
+// Every pose must come from one camera at one setting and one panel.
+Status same_settings(const Dataset& ref, const std::string& ref_name, const Dataset& ds, const std::string& name,
+                     const CameraModel& cal) {
+  const std::string f = (fs::path(name) / "dataset.json").string();
+  if (ds.camera.width != cal.width || ds.camera.height != cal.height)
+    return invalid(f + ": camera.width", std::to_string(ds.camera.width) + "x" + std::to_string(ds.camera.height) +
+                                             " images, but the camera calibration is for " + std::to_string(cal.width) +
+                                             "x" + std::to_string(cal.height) + ": datasets from different camera settings");
+  if (ds.bit_depth != ref.bit_depth)
+    return invalid(f + ": camera.bit_depth", "differs from " + ref_name + ": datasets from different camera settings");
+  if ((ds.camera.K - ref.camera.K).norm() > 1e-9 || ds.camera.dist != ref.camera.dist)
+    return invalid(f + ": camera.K", "differs from " + ref_name +
+                                         "'s (refocused or another lens?): datasets from different camera settings");
+  if (ds.screen.width_px != ref.screen.width_px || ds.screen.height_px != ref.screen.height_px ||
+      ds.screen.pitch_u_mm != ref.screen.pitch_u_mm || ds.screen.pitch_v_mm != ref.screen.pitch_v_mm)
+    return invalid(f + ": screen", "panel size or pitch differs from " + ref_name);
+  return Status::Ok();
+}
+
+ResidualRecord record(const PoseResiduals& r) { return {r.count, r.rms_mm, r.rms_px, r.median_mm, r.p95_mm, r.max_mm}; }
+
+ResidualRecord pooled(const std::vector<PoseResiduals>& v) {
+  ResidualRecord out;
+  double ss = 0, ssp = 0;
+  for (const PoseResiduals& r : v) {
+    out.count += r.count;
+    ss += r.rms_mm * r.rms_mm * static_cast<double>(r.count);
+    ssp += r.rms_px * r.rms_px * static_cast<double>(r.count);
+    out.max_mm = std::max(out.max_mm, r.max_mm);
+    out.p95_mm = std::max(out.p95_mm, r.p95_mm);
+    out.median_mm = std::max(out.median_mm, r.median_mm);
+  }
+  if (out.count) {
+    out.rms_mm = std::sqrt(ss / static_cast<double>(out.count));
+    out.rms_px = std::sqrt(ssp / static_cast<double>(out.count));
+  }
+  return out;
+}
+
+Status write_pictures(const fs::path& dir, const ScreenCalibration& cal, const std::vector<PoseObservations>& poses,
+                      int stride) {
+  const CameraModel& cam = cal.camera;
+  const auto flat_res = inverse_ray_residuals(cam, cal.screen_flat, cal.mirrors_flat, poses);
+  HeatmapOptions o;
+  o.unit = "um";
+  o.robust_percent = 0.5;
+  o.colormap = Colormap::kTurbo;
+  o.vmin = 0.0;
+  for (std::size_t k = 0; k < poses.size(); ++k) {
+    char name[64];
+    std::snprintf(name, sizeof name, "pose_%02zu_residual.png", k);
+    o.title = "pose " + std::to_string(k) + " (" + poses[k].name + "): |residual| in the screen plane, final";
+    PMD_TRY(write_image_heatmap_png(residual_image(poses[k], cal.bundle.residual_mm[k], cam.width, cam.height, stride),
+                                    o, (dir / name).string()));
+    std::snprintf(name, sizeof name, "pose_%02zu_residual_without_sag.png", k);
+    o.title = "pose " + std::to_string(k) + ": |residual| of the first adjustment (no sag term)";
+    PMD_TRY(write_image_heatmap_png(residual_image(poses[k], flat_res[k], cam.width, cam.height, stride), o,
+                                    (dir / name).string()));
+  }
+  o.x_label = "screen u / 32 px";
+  o.y_label = "screen v / 32 px";
+  o.title = "all poses: |mean residual| per 32 px of the panel, final";
+  PMD_TRY(write_image_heatmap_png(screen_residual_image(poses, cal.bundle.residual_mm, cal.screen, 32), o,
+                                  (dir / "screen_residual.png").string()));
+  o.title = "all poses: |mean residual| per 32 px of the panel, without the sag term";
+  PMD_TRY(write_image_heatmap_png(screen_residual_image(poses, flat_res, cal.screen_flat, 32), o,
+                                  (dir / "screen_residual_without_sag.png").string()));
+  if (cal.screen.sag) {
+    const SagGrid& g = *cal.screen.sag;
+    Image<float> img(g.nx, g.ny);
+    for (int j = 0; j < g.ny; ++j)
+      for (int i = 0; i < g.nx; ++i) img(i, j) = static_cast<float>(g.z_mm[static_cast<std::size_t>(j * g.nx + i)]);
+    HeatmapOptions s;
+    s.title = "screen sag (eq. 6) along +z of the screen";
+    s.unit = "mm";
+    s.colormap = Colormap::kDiverging;
+    s.symmetric = true;
+    s.x_label = "node i: u = " + fmt(g.u0, 4) + " + " + fmt(g.du, 3) + " i (screen px)";
+    s.y_label = "node j: v = " + fmt(g.v0, 4) + " + " + fmt(g.dv, 3) + " j";
+    PMD_TRY(write_image_heatmap_png(img, s, (dir / "sag.png").string()));
+  }
+  return Status::Ok();
+}
+
+nlohmann::json sag_json(const ScreenCalibrationOptions& so, const ScreenCalibration& cal) {
+  if (!so.fit_sag) return nullptr;
+  nlohmann::json models = nlohmann::json::array();
+  for (const auto& m : cal.sag_models) models.push_back({{"degree", m.degree}, {"terms", m.terms}, {"bic", m.bic}});
+  return {{"method", to_string(so.sag_method)},
+          {"max_degree", so.sag.degree},
+          {"degree", cal.sag_degree},
+          {"models", models},
+          {"node_spacing_px", so.sag.node_spacing_px},
+          {"check_pv_mm", cal.sag_check_pv_mm},
+          {"rms_std_mm", cal.bundle.uncertainty.sag_rms_std_mm},
+          {"max_std_mm", cal.bundle.uncertainty.sag_max_std_mm}};
+}
+
+Status run_screen(const ScreenArgs& a) {
+  const auto t0 = std::chrono::steady_clock::now();
+  if (a.poses.empty()) return invalid("--pose", "give the mirror-pose datasets, at least 3");
+  if (a.method != "inverse-ray" && a.method != "reprojection-2d")
+    return invalid("--method", "must be inverse-ray (default) or reprojection-2d");
+  PMD_TRY_ASSIGN(CameraFile camfile, read_camera_file(a.camera));
+  const CameraModel& cam = camfile.camera;
+
+  // Decode every pose; check that they belong together.
+  std::vector<PoseObservations> poses;
+  std::optional<Dataset> ref;
+  ObservationOptions oo;
+  oo.stride_px = a.stride;
+  for (const std::string& p : a.poses) {
+    PMD_TRY_ASSIGN(Decoded dd, decode_dataset(p, a.min_modulation));
+    if (!ref) ref = dd.ds;
+    PMD_TRY(same_settings(*ref, a.poses.front(), dd.ds, p, cam));
+    for (const std::string& w : dd.d.warnings) std::fprintf(stderr, "pmd-lab: warning: %s: %s\n", p.c_str(), w.c_str());
+    PMD_TRY_ASSIGN(PoseObservations obs,
+                   observations_from_decode(dd.d, p, dd.ds.screen.width_px, dd.ds.screen.height_px, oo));
+    std::printf("%s: %zu of %zu pixels decoded, %zu correspondences\n", p.c_str(), dd.d.stats.valid,
+                dd.d.stats.pixels, obs.size());
+    poses.push_back(std::move(obs));
+  }
+  ScreenModel panel = ref->screen;
+  panel.sag.reset();
+  ScreenCalibrationOptions so;
+  so.fit_sag = !a.no_sag;
+  so.sag.degree = a.sag_degree;
+  so.bundle.num_threads = a.threads;
+  if (a.method == "reprojection-2d") {
+    so.bundle.cost = BundleCost::kReprojection2D;
+    so.fit_sag = false;
+  }
+  PMD_TRY_ASSIGN(ScreenCalibration cal, calibrate_screen(cam, panel, poses, so));
+
+  std::optional<StageCalibration> stage;
+  if (!a.stage.empty()) {
+    PMD_TRY_ASSIGN(Decoded dd, decode_dataset(a.stage, a.min_modulation));
+    PMD_TRY(same_settings(*ref, a.poses.front(), dd.ds, a.stage, cam));
+    StageObservation so2;
+    so2.name = a.stage;
+    so2.u = dd.d.u;
+    so2.v = dd.d.v;
+    so2.modulation = dd.d.modulation;
+    so2.thickness_mm = a.flat_thickness_mm;
+    so2.diameter_mm = a.flat_diameter_mm;
+    so2.notch = !a.flat_no_notch;
+    StageOptions sto;
+    sto.observations.stride_px = a.stride;
+    sto.bundle.num_threads = a.threads;
+    PMD_TRY_ASSIGN(stage, calibrate_stage(cal.camera, cal.screen, so2, sto));
+  }
+
+  // The calibration file.
+  CalibrationFile cf;
+  cf.camera = cal.camera;
+  if (stage) {
+    cf.camera.R_wc = stage->R_wc;
+    cf.camera.t_wc = stage->t_wc;
+    cf.has_stage = true;
+    StageRecord s;
+    s.dataset = a.stage;
+    s.flat_thickness_mm = a.flat_thickness_mm;
+    s.orientation = stage->orientation;
+    s.flat_normal_std_deg = stage->flat_normal_std_deg;
+    s.flat_distance_std_mm = stage->flat_distance_std_mm;
+    s.centre_std_mm = stage->centre_std_mm;
+    s.orientation_std_deg = stage->orientation_std_deg;
+    s.edge_diameter_mm = stage->edge_diameter_mm;
+    s.edge_rms_mm = stage->edge_rms_mm;
+    s.residuals = record(stage->flat_residuals);
+    cf.stage = s;
+  } else {
+    cf.camera.R_wc.setIdentity();
+    cf.camera.t_wc.setZero();
+  }
+  cf.screen = cal.screen;
+  for (std::size_t k = 0; k < poses.size(); ++k)
+    cf.mirrors.push_back({a.poses[k], cal.mirrors[k].normal_c, cal.mirrors[k].distance_mm,
+                          cal.bundle.uncertainty.mirror_normal_deg[k], cal.bundle.uncertainty.mirror_distance_mm[k],
+                          record(cal.bundle.residuals[k])});
+  cf.camera_rms_px = camfile.rms_px;
+  cf.camera_std = camfile.std;
+  cf.screen_rotation_std_deg = cal.bundle.uncertainty.screen_rotation_deg;
+  cf.screen_translation_std_mm = cal.bundle.uncertainty.screen_translation_mm;
+  cf.sigma0_mm = cal.bundle.uncertainty.sigma0;
+  cf.residuals = pooled(cal.bundle.residuals);
+  cf.residuals_without_sag = pooled(cal.residuals_flat);
+  if (cal.screen.sag) {
+    const auto [lo, hi] = std::minmax_element(cal.screen.sag->z_mm.begin(), cal.screen.sag->z_mm.end());
+    cf.sag_pv_mm = *hi - *lo;
+  }
+  PMD_TRY_ASSIGN(std::string camhash, sha256_file(a.camera));
+  cf.sources.push_back({"camera", a.camera, camhash});
+  for (const std::string& p : a.poses) {
+    PMD_TRY_ASSIGN(std::string h, sha256_dataset(p));
+    cf.sources.push_back({"pose", p, h});
+  }
+  if (!a.stage.empty()) {
+    PMD_TRY_ASSIGN(std::string h, sha256_dataset(a.stage));
+    cf.sources.push_back({"stage", a.stage, h});
+  }
+  cf.created = iso8601_utc(std::chrono::system_clock::now());
+  cf.software = std::string("pmd-lab ") + PMD_VERSION_STRING;
+  cf.method = {{"cost", to_string(so.bundle.cost)},
+               {"robust_loss", to_string(so.bundle.loss)},
+               {"loss_scale_mm", so.bundle.loss_scale_mm},
+               {"stride_px", a.stride},
+               {"sag", sag_json(so, cal)},
+               {"initial", "closed form (Takahashi, Nobuhara, Matsuyama 2012)"},
+               {"rounds", cal.rounds.size()},
+               {"time_s", cal.time_s}};
+  cf.warnings = cal.warnings;
+  if (stage)
+    for (const std::string& w : stage->warnings) cf.warnings.push_back(w);
+  if (so.bundle.cost == BundleCost::kReprojection2D)
+    cf.warnings.push_back("2D reprojection adjustment: the camera intrinsics were changed by the fit (comparison only)");
+  for (const std::string& w : cf.warnings) std::fprintf(stderr, "pmd-lab: warning: %s\n", w.c_str());
+
+  // Pictures first, the calibration last: a calibration file on disk means
+  // everything succeeded.
+  const fs::path pics =
+      a.pictures.empty() ? fs::path(fs::path(a.out).replace_extension("").string() + "-residuals") : fs::path(a.pictures);
+  PMD_TRY(write_directory_atomic(pics, [&](const fs::path& tmp) { return write_pictures(tmp, cal, poses, a.stride); }));
+  PMD_TRY(write_calibration_file(a.out, cf));
+
+  const double total = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const Eigen::Vector3d& ts = cf.screen_translation_std_mm;
+  const Eigen::Vector3d& rs = cf.screen_rotation_std_deg;
+  std::printf("screen t_sc (%.3f, %.3f, %.3f) mm +- (%.4f, %.4f, %.4f); rotation +- (%.5f, %.5f, %.5f) deg\n",
+              cal.screen.t_sc.x(), cal.screen.t_sc.y(), cal.screen.t_sc.z(), ts.x(), ts.y(), ts.z(), rs.x(), rs.y(), rs.z());
+  for (std::size_t k = 0; k < poses.size(); ++k)
+    std::printf("  %s: residual RMS %.4f mm = %.3f screen px (without sag %.4f mm); normal +- %.5f deg\n",
+                a.poses[k].c_str(), cal.bundle.residuals[k].rms_mm, cal.bundle.residuals[k].rms_px,
+                cal.residuals_flat[k].rms_mm, cal.bundle.uncertainty.mirror_normal_deg[k]);
+  if (cal.screen.sag) std::printf("screen sag PV %.3f mm\n", cf.sag_pv_mm);
+  if (stage)
+    std::printf("stage: origin %.3f mm from the camera, z tilt %.4f deg from the camera axis, centre +- %.3f mm (%s)\n",
+                stage->t_wc.norm(), std::acos(std::clamp(-stage->R_wc(2, 2), -1.0, 1.0)) * kRad2Deg,
+                stage->centre_std_mm, stage->orientation.c_str());
+  std::printf("calibration %.1f s (adjustment %.1f s); wrote %s and pictures in %s\n", total, cal.time_s, a.out.c_str(),
+              pics.c_str());
+  return Status::Ok();
+}
+
+}  // namespace
+
 void add_calibrate(CLI::App& app, Command* run_out) {
-  CLI::App* sub = app.add_subcommand("calibrate", "system calibration (camera intrinsics, screen pose)");
-  sub->allow_extras();
-  sub->callback([run_out] {
-    *run_out = [] { return Status(Error{ErrorCode::kInvalidArgument, "calibrate", "not available in this build yet"}); };
-  });
+  CLI::App* sub = app.add_subcommand("calibrate", "system calibration: camera intrinsics, screen pose and sag, stage");
+  sub->require_subcommand(1);
+
+  auto ca = std::make_shared<CameraArgs>();
+  CLI::App* cam = sub->add_subcommand("camera", "camera intrinsics from checkerboard images (section 3, step 1)");
+  cam->add_option("--board", ca->board, "inner corners COLSxROWS, e.g. 9x6 for a board of 10x7 squares")->required();
+  cam->add_option("--square-mm", ca->square_mm, "checker square size, mm")->required()->check(CLI::PositiveNumber);
+  cam->add_option("--out", ca->out, "camera.json to write")->required();
+  cam->add_option("IMAGE", ca->images, "grayscale board images (PNG)")->required();
+  cam->add_flag("--fix-k3", ca->fix_k3, "hold k3 at 0 (few views of a narrow lens)");
+  cam->add_option("--min-images", ca->min_images, "fewest detected images accepted")->check(CLI::Range(1, 1000));
+  cam->callback([ca, run_out] { *run_out = [ca] { return run_camera(*ca); }; });
+
+  auto sa = std::make_shared<ScreenArgs>();
+  CLI::App* scr = sub->add_subcommand("screen", "screen pose, mirror planes and screen sag from mirror poses (steps 2-3)");
+  scr->add_option("--camera", sa->camera, "camera.json from calibrate camera")->required();
+  scr->add_option("--pose", sa->poses, "a mirror-pose dataset (repeat, at least 3)")->required();
+  scr->add_option("--out", sa->out, "calibration.json to write")->required();
+  scr->add_option("--stage", sa->stage, "dataset of the reference flat on the support pins (measures the stage frame)");
+  scr->add_option("--flat-thickness-mm", sa->flat_thickness_mm, "reflecting face of the flat above the pins")
+      ->check(CLI::NonNegativeNumber);
+  scr->add_option("--flat-diameter-mm", sa->flat_diameter_mm, "nominal diameter of the flat")->check(CLI::PositiveNumber);
+  scr->add_flag("--flat-no-notch", sa->flat_no_notch, "the flat has no notch (then the orientation is not measurable)");
+  scr->add_flag("--no-sag", sa->no_sag, "do not fit the screen sag (eq. 6)");
+  scr->add_option("--sag-degree", sa->sag_degree, "polynomial degree of the sag surface")->check(CLI::Range(2, 10));
+  scr->add_option("--stride", sa->stride, "use every N-th camera pixel along x and y")->check(CLI::Range(1, 64));
+  scr->add_option("--method", sa->method, "inverse-ray (default, the paper) or reprojection-2d (comparison only)");
+  scr->add_option("--pictures", sa->pictures, "directory for the residual pictures (default: OUT without .json + -residuals)");
+  scr->add_option("--threads", sa->threads, "solver threads")->check(CLI::Range(1, 64));
+  scr->add_option("--min-modulation", sa->min_modulation, "decode: minimum fringe modulation, fraction of full scale")
+      ->check(CLI::Range(0.0, 1.0));
+  scr->callback([sa, run_out] { *run_out = [sa] { return run_screen(*sa); }; });
 }
 
 }  // namespace pmd::lab

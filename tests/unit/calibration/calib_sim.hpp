@@ -1,0 +1,114 @@
+// Simulated truth for the calibration tests: the paper's section 6.1 rig
+// (sim::default_scene), a flat mirror on the stage in several poses, and
+// exact camera-pixel -> screen correspondences traced through each mirror
+// (sim::Tracer) plus Gaussian phase noise.
+#pragma once
+
+#include <cmath>
+#include <string>
+#include <vector>
+
+#include <Eigen/Geometry>
+
+#include "metrology/calibration/mirror.hpp"
+#include "metrology/calibration/observations.hpp"
+#include "metrology/geometry/rotation.hpp"
+#include "sim/rng.hpp"
+#include "sim/scene.hpp"
+#include "sim/surface.hpp"
+#include "sim/trace.hpp"
+
+namespace pmd::calibtest {
+
+// A mirror pose: tilts (deg) about world x and y, height of its centre.
+struct MirrorPoseSpec {
+  double tilt_x_deg = 0, tilt_y_deg = 0, z0_mm = 0;
+};
+
+// Twelve poses: tilted by 3-5 deg about both axes, at several heights
+// (the paper: four datasets of twelve poses).
+inline std::vector<MirrorPoseSpec> twelve_poses() {
+  // Any prefix of three or more is tilted about both axes.
+  return {{0, 0, 0},    {4, 0, 5},   {0, 4, 10},  {-4, 0, -5}, {0, -4, -10}, {3, 3, 0},
+          {-3, 3, 5},   {3, -3, -5}, {-3, -3, 8}, {5, 2, -8},  {-2, 5, 3},   {2, -5, -3}};
+}
+
+// The rig with a flat mirror (disc of `diameter_mm`, no notch) as the "wafer".
+inline sim::Scene mirror_scene(const sim::Scene& rig, const MirrorPoseSpec& p, double diameter_mm = 340.0) {
+  sim::Scene s = rig;
+  s.surface = std::make_shared<sim::Plane>(p.z0_mm, std::tan(deg2rad(p.tilt_y_deg)), std::tan(deg2rad(p.tilt_x_deg)));
+  s.wafer.diameter_mm = diameter_mm;
+  s.wafer.notch = false;
+  return s;
+}
+
+// The true mirror plane of a scene with a Plane surface, camera frame.
+inline MirrorPlane true_mirror(const sim::Scene& s) {
+  const auto& pl = dynamic_cast<const sim::Plane&>(*s.surface);
+  const Eigen::Vector3d n_w = Eigen::Vector3d(-pl.slope_x, -pl.slope_y, 1.0).normalized();
+  const Eigen::Vector3d p_c = s.camera.R_wc * Eigen::Vector3d(0, 0, pl.z0_mm) + s.camera.t_wc;
+  MirrorPlane m;
+  m.normal_c = s.camera.R_wc * n_w;
+  m.distance_mm = -m.normal_c.dot(p_c);
+  return m;
+}
+
+// Exact correspondences on a stride grid plus N(0, noise_px^2) on u and v.
+inline PoseObservations traced_observations(const sim::Scene& s, int stride, double noise_px, std::uint64_t seed,
+                                            const std::string& name) {
+  PoseObservations obs;
+  obs.name = name;
+  const sim::Tracer tracer(s);
+  sim::Rng rng(seed);
+  for (int y = stride / 2; y < s.camera.height; y += stride)
+    for (int x = stride / 2; x < s.camera.width; x += stride) {
+      const auto t = tracer.trace(Eigen::Vector2d(x, y));
+      if (!t || !t->on_panel) continue;
+      obs.pixel.emplace_back(x, y);
+      obs.uv.emplace_back(t->uv.x() + noise_px * rng.normal(), t->uv.y() + noise_px * rng.normal());
+    }
+  return obs;
+}
+
+// Angle of a b^T from |a - b|_F = 2 sqrt(2) sin(theta / 2) (exact to
+// rounding even for tiny angles, unlike acos of the trace).
+inline double rotation_error_deg(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {
+  const double s = std::min(1.0, (a - b).norm() / (2.0 * std::sqrt(2.0)));
+  return 2.0 * std::asin(s) * 180.0 / 3.14159265358979323846;
+}
+
+inline double normal_error_deg(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+  return std::atan2(a.normalized().cross(b.normalized()).norm(), a.normalized().dot(b.normalized())) * 180.0 /
+         3.14159265358979323846;
+}
+
+}  // namespace pmd::calibtest
+
+namespace pmd::calibtest {
+
+// A panel sag like Fig. 19: a smooth bulge with a twist, scaled to
+// `pv_mm` peak-to-valley over the panel, on a fine bilinear grid.
+inline SagGrid injected_sag(const ScreenModel& s, double pv_mm, int nx = 97, int ny = 55) {
+  SagGrid g;
+  g.nx = nx;
+  g.ny = ny;
+  g.u0 = 0;
+  g.v0 = 0;
+  g.du = (s.width_px - 1.0) / (nx - 1);
+  g.dv = (s.height_px - 1.0) / (ny - 1);
+  g.z_mm.resize(static_cast<std::size_t>(nx * ny));
+  double lo = 1e300, hi = -1e300;
+  for (int j = 0; j < ny; ++j)
+    for (int i = 0; i < nx; ++i) {
+      const double x = 2.0 * i / (nx - 1) - 1.0, y = 2.0 * j / (ny - 1) - 1.0;
+      const double z = std::cos(0.5 * 3.14159265358979 * x) * std::cos(0.4 * 3.14159265358979 * y) + 0.35 * x * y +
+                       0.1 * x * x * x;
+      g.z_mm[static_cast<std::size_t>(j * nx + i)] = z;
+      lo = std::min(lo, z);
+      hi = std::max(hi, z);
+    }
+  for (double& z : g.z_mm) z = (z - lo) / (hi - lo) * pv_mm;
+  return g;
+}
+
+}  // namespace pmd::calibtest

@@ -1,0 +1,233 @@
+// camera.json / calibration.json: round trip, validation, staleness,
+// hashes (dataset/calibration_file).
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+
+#include <gtest/gtest.h>
+
+#include "dataset/calibration_file.hpp"
+#include "dataset/dataset.hpp"
+#include "dataset/files.hpp"
+#include "sim/scene.hpp"
+
+namespace pmd {
+namespace {
+
+namespace fs = std::filesystem;
+
+fs::path temp_dir(const std::string& tag) {
+  const fs::path d = fs::temp_directory_path() / ("pmd_calib_file_" + tag + "_" + std::to_string(::getpid()));
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d;
+}
+
+CalibrationFile sample() {
+  const sim::Scene s = sim::default_scene();
+  CalibrationFile c;
+  c.camera = s.camera;
+  c.has_stage = true;
+  c.screen = s.screen;
+  SagGrid g;
+  g.nx = 3;
+  g.ny = 2;
+  g.u0 = 100;
+  g.v0 = 50;
+  g.du = 1000;
+  g.dv = 1000;
+  g.z_mm = {0, 0.1, 0.2, -0.1, 0.0, 0.3};
+  c.screen.sag = g;
+  for (int k = 0; k < 3; ++k)
+    c.mirrors.push_back({"poses/p" + std::to_string(k), Eigen::Vector3d(0.1 * k, -0.4, -0.9).normalized(), 630.0 + k,
+                         1e-4, 2e-3, {20000, 0.005, 0.02, 0.004, 0.009, 0.02}});
+  c.stage = StageRecord{"flat", 10.0, "notch", 1e-5, 1e-4, 1e-3, 0.06, 300.01, 0.05, {15000, 0.005, 0.02, 0.004, 0.009, 0.02}};
+  c.camera_rms_px = 0.12;
+  c.camera_std = {1.7, 1.7, 2.8, 2.0, {0.005, 0.1, 1e-4, 1e-4, 0.7}};
+  c.screen_rotation_std_deg = {1e-4, 5e-5, 3e-5};
+  c.screen_translation_std_mm = {4e-4, 2e-3, 2e-3};
+  c.sigma0_mm = 0.0032;
+  c.residuals = {60000, 0.0045, 0.018, 0.0038, 0.008, 0.015};
+  c.residuals_without_sag = c.residuals;
+  c.sag_pv_mm = 0.4;
+  c.sources = {{"camera", "camera.json", std::string(64, 'a')}, {"pose", "poses/p0", std::string(64, 'b')}};
+  c.created = "2025-11-20T14:03:07Z";
+  c.software = "pmd-lab test";
+  return c;
+}
+
+TEST(CalibrationFile, RoundTripsEveryField) {
+  const fs::path d = temp_dir("rt");
+  const CalibrationFile c = sample();
+  ASSERT_TRUE(write_calibration_file(d / "cal.json", c).ok());
+  auto r = read_calibration_file(d / "cal.json");
+  ASSERT_TRUE(r.ok()) << r.error().message();
+  EXPECT_TRUE(r->has_stage);
+  EXPECT_LT((r->camera.K - c.camera.K).norm(), 1e-9);
+  EXPECT_LT((r->camera.R_wc - c.camera.R_wc).norm(), 1e-12);
+  EXPECT_LT((r->screen.t_sc - c.screen.t_sc).norm(), 1e-9);
+  ASSERT_TRUE(r->screen.sag.has_value());
+  EXPECT_EQ(r->screen.sag->z_mm, c.screen.sag->z_mm);
+  ASSERT_EQ(r->mirrors.size(), 3u);
+  EXPECT_EQ(r->mirrors[2].dataset, "poses/p2");
+  EXPECT_NEAR(r->mirrors[1].distance_mm, 631.0, 1e-12);
+  EXPECT_NEAR(r->screen_translation_std_mm.y(), 2e-3, 1e-15);
+  ASSERT_TRUE(r->stage.has_value());
+  EXPECT_EQ(r->stage->orientation, "notch");
+  EXPECT_EQ(r->sources.size(), 2u);
+  EXPECT_EQ(r->created, c.created);
+  fs::remove_all(d);
+}
+
+TEST(CalibrationFile, InvalidFilesAreRefusedNamingTheField) {
+  const nlohmann::json good = calibration_to_json(sample());
+  struct Case {
+    std::function<void(nlohmann::json&)> edit;
+    std::string field;
+  };
+  const std::vector<Case> cases = {
+      {[](nlohmann::json& j) { j["format"] = "pmd-calibration/2"; }, "format"},
+      {[](nlohmann::json& j) { j["screen"]["R_sc"][0] = 2.0; }, "screen.R_sc"},
+      {[](nlohmann::json& j) { j["mirrors"].erase(0); }, "mirrors"},
+      {[](nlohmann::json& j) { j["mirrors"][1]["normal_c"] = {0, 0, 2}; }, "mirrors[1].normal_c"},
+      {[](nlohmann::json& j) { j["mirrors"][0]["distance_mm"] = -3; }, "mirrors[0].distance_mm"},
+      {[](nlohmann::json& j) { j["uncertainty"]["screen"]["translation_std_mm"][0] = -1; }, "uncertainty.screen"},
+      {[](nlohmann::json& j) { j["sources"][1]["sha256"] = "xyz"; }, "sources[1].sha256"},
+      {[](nlohmann::json& j) { j["created"] = "yesterday"; }, "created"},
+      {[](nlohmann::json& j) { j["camera"]["K"] = nullptr; }, "camera.K"},
+      {[](nlohmann::json& j) { j["screen"]["sag"]["z_mm"] = {1, 2}; }, "screen.sag.z_mm"},
+      {[](nlohmann::json& j) { j["camera"].erase("R_wc"); j["camera"].erase("t_wc_mm"); }, "camera.R_wc"},
+  };
+  for (const Case& c : cases) {
+    nlohmann::json j = good;
+    c.edit(j);
+    auto r = calibration_from_json(j, "cal.json");
+    ASSERT_FALSE(r.ok()) << c.field;
+    EXPECT_EQ(r.error().field.rfind("cal.json: " + c.field, 0), 0u) << r.error().message();
+  }
+  // And the writer refuses to write what it could not read back.
+  CalibrationFile bad = sample();
+  bad.mirrors.resize(2);
+  const fs::path d = temp_dir("bad");
+  EXPECT_FALSE(write_calibration_file(d / "cal.json", bad).ok());
+  EXPECT_FALSE(fs::exists(d / "cal.json"));
+  fs::remove_all(d);
+}
+
+TEST(CalibrationFile, StaleOrMismatchedCalibrationsAreRefused) {
+  CalibrationFile c = sample();
+  CalibrationPolicy p;
+  p.now = *parse_iso8601_utc("2025-12-01T00:00:00Z");
+  EXPECT_TRUE(check_calibration(c, "cal.json", p).ok());
+  p.max_age_days = 7.0;
+  Status s = check_calibration(c, "cal.json", p);
+  ASSERT_FALSE(s.ok());
+  EXPECT_EQ(s.error().field, "cal.json: created");
+  EXPECT_NE(s.error().reason.find("stale"), std::string::npos) << s.error().message();
+  p.max_age_days.reset();
+  p.now = *parse_iso8601_utc("2025-11-01T00:00:00Z");
+  EXPECT_FALSE(check_calibration(c, "cal.json", p).ok());  // created in the future
+  p.now = *parse_iso8601_utc("2025-12-01T00:00:00Z");
+  c.has_stage = false;
+  c.stage.reset();
+  p.require_stage = true;
+  s = check_calibration(c, "cal.json", p);
+  ASSERT_FALSE(s.ok());
+  EXPECT_NE(s.error().reason.find("--stage"), std::string::npos);
+
+  Dataset ds;
+  ds.camera = c.camera;
+  ds.screen = c.screen;
+  EXPECT_TRUE(check_calibration_matches(c, "cal.json", ds, "DS").ok());
+  ds.camera.width = 2448;
+  s = check_calibration_matches(c, "cal.json", ds, "DS");
+  ASSERT_FALSE(s.ok());
+  EXPECT_EQ(s.error().field, "cal.json: camera.width");
+  ds.camera.width = c.camera.width;
+  ds.screen.pitch_u_mm = 0.25;
+  EXPECT_FALSE(check_calibration_matches(c, "cal.json", ds, "DS").ok());
+
+  // apply_calibration: camera and screen from the file; without a stage
+  // frame the dataset keeps its own camera pose.
+  Dataset d2;
+  d2.camera = c.camera;
+  d2.camera.R_wc = Eigen::Matrix3d::Identity();
+  d2.camera.t_wc = Eigen::Vector3d(1, 2, 3);
+  apply_calibration(c, d2);
+  EXPECT_EQ(d2.camera.t_wc, Eigen::Vector3d(1, 2, 3));
+  EXPECT_TRUE(d2.screen.sag.has_value());
+}
+
+TEST(CalibrationFile, DatasetHashFollowsTheBytesAndSourcesAreVerified) {
+  const fs::path d = temp_dir("hash");
+  const fs::path ds = d / "pose";
+  fs::create_directories(ds / "frames");
+  {
+    std::ofstream(ds / "dataset.json") << R"({"format": "pmd-dataset/1", "frames": [{"file": "frames/a.png"}, {"file": "frames/b.png"}]})";
+    std::ofstream(ds / "frames/a.png") << "AAAA";
+    std::ofstream(ds / "frames/b.png") << "BBBB";
+  }
+  auto h1 = sha256_dataset(ds);
+  ASSERT_TRUE(h1.ok()) << h1.error().message();
+  EXPECT_EQ(h1->size(), 64u);
+  // Moving the directory keeps the hash.
+  fs::rename(ds, d / "moved");
+  auto h2 = sha256_dataset(d / "moved");
+  ASSERT_TRUE(h2.ok());
+  EXPECT_EQ(*h1, *h2);
+  // sha256 of a known string.
+  {
+    std::ofstream(d / "abc.txt") << "abc";
+  }
+  EXPECT_EQ(*sha256_file(d / "abc.txt"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
+
+  CalibrationFile c = sample();
+  c.sources = {{"pose", (d / "moved").string(), *h2}};
+  CalibrationPolicy p;
+  p.now = *parse_iso8601_utc("2025-12-01T00:00:00Z");
+  p.verify_sources = true;
+  EXPECT_TRUE(check_calibration(c, "cal.json", p).ok());
+  {
+    std::ofstream(d / "moved/frames/b.png") << "BBBC";
+  }
+  Status s = check_calibration(c, "cal.json", p);
+  ASSERT_FALSE(s.ok());
+  EXPECT_EQ(s.error().field, "cal.json: sources[0].sha256");
+  // A missing frame is an error naming it.
+  fs::remove(d / "moved/frames/a.png");
+  auto h3 = sha256_dataset(d / "moved");
+  ASSERT_FALSE(h3.ok());
+  EXPECT_NE(h3.error().field.find("a.png"), std::string::npos);
+  fs::remove_all(d);
+}
+
+TEST(CalibrationFile, CameraFileRoundTrip) {
+  const fs::path d = temp_dir("cam");
+  CameraFile c;
+  c.camera = sim::default_scene().camera;
+  c.rms_px = 0.3;
+  c.std = {1.5, 1.4, 2.0, 2.1, {0.004, 0.05, 1e-4, 1e-4, 0.3}};
+  c.board_cols = 9;
+  c.board_rows = 6;
+  c.square_mm = 25;
+  c.images = {{"a.png", true, 0.25}, {"lens_cap.png", false, 0}};
+  c.created = iso8601_utc(std::chrono::system_clock::now());
+  ASSERT_TRUE(write_camera_file(d / "camera.json", c).ok());
+  auto r = read_camera_file(d / "camera.json");
+  ASSERT_TRUE(r.ok()) << r.error().message();
+  EXPECT_LT((r->camera.K - c.camera.K).norm(), 1e-9);
+  EXPECT_EQ(r->images.size(), 2u);
+  EXPECT_FALSE(r->images[1].detected);
+  EXPECT_NEAR(r->std.cx, 2.0, 1e-15);
+  {
+    std::ofstream(d / "bad.json") << R"({"format": "pmd-camera/1", "width": 1920, "height": 1200, "K": [1,0,0, 0,1,0, 0,0,1], "dist": [0,0,0,0], "rms_px": 0.1, "std": {}})";
+  }
+  auto b = read_camera_file(d / "bad.json");
+  ASSERT_FALSE(b.ok());
+  EXPECT_EQ(b.error().field, (d / "bad.json").string() + ": dist");
+  fs::remove_all(d);
+}
+
+}  // namespace
+}  // namespace pmd

@@ -1,0 +1,251 @@
+// pmd-lab calibrate camera | screen, run as a process on datasets written
+// to disk: the happy path and the bad inputs of issue 4 (exit 2, one line
+// naming the file or field, and no calibration file written).
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include <gtest/gtest.h>
+
+#include "board_sim.hpp"
+#include "calib_sim.hpp"
+#include "dataset/calibration_file.hpp"
+#include "dataset/dataset.hpp"
+#include "dataset/images.hpp"
+#include "sim/render.hpp"
+
+#ifndef PMD_LAB_EXE
+#error "PMD_LAB_EXE must name the pmd-lab binary"
+#endif
+
+namespace pmd {
+namespace {
+
+namespace fs = std::filesystem;
+using namespace calibtest;
+
+struct LabRun {
+  int code = -1;
+  std::string out, err;
+};
+
+LabRun pmd_lab(const std::string& args, const fs::path& dir) {
+  const std::string cmd = std::string(PMD_LAB_EXE) + " " + args + " > " + (dir / "stdout.txt").string() + " 2> " +
+                          (dir / "stderr.txt").string();
+  const int st = std::system(cmd.c_str());
+  LabRun r;
+  r.code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  auto slurp = [](const fs::path& p) {
+    std::ifstream in(p);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return ss.str();
+  };
+  r.out = slurp(dir / "stdout.txt");
+  r.err = slurp(dir / "stderr.txt");
+  return r;
+}
+
+// The rig with the camera binned by 4 (480 x 300, same field of view): the
+// process test needs files on disk, not the full resolution.
+sim::Scene small_rig() {
+  sim::Scene s = sim::default_scene();
+  CameraModel& c = s.camera;
+  c.width /= 4;
+  c.height /= 4;
+  c.K(0, 0) /= 4;
+  c.K(1, 1) /= 4;
+  c.K(0, 2) = (c.K(0, 2) + 0.5) / 4 - 0.5;
+  c.K(1, 2) = (c.K(1, 2) + 0.5) / 4 - 0.5;
+  s.render.blur_sigma_px = 0.5;
+  s.render.read_noise_fs = 0.002;
+  return s;
+}
+
+Status write_scene_dataset(const sim::Scene& s, const fs::path& dir) {
+  PMD_TRY_ASSIGN(sim::RenderedSequence seq, sim::render(s, 2));
+  Dataset ds;
+  ds.camera = s.camera;
+  ds.bit_depth = s.render.bit_depth;
+  ds.screen = s.screen;
+  for (const FringeFrame& f : seq.frames) ds.frames.push_back({f, frame_file_name(f)});
+  return write_dataset(dir, ds, seq.images);
+}
+
+class Cli : public ::testing::Test {
+ protected:
+  static fs::path root_;
+  static void SetUpTestSuite() {
+    root_ = fs::temp_directory_path() / ("pmd_calib_cli_" + std::to_string(::getpid()));
+    fs::remove_all(root_);
+    fs::create_directories(root_);
+    const sim::Scene rig = small_rig();
+    const auto specs = twelve_poses();
+    for (int k = 0; k < 4; ++k) {
+      sim::Scene s = mirror_scene(rig, specs[static_cast<std::size_t>(k)]);
+      s.render.seed = 20 + static_cast<std::uint64_t>(k);
+      ASSERT_TRUE(write_scene_dataset(s, root_ / ("pose" + std::to_string(k))).ok());
+    }
+    sim::Scene flat = rig;
+    flat.surface = std::make_shared<sim::Plane>(10.0, 0.0, 0.0);
+    flat.wafer.diameter_mm = 300;
+    flat.wafer.notch = true;
+    ASSERT_TRUE(write_scene_dataset(flat, root_ / "flat").ok());
+    sim::Scene dark = mirror_scene(rig, specs[0]);
+    dark.reflectance = 0.0;  // mirror removed: nothing but the dark stage
+    ASSERT_TRUE(write_scene_dataset(dark, root_ / "dark").ok());
+    // Checkerboard images of the same camera, and one that shows no board.
+    const RayMap map(rig.camera);
+    const CheckerboardSpec board{9, 6, 25.0};
+    std::uint64_t seed = 1;
+    fs::create_directories(root_ / "boards");
+    for (const auto& [R, t] : board_poses(board)) {
+      const BoardImage b = render_board(map, board, R, t, seed, "");
+      ASSERT_TRUE(write_frame_png(root_ / "boards" / ("b" + std::to_string(seed) + ".png"), b.image, 8).ok());
+      ++seed;
+    }
+    ASSERT_TRUE(write_frame_png(root_ / "boards" / "lens_cap.png", Image<std::uint16_t>(480, 300, 10), 8).ok());
+  }
+  static void TearDownTestSuite() { fs::remove_all(root_); }
+  static std::string p(const std::string& rel) { return (root_ / rel).string(); }
+  static std::string boards() {
+    std::string s;
+    for (int k = 1; k <= 10; ++k) s += " " + p("boards/b" + std::to_string(k) + ".png");
+    return s + " " + p("boards/lens_cap.png");
+  }
+};
+fs::path Cli::root_;
+
+TEST_F(Cli, CameraThenScreenWithStage) {
+  const fs::path d = root_ / "run_ok";
+  fs::create_directories(d);
+  LabRun r = pmd_lab("calibrate camera --board 9x6 --square-mm 25 --out " + (d / "camera.json").string() + boards(), d);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.err.find("lens_cap.png"), std::string::npos) << "undetected image must be reported: " << r.err;
+  auto cam = read_camera_file(d / "camera.json");
+  ASSERT_TRUE(cam.ok()) << cam.error().message();
+  EXPECT_EQ(cam->images.size(), 11u);
+  EXPECT_FALSE(cam->images.back().detected);
+  std::printf("camera.json: fx %.2f (truth %.2f) +- %.2f, RMS %.3f px\n", cam->camera.K(0, 0), small_rig().camera.K(0, 0),
+              cam->std.fx, cam->rms_px);
+
+  r = pmd_lab("calibrate screen --camera " + (d / "camera.json").string() + " --pose " + p("pose0") + " --pose " +
+                  p("pose1") + " --pose " + p("pose2") + " --pose " + p("pose3") + " --stride 2 --stage " + p("flat") +
+                  " --flat-thickness-mm 10 --out " + (d / "calibration.json").string(),
+              d);
+  ASSERT_EQ(r.code, 0) << r.err << r.out;
+  auto cal = read_calibration_file(d / "calibration.json");
+  ASSERT_TRUE(cal.ok()) << cal.error().message();
+  EXPECT_TRUE(cal->has_stage);
+  EXPECT_EQ(cal->mirrors.size(), 4u);
+  EXPECT_EQ(cal->sources.size(), 6u);  // camera.json, 4 poses, the flat
+  const sim::Scene rig = small_rig();
+  const double t_err = (cal->screen.t_sc - rig.screen.t_sc).norm();
+  std::printf("pmd-lab on 480x300 datasets with its own board calibration: screen t error %.3f mm, stage origin "
+              "error %.3f mm (the camera's fx is %.2f %% off)\n",
+              t_err, (cal->camera.t_wc - rig.camera.t_wc).norm(),
+              100 * (cam->camera.K(0, 0) / rig.camera.K(0, 0) - 1));
+  CalibrationPolicy pol;
+  pol.verify_sources = true;
+  pol.require_stage = true;
+  EXPECT_TRUE(check_calibration(*cal, "calibration.json", pol).ok());
+  EXPECT_TRUE(fs::exists(d / "calibration-residuals" / "pose_00_residual.png"));
+  EXPECT_TRUE(fs::exists(d / "calibration-residuals" / "screen_residual.png"));
+
+  // With the true intrinsics the screen comes out right: what is left
+  // above is the 480x300 board calibration, not the screen calibration.
+  CameraFile truth;
+  truth.camera = rig.camera;
+  truth.created = iso8601_utc(std::chrono::system_clock::now());
+  ASSERT_TRUE(write_camera_file(d / "truth.json", truth).ok());
+  r = pmd_lab("calibrate screen --camera " + (d / "truth.json").string() + " --pose " + p("pose0") + " --pose " +
+                  p("pose1") + " --pose " + p("pose2") + " --pose " + p("pose3") + " --stride 1 --out " +
+                  (d / "cal_truth.json").string(),
+              d);
+  ASSERT_EQ(r.code, 0) << r.err;
+  auto ct = read_calibration_file(d / "cal_truth.json");
+  ASSERT_TRUE(ct.ok());
+  EXPECT_FALSE(ct->has_stage);
+  const double t2 = (ct->screen.t_sc - rig.screen.t_sc).norm();
+  std::printf("pmd-lab with the true intrinsics: screen t error %.4f mm (1-sigma %.4f mm)\n", t2,
+              ct->screen_translation_std_mm.norm());
+  EXPECT_LT(t2, 5 * ct->screen_translation_std_mm.norm() + 0.01);
+}
+
+TEST_F(Cli, BadInputIsRefusedWithOneLineAndNoFile) {
+  const fs::path d = root_ / "run_bad";
+  fs::create_directories(d);
+  const std::string out = (d / "calibration.json").string();
+  // A camera.json for the dataset's camera (truth intrinsics).
+  CameraFile cf;
+  cf.camera = small_rig().camera;
+  cf.created = iso8601_utc(std::chrono::system_clock::now());
+  ASSERT_TRUE(write_camera_file(d / "camera.json", cf).ok());
+  const std::string cam = " --camera " + (d / "camera.json").string();
+  auto expect_refused = [&](const LabRun& r, const std::string& needle) {
+    std::printf("exit %d: %s", r.code, r.err.c_str());
+    EXPECT_EQ(r.code, 2) << r.err;
+    EXPECT_NE(r.err.find(needle), std::string::npos) << r.err;
+    EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+    EXPECT_FALSE(fs::exists(out));
+  };
+  // Too few poses.
+  expect_refused(pmd_lab("calibrate screen" + cam + " --pose " + p("pose0") + " --pose " + p("pose1") + " --out " + out, d),
+                 "under-determined");
+  // A NaN-only decode names the dataset.
+  expect_refused(pmd_lab("calibrate screen" + cam + " --pose " + p("pose0") + " --pose " + p("dark") + " --pose " +
+                             p("pose2") + " --out " + out,
+                         d),
+                 p("dark"));
+  // Nearly parallel: the same pose three times.
+  expect_refused(pmd_lab("calibrate screen" + cam + " --pose " + p("pose0") + " --pose " + p("pose0") + " --pose " +
+                             p("pose0") + " --stride 2 --out " + out,
+                         d),
+                 "nearly parallel");
+  // Datasets from different camera settings: one pose refocused (K).
+  const fs::path refocused = root_ / "pose2_refocused";
+  if (!fs::exists(refocused)) {
+    fs::copy(root_ / "pose2", refocused, fs::copy_options::recursive);
+    std::ifstream in(refocused / "dataset.json");
+    nlohmann::json j = nlohmann::json::parse(in);
+    in.close();
+    j["camera"]["K"][0] = j["camera"]["K"][0].get<double>() * 1.01;
+    std::ofstream(refocused / "dataset.json") << j.dump(1);
+  }
+  expect_refused(pmd_lab("calibrate screen" + cam + " --pose " + p("pose0") + " --pose " + p("pose1") + " --pose " +
+                             refocused.string() + " --out " + out,
+                         d),
+                 "different camera settings");
+  // A camera calibration for another camera.
+  CameraFile other = cf;
+  other.camera = sim::default_scene().camera;
+  ASSERT_TRUE(write_camera_file(d / "other.json", other).ok());
+  expect_refused(pmd_lab("calibrate screen --camera " + (d / "other.json").string() + " --pose " + p("pose0") +
+                             " --pose " + p("pose1") + " --pose " + p("pose2") + " --out " + out,
+                         d),
+                 "pose0/dataset.json: camera.width");
+  // A missing dataset.
+  expect_refused(pmd_lab("calibrate screen" + cam + " --pose " + p("nope") + " --pose " + p("pose1") + " --pose " +
+                             p("pose2") + " --out " + out,
+                         d),
+                 "nope");
+  // No corners anywhere: the images are listed.
+  const std::string cam_out = (d / "cam2.json").string();
+  LabRun r = pmd_lab("calibrate camera --board 9x6 --square-mm 25 --out " + cam_out + " " + p("boards/lens_cap.png") + " " +
+                      p("boards/lens_cap.png"),
+                  d);
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("not detected: " + p("boards/lens_cap.png")), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(cam_out));
+  r = pmd_lab("calibrate camera --board 9by6 --square-mm 25 --out " + cam_out + " " + p("boards/b1.png"), d);
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("--board"), std::string::npos) << r.err;
+}
+
+}  // namespace
+}  // namespace pmd
