@@ -7,6 +7,7 @@
 #include <memory>
 
 #include "common/plot.hpp"
+#include "dataset/calibration_file.hpp"
 #include "dataset/dataset.hpp"
 #include "dataset/files.hpp"
 #include "dataset/result_io.hpp"
@@ -20,7 +21,8 @@ namespace fs = std::filesystem;
 namespace {
 
 struct ProcessArgs {
-  std::string dataset, out, integrator = "slih";
+  std::string dataset, out, integrator = "slih", calibration;
+  double max_calibration_age_days = 0;  // 0: no limit
   double grid_mm = 0.5, diameter_mm = 0.0, edge_exclusion_mm = 3.0;
   int iterations = 4;
   int curvature_window = 5;
@@ -45,6 +47,16 @@ Status write_pictures(const fs::path& dir, const MeasurementResult& m, double di
 Status run(const ProcessArgs& a) {
   PMD_TRY_ASSIGN(Integrator method, parse_integrator(a.integrator));
   PMD_TRY_ASSIGN(Dataset ds, read_dataset(a.dataset));
+  if (!a.calibration.empty()) {
+    // Camera and screen come from the calibration file; an invalid, stale
+    // or mismatched one is refused before any work is done.
+    PMD_TRY_ASSIGN(CalibrationFile cal, read_calibration_file(a.calibration));
+    CalibrationPolicy policy;
+    if (a.max_calibration_age_days > 0) policy.max_age_days = a.max_calibration_age_days;
+    PMD_TRY(check_calibration(cal, a.calibration, policy));
+    PMD_TRY(check_calibration_matches(cal, a.calibration, ds, a.dataset));
+    apply_calibration(cal, ds);
+  }
   PMD_TRY_ASSIGN(std::vector<Image<std::uint16_t>> images, load_frames(a.dataset, ds));
   ProcessOptions o;
   o.diameter_mm = a.diameter_mm > 0 ? a.diameter_mm : ds.wafer->diameter_mm;
@@ -66,6 +78,7 @@ Status run(const ProcessArgs& a) {
   for (const std::string& w : m->warnings) std::fprintf(stderr, "pmd-lab: warning: %s\n", w.c_str());
   const nlohmann::json extra{
       {"dataset", fs::absolute(a.dataset).string()},
+      {"calibration", a.calibration.empty() ? nlohmann::json(nullptr) : nlohmann::json(fs::absolute(a.calibration).string())},
       {"options",
        {{"grid_mm", o.grid_mm}, {"diameter_mm", o.diameter_mm}, {"edge_exclusion_mm", o.edge_exclusion_mm},
         {"integrator", to_string(o.integrator)}, {"iterations", o.iterations},
@@ -93,6 +106,9 @@ void add_process(CLI::App& app, Command* run_out) {
   sub->add_option("--edge-exclusion-mm", args->edge_exclusion_mm, "edge exclusion for bow, warp and radius");
   sub->add_option("--integrator", args->integrator, "slih | sli | hfli | tfli");
   sub->add_option("--iterations", args->iterations, "RC rounds");
+  sub->add_option("--calibration", args->calibration, "calibration.json: camera and screen from it, not the dataset");
+  sub->add_option("--max-calibration-age-days", args->max_calibration_age_days,
+                  "refuse a calibration older than this (0: no limit)");
   sub->add_option("--curvature-window", args->curvature_window, "nodes per side of the local slope fit (odd)");
   sub->callback([args, run_out] { *run_out = [args] { return run(*args); }; });
 }

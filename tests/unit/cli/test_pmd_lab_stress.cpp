@@ -208,6 +208,14 @@ TEST_F(LabStress, ProcessBadOptions) {
              dir_ / "r");
   expect_bad("process " + ds.string() + " --out " + (dir_ / "r").string() + " --integrator magic", "method",
              dir_ / "r");
+  // A calibration that is missing, or not a calibration: refused, naming it.
+  expect_bad("process " + ds.string() + " --out " + (dir_ / "r").string() + " --calibration " +
+                 (dir_ / "nope.json").string(),
+             "nope.json", dir_ / "r");
+  std::ofstream(dir_ / "cal.json") << R"({"format": "pmd-calibration/1", "camera": {"width": 40}})";
+  expect_bad("process " + ds.string() + " --out " + (dir_ / "r").string() + " --calibration " +
+                 (dir_ / "cal.json").string(),
+             "cal.json", dir_ / "r");
 }
 
 }  // namespace
