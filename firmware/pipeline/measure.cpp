@@ -77,6 +77,8 @@ Expected<MeasurementResult> process_decoded(const DecodeResult& decoded, const C
 Expected<MeasurementResult> process_frames(std::span<const CapturedFrame> frames, int bit_depth,
                                            const CameraModel& camera, const ScreenModel& screen,
                                            const ProcessOptions& o, IntegrationCache* cache) {
+  // Bad options are refused before the (costly) decode, not after it.
+  PMD_TRY(validate(o));
   const auto t0 = std::chrono::steady_clock::now();
   PMD_TRY_ASSIGN(DecodeResult d, decode(frames, bit_depth, screen.width_px, screen.height_px, o.decode));
   const double decode_s = seconds_since(t0);

@@ -57,7 +57,6 @@ Status run(const ProcessArgs& a) {
     PMD_TRY(check_calibration_matches(cal, a.calibration, ds, a.dataset));
     apply_calibration(cal, ds);
   }
-  PMD_TRY_ASSIGN(std::vector<Image<std::uint16_t>> images, load_frames(a.dataset, ds));
   ProcessOptions o;
   o.diameter_mm = a.diameter_mm > 0 ? a.diameter_mm : ds.wafer->diameter_mm;
   o.grid_mm = a.grid_mm;
@@ -68,6 +67,8 @@ Status run(const ProcessArgs& a) {
   o.seed_y_mm = ds.wafer->seed_y_mm;
   o.seed_z_mm = ds.wafer->nominal_z_mm;
   o.curvature.window = a.curvature_window;
+  PMD_TRY(validate(o));  // before reading the frames, the slow part
+  PMD_TRY_ASSIGN(std::vector<Image<std::uint16_t>> images, load_frames(a.dataset, ds));
   const auto frames = captured_frames(ds, images);
   auto m = process_frames(frames, ds.bit_depth, ds.camera, ds.screen, o);
   if (!m.ok()) {
