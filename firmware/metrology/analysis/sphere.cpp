@@ -52,7 +52,7 @@ Status check_height(const Map& m) {
 
 }  // namespace
 
-Expected<SphereFit> fit_sphere(const Map& height) {
+Expected<SphereFit> fit_sphere(const Map& height, Map* residual) {
   if (Status s = check_height(height); !s) return s.error();
   const Centroid c = centroid_of(height);
   if (c.n < 4) return Error{ErrorCode::kDegenerate, "height", "a sphere needs at least 4 valid samples"};
@@ -103,6 +103,7 @@ Expected<SphereFit> fit_sphere(const Map& height) {
   }
 
   // Residuals: signed distance to the sphere (or plane), positive on +z side.
+  if (residual) *residual = Map(height.grid);
   double s2 = 0, lo = inf, hi = -inf;
   const double n_plane = std::sqrt(1.0 + q(1) * q(1) + q(2) * q(2));
   for (int j = 0; j < height.grid.ny; ++j)
@@ -120,6 +121,7 @@ Expected<SphereFit> fit_sphere(const Map& height) {
         const double u = (x - c.x) / c.scale, v = (y - c.y) / c.scale, w = (z - c.z) / c.scale;
         r = (w - q(0) - q(1) * u - q(2) * v - q(3) * (u * u + v * v + w * w)) * c.scale / n_plane;
       }
+      if (residual) (*residual)(i, j) = r;
       s2 += r * r;
       lo = std::min(lo, r);
       hi = std::max(hi, r);

@@ -27,8 +27,10 @@ struct SphereFit {
 // well conditioned as the radius goes to infinity; it is exact on exact
 // data and equals the vertical-residual fit to first order in the slopes.
 // Errors: "height" empty (kInvalidArgument) or fewer than 4 valid samples /
-// samples on one line (kDegenerate).
-Expected<SphereFit> fit_sphere(const Map& height);
+// samples on one line (kDegenerate). With `residual`, it receives those
+// signed distances per node (NaN where `height` is invalid): the map a
+// reference-sphere verification shows.
+Expected<SphereFit> fit_sphere(const Map& height, Map* residual = nullptr);
 
 // z = z0_mm + slope_x * x + slope_y * y.
 struct Plane {

@@ -20,15 +20,8 @@ using namespace calibtest;
 
 TEST(CameraIntrinsics, RecoversThePaperCameraAndListsUndetectedImages) {
   const CameraModel truth = sim::default_scene().camera;
-  const RayMap map(truth);
-  const CheckerboardSpec board{9, 6, 25.0};
-  std::vector<BoardImage> images;
-  std::uint64_t seed = 1;
-  for (const auto& [R, t] : board_poses(board)) {
-    ASSERT_TRUE(board_visible(truth, board, R, t)) << "board pose " << seed << " leaves the image";
-    images.push_back(render_board(map, board, R, t, seed, "board_" + std::to_string(seed) + ".png"));
-    ++seed;
-  }
+  const CheckerboardSpec board = standard_board();
+  std::vector<BoardImage> images = standard_board_images(truth);
   BoardImage blank;
   blank.name = "lens_cap.png";
   blank.image = Image<std::uint16_t>(truth.width, truth.height, 12);
@@ -89,7 +82,7 @@ TEST(CameraIntrinsics, RecoversThePaperCameraAndListsUndetectedImages) {
   }
   std::printf("ray bundle vs truth after the best rotation: RMS %.3f px, max %.3f px\n",
               std::sqrt(ss / static_cast<double>(rt.size())), worst);
-  EXPECT_LT(std::sqrt(ss / static_cast<double>(rt.size())), 0.5);
+  EXPECT_LT(std::sqrt(ss / static_cast<double>(rt.size())), 0.05);
 
   // The chain: the screen calibrated with these intrinsics (the inverse
   // method trusts them) against the one calibrated with the true ones.
@@ -104,11 +97,20 @@ TEST(CameraIntrinsics, RecoversThePaperCameraAndListsUndetectedImages) {
   auto s_true = calibrate_screen(rig.camera, rig.screen, poses, so);
   auto s_board = calibrate_screen(c.camera, rig.screen, poses, so);
   ASSERT_TRUE(s_true.ok() && s_board.ok());
-  std::printf("screen pose with the board intrinsics: t error %.3f mm, rotation error %.4f deg (true intrinsics: "
-              "%.4f mm, %.5f deg); residual RMS %.4f vs %.4f screen px\n",
+  // The camera frame is defined by the intrinsics (a principal point 0.5 px
+  // off is a 0.01 deg rotation of it): compare in the truth's frame, through
+  // the best rotation of the ray bundles above.
+  const Eigen::Matrix3d R_aligned = Rb * s_board->screen.R_sc;
+  const Eigen::Vector3d t_aligned = Rb * s_board->screen.t_sc;
+  std::printf("screen pose with the board intrinsics: t error %.3f mm, rotation error %.4f deg in its own camera frame; "
+              "%.3f mm, %.4f deg in the truth's (true intrinsics: %.4f mm, %.5f deg); residual RMS %.4f vs %.4f "
+              "screen px\n",
               (s_board->screen.t_sc - rig.screen.t_sc).norm(), rotation_error_deg(s_board->screen.R_sc, rig.screen.R_sc),
+              (t_aligned - rig.screen.t_sc).norm(), rotation_error_deg(R_aligned, rig.screen.R_sc),
               (s_true->screen.t_sc - rig.screen.t_sc).norm(), rotation_error_deg(s_true->screen.R_sc, rig.screen.R_sc),
               s_board->bundle.residuals[0].rms_px, s_true->bundle.residuals[0].rms_px);
+  EXPECT_LE((t_aligned - rig.screen.t_sc).norm(), 0.05);
+  EXPECT_LE(rotation_error_deg(R_aligned, rig.screen.R_sc), 0.005);
 }
 
 }  // namespace

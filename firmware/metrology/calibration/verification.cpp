@@ -1,0 +1,45 @@
+#include "metrology/calibration/verification.hpp"
+
+#include <cmath>
+#include <cstdio>
+
+namespace pmd {
+
+namespace {
+
+std::string format(const char* fmt, double a, double b) {
+  char buf[200];
+  std::snprintf(buf, sizeof buf, fmt, a, b);
+  return buf;
+}
+
+}  // namespace
+
+Expected<SphereVerification> verify_reference_sphere(const Map& height, double nominal_radius_mm,
+                                                     const SphereTolerance& tol) {
+  if (!std::isfinite(nominal_radius_mm) || nominal_radius_mm == 0.0)
+    return invalid("nominal_radius_mm", "must be finite and non-zero (> 0 concave, < 0 convex)");
+  if (!(tol.max_radius_error_pct >= 0)) return invalid("max_radius_error_pct", "must be >= 0");
+  if (!(tol.max_pv_um >= 0)) return invalid("max_pv_um", "must be >= 0");
+  if (!(tol.max_rms_um >= 0)) return invalid("max_rms_um", "must be >= 0");
+  SphereVerification v;
+  v.nominal_radius_mm = nominal_radius_mm;
+  PMD_TRY_ASSIGN(v.fit, fit_sphere(height, &v.residual_mm));
+  v.radius_error_mm = v.fit.radius_mm - nominal_radius_mm;
+  v.radius_error_pct = 100.0 * v.radius_error_mm / std::abs(nominal_radius_mm);
+  v.pv_um = v.fit.residual_pv_mm * 1e3;
+  v.rms_um = v.fit.residual_rms_mm * 1e3;
+  // A sphere of the wrong sign is not "a large radius error": say so.
+  if (!(v.fit.radius_mm * nominal_radius_mm > 0))
+    v.failures.push_back(format("radius %.3f mm has the other sign than the nominal %.3f mm (concave > 0)",
+                                v.fit.radius_mm, nominal_radius_mm));
+  else if (!(std::abs(v.radius_error_pct) <= tol.max_radius_error_pct))
+    v.failures.push_back(format("radius error %+.4f %% exceeds %.4f %%", v.radius_error_pct, tol.max_radius_error_pct));
+  if (!(v.pv_um <= tol.max_pv_um))
+    v.failures.push_back(format("residual PV %.4f um exceeds %.4f um", v.pv_um, tol.max_pv_um));
+  if (!(v.rms_um <= tol.max_rms_um))
+    v.failures.push_back(format("residual RMS %.4f um exceeds %.4f um", v.rms_um, tol.max_rms_um));
+  return v;
+}
+
+}  // namespace pmd

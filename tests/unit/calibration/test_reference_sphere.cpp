@@ -1,0 +1,176 @@
+// Item 7, the verification step (paper section 6.1, Fig. 20): a concave
+// 500 mm-radius, 150 mm reference sphere, rendered through the simulated
+// section 6.1 rig whose panel sags by 3.8 mm PV (Fig. 19), decoded and
+// reconstructed (RC, SLIH, 0.5 mm grid) with the geometry the calibration
+// measured: screen pose and sag from twelve mirror poses, the stage frame
+// from a reference flat. Nothing of the simulated truth reaches the
+// reconstruction except, in the first two tests, the camera intrinsics
+// (the last test calibrates those from checkerboard images too).
+#include <cmath>
+#include <cstdio>
+
+#include <gtest/gtest.h>
+
+#include "board_sim.hpp"
+#include "calib_sim.hpp"
+#include "metrology/analysis/maps.hpp"
+#include "metrology/calibration/screen_calibration.hpp"
+#include "metrology/calibration/stage.hpp"
+#include "metrology/calibration/verification.hpp"
+#include "pipeline/measure.hpp"
+#include "sim/render.hpp"
+
+namespace pmd {
+namespace {
+using namespace calibtest;
+
+constexpr double kRadiusMm = 500.0, kApertureMm = 150.0, kEdgeExclusionMm = 3.0;
+constexpr double kFlatThicknessMm = 10.0;
+
+DecodeResult render_and_decode(const sim::Scene& s) {
+  auto seq = sim::render(s);
+  EXPECT_TRUE(seq.ok());
+  std::vector<CapturedFrame> frames;
+  for (std::size_t i = 0; i < seq->frames.size(); ++i) frames.push_back({seq->frames[i], &seq->images[i]});
+  auto d = decode(frames, s.render.bit_depth, s.screen.width_px, s.screen.height_px);
+  EXPECT_TRUE(d.ok());
+  return std::move(*d);
+}
+
+// The rig, its measurements (mirror poses traced with 0.02 screen px of
+// phase noise; the flat and the sphere rendered with 0.3 % read noise).
+struct Bench {
+  sim::Scene rig = sim::default_scene(kApertureMm);
+  ScreenModel panel;  // what the calibration is told: size and pitch, no sag
+  std::vector<PoseObservations> poses;
+  DecodeResult flat, sphere;
+  Bench() {
+    rig.screen.sag = injected_sag(rig.screen, 3.8);
+    panel = rig.screen;
+    panel.sag.reset();
+    const auto specs = twelve_poses();
+    for (int k = 0; k < 12; ++k)
+      poses.push_back(traced_observations(mirror_scene(rig, specs[static_cast<std::size_t>(k)]), 8, 0.02,
+                                          900 + static_cast<std::uint64_t>(k), "pose" + std::to_string(k)));
+    sim::Scene f = rig;
+    f.surface = std::make_shared<sim::Plane>(kFlatThicknessMm, 0.0, 0.0);
+    f.wafer.diameter_mm = 300.0;
+    f.wafer.notch = true;
+    f.render.read_noise_fs = 0.003;
+    f.render.seed = 91;
+    flat = render_and_decode(f);
+    sim::Scene s = rig;
+    s.surface = std::make_shared<sim::Sphere>(kRadiusMm, 0.0);  // concave: centre above
+    s.wafer.diameter_mm = kApertureMm;
+    s.wafer.notch = false;
+    s.render.read_noise_fs = 0.003;
+    s.render.seed = 92;
+    sphere = render_and_decode(s);
+  }
+};
+
+const Bench& bench() {
+  static const Bench b;
+  return b;
+}
+
+// A full calibration with the given intrinsics (their world pose unused):
+// screen pose and sag, then the stage frame from the flat.
+struct Calibrated {
+  CameraModel camera;  // intrinsics as given, pose from the stage calibration
+  ScreenModel screen;
+};
+
+Calibrated calibrate(const CameraModel& intrinsics, const ScreenCalibrationOptions& so = {}) {
+  const Bench& b = bench();
+  auto sc = calibrate_screen(intrinsics, b.panel, b.poses, so);
+  EXPECT_TRUE(sc.ok()) << (sc.ok() ? "" : sc.error().message());
+  StageObservation flat;
+  flat.name = "flat";
+  flat.u = b.flat.u;
+  flat.v = b.flat.v;
+  flat.modulation = b.flat.modulation;
+  flat.thickness_mm = kFlatThicknessMm;
+  auto st = calibrate_stage(sc->camera, sc->screen, flat);
+  EXPECT_TRUE(st.ok()) << (st.ok() ? "" : st.error().message());
+  Calibrated c{sc->camera, sc->screen};
+  c.camera.R_wc = st->R_wc;
+  c.camera.t_wc = st->t_wc;
+  return c;
+}
+
+SphereVerification measure(const char* what, const CameraModel& camera, const ScreenModel& screen) {
+  ProcessOptions o;
+  o.diameter_mm = kApertureMm;
+  o.grid_mm = 0.5;
+  auto m = process_decoded(bench().sphere, camera, screen, o);
+  EXPECT_TRUE(m.ok()) << (m.ok() ? "" : m.error().message());
+  auto v = verify_reference_sphere(apply_edge_exclusion(m->height, kApertureMm, kEdgeExclusionMm), kRadiusMm);
+  EXPECT_TRUE(v.ok());
+  std::printf("%s: radius %.3f mm (%+.4f %%), residual PV %.4f um, RMS %.4f um, %zu nodes, %s\n", what,
+              v->fit.radius_mm, v->radius_error_pct, v->pv_um, v->rms_um, v->fit.samples,
+              v->passed() ? "passes" : v->failures.front().c_str());
+  return std::move(*v);
+}
+
+// Must show: radius within 0.1 %, residual PV <= 0.48 um with the
+// compensation, and measurably worse without it.
+TEST(ReferenceSphere, WithSagCompensationMeetsThePaper) {
+  const Bench& b = bench();
+  const SphereVerification truth = measure("true geometry", b.rig.camera, b.rig.screen);
+  const Calibrated c = calibrate(b.rig.camera);
+  const SphereVerification with = measure("calibrated, sag compensated", c.camera, c.screen);
+  EXPECT_TRUE(with.passed());
+  EXPECT_LE(std::abs(with.radius_error_pct), 0.1);
+  EXPECT_LE(with.pv_um, 0.48);
+  EXPECT_LE(with.rms_um, 0.045);
+  // The calibration costs little against the true geometry (phase noise only).
+  EXPECT_LE(with.pv_um, 3.0 * truth.pv_um + 0.05);
+
+  // Sag compensation off in the reconstruction, the same calibration
+  // otherwise (the paper's Fig. 20e against 20f).
+  ScreenModel flat_panel = c.screen;
+  flat_panel.sag.reset();
+  const SphereVerification without = measure("calibrated, sag compensation off", c.camera, flat_panel);
+  EXPECT_GT(without.pv_um, 5.0 * with.pv_um);
+  EXPECT_GT(without.rms_um, 5.0 * with.rms_um);
+  EXPECT_GT(std::abs(without.radius_error_pct), 5.0 * std::abs(with.radius_error_pct));
+  EXPECT_FALSE(without.passed());
+}
+
+// The whole chain: intrinsics from the 25 simulated checkerboard views too.
+// The radius meets the target; the residual does not (docs/accuracy.md):
+// a camera ray error of 0.024 px RMS is a slope error of ~4e-6 rad, a few
+// tenths of a micrometre over the 150 mm sphere, and checkerboard corners
+// (cornerSubPix, 0.05 px RMS here) do not average below that.
+TEST(ReferenceSphere, WholeChainFromCheckerboardImages) {
+  const CameraModel truth = bench().rig.camera;
+  const auto& images = standard_board_images(truth);
+  auto cam = calibrate_camera(images, standard_board());
+  ASSERT_TRUE(cam.ok()) << cam.error().message();
+  const Calibrated c = calibrate(cam->camera);
+  const SphereVerification v = measure("whole chain (board intrinsics)", c.camera, c.screen);
+  std::printf("board intrinsics: fx %+.3f px, cx %+.3f px, cy %+.3f px off\n", cam->camera.K(0, 0) - truth.K(0, 0),
+              cam->camera.K(0, 2) - truth.K(0, 2), cam->camera.K(1, 2) - truth.K(1, 2));
+  EXPECT_LE(std::abs(v.radius_error_pct), 0.1);
+}
+
+TEST(ReferenceSphere, BadToleranceOrRadiusNamesTheField) {
+  Map m(Grid{-5, -5, 1, 1, 10, 10});
+  for (int j = 0; j < 10; ++j)
+    for (int i = 0; i < 10; ++i) m(i, j) = 0.001 * (i * i + j * j);
+  EXPECT_EQ(verify_reference_sphere(m, 0.0).error().field, "nominal_radius_mm");
+  EXPECT_EQ(verify_reference_sphere(m, NAN).error().field, "nominal_radius_mm");
+  SphereTolerance t;
+  t.max_pv_um = -1;
+  EXPECT_EQ(verify_reference_sphere(m, 500.0, t).error().field, "max_pv_um");
+  // Concave data against a convex nominal: a sign failure, not a radius error.
+  auto v = verify_reference_sphere(m, -500.0);
+  ASSERT_TRUE(v.ok());
+  ASSERT_FALSE(v->passed());
+  EXPECT_NE(v->failures.front().find("other sign"), std::string::npos);
+  EXPECT_FALSE(verify_reference_sphere(Map(Grid{-5, -5, 1, 1, 10, 10}), 500.0).ok());  // no valid node
+}
+
+}  // namespace
+}  // namespace pmd
