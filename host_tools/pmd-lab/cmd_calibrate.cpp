@@ -51,7 +51,7 @@ struct CameraArgs {
   std::string board, out;
   double square_mm = 0;
   std::vector<std::string> images;
-  bool fix_k3 = false;
+  bool fix_k3 = false, square_pixels = false;
   int min_images = 4;
 };
 
@@ -75,6 +75,7 @@ Status run_camera(const CameraArgs& a) {
   }
   CameraCalibrationOptions o;
   o.fix_k3 = a.fix_k3;
+  o.square_pixels = a.square_pixels;
   o.min_images = a.min_images;
   PMD_TRY_ASSIGN(CameraCalibration cal, calibrate_camera(images, board, o));
   CameraFile cf;
@@ -393,6 +394,7 @@ void add_calibrate(CLI::App& app, Command* run_out) {
   cam->add_option("--out", ca->out, "camera.json to write")->required();
   cam->add_option("IMAGE", ca->images, "grayscale board images (PNG)")->required();
   cam->add_flag("--fix-k3", ca->fix_k3, "hold k3 at 0 (few views of a narrow lens)");
+  cam->add_flag("--square-pixels", ca->square_pixels, "fx = fy (a sensor with square pixels)");
   cam->add_option("--min-images", ca->min_images, "fewest detected images accepted")->check(CLI::Range(1, 1000));
   cam->callback([ca, run_out] { *run_out = [ca] { return run_camera(*ca); }; });
 
@@ -415,6 +417,8 @@ void add_calibrate(CLI::App& app, Command* run_out) {
   scr->add_option("--min-modulation", sa->min_modulation, "decode: minimum fringe modulation, fraction of full scale")
       ->check(CLI::Range(0.0, 1.0));
   scr->callback([sa, run_out] { *run_out = [sa] { return run_screen(*sa); }; });
+
+  add_calibrate_verify(sub, run_out);
 }
 
 }  // namespace pmd::lab

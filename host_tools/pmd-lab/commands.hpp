@@ -18,10 +18,12 @@ void add_simulate(CLI::App& app, Command* run);
 void add_process(CLI::App& app, Command* run);
 void add_integrate(CLI::App& app, Command* run);
 void add_stress(CLI::App& app, Command* run);
-void add_calibrate(CLI::App& app, Command* run);  // calibrate camera | screen
+void add_calibrate(CLI::App& app, Command* run);  // calibrate camera | screen | verify
+void add_calibrate_verify(CLI::App* calibrate, Command* run);
 
 // Exit status for an error: 2 for bad input (the user can fix it), 1 for a
-// failure of the machine (disk, solver).
+// failure of the machine (disk, solver), 3 for a valid measurement out of
+// its tolerance (calibrate verify).
 int exit_code(const Error& e);
 
 }  // namespace pmd::lab

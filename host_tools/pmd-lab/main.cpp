@@ -13,6 +13,8 @@ int exit_code(const Error& e) {
     case ErrorCode::kNumerical:
     case ErrorCode::kInternal:
       return 1;
+    case ErrorCode::kOutOfTolerance:
+      return 3;
     default:
       return 2;
   }

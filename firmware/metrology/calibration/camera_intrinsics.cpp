@@ -131,6 +131,7 @@ Expected<CameraCalibration> calibrate_camera(std::span<const BoardImage> images,
   int flags = 0;
   if (options.fix_k3) flags |= cv::CALIB_FIX_K3;
   if (options.fix_tangential) flags |= cv::CALIB_ZERO_TANGENT_DIST;
+  if (options.square_pixels) flags |= cv::CALIB_FIX_ASPECT_RATIO;  // the ratio of the initial K (eye: 1)
   const cv::Size size(first.image.width, first.image.height);
   cv::Mat K = cv::Mat::eye(3, 3, CV_64F), dist = cv::Mat::zeros(5, 1, CV_64F);
   std::vector<cv::Mat> rvecs, tvecs;
@@ -154,7 +155,7 @@ Expected<CameraCalibration> calibrate_camera(std::span<const BoardImage> images,
   for (int k = 0; k < 5; ++k) cam.dist[static_cast<std::size_t>(k)] = dist.at<double>(k);
   out.rms_px = rms;
   auto sd = [&](int k) { return k < std_intr.rows ? std_intr.at<double>(k) : 0.0; };
-  out.std.fx = sd(0);
+  out.std.fx = options.square_pixels ? sd(1) : sd(0);  // with a fixed aspect only fy is free; fx follows it
   out.std.fy = sd(1);
   out.std.cx = sd(2);
   out.std.cy = sd(3);

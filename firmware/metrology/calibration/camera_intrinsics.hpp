@@ -43,6 +43,10 @@ struct CameraCalibrationOptions {
   // it at 0 is the usual choice then. Off by default: its std is reported.
   bool fix_k3 = false;
   bool fix_tangential = false;  // p1 = p2 = 0
+  // fx = fy: a sensor with square pixels (most machine-vision sensors; the
+  // section 6.1 camera's are 5.86 x 5.86 um). A free aspect ratio that the
+  // views determine poorly shows up as astigmatism in every measurement.
+  bool square_pixels = false;
   // Images whose own RMS exceeds this are reported in warnings (motion blur,
   // a bent board, a misdetection); they stay in the fit.
   double warn_view_rms_px = 1.0;

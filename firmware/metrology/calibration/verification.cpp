@@ -15,13 +15,18 @@ std::string format(const char* fmt, double a, double b) {
 
 }  // namespace
 
-Expected<SphereVerification> verify_reference_sphere(const Map& height, double nominal_radius_mm,
-                                                     const SphereTolerance& tol) {
+Status validate_sphere_reference(double nominal_radius_mm, const SphereTolerance& tol) {
   if (!std::isfinite(nominal_radius_mm) || nominal_radius_mm == 0.0)
     return invalid("nominal_radius_mm", "must be finite and non-zero (> 0 concave, < 0 convex)");
   if (!(tol.max_radius_error_pct >= 0)) return invalid("max_radius_error_pct", "must be >= 0");
   if (!(tol.max_pv_um >= 0)) return invalid("max_pv_um", "must be >= 0");
   if (!(tol.max_rms_um >= 0)) return invalid("max_rms_um", "must be >= 0");
+  return Status::Ok();
+}
+
+Expected<SphereVerification> verify_reference_sphere(const Map& height, double nominal_radius_mm,
+                                                     const SphereTolerance& tol) {
+  PMD_TRY(validate_sphere_reference(nominal_radius_mm, tol));
   SphereVerification v;
   v.nominal_radius_mm = nominal_radius_mm;
   PMD_TRY_ASSIGN(v.fit, fit_sphere(height, &v.residual_mm));

@@ -34,10 +34,13 @@ struct SphereVerification {
   bool passed() const { return failures.empty(); }
 };
 
+// Errors: nominal radius zero or not finite, a negative or NaN tolerance
+// (kInvalidArgument, naming the field).
+Status validate_sphere_reference(double nominal_radius_mm, const SphereTolerance& tolerance);
+
 // `height`: the reconstruction over the region to judge (the caller applies
-// the edge exclusion). Errors: nominal radius zero or not finite, a
-// negative tolerance (kInvalidArgument, naming the field); a height map the
-// sphere fit refuses.
+// the edge exclusion). Errors: those of validate_sphere_reference; a height
+// map the sphere fit refuses.
 Expected<SphereVerification> verify_reference_sphere(const Map& height, double nominal_radius_mm,
                                                      const SphereTolerance& tolerance = {});
 

@@ -10,6 +10,7 @@ const char* to_string(ErrorCode code) {
     case ErrorCode::kFormat: return "format error";
     case ErrorCode::kDegenerate: return "degenerate";
     case ErrorCode::kNumerical: return "numerical failure";
+    case ErrorCode::kOutOfTolerance: return "out of tolerance";
     case ErrorCode::kInternal: return "internal error";
   }
   return "unknown";

@@ -17,6 +17,7 @@ enum class ErrorCode {
   kFormat,           // a file exists but does not follow its format
   kDegenerate,       // the data cannot determine the answer
   kNumerical,        // a solver failed to converge or factorize
+  kOutOfTolerance,   // a valid measurement that misses its acceptance (e.g. calibration verification)
   kInternal,
 };
 

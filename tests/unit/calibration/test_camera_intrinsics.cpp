@@ -84,6 +84,16 @@ TEST(CameraIntrinsics, RecoversThePaperCameraAndListsUndetectedImages) {
               std::sqrt(ss / static_cast<double>(rt.size())), worst);
   EXPECT_LT(std::sqrt(ss / static_cast<double>(rt.size())), 0.05);
 
+  // Square pixels: fx = fy exactly, the rest close to the free fit.
+  CameraCalibrationOptions square;
+  square.square_pixels = true;
+  auto sq = calibrate_camera(images, board, square);
+  ASSERT_TRUE(sq.ok()) << sq.error().message();
+  std::printf("square pixels: fx = fy = %.3f (std %.3f), rms %.3f px\n", sq->camera.K(0, 0), sq->std.fx, sq->rms_px);
+  EXPECT_EQ(sq->camera.K(0, 0), sq->camera.K(1, 1));
+  EXPECT_GT(sq->std.fx, 0.0);
+  EXPECT_LT(std::abs(sq->camera.K(0, 0) - truth.K(0, 0)), std::max(4 * sq->std.fx, 0.5));
+
   // The chain: the screen calibrated with these intrinsics (the inverse
   // method trusts them) against the one calibrated with the true ones.
   const sim::Scene rig = sim::default_scene();

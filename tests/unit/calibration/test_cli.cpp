@@ -67,12 +67,13 @@ sim::Scene small_rig() {
   return s;
 }
 
-Status write_scene_dataset(const sim::Scene& s, const fs::path& dir) {
+Status write_scene_dataset(const sim::Scene& s, const fs::path& dir, bool measurement = false) {
   PMD_TRY_ASSIGN(sim::RenderedSequence seq, sim::render(s, 2));
   Dataset ds;
   ds.camera = s.camera;
   ds.bit_depth = s.render.bit_depth;
   ds.screen = s.screen;
+  if (measurement) ds.wafer = WaferInfo{s.wafer.diameter_mm, s.surface->height(0, 0), 0, 0};
   for (const FringeFrame& f : seq.frames) ds.frames.push_back({f, frame_file_name(f)});
   return write_dataset(dir, ds, seq.images);
 }
@@ -96,6 +97,12 @@ class Cli : public ::testing::Test {
     flat.wafer.diameter_mm = 300;
     flat.wafer.notch = true;
     ASSERT_TRUE(write_scene_dataset(flat, root_ / "flat").ok());
+    // The reference sphere of the verification step: concave, R 500 mm, 150 mm.
+    sim::Scene sphere = rig;
+    sphere.surface = std::make_shared<sim::Sphere>(500.0, 0.0);
+    sphere.wafer.diameter_mm = 150;
+    sphere.wafer.notch = false;
+    ASSERT_TRUE(write_scene_dataset(sphere, root_ / "sphere", true).ok());
     sim::Scene dark = mirror_scene(rig, specs[0]);
     dark.reflectance = 0.0;  // mirror removed: nothing but the dark stage
     ASSERT_TRUE(write_scene_dataset(dark, root_ / "dark").ok());
@@ -245,6 +252,65 @@ TEST_F(Cli, BadInputIsRefusedWithOneLineAndNoFile) {
   r = pmd_lab("calibrate camera --board 9by6 --square-mm 25 --out " + cam_out + " " + p("boards/b1.png"), d);
   EXPECT_EQ(r.code, 2);
   EXPECT_NE(r.err.find("--board"), std::string::npos) << r.err;
+}
+
+// Step 5: calibrate verify on the reference sphere. Within tolerance:
+// exit 0 and PASS; out of tolerance: exit 3, one line naming
+// verification.json and the exceeded figure, the result still written;
+// bad arguments: exit 2 before any work, nothing written.
+TEST_F(Cli, VerifyReferenceSphere) {
+  const fs::path d = root_ / "run_verify";
+  fs::create_directories(d);
+  CameraFile truth;
+  truth.camera = small_rig().camera;
+  truth.created = iso8601_utc(std::chrono::system_clock::now());
+  ASSERT_TRUE(write_camera_file(d / "truth.json", truth).ok());
+  LabRun r = pmd_lab("calibrate screen --camera " + (d / "truth.json").string() + " --pose " + p("pose0") + " --pose " +
+                         p("pose1") + " --pose " + p("pose2") + " --pose " + p("pose3") + " --out " +
+                         (d / "cal.json").string(),
+                     d);
+  ASSERT_EQ(r.code, 0) << r.err;
+  const std::string base = "calibrate verify " + p("sphere") + " --calibration " + (d / "cal.json").string() +
+                           " --radius-mm 500 --grid-mm 1 --edge-exclusion-mm 8";
+  r = pmd_lab(base + " --max-radius-error-pct 1 --max-pv-um 20 --max-rms-um 5 --out " + (d / "loose").string(), d);
+  std::printf("%s", r.out.c_str());
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("PASS"), std::string::npos);
+  std::ifstream in(d / "loose" / "verification.json");
+  const nlohmann::json v = nlohmann::json::parse(in);
+  EXPECT_TRUE(v.at("passed").get<bool>());
+  EXPECT_NEAR(v.at("measured").at("radius_mm").get<double>(), 500.0, 5.0);
+  EXPECT_EQ(v.at("calibration").at("sha256").get<std::string>(), *sha256_file(d / "cal.json"));
+  EXPECT_TRUE(fs::exists(d / "loose" / "sphere_residual.png"));
+  EXPECT_TRUE(fs::exists(d / "loose" / "sphere_residual.tif"));
+  EXPECT_TRUE(fs::exists(d / "loose" / "height.tif"));
+
+  r = pmd_lab(base + " --max-pv-um 0.0001 --out " + (d / "tight").string(), d);
+  EXPECT_EQ(r.code, 3) << r.err;
+  EXPECT_NE(r.err.find("verification.json"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("residual PV"), std::string::npos) << r.err;
+  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+  EXPECT_TRUE(fs::exists(d / "tight" / "verification.json"));
+
+  for (const auto& [args, needle] : std::vector<std::pair<std::string, std::string>>{
+           {" --radius-mm 0", "--radius-mm: must be finite and non-zero"},
+           {" --max-pv-um -1", "--max-pv-um: must be >= 0"},
+           {" --max-rms-um nan", "--max-rms-um: must be >= 0"}}) {
+    const std::string cmd = "calibrate verify " + p("sphere") + " --calibration " + (d / "cal.json").string() +
+                            (args.find("radius") == std::string::npos ? " --radius-mm 500" : "") + args + " --out " +
+                            (d / "bad").string();
+    r = pmd_lab(cmd, d);
+    std::printf("exit %d: %s", r.code, r.err.c_str());
+    EXPECT_EQ(r.code, 2) << r.err;
+    EXPECT_NE(r.err.find(needle), std::string::npos) << r.err;
+    EXPECT_FALSE(fs::exists(d / "bad"));
+  }
+  r = pmd_lab("calibrate verify " + p("sphere") + " --calibration " + (d / "missing.json").string() +
+                  " --radius-mm 500 --out " + (d / "bad").string(),
+              d);
+  EXPECT_EQ(r.code, 2) << r.err;
+  EXPECT_NE(r.err.find("missing.json"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(d / "bad"));
 }
 
 }  // namespace

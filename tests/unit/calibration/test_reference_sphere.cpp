@@ -8,10 +8,13 @@
 // (the last test calibrates those from checkerboard images too).
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
+#include <string>
 
 #include <gtest/gtest.h>
 
 #include "board_sim.hpp"
+#include "common/plot.hpp"
 #include "calib_sim.hpp"
 #include "metrology/analysis/maps.hpp"
 #include "metrology/calibration/screen_calibration.hpp"
@@ -99,7 +102,22 @@ Calibrated calibrate(const CameraModel& intrinsics, const ScreenCalibrationOptio
   return c;
 }
 
-SphereVerification measure(const char* what, const CameraModel& camera, const ScreenModel& screen) {
+// PMD_CALIB_DEMO_DIR=dir writes the residual maps for docs/calibration.md.
+void write_demo_picture(const SphereVerification& v, const char* what, const char* file) {
+  const char* dir = std::getenv("PMD_CALIB_DEMO_DIR");
+  if (!dir || !file) return;
+  HeatmapOptions o;
+  o.wafer_diameter_mm = kApertureMm;
+  o.title = std::string("reference sphere residual, ") + what;
+  o.unit = "um";
+  o.scale = 1000.0;
+  o.symmetric = true;
+  o.width_px = 480;
+  ASSERT_TRUE(write_heatmap_png(v.residual_mm, o, std::string(dir) + "/" + file).ok());
+}
+
+SphereVerification measure(const char* what, const CameraModel& camera, const ScreenModel& screen,
+                           const char* demo_file = nullptr) {
   ProcessOptions o;
   o.diameter_mm = kApertureMm;
   o.grid_mm = 0.5;
@@ -110,6 +128,7 @@ SphereVerification measure(const char* what, const CameraModel& camera, const Sc
   std::printf("%s: radius %.3f mm (%+.4f %%), residual PV %.4f um, RMS %.4f um, %zu nodes, %s\n", what,
               v->fit.radius_mm, v->radius_error_pct, v->pv_um, v->rms_um, v->fit.samples,
               v->passed() ? "passes" : v->failures.front().c_str());
+  write_demo_picture(*v, what, demo_file);
   return std::move(*v);
 }
 
@@ -119,7 +138,7 @@ TEST(ReferenceSphere, WithSagCompensationMeetsThePaper) {
   const Bench& b = bench();
   const SphereVerification truth = measure("true geometry", b.rig.camera, b.rig.screen);
   const Calibrated c = calibrate(b.rig.camera);
-  const SphereVerification with = measure("calibrated, sag compensated", c.camera, c.screen);
+  const SphereVerification with = measure("calibrated, sag compensated", c.camera, c.screen, "sphere_residual.png");
   EXPECT_TRUE(with.passed());
   EXPECT_LE(std::abs(with.radius_error_pct), 0.1);
   EXPECT_LE(with.pv_um, 0.48);
@@ -131,7 +150,8 @@ TEST(ReferenceSphere, WithSagCompensationMeetsThePaper) {
   // otherwise (the paper's Fig. 20e against 20f).
   ScreenModel flat_panel = c.screen;
   flat_panel.sag.reset();
-  const SphereVerification without = measure("calibrated, sag compensation off", c.camera, flat_panel);
+  const SphereVerification without = measure("calibrated, sag compensation off", c.camera, flat_panel,
+                                                "sphere_residual_without_sag.png");
   EXPECT_GT(without.pv_um, 5.0 * with.pv_um);
   EXPECT_GT(without.rms_um, 5.0 * with.rms_um);
   EXPECT_GT(std::abs(without.radius_error_pct), 5.0 * std::abs(with.radius_error_pct));
@@ -149,7 +169,8 @@ TEST(ReferenceSphere, WholeChainFromCheckerboardImages) {
   auto cam = calibrate_camera(images, standard_board());
   ASSERT_TRUE(cam.ok()) << cam.error().message();
   const Calibrated c = calibrate(cam->camera);
-  const SphereVerification v = measure("whole chain (board intrinsics)", c.camera, c.screen);
+  const SphereVerification v = measure("whole chain (board intrinsics)", c.camera, c.screen,
+                                        "sphere_residual_board_camera.png");
   std::printf("board intrinsics: fx %+.3f px, cx %+.3f px, cy %+.3f px off\n", cam->camera.K(0, 0) - truth.K(0, 0),
               cam->camera.K(0, 2) - truth.K(0, 2), cam->camera.K(1, 2) - truth.K(1, 2));
   EXPECT_LE(std::abs(v.radius_error_pct), 0.1);

@@ -1,0 +1,136 @@
+// pmd-lab calibrate verify DATASET --calibration F --radius-mm R --out DIR
+//     [--max-radius-error-pct P] [--max-pv-um V] [--max-rms-um S] [--no-sag]
+//     [the reconstruction options of process]
+//
+// Step 5 of docs/calibration.md (issue 4, item 7): reconstruct a reference
+// sphere of known radius with the calibration and judge it. Writes the
+// whole measurement (as process does) plus verification.json and the
+// residual map to the fitted sphere; prints the verdict. Exit 0 when every
+// tolerance is met, 3 when the measurement is valid but out of tolerance
+// (the result directory is written either way), 2 / 1 as for every command.
+#include <cstdio>
+#include <ctime>
+#include <memory>
+
+#include "common/plot.hpp"
+#include "dataset/calibration_file.hpp"
+#include "dataset/files.hpp"
+#include "dataset/images.hpp"
+#include "dataset/result_io.hpp"
+#include "metrology/calibration/verification.hpp"
+#include "pmd-lab/commands.hpp"
+#include "pmd-lab/process_dataset.hpp"
+
+namespace pmd::lab {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+struct VerifyArgs {
+  ProcessArgs process;
+  std::string out;
+  double radius_mm = 0;
+  SphereTolerance tolerance;
+};
+
+std::string utc_now() {
+  const std::time_t t = std::time(nullptr);
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
+  return buf;
+}
+
+nlohmann::json verification_json(const VerifyArgs& a, const SphereVerification& v, const std::string& cal_sha) {
+  return {{"format", "pmd-verification"},
+          {"version", 1},
+          {"date", utc_now()},
+          {"calibration", {{"file", fs::absolute(a.process.calibration).string()}, {"sha256", cal_sha}}},
+          {"screen_sag_compensation", !a.process.drop_sag},
+          {"reference", {{"radius_mm", a.radius_mm}, {"diameter_mm", a.process.diameter_mm}}},
+          {"edge_exclusion_mm", a.process.edge_exclusion_mm},
+          {"tolerance",
+           {{"max_radius_error_pct", a.tolerance.max_radius_error_pct},
+            {"max_pv_um", a.tolerance.max_pv_um},
+            {"max_rms_um", a.tolerance.max_rms_um}}},
+          {"measured",
+           {{"radius_mm", v.fit.radius_mm},
+            {"radius_error_mm", v.radius_error_mm},
+            {"radius_error_pct", v.radius_error_pct},
+            {"residual_pv_um", v.pv_um},
+            {"residual_rms_um", v.rms_um},
+            {"samples", v.fit.samples}}},
+          {"residual_map", {{"file", "sphere_residual.tif"}, {"unit", "um"}, {"picture", "sphere_residual.png"}}},
+          {"passed", v.passed()},
+          {"failures", v.failures}};
+}
+
+Status run(VerifyArgs a) {
+  // The tolerances and the radius are checked before the slow part.
+  if (Status s = validate_sphere_reference(a.radius_mm, a.tolerance); !s) {
+    Error e = s.error();  // name the option the user typed
+    e.field = e.field == "nominal_radius_mm" ? "--radius-mm" : "--" + e.field;
+    for (char& c : e.field) c = c == '_' ? '-' : c;
+    return e;
+  }
+  PMD_TRY_ASSIGN(const std::string cal_sha, sha256_file(a.process.calibration));
+  PMD_TRY_ASSIGN(ProcessedDataset p, process_dataset(a.process));
+  a.process.diameter_mm = p.options.diameter_mm;
+  const MeasurementResult& m = p.result;
+  PMD_TRY_ASSIGN(SphereVerification v,
+                 verify_reference_sphere(apply_edge_exclusion(m.height, p.options.diameter_mm, p.options.edge_exclusion_mm),
+                                         a.radius_mm, a.tolerance));
+  const nlohmann::json vj = verification_json(a, v, cal_sha);
+  PMD_TRY(write_directory_atomic(a.out, [&](const fs::path& tmp) -> Status {
+    nlohmann::json extra = p.provenance;
+    extra["verification"] = vj;
+    PMD_TRY(write_measurement_files(tmp, m, extra));
+    PMD_TRY(write_process_pictures(tmp, m, p.options.diameter_mm));
+    PMD_TRY(write_text_atomic(tmp / "verification.json", vj.dump(2) + "\n"));
+    Map residual_um = v.residual_mm;  // the result directory's maps are in um (summary.json)
+    for (double& z : residual_um.v) z *= 1000.0;
+    PMD_TRY(write_map_tiff(tmp / "sphere_residual.tif", residual_um));
+    HeatmapOptions o;
+    o.wafer_diameter_mm = p.options.diameter_mm;
+    o.title = "residual to the best-fit sphere (R = " + std::to_string(v.fit.radius_mm).substr(0, 7) + " mm)" +
+              (a.process.drop_sag ? ", sag compensation off" : "");
+    o.unit = "um";
+    o.scale = 1000.0;
+    o.symmetric = true;
+    return write_heatmap_png(v.residual_mm, o, (tmp / "sphere_residual.png").string());
+  }));
+  std::printf("reference sphere: radius %.3f mm for %.3f mm (%+.4f %%), residual PV %.4f um, RMS %.4f um over %zu "
+              "nodes%s; result in %s\n",
+              v.fit.radius_mm, a.radius_mm, v.radius_error_pct, v.pv_um, v.rms_um, v.fit.samples,
+              a.process.drop_sag ? " (sag compensation off)" : "", a.out.c_str());
+  if (v.passed()) {
+    std::printf("PASS\n");
+    return Status::Ok();
+  }
+  std::string why;
+  for (const std::string& f : v.failures) why += (why.empty() ? "" : "; ") + f;
+  return Error{ErrorCode::kOutOfTolerance, a.out + "/verification.json", why};
+}
+
+}  // namespace
+
+void add_calibrate_verify(CLI::App* calibrate, Command* run_out) {
+  auto a = std::make_shared<VerifyArgs>();
+  CLI::App* sub = calibrate->add_subcommand(
+      "verify", "measure a reference sphere with a calibration and judge radius and residual (step 5)");
+  sub->add_option("DATASET", a->process.dataset, "dataset of the reference sphere on the pins")->required();
+  sub->add_option("--calibration", a->process.calibration, "calibration.json to verify")->required();
+  sub->add_option("--radius-mm", a->radius_mm, "nominal radius of curvature; > 0 concave (centre above), < 0 convex")
+      ->required();
+  sub->add_option("--out", a->out, "result directory")->required();
+  sub->add_option("--max-radius-error-pct", a->tolerance.max_radius_error_pct, "tolerance on |R - nominal| / |nominal|");
+  sub->add_option("--max-pv-um", a->tolerance.max_pv_um, "tolerance on the residual peak-to-valley");
+  sub->add_option("--max-rms-um", a->tolerance.max_rms_um, "tolerance on the residual RMS");
+  sub->add_flag("--no-sag", a->process.drop_sag, "reconstruct without the calibration's screen sag (comparison)");
+  add_process_options(sub, a->process);
+  sub->callback([a, run_out] { *run_out = [a] { return run(*a); }; });
+}
+
+}  // namespace pmd::lab

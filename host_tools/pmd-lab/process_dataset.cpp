@@ -1,0 +1,87 @@
+#include "pmd-lab/process_dataset.hpp"
+
+#include <cstdio>
+
+#include "common/plot.hpp"
+#include "dataset/calibration_file.hpp"
+
+namespace pmd::lab {
+
+namespace fs = std::filesystem;
+
+void add_process_options(CLI::App* sub, ProcessArgs& a) {
+  sub->add_option("--grid-mm", a.grid_mm, "grid spacing (mm)");
+  sub->add_option("--diameter-mm", a.diameter_mm, "reconstruction diameter (default: the dataset's wafer)");
+  sub->add_option("--edge-exclusion-mm", a.edge_exclusion_mm, "edge exclusion for bow, warp and radius");
+  sub->add_option("--integrator", a.integrator, "slih | sli | hfli | tfli");
+  sub->add_option("--iterations", a.iterations, "RC rounds");
+  sub->add_option("--max-calibration-age-days", a.max_calibration_age_days,
+                  "refuse a calibration older than this (0: no limit)");
+  sub->add_option("--curvature-window", a.curvature_window, "nodes per side of the local slope fit (odd)");
+}
+
+Expected<ProcessedDataset> process_dataset(const ProcessArgs& a) {
+  PMD_TRY_ASSIGN(Integrator method, parse_integrator(a.integrator));
+  ProcessedDataset p;
+  PMD_TRY_ASSIGN(p.dataset, read_dataset(a.dataset));
+  Dataset& ds = p.dataset;
+  if (!a.calibration.empty()) {
+    // Camera and screen come from the calibration file; an invalid, stale
+    // or mismatched one is refused before any work is done.
+    PMD_TRY_ASSIGN(CalibrationFile cal, read_calibration_file(a.calibration));
+    CalibrationPolicy policy;
+    if (a.max_calibration_age_days > 0) policy.max_age_days = a.max_calibration_age_days;
+    PMD_TRY(check_calibration(cal, a.calibration, policy));
+    PMD_TRY(check_calibration_matches(cal, a.calibration, ds, a.dataset));
+    apply_calibration(cal, ds);
+  }
+  if (a.drop_sag) ds.screen.sag.reset();
+  ProcessOptions& o = p.options;
+  o.diameter_mm = a.diameter_mm > 0 ? a.diameter_mm : ds.wafer->diameter_mm;
+  o.grid_mm = a.grid_mm;
+  o.edge_exclusion_mm = a.edge_exclusion_mm;
+  o.iterations = a.iterations;
+  o.integrator = method;
+  o.seed_x_mm = ds.wafer->seed_x_mm;
+  o.seed_y_mm = ds.wafer->seed_y_mm;
+  o.seed_z_mm = ds.wafer->nominal_z_mm;
+  o.curvature.window = a.curvature_window;
+  PMD_TRY(validate(o));  // before reading the frames, the slow part
+  PMD_TRY_ASSIGN(std::vector<Image<std::uint16_t>> images, load_frames(a.dataset, ds));
+  const auto frames = captured_frames(ds, images);
+  auto m = process_frames(frames, ds.bit_depth, ds.camera, ds.screen, o);
+  if (!m.ok()) {
+    Error e = m.error();
+    if (e.field.rfind("frames", 0) == 0) e.field = (fs::path(a.dataset) / "dataset.json").string() + ": " + e.field;
+    return e;
+  }
+  p.result = std::move(*m);
+  for (const std::string& w : p.result.warnings) std::fprintf(stderr, "pmd-lab: warning: %s\n", w.c_str());
+  p.provenance = nlohmann::json{
+      {"dataset", fs::absolute(a.dataset).string()},
+      {"calibration", a.calibration.empty() ? nlohmann::json(nullptr) : nlohmann::json(fs::absolute(a.calibration).string())},
+      {"options",
+       {{"grid_mm", o.grid_mm}, {"diameter_mm", o.diameter_mm}, {"edge_exclusion_mm", o.edge_exclusion_mm},
+        {"integrator", to_string(o.integrator)}, {"iterations", o.iterations},
+        {"curvature_window", o.curvature.window}, {"screen_sag", ds.screen.sag.has_value()},
+        {"seed_mm", {o.seed_x_mm, o.seed_y_mm, o.seed_z_mm}}}}};
+  return p;
+}
+
+Status write_process_pictures(const fs::path& dir, const MeasurementResult& m, double diameter_mm) {
+  HeatmapOptions o;
+  o.wafer_diameter_mm = diameter_mm;
+  o.title = "height";
+  o.unit = "um";
+  o.scale = 1000.0;
+  PMD_TRY(write_heatmap_png(m.height, o, (dir / "height.png").string()));
+  o.unit = "1/m";
+  o.title = "mean curvature H";
+  PMD_TRY(write_heatmap_png(m.curvature.mean, o, (dir / "mean_curvature.png").string()));
+  o.title = "curvature Kx = L/E";
+  PMD_TRY(write_heatmap_png(m.curvature.kx, o, (dir / "curvature_x.png").string()));
+  o.title = "curvature Ky = N/G";
+  return write_heatmap_png(m.curvature.ky, o, (dir / "curvature_y.png").string());
+}
+
+}  // namespace pmd::lab
