@@ -94,8 +94,10 @@ Status run(VerifyArgs a) {
     PMD_TRY(write_map_tiff(tmp / "sphere_residual.tif", residual_um));
     HeatmapOptions o;
     o.wafer_diameter_mm = p.options.diameter_mm;
-    o.title = "residual to the best-fit sphere (R = " + std::to_string(v.fit.radius_mm).substr(0, 7) + " mm)" +
-              (a.process.drop_sag ? ", sag compensation off" : "");
+    char title[160];
+    std::snprintf(title, sizeof title, "residual to the best-fit sphere (R = %.3f mm)%s", v.fit.radius_mm,
+                  a.process.drop_sag ? ", sag compensation off" : "");
+    o.title = title;
     o.unit = "um";
     o.scale = 1000.0;
     o.symmetric = true;

@@ -285,6 +285,15 @@ TEST_F(Cli, VerifyReferenceSphere) {
   EXPECT_TRUE(fs::exists(d / "loose" / "sphere_residual.tif"));
   EXPECT_TRUE(fs::exists(d / "loose" / "height.tif"));
 
+  EXPECT_TRUE(v.at("screen_sag_compensation").get<bool>());
+  r = pmd_lab(base + " --no-sag --max-radius-error-pct 1 --max-pv-um 20 --max-rms-um 5 --out " +
+                  (d / "no_sag").string(),
+              d);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("(sag compensation off)"), std::string::npos) << r.out;
+  std::ifstream in2(d / "no_sag" / "verification.json");
+  EXPECT_FALSE(nlohmann::json::parse(in2).at("screen_sag_compensation").get<bool>());
+
   r = pmd_lab(base + " --max-pv-um 0.0001 --out " + (d / "tight").string(), d);
   EXPECT_EQ(r.code, 3) << r.err;
   EXPECT_NE(r.err.find("verification.json"), std::string::npos) << r.err;
