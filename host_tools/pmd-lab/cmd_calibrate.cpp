@@ -2,7 +2,7 @@
 //
 //   pmd-lab calibrate camera --board COLSxROWS --square-mm S --out camera.json IMAGE...
 //   pmd-lab calibrate screen --camera camera.json --pose DATASET --pose DATASET [--pose ...]
-//                            --out calibration.json [--stage DATASET --flat-thickness-mm T]
+//                            --out calibration.json [--stage DATASET --flat-thickness-mm T [--fiducials F]]
 //
 // `screen` decodes every mirror-pose dataset, runs the section 3 calibration
 // (closed form, inverse ray-trace adjustment, screen sag), optionally the
@@ -21,6 +21,7 @@
 #include "dataset/dataset.hpp"
 #include "dataset/files.hpp"
 #include "dataset/images.hpp"
+#include "dataset/json_fields.hpp"
 #include "metrology/calibration/camera_intrinsics.hpp"
 #include "metrology/calibration/screen_calibration.hpp"
 #include "metrology/calibration/stage.hpp"
@@ -108,7 +109,7 @@ Status run_camera(const CameraArgs& a) {
 // ---------------------------------------------------------------- screen
 
 struct ScreenArgs {
-  std::string camera, out, pictures, stage, method = "inverse-ray";
+  std::string camera, out, pictures, stage, fiducials, method = "inverse-ray";
   std::vector<std::string> poses;
   double flat_thickness_mm = 0, flat_diameter_mm = 300;
   bool flat_no_notch = false, no_sag = false;
@@ -120,6 +121,50 @@ struct Decoded {
   Dataset ds;
   DecodeResult d;
 };
+
+// --fiducials FILE: marks on the stage with their stage coordinates (from
+// the recipe or the stage drawing) and where the camera sees them:
+//   {"fiducials": [{"name": "F1", "world_xy_mm": [-165, -60], "world_z_mm": 0,
+//                   "pixel": [312.4, 1050.2]}, ...]}
+// Errors name the file and the key path, e.g. FILE: fiducials[1].pixel.
+Expected<std::vector<Fiducial>> read_fiducials(const std::string& file) {
+  PMD_TRY_ASSIGN(std::string text, read_text(file));
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(text);
+  } catch (const nlohmann::json::exception& e) {
+    return Error{ErrorCode::kFormat, file, std::string("not valid JSON: ") + e.what()};
+  }
+  auto in_file = [&file](Error e) {
+    e.field = file + ": " + e.field;
+    return e;
+  };
+  if (!j.is_object()) return Error{ErrorCode::kFormat, file, "must be a JSON object with a \"fiducials\" array"};
+  auto list = jf::member(j, "fiducials", "");
+  if (!list.ok()) return in_file(list.error());
+  if (!(*list)->is_array()) return Error{ErrorCode::kFormat, file + ": fiducials", "must be an array"};
+  std::vector<Fiducial> out;
+  for (std::size_t i = 0; i < (*list)->size(); ++i) {
+    const nlohmann::json& f = (**list)[i];
+    const std::string path = jf::index("fiducials", i);
+    if (!f.is_object()) return Error{ErrorCode::kFormat, file + ": " + path, "must be an object"};
+    Fiducial fd;
+    auto name = jf::string(f, "name", path);
+    if (!name.ok()) return in_file(name.error());
+    auto xy = jf::numbers(f, "world_xy_mm", path, 2);
+    if (!xy.ok()) return in_file(xy.error());
+    auto z = jf::number_or(f, "world_z_mm", path, 0.0);
+    if (!z.ok()) return in_file(z.error());
+    auto px = jf::numbers(f, "pixel", path, 2);
+    if (!px.ok()) return in_file(px.error());
+    fd.name = *name;
+    fd.world_xy_mm = Eigen::Vector2d((*xy)[0], (*xy)[1]);
+    fd.world_z_mm = *z;
+    fd.pixel = Eigen::Vector2d((*px)[0], (*px)[1]);
+    out.push_back(fd);
+  }
+  return out;
+}
 
 Expected<Decoded> decode_dataset(const std::string& dir, double min_modulation) {
   Decoded out;
@@ -240,6 +285,11 @@ Status run_screen(const ScreenArgs& a) {
   if (a.poses.empty()) return invalid("--pose", "give the mirror-pose datasets, at least 3");
   if (a.method != "inverse-ray" && a.method != "reprojection-2d")
     return invalid("--method", "must be inverse-ray (default) or reprojection-2d");
+  std::vector<Fiducial> fiducials;  // read before the slow part: a bad file fails at once
+  if (!a.fiducials.empty()) {
+    if (a.stage.empty()) return invalid("--fiducials", "needs --stage (the dataset of the reference flat on the pins)");
+    PMD_TRY_ASSIGN(fiducials, read_fiducials(a.fiducials));
+  }
   PMD_TRY_ASSIGN(CameraFile camfile, read_camera_file(a.camera));
   const CameraModel& cam = camfile.camera;
 
@@ -283,6 +333,7 @@ Status run_screen(const ScreenArgs& a) {
     so2.thickness_mm = a.flat_thickness_mm;
     so2.diameter_mm = a.flat_diameter_mm;
     so2.notch = !a.flat_no_notch;
+    so2.fiducials = fiducials;
     StageOptions sto;
     sto.observations.stride_px = a.stride;
     sto.bundle.num_threads = a.threads;
@@ -337,6 +388,10 @@ Status run_screen(const ScreenArgs& a) {
   if (!a.stage.empty()) {
     PMD_TRY_ASSIGN(std::string h, sha256_dataset(a.stage));
     cf.sources.push_back({"stage", a.stage, h});
+  }
+  if (!a.fiducials.empty()) {
+    PMD_TRY_ASSIGN(std::string h, sha256_file(a.fiducials));
+    cf.sources.push_back({"fiducials", a.fiducials, h});
   }
   cf.created = iso8601_utc(std::chrono::system_clock::now());
   cf.software = std::string("pmd-lab ") + PMD_VERSION_STRING;
@@ -408,6 +463,8 @@ void add_calibrate(CLI::App& app, Command* run_out) {
       ->check(CLI::NonNegativeNumber);
   scr->add_option("--flat-diameter-mm", sa->flat_diameter_mm, "nominal diameter of the flat")->check(CLI::PositiveNumber);
   scr->add_flag("--flat-no-notch", sa->flat_no_notch, "the flat has no notch (then the orientation is not measurable)");
+  scr->add_option("--fiducials", sa->fiducials,
+                  "JSON of stage marks (name, world_xy_mm, pixel): centre and orientation from them, needs --stage");
   scr->add_flag("--no-sag", sa->no_sag, "do not fit the screen sag (eq. 6)");
   scr->add_option("--sag-degree", sa->sag_degree, "polynomial degree of the sag surface")->check(CLI::Range(2, 10));
   scr->add_option("--stride", sa->stride, "use every N-th camera pixel along x and y")->check(CLI::Range(1, 64));

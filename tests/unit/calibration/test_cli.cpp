@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <fstream>
 #include <sstream>
+#include <tuple>
 
 #include <gtest/gtest.h>
 
@@ -320,6 +321,57 @@ TEST_F(Cli, VerifyReferenceSphere) {
   EXPECT_EQ(r.code, 2) << r.err;
   EXPECT_NE(r.err.find("missing.json"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(d / "bad"));
+}
+
+// Fiducials from a file fix the stage centre and orientation instead of
+// the notch; a bad file names the entry, --fiducials needs --stage.
+TEST_F(Cli, StageFromFiducialsFile) {
+  const fs::path d = root_ / "run_fiducials";
+  fs::create_directories(d);
+  const sim::Scene rig = small_rig();
+  CameraFile truth;
+  truth.camera = rig.camera;
+  truth.created = iso8601_utc(std::chrono::system_clock::now());
+  ASSERT_TRUE(write_camera_file(d / "truth.json", truth).ok());
+  nlohmann::json marks = nlohmann::json::array();
+  for (const auto& [name, x, y] : std::vector<std::tuple<std::string, double, double>>{
+           {"F1", -165, -60}, {"F2", 165, -60}, {"F3", 0, 170}}) {
+    const Eigen::Vector2d px = project_world(rig.camera, Eigen::Vector3d(x, y, 0));
+    marks.push_back({{"name", name}, {"world_xy_mm", {x, y}}, {"pixel", {px.x(), px.y()}}});
+  }
+  std::ofstream(d / "fid.json") << nlohmann::json{{"fiducials", marks}}.dump(2);
+  nlohmann::json bad = marks;
+  bad[1].erase("pixel");
+  std::ofstream(d / "fid_bad.json") << nlohmann::json{{"fiducials", bad}}.dump(2);
+
+  const std::string base = "calibrate screen --camera " + (d / "truth.json").string() + " --pose " + p("pose0") +
+                           " --pose " + p("pose1") + " --pose " + p("pose2") + " --pose " + p("pose3");
+  const std::string stage = " --stage " + p("flat") + " --flat-thickness-mm 10";
+  LabRun r = pmd_lab(base + stage + " --fiducials " + (d / "fid.json").string() + " --out " + (d / "cal.json").string(), d);
+  ASSERT_EQ(r.code, 0) << r.err;
+  auto cal = read_calibration_file(d / "cal.json");
+  ASSERT_TRUE(cal.ok()) << cal.error().message();
+  ASSERT_TRUE(cal->stage.has_value());
+  EXPECT_EQ(cal->stage->orientation, "fiducials");
+  bool listed = false;
+  for (const SourceRecord& s : cal->sources) listed |= s.role == "fiducials" && s.sha256 == *sha256_file(d / "fid.json");
+  EXPECT_TRUE(listed);
+  const Eigen::Vector3d origin_err = rig.camera.R_wc.transpose() * (cal->camera.t_wc - rig.camera.t_wc);
+  std::printf("stage from the fiducials file (480x300): origin error %.3f mm\n", origin_err.norm());
+  EXPECT_LT(origin_err.norm(), 0.5);
+
+  const std::string out = (d / "cal_bad.json").string();
+  r = pmd_lab(base + stage + " --fiducials " + (d / "fid_bad.json").string() + " --out " + out, d);
+  std::printf("exit %d: %s", r.code, r.err.c_str());
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("fid_bad.json: fiducials[1].pixel"), std::string::npos) << r.err;
+  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+  EXPECT_FALSE(fs::exists(out));
+  r = pmd_lab(base + " --fiducials " + (d / "fid.json").string() + " --out " + out, d);
+  std::printf("exit %d: %s", r.code, r.err.c_str());
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("--fiducials: needs --stage"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(out));
 }
 
 }  // namespace
