@@ -10,9 +10,13 @@
 
 #include <Eigen/Geometry>
 
+#include <gtest/gtest.h>
+
 #include "metrology/calibration/mirror.hpp"
 #include "metrology/calibration/observations.hpp"
+#include "metrology/fringe/decode.hpp"
 #include "metrology/geometry/rotation.hpp"
+#include "sim/render.hpp"
 #include "sim/rng.hpp"
 #include "sim/scene.hpp"
 #include "sim/surface.hpp"
@@ -109,6 +113,21 @@ inline SagGrid injected_sag(const ScreenModel& s, double pv_mm, int nx = 97, int
     }
   for (double& z : g.z_mm) z = (z - lo) / (hi - lo) * pv_mm;
   return g;
+}
+
+}  // namespace pmd::calibtest
+
+namespace pmd::calibtest {
+
+// Fringe frames of the scene through the optical forward model, decoded.
+inline DecodeResult render_and_decode(const sim::Scene& s) {
+  auto seq = sim::render(s);
+  EXPECT_TRUE(seq.ok());
+  std::vector<CapturedFrame> frames;
+  for (std::size_t i = 0; i < seq->frames.size(); ++i) frames.push_back({seq->frames[i], &seq->images[i]});
+  auto d = decode(frames, s.render.bit_depth, s.screen.width_px, s.screen.height_px);
+  EXPECT_TRUE(d.ok());
+  return std::move(*d);
 }
 
 }  // namespace pmd::calibtest

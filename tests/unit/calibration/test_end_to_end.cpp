@@ -19,16 +19,6 @@ namespace pmd {
 namespace {
 using namespace calibtest;
 
-DecodeResult render_and_decode(const sim::Scene& s) {
-  auto seq = sim::render(s, 2);
-  EXPECT_TRUE(seq.ok());
-  std::vector<CapturedFrame> frames;
-  for (std::size_t i = 0; i < seq->frames.size(); ++i) frames.push_back({seq->frames[i], &seq->images[i]});
-  auto d = decode(frames, s.render.bit_depth, s.screen.width_px, s.screen.height_px);
-  EXPECT_TRUE(d.ok());
-  return std::move(*d);
-}
-
 sim::Scene noisy(sim::Scene s, std::uint64_t seed) {
   s.render.read_noise_fs = 0.002;
   s.render.seed = seed;

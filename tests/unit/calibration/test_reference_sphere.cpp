@@ -30,16 +30,6 @@ using namespace calibtest;
 constexpr double kRadiusMm = 500.0, kApertureMm = 150.0, kEdgeExclusionMm = 3.0;
 constexpr double kFlatThicknessMm = 10.0;
 
-DecodeResult render_and_decode(const sim::Scene& s) {
-  auto seq = sim::render(s);
-  EXPECT_TRUE(seq.ok());
-  std::vector<CapturedFrame> frames;
-  for (std::size_t i = 0; i < seq->frames.size(); ++i) frames.push_back({seq->frames[i], &seq->images[i]});
-  auto d = decode(frames, s.render.bit_depth, s.screen.width_px, s.screen.height_px);
-  EXPECT_TRUE(d.ok());
-  return std::move(*d);
-}
-
 // The rig, its measurements (mirror poses traced with 0.02 screen px of
 // phase noise; the flat and the sphere rendered with 0.3 % read noise).
 struct Bench {
