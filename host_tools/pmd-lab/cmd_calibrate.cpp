@@ -163,6 +163,10 @@ Expected<std::vector<Fiducial>> read_fiducials(const std::string& file) {
     fd.pixel = Eigen::Vector2d((*px)[0], (*px)[1]);
     out.push_back(fd);
   }
+  // One mark fixes neither centre nor orientation; without this the stage
+  // would quietly fall back to the notch.
+  if (out.size() < 2)
+    return Error{ErrorCode::kInvalidArgument, file + ": fiducials", "needs at least 2 marks (centre and orientation)"};
   return out;
 }
 

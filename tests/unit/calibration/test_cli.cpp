@@ -367,6 +367,12 @@ TEST_F(Cli, StageFromFiducialsFile) {
   EXPECT_NE(r.err.find("fid_bad.json: fiducials[1].pixel"), std::string::npos) << r.err;
   EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
   EXPECT_FALSE(fs::exists(out));
+  std::ofstream(d / "fid_one.json") << nlohmann::json{{"fiducials", {marks[0]}}}.dump(2);
+  r = pmd_lab(base + stage + " --fiducials " + (d / "fid_one.json").string() + " --out " + out, d);
+  std::printf("exit %d: %s", r.code, r.err.c_str());
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("fid_one.json: fiducials: needs at least 2 marks"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(out));
   r = pmd_lab(base + " --fiducials " + (d / "fid.json").string() + " --out " + out, d);
   std::printf("exit %d: %s", r.code, r.err.c_str());
   EXPECT_EQ(r.code, 2);
