@@ -64,7 +64,7 @@ inline void gaussian_blur(std::vector<double>& img, int w, int h, double sigma) 
 // white margin around the pattern; grey (128) beyond.
 inline BoardImage render_board(const RayMap& m, const CheckerboardSpec& b, const Eigen::Matrix3d& R,
                                const Eigen::Vector3d& t, std::uint64_t seed, const std::string& name) {
-  constexpr int kSub = 4;
+  constexpr int kSub = 16;
   BoardImage img;
   img.name = name;
   img.bit_depth = 8;
@@ -83,19 +83,28 @@ inline BoardImage render_board(const RayMap& m, const CheckerboardSpec& b, const
     return margin ? 220.0 : ((static_cast<long>(i + j) & 1) ? 220.0 : 30.0);
   };
   std::vector<double> lum(static_cast<std::size_t>(m.width * m.height));
+  // A pixel whose four corners and centre see the same value lies inside
+  // one square (squares are > 50 px wide here); only the others, along the
+  // edges, are integrated over a kSub x kSub grid.
   for (int y = 0; y < m.height; ++y)
     for (int x = 0; x < m.width; ++x) {
       const Eigen::Vector2d &c00 = m.corner(x, y), &c10 = m.corner(x + 1, y), &c01 = m.corner(x, y + 1),
                             &c11 = m.corner(x + 1, y + 1);
+      const double v00 = value(c00);
+      double& out = lum[static_cast<std::size_t>(y * m.width + x)];
+      if (value(c10) == v00 && value(c01) == v00 && value(c11) == v00 && value(0.25 * (c00 + c10 + c01 + c11)) == v00) {
+        out = v00;
+        continue;
+      }
       double acc = 0;
       for (int sy = 0; sy < kSub; ++sy)
         for (int sx = 0; sx < kSub; ++sx) {
           const double a = (sx + 0.5) / kSub, bb = (sy + 0.5) / kSub;
           acc += value((1 - bb) * ((1 - a) * c00 + a * c10) + bb * ((1 - a) * c01 + a * c11));
         }
-      lum[static_cast<std::size_t>(y * m.width + x)] = acc / (kSub * kSub);
+      out = acc / (kSub * kSub);
     }
-  gaussian_blur(lum, m.width, m.height, 0.7);
+  gaussian_blur(lum, m.width, m.height, 1.0);
   sim::Rng rng(seed);
   for (int y = 0; y < m.height; ++y)
     for (int x = 0; x < m.width; ++x) {
@@ -173,7 +182,7 @@ inline std::vector<std::pair<Eigen::Matrix3d, Eigen::Vector3d>> board_poses_fill
       const double ax = 22.0 * gy + (gy == 0 ? (k % 2 ? -20 : 20) : 0);
       const double az = (k % 3 - 1) * 10.0;
       for (double shrink = 1.0; shrink > 0.2; shrink -= 0.05) {
-        const double fx = 0.5 * shrink * gx, fy = 0.8 * shrink * gy;  // of the half field
+        const double fx = 0.7 * shrink * gx, fy = 0.9 * shrink * gy;  // of the half field
         const Eigen::Vector3d centre(fx * z * (0.5 * c.width) / c.K(0, 0), fy * z * (0.5 * c.height) / c.K(1, 1), z);
         const auto p = pose(ax, ay, az, centre);
         if (board_visible(c, b, p.first, p.second, margin_px)) {

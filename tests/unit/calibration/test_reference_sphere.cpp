@@ -149,10 +149,9 @@ TEST(ReferenceSphere, WithSagCompensationMeetsThePaper) {
 }
 
 // The whole chain: intrinsics from the 25 simulated checkerboard views too.
-// The radius meets the target; the residual does not (docs/accuracy.md):
-// a camera ray error of 0.024 px RMS is a slope error of ~4e-6 rad, a few
-// tenths of a micrometre over the 150 mm sphere, and checkerboard corners
-// (cornerSubPix, 0.05 px RMS here) do not average below that.
+// Camera ray errors enter every slope at half their angle (0.02 px is
+// ~4e-6 rad, a few tenths of a micrometre over the 150 mm sphere), so this
+// is where the quality of step 1 shows.
 TEST(ReferenceSphere, WholeChainFromCheckerboardImages) {
   const CameraModel truth = bench().rig.camera;
   const auto& images = standard_board_images(truth);
@@ -163,7 +162,9 @@ TEST(ReferenceSphere, WholeChainFromCheckerboardImages) {
                                         "sphere_residual_board_camera.png");
   std::printf("board intrinsics: fx %+.3f px, cx %+.3f px, cy %+.3f px off\n", cam->camera.K(0, 0) - truth.K(0, 0),
               cam->camera.K(0, 2) - truth.K(0, 2), cam->camera.K(1, 2) - truth.K(1, 2));
+  EXPECT_TRUE(v.passed());
   EXPECT_LE(std::abs(v.radius_error_pct), 0.1);
+  EXPECT_LE(v.pv_um, 0.48);
 }
 
 TEST(ReferenceSphere, BadToleranceOrRadiusNamesTheField) {
