@@ -120,10 +120,10 @@ TEST(CameraIntrinsics, RecoversThePaperCameraAndListsUndetectedImages) {
               (s_true->screen.t_sc - rig.screen.t_sc).norm(), rotation_error_deg(s_true->screen.R_sc, rig.screen.R_sc),
               s_board->bundle.residuals[0].rms_px, s_true->bundle.residuals[0].rms_px);
   // The rotation meets the screen target; the translation (0.08 mm here)
-  // follows the focal length and the extrapolated distortion in the image
-  // corners the board cannot reach, and is reported. What it costs a
-  // measurement is asserted on the reference sphere
-  // (ReferenceSphere.WholeChainFromCheckerboardImages).
+  // follows the intrinsics' errors and is reported (keeping only the mirror
+  // pixels inside the region the board corners covered made it worse, 0.13
+  // mm, in a trial). What it costs a measurement is asserted on the
+  // reference sphere (ReferenceSphere.WholeChainFromCheckerboardImages).
   EXPECT_LE(rotation_error_deg(R_aligned, rig.screen.R_sc), 0.005);
 }
 
