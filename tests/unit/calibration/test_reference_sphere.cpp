@@ -4,11 +4,12 @@
 // reconstructed (RC, SLIH, 0.5 mm grid) with the geometry the calibration
 // measured: screen pose and sag from twelve mirror poses, the stage frame
 // from a reference flat. Nothing of the simulated truth reaches the
-// reconstruction except, in the first two tests, the camera intrinsics
+// reconstruction except, in the first test, the camera intrinsics
 // (the last test calibrates those from checkerboard images too).
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <stdexcept>
 #include <string>
 
 #include <gtest/gtest.h>
@@ -74,21 +75,28 @@ struct Calibrated {
   ScreenModel screen;
 };
 
-Calibrated calibrate(const CameraModel& intrinsics, const ScreenCalibrationOptions& so = {}) {
+// A step that fails ends the test (gtest reports the exception).
+template <typename T>
+T& must(Expected<T>& e, const char* what) {
+  if (!e.ok()) throw std::runtime_error(std::string(what) + ": " + e.error().message());
+  return *e;
+}
+
+Calibrated calibrate(const CameraModel& intrinsics) {
   const Bench& b = bench();
-  auto sc = calibrate_screen(intrinsics, b.panel, b.poses, so);
-  EXPECT_TRUE(sc.ok()) << (sc.ok() ? "" : sc.error().message());
+  auto sc_or = calibrate_screen(intrinsics, b.panel, b.poses);
+  const ScreenCalibration& sc = must(sc_or, "calibrate_screen");
   StageObservation flat;
   flat.name = "flat";
   flat.u = b.flat.u;
   flat.v = b.flat.v;
   flat.modulation = b.flat.modulation;
   flat.thickness_mm = kFlatThicknessMm;
-  auto st = calibrate_stage(sc->camera, sc->screen, flat);
-  EXPECT_TRUE(st.ok()) << (st.ok() ? "" : st.error().message());
-  Calibrated c{sc->camera, sc->screen};
-  c.camera.R_wc = st->R_wc;
-  c.camera.t_wc = st->t_wc;
+  auto st_or = calibrate_stage(sc.camera, sc.screen, flat);
+  const StageCalibration& st = must(st_or, "calibrate_stage");
+  Calibrated c{sc.camera, sc.screen};
+  c.camera.R_wc = st.R_wc;
+  c.camera.t_wc = st.t_wc;
   return c;
 }
 
@@ -112,14 +120,14 @@ SphereVerification measure(const char* what, const CameraModel& camera, const Sc
   o.diameter_mm = kApertureMm;
   o.grid_mm = 0.5;
   auto m = process_decoded(bench().sphere, camera, screen, o);
-  EXPECT_TRUE(m.ok()) << (m.ok() ? "" : m.error().message());
-  auto v = verify_reference_sphere(apply_edge_exclusion(m->height, kApertureMm, kEdgeExclusionMm), kRadiusMm);
-  EXPECT_TRUE(v.ok());
+  auto v_or = verify_reference_sphere(apply_edge_exclusion(must(m, what).height, kApertureMm, kEdgeExclusionMm),
+                                      kRadiusMm);
+  SphereVerification& v = must(v_or, what);
   std::printf("%s: radius %.3f mm (%+.4f %%), residual PV %.4f um, RMS %.4f um, %zu nodes, %s\n", what,
-              v->fit.radius_mm, v->radius_error_pct, v->pv_um, v->rms_um, v->fit.samples,
-              v->passed() ? "passes" : v->failures.front().c_str());
-  write_demo_picture(*v, what, demo_file);
-  return std::move(*v);
+              v.fit.radius_mm, v.radius_error_pct, v.pv_um, v.rms_um, v.fit.samples,
+              v.passed() ? "passes" : v.failures.front().c_str());
+  write_demo_picture(v, what, demo_file);
+  return std::move(v);
 }
 
 // Must show: radius within 0.1 %, residual PV <= 0.48 um with the
