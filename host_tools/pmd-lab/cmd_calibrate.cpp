@@ -329,12 +329,7 @@ Status run_screen(const ScreenArgs& a) {
   if (!a.stage.empty()) {
     PMD_TRY_ASSIGN(Decoded dd, decode_dataset(a.stage, a.min_modulation));
     PMD_TRY(same_settings(*ref, a.poses.front(), dd.ds, a.stage, cam));
-    StageObservation so2;
-    so2.name = a.stage;
-    so2.u = dd.d.u;
-    so2.v = dd.d.v;
-    so2.modulation = dd.d.modulation;
-    so2.thickness_mm = a.flat_thickness_mm;
+    StageObservation so2 = stage_observation(a.stage, dd.d, a.flat_thickness_mm);
     so2.diameter_mm = a.flat_diameter_mm;
     so2.notch = !a.flat_no_notch;
     so2.fiducials = fiducials;

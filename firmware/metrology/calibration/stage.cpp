@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <numbers>
+#include <utility>
 
 #include <Eigen/Dense>
 
@@ -66,6 +67,16 @@ std::optional<Circle> fit_circle(const std::vector<Eigen::Vector2d>& p, const st
 }
 
 }  // namespace
+
+StageObservation stage_observation(std::string name, const DecodeResult& decoded, double thickness_mm) {
+  StageObservation o;
+  o.name = std::move(name);
+  o.u = decoded.u;
+  o.v = decoded.v;
+  o.modulation = decoded.modulation;
+  o.thickness_mm = thickness_mm;
+  return o;
+}
 
 Expected<StageCalibration> calibrate_stage(const CameraModel& camera, const ScreenModel& screen,
                                            const StageObservation& flat, const StageOptions& o) {

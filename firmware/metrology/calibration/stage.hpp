@@ -45,6 +45,10 @@ struct StageObservation {
   std::vector<Fiducial> fiducials;
 };
 
+// The flat's decode (u, v and modulation on the camera grid) as an
+// observation; diameter, notch and fiducials keep their defaults.
+StageObservation stage_observation(std::string name, const DecodeResult& decoded, double thickness_mm);
+
 struct StageOptions {
   ObservationOptions observations;
   BundleOptions bundle;  // fix_screen is forced on

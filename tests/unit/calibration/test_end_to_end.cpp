@@ -99,12 +99,7 @@ TEST(EndToEnd, RenderedPosesDecodeAndCalibrate) {
   EXPECT_EQ(r->camera.K, rig.camera.K);
 
   // The stage frame from the flat, with the calibrated screen.
-  StageObservation flat;
-  flat.name = "flat";
-  flat.u = flat_decode().u;
-  flat.v = flat_decode().v;
-  flat.modulation = flat_decode().modulation;
-  flat.thickness_mm = kFlatThicknessMm;
+  StageObservation flat = stage_observation("flat", flat_decode(), kFlatThicknessMm);
   auto st = calibrate_stage(r->camera, r->screen, flat);
   ASSERT_TRUE(st.ok()) << st.error().message();
   EXPECT_EQ(st->orientation, "notch");
@@ -115,12 +110,7 @@ TEST(EndToEnd, RenderedPosesDecodeAndCalibrate) {
 // instead of the notch; the edge centre remains as a cross-check.
 TEST(EndToEnd, StageFromFiducials) {
   const sim::Scene rig = sim::default_scene();
-  StageObservation flat;
-  flat.name = "flat";
-  flat.u = flat_decode().u;
-  flat.v = flat_decode().v;
-  flat.modulation = flat_decode().modulation;
-  flat.thickness_mm = kFlatThicknessMm;
+  StageObservation flat = stage_observation("flat", flat_decode(), kFlatThicknessMm);
   // Marks on the stage outside the flat, seen with 0.1 px detection errors.
   const std::vector<Eigen::Vector2d> jitter{{0.1, -0.05}, {-0.08, 0.1}, {0.03, 0.09}};
   int i = 0;

@@ -86,13 +86,7 @@ Calibrated calibrate(const CameraModel& intrinsics) {
   const Bench& b = bench();
   auto sc_or = calibrate_screen(intrinsics, b.panel, b.poses);
   const ScreenCalibration& sc = must(sc_or, "calibrate_screen");
-  StageObservation flat;
-  flat.name = "flat";
-  flat.u = b.flat.u;
-  flat.v = b.flat.v;
-  flat.modulation = b.flat.modulation;
-  flat.thickness_mm = kFlatThicknessMm;
-  auto st_or = calibrate_stage(sc.camera, sc.screen, flat);
+  auto st_or = calibrate_stage(sc.camera, sc.screen, stage_observation("flat", b.flat, kFlatThicknessMm));
   const StageCalibration& st = must(st_or, "calibrate_stage");
   Calibrated c{sc.camera, sc.screen};
   c.camera.R_wc = st.R_wc;
