@@ -80,13 +80,7 @@ Expected<std::string> sha256_file(const fs::path& path) {
 }
 
 Expected<std::string> sha256_dataset(const fs::path& dir) {
-  PMD_TRY_ASSIGN(std::string text, read_text(dir / "dataset.json"));
-  json j;
-  try {
-    j = json::parse(text);
-  } catch (const json::exception& e) {
-    return Error{ErrorCode::kFormat, (dir / "dataset.json").string(), std::string("not valid JSON: ") + e.what()};
-  }
+  PMD_TRY_ASSIGN(const json j, jf::read_json_file(dir / "dataset.json"));
   std::vector<std::string> files{"dataset.json"};
   if (const json* fr = jf::optional_member(j, "frames"); fr && fr->is_array())
     for (const json& f : *fr)
@@ -209,15 +203,6 @@ Expected<std::string> created_from(const json& j, const std::string& file) {
   return c;
 }
 
-Expected<json> parse_file(const fs::path& path) {
-  PMD_TRY_ASSIGN(std::string text, read_text(path));
-  try {
-    return json::parse(text);
-  } catch (const json::exception& e) {
-    return Error{ErrorCode::kFormat, path.string(), std::string("not valid JSON: ") + e.what()};
-  }
-}
-
 Error prefixed(Error e, const std::string& file) {
   if (!e.field.empty() && e.field.front() == '.') e.field.erase(0, 1);
   e.field = e.field.empty() ? file : file + ": " + e.field;
@@ -290,7 +275,7 @@ Status write_camera_file(const fs::path& path, const CameraFile& c) {
 }
 
 Expected<CameraFile> read_camera_file(const fs::path& path) {
-  PMD_TRY_ASSIGN(json j, parse_file(path));
+  PMD_TRY_ASSIGN(json j, jf::read_json_file(path));
   return camera_file_from_json(j, path.string());
 }
 
@@ -437,7 +422,7 @@ Status write_calibration_file(const fs::path& path, const CalibrationFile& c) {
 }
 
 Expected<CalibrationFile> read_calibration_file(const fs::path& path) {
-  PMD_TRY_ASSIGN(json j, parse_file(path));
+  PMD_TRY_ASSIGN(json j, jf::read_json_file(path));
   return calibration_from_json(j, path.string());
 }
 

@@ -113,10 +113,7 @@ Expected<Dataset> read_dataset(const fs::path& dir, DatasetKind kind) {
   const fs::path file = dir / "dataset.json";
   std::error_code ec;
   if (!fs::is_directory(dir, ec)) return Error{ErrorCode::kNotFound, dir.string(), "no such dataset directory"};
-  auto text = read_text(file);
-  if (!text.ok()) return text.error();
-  const json j = json::parse(*text, nullptr, false);
-  if (j.is_discarded()) return Error{ErrorCode::kFormat, file.string(), "not valid JSON"};
+  PMD_TRY_ASSIGN(const json j, jf::read_json_file(file));
   if (!j.is_object()) return Error{ErrorCode::kFormat, file.string(), "must be a JSON object"};
   auto ds = parse(j, kind);
   if (!ds.ok()) return in_file(file, ds.error());

@@ -107,9 +107,7 @@ Status write_map_with_sidecar(const fs::path& path, const Map& map, const std::s
 
 Expected<Map> read_map_with_sidecar(const fs::path& path) {
   const fs::path side = path.string() + ".json";
-  PMD_TRY_ASSIGN(std::string text, read_text(side));
-  nlohmann::json j = nlohmann::json::parse(text, nullptr, false);
-  if (j.is_discarded()) return Error{ErrorCode::kFormat, side.string(), "not valid JSON"};
+  PMD_TRY_ASSIGN(const nlohmann::json j, jf::read_json_file(side));
   PMD_TRY_ASSIGN(const nlohmann::json* g, jf::member(j, "grid", side.string()));
   PMD_TRY_ASSIGN(Grid grid, grid_from_json(*g, side.string() + ":grid"));
   return read_map_tiff(path, grid);

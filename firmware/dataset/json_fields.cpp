@@ -2,7 +2,18 @@
 
 #include <cmath>
 
+#include "dataset/files.hpp"
+
 namespace pmd::jf {
+
+Expected<json> read_json_file(const std::filesystem::path& path) {
+  PMD_TRY_ASSIGN(std::string text, read_text(path));
+  try {
+    return json::parse(text);
+  } catch (const json::exception& e) {
+    return Error{ErrorCode::kFormat, path.string(), std::string("not valid JSON: ") + e.what()};
+  }
+}
 
 std::string join(const std::string& path, const std::string& key) { return path.empty() ? key : path + "." + key; }
 std::string index(const std::string& path, std::size_t i) { return path + "[" + std::to_string(i) + "]"; }

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <array>
+#include <filesystem>
 #include <optional>
 #include <string>
 #include <vector>
@@ -17,6 +18,10 @@
 namespace pmd::jf {
 
 using nlohmann::json;
+
+// The JSON document in a file. Errors: the file's (read_text), or
+// "PATH: not valid JSON: <the parser's reason>" (kFormat).
+Expected<json> read_json_file(const std::filesystem::path& path);
 
 // "a" + "b" -> "a.b"; "" + "b" -> "b".
 std::string join(const std::string& path, const std::string& key);

@@ -128,13 +128,7 @@ struct Decoded {
 //                   "pixel": [312.4, 1050.2]}, ...]}
 // Errors name the file and the key path, e.g. FILE: fiducials[1].pixel.
 Expected<std::vector<Fiducial>> read_fiducials(const std::string& file) {
-  PMD_TRY_ASSIGN(std::string text, read_text(file));
-  nlohmann::json j;
-  try {
-    j = nlohmann::json::parse(text);
-  } catch (const nlohmann::json::exception& e) {
-    return Error{ErrorCode::kFormat, file, std::string("not valid JSON: ") + e.what()};
-  }
+  PMD_TRY_ASSIGN(const nlohmann::json j, jf::read_json_file(file));
   auto in_file = [&file](Error e) {
     e.field = file + ": " + e.field;
     return e;
