@@ -5,7 +5,8 @@
 # pictures and a summary.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-./scripts/build.sh >/dev/null
+# Builds only what it runs: pmd-lab and the libraries it links.
+./scripts/build.sh pmd-lab >/dev/null
 LAB=${PMD_BUILD:-build/default}/host_tools/pmd-lab/pmd-lab
 OUT=${1:-out/demo}
 mkdir -p "$OUT"

@@ -3,7 +3,7 @@
 # per module so each builds and tests on its own.
 function(pmd_metrology_module name)
   add_library(${name} STATIC ${ARGN})
-  target_include_directories(${name} PUBLIC ${PROJECT_SOURCE_DIR}/firmware)
+  target_include_directories(${name} PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/firmware> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/pmd>)
   pmd_warnings(${name})
 endfunction()
 

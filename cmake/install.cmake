@@ -1,0 +1,25 @@
+# `cmake --install`: the libraries (static), their headers under
+# include/pmd/ (included as "metrology/core/status.hpp", as in the tree),
+# pmd-lab, and an exported package: find_package(pmd) gives pmd::<library>.
+include(CMakePackageConfigHelpers)
+
+set(PMD_INSTALLED_LIBRARIES
+    pmd_cholmod pmd_core pmd_fringe pmd_integration pmd_reconstruction pmd_analysis pmd_calibration
+    pmd_pipeline pmd_dataset pmd_results pmd_sim)
+
+install(TARGETS ${PMD_INSTALLED_LIBRARIES} EXPORT pmdTargets
+        ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+        INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/pmd)
+install(TARGETS pmd-lab RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(DIRECTORY firmware/metrology firmware/pipeline firmware/dataset firmware/sim
+        DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/pmd
+        FILES_MATCHING PATTERN "*.hpp")
+
+set(PMD_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/pmd)
+install(EXPORT pmdTargets NAMESPACE pmd:: DESTINATION ${PMD_CMAKE_DIR})
+configure_package_config_file(cmake/pmdConfig.cmake.in ${CMAKE_CURRENT_BINARY_DIR}/pmdConfig.cmake
+                              INSTALL_DESTINATION ${PMD_CMAKE_DIR})
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/pmdConfigVersion.cmake
+                                 COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/pmdConfig.cmake ${CMAKE_CURRENT_BINARY_DIR}/pmdConfigVersion.cmake
+        DESTINATION ${PMD_CMAKE_DIR})

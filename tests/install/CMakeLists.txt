@@ -1,0 +1,7 @@
+# `cmake --install` of this build into a scratch prefix, then a separate
+# project that finds it with find_package(pmd) and links the exported
+# targets, as a packager or an integrator would.
+add_test(NAME install_consumer
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/check_install.sh ${PROJECT_BINARY_DIR}
+                 ${CMAKE_CURRENT_BINARY_DIR}/work ${CMAKE_CURRENT_SOURCE_DIR}/consumer ${CMAKE_CXX_COMPILER})
+set_tests_properties(install_consumer PROPERTIES TIMEOUT 600)
