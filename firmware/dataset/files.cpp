@@ -1,12 +1,17 @@
 #include "dataset/files.hpp"
 
 #include <fcntl.h>
+#include <sys/stat.h>
+#include <stdio.h>  // renameat2 (glibc >= 2.28)
 #include <unistd.h>
 
+#include <atomic>
 #include <cerrno>
 #include <cstring>
 #include <fstream>
+#include <functional>
 #include <sstream>
+#include <thread>
 
 namespace pmd {
 
@@ -14,51 +19,81 @@ namespace fs = std::filesystem;
 
 namespace {
 
-Error io_error(const fs::path& path, const std::string& what) {
-  return Error{ErrorCode::kIo, path.string(), what + ": " + std::strerror(errno)};
+// strerror() may return a shared buffer; strerror_r() is the thread-safe
+// one, GNU (returns the text) or XSI (fills buf, returns 0) by libc.
+[[maybe_unused]] std::string strerror_result(const char* text, const char*) { return text; }
+[[maybe_unused]] std::string strerror_result(int rc, const char* buf) {
+  return rc == 0 ? std::string(buf) : std::string("unknown error");
 }
 
-std::string temp_name(const fs::path& path) {
-  return path.string() + ".tmp-" + std::to_string(::getpid());
+Error io_error(const fs::path& path, const std::string& what, int err) {
+  return Error{ErrorCode::kIo, path.string(), what + ": " + errno_text(err)};
+}
+
+// Unique per process, thread and call: two writers of the same target, in
+// two processes or two threads of one daemon, never share a temporary
+// (O_EXCL and mkdir refuse a name that exists, so a clash is an error,
+// never a file written by two hands).
+std::string temp_name(const fs::path& path, const char* kind) {
+  static std::atomic<unsigned long> counter{0};
+  const auto tid = std::hash<std::thread::id>{}(std::this_thread::get_id());
+  return path.string() + "." + kind + "-" + std::to_string(::getpid()) + "-" + std::to_string(tid % 1000000007u) +
+         "-" + std::to_string(counter.fetch_add(1, std::memory_order_relaxed));
 }
 
 Status fsync_path(const fs::path& path, int flags) {
-  const int fd = ::open(path.c_str(), flags);
-  if (fd < 0) return io_error(path, "cannot open for fsync");
+  const int fd = ::open(path.c_str(), flags | O_CLOEXEC);
+  if (fd < 0) return io_error(path, "cannot open for fsync", errno);
   const int rc = ::fsync(fd);
+  const int err = errno;
   ::close(fd);
-  if (rc != 0) return io_error(path, "fsync failed");
+  if (rc != 0) return io_error(path, "fsync failed", err);
   return Status::Ok();
 }
 
-}  // namespace
-
-Status write_file_atomic(const fs::path& path, std::span<const unsigned char> bytes) {
-  const fs::path tmp = temp_name(path);
-  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0) return io_error(path, "cannot create");
+// Writes all of bytes to fd; false with errno set on failure.
+bool write_all(int fd, std::span<const unsigned char> bytes) {
   std::size_t done = 0;
   while (done < bytes.size()) {
     const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
     if (n < 0) {
       if (errno == EINTR) continue;
-      Error e = io_error(path, "write failed");
-      ::close(fd);
-      ::unlink(tmp.c_str());
-      return e;
+      return false;
     }
     done += static_cast<std::size_t>(n);
   }
-  if (::fsync(fd) != 0 || ::close(fd) != 0) {
-    Error e = io_error(path, "fsync/close failed");
+  return true;
+}
+
+}  // namespace
+
+std::string errno_text(int err) {
+  char buf[256] = {0};
+  return strerror_result(::strerror_r(err, buf, sizeof buf), buf);
+}
+
+Status write_file_atomic(const fs::path& path, std::span<const unsigned char> bytes) {
+  const fs::path tmp = temp_name(path, "tmp");
+  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
+  if (fd < 0) return io_error(path, "cannot create", errno);
+  // Every path below closes fd exactly once and removes the temporary on
+  // failure, whichever step failed.
+  auto fail = [&](const char* what, int err) -> Status {
     ::unlink(tmp.c_str());
-    return e;
+    return io_error(path, what, err);
+  };
+  if (!write_all(fd, bytes)) {
+    const int err = errno;
+    ::close(fd);
+    return fail("write failed", err);
   }
-  if (::rename(tmp.c_str(), path.c_str()) != 0) {
-    Error e = io_error(path, "rename failed");
-    ::unlink(tmp.c_str());
-    return e;
+  if (::fsync(fd) != 0) {
+    const int err = errno;
+    ::close(fd);
+    return fail("fsync failed", err);
   }
+  if (::close(fd) != 0) return fail("close failed", errno);
+  if (::rename(tmp.c_str(), path.c_str()) != 0) return fail("rename failed", errno);
   const fs::path parent = path.has_parent_path() ? path.parent_path() : fs::path(".");
   return fsync_path(parent, O_RDONLY | O_DIRECTORY);
 }
@@ -77,33 +112,33 @@ Status write_directory_atomic(const fs::path& dir, const std::function<Status(co
     return Error{ErrorCode::kIo, target.string(), "cannot create parent directory: " + ec.message()};
   if (fs::exists(target, ec) && !fs::is_directory(target, ec))
     return Error{ErrorCode::kInvalidArgument, target.string(), "exists and is not a directory"};
-  const fs::path tmp = temp_name(target);
-  fs::remove_all(tmp, ec);
-  if (!fs::create_directory(tmp, ec)) return Error{ErrorCode::kIo, target.string(), "cannot create: " + ec.message()};
+  const fs::path tmp = temp_name(target, "tmp");
+  if (::mkdir(tmp.c_str(), 0755) != 0) return io_error(target, "cannot create", errno);
   Status st = fill(tmp);
   if (st.ok()) st = fsync_path(tmp, O_RDONLY | O_DIRECTORY);
   if (!st.ok()) {
     fs::remove_all(tmp, ec);
     return st;
   }
-  // Swap in: the old directory (if any) is moved aside first and removed
-  // only after the new one has its name.
-  const fs::path old = target.string() + ".old-" + std::to_string(::getpid());
-  const bool had_old = fs::exists(target, ec);
-  if (had_old) {
-    fs::rename(target, old, ec);
-    if (ec) {
+  if (::renameat2(AT_FDCWD, tmp.c_str(), AT_FDCWD, target.c_str(), RENAME_NOREPLACE) == 0) {
+    // There was no directory at target: the new one simply takes the name.
+  } else if (errno == EEXIST) {
+    // Swap the two in one step, so that target always names a complete
+    // result (the old one, then the new one); the old one, now at tmp, is
+    // removed after.
+    if (::renameat2(AT_FDCWD, tmp.c_str(), AT_FDCWD, target.c_str(), RENAME_EXCHANGE) != 0) {
+      const int err = errno;
       fs::remove_all(tmp, ec);
-      return Error{ErrorCode::kIo, target.string(), "cannot replace existing directory"};
+      return io_error(target, "cannot replace existing directory", err);
     }
-  }
-  fs::rename(tmp, target, ec);
-  if (ec) {
-    if (had_old) fs::rename(old, target, ec);
     fs::remove_all(tmp, ec);
-    return Error{ErrorCode::kIo, target.string(), "cannot rename into place"};
+  } else {
+    // Filesystems without renameat2 flags (EINVAL) are not supported for
+    // results: a replace there would leave a moment without a directory.
+    const int err = errno;
+    fs::remove_all(tmp, ec);
+    return io_error(target, "cannot rename into place", err);
   }
-  if (had_old) fs::remove_all(old, ec);
   return fsync_path(parent.empty() ? fs::path(".") : parent, O_RDONLY | O_DIRECTORY);
 }
 

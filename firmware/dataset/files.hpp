@@ -16,11 +16,17 @@ Status write_file_atomic(const std::filesystem::path& path, std::span<const unsi
 Status write_text_atomic(const std::filesystem::path& path, const std::string& text);
 
 // Builds a directory under a temporary name with `fill`, fsyncs it and
-// renames it to `dir`, replacing an existing one only once the new one is
-// complete. If `fill` fails, nothing at `dir` changes.
+// renames it to `dir`. An existing directory is replaced by an atomic
+// exchange (renameat2 RENAME_EXCHANGE): at every moment `dir` names either
+// the complete old result or the complete new one, never nothing. If
+// `fill` fails, nothing at `dir` changes. Temporary names are unique per
+// process, thread and call, so concurrent writers never share one.
 Status write_directory_atomic(const std::filesystem::path& dir,
                               const std::function<Status(const std::filesystem::path& tmp)>& fill);
 
 Expected<std::string> read_text(const std::filesystem::path& path);
+
+// The text of an errno value, thread-safe (strerror_r, not strerror).
+std::string errno_text(int err);
 
 }  // namespace pmd

@@ -2,8 +2,9 @@
 // camera-grid images, and line plots of profiles. Not an interchange format
 // (that is TIFF + JSON, see docs/dataset-format.md).
 //
-// Every writer encodes the whole PNG in memory, writes it to path + ".tmp",
-// fsyncs and renames it over `path`, so a reader never sees a partial file;
+// Every writer encodes the whole PNG in memory, writes it to a temporary
+// beside `path` (write_file_atomic), fsyncs and renames it over `path`, so
+// a reader never sees a partial file;
 // on failure it removes the temporary and returns kIo naming the path.
 #pragma once
 

@@ -1,6 +1,5 @@
 #include <gtest/gtest.h>
 
-#include <sys/stat.h>
 #include <unistd.h>
 
 #include <cmath>
@@ -62,6 +61,18 @@ Map wafer_height() {
 
 cv::Vec3b pixel(const cv::Mat& img, int x, int y) { return img.at<cv::Vec3b>(y, x); }
 
+// True when a temporary of target's writer is left in its directory, under
+// whatever suffix the writer gives it ("<name>.tmp-<pid>-<thread>-<n>").
+bool temporary_left(const fs::path& target) {
+  std::error_code ec;
+  const fs::path dir = target.parent_path();
+  if (!fs::is_directory(dir, ec)) return false;
+  const std::string prefix = target.filename().string() + ".";
+  for (const auto& e : fs::directory_iterator(dir, ec))
+    if (e.path().filename().string().rfind(prefix, 0) == 0) return true;
+  return false;
+}
+
 TEST(Plot, HeatmapIsADecodablePngOfTheExpectedSize) {
   const Map z = wafer_height();
   HeatmapOptions o;
@@ -79,7 +90,7 @@ TEST(Plot, HeatmapIsADecodablePngOfTheExpectedSize) {
   EXPECT_EQ(img.cols, want.width);
   EXPECT_EQ(img.rows, want.height);
   EXPECT_GT(img.rows, 600);
-  EXPECT_FALSE(fs::exists(p.string() + ".tmp"));
+  EXPECT_FALSE(temporary_left(p));
   // The corner of the panel is outside the wafer: no-data grey; the centre is coloured.
   int grey = 0, coloured = 0;
   for (int y = 0; y < img.rows; y += 3)
@@ -191,7 +202,7 @@ TEST(Plot, UnwritablePathIsAnErrorNamingItAndLeavesNoFile) {
   EXPECT_EQ(s.error().field, missing_dir);
   EXPECT_NE(s.error().message().find(missing_dir), std::string::npos);
   EXPECT_FALSE(fs::exists(missing_dir));
-  EXPECT_FALSE(fs::exists(missing_dir + ".tmp"));
+  EXPECT_FALSE(temporary_left(missing_dir));
 
   // The temporary can be written but not renamed over a directory: the
   // temporary must be gone afterwards.
@@ -200,22 +211,11 @@ TEST(Plot, UnwritablePathIsAnErrorNamingItAndLeavesNoFile) {
   s = write_profile_png({{"a", {{0, 1}, {1, 2}}, false}}, {.title = "t"}, dir_target.string());
   ASSERT_FALSE(s.ok());
   EXPECT_EQ(s.error().field, dir_target.string());
-  EXPECT_FALSE(fs::exists(dir_target.string() + ".tmp"));
+  EXPECT_FALSE(temporary_left(dir_target));
   EXPECT_TRUE(fs::is_directory(dir_target));
 
-  // A read-only directory (skipped as root, who may write anyway).
-  if (::geteuid() != 0) {
-    const fs::path ro = out_dir() / "readonly";
-    fs::create_directories(ro);
-    ::chmod(ro.c_str(), 0555);
-    const std::string target = (ro / "h.png").string();
-    s = write_heatmap_png(z, {}, target);
-    ::chmod(ro.c_str(), 0755);
-    ASSERT_FALSE(s.ok());
-    EXPECT_EQ(s.error().field, target);
-    EXPECT_FALSE(fs::exists(target));
-    EXPECT_FALSE(fs::exists(target + ".tmp"));
-  }
+  // A read-only directory: tests/unit/dataset/test_files.cpp (as an
+  // unprivileged child process, so that it also fails when run as root).
 }
 
 TEST(Plot, ReplacesAnExistingFileWhole) {
