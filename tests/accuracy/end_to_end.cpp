@@ -10,6 +10,7 @@
 
 #include "metrology/analysis/maps.hpp"
 #include "metrology/analysis/sphere.hpp"
+#include "must.hpp"
 #include "pipeline/measure.hpp"
 #include "sim/render.hpp"
 #include "sim/scene.hpp"
@@ -37,21 +38,18 @@ Outcome run_case(const Case& c, std::uint64_t seed, double noise_fs = 0.003) {
   s.surface = c.surface;
   s.render.read_noise_fs = noise_fs;
   s.render.seed = seed;
-  auto r = sim::render(s);
-  EXPECT_TRUE(r.ok());
+  const sim::RenderedSequence r = test::must(sim::render(s), "render");
   std::vector<CapturedFrame> frames;
-  for (std::size_t i = 0; i < r->frames.size(); ++i) frames.push_back({r->frames[i], &r->images[i]});
+  for (std::size_t i = 0; i < r.frames.size(); ++i) frames.push_back({r.frames[i], &r.images[i]});
   ProcessOptions o;
   o.diameter_mm = c.diameter_mm;
   o.grid_mm = 0.5;
   o.seed_z_mm = s.surface->height(0, 0);
-  auto m = process_frames(frames, s.render.bit_depth, s.camera, s.screen, o);
-  EXPECT_TRUE(m.ok()) << (m.ok() ? "" : m.error().message());
+  const auto m = test::must(process_frames(frames, s.render.bit_depth, s.camera, s.screen, o), "process");
   Outcome out;
-  if (!m.ok()) return out;
-  out.valid_fraction = m->valid_fraction;
+  out.valid_fraction = m.valid_fraction;
   // Error over the quality area (3 mm edge exclusion), piston and tilt removed.
-  const Map rec = apply_edge_exclusion(m->height, c.diameter_mm, 3.0);
+  const Map rec = apply_edge_exclusion(m.height, c.diameter_mm, 3.0);
   Map truth(rec.grid), err(rec.grid);
   for (int j = 0; j < rec.grid.ny; ++j)
     for (int i = 0; i < rec.grid.nx; ++i) {
@@ -59,13 +57,12 @@ Outcome run_case(const Case& c, std::uint64_t seed, double noise_fs = 0.003) {
       truth(i, j) = s.surface->height(rec.grid.x(i), rec.grid.y(j));
       err(i, j) = rec(i, j) - truth(i, j);
     }
-  auto plane = fit_plane(err);
-  EXPECT_TRUE(plane.ok());
+  const Plane plane = test::must(fit_plane(err), "fit_plane");
   double ss = 0, lo = INFINITY, hi = -INFINITY;
   for (int j = 0; j < rec.grid.ny; ++j)
     for (int i = 0; i < rec.grid.nx; ++i) {
       if (!err.valid(i, j)) continue;
-      const double e = err(i, j) - plane->at(rec.grid.x(i), rec.grid.y(j));
+      const double e = err(i, j) - plane.at(rec.grid.x(i), rec.grid.y(j));
       ss += e * e;
       lo = std::min(lo, e);
       hi = std::max(hi, e);

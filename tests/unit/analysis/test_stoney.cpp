@@ -7,6 +7,7 @@
 #include "metrology/analysis/curvature.hpp"
 #include "metrology/analysis/report.hpp"
 #include "metrology/analysis/stoney.hpp"
+#include "must.hpp"
 #include "synth.hpp"
 
 namespace pmd {
@@ -29,15 +30,11 @@ CurvatureMaps sphere_curvature(double R) {
       sphere_slopes(R, x, y, a, b);
     }
   });
-  auto c = curvature_from_slopes(s.sx, s.sy, {});
-  EXPECT_TRUE(c.ok());
-  return *c;
+  return test::must(curvature_from_slopes(s.sx, s.sy, {}), "curvature_from_slopes");
 }
 
 StoneyInputs si100_inputs() {
-  auto m = biaxial_modulus_pa("si100");
-  EXPECT_TRUE(m.ok());
-  return {*m, kTs, kTf};
+  return {test::must(biaxial_modulus_pa("si100"), "biaxial_modulus_pa"), kTs, kTf};
 }
 
 double max_rel_dev(const Map& m, double truth) {

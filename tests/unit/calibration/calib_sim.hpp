@@ -13,6 +13,7 @@
 #include <gtest/gtest.h>
 
 #include "metrology/calibration/mirror.hpp"
+#include "must.hpp"
 #include "metrology/calibration/observations.hpp"
 #include "metrology/fringe/decode.hpp"
 #include "metrology/geometry/rotation.hpp"
@@ -121,13 +122,10 @@ namespace pmd::calibtest {
 
 // Fringe frames of the scene through the optical forward model, decoded.
 inline DecodeResult render_and_decode(const sim::Scene& s) {
-  auto seq = sim::render(s);
-  EXPECT_TRUE(seq.ok());
+  const sim::RenderedSequence seq = test::must(sim::render(s), "render");
   std::vector<CapturedFrame> frames;
-  for (std::size_t i = 0; i < seq->frames.size(); ++i) frames.push_back({seq->frames[i], &seq->images[i]});
-  auto d = decode(frames, s.render.bit_depth, s.screen.width_px, s.screen.height_px);
-  EXPECT_TRUE(d.ok());
-  return std::move(*d);
+  for (std::size_t i = 0; i < seq.frames.size(); ++i) frames.push_back({seq.frames[i], &seq.images[i]});
+  return test::must(decode(frames, s.render.bit_depth, s.screen.width_px, s.screen.height_px), "decode");
 }
 
 }  // namespace pmd::calibtest

@@ -1,0 +1,4 @@
+# RC and OC reconstruction: sampling of the decoded maps, RC slopes, the RC
+# iteration and the OC comparison method, on ray-traced truth.
+pmd_add_test(test_reconstruction test_sampling.cpp test_rc.cpp)
+target_link_libraries(test_reconstruction PRIVATE pmd_reconstruction pmd_sim)
