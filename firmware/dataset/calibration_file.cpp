@@ -196,10 +196,12 @@ Expected<ResidualRecord> residual_from(const json& j, const std::string& key, co
   return r;
 }
 
-Expected<std::string> created_from(const json& j, const std::string& file) {
+// Field "created", unprefixed: the reader names the file once, for every
+// error of its body alike.
+Expected<std::string> created_from(const json& j) {
   PMD_TRY_ASSIGN(std::string c, jf::string(j, "created", ""));
   if (!parse_iso8601_utc(c))
-    return Error{ErrorCode::kFormat, file + ": created", "must be an ISO 8601 UTC time like 2025-11-20T14:03:07Z"};
+    return Error{ErrorCode::kFormat, "created", "must be an ISO 8601 UTC time like 2025-11-20T14:03:07Z"};
   return c;
 }
 
@@ -261,7 +263,7 @@ Expected<CameraFile> camera_file_from_json(const json& j, const std::string& fil
       PMD_TRY_ASSIGN(c.sources, sources_from(j, ""));
     }
     if (jf::optional_member(j, "created")) {
-      PMD_TRY_ASSIGN(c.created, created_from(j, file));
+      PMD_TRY_ASSIGN(c.created, created_from(j));
     }
     return c;
   };
@@ -396,7 +398,7 @@ Expected<CalibrationFile> calibration_from_json(const json& j, const std::string
     PMD_TRY_ASSIGN(c.sag_pv_mm, non_negative(*res, "sag_pv_mm", "residuals"));
     PMD_TRY_ASSIGN(c.sources, sources_from(j, ""));
     if (c.sources.empty()) return Error{ErrorCode::kFormat, "sources", "must list the datasets the calibration came from"};
-    PMD_TRY_ASSIGN(c.created, created_from(j, file));
+    PMD_TRY_ASSIGN(c.created, created_from(j));
     PMD_TRY_ASSIGN(c.software, jf::string_or(j, "software", "", ""));
     if (const json* m = jf::optional_member(j, "method")) c.method = *m;
     if (const json* w = jf::optional_member(j, "warnings"); w && w->is_array())
@@ -405,11 +407,7 @@ Expected<CalibrationFile> calibration_from_json(const json& j, const std::string
     return c;
   };
   auto r = body();
-  if (!r.ok()) {
-    Error e = r.error();
-    if (e.field.rfind(file, 0) != 0) e = prefixed(e, file);
-    return e;
-  }
+  if (!r.ok()) return prefixed(r.error(), file);
   return r;
 }
 

@@ -22,6 +22,27 @@ Map scaled(const Map& m, double k) {
 
 json number_or_null(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
 
+// How bow and warp were referred (docs/analysis.md): every substitution
+// for missing data is visible here, not only in the warnings.
+json shape_reference_json(const BowWarp& bw) {
+  json points = json::array();
+  const bool three_point = bw.bow_reference == BowReference::kThreePoint ||
+                           bw.bow_reference == BowReference::kThreePointMoved;
+  for (std::size_t k = 0; k < 3; ++k) {
+    const ReferencePoint& r = bw.requested_points[k];
+    const ReferencePoint& u = bw.reference_points[k];
+    points.push_back({{"requested_mm", {r.x_mm, r.y_mm}},
+                      {"used_mm", three_point ? json{u.x_mm, u.y_mm} : json(nullptr)},
+                      {"moved", three_point && (u.x_mm != r.x_mm || u.y_mm != r.y_mm)}});
+  }
+  return {{"bow_reference", to_string(bw.bow_reference)},
+          {"warp_reference", bw.warp_reference == WarpReference::kThreePoint ? "three_point" : "best_fit_plane"},
+          {"center", to_string(bw.center_source)},
+          {"center_fit_radius_mm", number_or_null(bw.center_fit_radius_mm)},
+          {"center_fit_samples", bw.center_fit_samples},
+          {"three_points", points}};
+}
+
 json profile_json(const Profile& p) {
   json a = json::array();
   for (const auto& [x, v] : p) a.push_back({x, v});
@@ -84,7 +105,12 @@ Status write_measurement_files(const fs::path& dir, const MeasurementResult& m, 
        {{"method_islands", m.integration.islands},
         {"nodes", m.integration.samples_used},
         {"dropped_nodes", m.integration.samples_dropped},
-        {"residual_rms_rad", m.integration.residual_rms}}},
+        {"residual_rms_rad", m.integration.residual_rms},
+        {"seed_moved", m.integration.seed_moved},
+        {"seed_mm", m.integration.seed_i >= 0
+                        ? json{m.grid.x(m.integration.seed_i), m.grid.y(m.integration.seed_j)}
+                        : json(nullptr)}}},
+      {"shape_reference", shape_reference_json(m.bow_warp)},
       {"decode",
        {{"pixels", m.decode.pixels},
         {"valid", m.decode.valid},

@@ -2,6 +2,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 
 namespace pmd {
 
@@ -47,6 +48,14 @@ Expected<MeasurementResult> process_decoded(const DecodeResult& decoded, const C
   m.rounds = std::move(r.rounds);
   m.converged = r.converged;
   m.integration = r.integration;
+  if (m.integration.seed_moved) {
+    char buf[200];
+    std::snprintf(buf, sizeof buf,
+                  "integration seed: no data at (%.3f, %.3f) mm; heights are anchored at (%.3f, %.3f) mm, the nearest "
+                  "valid node of the largest island, at the seed height",
+                  o.seed_x_mm, o.seed_y_mm, m.grid.x(m.integration.seed_i), m.grid.y(m.integration.seed_j));
+    m.warnings.push_back(buf);
+  }
   if (m.integration.samples_dropped > 0)
     m.warnings.push_back(std::to_string(m.integration.samples_dropped) + " grid nodes in " +
                          std::to_string(m.integration.islands - 1) +
@@ -54,12 +63,29 @@ Expected<MeasurementResult> process_decoded(const DecodeResult& decoded, const C
 
   t0 = std::chrono::steady_clock::now();
   PMD_TRY_ASSIGN(m.curvature, curvature_from_slopes(m.slope_x, m.slope_y, o.curvature));
+  // The shape metrics degrade with missing data; only a failure of the
+  // machine (not of the data) fails the measurement: the maps stand.
   const Map analysed = apply_edge_exclusion(m.height, o.diameter_mm, o.edge_exclusion_mm);
-  PMD_TRY_ASSIGN(m.sphere, fit_sphere(analysed));
-  BowWarpOptions bw;
+  if (auto sphere = fit_sphere(analysed); sphere.ok()) {
+    m.sphere = *sphere;
+  } else if (sphere.error().code == ErrorCode::kDegenerate) {
+    m.warnings.push_back("sphere fit not reported: " + sphere.error().message());
+  } else {
+    return sphere.error();
+  }
+  BowWarpOptions bw = o.bow_warp;
   bw.wafer_diameter_mm = o.diameter_mm;
   bw.edge_exclusion_mm = o.edge_exclusion_mm;
-  PMD_TRY_ASSIGN(m.bow_warp, bow_warp(m.height, bw));
+  if (auto b = bow_warp(m.height, bw); b.ok()) {
+    m.bow_warp = std::move(*b);
+    for (const std::string& line : m.bow_warp.substitutions) m.warnings.push_back(line);
+  } else if (b.error().code == ErrorCode::kDegenerate) {
+    m.bow_warp.bow_reference = BowReference::kNone;
+    m.bow_warp.center_source = CenterSource::kNone;
+    m.warnings.push_back("bow and warp not reported: " + b.error().message());
+  } else {
+    return b.error();
+  }
   m.shape = shape_report(m.bow_warp, m.sphere);
   std::size_t inside = 0, valid = 0;
   const double r2 = 0.25 * o.diameter_mm * o.diameter_mm;
@@ -74,15 +100,21 @@ Expected<MeasurementResult> process_decoded(const DecodeResult& decoded, const C
   return m;
 }
 
+Expected<DecodeResult> decode_frames(std::span<const CapturedFrame> frames, int bit_depth, const ScreenModel& screen,
+                                     const DecodeOptions& options) {
+  PMD_TRY_ASSIGN(DecodeResult d, decode(frames, bit_depth, screen.width_px, screen.height_px, options));
+  if (d.stats.valid == 0) return Error{ErrorCode::kDegenerate, "frames", "no pixel decoded (no fringes seen)"};
+  return d;
+}
+
 Expected<MeasurementResult> process_frames(std::span<const CapturedFrame> frames, int bit_depth,
                                            const CameraModel& camera, const ScreenModel& screen,
                                            const ProcessOptions& o, IntegrationCache* cache) {
   // Bad options are refused before the (costly) decode, not after it.
   PMD_TRY(validate(o));
   const auto t0 = std::chrono::steady_clock::now();
-  PMD_TRY_ASSIGN(DecodeResult d, decode(frames, bit_depth, screen.width_px, screen.height_px, o.decode));
+  PMD_TRY_ASSIGN(DecodeResult d, decode_frames(frames, bit_depth, screen, o.decode));
   const double decode_s = seconds_since(t0);
-  if (d.stats.valid == 0) return Error{ErrorCode::kDegenerate, "frames", "no pixel decoded (no fringes seen)"};
   PMD_TRY_ASSIGN(MeasurementResult m, process_decoded(d, camera, screen, o, cache));
   m.decode_s = decode_s;
   return m;

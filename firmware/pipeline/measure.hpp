@@ -32,6 +32,9 @@ struct ProcessOptions {
   double seed_x_mm = 0.0, seed_y_mm = 0.0, seed_z_mm = 0.0;  // known support height
   DecodeOptions decode;
   CurvatureOptions curvature;
+  // Bow/warp reference rules (search along the circle, centre fit); the
+  // diameter and edge exclusion come from the fields above.
+  BowWarpOptions bow_warp;
 };
 
 Status validate(const ProcessOptions& options);
@@ -58,7 +61,13 @@ Expected<MeasurementResult> process_decoded(const DecodeResult& decoded, const C
                                             const ScreenModel& screen, const ProcessOptions& options,
                                             IntegrationCache* cache = nullptr);
 
-// From the captured frames: decode, then process_decoded().
+// The decode step alone: decode() plus the refusal of frames in which no
+// pixel decoded. Every error is about the frames (their description, their
+// images, bit depth, screen size), so a caller can say in which file.
+Expected<DecodeResult> decode_frames(std::span<const CapturedFrame> frames, int bit_depth, const ScreenModel& screen,
+                                     const DecodeOptions& options);
+
+// From the captured frames: decode_frames(), then process_decoded().
 Expected<MeasurementResult> process_frames(std::span<const CapturedFrame> frames, int bit_depth,
                                            const CameraModel& camera, const ScreenModel& screen,
                                            const ProcessOptions& options, IntegrationCache* cache = nullptr);

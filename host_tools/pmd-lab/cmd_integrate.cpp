@@ -66,6 +66,7 @@ Status run(const IntegrateArgs& a) {
   o.seed_x_mm = g.x(si);
   o.seed_y_mm = g.y(sj);
   o.seed_snap_nodes = 0;
+  o.seed_fallback = false;  // the sample named (or chosen valid above) or an error, never another one
   o.islands = *islands;
   IntegrationReport rep;
   auto z = integrate(mx, my, o, nullptr, &rep);

@@ -1,5 +1,6 @@
 #include "pmd-lab/process_dataset.hpp"
 
+#include <chrono>
 #include <cstdio>
 
 #include "common/plot.hpp"
@@ -49,13 +50,18 @@ Expected<ProcessedDataset> process_dataset(const ProcessArgs& a) {
   PMD_TRY(validate(o));  // before reading the frames, the slow part
   PMD_TRY_ASSIGN(std::vector<Image<std::uint16_t>> images, load_frames(a.dataset, ds));
   const auto frames = captured_frames(ds, images);
-  auto m = process_frames(frames, ds.bit_depth, ds.camera, ds.screen, o);
-  if (!m.ok()) {
-    Error e = m.error();
-    if (e.field.rfind("frames", 0) == 0) e.field = (fs::path(a.dataset) / "dataset.json").string() + ": " + e.field;
+  // A decode error is about what dataset.json says of the frames: named in
+  // that file. The step says where an error came from, not its text.
+  const auto t0 = std::chrono::steady_clock::now();
+  auto decoded = decode_frames(frames, ds.bit_depth, ds.screen, o.decode);
+  if (!decoded.ok()) {
+    Error e = decoded.error();
+    e.field = (fs::path(a.dataset) / "dataset.json").string() + ": " + e.field;
     return e;
   }
-  p.result = std::move(*m);
+  const double decode_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  PMD_TRY_ASSIGN(p.result, process_decoded(*decoded, ds.camera, ds.screen, o));
+  p.result.decode_s = decode_s;
   for (const std::string& w : p.result.warnings) std::fprintf(stderr, "pmd-lab: warning: %s\n", w.c_str());
   p.provenance = nlohmann::json{
       {"dataset", fs::absolute(a.dataset).string()},

@@ -338,6 +338,7 @@ Status factorize(Entry& e, cholmod_common& c, FactorConfig::Kind kind) {
 struct Seed {
   std::size_t node = 0;
   int i = 0, j = 0;
+  bool pending = false;  // no data near the requested point: resolved once the islands are known
 };
 
 Expected<Seed> find_seed(const Grid& g, const std::vector<std::uint8_t>& valid, const IntegrationOptions& o) {
@@ -346,8 +347,12 @@ Expected<Seed> find_seed(const Grid& g, const std::vector<std::uint8_t>& valid, 
   if (o.seed_snap_nodes < 0) return invalid("seed_snap_nodes", "must be >= 0");
   const double fi = (o.seed_x_mm - g.x0_mm) / g.dx_mm;
   const double fj = (o.seed_y_mm - g.y0_mm) / g.dy_mm;
+  // Appended, not `"(" + std::string&&`: that form trips GCC 12's -Wrestrict
+  // false positive at -O3 (GCC bug 105329).
   auto where = [&] {
-    return "(" + std::to_string(o.seed_x_mm) + ", " + std::to_string(o.seed_y_mm) + ") mm";
+    std::string s("(");
+    s.append(std::to_string(o.seed_x_mm)).append(", ").append(std::to_string(o.seed_y_mm)).append(") mm");
+    return s;
   };
   if (!(fi >= -0.5 && fi <= g.nx - 0.5 && fj >= -0.5 && fj <= g.ny - 0.5))
     return invalid("seed", where() + " lies outside the grid [" + std::to_string(g.x(0)) + ", " +
@@ -368,10 +373,35 @@ Expected<Seed> find_seed(const Grid& g, const std::vector<std::uint8_t>& valid, 
         s = {g.index(i, j), i, j};
       }
     }
-  if (!std::isfinite(best))
+  if (!std::isfinite(best)) {
+    if (o.seed_fallback) return Seed{0, i0, j0, true};
     return invalid("seed", where() + " is outside the valid data: no sample within " + std::to_string(r) +
                                " nodes of node (" + std::to_string(i0) + ", " + std::to_string(j0) + ")");
+  }
   return s;
+}
+
+// The node of the largest island nearest the requested node (ties: the
+// lowest index). The largest island carries the most of the wafer: the one
+// a seed there makes a height map of.
+Seed nearest_in_largest_island(const Grid& g, const std::vector<int>& label, const std::vector<std::size_t>& sizes,
+                               const Seed& requested) {
+  const int largest =
+      static_cast<int>(std::max_element(sizes.begin(), sizes.end()) - sizes.begin());
+  Seed best = requested;
+  double best_d2 = INFINITY;
+  for (int j = 0; j < g.ny; ++j)
+    for (int i = 0; i < g.nx; ++i) {
+      const std::size_t p = g.index(i, j);
+      if (label[p] != largest) continue;
+      const double di = i - requested.i, dj = j - requested.j;
+      const double d2 = di * di * g.dx_mm * g.dx_mm + dj * dj * g.dy_mm * g.dy_mm;
+      if (d2 < best_d2) {
+        best_d2 = d2;
+        best = Seed{p, i, j, false};
+      }
+    }
+  return best;
 }
 
 // Height differences for every valid neighbour pair: gx[p] for (p, p+1),
@@ -460,8 +490,9 @@ Expected<Map> integrate_impl(const Map& sx, const Map& sy, const IntegrationOpti
   if (n_y == 0) return invalid("slope_y", "no finite slope sample");
   if (n_valid == 0) return invalid("slope_y", "no sample where both slope_x and slope_y are finite");
 
-  auto seed = find_seed(g, valid, o);
-  if (!seed) return seed.error();
+  auto found = find_seed(g, valid, o);
+  if (!found) return found.error();
+  Seed seed = *found;
 
   const std::uint64_t hash = mask_hash(valid, g);
   Entry* e = cache.find(valid, g, hash);
@@ -531,8 +562,12 @@ Expected<Map> integrate_impl(const Map& sx, const Map& sy, const IntegrationOpti
   }
 
   // --- anchor the seed island, drop the others
-  const int island = e->label[seed->node];
-  const double offset = o.seed_z - zraw[seed->node];
+  if (seed.pending) {
+    seed = nearest_in_largest_island(g, e->label, e->island_size, seed);
+    rep.seed_moved = true;
+  }
+  const int island = e->label[seed.node];
+  const double offset = o.seed_z - zraw[seed.node];
   Map out(g);
   double rss = 0.0;
   std::size_t used = 0, eqs = 0;
@@ -551,9 +586,9 @@ Expected<Map> integrate_impl(const Map& sx, const Map& sy, const IntegrationOpti
       ++eqs;
     }
   }
-  out.v[seed->node] = o.seed_z;
-  rep.seed_i = seed->i;
-  rep.seed_j = seed->j;
+  out.v[seed.node] = o.seed_z;
+  rep.seed_i = seed.i;
+  rep.seed_j = seed.j;
   rep.samples_used = used;
   rep.samples_dropped = n_valid - used;
   rep.equations = eqs;

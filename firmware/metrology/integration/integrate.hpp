@@ -55,6 +55,11 @@ struct IntegrationOptions {
   // grid steps (Chebyshev distance) is used instead.
   double seed_x_mm = 0.0, seed_y_mm = 0.0, seed_z = 0.0;
   int seed_snap_nodes = 2;
+  // No valid node within seed_snap_nodes either (a patterned wafer whose
+  // centre die scatters): true = the seed moves to the nearest valid node
+  // of the largest island, with the same height, and the report says so
+  // (seed_moved); false = the error "seed".
+  bool seed_fallback = true;
   IslandPolicy islands = IslandPolicy::kSeedIsland;
 };
 
@@ -66,6 +71,7 @@ struct IntegrationReport {
   std::size_t samples_partial = 0;     // only one of sx, sy finite (treated as no data)
   std::size_t equations = 0;           // height-difference equations in the seed island
   int seed_i = -1, seed_j = -1;        // node that carries the seed height
+  bool seed_moved = false;             // the requested seed had no data near it (seed_fallback)
   double residual_rms = 0.0;           // RMS of (z_q - z_p - g) / h, slope units
   std::size_t factor_nonzeros = 0;     // nonzeros of the Cholesky factor used
   double factor_s = 0.0;               // mask analysis + assembly + factorization (0 on a hit)

@@ -4,6 +4,7 @@
 #include <random>
 #include <cstdio>
 #include <limits>
+#include <numbers>
 
 #include "metrology/analysis/bow_warp.hpp"
 #include "metrology/analysis/maps.hpp"
@@ -167,18 +168,126 @@ TEST(BowWarp, RejectsBadOptionsAndMissingData) {
   e = bow_warp(z, {.wafer_diameter_mm = 200.0, .edge_exclusion_mm = -1.0});
   ASSERT_FALSE(e.ok());
   EXPECT_EQ(e.error().field, "edge_exclusion");
-  // Data only on a 150 mm disc, but a 200 mm wafer declared: reference points have no data.
-  const Map small = height_on_disc(kGrid, 150.0, [](double, double) { return 0.0; });
-  e = bow_warp(small, {.wafer_diameter_mm = 200.0, .edge_exclusion_mm = 3.0});
+  e = bow_warp(z, {.wafer_diameter_mm = 200.0, .reference_search_mm = -1.0});
+  ASSERT_FALSE(e.ok());
+  EXPECT_EQ(e.error().field, "reference_search");
+  e = bow_warp(z, {.wafer_diameter_mm = 200.0, .center_fit_radius_mm = NAN});
+  ASSERT_FALSE(e.ok());
+  EXPECT_EQ(e.error().field, "center_fit_radius");
+  // Fewer than three samples: no reference of any kind is possible.
+  Map two(kGrid);
+  two(kGrid.nx / 2, kGrid.ny / 2) = 0.0;
+  two(kGrid.nx / 2 + 1, kGrid.ny / 2) = 0.0;
+  e = bow_warp(two, {.wafer_diameter_mm = 200.0, .edge_exclusion_mm = 3.0});
   ASSERT_FALSE(e.ok());
   EXPECT_EQ(e.error().field, "height");
   EXPECT_EQ(e.error().code, ErrorCode::kDegenerate);
-  EXPECT_NE(e.error().reason.find("reference point"), std::string::npos);
-  Map holed = z;
-  holed(kGrid.nx / 2, kGrid.ny / 2) = kNaN;
-  e = bow_warp(holed, {.wafer_diameter_mm = 200.0, .edge_exclusion_mm = 3.0});
-  ASSERT_FALSE(e.ok());
-  EXPECT_NE(e.error().reason.find("centre"), std::string::npos);
+}
+
+// Missing data degrades the bow reference, never refuses the wafer (a
+// patterned wafer whose reference or centre die scatters). The paraboloid
+// z = r^2 / (2R) has the same height all along the reference circle, so a
+// reference point moved along it leaves the bow at -ra^2 / (2R); 2e-5 mm is
+// the bilinear interpolation error bound of the test above.
+const double kR = 5000.0;
+double bowl(double x, double y) { return (x * x + y * y) / (2 * kR) + 1e-3 * x - 2e-3 * y + 0.1; }
+
+Map with_hole(Map z, double cx, double cy, double radius) {
+  for (int j = 0; j < z.grid.ny; ++j)
+    for (int i = 0; i < z.grid.nx; ++i)
+      if (std::hypot(z.grid.x(i) - cx, z.grid.y(j) - cy) <= radius) z(i, j) = kNaN;
+  return z;
+}
+
+TEST(BowWarp, ReferencePointWithoutDataMovesAlongTheCircle) {
+  const Map full = height_on_disc(kGrid, 200.0, bowl);
+  // A 4 mm hole on the first reference point, (0, 97) mm.
+  const Map z = with_hole(full, 0.0, 97.0, 4.0);
+  BowWarpOptions o{.wafer_diameter_mm = 200.0, .edge_exclusion_mm = 3.0};
+  auto bw = bow_warp(z, o);
+  ASSERT_TRUE(bw.ok()) << bw.error().message();
+  EXPECT_EQ(bw->bow_reference, BowReference::kThreePointMoved);
+  EXPECT_EQ(bw->center_source, CenterSource::kMeasured);
+  ASSERT_EQ(bw->substitutions.size(), 1u);
+  EXPECT_NE(bw->substitutions[0].find("(0.000, 97.000) mm"), std::string::npos) << bw->substitutions[0];
+  EXPECT_TRUE(std::isnan(bw->requested_points[0].z_mm));
+  const ReferencePoint& p = bw->reference_points[0];
+  EXPECT_NEAR(std::hypot(p.x_mm, p.y_mm), 97.0, 1e-9) << "moved off the reference circle";
+  const double moved = std::hypot(p.x_mm, p.y_mm - 97.0);
+  // Bilinear reads data up to one node spacing inside the hole's rim.
+  EXPECT_GT(moved, 4.0 - kGrid.dx_mm);
+  EXPECT_LE(moved, o.reference_search_mm);
+  EXPECT_NEAR(bw->bow_mm, -97.0 * 97.0 / (2 * kR), 2e-5);
+  EXPECT_TRUE(std::isfinite(bw->warp_mm));
+}
+
+TEST(BowWarp, ReferencePointFarFromDataFallsBackToTheBestFitPlane) {
+  const Map full = height_on_disc(kGrid, 200.0, bowl);
+  // A 20 mm hole on the second reference point: beyond the 12 mm search.
+  const double t = 210.0 * std::numbers::pi / 180.0;
+  const Map z = with_hole(full, 97.0 * std::cos(t), 97.0 * std::sin(t), 20.0);
+  auto bw = bow_warp(z, {.wafer_diameter_mm = 200.0, .edge_exclusion_mm = 3.0});
+  ASSERT_TRUE(bw.ok()) << bw.error().message();
+  EXPECT_EQ(bw->bow_reference, BowReference::kBestFitPlane);
+  ASSERT_EQ(bw->substitutions.size(), 1u);
+  EXPECT_NE(bw->substitutions[0].find("best-fit plane"), std::string::npos);
+  // Bow is the centre above the best-fit plane of the analysed area.
+  auto plane = fit_plane(apply_edge_exclusion(z, 200.0, 3.0));
+  ASSERT_TRUE(plane.ok());
+  EXPECT_NEAR(bw->bow_mm, bowl(0, 0) - plane->at(0, 0), 1e-12);
+  EXPECT_LT(bw->bow_mm, 0.0);  // still concave up
+  EXPECT_TRUE(std::isfinite(bw->warp_mm));
+  // A requested three-point warp reference falls back too, and says so.
+  auto bw3 = bow_warp(z, {.wafer_diameter_mm = 200.0, .edge_exclusion_mm = 3.0,
+                          .warp_reference = WarpReference::kThreePoint});
+  ASSERT_TRUE(bw3.ok());
+  EXPECT_EQ(bw3->warp_reference, WarpReference::kBestFitPlane);
+  EXPECT_EQ(bw3->substitutions.size(), 2u);
+  EXPECT_DOUBLE_EQ(bw3->warp_mm, bw->warp_mm);
+
+  // Data only on a 150 mm disc of a declared 200 mm wafer: no reference
+  // point has data; the best-fit plane stands in for all three.
+  const Map small = height_on_disc(kGrid, 150.0, bowl);
+  auto bs = bow_warp(small, {.wafer_diameter_mm = 200.0, .edge_exclusion_mm = 3.0});
+  ASSERT_TRUE(bs.ok()) << bs.error().message();
+  EXPECT_EQ(bs->bow_reference, BowReference::kBestFitPlane);
+  EXPECT_EQ(bs->substitutions.size(), 3u);
+}
+
+TEST(BowWarp, CentreWithoutDataFromALocalFit) {
+  // The quadratic fit contains the surface, so the centre it gives is the
+  // true one to rounding, and so is the bow.
+  const Map full = height_on_disc(kGrid, 200.0, bowl);
+  auto ref = bow_warp(full, {.wafer_diameter_mm = 200.0, .edge_exclusion_mm = 3.0});
+  ASSERT_TRUE(ref.ok());
+  const Map z = with_hole(full, 0.0, 0.0, 10.0);  // a 20 mm centre die
+  auto bw = bow_warp(z, {.wafer_diameter_mm = 200.0, .edge_exclusion_mm = 3.0});
+  ASSERT_TRUE(bw.ok()) << bw.error().message();
+  EXPECT_EQ(bw->center_source, CenterSource::kLocalFit);
+  EXPECT_EQ(bw->bow_reference, BowReference::kThreePoint);
+  EXPECT_NEAR(bw->center_height_mm, bowl(0, 0), 1e-9);
+  EXPECT_NEAR(bw->bow_mm, ref->bow_mm, 1e-9);
+  EXPECT_GT(bw->center_fit_radius_mm, 10.0);
+  EXPECT_LE(bw->center_fit_radius_mm, 25.0);
+  ASSERT_EQ(bw->substitutions.size(), 1u);
+  EXPECT_NE(bw->substitutions[0].find("local quadratic fit"), std::string::npos);
+
+  // A hole wider than the fit may reach: no bow, but warp still.
+  const Map wide = with_hole(full, 0.0, 0.0, 30.0);
+  auto bn = bow_warp(wide, {.wafer_diameter_mm = 200.0, .edge_exclusion_mm = 3.0});
+  ASSERT_TRUE(bn.ok()) << bn.error().message();
+  EXPECT_EQ(bn->center_source, CenterSource::kNone);
+  EXPECT_EQ(bn->bow_reference, BowReference::kNone);
+  EXPECT_TRUE(std::isnan(bn->bow_mm));
+  EXPECT_TRUE(std::isfinite(bn->warp_mm));
+  // Data on one side only: the fit would extrapolate, so it is not made.
+  Map half = full;
+  for (int j = 0; j < kGrid.ny; ++j)
+    for (int i = 0; i < kGrid.nx; ++i)
+      if (kGrid.x(i) < 0.5) half(i, j) = kNaN;
+  auto bh = bow_warp(half, {.wafer_diameter_mm = 200.0, .edge_exclusion_mm = 3.0});
+  ASSERT_TRUE(bh.ok()) << bh.error().message();
+  EXPECT_EQ(bh->center_source, CenterSource::kNone);
 }
 
 TEST(Maps, EdgeExclusionCutsAtTheRadius) {

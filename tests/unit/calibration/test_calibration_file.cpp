@@ -226,6 +226,12 @@ TEST(CalibrationFile, CameraFileRoundTrip) {
   auto b = read_camera_file(d / "bad.json");
   ASSERT_FALSE(b.ok());
   EXPECT_EQ(b.error().field, (d / "bad.json").string() + ": dist");
+  // The file is named once, whichever part of the reader refused.
+  nlohmann::json j = nlohmann::json::parse(std::ifstream(d / "camera.json"));
+  j["created"] = "yesterday";
+  auto bc = camera_file_from_json(j, "camera.json");
+  ASSERT_FALSE(bc.ok());
+  EXPECT_EQ(bc.error().field, "camera.json: created");
   fs::remove_all(d);
 }
 

@@ -299,7 +299,13 @@ TEST_F(Cli, VerifyReferenceSphere) {
   EXPECT_EQ(r.code, 3) << r.err;
   EXPECT_NE(r.err.find("verification.json"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("residual PV"), std::string::npos) << r.err;
-  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+  // One line of verdict; warnings (e.g. a bow reference point moved off
+  // the sphere's incomplete edge cells) are lines of their own.
+  std::size_t verdict_lines = 0;
+  std::istringstream lines(r.err);
+  for (std::string line; std::getline(lines, line);)
+    if (line.rfind("pmd-lab: warning:", 0) != 0) ++verdict_lines;
+  EXPECT_EQ(verdict_lines, 1u) << r.err;
   EXPECT_TRUE(fs::exists(d / "tight" / "verification.json"));
 
   for (const auto& [args, needle] : std::vector<std::pair<std::string, std::string>>{

@@ -90,6 +90,7 @@ TEST(IntegrationAnchor, SeedOnAMissingSampleSnapsToNearestValid) {
   IntegrationOptions o;
   o.seed_x_mm = 20.0;
   o.seed_y_mm = 5.0;
+  o.seed_fallback = false;
   auto z = integrate(s.sx, s.sy, o);
   ASSERT_FALSE(z.ok());
   EXPECT_EQ(z.error().field, "seed");
@@ -102,6 +103,34 @@ TEST(IntegrationAnchor, SeedOnAMissingSampleSnapsToNearestValid) {
   EXPECT_EQ(rep.seed_i, 140);
   EXPECT_EQ(rep.seed_j, 114);
   EXPECT_EQ((*z)(140, 114), 1.0);
+  EXPECT_FALSE(rep.seed_moved);
+}
+
+TEST(IntegrationAnchor, SeedWithoutDataMovesToTheNearestNodeOfTheLargestIsland) {
+  // The centre of the hole of radius 2 mm at (20, 5) with the default
+  // fallback: the seed moves to the nearest valid node, on the hole's rim
+  // 2 mm away (e.g. (20, 7)), keeps the seed height and the report says so.
+  const test::Sampled s = paraboloid();
+  IntegrationOptions o;
+  o.seed_x_mm = 20.0;
+  o.seed_y_mm = 5.0;
+  o.seed_z = 1.0;
+  IntegrationReport rep;
+  auto z = integrate(s.sx, s.sy, o, nullptr, &rep);
+  ASSERT_TRUE(z.ok()) << z.error().message();
+  EXPECT_TRUE(rep.seed_moved);
+  const Grid& g = z->grid;
+  const double d = std::hypot(g.x(rep.seed_i) - 20.0, g.y(rep.seed_j) - 5.0);
+  EXPECT_NEAR(d, 2.0, 1e-9);
+  EXPECT_EQ((*z)(rep.seed_i, rep.seed_j), 1.0);
+  // The largest island: every node of the disc but the holes' has height.
+  EXPECT_EQ(rep.islands, 1);
+  // A seed off the data altogether ((49, 49): the grid's corner, outside
+  // the disc) moves too.
+  o.seed_x_mm = o.seed_y_mm = 49.0;
+  z = integrate(s.sx, s.sy, o, nullptr, &rep);
+  ASSERT_TRUE(z.ok()) << z.error().message();
+  EXPECT_TRUE(rep.seed_moved);
 }
 
 TEST(IntegrationAnchor, PlaneExactWithEveryMethodOnNotchedDiscWithHoles) {
@@ -376,6 +405,7 @@ TEST(IntegrationBadInput, SeedOutsideTheData) {
   expect_error(integrate(s.sx, s.sy, o), "seed");
   o.seed_x_mm = 49.0;  // on the grid, outside the disc corner region
   o.seed_y_mm = 49.0;
+  o.seed_fallback = false;
   expect_error(integrate(s.sx, s.sy, o), "seed");
   o.seed_x_mm = kNaN;
   expect_error(integrate(s.sx, s.sy, o), "seed");
