@@ -1,5 +1,7 @@
-pmd_add_test(test_geometry geometry/test_camera.cpp geometry/test_screen.cpp geometry/test_mask.cpp)
-target_link_libraries(test_geometry PRIVATE pmd_core)
+pmd_add_test(test_geometry geometry/test_camera.cpp geometry/test_screen.cpp geometry/test_mask.cpp
+             geometry/test_opencv_reference.cpp)
+# OpenCV's calib3d is the independent reference for the camera model.
+target_link_libraries(test_geometry PRIVATE pmd_core opencv_core opencv_calib3d)
 
 # Each module's tests live in their own folder with their own CMakeLists.txt.
 # PMD_TEST_PARTS narrows the set while a module is being written; a part
