@@ -158,6 +158,16 @@ TEST_F(Cli, CameraThenScreenWithStage) {
               "error %.3f mm (the camera's fx is %.2f %% off)\n",
               t_err, (cal->camera.t_wc - rig.camera.t_wc).norm(),
               100 * (cam->camera.K(0, 0) / rig.camera.K(0, 0) - 1));
+  // The screen translation error with estimated intrinsics is what their
+  // uncertainty explains, to first order: a focal length error scales the
+  // reconstructed geometry (|t| sigma_f / f), a principal point error turns
+  // the camera frame (|t| sigma_c / f). Within 3 sigma of that, plus the
+  // 5-sigma bound of the true-intrinsics run below.
+  const double f = cam->camera.K(0, 0), tn = cal->screen.t_sc.norm();
+  const double sigma_t = tn * std::sqrt(std::pow(cam->std.fx / f, 2) + std::pow(cam->std.cx / f, 2) +
+                                        std::pow(cam->std.cy / cam->camera.K(1, 1), 2));
+  std::printf("intrinsics' 1-sigma propagated to the screen translation: %.3f mm (|t| %.1f mm)\n", sigma_t, tn);
+  EXPECT_LE(t_err, 3 * sigma_t + 5 * cal->screen_translation_std_mm.norm() + 0.01);
   CalibrationPolicy pol;
   pol.verify_sources = true;
   pol.require_stage = true;
