@@ -9,6 +9,11 @@ find_package(OpenSSL REQUIRED)
 target_link_libraries(pmd_dataset PRIVATE OpenSSL::Crypto)
 pmd_warnings(pmd_dataset)
 
+# calibration.json assembled from a calibration run (pmd-lab, pmdd).
+add_library(pmd_calibration_io STATIC calibration_assembly.cpp)
+target_link_libraries(pmd_calibration_io PUBLIC pmd_dataset pmd_calibration)
+pmd_warnings(pmd_calibration_io)
+
 # Result directories of measurements and stress (needs the pipeline types).
 add_library(pmd_results STATIC result_io.cpp)
 target_link_libraries(pmd_results PUBLIC pmd_dataset pmd_pipeline PRIVATE opencv_core)

@@ -17,6 +17,7 @@
 #include <sstream>
 
 #include "common/plot.hpp"
+#include "dataset/calibration_assembly.hpp"
 #include "dataset/calibration_file.hpp"
 #include "dataset/dataset.hpp"
 #include "dataset/files.hpp"
@@ -199,26 +200,6 @@ Status same_settings(const Dataset& ref, const std::string& ref_name, const Data
   return Status::Ok();
 }
 
-ResidualRecord record(const PoseResiduals& r) { return {r.count, r.rms_mm, r.rms_px, r.median_mm, r.p95_mm, r.max_mm}; }
-
-ResidualRecord pooled(const std::vector<PoseResiduals>& v) {
-  ResidualRecord out;
-  double ss = 0, ssp = 0;
-  for (const PoseResiduals& r : v) {
-    out.count += r.count;
-    ss += r.rms_mm * r.rms_mm * static_cast<double>(r.count);
-    ssp += r.rms_px * r.rms_px * static_cast<double>(r.count);
-    out.max_mm = std::max(out.max_mm, r.max_mm);
-    out.p95_mm = std::max(out.p95_mm, r.p95_mm);
-    out.median_mm = std::max(out.median_mm, r.median_mm);
-  }
-  if (out.count) {
-    out.rms_mm = std::sqrt(ss / static_cast<double>(out.count));
-    out.rms_px = std::sqrt(ssp / static_cast<double>(out.count));
-  }
-  return out;
-}
-
 Status write_pictures(const fs::path& dir, const ScreenCalibration& cal, const std::vector<PoseObservations>& poses,
                       int stride) {
   const CameraModel& cam = cal.camera;
@@ -262,20 +243,6 @@ Status write_pictures(const fs::path& dir, const ScreenCalibration& cal, const s
     PMD_TRY(write_image_heatmap_png(img, s, (dir / "sag.png").string()));
   }
   return Status::Ok();
-}
-
-nlohmann::json sag_json(const ScreenCalibrationOptions& so, const ScreenCalibration& cal) {
-  if (!so.fit_sag) return nullptr;
-  nlohmann::json models = nlohmann::json::array();
-  for (const auto& m : cal.sag_models) models.push_back({{"degree", m.degree}, {"terms", m.terms}, {"bic", m.bic}});
-  return {{"method", to_string(so.sag_method)},
-          {"max_degree", so.sag.degree},
-          {"degree", cal.sag_degree},
-          {"models", models},
-          {"node_spacing_px", so.sag.node_spacing_px},
-          {"check_pv_mm", cal.sag_check_pv_mm},
-          {"rms_std_mm", cal.bundle.uncertainty.sag_rms_std_mm},
-          {"max_std_mm", cal.bundle.uncertainty.sag_max_std_mm}};
 }
 
 Status run_screen(const ScreenArgs& a) {
@@ -334,73 +301,17 @@ Status run_screen(const ScreenArgs& a) {
   }
 
   // The calibration file.
-  CalibrationFile cf;
-  cf.camera = cal.camera;
-  if (stage) {
-    cf.camera.R_wc = stage->R_wc;
-    cf.camera.t_wc = stage->t_wc;
-    cf.has_stage = true;
-    StageRecord s;
-    s.dataset = a.stage;
-    s.flat_thickness_mm = a.flat_thickness_mm;
-    s.orientation = stage->orientation;
-    s.flat_normal_std_deg = stage->flat_normal_std_deg;
-    s.flat_distance_std_mm = stage->flat_distance_std_mm;
-    s.centre_std_mm = stage->centre_std_mm;
-    s.orientation_std_deg = stage->orientation_std_deg;
-    s.edge_diameter_mm = stage->edge_diameter_mm;
-    s.edge_rms_mm = stage->edge_rms_mm;
-    s.residuals = record(stage->flat_residuals);
-    cf.stage = s;
-  } else {
-    cf.camera.R_wc.setIdentity();
-    cf.camera.t_wc.setZero();
-  }
-  cf.screen = cal.screen;
-  for (std::size_t k = 0; k < poses.size(); ++k)
-    cf.mirrors.push_back({a.poses[k], cal.mirrors[k].normal_c, cal.mirrors[k].distance_mm,
-                          cal.bundle.uncertainty.mirror_normal_deg[k], cal.bundle.uncertainty.mirror_distance_mm[k],
-                          record(cal.bundle.residuals[k])});
-  cf.camera_rms_px = camfile.rms_px;
-  cf.camera_std = camfile.std;
-  cf.screen_rotation_std_deg = cal.bundle.uncertainty.screen_rotation_deg;
-  cf.screen_translation_std_mm = cal.bundle.uncertainty.screen_translation_mm;
-  cf.sigma0_mm = cal.bundle.uncertainty.sigma0;
-  cf.residuals = pooled(cal.bundle.residuals);
-  cf.residuals_without_sag = pooled(cal.residuals_flat);
-  if (cal.screen.sag) {
-    const auto [lo, hi] = std::minmax_element(cal.screen.sag->z_mm.begin(), cal.screen.sag->z_mm.end());
-    cf.sag_pv_mm = *hi - *lo;
-  }
-  PMD_TRY_ASSIGN(std::string camhash, sha256_file(a.camera));
-  cf.sources.push_back({"camera", a.camera, camhash});
-  for (const std::string& p : a.poses) {
-    PMD_TRY_ASSIGN(std::string h, sha256_dataset(p));
-    cf.sources.push_back({"pose", p, h});
-  }
-  if (!a.stage.empty()) {
-    PMD_TRY_ASSIGN(std::string h, sha256_dataset(a.stage));
-    cf.sources.push_back({"stage", a.stage, h});
-  }
-  if (!a.fiducials.empty()) {
-    PMD_TRY_ASSIGN(std::string h, sha256_file(a.fiducials));
-    cf.sources.push_back({"fiducials", a.fiducials, h});
-  }
-  cf.created = iso8601_utc(std::chrono::system_clock::now());
-  cf.software = std::string("pmd-lab ") + PMD_VERSION_STRING;
-  cf.method = {{"cost", to_string(so.bundle.cost)},
-               {"robust_loss", to_string(so.bundle.loss)},
-               {"loss_scale_mm", so.bundle.loss_scale_mm},
-               {"stride_px", a.stride},
-               {"sag", sag_json(so, cal)},
-               {"initial", "closed form (Takahashi, Nobuhara, Matsuyama 2012)"},
-               {"rounds", cal.rounds.size()},
-               {"time_s", cal.time_s}};
-  cf.warnings = cal.warnings;
-  if (stage)
-    for (const std::string& w : stage->warnings) cf.warnings.push_back(w);
-  if (so.bundle.cost == BundleCost::kReprojection2D)
-    cf.warnings.push_back("2D reprojection adjustment: the camera intrinsics were changed by the fit (comparison only)");
+  CalibrationRun run;
+  run.camera = camfile;
+  run.camera_path = a.camera;
+  run.pose_paths = a.poses;
+  run.stage_path = a.stage;
+  run.flat_thickness_mm = a.flat_thickness_mm;
+  run.fiducials_path = a.fiducials;
+  run.options = so;
+  run.stride_px = a.stride;
+  run.software = std::string("pmd-lab ") + PMD_VERSION_STRING;
+  PMD_TRY_ASSIGN(const CalibrationFile cf, assemble_calibration(run, cal, stage));
   for (const std::string& w : cf.warnings) std::fprintf(stderr, "pmd-lab: warning: %s\n", w.c_str());
 
   // Pictures first, the calibration last: a calibration file on disk means

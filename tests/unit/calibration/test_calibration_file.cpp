@@ -7,6 +7,7 @@
 
 #include <gtest/gtest.h>
 
+#include "dataset/calibration_assembly.hpp"
 #include "dataset/calibration_file.hpp"
 #include "dataset/dataset.hpp"
 #include "dataset/files.hpp"
@@ -232,6 +233,50 @@ TEST(CalibrationFile, CameraFileRoundTrip) {
   auto bc = camera_file_from_json(j, "camera.json");
   ASSERT_FALSE(bc.ok());
   EXPECT_EQ(bc.error().field, "camera.json: created");
+  fs::remove_all(d);
+}
+
+}  // namespace
+}  // namespace pmd
+
+namespace pmd {
+namespace {
+
+TEST(CalibrationAssembly, PosesMustMatchTheMirrorsAndSourcesAreHashed) {
+  const fs::path d = temp_dir("assembly");
+  ScreenCalibration cal;
+  cal.camera = sim::default_scene().camera;
+  cal.screen = sim::default_scene().screen;
+  cal.mirrors.resize(2);
+  cal.bundle.residuals.resize(2);
+  cal.residuals_flat.resize(2);
+  cal.bundle.uncertainty.mirror_normal_deg = {1e-4, 1e-4};
+  cal.bundle.uncertainty.mirror_distance_mm = {1e-3, 1e-3};
+  CalibrationRun run;
+  run.camera_path = (d / "camera.json").string();
+  run.pose_paths = {"p0", "p1", "p2"};
+  auto bad = assemble_calibration(run, cal, std::nullopt);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_EQ(bad.error().field, "pose_paths");
+  // Two poses, but the camera file does not exist: its hash is the error.
+  run.pose_paths = {"p0", "p1"};
+  bad = assemble_calibration(run, cal, std::nullopt);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_EQ(bad.error().code, ErrorCode::kNotFound);
+  { std::ofstream(d / "camera.json") << "{}"; }
+  for (const char* p : {"p0", "p1"}) {
+    fs::create_directories(d / p);
+    std::ofstream(d / p / "dataset.json") << "{}";
+  }
+  run.pose_paths = {(d / "p0").string(), (d / "p1").string()};
+  auto cf = assemble_calibration(run, cal, std::nullopt);
+  ASSERT_TRUE(cf.ok()) << cf.error().message();
+  ASSERT_EQ(cf->sources.size(), 3u);
+  EXPECT_EQ(cf->sources[0].role, "camera");
+  EXPECT_EQ(cf->sources[0].sha256.size(), 64u);
+  EXPECT_FALSE(cf->has_stage);
+  EXPECT_EQ(cf->camera.R_wc, Eigen::Matrix3d::Identity());  // no stage: the camera frame is the world
+  EXPECT_EQ(cf->mirrors[1].dataset, (d / "p1").string());
   fs::remove_all(d);
 }
 

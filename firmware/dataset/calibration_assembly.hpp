@@ -1,0 +1,37 @@
+// A calibration.json's content from the results of a calibration run:
+// screen calibration, optional stage frame, the camera file they used and
+// the source files (hashed). Shared by pmd-lab calibrate screen and pmdd,
+// so both record the same fields the same way.
+#pragma once
+
+#include <chrono>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "dataset/calibration_file.hpp"
+#include "metrology/calibration/screen_calibration.hpp"
+#include "metrology/calibration/stage.hpp"
+#include "metrology/core/status.hpp"
+
+namespace pmd {
+
+struct CalibrationRun {
+  CameraFile camera;                    // the intrinsics used, with their uncertainty
+  std::string camera_path;              // hashed into sources ("camera")
+  std::vector<std::string> pose_paths;  // one per mirror pose, in the order calibrated ("pose")
+  std::string stage_path;               // the flat's dataset; empty: no stage frame ("stage")
+  double flat_thickness_mm = 0;
+  std::string fiducials_path;           // empty: none ("fiducials")
+  ScreenCalibrationOptions options;     // as run, recorded under "method"
+  int stride_px = 1;
+  std::string software;                 // e.g. "pmd-lab 0.1.0"
+  std::chrono::system_clock::time_point created = std::chrono::system_clock::now();
+};
+
+// Errors: "pose_paths" (count differs from the calibrated mirrors), the
+// source files' (hashing: not found, unreadable).
+Expected<CalibrationFile> assemble_calibration(const CalibrationRun& run, const ScreenCalibration& cal,
+                                               const std::optional<StageCalibration>& stage);
+
+}  // namespace pmd
