@@ -13,8 +13,3 @@ pmd_warnings(pmd_dataset)
 add_library(pmd_calibration_io STATIC calibration_assembly.cpp)
 target_link_libraries(pmd_calibration_io PUBLIC pmd_dataset pmd_calibration)
 pmd_warnings(pmd_calibration_io)
-
-# Result directories of measurements and stress (needs the pipeline types).
-add_library(pmd_results STATIC result_io.cpp)
-target_link_libraries(pmd_results PUBLIC pmd_dataset pmd_pipeline PRIVATE opencv_core)
-pmd_warnings(pmd_results)

@@ -4,3 +4,10 @@ add_library(pmd_pipeline STATIC measure.cpp)
 target_include_directories(pmd_pipeline PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/firmware> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/pmd>)
 target_link_libraries(pmd_pipeline PUBLIC pmd_fringe pmd_reconstruction pmd_analysis)
 pmd_warnings(pmd_pipeline)
+
+# Result directories of a measurement and of a stress computation: the
+# pipeline's results as files (float32 TIFF + summary.json), beside the
+# pipeline whose types they write; the file formats come from dataset/.
+add_library(pmd_results STATIC result_io.cpp)
+target_link_libraries(pmd_results PUBLIC pmd_dataset pmd_pipeline PRIVATE opencv_core)
+pmd_warnings(pmd_results)

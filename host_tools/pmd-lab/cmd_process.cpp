@@ -6,7 +6,7 @@
 #include <memory>
 
 #include "dataset/files.hpp"
-#include "dataset/result_io.hpp"
+#include "pipeline/result_io.hpp"
 #include "pmd-lab/commands.hpp"
 #include "pmd-lab/process_dataset.hpp"
 

@@ -8,7 +8,7 @@
 
 #include "common/plot.hpp"
 #include "dataset/files.hpp"
-#include "dataset/result_io.hpp"
+#include "pipeline/result_io.hpp"
 #include "metrology/analysis/maps.hpp"
 #include "pmd-lab/commands.hpp"
 

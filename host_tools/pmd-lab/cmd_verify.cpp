@@ -16,7 +16,7 @@
 #include "dataset/calibration_file.hpp"
 #include "dataset/files.hpp"
 #include "dataset/images.hpp"
-#include "dataset/result_io.hpp"
+#include "pipeline/result_io.hpp"
 #include "metrology/calibration/verification.hpp"
 #include "pmd-lab/commands.hpp"
 #include "pmd-lab/process_dataset.hpp"

@@ -14,7 +14,7 @@
 #include <nlohmann/json.hpp>
 
 #include "dataset/images.hpp"
-#include "dataset/result_io.hpp"
+#include "pipeline/result_io.hpp"
 
 namespace pmd {
 namespace {

@@ -17,7 +17,7 @@
 
 #include "dataset/calibration_file.hpp"
 #include "dataset/files.hpp"
-#include "dataset/result_io.hpp"
+#include "pipeline/result_io.hpp"
 #include "metrology/analysis/bow_warp.hpp"
 #include "metrology/analysis/report.hpp"
 #include "metrology/analysis/sphere.hpp"

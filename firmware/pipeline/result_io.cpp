@@ -1,4 +1,4 @@
-#include "dataset/result_io.hpp"
+#include "pipeline/result_io.hpp"
 
 #include <cmath>
 
