@@ -62,6 +62,11 @@ Expected<Renderer> Renderer::create(const Scene& scene, int threads) {
           if (!p) continue;
           const std::size_t idx = static_cast<std::size_t>(y) * static_cast<std::size_t>(W) + static_cast<std::size_t>(x);
           wafer[idx] = 1;
+          // A scattering patch shows the diffuse level, like the stage.
+          if (scatters(scene, p->point_w.x(), p->point_w.y())) {
+            wafer[idx] = 0;
+            continue;
+          }
           const bool rear = r.has_rear_ && p->has_rear && p->rear_on_panel;
           if (!p->on_panel && !rear) continue;
           Entry e;

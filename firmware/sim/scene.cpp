@@ -35,6 +35,12 @@ bool WaferOutline::in_quality_area(double x, double y) const {
   return contains(x, y) && x * x + y * y <= r * r;
 }
 
+bool scatters(const Scene& s, double x, double y) {
+  for (const ScatteringRegion& r : s.scattering)
+    if (r.contains(x, y)) return true;
+  return false;
+}
+
 // ---------------------------------------------------------------- validation
 
 namespace {
@@ -57,6 +63,13 @@ Status validate(const Scene& s) {
                 "must be >= 0 and less than the radius"));
   PMD_TRY(check(s.surface != nullptr, "surface", "missing"));
   PMD_TRY(check(s.reflectance >= 0 && s.reflectance <= 1, "reflectance", "must be inside 0..1"));
+  for (std::size_t i = 0; i < s.scattering.size(); ++i) {
+    const ScatteringRegion& g = s.scattering[i];
+    const bool finite = std::isfinite(g.x_min_mm) && std::isfinite(g.y_min_mm) && std::isfinite(g.x_max_mm) &&
+                        std::isfinite(g.y_max_mm);
+    if (!finite || !(g.x_min_mm < g.x_max_mm) || !(g.y_min_mm < g.y_max_mm))
+      return invalid("scattering[" + std::to_string(i) + "]", "must be finite [x_min, y_min, x_max, y_max] with min < max");
+  }
   const RenderSettings& r = s.render;
   PMD_TRY(check(r.bit_depth == 8 || r.bit_depth == 10 || r.bit_depth == 12, "render.bit_depth", "must be 8, 10 or 12"));
   PMD_TRY(check(r.exposure > 0 && std::isfinite(r.exposure), "render.exposure", "must be > 0"));
@@ -196,6 +209,12 @@ json render_to_json(const RenderSettings& r) {
           {"precomp_gamma", r.precomp_gamma}, {"seed", r.seed}};
 }
 
+json scattering_to_json(const std::vector<ScatteringRegion>& regions) {
+  json a = json::array();
+  for (const ScatteringRegion& r : regions) a.push_back({r.x_min_mm, r.y_min_mm, r.x_max_mm, r.y_max_mm});
+  return a;
+}
+
 json rear_to_json(const std::optional<RearReflection>& rear) {
   if (!rear) return nullptr;
   return {{"thickness_mm", rear->thickness_mm},
@@ -235,6 +254,17 @@ Expected<Scene> scene_from_json(const json& j) {
   PMD_TRY_ASSIGN(const json* surf, jf::member(j, "surface", ""));
   PMD_TRY_ASSIGN(s.surface, surface_from_json(*surf, "surface"));
   PMD_TRY_ASSIGN(s.reflectance, jf::number_or(j, "reflectance", "", s.reflectance));
+  if (const json* gj = jf::optional_member(j, "scattering")) {
+    if (!gj->is_array()) return Error{ErrorCode::kFormat, "scattering", "must be an array of [x_min, y_min, x_max, y_max]"};
+    for (std::size_t i = 0; i < gj->size(); ++i) {
+      const json& e = (*gj)[i];
+      const std::string f = "scattering[" + std::to_string(i) + "]";
+      if (!e.is_array() || e.size() != 4) return Error{ErrorCode::kFormat, f, "must be [x_min, y_min, x_max, y_max] (mm)"};
+      for (const json& v : e)
+        if (!v.is_number()) return Error{ErrorCode::kFormat, f, "must hold 4 numbers (mm)"};
+      s.scattering.push_back({e[0].get<double>(), e[1].get<double>(), e[2].get<double>(), e[3].get<double>()});
+    }
+  }
   if (const json* qj = jf::optional_member(j, "sequence")) PMD_TRY(read_sequence(*qj, s.sequence));
   bool exposure_given = false;
   if (const json* rj = jf::optional_member(j, "render")) PMD_TRY(read_render(*rj, s.render, exposure_given));
@@ -272,6 +302,7 @@ json scene_to_json(const Scene& s) {
           {"wafer", wafer_to_json(s.wafer)},
           {"surface", s.surface ? s.surface->to_json() : json(nullptr)},
           {"reflectance", s.reflectance},
+          {"scattering", scattering_to_json(s.scattering)},
           {"render", render_to_json(s.render)},
           {"rear_reflection", rear_to_json(s.rear)},
           {"sequence",
@@ -287,6 +318,7 @@ json truth_to_json(const Scene& s) {
          {"surface", s.surface ? s.surface->to_json() : json(nullptr)},
          {"wafer", wafer_to_json(s.wafer)},
          {"reflectance", s.reflectance},
+         {"scattering", scattering_to_json(s.scattering)},
          {"render", render_to_json(s.render)},
          {"rear_reflection", rear_to_json(s.rear)}};
   t["nominal_z_mm"] = s.surface ? json(s.surface->height(0.0, 0.0)) : json(nullptr);

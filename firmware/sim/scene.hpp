@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include <nlohmann/json.hpp>
 
@@ -46,6 +47,16 @@ struct RearReflection {
   double m2_over_m1 = 0.1;
 };
 
+// A patch of the front surface that scatters instead of reflecting (a
+// patterned die, a rough mark): the camera sees no fringe there, only the
+// diffuse level render.stage_level_fs, as on the stage. Axis-aligned in W.
+struct ScatteringRegion {
+  double x_min_mm = 0, y_min_mm = 0, x_max_mm = 0, y_max_mm = 0;
+  bool contains(double x_mm, double y_mm) const {
+    return x_mm >= x_min_mm && x_mm <= x_max_mm && y_mm >= y_min_mm && y_mm <= y_max_mm;
+  }
+};
+
 // Sensor and image formation. "fs" = fraction of the camera's full scale.
 struct RenderSettings {
   int bit_depth = 12;           // 8, 10 or 12: counts 0 .. 2^b - 1
@@ -66,10 +77,14 @@ struct Scene {
   WaferOutline wafer;
   SurfacePtr surface;        // the wafer's front surface, z = h(x, y) in W
   double reflectance = 1.0;  // specular reflectance of the front surface (0..1)
+  std::vector<ScatteringRegion> scattering;  // no specular reflection there
   RenderSettings render;
   std::optional<RearReflection> rear;
   FringeSequence sequence;
 };
+
+// Does the front surface scatter at (x, y) (inside a scattering region)?
+bool scatters(const Scene& scene, double x_mm, double y_mm);
 
 // Checks every field; errors name the JSON key path of the field.
 Status validate(const Scene& scene);

@@ -87,7 +87,7 @@ TruthMaps trace_all(const Scene& scene, int threads) {
         t.z(x, y) = p->point_w.z();
         t.slope_x(x, y) = static_cast<float>(p->slope.x());
         t.slope_y(x, y) = static_cast<float>(p->slope.y());
-        if (!p->on_panel) continue;
+        if (!p->on_panel || scatters(scene, p->point_w.x(), p->point_w.y())) continue;
         ++panel_count[static_cast<std::size_t>(k)];
         t.u(x, y) = static_cast<float>(p->uv.x());
         t.v(x, y) = static_cast<float>(p->uv.y());

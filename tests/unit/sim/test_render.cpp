@@ -102,6 +102,28 @@ TEST(Render, PixelsWhoseReflectionMissesThePanelAreDark) {
   EXPECT_GT(dark, 1000);
 }
 
+TEST(Render, ScatteringPatchesShowTheDiffuseLevel) {
+  Scene s = small_scene(300, 4);
+  s.render.stage_level_fs = 0.03;
+  s.sequence = two_period_sequence(64, 4);
+  s.scattering = {{-20.0, -10.0, 10.0, 30.0}, {60.0, 60.0, 70.0, 75.0}};
+  const auto out = render(s, 2);
+  ASSERT_TRUE(out.ok());
+  const TruthMaps t = trace_all(s);
+  const long diffuse = std::lround(0.03 * 4095);
+  int patch = 0;
+  for (int y = 0; y < s.camera.height; ++y)
+    for (int x = 0; x < s.camera.width; ++x) {
+      if (!std::isfinite(t.x(x, y)) || !scatters(s, t.x(x, y), t.y(x, y))) continue;
+      ++patch;
+      EXPECT_FALSE(std::isfinite(t.u(x, y))) << x << "," << y;
+      for (std::size_t k = 0; k < out->images.size(); ++k) EXPECT_EQ(out->images[k](x, y), diffuse) << x << "," << y;
+    }
+  // 30 x 40 + 10 x 15 mm at about 1 mm per pixel of this binned camera.
+  EXPECT_GT(patch, 1000);
+  EXPECT_EQ(t.panel_pixels + patch, t.wafer_pixels);
+}
+
 TEST(Render, SaturationClipsAtMaxCount) {
   Scene s = small_scene(300, 4);
   s.render.exposure = 3.0;

@@ -122,6 +122,12 @@ TEST(SceneJson, BadValuesAreNamed) {
   j["reflectance"] = 1.5;
   EXPECT_EQ(field_of(j), "reflectance");
   j = minimal();
+  j["scattering"] = json::parse("[[0, 0, 1, 1], [2, 2, 1, 3]]");
+  EXPECT_EQ(field_of(j), "scattering[1]");
+  j = minimal();
+  j["scattering"] = json::parse("[[0, 0, 1]]");
+  EXPECT_EQ(field_of(j), "scattering[0]");
+  j = minimal();
   j["format"] = "pmd-scene/9";
   EXPECT_EQ(field_of(j), "format");
   j = minimal();
@@ -137,6 +143,7 @@ TEST(SceneJson, RoundTripsThroughSceneToJson) {
   s.rear = RearReflection{0.725, 3.5, 0.05};
   s.render.seed = 0xFFFFFFFFFFFFFFF0ULL;
   s.render.read_noise_fs = 0.002;
+  s.scattering = {{-5.0, -5.0, 5.0, 6.0}};
   const json j = scene_to_json(s);
   const auto back = scene_from_json(j);
   ASSERT_TRUE(back.ok()) << back.error().message();
@@ -147,6 +154,7 @@ TEST(SceneJson, RoundTripsThroughSceneToJson) {
   EXPECT_EQ(t["wafer"]["diameter_mm"], 200.0);
   EXPECT_NEAR(t["nominal_z_mm"].get<double>(), s.surface->height(0, 0), 1e-15);
   EXPECT_EQ(t["rear_reflection"]["m2_over_m1"], 0.05);
+  EXPECT_EQ(t["scattering"][0][3], 6.0);
 }
 
 TEST(SceneJson, CameraOnlyKeepsTheDefaultPanelInPlace) {
