@@ -21,7 +21,7 @@ namespace {
 struct DecodeArgs {
   std::string dataset, out;
   double min_modulation = 0.02;
-  int erode_px = 2;
+  int erode_px = pmd::DecodeOptions{}.erode_px;
 };
 
 nlohmann::json stats_json(const DecodeStats& s) {

@@ -78,8 +78,16 @@ Expected<CurvatureMaps> curvature_from_slopes(const Map& sx, const Map& sy, cons
   const Grid& g = sx.grid;
   const int nx = g.nx, ny = g.ny;
   const int h = options.window / 2;
-  const int min_samples =
-      options.min_samples > 0 ? options.min_samples : (options.window * options.window + 1) / 2;
+  // Automatic rule: a one-sided fit is kept down to the quadrant of a
+  // convex corner. The variance of a fitted gradient along u (v) is the
+  // sample variance over the centred second moment of the valid offsets
+  // along u (v); a fit is kept when both moments are at least those of a
+  // (h+1) x (h+1) quadrant, (h+1)^2 h (h+2) / 12: at most sqrt(50/6) = 2.9x
+  // the noise of the full window for window 5, 2.2x for a half window at a
+  // straight boundary. An explicit min_samples counts samples instead.
+  const bool by_count = options.min_samples > 0;
+  const int min_samples = by_count ? options.min_samples : 3;
+  const double min_moment = (h + 1.0) * (h + 1.0) * h * (h + 2.0) / 12.0 * (1.0 - 1e-9);
   const std::size_t n = g.size();
 
   // Pass 1 (along x): per node, sums over di in [-h, h] of the valid
@@ -158,6 +166,9 @@ Expected<CurvatureMaps> curvature_from_slopes(const Map& sx, const Map& sy, cons
       // The samples must span both axes: the centred second moments of u
       // and v must not vanish (det = n * det(centred covariance)).
       if (!(det > 1e-9 * a00 * std::max(1.0, a11) * std::max(1.0, a22))) continue;
+      // c11 / det and c22 / det: the gradient variances per unit sample
+      // variance, the inverses of the centred moments.
+      if (!by_count && (c11 * min_moment > det || c22 * min_moment > det)) continue;
       const double inv = 1.0 / det;
       auto solve = [&](double b0, double b1, double b2, double* x0, double* x1, double* x2) {
         *x0 = (c00 * b0 + c01 * b1 + c02 * b2) * inv;

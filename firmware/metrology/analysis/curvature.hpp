@@ -9,9 +9,12 @@
 // The second derivatives are the gradients of least-squares planes fitted
 // to each slope map over a window x window block of grid nodes around every
 // node, using only the valid samples inside it (both slopes finite). A node
-// gets a value only where its own slopes are valid (holes are not filled),
-// at least `min_samples` valid samples are in its window, and they span
-// both axes. Near a hole or the wafer edge the window is simply one-sided.
+// gets a value only where its own slopes are valid (holes are not filled)
+// and the valid samples of its window determine the fit well enough: by
+// default their spread along each axis must be at least that of a quadrant
+// of the window (the node at the corner of a convex boundary), so near a
+// hole or the wafer edge the fit is one-sided rather than dropped, and its
+// noise is at most 2.9x the interior's for window 5.
 #pragma once
 
 #include "metrology/core/grid.hpp"
@@ -23,9 +26,10 @@ struct CurvatureOptions {
   // Nodes per side of the local fit window; odd, >= 3. 5 on a 0.5 mm grid
   // smooths over 2.5 mm.
   int window = 5;
-  // Fewest valid samples in a window for a result; 0 = automatic,
-  // (window*window + 1) / 2, i.e. at least half the window. Must be >= 3
-  // and <= window*window when given.
+  // 0 = automatic: the valid samples' centred second moment along each
+  // axis must be at least a (h+1) x (h+1) quadrant's, (h+1)^2 h (h+2) / 12
+  // with h = window / 2 (6 for window 5). Given (3 .. window*window): the
+  // fewest valid samples in a window instead, which must span both axes.
   int min_samples = 0;
 };
 

@@ -60,7 +60,7 @@ struct StageOptions {
   double notch_min_depth_mm = 0.3;
   // Without a modulation map: how far the true edge lies outside the
   // centre of the outermost valid pixel (the decoder's erode_px + 0.5).
-  double mask_edge_offset_px = 2.5;
+  double mask_edge_offset_px = 3.5;
 };
 
 struct StageCalibration {

@@ -31,9 +31,13 @@ struct DecodeOptions {
   // further than this fraction of the finer period from the nearest order.
   // 0.5 would never reject; 0.25 leaves 4 sigma for sigma = T/16.
   double max_order_residual = 0.25;
-  // Valid mask is eroded by this many pixels: at the rim of the wafer the
-  // lens blur mixes dark stage into the fringe and biases the phase.
-  int erode_px = 2;
+  // Valid mask is eroded by this many pixels. The lens blur carries fringes
+  // onto the first dark pixel beyond a boundary (wafer rim, scattering die),
+  // which then decodes, and mixes the dark into the next rings, which biases
+  // them: with blur sigma 0.8 px at 0.5 mm per pixel the 3rd ring inside the
+  // raw boundary is still 3.8x noisier than the interior, the 4th is not
+  // (docs/decisions.md).
+  int erode_px = 3;
 };
 
 // Decoded phase of one (axis, period) group, on the camera grid.

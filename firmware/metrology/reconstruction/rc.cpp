@@ -5,7 +5,6 @@
 
 #include <Eigen/Dense>
 
-#include "metrology/core/mask.hpp"
 #include "metrology/reconstruction/deflectometry.hpp"
 #include "metrology/reconstruction/sampling.hpp"
 
@@ -30,12 +29,23 @@ void rc_slopes(const ScreenCoordinates& uv, const CameraModel& camera, const Scr
 
 namespace {
 
-// Camera pixels whose whole neighbourhood of +-r pixels has decoded data.
-Image<std::uint8_t> inner_mask(const ScreenCoordinates& uv, int r) {
-  Image<std::uint8_t> ok(uv.u->width, uv.u->height, 0);
-  for (std::size_t p = 0; p < ok.size(); ++p)
-    ok.data[p] = std::isfinite(uv.u->data[p]) && std::isfinite(uv.v->data[p]) ? 1 : 0;
-  return erode(ok, r, Border::kInvalid);
+bool decoded(const ScreenCoordinates& uv, int x, int y) {
+  return x >= 0 && y >= 0 && x < uv.u->width && y < uv.u->height && std::isfinite((*uv.u)(x, y)) &&
+         std::isfinite((*uv.v)(x, y));
+}
+
+// Does every point within m (Chebyshev, camera px) of p have a complete
+// bilinear cell, i.e. are the pixels floor(p - m) .. floor(p + m) + 1 on
+// both axes decoded? That is the support sample_uv needs at least, so a
+// node passing this still samples after any later shift of up to m.
+bool cells_decoded(const ScreenCoordinates& uv, const Eigen::Vector2d& p, double m) {
+  const double x0 = std::floor(p.x() - m), x1 = std::floor(p.x() + m) + 1;
+  const double y0 = std::floor(p.y() - m), y1 = std::floor(p.y() + m) + 1;
+  if (!(x0 >= 0 && y0 >= 0 && x1 < uv.u->width && y1 < uv.u->height)) return false;
+  for (int y = static_cast<int>(y0); y <= static_cast<int>(y1); ++y)
+    for (int x = static_cast<int>(x0); x <= static_cast<int>(x1); ++x)
+      if (!decoded(uv, x, y)) return false;
+  return true;
 }
 
 }  // namespace
@@ -47,12 +57,6 @@ void rc_slopes_with_margin(const ScreenCoordinates& uv, const CameraModel& camer
   *slope_y = Map(g);
   const Eigen::Vector3d C = camera.center_w();
   const Eigen::Matrix3d R_cw = camera.R_wc.transpose();
-  // With a margin, a node must reproject where every pixel within
-  // margin_px of it has decoded data, plus one pixel for the bilinear
-  // support that sample_uv falls back to: then any later shift of up to
-  // margin_px still samples.
-  Image<std::uint8_t> inner;
-  if (margin_px > 0) inner = inner_mask(uv, static_cast<int>(std::ceil(margin_px + 0.5)) + 1);
   for (int j = 0; j < g.ny; ++j)
     for (int i = 0; i < g.nx; ++i) {
       const double z = height(i, j);
@@ -61,11 +65,7 @@ void rc_slopes_with_margin(const ScreenCoordinates& uv, const CameraModel& camer
       // Eq. 8: reproject, then phase-match: the screen point this camera
       // pixel sees.
       const Eigen::Vector2d px = project_world(camera, T);
-      if (margin_px > 0) {
-        const double rx = std::round(px.x()), ry = std::round(px.y());
-        if (!(rx >= 0 && ry >= 0 && rx < inner.width && ry < inner.height)) continue;
-        if (!inner(static_cast<int>(rx), static_cast<int>(ry))) continue;
-      }
+      if (margin_px > 0 && !cells_decoded(uv, px, margin_px)) continue;
       double u, v;
       if (!sample_uv(*uv.u, *uv.v, px.x(), px.y(), &u, &v)) continue;
       const Eigen::Vector3d S = R_cw * (screen_point_camera(screen, u, v) - camera.t_wc);

@@ -36,9 +36,11 @@ struct RcOptions {
   Integrator integrator = Integrator::kSlih;
   double seed_x_mm = 0.0, seed_y_mm = 0.0;
   double seed_z_mm = 0.0;      // known height at the seed: the support plane
-  // Round 1 keeps a node only if its reprojection is this far inside the
-  // decoded data (camera px), so later rounds keep the same mask.
-  double mask_margin_px = 1.5;
+  // Round 1 keeps a node only if its reprojection may move by this much
+  // (camera px) and still find a complete bilinear cell of decoded data, so
+  // later rounds keep the same mask. 0.5 px covers the move from the seed
+  // plane to a 200 um bow at 0.25 mm per pixel (docs/decisions.md).
+  double mask_margin_px = 0.5;
 
   static RcOptions for_wafer(double diameter_mm, double spacing_mm) {
     RcOptions o;

@@ -192,7 +192,8 @@ TEST(Curvature, HolesReduceTheWindowAndTooFewSamplesGiveNaN) {
   EXPECT_GT(rim, 20);
   // Next to the single dead node (24 samples): fine.
   EXPECT_NEAR(at(c->kx, -29.5, 0), 1.0 / kR, 1e-3 / kR);
-  // The 2 x 2 island has 4 samples per window, fewer than the default 13.
+  // The 2 x 2 island spreads its 4 samples by 1 along each axis, less than a
+  // quadrant of the window (6): no value by default.
   EXPECT_TRUE(std::isnan(at(c->mean, -20, -40)));
   EXPECT_TRUE(std::isnan(at(c->mean, -19.5, -39.5)));
   // With min_samples = 4 the island gets a value again: it is the count that decides.

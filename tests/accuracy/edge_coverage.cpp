@@ -1,0 +1,437 @@
+// Edge coverage (issue 8 item 1): how close to the boundary of the decoded
+// data the maps of process_frames() reach, at the wafer edge and around
+// holes in the data (scattering dies), and how accurate the nodes there are.
+//
+// A 300 mm wafer (bow 180/120 um) is rendered with 0.3 % read noise through
+// the default rig with its camera rescaled to 0.5 and to 0.25 mm per pixel
+// at the wafer centre, bare and patterned (6 x 6 mm scattering dies on a
+// 15 mm pitch). For every grid node on decoded data the distance d to the
+// nearest boundary pixel of the decoded data ("the last decoded pixel":
+// a valid pixel with an invalid 4-neighbour), in the world, is computed
+// from the traced truth; the tables give, per band of d, the fraction of
+// nodes with height, slopes and mean curvature, and their errors against
+// the analytic surface.
+//
+// Asserted (the issue's target, and analytic truth):
+//  * every node at d >= 1 mm + one camera pixel (the pixel's own world
+//    footprint) has height, slopes and curvature;
+//  * nodes near a boundary (d < 3 mm) meet the end-to-end height target
+//    (RMS <= 50 nm after piston and tilt, issue 3) and their slopes and
+//    curvatures are no noisier than the one-sided fits allow: at most 3x
+//    the interior RMS (the noise-gain bound of the one-sided stencils,
+//    docs/integration.md and docs/analysis.md).
+//
+// Under AddressSanitizer the wafer is 100 mm (same rig, same pixel scale)
+// so the run stays short.
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <vector>
+
+#include <Eigen/Dense>
+#include <gtest/gtest.h>
+
+#include "metrology/analysis/curvature.hpp"
+#include "metrology/core/mask.hpp"
+#include "metrology/analysis/sphere.hpp"
+#include "pipeline/measure.hpp"
+#include "sim/render.hpp"
+#include "sim/scene.hpp"
+#include "sim/surface.hpp"
+#include "sim/trace.hpp"
+
+namespace pmd {
+namespace {
+
+#if defined(__SANITIZE_ADDRESS__)
+constexpr double kDiameter = 100.0;
+#else
+constexpr double kDiameter = 300.0;
+#endif
+constexpr double kGrid = 0.5;           // RC grid, mm (the default)
+constexpr double kTargetMm = 1.0;       // issue 8: valid to 1 mm + 1 px of the last decoded pixel
+constexpr double kNearMm = 3.0;         // "near a boundary" for the accuracy checks
+constexpr double kMaxD = 8.0;           // distances beyond this are "interior"
+constexpr double kHeightRmsNm = 50.0;   // end-to-end target (issue 3)
+constexpr double kOneSidedGain = 3.0;   // noise-gain bound of the one-sided stencils
+
+// The default rig's camera with its focal length and image scaled by f
+// (same pose, same field of view, f times the pixels).
+CameraModel scaled_camera(const CameraModel& c, double f) {
+  CameraModel s = c;
+  s.width = static_cast<int>(std::lround(c.width * f));
+  s.height = static_cast<int>(std::lround(c.height * f));
+  s.K(0, 0) *= f;
+  s.K(1, 1) *= f;
+  s.K(0, 2) = (c.K(0, 2) + 0.5) * f - 0.5;
+  s.K(1, 2) = (c.K(1, 2) + 0.5) * f - 0.5;
+  return s;
+}
+
+// World footprint of one camera pixel at the wafer centre: geometric mean
+// of the distances to the next pixel along x and y.
+double footprint_at_centre(const sim::Scene& s) {
+  const Eigen::Vector2d p = project_world(s.camera, Eigen::Vector3d(0, 0, s.surface->height(0, 0)));
+  auto at = [&](double dx, double dy) { return sim::trace_pixel(s, p + Eigen::Vector2d(dx, dy))->point_w; };
+  const Eigen::Vector3d o = at(0, 0);
+  return std::sqrt((at(1, 0) - o).head<2>().norm() * (at(0, 1) - o).head<2>().norm());
+}
+
+sim::Scene make_scene(double mm_per_px, bool patterned) {
+  sim::Scene s = sim::default_scene(kDiameter);
+  auto bow = std::make_shared<sim::Biconic>();
+  bow->radius_x_mm = 60000.0;
+  bow->radius_y_mm = 90000.0;
+  s.surface = bow;
+  s.render.read_noise_fs = 0.003;
+  s.render.seed = patterned ? 82 : 81;
+  s.camera = scaled_camera(s.camera, footprint_at_centre(s) / mm_per_px);
+  if (patterned) {
+    // 6 x 6 mm dies centred on a 15 mm pitch offset by half a pitch, so the
+    // wafer centre (the seed) lies in a street; only dies well inside the
+    // wafer, so the edge and the holes stay apart.
+    const double pitch = 15.0, half = 3.0, rmax = 0.5 * kDiameter - 12.0;
+    for (int a = -12; a <= 12; ++a)
+      for (int b = -12; b <= 12; ++b) {
+        const double cx = pitch * (a + 0.5), cy = pitch * (b + 0.5);
+        if (std::hypot(std::abs(cx) + half, std::abs(cy) + half) > rmax) continue;
+        s.scattering.push_back({cx - half, cy - half, cx + half, cy + half});
+      }
+  }
+  return s;
+}
+
+// Distance of (x, y) to the physical boundary: the wafer rim (notch
+// ignored; callers skip its surroundings) or the nearest scattering patch.
+struct Physical {
+  double edge, hole;
+};
+Physical physical_distance(const sim::Scene& s, double x, double y) {
+  Physical p{s.wafer.radius_mm() - std::hypot(x, y), INFINITY};
+  for (const sim::ScatteringRegion& r : s.scattering) {
+    const double dx = std::max({r.x_min_mm - x, 0.0, x - r.x_max_mm});
+    const double dy = std::max({r.y_min_mm - y, 0.0, y - r.y_max_mm});
+    p.hole = std::min(p.hole, std::hypot(dx, dy));
+  }
+  return p;
+}
+
+// Boundary pixels of the decoded data: valid, with an invalid 4-neighbour.
+struct BoundaryPoint {
+  double x, y;        // world, mm (truth)
+  double footprint;   // distance to its farthest valid 4-neighbour, mm
+  bool hole;          // inside the wafer (a hole), not at its edge
+};
+
+std::vector<BoundaryPoint> boundary_of(const DecodeResult& d, const sim::TruthMaps& t) {
+  std::vector<BoundaryPoint> out;
+  const int W = d.u.width, H = d.u.height;
+  auto ok = [&](int x, int y) { return x >= 0 && y >= 0 && x < W && y < H && std::isfinite(d.u(x, y)); };
+  const int nb[4][2] = {{1, 0}, {-1, 0}, {0, 1}, {0, -1}};
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x) {
+      if (!ok(x, y) || !std::isfinite(t.x(x, y))) continue;
+      bool edge = false;
+      double fp = 0;
+      for (const auto& n : nb) {
+        const int xx = x + n[0], yy = y + n[1];
+        if (!ok(xx, yy)) {
+          edge = true;
+          continue;
+        }
+        fp = std::max(fp, std::hypot(t.x(xx, yy) - t.x(x, y), t.y(xx, yy) - t.y(x, y)));
+      }
+      if (!edge) continue;
+      const double r = std::hypot(t.x(x, y), t.y(x, y));
+      out.push_back({t.x(x, y), t.y(x, y), fp, r < 0.5 * kDiameter - 6.0});
+    }
+  return out;
+}
+
+// Nearest boundary point of every node, by buckets of kMaxD mm.
+struct Nearest {
+  double d = INFINITY;
+  const BoundaryPoint* p = nullptr;
+};
+
+std::vector<Nearest> nearest_boundary(const Grid& g, const std::vector<BoundaryPoint>& pts) {
+  const double cell = kMaxD, lo = -0.5 * kDiameter - 2 * cell;
+  const int nc = static_cast<int>(std::ceil((kDiameter + 4 * cell) / cell));
+  std::vector<std::vector<const BoundaryPoint*>> bucket(static_cast<std::size_t>(nc * nc));
+  auto index = [&](double v) { return std::clamp(static_cast<int>(std::floor((v - lo) / cell)), 0, nc - 1); };
+  for (const BoundaryPoint& p : pts)
+    bucket[static_cast<std::size_t>(index(p.y) * nc + index(p.x))].push_back(&p);
+  std::vector<Nearest> out(g.size());
+  for (int j = 0; j < g.ny; ++j)
+    for (int i = 0; i < g.nx; ++i) {
+      Nearest& n = out[g.index(i, j)];
+      const int cx = index(g.x(i)), cy = index(g.y(j));
+      for (int by = std::max(0, cy - 1); by <= std::min(nc - 1, cy + 1); ++by)
+        for (int bx = std::max(0, cx - 1); bx <= std::min(nc - 1, cx + 1); ++bx)
+          for (const BoundaryPoint* p : bucket[static_cast<std::size_t>(by * nc + bx)]) {
+            const double d = std::hypot(p->x - g.x(i), p->y - g.y(j));
+            if (d < n.d) n = {d, p};
+          }
+    }
+  return out;
+}
+
+struct Band {
+  std::size_t nodes = 0, height = 0, slope = 0, curv = 0;
+  double ss_h = 0, ss_s = 0, ss_c = 0;
+  std::size_t n_h = 0, n_s = 0, n_c = 0;
+};
+
+struct Coverage {
+  std::size_t required = 0, missing_height = 0, missing_slope = 0, missing_curv = 0;
+  double near_h_rms_nm = 0, near_s_rms_urad = 0, near_c_rms_per_m = 0;
+  double far_s_rms_urad = 0, far_c_rms_per_m = 0;
+  double median_footprint = 0;
+};
+
+Coverage measure(const char* name, double mm_per_px, bool patterned) {
+  const sim::Scene s = make_scene(mm_per_px, patterned);
+  auto r = sim::render(s);
+  EXPECT_TRUE(r.ok());
+  Coverage cov;
+  if (!r.ok()) return cov;
+  std::vector<CapturedFrame> frames;
+  for (std::size_t i = 0; i < r->frames.size(); ++i) frames.push_back({r->frames[i], &r->images[i]});
+  ProcessOptions o;
+  o.diameter_mm = kDiameter;
+  o.grid_mm = kGrid;
+  o.seed_z_mm = s.surface->height(0, 0);
+  auto d = decode(frames, s.render.bit_depth, s.screen.width_px, s.screen.height_px, o.decode);
+  EXPECT_TRUE(d.ok());
+  if (!d.ok()) return cov;
+  auto m = process_decoded(*d, s.camera, s.screen, o);
+  EXPECT_TRUE(m.ok()) << (m.ok() ? "" : m.error().message());
+  if (!m.ok()) return cov;
+  const sim::TruthMaps t = sim::trace_all(s);
+  const std::vector<BoundaryPoint> pts = boundary_of(*d, t);
+  std::vector<double> fps;
+  for (const BoundaryPoint& p : pts) fps.push_back(p.footprint);
+  std::nth_element(fps.begin(), fps.begin() + static_cast<std::ptrdiff_t>(fps.size() / 2), fps.end());
+  cov.median_footprint = fps.empty() ? 0 : fps[fps.size() / 2];
+
+  const Grid& g = m->grid;
+  const std::vector<Nearest> near = nearest_boundary(g, pts);
+  // Height error with piston and tilt removed (the integration constant
+  // and the stage tilt are not measured).
+  Map herr(g);
+  for (int j = 0; j < g.ny; ++j)
+    for (int i = 0; i < g.nx; ++i)
+      if (m->height.valid(i, j)) herr(i, j) = m->height(i, j) - s.surface->height(g.x(i), g.y(j));
+  auto plane = fit_plane(herr);
+  EXPECT_TRUE(plane.ok());
+  if (!plane.ok()) return cov;
+
+  // Bands of 0.5 mm in d, for edge and holes apart; the last band is the interior.
+  constexpr int kBands = static_cast<int>(kMaxD / 0.5) + 1;
+  Band bands[2][kBands];
+  Band near_all, far_all;
+  // By physical distance to the rim or a die, 0.25 mm bands to 4 mm.
+  constexpr int kPhys = 16;
+  Band phys[2][kPhys];
+  std::size_t reflective = 0, reflective_kept = 0, away = 0, away_kept = 0;
+  double max_shift_px = 0;
+  const double eps = 1e-3;  // for the true curvature by central differences of the gradient, mm
+  for (int j = 0; j < g.ny; ++j)
+    for (int i = 0; i < g.nx; ++i) {
+      const double x = g.x(i), y = g.y(j);
+      if (!s.wafer.contains(x, y) || sim::scatters(s, x, y)) continue;
+      const Physical ph = physical_distance(s, x, y);
+      const bool near_notch = std::abs(x) < 5.0 && y < 0 && ph.edge < 5.0;
+      const bool has_h = m->height.valid(i, j);
+      if (std::hypot(x, y) <= 0.5 * kDiameter) {
+        ++reflective;
+        if (has_h) ++reflective_kept;
+        if (ph.hole >= 3.0) {
+          ++away;
+          if (has_h) ++away_kept;
+        }
+      }
+      if (has_h) {
+        const Eigen::Vector2d a = project_world(s.camera, Eigen::Vector3d(x, y, o.seed_z_mm));
+        const Eigen::Vector2d b = project_world(s.camera, Eigen::Vector3d(x, y, m->height(i, j)));
+        max_shift_px = std::max(max_shift_px, (b - a).norm());
+      }
+      if (!near_notch) {
+        const bool to_hole = ph.hole < ph.edge;
+        const double dp = to_hole ? ph.hole : ph.edge;
+        if (dp < 0.25 * kPhys) {
+          Band& q = phys[to_hole ? 1 : 0][static_cast<int>(dp / 0.25)];
+          ++q.nodes;
+          if (has_h) ++q.height;
+          if (m->slope_x.valid(i, j) && m->slope_y.valid(i, j)) ++q.slope;
+          if (m->curvature.mean.valid(i, j)) ++q.curv;
+        }
+      }
+      // Only nodes that lie on decoded data (the pixel they image at is valid).
+      const Eigen::Vector2d px = project_world(s.camera, Eigen::Vector3d(x, y, s.surface->height(x, y)));
+      const int cx = static_cast<int>(std::lround(px.x())), cy = static_cast<int>(std::lround(px.y()));
+      if (cx < 0 || cy < 0 || cx >= d->u.width || cy >= d->u.height || !std::isfinite(d->u(cx, cy))) continue;
+      const Nearest& n = near[g.index(i, j)];
+      const bool far = !(n.d < kMaxD);
+      const int b = far ? kBands - 1 : std::min(kBands - 2, static_cast<int>(n.d / 0.5));
+      const bool hole = n.p && n.p->hole;
+      const bool hv = m->height.valid(i, j), sv = m->slope_x.valid(i, j) && m->slope_y.valid(i, j),
+                 cv = m->curvature.mean.valid(i, j);
+      const Eigen::Vector2d gt = s.surface->gradient(x, y);
+      const Eigen::Vector2d gx1 = s.surface->gradient(x + eps, y), gx0 = s.surface->gradient(x - eps, y);
+      const Eigen::Vector2d gy1 = s.surface->gradient(x, y + eps), gy0 = s.surface->gradient(x, y - eps);
+      const PointCurvature pc = curvature_at(gt.x(), gt.y(), (gx1.x() - gx0.x()) / (2 * eps),
+                                             0.25 * (gx1.y() - gx0.y() + gy1.x() - gy0.x()) / eps,
+                                             (gy1.y() - gy0.y()) / (2 * eps));
+      for (Band* band : {&bands[hole ? 1 : 0][b], far ? &far_all : (n.d < kNearMm ? &near_all : nullptr)}) {
+        if (!band) continue;
+        ++band->nodes;
+        if (hv) {
+          ++band->height;
+          const double e = herr(i, j) - plane->at(x, y);
+          band->ss_h += e * e;
+          ++band->n_h;
+        }
+        if (sv) {
+          ++band->slope;
+          const double ex = m->slope_x(i, j) - gt.x(), ey = m->slope_y(i, j) - gt.y();
+          band->ss_s += 0.5 * (ex * ex + ey * ey);
+          ++band->n_s;
+        }
+        if (cv) {
+          ++band->curv;
+          const double e = m->curvature.mean(i, j) - pc.mean;
+          band->ss_c += e * e;
+          ++band->n_c;
+        }
+      }
+      if (!far && !(n.d >= kTargetMm + n.p->footprint)) continue;
+      ++cov.required;
+      if (!hv) ++cov.missing_height;
+      if (!sv) ++cov.missing_slope;
+      if (!cv) ++cov.missing_curv;
+    }
+  auto rms = [](double ss, std::size_t n) { return n ? std::sqrt(ss / static_cast<double>(n)) : 0.0; };
+  auto pct = [](std::size_t a, std::size_t b) { return b ? 100.0 * static_cast<double>(a) / static_cast<double>(b) : 0.0; };
+  std::printf("\n%s: camera %d x %d, pixel footprint at the boundary %.3f mm (median), %zu boundary pixels, %zu dies\n",
+              name, s.camera.width, s.camera.height, cov.median_footprint, pts.size(), s.scattering.size());
+  for (int k = 0; k < (patterned ? 2 : 1); ++k) {
+    std::printf("  %s: d = distance to the last decoded pixel\n", k ? "around holes" : "at the wafer edge");
+    std::printf("  %-11s %7s %8s %8s %8s %10s %10s %12s\n", "d (mm)", "nodes", "height", "slope", "curv",
+                "h rms nm", "s rms urad", "H rms 1/m");
+    for (int b = 0; b < kBands; ++b) {
+      const Band& q = bands[k][b];
+      if (!q.nodes) continue;
+      char label[32];
+      if (b == kBands - 1)
+        std::snprintf(label, sizeof label, ">= %.1f", kMaxD);
+      else
+        std::snprintf(label, sizeof label, "%.1f-%.1f", 0.5 * b, 0.5 * (b + 1));
+      std::printf("  %-11s %7zu %7.1f%% %7.1f%% %7.1f%% %10.1f %10.2f %12.2e\n", label, q.nodes, pct(q.height, q.nodes),
+                  pct(q.slope, q.nodes), pct(q.curv, q.nodes), 1e6 * rms(q.ss_h, q.n_h), 1e6 * rms(q.ss_s, q.n_s),
+                  1e3 * rms(q.ss_c, q.n_c));
+    }
+  }
+  for (int k = 0; k < (patterned ? 2 : 1); ++k) {
+    std::printf("  %s: d = distance to the physical %s (notch surroundings left out)\n",
+                k ? "around holes" : "at the wafer edge", k ? "die edge" : "rim");
+    std::printf("  %-11s %7s %8s %8s %8s\n", "d (mm)", "nodes", "height", "slope", "curv");
+    for (int b = 0; b < kPhys; ++b) {
+      const Band& q = phys[k][b];
+      if (!q.nodes) continue;
+      char label[32];
+      std::snprintf(label, sizeof label, "%.2f-%.2f", 0.25 * b, 0.25 * (b + 1));
+      std::printf("  %-11s %7zu %7.1f%% %7.1f%% %7.1f%%\n", label, q.nodes, pct(q.height, q.nodes),
+                  pct(q.slope, q.nodes), pct(q.curv, q.nodes));
+    }
+  }
+  std::printf("  reflective nodes with height: %.2f %% (%.2f %% beyond 3 mm of a die)\n", pct(reflective_kept, reflective),
+              pct(away_kept, away));
+  std::printf("  largest move of a node's reprojection from the seed plane to the result: %.3f px\n", max_shift_px);
+  cov.near_h_rms_nm = 1e6 * rms(near_all.ss_h, near_all.n_h);
+  cov.near_s_rms_urad = 1e6 * rms(near_all.ss_s, near_all.n_s);
+  cov.near_c_rms_per_m = 1e3 * rms(near_all.ss_c, near_all.n_c);
+  cov.far_s_rms_urad = 1e6 * rms(far_all.ss_s, far_all.n_s);
+  cov.far_c_rms_per_m = 1e3 * rms(far_all.ss_c, far_all.n_c);
+  std::printf("  nodes at d >= 1 mm + 1 px: %zu, without height %zu, slopes %zu, curvature %zu\n", cov.required,
+              cov.missing_height, cov.missing_slope, cov.missing_curv);
+  std::printf("  d < %.0f mm: height RMS %.1f nm, slope RMS %.2f urad, H RMS %.2e 1/m; interior (d >= %.0f mm): "
+              "slope %.2f urad, H %.2e 1/m\n",
+              kNearMm, cov.near_h_rms_nm, cov.near_s_rms_urad, cov.near_c_rms_per_m, kMaxD, cov.far_s_rms_urad,
+              cov.far_c_rms_per_m);
+  std::printf("  grid nodes of the aperture with height: %.2f %%\n", 100.0 * m->valid_fraction);
+  return cov;
+}
+
+void check(const Coverage& c) {
+  EXPECT_GT(c.required, 0u);
+  EXPECT_EQ(c.missing_height, 0u);
+  EXPECT_EQ(c.missing_slope, 0u);
+  EXPECT_EQ(c.missing_curv, 0u);
+  EXPECT_LE(c.near_h_rms_nm, kHeightRmsNm);
+  EXPECT_LE(c.near_s_rms_urad, kOneSidedGain * c.far_s_rms_urad);
+  EXPECT_LE(c.near_c_rms_per_m, kOneSidedGain * c.far_c_rms_per_m);
+}
+
+TEST(EdgeCoverage, Bare05mmPerPixel) { check(measure("bare, 0.5 mm/px", 0.5, false)); }
+TEST(EdgeCoverage, Patterned05mmPerPixel) { check(measure("patterned, 0.5 mm/px", 0.5, true)); }
+TEST(EdgeCoverage, Bare025mmPerPixel) { check(measure("bare, 0.25 mm/px", 0.25, false)); }
+TEST(EdgeCoverage, Patterned025mmPerPixel) { check(measure("patterned, 0.25 mm/px", 0.25, true)); }
+
+// Why the decoder erodes its mask: decoded without erosion, the pixels of
+// the first rings inside the data boundary are biased by the lens blur
+// (it mixes the dark stage or die into them), and the first ring outside
+// the wafer even decodes (blur carries fringes onto the stage). Ring k =
+// Chebyshev distance k to the nearest rejected pixel. Asserted: the first
+// ring the default erosion keeps holds no stage pixel and its error RMS is
+// at most sqrt(2) times the interior's (its bias is below the noise).
+void rim_rings(double mm_per_px) {
+  const sim::Scene s = make_scene(mm_per_px, true);
+  auto r = sim::render(s);
+  ASSERT_TRUE(r.ok());
+  std::vector<CapturedFrame> frames;
+  for (std::size_t i = 0; i < r->frames.size(); ++i) frames.push_back({r->frames[i], &r->images[i]});
+  DecodeOptions raw;
+  raw.erode_px = 0;
+  auto d = decode(frames, s.render.bit_depth, s.screen.width_px, s.screen.height_px, raw);
+  ASSERT_TRUE(d.ok());
+  const sim::TruthMaps t = sim::trace_all(s);
+  constexpr int kRings = 6;  // the last one is everything deeper
+  Image<std::uint8_t> valid(d->u.width, d->u.height, 0);
+  for (std::size_t p = 0; p < valid.size(); ++p) valid.data[p] = d->reject.data[p] == 0 ? 1 : 0;
+  std::vector<Image<std::uint8_t>> eroded{valid};
+  for (int k = 1; k < kRings; ++k) eroded.push_back(erode(valid, k, Border::kValid));
+  double ss[kRings] = {}, worst[kRings] = {};
+  std::size_t n[kRings] = {}, off_wafer[kRings] = {};
+  for (std::size_t p = 0; p < valid.size(); ++p) {
+    if (!valid.data[p]) continue;
+    int k = 0;
+    while (k + 1 < kRings && eroded[static_cast<std::size_t>(k + 1)].data[p]) ++k;
+    if (!std::isfinite(t.u.data[p])) {
+      ++off_wafer[k];
+      continue;
+    }
+    const double eu = d->u.data[p] - t.u.data[p], ev = d->v.data[p] - t.v.data[p];
+    ss[k] += 0.5 * (eu * eu + ev * ev);
+    worst[k] = std::max(worst[k], std::max(std::abs(eu), std::abs(ev)));
+    ++n[k];
+  }
+  std::printf("\npatterned, %.2f mm/px, decoded without erosion (screen px):\n  %-6s %9s %10s %10s %10s\n",
+              mm_per_px, "ring", "pixels", "no mirror", "RMS err", "max err");
+  double rms[kRings];
+  for (int k = 0; k < kRings; ++k) {
+    rms[k] = n[k] ? std::sqrt(ss[k] / static_cast<double>(n[k])) : 0.0;
+    std::printf("  %-6s %9zu %10zu %10.4f %10.4f\n", (std::to_string(k + 1) + (k + 1 == kRings ? "+" : "")).c_str(),
+                n[k], off_wafer[k], rms[k], worst[k]);
+  }
+  const int first_kept = DecodeOptions{}.erode_px;  // ring erode_px + 1, index erode_px
+  ASSERT_LT(first_kept, kRings - 1);
+  for (int k = first_kept; k < kRings; ++k) EXPECT_EQ(off_wafer[k], 0u) << "ring " << k + 1;
+  EXPECT_LE(rms[first_kept], std::sqrt(2.0) * rms[kRings - 1]);
+}
+
+TEST(EdgeCoverage, DecodedRimRingsAndErosion05mmPerPixel) { rim_rings(0.5); }
+TEST(EdgeCoverage, DecodedRimRingsAndErosion025mmPerPixel) { rim_rings(0.25); }
+
+}  // namespace
+}  // namespace pmd
