@@ -18,8 +18,9 @@
 //  * nodes near a boundary (d < 3 mm) meet the end-to-end height target
 //    (RMS <= 50 nm after piston and tilt, issue 3) and their slopes and
 //    curvatures are no noisier than the one-sided fits allow: at most 3x
-//    the interior RMS (the noise-gain bound of the one-sided stencils,
-//    docs/integration.md and docs/analysis.md).
+//    the interior RMS (a curvature fit is kept down to a quadrant of its
+//    window, 2.9x the interior noise for window 5, docs/analysis.md; the
+//    SLIH derivative stencils are bounded alike, docs/integration.md).
 //
 // Under AddressSanitizer the wafer is 100 mm (same rig, same pixel scale)
 // so the run stays short.
@@ -53,7 +54,7 @@ constexpr double kTargetMm = 1.0;       // issue 8: valid to 1 mm + 1 px of the 
 constexpr double kNearMm = 3.0;         // "near a boundary" for the accuracy checks
 constexpr double kMaxD = 8.0;           // distances beyond this are "interior"
 constexpr double kHeightRmsNm = 50.0;   // end-to-end target (issue 3)
-constexpr double kOneSidedGain = 3.0;   // noise-gain bound of the one-sided stencils
+constexpr double kOneSidedGain = 3.0;   // one-sided fits: 2.9x for a quadrant of window 5
 
 // The default rig's camera with its focal length and image scaled by f
 // (same pose, same field of view, f times the pixels).
