@@ -207,6 +207,36 @@ TEST(Curvature, HolesReduceTheWindowAndTooFewSamplesGiveNaN) {
   EXPECT_FALSE(std::isnan(at(strict->kx, 0, 0)));
 }
 
+TEST(Curvature, OneSidedFitsReachTheCornerOfTheData) {
+  // Only the quadrant x >= 0, y >= 0 of a sphere has slopes, and a strip
+  // two nodes wide leaves it at x = -20 .. -19.5. The corner node (0, 0)
+  // sees a 3 x 3 quadrant of its 5 x 5 window: one-sided, kept, exact for
+  // the sphere's (nearly linear) slopes. The strip spreads its samples by
+  // 0.5 along x, less than a quadrant: no value.
+  auto s = slopes_on_disc(kGrid, kDisc, [](double x, double y, double* a, double* b) { sphere_slopes(kR, x, y, a, b); });
+  for (int j = 0; j < kGrid.ny; ++j)
+    for (int i = 0; i < kGrid.nx; ++i) {
+      const double x = kGrid.x(i), y = kGrid.y(j);
+      const bool quadrant = x >= 0 && y >= 0;
+      const bool strip = (x == -20.0 || x == -19.5) && y >= 0;
+      if (!quadrant && !strip) s.sx(i, j) = kNaN;
+    }
+  auto c = curvature_from_slopes(s.sx, s.sy, {});
+  ASSERT_TRUE(c.ok());
+  const auto at = [&](const Map& m, double x, double y) {
+    return m(static_cast<int>(std::lround((x - kGrid.x0_mm) / 0.5)), static_cast<int>(std::lround((y - kGrid.y0_mm) / 0.5)));
+  };
+  EXPECT_NEAR(at(c->mean, 0, 0), 1.0 / kR, 1e-3 / kR);
+  EXPECT_NEAR(at(c->kx, 0, 0), 1.0 / kR, 1e-3 / kR);
+  EXPECT_NEAR(at(c->ky, 0, 0), 1.0 / kR, 1e-3 / kR);
+  EXPECT_TRUE(std::isnan(at(c->mean, -20, 10)));
+  EXPECT_TRUE(std::isnan(at(c->mean, -19.5, 10)));
+  // Counting samples instead (the rule before issue 8: 13 of 25) drops the corner.
+  auto counted = curvature_from_slopes(s.sx, s.sy, {.window = 5, .min_samples = 13});
+  ASSERT_TRUE(counted.ok());
+  EXPECT_TRUE(std::isnan(at(counted->mean, 0, 0)));
+}
+
 TEST(Curvature, SamplesOnOneLineGiveNaN) {
   Grid g{-10, -10, 0.5, 0.5, 41, 41};
   Map sx(g), sy(g);
