@@ -14,6 +14,7 @@
 #include "dataset/files.hpp"
 #include "dataset/json_fields.hpp"
 #include "dataset/model_json.hpp"
+#include "dataset/paths.hpp"
 
 namespace pmd {
 
@@ -83,8 +84,16 @@ Expected<std::string> sha256_dataset(const fs::path& dir) {
   PMD_TRY_ASSIGN(const json j, jf::read_json_file(dir / "dataset.json"));
   std::vector<std::string> files{"dataset.json"};
   if (const json* fr = jf::optional_member(j, "frames"); fr && fr->is_array())
-    for (const json& f : *fr)
-      if (f.is_object() && f.contains("file") && f["file"].is_string()) files.push_back(f["file"].get<std::string>());
+    for (std::size_t i = 0; i < fr->size(); ++i) {
+      const json& f = (*fr)[i];
+      if (!f.is_object() || !f.contains("file") || !f["file"].is_string()) continue;
+      const std::string file = f["file"].get<std::string>();
+      // Hashing reads the file: it must be one of the dataset's own.
+      if (Status inside = check_inside_directory(file, jf::index("frames", i) + ".file", "dataset"); !inside.ok())
+        return Error{inside.error().code, (dir / "dataset.json").string() + ": " + inside.error().field,
+                     inside.error().reason};
+      files.push_back(file);
+    }
   std::sort(files.begin(), files.end());
   files.erase(std::unique(files.begin(), files.end()), files.end());
   std::string listing;
@@ -220,7 +229,7 @@ json camera_file_to_json(const CameraFile& c) {
     e["rms_px"] = i.detected ? json(i.rms_px) : json(nullptr);
     images.push_back(e);
   }
-  return json{{"format", kCameraFileFormat},
+  json out{{"format", kCameraFileFormat},
               {"width", c.camera.width},
               {"height", c.camera.height},
               {"K", jf::to_json(c.camera.K)},
@@ -232,6 +241,7 @@ json camera_file_to_json(const CameraFile& c) {
               {"sources", sources_json(c.sources)},
               {"created", c.created},
               {"warnings", c.warnings}};
+  return out;
 }
 
 Expected<CameraFile> camera_file_from_json(const json& j, const std::string& file) {
@@ -275,8 +285,10 @@ Status write_camera_file(const fs::path& path, const CameraFile& c) {
 }
 
 Expected<CameraFile> read_camera_file(const fs::path& path) {
-  PMD_TRY_ASSIGN(json j, jf::read_json_file(path));
-  return camera_file_from_json(j, path.string());
+  return catch_bad_alloc(path, [&]() -> Expected<CameraFile> {
+    PMD_TRY_ASSIGN(json j, jf::read_json_file(path));
+    return camera_file_from_json(j, path.string());
+  });
 }
 
 // ---------------------------------------------------------------- calibration.json
@@ -422,8 +434,10 @@ Status write_calibration_file(const fs::path& path, const CalibrationFile& c) {
 }
 
 Expected<CalibrationFile> read_calibration_file(const fs::path& path) {
-  PMD_TRY_ASSIGN(json j, jf::read_json_file(path));
-  return calibration_from_json(j, path.string());
+  return catch_bad_alloc(path, [&]() -> Expected<CalibrationFile> {
+    PMD_TRY_ASSIGN(json j, jf::read_json_file(path));
+    return calibration_from_json(j, path.string());
+  });
 }
 
 Status check_calibration(const CalibrationFile& c, const std::string& file, const CalibrationPolicy& p) {

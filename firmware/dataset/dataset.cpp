@@ -9,6 +9,8 @@
 #include "dataset/images.hpp"
 #include "dataset/json_fields.hpp"
 #include "dataset/model_json.hpp"
+#include "dataset/paths.hpp"
+#include "metrology/core/limits.hpp"
 
 namespace pmd {
 
@@ -26,9 +28,7 @@ Error in_file(const fs::path& file, Error e) {
 Expected<DatasetFrame> frame_from_json(const json& j, const std::string& path) {
   DatasetFrame f;
   PMD_TRY_ASSIGN(f.file, jf::string(j, "file", path));
-  if (f.file.empty()) return invalid(jf::join(path, "file"), "must not be empty");
-  if (fs::path(f.file).is_absolute() || f.file.find("..") != std::string::npos)
-    return invalid(jf::join(path, "file"), "must be a path inside the dataset directory");
+  PMD_TRY(check_inside_directory(f.file, jf::join(path, "file"), "dataset"));
   PMD_TRY_ASSIGN(std::string axis, jf::string(j, "axis", path));
   if (axis == "u") {
     f.shown.axis = Axis::kU;
@@ -38,10 +38,14 @@ Expected<DatasetFrame> frame_from_json(const json& j, const std::string& path) {
     return invalid(jf::join(path, "axis"), "must be \"u\" or \"v\", got \"" + axis + "\"");
   }
   PMD_TRY_ASSIGN(f.shown.period_px, jf::number(j, "period_px", path));
-  if (!(f.shown.period_px > 0)) return invalid(jf::join(path, "period_px"), "must be > 0");
+  if (!(f.shown.period_px >= limits::kMinPeriodPx && f.shown.period_px <= limits::kMaxPeriodPx))
+    return invalid(jf::join(path, "period_px"), period_problem(f.shown.period_px));
   PMD_TRY_ASSIGN(f.shown.steps, jf::integer(j, "steps", path));
   if (f.shown.steps < 3)
     return invalid(jf::join(path, "steps"), "phase shifting needs at least 3 steps, got " + std::to_string(f.shown.steps));
+  if (f.shown.steps > limits::kMaxSteps)
+    return invalid(jf::join(path, "steps"), std::to_string(f.shown.steps) + " steps is above the limit of " +
+                                                std::to_string(limits::kMaxSteps));
   PMD_TRY_ASSIGN(f.shown.step, jf::integer(j, "step", path));
   if (f.shown.step < 0 || f.shown.step >= f.shown.steps)
     return invalid(jf::join(path, "step"), "must be in 0.." + std::to_string(f.shown.steps - 1));
@@ -53,7 +57,8 @@ Expected<DatasetFrame> frame_from_json(const json& j, const std::string& path) {
 Expected<WaferInfo> wafer_from_json(const json& j, const std::string& path) {
   WaferInfo w;
   PMD_TRY_ASSIGN(w.diameter_mm, jf::number(j, "diameter_mm", path));
-  if (!(w.diameter_mm > 0)) return invalid(jf::join(path, "diameter_mm"), "must be > 0");
+  if (!(w.diameter_mm > 0 && w.diameter_mm <= limits::kMaxDiameterMm))
+    return invalid(jf::join(path, "diameter_mm"), "must be > 0 and <= " + std::to_string(static_cast<int>(limits::kMaxDiameterMm)) + " mm");
   PMD_TRY_ASSIGN(w.nominal_z_mm, jf::number_or(j, "nominal_z_mm", path, 0.0));
   if (jf::optional_member(j, "seed_xy_mm")) {
     PMD_TRY_ASSIGN(std::vector<double> s, jf::numbers(j, "seed_xy_mm", path, 2));
@@ -82,6 +87,16 @@ Expected<Dataset> parse(const json& j, DatasetKind kind) {
   }
   PMD_TRY_ASSIGN(const json* frames, jf::member(j, "frames", ""));
   if (!frames->is_array() || frames->empty()) return Error{ErrorCode::kFormat, "frames", "must be a non-empty array"};
+  if (frames->size() > limits::kMaxFrames)
+    return invalid("frames", std::to_string(frames->size()) + " frames is above the limit of " +
+                                 std::to_string(limits::kMaxFrames));
+  // Every frame is width x height samples in memory at once (load_frames).
+  const std::int64_t samples = static_cast<std::int64_t>(frames->size()) * ds.camera.width * ds.camera.height;
+  if (samples > limits::kMaxFrameSamples)
+    return invalid("frames", std::to_string(frames->size()) + " frames of " + std::to_string(ds.camera.width) + " x " +
+                                 std::to_string(ds.camera.height) + " px are " + std::to_string(samples) +
+                                 " samples, above the limit of " + std::to_string(limits::kMaxFrameSamples));
+  ds.frames.reserve(frames->size());
   for (std::size_t i = 0; i < frames->size(); ++i) {
     PMD_TRY_ASSIGN(DatasetFrame f, frame_from_json((*frames)[i], jf::index("frames", i)));
     ds.frames.push_back(std::move(f));
@@ -107,9 +122,7 @@ Expected<Dataset> parse(const json& j, DatasetKind kind) {
   return ds;
 }
 
-}  // namespace
-
-Expected<Dataset> read_dataset(const fs::path& dir, DatasetKind kind) {
+Expected<Dataset> read_dataset_unguarded(const fs::path& dir, DatasetKind kind) {
   const fs::path file = dir / "dataset.json";
   std::error_code ec;
   if (!fs::is_directory(dir, ec)) return Error{ErrorCode::kNotFound, dir.string(), "no such dataset directory"};
@@ -120,17 +133,18 @@ Expected<Dataset> read_dataset(const fs::path& dir, DatasetKind kind) {
   return ds;
 }
 
-Expected<std::vector<Image<std::uint16_t>>> load_frames(const fs::path& dir, const Dataset& ds) {
+Expected<std::vector<Image<std::uint16_t>>> load_frames_unguarded(const fs::path& dir, const Dataset& ds) {
   std::vector<Image<std::uint16_t>> out;
   out.reserve(ds.frames.size());
   const int max_count = (1 << ds.bit_depth) - 1;
-  for (const DatasetFrame& f : ds.frames) {
+  for (std::size_t i = 0; i < ds.frames.size(); ++i) {
+    const DatasetFrame& f = ds.frames[i];
+    // A Dataset built in code has not been through parse(): check again.
+    PMD_TRY(check_inside_directory(f.file, jf::index("frames", i) + ".file", "dataset"));
     const fs::path path = dir / f.file;
-    PMD_TRY_ASSIGN(Image<std::uint16_t> img, read_frame_png(path));
-    if (img.width != ds.camera.width || img.height != ds.camera.height)
-      return Error{ErrorCode::kFormat, path.string(),
-                   "is " + std::to_string(img.width) + "x" + std::to_string(img.height) + ", camera.width x height is " +
-                       std::to_string(ds.camera.width) + "x" + std::to_string(ds.camera.height)};
+    // The PNG header is compared with the camera size before decoding, so
+    // a frame cannot make us allocate more than the dataset declared.
+    PMD_TRY_ASSIGN(Image<std::uint16_t> img, read_frame_png(path, ImageSize{ds.camera.width, ds.camera.height}));
     const auto peak = *std::max_element(img.data.begin(), img.data.end());
     if (peak > max_count)
       return Error{ErrorCode::kFormat, path.string(),
@@ -138,6 +152,23 @@ Expected<std::vector<Image<std::uint16_t>>> load_frames(const fs::path& dir, con
     out.push_back(std::move(img));
   }
   return out;
+}
+
+}  // namespace
+
+Expected<Dataset> dataset_from_json(const json& j, DatasetKind kind) {
+  return catch_bad_alloc("dataset", [&]() -> Expected<Dataset> {
+    if (!j.is_object()) return Error{ErrorCode::kFormat, "(top level)", "must be a JSON object"};
+    return parse(j, kind);
+  });
+}
+
+Expected<Dataset> read_dataset(const fs::path& dir, DatasetKind kind) {
+  return catch_bad_alloc(dir, [&]() -> Expected<Dataset> { return read_dataset_unguarded(dir, kind); });
+}
+
+Expected<std::vector<Image<std::uint16_t>>> load_frames(const fs::path& dir, const Dataset& ds) {
+  return catch_bad_alloc(dir, [&] { return load_frames_unguarded(dir, ds); });
 }
 
 std::vector<CapturedFrame> captured_frames(const Dataset& ds, const std::vector<Image<std::uint16_t>>& images) {

@@ -49,8 +49,12 @@ enum class DatasetKind {
 // key path, e.g. "DIR/dataset.json: frames[3].axis: must be \"u\" or \"v\"".
 Expected<Dataset> read_dataset(const std::filesystem::path& dir, DatasetKind kind = DatasetKind::kMeasurement);
 
-// Loads every frame, checking that it exists, decodes, matches the camera
-// size and fits the bit depth. Errors name the frame file.
+// The same checks on a parsed document (errors name the key path only).
+Expected<Dataset> dataset_from_json(const nlohmann::json& j, DatasetKind kind = DatasetKind::kMeasurement);
+
+// Loads every frame, checking that it stays inside `dir`, exists, declares
+// the camera's size in its header (checked before decoding), decodes and
+// fits the bit depth. Errors name the frame file.
 Expected<std::vector<Image<std::uint16_t>>> load_frames(const std::filesystem::path& dir, const Dataset& ds);
 
 // Frames paired with what was shown, for decode().

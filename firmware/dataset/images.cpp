@@ -1,11 +1,18 @@
 #include "dataset/images.hpp"
 
+#include <algorithm>
+#include <cstdint>
+#include <cstring>
+#include <fstream>
+#include <iterator>
+
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
 #include "dataset/files.hpp"
 #include "dataset/json_fields.hpp"
 #include "dataset/result.hpp"
+#include "metrology/core/limits.hpp"
 
 namespace pmd {
 
@@ -25,18 +32,72 @@ Status encode_and_write(const fs::path& path, const cv::Mat& m, const char* ext,
   return write_file_atomic(path, buf);
 }
 
-Expected<cv::Mat> read_any(const fs::path& path) {
+// The whole file, refused above limits::kMaxImageFileBytes before reading.
+Expected<std::vector<unsigned char>> read_bytes(const fs::path& path) {
   std::error_code ec;
   if (!fs::exists(path, ec)) return Error{ErrorCode::kNotFound, path.string(), "no such file"};
+  const std::uintmax_t size = fs::file_size(path, ec);
+  if (ec) return Error{ErrorCode::kIo, path.string(), "cannot read: " + ec.message()};
+  if (size > limits::kMaxImageFileBytes)
+    return Error{ErrorCode::kFormat, path.string(),
+                 std::to_string(size) + " bytes is above the limit of " + std::to_string(limits::kMaxImageFileBytes) +
+                     " bytes for an image file"};
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return Error{ErrorCode::kIo, path.string(), "cannot open"};
+  std::vector<unsigned char> bytes(static_cast<std::size_t>(size));
+  in.read(reinterpret_cast<char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
+  if (static_cast<std::uintmax_t>(in.gcount()) != size) return Error{ErrorCode::kIo, path.string(), "short read"};
+  return bytes;
+}
+
+Status check_size(const ImageSize& got, const std::optional<ImageSize>& expected, const std::string& expected_name,
+                  const std::string& name) {
+  if (const std::string why = limits::image_size_problem(got.width, got.height); !why.empty())
+    return Error{ErrorCode::kFormat, name, why};
+  if (expected && got != *expected)
+    return Error{ErrorCode::kFormat, name,
+                 "is " + std::to_string(got.width) + "x" + std::to_string(got.height) + ", " + expected_name + " is " +
+                     std::to_string(expected->width) + "x" + std::to_string(expected->height)};
+  return Status::Ok();
+}
+
+// Decodes with OpenCV once the header has been checked; the decoded size
+// must be the header's (a decoder that disagreed would be a bug to report,
+// not a size to trust).
+Expected<cv::Mat> decode_any(std::span<const unsigned char> bytes, const ImageSize& header, const std::string& name) {
   cv::Mat m;
   try {
-    m = cv::imread(path.string(), cv::IMREAD_UNCHANGED);
+    // imdecode takes a non-const Mat header over the caller's bytes; it only reads them.
+    const cv::Mat buf(1, static_cast<int>(bytes.size()), CV_8UC1, const_cast<unsigned char*>(bytes.data()));
+    m = cv::imdecode(buf, cv::IMREAD_UNCHANGED);
   } catch (const cv::Exception&) {
     m = cv::Mat();
   }
-  if (m.empty()) return Error{ErrorCode::kFormat, path.string(), "not a readable image"};
+  if (m.empty()) return Error{ErrorCode::kFormat, name, "not a readable image"};
+  if (m.cols != header.width || m.rows != header.height)
+    return Error{ErrorCode::kFormat, name,
+                 "decodes to " + std::to_string(m.cols) + "x" + std::to_string(m.rows) + " but its header says " +
+                     std::to_string(header.width) + "x" + std::to_string(header.height)};
   return m;
 }
+
+std::uint32_t be32(const unsigned char* p) {
+  return (std::uint32_t{p[0]} << 24) | (std::uint32_t{p[1]} << 16) | (std::uint32_t{p[2]} << 8) | std::uint32_t{p[3]};
+}
+
+// Little- or big-endian unsigned reads from a TIFF, bounds-checked by the caller.
+struct TiffReader {
+  std::span<const unsigned char> b;
+  bool little = true;
+  std::uint64_t get(std::size_t at, int n) const {
+    std::uint64_t v = 0;
+    for (int k = 0; k < n; ++k) {
+      const std::uint64_t byte = b[at + static_cast<std::size_t>(little ? k : n - 1 - k)];
+      v |= byte << (8 * k);
+    }
+    return v;
+  }
+};
 
 }  // namespace
 
@@ -53,17 +114,89 @@ Status write_frame_png(const fs::path& path, const Image<std::uint16_t>& img, in
   return encode_and_write(path, m16, ".png", params);
 }
 
-Expected<Image<std::uint16_t>> read_frame_png(const fs::path& path) {
-  PMD_TRY_ASSIGN(cv::Mat m, read_any(path));
-  if (m.channels() != 1) return Error{ErrorCode::kFormat, path.string(), "frame must be single-channel grayscale"};
-  if (m.depth() == CV_8U) m.convertTo(m, CV_16U);
-  if (m.depth() != CV_16U) return Error{ErrorCode::kFormat, path.string(), "frame must be 8- or 16-bit"};
-  Image<std::uint16_t> out(m.cols, m.rows);
-  for (int y = 0; y < m.rows; ++y) {
-    const auto* row = m.ptr<std::uint16_t>(y);
-    std::copy(row, row + m.cols, &out(0, y));
+Expected<ImageSize> png_header_size(std::span<const unsigned char> b, const std::string& name) {
+  static constexpr unsigned char kSignature[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
+  // Signature, then the IHDR chunk: length 13, "IHDR", width, height (big
+  // endian), bit depth, colour type.
+  if (b.size() < 33 || !std::equal(std::begin(kSignature), std::end(kSignature), b.begin()))
+    return Error{ErrorCode::kFormat, name, "not a PNG file"};
+  if (be32(&b[8]) != 13 || std::memcmp(&b[12], "IHDR", 4) != 0)
+    return Error{ErrorCode::kFormat, name, "PNG does not start with an IHDR chunk"};
+  const std::uint32_t w = be32(&b[16]), h = be32(&b[20]);
+  const unsigned depth = b[24], colour = b[25];
+  if (w > static_cast<std::uint32_t>(limits::kMaxImageSidePx) || h > static_cast<std::uint32_t>(limits::kMaxImageSidePx) ||
+      w == 0 || h == 0)
+    return Error{ErrorCode::kFormat, name, limits::image_size_problem(w, h)};
+  if (colour != 0) return Error{ErrorCode::kFormat, name, "frame must be single-channel grayscale"};
+  if (depth != 8 && depth != 16) return Error{ErrorCode::kFormat, name, "frame must be 8- or 16-bit"};
+  const ImageSize size{static_cast<int>(w), static_cast<int>(h)};
+  PMD_TRY(check_size(size, std::nullopt, "", name));
+  return size;
+}
+
+Expected<ImageSize> tiff_header_size(std::span<const unsigned char> b, const std::string& name) {
+  const Error not_tiff{ErrorCode::kFormat, name, "not a TIFF file"};
+  if (b.size() < 8) return not_tiff;
+  TiffReader r{b, b[0] == 'I'};
+  if (!((b[0] == 'I' && b[1] == 'I') || (b[0] == 'M' && b[1] == 'M'))) return not_tiff;
+  const std::uint64_t magic = r.get(2, 2);
+  if (magic != 42 && magic != 43) return not_tiff;
+  const bool big = magic == 43;  // BigTIFF: 8-byte offsets and counts
+  if (big && (b.size() < 16 || r.get(4, 2) != 8)) return not_tiff;
+  const std::uint64_t ifd = big ? r.get(8, 8) : r.get(4, 4);
+  const std::size_t count_bytes = big ? 8 : 2, entry_bytes = big ? 20 : 12, value_at = big ? 12 : 8;
+  if (ifd > b.size() || b.size() - ifd < count_bytes)
+    return Error{ErrorCode::kFormat, name, "TIFF directory lies outside the file"};
+  const std::uint64_t entries = r.get(static_cast<std::size_t>(ifd), static_cast<int>(count_bytes));
+  if (entries > (b.size() - ifd - count_bytes) / entry_bytes)
+    return Error{ErrorCode::kFormat, name, "TIFF directory runs past the end of the file"};
+  std::uint64_t width = 0, height = 0, samples = 1;
+  for (std::uint64_t e = 0; e < entries; ++e) {
+    const std::size_t at = static_cast<std::size_t>(ifd + count_bytes + e * entry_bytes);
+    const std::uint64_t tag = r.get(at, 2), type = r.get(at + 2, 2);
+    // SHORT, LONG or (BigTIFF) LONG8 values sit in the entry itself.
+    const int n = type == 3 ? 2 : type == 4 ? 4 : type == 16 && big ? 8 : 0;
+    if (n == 0) continue;
+    const std::uint64_t v = r.get(at + value_at, n);
+    if (tag == 256) width = v;
+    if (tag == 257) height = v;
+    if (tag == 277) samples = v;
   }
-  return out;
+  if (width == 0 || height == 0) return Error{ErrorCode::kFormat, name, "TIFF has no ImageWidth / ImageLength"};
+  if (width > static_cast<std::uint64_t>(limits::kMaxImageSidePx) || height > static_cast<std::uint64_t>(limits::kMaxImageSidePx))
+    return Error{ErrorCode::kFormat, name,
+                 limits::image_size_problem(static_cast<std::int64_t>(std::min<std::uint64_t>(width, INT64_MAX / 4)),
+                                            static_cast<std::int64_t>(std::min<std::uint64_t>(height, INT64_MAX / 4)))};
+  if (samples != 1) return Error{ErrorCode::kFormat, name, "must be a single-channel float32 TIFF"};
+  const ImageSize size{static_cast<int>(width), static_cast<int>(height)};
+  PMD_TRY(check_size(size, std::nullopt, "", name));
+  return size;
+}
+
+Expected<Image<std::uint16_t>> decode_frame_png(std::span<const unsigned char> bytes, const std::string& name,
+                                                std::optional<ImageSize> expected, const std::string& expected_name) {
+  return catch_bad_alloc(name, [&]() -> Expected<Image<std::uint16_t>> {
+    PMD_TRY_ASSIGN(const ImageSize header, png_header_size(bytes, name));
+    PMD_TRY(check_size(header, expected, expected_name, name));
+    PMD_TRY_ASSIGN(cv::Mat m, decode_any(bytes, header, name));
+    if (m.channels() != 1) return Error{ErrorCode::kFormat, name, "frame must be single-channel grayscale"};
+    if (m.depth() == CV_8U) m.convertTo(m, CV_16U);
+    if (m.depth() != CV_16U) return Error{ErrorCode::kFormat, name, "frame must be 8- or 16-bit"};
+    Image<std::uint16_t> out(m.cols, m.rows);
+    for (int y = 0; y < m.rows; ++y) {
+      const auto* row = m.ptr<std::uint16_t>(y);
+      std::copy(row, row + m.cols, &out(0, y));
+    }
+    return out;
+  });
+}
+
+Expected<Image<std::uint16_t>> read_frame_png(const fs::path& path, std::optional<ImageSize> expected,
+                                              const std::string& expected_name) {
+  return catch_bad_alloc(path, [&]() -> Expected<Image<std::uint16_t>> {
+    PMD_TRY_ASSIGN(const std::vector<unsigned char> bytes, read_bytes(path));
+    return decode_frame_png(bytes, path.string(), expected, expected_name);
+  });
 }
 
 Status write_tiff(const fs::path& path, const Image<float>& img) {
@@ -71,15 +204,28 @@ Status write_tiff(const fs::path& path, const Image<float>& img) {
   return encode_and_write(path, m, ".tiff");
 }
 
-Expected<Image<float>> read_tiff(const fs::path& path) {
-  PMD_TRY_ASSIGN(cv::Mat m, read_any(path));
-  if (m.type() != CV_32FC1) return Error{ErrorCode::kFormat, path.string(), "must be a single-channel float32 TIFF"};
-  Image<float> out(m.cols, m.rows);
-  for (int y = 0; y < m.rows; ++y) {
-    const auto* row = m.ptr<float>(y);
-    std::copy(row, row + m.cols, &out(0, y));
-  }
-  return out;
+Expected<Image<float>> decode_tiff(std::span<const unsigned char> bytes, const std::string& name,
+                                   std::optional<ImageSize> expected, const std::string& expected_name) {
+  return catch_bad_alloc(name, [&]() -> Expected<Image<float>> {
+    PMD_TRY_ASSIGN(const ImageSize header, tiff_header_size(bytes, name));
+    PMD_TRY(check_size(header, expected, expected_name, name));
+    PMD_TRY_ASSIGN(cv::Mat m, decode_any(bytes, header, name));
+    if (m.type() != CV_32FC1) return Error{ErrorCode::kFormat, name, "must be a single-channel float32 TIFF"};
+    Image<float> out(m.cols, m.rows);
+    for (int y = 0; y < m.rows; ++y) {
+      const auto* row = m.ptr<float>(y);
+      std::copy(row, row + m.cols, &out(0, y));
+    }
+    return out;
+  });
+}
+
+Expected<Image<float>> read_tiff(const fs::path& path, std::optional<ImageSize> expected,
+                                 const std::string& expected_name) {
+  return catch_bad_alloc(path, [&]() -> Expected<Image<float>> {
+    PMD_TRY_ASSIGN(const std::vector<unsigned char> bytes, read_bytes(path));
+    return decode_tiff(bytes, path.string(), expected, expected_name);
+  });
 }
 
 Status write_map_tiff(const fs::path& path, const Map& map) {
@@ -89,11 +235,8 @@ Status write_map_tiff(const fs::path& path, const Map& map) {
 }
 
 Expected<Map> read_map_tiff(const fs::path& path, const Grid& grid) {
-  PMD_TRY_ASSIGN(Image<float> img, read_tiff(path));
-  if (img.width != grid.nx || img.height != grid.ny)
-    return Error{ErrorCode::kFormat, path.string(),
-                 "is " + std::to_string(img.width) + "x" + std::to_string(img.height) + ", the grid is " +
-                     std::to_string(grid.nx) + "x" + std::to_string(grid.ny)};
+  // The TIFF's header is compared with the grid before decoding.
+  PMD_TRY_ASSIGN(Image<float> img, read_tiff(path, ImageSize{grid.nx, grid.ny}, "the grid"));
   Map m(grid);
   for (std::size_t i = 0; i < m.v.size(); ++i) m.v[i] = img.data[i];
   return m;

@@ -1,18 +1,70 @@
 #include "dataset/json_fields.hpp"
 
+#include <algorithm>
 #include <cmath>
+#include <string_view>
 
 #include "dataset/files.hpp"
+#include "metrology/core/limits.hpp"
 
 namespace pmd::jf {
 
-Expected<json> read_json_file(const std::filesystem::path& path) {
-  PMD_TRY_ASSIGN(std::string text, read_text(path));
+namespace {
+
+// Deepest nesting of arrays and objects, counted outside strings; stops
+// counting once past `limit`. Cheaper than parsing, and done first so that
+// a hostile document never reaches the parser's recursion.
+int nesting_depth(std::string_view text, int limit) {
+  int depth = 0, deepest = 0;
+  bool in_string = false, escaped = false;
+  for (const char c : text) {
+    if (in_string) {
+      if (escaped) escaped = false;
+      else if (c == '\\') escaped = true;
+      else if (c == '"') in_string = false;
+      continue;
+    }
+    if (c == '"') {
+      in_string = true;
+    } else if (c == '[' || c == '{') {
+      deepest = std::max(deepest, ++depth);
+      if (deepest > limit) return deepest;
+    } else if (c == ']' || c == '}') {
+      --depth;
+    }
+  }
+  return deepest;
+}
+
+}  // namespace
+
+Expected<json> parse_json_text(std::string_view text, const std::string& name) {
+  if (text.size() > limits::kMaxJsonBytes)
+    return Error{ErrorCode::kFormat, name,
+                 std::to_string(text.size()) + " bytes is above the limit of " + std::to_string(limits::kMaxJsonBytes) +
+                     " bytes for a JSON file"};
+  if (nesting_depth(text, limits::kMaxJsonDepth) > limits::kMaxJsonDepth)
+    return Error{ErrorCode::kFormat, name,
+                 "nests arrays and objects deeper than " + std::to_string(limits::kMaxJsonDepth) + " levels"};
   try {
     return json::parse(text);
   } catch (const json::exception& e) {
-    return Error{ErrorCode::kFormat, path.string(), std::string("not valid JSON: ") + e.what()};
+    return Error{ErrorCode::kFormat, name, std::string("not valid JSON: ") + e.what()};
+  } catch (const std::bad_alloc&) {
+    return Error{ErrorCode::kInternal, name, "out of memory"};
   }
+}
+
+Expected<json> read_json_file(const std::filesystem::path& path) {
+  // The size is checked before the file is read into memory.
+  std::error_code ec;
+  const std::uintmax_t size = std::filesystem::file_size(path, ec);
+  if (!ec && size > limits::kMaxJsonBytes)
+    return Error{ErrorCode::kFormat, path.string(),
+                 std::to_string(size) + " bytes is above the limit of " + std::to_string(limits::kMaxJsonBytes) +
+                     " bytes for a JSON file"};
+  PMD_TRY_ASSIGN(std::string text, read_text(path));
+  return parse_json_text(text, path.string());
 }
 
 std::string join(const std::string& path, const std::string& key) { return path.empty() ? key : path + "." + key; }

@@ -8,6 +8,7 @@
 #include <filesystem>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include <Eigen/Core>
@@ -20,8 +21,12 @@ namespace pmd::jf {
 using nlohmann::json;
 
 // The JSON document in a file. Errors: the file's (read_text), or
-// "PATH: not valid JSON: <the parser's reason>" (kFormat).
+// "PATH: not valid JSON: <the parser's reason>" (kFormat). Files above
+// limits::kMaxJsonBytes are refused before they are read, documents nested
+// deeper than limits::kMaxJsonDepth before they are parsed.
 Expected<json> read_json_file(const std::filesystem::path& path);
+// The same for text in memory; `name` is the field of errors.
+Expected<json> parse_json_text(std::string_view text, const std::string& name);
 
 // "a" + "b" -> "a.b"; "" + "b" -> "b".
 std::string join(const std::string& path, const std::string& key);

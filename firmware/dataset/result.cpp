@@ -1,6 +1,9 @@
 #include "dataset/result.hpp"
 
+#include <cstdint>
+
 #include "dataset/json_fields.hpp"
+#include "metrology/core/limits.hpp"
 
 namespace pmd {
 
@@ -19,6 +22,10 @@ Expected<Grid> grid_from_json(const nlohmann::json& j, const std::string& path) 
   if (!(g.dx_mm > 0)) return invalid(jf::join(path, "dx_mm"), "spacing must be > 0");
   if (!(g.dy_mm > 0)) return invalid(jf::join(path, "dy_mm"), "spacing must be > 0");
   if (g.nx < 1 || g.ny < 1) return invalid(jf::join(path, "nx"), "grid must have at least one node");
+  // Maps of this grid are allocated from it.
+  if (std::int64_t{g.nx} * g.ny > limits::kMaxGridNodes)
+    return invalid(jf::join(path, "nx"), std::to_string(g.nx) + " x " + std::to_string(g.ny) +
+                                             " nodes is above the limit of " + std::to_string(limits::kMaxGridNodes));
   return g;
 }
 

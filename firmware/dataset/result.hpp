@@ -12,7 +12,8 @@
 namespace pmd {
 
 nlohmann::json grid_to_json(const Grid& g);
-// Validates: nx, ny >= 1; dx, dy > 0; finite origin.
+// Validates: nx, ny >= 1 with at most limits::kMaxGridNodes nodes; dx, dy > 0;
+// finite origin.
 Expected<Grid> grid_from_json(const nlohmann::json& j, const std::string& path);
 
 }  // namespace pmd

@@ -5,6 +5,7 @@
 #include "dataset/files.hpp"
 #include "dataset/images.hpp"
 #include "dataset/json_fields.hpp"
+#include "dataset/paths.hpp"
 #include "dataset/result.hpp"
 
 namespace pmd {
@@ -97,15 +98,16 @@ Status write_measurement_files(const fs::path& dir, const MeasurementResult& m, 
   return write_text_atomic(dir / "summary.json", summary.dump(2) + "\n");
 }
 
-Expected<StoredMeasurement> read_measurement(const fs::path& dir) {
+namespace {
+
+Expected<StoredMeasurement> read_measurement_unguarded(const fs::path& dir) {
   std::error_code ec;
   if (!fs::is_directory(dir, ec)) return Error{ErrorCode::kNotFound, dir.string(), "no such result directory"};
   const fs::path sfile = dir / "summary.json";
-  PMD_TRY_ASSIGN(std::string text, read_text(sfile));
   StoredMeasurement s;
-  s.summary = json::parse(text, nullptr, false);
-  if (s.summary.is_discarded() || !s.summary.is_object())
-    return Error{ErrorCode::kFormat, sfile.string(), "not a JSON object"};
+  // Through read_json_file for its bounds on size and nesting.
+  PMD_TRY_ASSIGN(s.summary, jf::read_json_file(sfile));
+  if (!s.summary.is_object()) return Error{ErrorCode::kFormat, sfile.string(), "not a JSON object"};
   auto in_file = [&](Error e) {
     e.field = sfile.string() + ": " + e.field;
     return e;
@@ -125,6 +127,8 @@ Expected<StoredMeasurement> read_measurement(const fs::path& dir) {
     if (!entry.ok()) return in_file(entry.error());
     auto file = jf::string(**entry, "file", std::string("maps.") + name);
     if (!file.ok()) return in_file(file.error());
+    if (Status inside = check_inside_directory(*file, std::string("maps.") + name + ".file", "result"); !inside.ok())
+      return in_file(inside.error());
     PMD_TRY_ASSIGN(Map m, read_map_tiff(dir / *file, s.grid));
     return scaled(m, to_internal);
   };
@@ -134,6 +138,12 @@ Expected<StoredMeasurement> read_measurement(const fs::path& dir) {
   PMD_TRY_ASSIGN(s.curvature.mean, read("mean_curvature", 1e-3));
   s.curvature.gaussian = s.curvature.k1 = s.curvature.k2 = s.curvature.twist = Map(s.grid);
   return s;
+}
+
+}  // namespace
+
+Expected<StoredMeasurement> read_measurement(const fs::path& dir) {
+  return catch_bad_alloc(dir, [&] { return read_measurement_unguarded(dir); });
 }
 
 Status write_stress_files(const fs::path& dir, const Grid& grid, const StressMaps& stress, const Map& height_change_mm,

@@ -2,6 +2,10 @@
 
 #include <chrono>
 #include <cmath>
+#include <iomanip>
+#include <sstream>
+
+#include "metrology/core/limits.hpp"
 
 namespace pmd {
 
@@ -9,22 +13,44 @@ namespace {
 double seconds_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
+
+std::string format_number(double v) {
+  std::ostringstream os;
+  os << std::setprecision(6) << v;
+  return os.str();
+}
 }  // namespace
 
 Status validate(const ProcessOptions& o) {
-  if (!(o.diameter_mm > 0)) return invalid("diameter_mm", "must be > 0");
-  if (!(o.grid_mm > 0)) return invalid("grid_mm", "grid spacing must be > 0");
+  if (!(o.diameter_mm > 0 && o.diameter_mm <= limits::kMaxDiameterMm))
+    return invalid("diameter_mm", "must be > 0 and <= " + format_number(limits::kMaxDiameterMm) + " mm");
+  if (!(o.grid_mm > 0) || !std::isfinite(o.grid_mm)) return invalid("grid_mm", "grid spacing must be > 0");
   if (o.grid_mm > 0.25 * o.diameter_mm) return invalid("grid_mm", "grid spacing is larger than a quarter of the wafer");
+  // The node count, in double so that a tiny spacing cannot overflow it,
+  // is bounded before the grid is built.
+  const double side = Grid::centered_side(o.diameter_mm, o.grid_mm);
+  if (!(side * side <= static_cast<double>(limits::kMaxGridNodes))) {
+    // The largest odd side within the cap, and the spacing that gives it.
+    const double max_side = 2.0 * std::floor(0.5 * (std::sqrt(static_cast<double>(limits::kMaxGridNodes)) - 1.0)) + 1.0;
+    const double min_spacing = 0.5 * o.diameter_mm / (0.5 * (max_side - 1.0));
+    return invalid("grid_mm", format_number(o.grid_mm) + " mm over " + format_number(o.diameter_mm) + " mm gives " +
+                                  format_number(side) + " x " + format_number(side) + " nodes, above the limit of " +
+                                  std::to_string(limits::kMaxGridNodes) + "; use at least " +
+                                  format_number(min_spacing * (1.0 + 1e-6)) + " mm");
+  }
   if (!(o.edge_exclusion_mm >= 0) || o.edge_exclusion_mm >= 0.5 * o.diameter_mm)
     return invalid("edge_exclusion_mm", "must be >= 0 and below the wafer radius");
   if (o.iterations < 1 || o.iterations > 100) return invalid("iterations", "must be 1..100");
+  if (Status st = validate(o.decode); !st.ok()) return invalid("decode." + st.error().field, st.error().reason);
   PMD_TRY(validate(o.curvature));
   return Status::Ok();
 }
 
-Expected<MeasurementResult> process_decoded(const DecodeResult& decoded, const CameraModel& camera,
-                                            const ScreenModel& screen, const ProcessOptions& o,
-                                            IntegrationCache* cache) {
+namespace {
+
+Expected<MeasurementResult> process_decoded_unguarded(const DecodeResult& decoded, const CameraModel& camera,
+                                                      const ScreenModel& screen, const ProcessOptions& o,
+                                                      IntegrationCache* cache) {
   PMD_TRY(validate(o));
   MeasurementResult m;
   m.decode = decoded.stats;
@@ -72,6 +98,14 @@ Expected<MeasurementResult> process_decoded(const DecodeResult& decoded, const C
   m.valid_fraction = inside ? static_cast<double>(valid) / static_cast<double>(inside) : 0.0;
   m.analyse_s = seconds_since(t0);
   return m;
+}
+
+}  // namespace
+
+Expected<MeasurementResult> process_decoded(const DecodeResult& decoded, const CameraModel& camera,
+                                            const ScreenModel& screen, const ProcessOptions& o,
+                                            IntegrationCache* cache) {
+  return catch_bad_alloc("grid", [&] { return process_decoded_unguarded(decoded, camera, screen, o, cache); });
 }
 
 Expected<MeasurementResult> process_frames(std::span<const CapturedFrame> frames, int bit_depth,

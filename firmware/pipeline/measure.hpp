@@ -34,6 +34,8 @@ struct ProcessOptions {
   CurvatureOptions curvature;
 };
 
+// Bounds every size first: diameter <= limits::kMaxDiameterMm, grid_mm
+// such that the grid has at most limits::kMaxGridNodes nodes, decode options.
 Status validate(const ProcessOptions& options);
 
 struct MeasurementResult {

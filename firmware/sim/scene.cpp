@@ -1,7 +1,7 @@
 #include "sim/scene.hpp"
 
 #include <cmath>
-#include <fstream>
+#include <filesystem>
 #include <numbers>
 #include <sstream>
 
@@ -205,7 +205,9 @@ json rear_to_json(const std::optional<RearReflection>& rear) {
 
 }  // namespace
 
-Expected<Scene> scene_from_json(const json& j) {
+namespace {
+
+Expected<Scene> scene_from_json_unguarded(const json& j) {
   if (!j.is_object()) return Error{ErrorCode::kFormat, "(top level)", "a scene must be a JSON object"};
   PMD_TRY_ASSIGN(std::string format, jf::string_or(j, "format", "", kSceneFormat));
   if (format != kSceneFormat)
@@ -253,15 +255,17 @@ Expected<Scene> scene_from_json(const json& j) {
   return s;
 }
 
+}  // namespace
+
+Expected<Scene> scene_from_json(const json& j) {
+  return catch_bad_alloc("scene", [&] { return scene_from_json_unguarded(j); });
+}
+
 Expected<Scene> scene_from_file(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) return Error{ErrorCode::kNotFound, path, "cannot open the scene file"};
-  json j;
-  try {
-    j = json::parse(in);
-  } catch (const json::parse_error& e) {
-    return Error{ErrorCode::kFormat, path, std::string("not valid JSON: ") + e.what()};
-  }
+  std::error_code ec;
+  if (!std::filesystem::exists(path, ec)) return Error{ErrorCode::kNotFound, path, "cannot open the scene file"};
+  // read_json_file bounds the size and nesting of the document.
+  PMD_TRY_ASSIGN(const json j, jf::read_json_file(path));
   return scene_from_json(j);
 }
 

@@ -3,9 +3,11 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdint>
 #include <numbers>
 
 #include "dataset/json_fields.hpp"
+#include "metrology/core/limits.hpp"
 
 namespace pmd::sim {
 
@@ -262,11 +264,19 @@ Expected<SurfacePtr> read_map(const json& j, const std::string& path) {
   if (!(g.dy_mm > 0)) return invalid(jf::join(gp, "dy_mm"), "must be > 0");
   if (g.nx < 2 || g.nx > 100000) return invalid(jf::join(gp, "nx"), "must be 2 .. 100000");
   if (g.ny < 2 || g.ny > 100000) return invalid(jf::join(gp, "ny"), "must be 2 .. 100000");
-  Map m(g);
-  PMD_TRY_ASSIGN(m.v, jf::number_list(j, "z_mm", path));
-  if (m.v.size() != g.size())
+  if (std::int64_t{g.nx} * g.ny > limits::kMaxGridNodes)
+    return invalid(jf::join(gp, "nx"), std::to_string(g.nx) + " x " + std::to_string(g.ny) +
+                                           " nodes is above the limit of " + std::to_string(limits::kMaxGridNodes));
+  // The values first: their count is bounded by the file, nx x ny is not
+  // (a Map of the declared size was allocated here before the count was
+  // compared: 100000 x 100000 nodes asked for 80 GB).
+  PMD_TRY_ASSIGN(std::vector<double> z, jf::number_list(j, "z_mm", path));
+  if (z.size() != g.size())
     return invalid(jf::join(path, "z_mm"), "must hold nx*ny = " + std::to_string(g.size()) + " values, got " +
-                                               std::to_string(m.v.size()));
+                                               std::to_string(z.size()));
+  Map m;
+  m.grid = g;
+  m.v = std::move(z);
   return SurfacePtr(std::make_shared<HeightMap>(std::move(m)));
 }
 

@@ -40,10 +40,6 @@ struct HeatmapOptions {
   std::string x_label{}, y_label{};    // default "x (mm)", "y (mm)" (maps), "column (px)", "row (px)" (images)
 };
 
-struct ImageSize {
-  int width = 0, height = 0;
-};
-
 // Size of the PNG write_heatmap_png / write_image_heatmap_png will produce.
 ImageSize heatmap_image_size(const Grid& grid, const HeatmapOptions& options);
 ImageSize heatmap_image_size(int image_width, int image_height, const HeatmapOptions& options);

@@ -23,11 +23,25 @@ struct Grid {
   }
   bool operator==(const Grid&) const = default;
 
+  // Nodes per side of centered(), computed in double so that no spacing,
+  // however small, overflows; NaN for a non-positive or non-finite input.
+  static double centered_side(double diameter_mm, double spacing_mm) {
+    if (!(diameter_mm > 0) || !(spacing_mm > 0) || !std::isfinite(diameter_mm) || !std::isfinite(spacing_mm))
+      return std::numeric_limits<double>::quiet_NaN();
+    return 2.0 * std::ceil(0.5 * diameter_mm / spacing_mm - 1e-9) + 1.0;
+  }
+
   // A square grid of spacing `spacing_mm` centred on the origin that covers a
-  // disc of the given diameter (the RC grid of a wafer).
+  // disc of the given diameter (the RC grid of a wafer). An empty grid
+  // (0 x 0 nodes) when the side would not fit in an int or the inputs are
+  // not positive: callers bound the node count first (validate of
+  // ProcessOptions), this only guarantees no overflow.
   static Grid centered(double diameter_mm, double spacing_mm) {
-    const int half = static_cast<int>(std::ceil(0.5 * diameter_mm / spacing_mm - 1e-9));
-    return Grid{-half * spacing_mm, -half * spacing_mm, spacing_mm, spacing_mm, 2 * half + 1, 2 * half + 1};
+    const double side = centered_side(diameter_mm, spacing_mm);
+    if (!(side <= static_cast<double>(std::numeric_limits<int>::max()))) return Grid{0.0, 0.0, 1.0, 1.0, 0, 0};
+    const int n = static_cast<int>(side);
+    const int half = (n - 1) / 2;
+    return Grid{-half * spacing_mm, -half * spacing_mm, spacing_mm, spacing_mm, n, n};
   }
 };
 
@@ -51,6 +65,12 @@ struct Map {
   double& operator()(int i, int j) { return v[grid.index(i, j)]; }
   double operator()(int i, int j) const { return v[grid.index(i, j)]; }
   bool valid(int i, int j) const { return std::isfinite((*this)(i, j)); }
+};
+
+// The size of an image, px (a file's header, a picture to draw).
+struct ImageSize {
+  int width = 0, height = 0;
+  bool operator==(const ImageSize&) const = default;
 };
 
 // A dense image on the camera pixel grid (column x, row y), row-major.

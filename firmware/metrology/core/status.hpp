@@ -4,6 +4,7 @@
 #pragma once
 
 #include <cassert>
+#include <new>
 #include <string>
 #include <utility>
 #include <variant>
@@ -75,6 +76,27 @@ class [[nodiscard]] Status {
   Error error_;
   bool ok_ = true;
 };
+
+// Runs `f` (returning an Expected or a Status) and turns std::bad_alloc into
+// an Error: running out of memory is a failure of the machine to report,
+// never an exception escaping an Expected API. `name` (a string or a
+// filesystem path) names what was being built; it is turned into text only
+// after the failure, since building the text could itself be what fails.
+template <class Name, class F>
+auto catch_bad_alloc(const Name& name, F&& f) -> decltype(f()) {
+  try {
+    return f();
+  } catch (const std::bad_alloc&) {
+    std::string field;
+    try {
+      if constexpr (requires { name.string(); }) field = name.string();
+      else field = name;
+    } catch (const std::bad_alloc&) {
+      field.clear();  // the reason alone still says what happened
+    }
+    return Error{ErrorCode::kInternal, std::move(field), "out of memory"};  // fits the short-string buffer
+  }
+}
 
 }  // namespace pmd
 

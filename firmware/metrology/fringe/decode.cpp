@@ -8,6 +8,7 @@
 #include <numbers>
 #include <utility>
 
+#include "metrology/core/limits.hpp"
 #include "metrology/core/mask.hpp"
 
 // The hot loops are built twice, for AVX2 and for the x86-64 baseline, and
@@ -349,25 +350,69 @@ void erode_valid(Image<std::uint8_t>& reject, int r, DecodeStats& stats) {
 
 }  // namespace
 
-Expected<DecodeResult> decode(std::span<const CapturedFrame> frames, int bit_depth, int screen_width_px,
-                              int screen_height_px, const DecodeOptions& options) {
-  if (frames.empty()) return invalid("frames", "no frames given");
-  if (bit_depth < 1 || bit_depth > 16) return invalid("bit_depth", "must be 1..16");
+Status validate(const DecodeOptions& o) {
+  if (!(o.min_modulation_fs >= 0 && o.min_modulation_fs <= 1))
+    return invalid("min_modulation_fs", "must be inside 0..1 (a fraction of full scale)");
+  if (!(o.max_order_residual > 0 && o.max_order_residual <= 0.5))
+    return invalid("max_order_residual", "must be inside (0, 0.5] (a fraction of the finer period)");
+  if (o.erode_px < 0 || o.erode_px > limits::kMaxErodePx)
+    return invalid("erode_px", std::to_string(o.erode_px) + " is outside 0.." + std::to_string(limits::kMaxErodePx) +
+                                   " px (the rim blur is a few px)");
+  return Status::Ok();
+}
+
+namespace {
+
+// The frames of a decode all have the camera's size, and each image holds
+// exactly width x height samples (the loops below index rows by width).
+Status check_frame_sizes(std::span<const CapturedFrame> frames) {
+  if (frames.size() > limits::kMaxFrames)
+    return invalid("frames", std::to_string(frames.size()) + " frames is above the limit of " +
+                                 std::to_string(limits::kMaxFrames));
   const Image<std::uint16_t>* first = frames[0].image;
   if (!first || first->size() == 0) return invalid("frames[0]", "empty image");
+  if (const std::string why = limits::image_size_problem(first->width, first->height); !why.empty())
+    return invalid("frames[0].file", why);
+  const int W = first->width, H = first->height;
+  const std::size_t samples = static_cast<std::size_t>(W) * static_cast<std::size_t>(H);
+  for (std::size_t i = 0; i < frames.size(); ++i) {
+    const Image<std::uint16_t>* img = frames[i].image;
+    const std::string field = "frames[" + std::to_string(i) + "].file";
+    if (!img || img->width != W || img->height != H)
+      return invalid(field, "image size differs from frames[0] (" + std::to_string(W) + "x" + std::to_string(H) + ")");
+    if (img->data.size() != samples)
+      return invalid(field, "holds " + std::to_string(img->data.size()) + " samples, not width x height = " +
+                                std::to_string(samples));
+  }
+  return Status::Ok();
+}
+
+}  // namespace
+
+namespace {
+
+Expected<DecodeResult> decode_unguarded(std::span<const CapturedFrame> frames, int bit_depth, int screen_width_px,
+                                        int screen_height_px, const DecodeOptions& options) {
+  if (frames.empty()) return invalid("frames", "no frames given");
+  if (bit_depth < 1 || bit_depth > 16) return invalid("bit_depth", "must be 1..16");
+  PMD_TRY(validate(options));
+  PMD_TRY(check_frame_sizes(frames));
+  const Image<std::uint16_t>* first = frames[0].image;
   const int W = first->width, H = first->height;
 
   std::map<std::pair<char, double>, Group> groups;
   for (std::size_t i = 0; i < frames.size(); ++i) {
     const CapturedFrame& f = frames[i];
     const std::string field = "frames[" + std::to_string(i) + "]";
-    if (!f.image || f.image->width != W || f.image->height != H)
-      return invalid(field + ".file", "image size differs from frames[0] (" + std::to_string(W) + "x" +
-                                          std::to_string(H) + ")");
     if (f.shown.axis != Axis::kU && f.shown.axis != Axis::kV) return invalid(field + ".axis", "must be \"u\" or \"v\"");
-    if (!(f.shown.period_px > 0)) return invalid(field + ".period_px", "must be > 0");
+    if (!(f.shown.period_px >= limits::kMinPeriodPx && f.shown.period_px <= limits::kMaxPeriodPx))
+      return invalid(field + ".period_px", period_problem(f.shown.period_px));
     if (f.shown.steps < 3)
       return invalid(field + ".steps", "phase shifting needs at least 3 steps, got " + std::to_string(f.shown.steps));
+    // Each group allocates one slot per step: bound it before that.
+    if (f.shown.steps > limits::kMaxSteps)
+      return invalid(field + ".steps", std::to_string(f.shown.steps) + " steps is above the limit of " +
+                                           std::to_string(limits::kMaxSteps));
     if (f.shown.step < 0 || f.shown.step >= f.shown.steps)
       return invalid(field + ".step", "must be in 0.." + std::to_string(f.shown.steps - 1));
     Group& g = groups[{to_char(f.shown.axis), f.shown.period_px}];
@@ -453,6 +498,13 @@ Expected<DecodeResult> decode(std::span<const CapturedFrame> frames, int bit_dep
     res.modulation.data[p] /= max_count;
   }
   return res;
+}
+
+}  // namespace
+
+Expected<DecodeResult> decode(std::span<const CapturedFrame> frames, int bit_depth, int screen_width_px,
+                              int screen_height_px, const DecodeOptions& options) {
+  return catch_bad_alloc("frames", [&] { return decode_unguarded(frames, bit_depth, screen_width_px, screen_height_px, options); });
 }
 
 }  // namespace pmd

@@ -36,6 +36,10 @@ struct DecodeOptions {
   int erode_px = 2;
 };
 
+// min_modulation_fs inside 0..1, max_order_residual inside (0, 0.5],
+// erode_px inside 0..limits::kMaxErodePx.
+Status validate(const DecodeOptions& options);
+
 // Decoded phase of one (axis, period) group, on the camera grid.
 struct PhaseMap {
   Image<float> phase;       // wrapped, [0, 2*pi)
@@ -79,7 +83,9 @@ struct CapturedFrame {
 
 // Groups frames by (axis, period), checks that each group is a complete set
 // of 0..N-1 steps of one N >= 3 with equal mean/amp, that both axes are
-// present and their coarsest period covers the screen, and decodes.
+// present and their coarsest period covers the screen, and decodes. Every
+// size is bounded first (metrology/core/limits.hpp): frame count, steps,
+// periods, image size, and that each image holds width x height samples.
 // Errors name the field: "frames[i].step", "frames[i].axis", "period_px",
 // "steps", "image" (size mismatch), "bit_depth".
 Expected<DecodeResult> decode(std::span<const CapturedFrame> frames, int bit_depth, int screen_width_px,

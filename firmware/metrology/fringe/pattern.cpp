@@ -5,6 +5,8 @@
 #include <numbers>
 #include <sstream>
 
+#include "metrology/core/limits.hpp"
+
 namespace pmd {
 
 double FringeFrame::phase_shift() const { return 2.0 * std::numbers::pi * step / steps; }
@@ -33,8 +35,22 @@ FringeSequence default_sequence(int width_px, int height_px) {
   return FringeSequence{ladder(width_px), ladder(height_px), 8, 0.5, 0.45};
 }
 
+std::string period_problem(double period_px) {
+  std::ostringstream os;
+  os << "period " << period_px << " px is outside " << limits::kMinPeriodPx << ".." << limits::kMaxPeriodPx
+     << " px (a panel cannot show less than 2 px; the unwrapping is exact in float below 2^22)";
+  return os.str();
+}
+
 Status validate(const FringeSequence& seq, int width_px, int height_px) {
   if (seq.steps < 3) return invalid("steps", "phase shifting needs at least 3 steps, got " + std::to_string(seq.steps));
+  if (seq.steps > limits::kMaxSteps)
+    return invalid("steps", std::to_string(seq.steps) + " steps is above the limit of " +
+                                std::to_string(limits::kMaxSteps));
+  const std::size_t frames = (seq.periods_u_px.size() + seq.periods_v_px.size()) * static_cast<std::size_t>(seq.steps);
+  if (frames > limits::kMaxFrames)
+    return invalid("steps", "the sequence has " + std::to_string(frames) + " frames, above the limit of " +
+                                std::to_string(limits::kMaxFrames));
   if (!(seq.amp > 0) || seq.mean - seq.amp < 0 || seq.mean + seq.amp > 1)
     return invalid("amp", "mean +- amp must stay inside 0..1 with amp > 0");
   for (Axis axis : {Axis::kU, Axis::kV}) {
@@ -42,7 +58,8 @@ Status validate(const FringeSequence& seq, int width_px, int height_px) {
     const std::string field = std::string("periods_") + to_char(axis) + "_px";
     if (periods.empty()) return invalid(field, "needs at least one period");
     for (double T : periods)
-      if (!(T > 0)) return invalid(field, "periods must be > 0");
+      if (!(T >= limits::kMinPeriodPx && T <= limits::kMaxPeriodPx))
+        return invalid(field, period_problem(T));
     const double extent = axis == Axis::kU ? width_px : height_px;
     const double coarsest = *std::max_element(periods.begin(), periods.end());
     if (coarsest < extent) {

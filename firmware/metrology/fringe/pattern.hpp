@@ -47,9 +47,14 @@ struct FringeSequence {
 // the phase wrap, the finest is 32 px (paper section 6.3).
 FringeSequence default_sequence(int width_px, int height_px);
 
-// Checks steps >= 3, mean/amp inside 0..1, periods > 0, and that for each
-// axis the coarsest period covers the panel extent.
+// Checks 3 <= steps <= limits::kMaxSteps, at most limits::kMaxFrames frames,
+// mean/amp inside 0..1, periods inside limits::kMinPeriodPx..kMaxPeriodPx,
+// and that for each axis the coarsest period covers the panel extent.
 Status validate(const FringeSequence& seq, int width_px, int height_px);
+
+// Why a period is outside limits::kMinPeriodPx..kMaxPeriodPx (for the
+// error of whoever names the field).
+std::string period_problem(double period_px);
 
 // 8-bit codes along the pattern's axis for display pixels 0..extent-1
 // (the pattern is constant along the other axis), gamma pre-compensated.

@@ -6,12 +6,19 @@
 
 #include <Eigen/Dense>
 
+#include "metrology/core/limits.hpp"
+
 namespace pmd {
 
 Status validate(const CameraModel& cam, const char* prefix) {
   const std::string p(prefix);
   if (cam.width <= 0) return invalid(p + ".width", "must be a positive pixel count");
   if (cam.height <= 0) return invalid(p + ".height", "must be a positive pixel count");
+  // Frames of this size are allocated from it: bound it first.
+  if (cam.width > limits::kMaxImageSidePx || cam.height > limits::kMaxImageSidePx ||
+      std::int64_t{cam.width} * cam.height > limits::kMaxImagePixels)
+    return invalid(p + (cam.width > limits::kMaxImageSidePx ? ".width" : ".height"),
+                   limits::image_size_problem(cam.width, cam.height));
   if (!cam.K.allFinite() || cam.K(0, 0) <= 0 || cam.K(1, 1) <= 0 || cam.K(2, 2) != 1.0 ||
       cam.K(1, 0) != 0 || cam.K(2, 0) != 0 || cam.K(2, 1) != 0)
     return invalid(p + ".K", "must be [fx,s,cx, 0,fy,cy, 0,0,1] with fx, fy > 0");

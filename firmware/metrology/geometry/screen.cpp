@@ -6,6 +6,8 @@
 
 #include <Eigen/Dense>
 
+#include "metrology/core/limits.hpp"
+
 namespace pmd {
 
 namespace {
@@ -55,6 +57,11 @@ Status validate(const ScreenModel& s, const char* prefix) {
   const std::string p(prefix);
   if (s.width_px <= 0) return invalid(p + ".width_px", "must be a positive pixel count");
   if (s.height_px <= 0) return invalid(p + ".height_px", "must be a positive pixel count");
+  // Pattern images of the panel's size are allocated from it.
+  if (s.width_px > limits::kMaxImageSidePx || s.height_px > limits::kMaxImageSidePx ||
+      std::int64_t{s.width_px} * s.height_px > limits::kMaxImagePixels)
+    return invalid(p + (s.width_px > limits::kMaxImageSidePx ? ".width_px" : ".height_px"),
+                   limits::image_size_problem(s.width_px, s.height_px));
   if (!(s.pitch_u_mm > 0) || !(s.pitch_v_mm > 0)) return invalid(p + ".pitch_mm", "must be two numbers > 0");
   const Eigen::Matrix3d RtR = s.R_sc.transpose() * s.R_sc;
   if (!s.R_sc.allFinite() || (RtR - Eigen::Matrix3d::Identity()).norm() > 1e-6 || s.R_sc.determinant() < 0)

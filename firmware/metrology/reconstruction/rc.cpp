@@ -2,9 +2,12 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdint>
+#include <string>
 
 #include <Eigen/Dense>
 
+#include "metrology/core/limits.hpp"
 #include "metrology/core/mask.hpp"
 #include "metrology/reconstruction/deflectometry.hpp"
 #include "metrology/reconstruction/sampling.hpp"
@@ -15,6 +18,9 @@ Status validate(const RcOptions& o) {
   if (!(o.grid.dx_mm > 0)) return invalid("grid.dx_mm", "spacing must be > 0");
   if (!(o.grid.dy_mm > 0)) return invalid("grid.dy_mm", "spacing must be > 0");
   if (o.grid.nx < 2 || o.grid.ny < 2) return invalid("grid", "needs at least 2x2 nodes");
+  if (std::int64_t{o.grid.nx} * o.grid.ny > limits::kMaxGridNodes)
+    return invalid("grid", std::to_string(o.grid.nx) + " x " + std::to_string(o.grid.ny) +
+                               " nodes is above the limit of " + std::to_string(limits::kMaxGridNodes));
   if (!(o.aperture_mm > 0)) return invalid("aperture_mm", "must be > 0");
   if (o.max_rounds < 1 || o.max_rounds > 100) return invalid("iterations", "must be 1..100");
   if (!(o.tolerance_mm >= 0)) return invalid("tolerance_mm", "must be >= 0");
