@@ -15,6 +15,8 @@ PACKAGES=(
   libcli11-dev libspdlog-dev libzstd-dev libssl-dev libtiff-dev
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev
+  # fuzzing (tests/fuzz, scripts/fuzz.sh): clang with libFuzzer and ASan
+  clang-14 libclang-rt-14-dev llvm-14
   # real peers for tests (PLC / remote I/O)
   mbpoll python3 python3-pymodbus
 )

@@ -11,3 +11,4 @@ if("accuracy" IN_LIST PMD_TEST_PARTS)
   add_subdirectory(accuracy)
 endif()
 add_subdirectory(bench)
+add_subdirectory(fuzz)  # libFuzzer targets (PMD_FUZZ) or their bounded CTest run

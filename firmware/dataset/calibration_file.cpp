@@ -239,8 +239,10 @@ json camera_file_to_json(const CameraFile& c) {
               {"board", {{"cols", c.board_cols}, {"rows", c.board_rows}, {"square_mm", c.square_mm}}},
               {"images", images},
               {"sources", sources_json(c.sources)},
-              {"created", c.created},
               {"warnings", c.warnings}};
+  // "created" is optional in camera.json; an empty one would not read back
+  // (found by fuzz_camera_json).
+  if (!c.created.empty()) out["created"] = c.created;
   return out;
 }
 
@@ -276,7 +278,12 @@ Expected<CameraFile> camera_file_from_json(const json& j, const std::string& fil
     return c;
   };
   auto r = body();
-  if (!r.ok()) return prefixed(r.error(), file);
+  if (!r.ok()) {
+    // created_from() names the file already.
+    Error e = r.error();
+    if (e.field.rfind(file, 0) != 0) e = prefixed(e, file);
+    return e;
+  }
   return r;
 }
 

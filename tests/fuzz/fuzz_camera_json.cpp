@@ -1,0 +1,15 @@
+// camera.json: camera_file_from_json() with all its checks. An accepted
+// file must write back to JSON that reads back.
+#include "dataset/calibration_file.hpp"
+#include "dataset/json_fields.hpp"
+#include "fuzz_common.hpp"
+
+extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
+  using namespace pmd;
+  const auto j = jf::parse_json_text(fuzz::as_text(data, size), "camera.json");
+  if (!j.ok()) return 0;
+  const auto c = camera_file_from_json(*j, "camera.json");
+  fuzz::report(c);
+  if (c.ok()) fuzz::must_read_back(camera_file_from_json(camera_file_to_json(*c), "camera.json"));
+  return 0;
+}
