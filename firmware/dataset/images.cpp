@@ -150,24 +150,44 @@ Expected<ImageSize> tiff_header_size(std::span<const unsigned char> b, const std
   const std::uint64_t entries = r.get(static_cast<std::size_t>(ifd), static_cast<int>(count_bytes));
   if (entries > (b.size() - ifd - count_bytes) / entry_bytes)
     return Error{ErrorCode::kFormat, name, "TIFF directory runs past the end of the file"};
-  std::uint64_t width = 0, height = 0, samples = 1;
+  // The tags that size the decoder's buffers. Each must appear at most once
+  // as a single SHORT or LONG (LONG8 in BigTIFF): libtiff keeps the first of
+  // repeated tags, so a file repeating ImageWidth showed us one size and
+  // the decoder another (fuzz_tiff: 514 px here, 65539 px to OpenCV, a
+  // 2.5 GB allocation).
+  struct Sized {
+    std::uint64_t tag, value, seen;
+  };
+  Sized fields[] = {{256, 0, 0}, {257, 0, 0}, {258, 1, 0}, {277, 1, 0}, {339, 1, 0}, {322, 0, 0}, {323, 0, 0}};
   for (std::uint64_t e = 0; e < entries; ++e) {
     const std::size_t at = static_cast<std::size_t>(ifd + count_bytes + e * entry_bytes);
-    const std::uint64_t tag = r.get(at, 2), type = r.get(at + 2, 2);
-    // SHORT, LONG or (BigTIFF) LONG8 values sit in the entry itself.
+    const std::uint64_t tag = r.get(at, 2), type = r.get(at + 2, 2), count = r.get(at + 4, big ? 8 : 4);
+    Sized* f = nullptr;
+    for (Sized& c : fields)
+      if (c.tag == tag) f = &c;
+    if (!f) continue;
     const int n = type == 3 ? 2 : type == 4 ? 4 : type == 16 && big ? 8 : 0;
-    if (n == 0) continue;
-    const std::uint64_t v = r.get(at + value_at, n);
-    if (tag == 256) width = v;
-    if (tag == 257) height = v;
-    if (tag == 277) samples = v;
+    if (n == 0 || count != 1 || ++f->seen > 1)
+      return Error{ErrorCode::kFormat, name,
+                   "TIFF tag " + std::to_string(tag) + " must appear once, as one SHORT or LONG value"};
+    f->value = r.get(at + value_at, n);
   }
+  const std::uint64_t width = fields[0].value, height = fields[1].value;
   if (width == 0 || height == 0) return Error{ErrorCode::kFormat, name, "TIFF has no ImageWidth / ImageLength"};
   if (width > static_cast<std::uint64_t>(limits::kMaxImageSidePx) || height > static_cast<std::uint64_t>(limits::kMaxImageSidePx))
     return Error{ErrorCode::kFormat, name,
                  limits::image_size_problem(static_cast<std::int64_t>(std::min<std::uint64_t>(width, INT64_MAX / 4)),
                                             static_cast<std::int64_t>(std::min<std::uint64_t>(height, INT64_MAX / 4)))};
-  if (samples != 1) return Error{ErrorCode::kFormat, name, "must be a single-channel float32 TIFF"};
+  // Tiles (TileWidth 322, TileLength 323; multiples of 16) no larger than
+  // the image: the decoder allocates one tile, up to 1 GiB, from them.
+  const auto round16 = [](std::uint64_t v) { return (v + 15) / 16 * 16; };
+  if (fields[5].value > round16(width) || fields[6].value > round16(height))
+    return Error{ErrorCode::kFormat, name, "TIFF tiles are larger than the image"};
+  // One 32-bit IEEE float sample a pixel (BitsPerSample 258, SamplesPerPixel
+  // 277, SampleFormat 339 = 3): what our maps are, and what bounds the
+  // decoder's buffer at 4 bytes a pixel.
+  if (fields[2].value != 32 || fields[3].value != 1 || fields[4].value != 3)
+    return Error{ErrorCode::kFormat, name, "must be a single-channel float32 TIFF"};
   const ImageSize size{static_cast<int>(width), static_cast<int>(height)};
   PMD_TRY(check_size(size, std::nullopt, "", name));
   return size;

@@ -17,7 +17,7 @@ namespace pmd {
 // the PNG IHDR chunk; the first TIFF directory's ImageWidth/ImageLength
 // (classic and BigTIFF, either byte order). Checked against
 // limits::kMaxImageSidePx / kMaxImagePixels. The TIFF reader also refuses
-// more than one sample per pixel (our maps are single-channel), the PNG
+// anything but one float32 sample a pixel and repeated sizing tags, the PNG
 // reader anything but 8- or 16-bit grayscale. Errors name `name`.
 Expected<ImageSize> png_header_size(std::span<const unsigned char> bytes, const std::string& name);
 Expected<ImageSize> tiff_header_size(std::span<const unsigned char> bytes, const std::string& name);

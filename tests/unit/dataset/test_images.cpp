@@ -88,9 +88,9 @@ Bytes encoded_tiff(int w, int h) {
   return buf;
 }
 
-// A minimal classic TIFF header and one directory: width, length and
-// samples per pixel as LONG / SHORT entries. Enough for the header check;
-// no pixel data.
+// A minimal classic TIFF header and one directory: width, length, 32 bits
+// per sample, samples per pixel, IEEE float samples, as LONG / SHORT
+// entries. Enough for the header check; no pixel data.
 Bytes tiff_header(bool little, std::uint32_t w, std::uint32_t h, std::uint16_t samples) {
   Bytes b;
   auto u16 = [&](std::uint32_t v) {
@@ -105,10 +105,12 @@ Bytes tiff_header(bool little, std::uint32_t w, std::uint32_t h, std::uint16_t s
   b.push_back(little ? 'I' : 'M');
   u16(42);
   u32(8);
-  u16(3);
+  u16(5);
   u16(256); u16(4); u32(1); u32(w);
   u16(257); u16(4); u32(1); u32(h);
+  u16(258); u16(3); u32(1); u16(32); u16(0);
   u16(277); u16(3); u32(1); u16(samples); u16(0);
+  u16(339); u16(3); u32(1); u16(3); u16(0);
   u32(0);
   return b;
 }
@@ -142,12 +144,28 @@ TEST(TiffHeader, OversizeAndMultiChannelAreRefusedBeforeDecoding) {
   EXPECT_EQ(s.error().reason, "must be a single-channel float32 TIFF");
 }
 
+TEST(TiffHeader, TilesLargerThanTheImageAreRefused) {
+  // A 20 x 10 image may have 32 x 16 tiles (multiples of 16), not 4096 x 4096.
+  Bytes b = tiff_header(true, 20, 10, 1);
+  b.resize(b.size() - 4);  // drop the next-directory offset, add two entries
+  b[8] = 7;
+  for (std::uint32_t tag : {322u, 323u}) {
+    const std::uint32_t v = 4096;
+    for (std::uint32_t x : {tag & 0xffu, tag >> 8, 4u, 0u, 1u, 0u, 0u, 0u, v & 0xffu, (v >> 8) & 0xffu, 0u, 0u})
+      b.push_back(static_cast<unsigned char>(x));
+  }
+  b.insert(b.end(), 4, 0);
+  const auto s = tiff_header_size(b, "m.tif");
+  ASSERT_FALSE(s.ok());
+  EXPECT_EQ(s.error().reason, "TIFF tiles are larger than the image");
+}
+
 TEST(TiffHeader, DirectoryOutsideTheFileIsRefused) {
   Bytes b = tiff_header(true, 10, 10, 1);
   b[4] = 0xff;  // IFD offset far past the end
   EXPECT_EQ(tiff_header_size(b, "m.tif").error().reason, "TIFF directory lies outside the file");
   b = tiff_header(true, 10, 10, 1);
-  b[8] = 0xff;  // 255 entries in a directory of 3
+  b[8] = 0xff;  // 255 entries in a directory of 5
   EXPECT_EQ(tiff_header_size(b, "m.tif").error().reason, "TIFF directory runs past the end of the file");
 }
 
