@@ -10,6 +10,7 @@
 #include "dataset/files.hpp"
 #include "dataset/result_io.hpp"
 #include "metrology/analysis/maps.hpp"
+#include "metrology/core/limits.hpp"
 #include "pmd-lab/commands.hpp"
 
 namespace pmd::lab {
@@ -90,7 +91,8 @@ Status run(const StressArgs& a) {
                                std::to_string(pre.grid.nx) + "x" + std::to_string(pre.grid.ny) + " at " +
                                std::to_string(pre.grid.dx_mm) + " mm); measure both on one grid");
   post.height.grid = post.curvature.kx.grid = post.curvature.ky.grid = post.curvature.mean.grid = pre.grid;
-  if (!(a.smoothing_mm >= 0)) return invalid("--smoothing-mm", "must be >= 0");
+  if (!(a.smoothing_mm >= 0 && a.smoothing_mm <= limits::kMaxDiameterMm))
+    return invalid("--smoothing-mm", "must be >= 0 and <= " + std::to_string(static_cast<int>(limits::kMaxDiameterMm)) + " mm");
   if (a.smoothing_mm > 0)
     for (StoredMeasurement* m : {&pre, &post})
       for (Map* k : {&m->curvature.kx, &m->curvature.ky, &m->curvature.mean}) *k = box_smooth(*k, a.smoothing_mm);

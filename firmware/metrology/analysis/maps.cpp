@@ -134,8 +134,12 @@ Profile profile_along_y(const Map& map, double x_mm) {
 
 Map box_smooth(const Map& map, double half_width_mm) {
   const Grid& g = map.grid;
-  const int rx = static_cast<int>(std::floor(half_width_mm / g.dx_mm + 1e-9));
-  const int ry = static_cast<int>(std::floor(half_width_mm / g.dy_mm + 1e-9));
+  if (!(half_width_mm > 0)) return map;
+  // In double, clamped to the grid: a window wider than the map is the
+  // whole map, and a huge width must not overflow the int.
+  const auto radius = [](double r, int n) { return static_cast<int>(std::min(std::floor(r + 1e-9), static_cast<double>(n))); };
+  const int rx = radius(half_width_mm / g.dx_mm, g.nx);
+  const int ry = radius(half_width_mm / g.dy_mm, g.ny);
   if (rx <= 0 && ry <= 0) return map;
   // Summed-area tables of values and of valid counts, (nx+1) x (ny+1).
   const auto W = static_cast<std::size_t>(g.nx + 1);

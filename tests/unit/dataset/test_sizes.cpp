@@ -16,6 +16,7 @@
 #include "alloc_probe.hpp"
 #include "dataset/dataset.hpp"
 #include "metrology/core/grid.hpp"
+#include "metrology/analysis/maps.hpp"
 #include "metrology/core/limits.hpp"
 #include "metrology/fringe/decode.hpp"
 #include "pipeline/measure.hpp"
@@ -141,6 +142,18 @@ TEST(DecodeBounds, FrameCountIsBounded) {
   const auto r = decode(many, 12, 640, 360);
   ASSERT_FALSE(r.ok());
   EXPECT_EQ(r.error().field, "frames");
+}
+
+TEST(BoxSmooth, HugeWidthIsTheWholeMap) {
+  // --smoothing-mm 1e300 used to overflow the int window radius; a window
+  // wider than the map averages all of it: columns 0..4 have mean 2.
+  Grid g;
+  g.nx = g.ny = 5;
+  Map m(g);
+  for (int j = 0; j < 5; ++j)
+    for (int i = 0; i < 5; ++i) m(i, j) = i;
+  const Map s = box_smooth(m, 1e300);
+  for (double v : s.v) EXPECT_DOUBLE_EQ(v, 2.0);
 }
 
 TEST(BadAlloc, BecomesAnError) {
