@@ -13,3 +13,4 @@ if("accuracy" IN_LIST PMD_TEST_PARTS)
 endif()
 add_subdirectory(bench)
 add_subdirectory(install)
+add_subdirectory(fuzz)  # libFuzzer targets (PMD_FUZZ) or their bounded CTest run

@@ -37,6 +37,8 @@ struct ProcessOptions {
   BowWarpOptions bow_warp;
 };
 
+// Bounds every size first: diameter <= limits::kMaxDiameterMm, grid_mm
+// such that the grid has at most limits::kMaxGridNodes nodes, decode options.
 Status validate(const ProcessOptions& options);
 
 struct MeasurementResult {

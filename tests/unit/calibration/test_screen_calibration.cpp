@@ -205,7 +205,10 @@ TEST(ScreenCalibration, AnalyticJacobianMatchesAutodiff) {
   const auto specs = twelve_poses();
   for (int k = 0; k < 4; ++k) {
     const sim::Scene s = mirror_scene(rig, specs[static_cast<std::size_t>(k)]);
-    poses.push_back(traced_observations(s, 24, kNoisePx, 50 + static_cast<std::uint64_t>(k), "p" + std::to_string(k)));
+    // std::string("p").append(...), not "p" + std::string&&: GCC 12's
+    // -Wrestrict false positive at -O3 (GCC bug 105329).
+    poses.push_back(traced_observations(s, 24, kNoisePx, 50 + static_cast<std::uint64_t>(k),
+                                        std::string("p").append(std::to_string(k))));
     MirrorPlane m = true_mirror(s);
     m.distance_mm += 2;
     start.push_back(m);
