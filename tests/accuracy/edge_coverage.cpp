@@ -22,11 +22,12 @@
 //    window, 2.9x the interior noise for window 5, docs/analysis.md; the
 //    SLIH derivative stencils are bounded alike, docs/integration.md).
 //
-// Under AddressSanitizer the wafer is 100 mm (same rig, same pixel scale)
-// so the run stays short.
+// The camera is cropped to the wafer's image. Under AddressSanitizer the
+// wafer is 100 mm (same rig, same pixel scale) so the run stays short.
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <numbers>
 #include <vector>
 
 #include <Eigen/Dense>
@@ -69,6 +70,28 @@ CameraModel scaled_camera(const CameraModel& c, double f) {
   return s;
 }
 
+// The same camera cropped to the wafer's image plus a margin of 16 px (the
+// pixels kept see exactly what they saw), so a small wafer costs few pixels.
+CameraModel crop_to_wafer(const sim::Scene& s, CameraModel c) {
+  double x0 = INFINITY, y0 = INFINITY, x1 = -INFINITY, y1 = -INFINITY;
+  for (int k = 0; k < 720; ++k) {
+    const double a = 2 * std::numbers::pi * k / 720, r = s.wafer.radius_mm();
+    const double x = r * std::cos(a), y = r * std::sin(a);
+    const Eigen::Vector2d p = project_world(c, Eigen::Vector3d(x, y, s.surface->height(x, y)));
+    x0 = std::min(x0, p.x()), y0 = std::min(y0, p.y()), x1 = std::max(x1, p.x()), y1 = std::max(y1, p.y());
+  }
+  const int margin = 16;
+  const int left = std::max(0, static_cast<int>(std::floor(x0)) - margin);
+  const int top = std::max(0, static_cast<int>(std::floor(y0)) - margin);
+  const int right = std::min(c.width - 1, static_cast<int>(std::ceil(x1)) + margin);
+  const int bottom = std::min(c.height - 1, static_cast<int>(std::ceil(y1)) + margin);
+  c.K(0, 2) -= left;
+  c.K(1, 2) -= top;
+  c.width = right - left + 1;
+  c.height = bottom - top + 1;
+  return c;
+}
+
 // World footprint of one camera pixel at the wafer centre: geometric mean
 // of the distances to the next pixel along x and y.
 double footprint_at_centre(const sim::Scene& s) {
@@ -86,7 +109,7 @@ sim::Scene make_scene(double mm_per_px, bool patterned) {
   s.surface = bow;
   s.render.read_noise_fs = 0.003;
   s.render.seed = patterned ? 82 : 81;
-  s.camera = scaled_camera(s.camera, footprint_at_centre(s) / mm_per_px);
+  s.camera = crop_to_wafer(s, scaled_camera(s.camera, footprint_at_centre(s) / mm_per_px));
   if (patterned) {
     // 6 x 6 mm dies centred on a 15 mm pitch offset by half a pitch, so the
     // wafer centre (the seed) lies in a street; only dies well inside the
