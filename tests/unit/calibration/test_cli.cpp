@@ -114,16 +114,22 @@ class Cli : public ::testing::Test {
     fs::create_directories(root_ / "boards");
     for (const auto& [R, t] : board_poses(board)) {
       const BoardImage b = render_board(map, board, R, t, seed, "");
-      ASSERT_TRUE(write_frame_png(root_ / "boards" / ("b" + std::to_string(seed) + ".png"), b.image, 8).ok());
+      ASSERT_TRUE(write_frame_png(root_ / "boards" / board_name(seed), b.image, 8).ok());
       ++seed;
     }
     ASSERT_TRUE(write_frame_png(root_ / "boards" / "lens_cap.png", Image<std::uint16_t>(480, 300, 10), 8).ok());
   }
   static void TearDownTestSuite() { fs::remove_all(root_); }
+  // "b<k>.png", appended rather than "b" + std::string&&, which trips
+  // GCC 12's -Wrestrict false positive at -O3 (GCC bug 105329).
+  template <class Int>
+  static std::string board_name(Int k) {
+    return std::string("b").append(std::to_string(k)).append(".png");
+  }
   static std::string p(const std::string& rel) { return (root_ / rel).string(); }
   static std::string boards() {
     std::string s;
-    for (int k = 1; k <= 10; ++k) s += " " + p("boards/b" + std::to_string(k) + ".png");
+    for (int k = 1; k <= 10; ++k) s.append(" ").append(p("boards/" + board_name(k)));
     return s + " " + p("boards/lens_cap.png");
   }
 };
