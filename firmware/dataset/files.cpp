@@ -120,22 +120,34 @@ Status write_directory_atomic(const fs::path& dir, const std::function<Status(co
     fs::remove_all(tmp, ec);
     return st;
   }
-  if (::renameat2(AT_FDCWD, tmp.c_str(), AT_FDCWD, target.c_str(), RENAME_NOREPLACE) == 0) {
+  int rc = ::renameat2(AT_FDCWD, tmp.c_str(), AT_FDCWD, target.c_str(), RENAME_NOREPLACE);
+  int err = rc == 0 ? 0 : errno;
+  const bool exists = rc != 0 && fs::exists(target, ec);
+  if (rc != 0 && err == EINVAL && !exists) {
+    // A filesystem without renameat2 flags: with nothing to replace, a
+    // plain rename is just as whole.
+    rc = ::rename(tmp.c_str(), target.c_str());
+    err = rc == 0 ? 0 : errno;
+  }
+  if (rc == 0) {
     // There was no directory at target: the new one simply takes the name.
-  } else if (errno == EEXIST) {
+  } else if (exists && (err == EEXIST || err == ENOTEMPTY || err == EINVAL)) {
     // Swap the two in one step, so that target always names a complete
     // result (the old one, then the new one); the old one, now at tmp, is
     // removed after.
     if (::renameat2(AT_FDCWD, tmp.c_str(), AT_FDCWD, target.c_str(), RENAME_EXCHANGE) != 0) {
-      const int err = errno;
+      err = errno;
       fs::remove_all(tmp, ec);
-      return io_error(target, "cannot replace existing directory", err);
+      // EINVAL: the filesystem cannot exchange; replacing there would leave
+      // a moment without a result, so the old one stays and we say why.
+      return io_error(target,
+                      err == EINVAL ? "cannot replace existing directory atomically on this filesystem (no "
+                                      "renameat2 RENAME_EXCHANGE); remove it or write elsewhere"
+                                    : "cannot replace existing directory",
+                      err);
     }
     fs::remove_all(tmp, ec);
   } else {
-    // Filesystems without renameat2 flags (EINVAL) are not supported for
-    // results: a replace there would leave a moment without a directory.
-    const int err = errno;
     fs::remove_all(tmp, ec);
     return io_error(target, "cannot rename into place", err);
   }
