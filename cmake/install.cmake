@@ -4,14 +4,14 @@
 include(CMakePackageConfigHelpers)
 
 set(PMD_INSTALLED_LIBRARIES
-    pmd_cholmod pmd_core pmd_fringe pmd_integration pmd_reconstruction pmd_analysis pmd_calibration
+    pmd_cholmod pmd_core pmd_json pmd_fringe pmd_integration pmd_reconstruction pmd_analysis pmd_calibration
     pmd_pipeline pmd_dataset pmd_calibration_io pmd_results pmd_sim)
 
 install(TARGETS ${PMD_INSTALLED_LIBRARIES} EXPORT pmdTargets
         ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
         INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/pmd)
 install(TARGETS pmd-lab RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
-install(DIRECTORY firmware/metrology firmware/pipeline firmware/dataset firmware/sim
+install(DIRECTORY firmware/metrology firmware/json firmware/pipeline firmware/dataset firmware/sim
         DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/pmd
         FILES_MATCHING PATTERN "*.hpp")
 

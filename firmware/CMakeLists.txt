@@ -1,6 +1,8 @@
 # Dependencies point one way: metrology <- sim <- hal <- controller.
-# dataset/ (file formats) sits beside sim: both build on metrology.
+# json/ (field helpers) serves dataset/ and sim/; dataset/ (file formats)
+# sits beside sim: both build on metrology.
 add_subdirectory(metrology)
+add_subdirectory(json)
 add_subdirectory(pipeline)
 add_subdirectory(dataset)
 add_subdirectory(sim)

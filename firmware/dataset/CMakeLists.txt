@@ -1,8 +1,8 @@
 # Dataset, result and map I/O shared by pmd-lab and pmdd (not metrology:
 # this is where files are read and written).
-add_library(pmd_dataset STATIC json_fields.cpp model_json.cpp files.cpp paths.cpp images.cpp result.cpp dataset.cpp calibration_file.cpp)
+add_library(pmd_dataset STATIC files.cpp paths.cpp images.cpp result.cpp dataset.cpp calibration_file.cpp)
 target_include_directories(pmd_dataset PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/firmware> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/pmd>)
-target_link_libraries(pmd_dataset PUBLIC pmd_core pmd_fringe nlohmann_json::nlohmann_json
+target_link_libraries(pmd_dataset PUBLIC pmd_core pmd_json pmd_fringe nlohmann_json::nlohmann_json
                       PRIVATE opencv_core opencv_imgcodecs)
 # calibration_file.cpp: SHA-256 of calibration sources.
 find_package(OpenSSL REQUIRED)

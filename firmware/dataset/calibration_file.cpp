@@ -12,8 +12,8 @@
 
 #include "dataset/dataset.hpp"
 #include "dataset/files.hpp"
-#include "dataset/json_fields.hpp"
-#include "dataset/model_json.hpp"
+#include "json/json_fields.hpp"
+#include "json/model_json.hpp"
 #include "dataset/paths.hpp"
 
 namespace pmd {

@@ -7,8 +7,8 @@
 
 #include "dataset/files.hpp"
 #include "dataset/images.hpp"
-#include "dataset/json_fields.hpp"
-#include "dataset/model_json.hpp"
+#include "json/json_fields.hpp"
+#include "json/model_json.hpp"
 #include "dataset/paths.hpp"
 #include "metrology/core/limits.hpp"
 

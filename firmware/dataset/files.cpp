@@ -154,15 +154,5 @@ Status write_directory_atomic(const fs::path& dir, const std::function<Status(co
   return fsync_path(parent.empty() ? fs::path(".") : parent, O_RDONLY | O_DIRECTORY);
 }
 
-Expected<std::string> read_text(const fs::path& path) {
-  std::error_code ec;
-  if (!fs::exists(path, ec)) return Error{ErrorCode::kNotFound, path.string(), "no such file"};
-  if (fs::is_directory(path, ec)) return Error{ErrorCode::kInvalidArgument, path.string(), "is a directory, not a file"};
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return Error{ErrorCode::kIo, path.string(), "cannot open for reading"};
-  std::ostringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
 
 }  // namespace pmd

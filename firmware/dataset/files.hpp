@@ -24,7 +24,7 @@ Status write_text_atomic(const std::filesystem::path& path, const std::string& t
 Status write_directory_atomic(const std::filesystem::path& dir,
                               const std::function<Status(const std::filesystem::path& tmp)>& fill);
 
-Expected<std::string> read_text(const std::filesystem::path& path);
+// Reading a whole file: read_text() in json/json_fields.hpp.
 
 // The text of an errno value, thread-safe (strerror_r, not strerror).
 std::string errno_text(int err);

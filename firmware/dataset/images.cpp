@@ -10,7 +10,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "dataset/files.hpp"
-#include "dataset/json_fields.hpp"
+#include "json/json_fields.hpp"
 #include "dataset/result.hpp"
 #include "metrology/core/limits.hpp"
 

@@ -2,7 +2,7 @@
 
 #include <cstdint>
 
-#include "dataset/json_fields.hpp"
+#include "json/json_fields.hpp"
 #include "metrology/core/limits.hpp"
 
 namespace pmd {

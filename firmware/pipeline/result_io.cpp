@@ -4,7 +4,7 @@
 
 #include "dataset/files.hpp"
 #include "dataset/images.hpp"
-#include "dataset/json_fields.hpp"
+#include "json/json_fields.hpp"
 #include "dataset/paths.hpp"
 #include "dataset/result.hpp"
 

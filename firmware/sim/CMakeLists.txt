@@ -3,5 +3,5 @@
 # use threads and OpenCV imgproc.
 add_library(pmd_sim STATIC surface.cpp scene.cpp trace.cpp render.cpp)
 target_include_directories(pmd_sim PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/firmware> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/pmd>)
-target_link_libraries(pmd_sim PUBLIC pmd_core pmd_fringe pmd_dataset opencv_core opencv_imgproc Threads::Threads)
+target_link_libraries(pmd_sim PUBLIC pmd_core pmd_fringe pmd_json opencv_core opencv_imgproc Threads::Threads)
 pmd_warnings(pmd_sim)

@@ -8,7 +8,7 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "dataset/json_fields.hpp"  // PMD_TRY
+#include "json/json_fields.hpp"  // PMD_TRY
 #include "sim/parallel.hpp"
 #include "sim/rng.hpp"
 #include "sim/trace.hpp"

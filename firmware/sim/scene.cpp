@@ -5,8 +5,8 @@
 #include <numbers>
 #include <sstream>
 
-#include "dataset/json_fields.hpp"
-#include "dataset/model_json.hpp"
+#include "json/json_fields.hpp"
+#include "json/model_json.hpp"
 #include "metrology/geometry/rotation.hpp"
 
 namespace pmd::sim {

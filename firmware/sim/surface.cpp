@@ -6,7 +6,7 @@
 #include <cstdint>
 #include <numbers>
 
-#include "dataset/json_fields.hpp"
+#include "json/json_fields.hpp"
 #include "metrology/core/limits.hpp"
 
 namespace pmd::sim {

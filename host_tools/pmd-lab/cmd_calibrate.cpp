@@ -22,7 +22,7 @@
 #include "dataset/dataset.hpp"
 #include "dataset/files.hpp"
 #include "dataset/images.hpp"
-#include "dataset/json_fields.hpp"
+#include "json/json_fields.hpp"
 #include "metrology/calibration/camera_intrinsics.hpp"
 #include "metrology/calibration/screen_calibration.hpp"
 #include "metrology/calibration/stage.hpp"

@@ -1,7 +1,7 @@
 // calibration.json: calibration_from_json() with all its checks. An
 // accepted file must write back to JSON that reads back.
 #include "dataset/calibration_file.hpp"
-#include "dataset/json_fields.hpp"
+#include "json/json_fields.hpp"
 #include "fuzz_common.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {

@@ -1,7 +1,7 @@
 // dataset.json: the parser and every check of read_dataset(), in both
 // kinds. An accepted dataset must write back to JSON that reads back.
 #include "dataset/dataset.hpp"
-#include "dataset/json_fields.hpp"
+#include "json/json_fields.hpp"
 #include "fuzz_common.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {

@@ -1,6 +1,6 @@
 // scene.json (pmd-lab simulate): scene_from_json() with all its checks,
 // then the scene written back must read back.
-#include "dataset/json_fields.hpp"
+#include "json/json_fields.hpp"
 #include "fuzz_common.hpp"
 #include "sim/scene.hpp"
 

@@ -2,7 +2,7 @@
 // option check (pipeline) and a file read (dataset), each with its error.
 #include <cstdio>
 
-#include "dataset/files.hpp"
+#include "json/json_fields.hpp"
 #include "pipeline/measure.hpp"
 
 int main() {

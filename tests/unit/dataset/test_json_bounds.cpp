@@ -11,7 +11,7 @@
 #include "alloc_probe.hpp"
 #include "dataset/calibration_file.hpp"
 #include "dataset/dataset.hpp"
-#include "dataset/json_fields.hpp"
+#include "json/json_fields.hpp"
 #include "metrology/core/limits.hpp"
 #include "sim/scene.hpp"
 

@@ -3,7 +3,7 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
-#include "dataset/model_json.hpp"
+#include "json/model_json.hpp"
 #include "sim/render.hpp"
 #include "sim/scene.hpp"
 

@@ -1,11 +1,27 @@
-#include "dataset/json_fields.hpp"
+#include "json/json_fields.hpp"
 
 #include <algorithm>
 #include <cmath>
 #include <string_view>
 
-#include "dataset/files.hpp"
+#include <fstream>
+#include <sstream>
 #include "metrology/core/limits.hpp"
+
+namespace pmd {
+
+Expected<std::string> read_text(const std::filesystem::path& path) {
+  std::error_code ec;
+  if (!std::filesystem::exists(path, ec)) return Error{ErrorCode::kNotFound, path.string(), "no such file"};
+  if (std::filesystem::is_directory(path, ec)) return Error{ErrorCode::kInvalidArgument, path.string(), "is a directory, not a file"};
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return Error{ErrorCode::kIo, path.string(), "cannot open for reading"};
+  std::ostringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+}  // namespace pmd
 
 namespace pmd::jf {
 

@@ -1,6 +1,6 @@
-#include "dataset/model_json.hpp"
+#include "json/model_json.hpp"
 
-#include "dataset/json_fields.hpp"
+#include "json/json_fields.hpp"
 
 namespace pmd {
 

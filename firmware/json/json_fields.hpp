@@ -16,6 +16,13 @@
 
 #include "metrology/core/status.hpp"
 
+namespace pmd {
+
+// The whole file as bytes. Errors: kNotFound, a directory, kIo.
+Expected<std::string> read_text(const std::filesystem::path& path);
+
+}  // namespace pmd
+
 namespace pmd::jf {
 
 using nlohmann::json;
