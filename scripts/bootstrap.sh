@@ -18,7 +18,7 @@ PACKAGES=(
   # fuzzing (tests/fuzz, scripts/fuzz.sh): clang with libFuzzer and ASan
   clang-14 libclang-rt-14-dev llvm-14
   # real peers for tests (PLC / remote I/O)
-  mbpoll python3 python3-pymodbus
+  mbpoll python3 python3-pymodbus python3-serial python3-serial-asyncio
 )
 
 missing=()

@@ -11,6 +11,9 @@ int exit_code(const Error& e) {
   switch (e.code) {
     case ErrorCode::kIo:
     case ErrorCode::kNumerical:
+    case ErrorCode::kTimeout:
+    case ErrorCode::kDeviceLost:
+    case ErrorCode::kBusy:
     case ErrorCode::kInternal:
       return 1;
     case ErrorCode::kOutOfTolerance:

@@ -11,6 +11,9 @@ const char* to_string(ErrorCode code) {
     case ErrorCode::kDegenerate: return "degenerate";
     case ErrorCode::kNumerical: return "numerical failure";
     case ErrorCode::kOutOfTolerance: return "out of tolerance";
+    case ErrorCode::kTimeout: return "timeout";
+    case ErrorCode::kDeviceLost: return "device lost";
+    case ErrorCode::kBusy: return "busy";
     case ErrorCode::kInternal: return "internal error";
   }
   return "unknown";

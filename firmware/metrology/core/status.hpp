@@ -19,6 +19,9 @@ enum class ErrorCode {
   kDegenerate,       // the data cannot determine the answer
   kNumerical,        // a solver failed to converge or factorize
   kOutOfTolerance,   // a valid measurement that misses its acceptance (e.g. calibration verification)
+  kTimeout,          // a device or peer did not answer in the time allowed
+  kDeviceLost,       // a device that was open went away (unplugged, link down, process gone)
+  kBusy,             // a device is held by someone else (DRM master, an exclusive camera)
   kInternal,
 };
 

@@ -1,0 +1,23 @@
+// Every backend of this build, by name. Adding a backend is one line here
+// and one folder beside this file.
+#include "hal/aravis/backend.hpp"
+#include "hal/camera_software/backend.hpp"
+#include "hal/modbus/backend.hpp"
+#include "hal/registry.hpp"
+#include "hal/sim/backend.hpp"
+
+namespace pmd::hal {
+
+const Backends& builtin_backends() {
+  static const Backends backends = [] {
+    Backends b;
+    sim::add_backends(b);
+    aravis::add_backends(b);
+    camera_software::add_backends(b);
+    modbus::add_backends(b);
+    return b;
+  }();
+  return backends;
+}
+
+}  // namespace pmd::hal

@@ -1,0 +1,96 @@
+#include "hal/registry.hpp"
+
+#include <nlohmann/json.hpp>
+
+#include "hal/config.hpp"
+#include "json/json_fields.hpp"
+
+namespace pmd::hal {
+namespace {
+
+template <class Device>
+Expected<std::unique_ptr<Device>> open_one(const nlohmann::json& config, const std::string& path, const char* key,
+                                           const std::map<std::string, Factory<Device>>& table, OpenContext& ctx) {
+  const nlohmann::json* section = jf::optional_member(config, key);
+  if (section == nullptr) return std::unique_ptr<Device>();
+  const std::string field = jf::join(path, key);
+  if (!section->is_object()) return invalid(field, "must be an object with a \"backend\"");
+  PMD_TRY_ASSIGN(const std::string name, jf::string(*section, "backend", field));
+  const auto it = table.find(name);
+  if (it == table.end()) {
+    std::string known;
+    for (const auto& [n, f] : table) known.append(known.empty() ? "" : ", ").append(n);
+    return invalid(jf::join(field, "backend"), "unknown backend \"" + name + "\" (known: " + known + ")");
+  }
+  return it->second(*section, field, ctx);
+}
+
+template <class Map>
+std::vector<std::string> names(const Map& m) {
+  std::vector<std::string> out;
+  for (const auto& [n, f] : m) out.push_back(n);
+  return out;
+}
+
+}  // namespace
+
+const char* to_string(DeviceKind kind) {
+  switch (kind) {
+    case DeviceKind::kDisplay: return "display";
+    case DeviceKind::kCamera: return "camera";
+    case DeviceKind::kTrigger: return "trigger";
+    case DeviceKind::kStage: return "stage";
+  }
+  return "device";
+}
+
+std::vector<std::string> backend_names(DeviceKind kind) {
+  const Backends& b = builtin_backends();
+  switch (kind) {
+    case DeviceKind::kDisplay: return names(b.displays);
+    case DeviceKind::kCamera: return names(b.cameras);
+    case DeviceKind::kTrigger: return names(b.triggers);
+    case DeviceKind::kStage: return names(b.stages);
+  }
+  return {};
+}
+
+Devices::~Devices() {
+  // Explicit order: the members' reverse declaration order is the same, but
+  // saying it keeps a reordering of the fields from changing it.
+  (void)safe_state();
+  stage.reset();
+  trigger.reset();
+  camera.reset();
+  if (display) (void)display->restore();
+  display.reset();
+  shared.clear();
+}
+
+Status Devices::safe_state() {
+  Status first;
+  auto keep = [&first](Status s) {
+    if (first.ok() && !s.ok()) first = std::move(s);
+  };
+  if (stage) keep(stage->safe_state());
+  if (trigger) keep(trigger->disarm());
+  if (camera) keep(camera->stop());
+  if (display) keep(display->dark(std::chrono::milliseconds(1000)));
+  return first;
+}
+
+Expected<Devices> open_devices(const nlohmann::json& config, const std::string& path, const Backends& backends) {
+  if (!config.is_object()) return invalid(path, "must be an object");
+  PMD_TRY(check_known_fields(config, path, {"display", "camera", "trigger", "stage", "sim"}));
+  OpenContext ctx(config, path);
+  Devices d;
+  PMD_TRY_ASSIGN(d.display, open_one(config, path, "display", backends.displays, ctx));
+  PMD_TRY_ASSIGN(d.camera, open_one(config, path, "camera", backends.cameras, ctx));
+  ctx.set_camera(d.camera.get());
+  PMD_TRY_ASSIGN(d.trigger, open_one(config, path, "trigger", backends.triggers, ctx));
+  PMD_TRY_ASSIGN(d.stage, open_one(config, path, "stage", backends.stages, ctx));
+  d.shared = ctx.take_shared();
+  return d;
+}
+
+}  // namespace pmd::hal

@@ -1,0 +1,420 @@
+// The sim display, camera, trigger and stage I/O: thin faces of one World.
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <condition_variable>
+#include <deque>
+#include <mutex>
+#include <thread>
+
+#include <nlohmann/json.hpp>
+
+#include "hal/config.hpp"
+#include "hal/sim/backend.hpp"
+#include "hal/sim/world.hpp"
+#include "json/json_fields.hpp"
+
+namespace pmd::hal::sim {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+std::chrono::nanoseconds monotonic_now() { return std::chrono::duration_cast<std::chrono::nanoseconds>(Clock::now().time_since_epoch()); }
+
+Expected<std::shared_ptr<World>> world_of(OpenContext& ctx) {
+  return ctx.shared<World>("sim", [&]() {
+    return World::from_config(jf::optional_member(ctx.root(), "sim"), jf::join(ctx.root_path(), "sim"));
+  });
+}
+
+// ---------------------------------------------------------------- display
+
+class SimDisplay final : public Display {
+ public:
+  explicit SimDisplay(std::shared_ptr<World> world) : world_(std::move(world)), epoch_(Clock::now()) {
+    const auto& s = world_->scene().screen;
+    mode_.width = s.width_px;
+    mode_.height = s.height_px;
+    mode_.refresh_hz = world_->options().vblank_hz;
+    mode_.preferred = true;
+    mode_.name = std::to_string(s.width_px) + "x" + std::to_string(s.height_px);
+  }
+  ~SimDisplay() override { world_->clear_panel(); }
+
+  std::vector<DisplayOutput> outputs() const override { return {DisplayOutput{"SIM-1", true, {mode_}}}; }
+  DisplayMode mode() const override { return mode_; }
+
+  Expected<Flip> show(const GreyView& p, std::chrono::milliseconds timeout) override {
+    if (p.width != mode_.width || p.height != mode_.height)
+      return invalid("pattern", std::to_string(p.width) + " x " + std::to_string(p.height) + " does not fill the " + mode_.name + " panel");
+    if (p.data == nullptr || p.stride < static_cast<std::size_t>(p.width)) return invalid("pattern", "no pixels or a stride shorter than a row");
+    if (p.stride == static_cast<std::size_t>(p.width)) {
+      PMD_TRY(world_->show({p.data, static_cast<std::size_t>(p.width) * static_cast<std::size_t>(p.height)}, p.width, p.height));
+    } else {
+      std::vector<std::uint8_t> packed(static_cast<std::size_t>(p.width) * static_cast<std::size_t>(p.height));
+      for (int y = 0; y < p.height; ++y)
+        std::copy_n(p.data + static_cast<std::size_t>(y) * p.stride, p.width, packed.data() + static_cast<std::size_t>(y) * static_cast<std::size_t>(p.width));
+      PMD_TRY(world_->show(packed, p.width, p.height));
+    }
+    return next_vblank(timeout);
+  }
+
+  Status dark(std::chrono::milliseconds timeout) override {
+    world_->clear_panel();
+    auto f = next_vblank(timeout);
+    return f.ok() ? Status::Ok() : Status(f.error());
+  }
+
+  Status restore() override {
+    world_->clear_panel();  // nothing was on the simulated panel before
+    return Status::Ok();
+  }
+
+ private:
+  // A flip completes at the next vertical blank of a free-running panel.
+  Expected<Flip> next_vblank(std::chrono::milliseconds timeout) {
+    const auto period = std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(1.0 / mode_.refresh_hz));
+    const auto now = Clock::now();
+    const auto next = epoch_ + period * ((now - epoch_) / period + 1);
+    if (next - now > timeout) return Error{ErrorCode::kTimeout, "display SIM-1", "no vblank within " + std::to_string(timeout.count()) + " ms"};
+    std::this_thread::sleep_until(next);
+    return Flip{++sequence_, std::chrono::duration_cast<std::chrono::nanoseconds>(next.time_since_epoch())};
+  }
+
+  std::shared_ptr<World> world_;
+  Clock::time_point epoch_;
+  DisplayMode mode_;
+  std::uint64_t sequence_ = 0;
+};
+
+// ----------------------------------------------------------------- camera
+
+// Buffers shared with the frames handed out, so that a frame that outlives
+// the camera still returns its buffer safely.
+struct Pool {
+  std::mutex mu;
+  std::vector<std::vector<std::byte>> buffers;
+  std::vector<std::size_t> free;
+};
+
+class SimCamera final : public Camera {
+ public:
+  explicit SimCamera(std::shared_ptr<World> world) : world_(std::move(world)) {
+    const auto& c = world_->scene().camera;
+    info_.id = "sim";
+    info_.vendor = "pmd";
+    info_.model = "simulated camera";
+    info_.serial = "SIM0001";
+    info_.sensor = {c.width, c.height};
+    info_.formats = {PixelFormat::kMono8, PixelFormat::kMono16};
+    if (world_->scene().render.bit_depth <= 12) info_.formats.insert(info_.formats.begin() + 1, PixelFormat::kMono12);
+    settings_.roi = Roi{0, 0, c.width, c.height};
+  }
+  ~SimCamera() override { (void)stop(); }
+
+  const CameraInfo& info() const override { return info_; }
+
+  Status configure(const CameraSettings& s) override {
+    if (running_) return Error{ErrorCode::kBusy, "camera sim", "configure while streaming: stop first"};
+    if (std::find(info_.formats.begin(), info_.formats.end(), s.pixel_format) == info_.formats.end())
+      return invalid("camera sim: PixelFormat", std::string("the simulated camera does not offer ") + std::string(to_string(s.pixel_format)));
+    Roi roi = s.roi.value_or(Roi{0, 0, info_.sensor.width, info_.sensor.height});
+    if (roi.x < 0 || roi.y < 0 || roi.width < 1 || roi.height < 1 || roi.x + roi.width > info_.sensor.width ||
+        roi.y + roi.height > info_.sensor.height)
+      return invalid("camera sim: Width/Height/OffsetX/OffsetY", "ROI outside the " + std::to_string(info_.sensor.width) + " x " +
+                                                                       std::to_string(info_.sensor.height) + " sensor");
+    if (s.trigger.enabled && s.trigger.source != "Line0" && s.trigger.source != "Software")
+      return invalid("camera sim: TriggerSource", "\"" + s.trigger.source + "\" is not one of Line0, Software");
+    if (s.trigger.enabled && s.trigger.activation != "RisingEdge")
+      return invalid("camera sim: TriggerActivation", "\"" + s.trigger.activation + "\" is not RisingEdge");
+    if (s.buffers < 2 || s.buffers > kMaxCameraBuffers) return invalid("camera sim: buffers", "must be 2 .. " + std::to_string(kMaxCameraBuffers));
+    settings_ = s;
+    settings_.roi = roi;
+    return Status::Ok();
+  }
+
+  Status start() override {
+    if (running_) return Status::Ok();
+    if (!world_->camera_plugged()) return lost();
+    const Roi roi = *settings_.roi;
+    const std::size_t bytes = row_bytes(settings_.pixel_format, roi.width) * static_cast<std::size_t>(roi.height);
+    auto pool = catch_bad_alloc("camera sim buffers", [&]() -> Expected<std::shared_ptr<Pool>> {
+      auto p = std::make_shared<Pool>();
+      p->buffers.assign(static_cast<std::size_t>(settings_.buffers), std::vector<std::byte>(bytes));
+      for (std::size_t i = 0; i < p->buffers.size(); ++i) p->free.push_back(i);
+      return p;
+    });
+    if (!pool.ok()) return pool.error();
+    pool_ = std::move(*pool);
+    {
+      std::lock_guard lock(mu_);
+      stopping_ = false;
+      pending_ = 0;
+      ready_.clear();
+    }
+    running_ = true;
+    if (settings_.trigger.enabled && settings_.trigger.source == "Line0")
+      world_->set_pulse_listener([this] { request(); });
+    worker_ = std::thread([this] { run(); });
+    return Status::Ok();
+  }
+
+  Status stop() override {
+    if (!running_) return Status::Ok();
+    world_->set_pulse_listener(nullptr);
+    {
+      std::lock_guard lock(mu_);
+      stopping_ = true;
+    }
+    cv_.notify_all();
+    worker_.join();
+    running_ = false;
+    std::lock_guard lock(mu_);
+    ready_.clear();  // hands the queued frames' buffers back
+    return Status::Ok();
+  }
+
+  Expected<Frame> next_frame(std::chrono::milliseconds timeout) override {
+    if (!world_->camera_plugged()) return lost();
+    if (!running_) return Error{ErrorCode::kInvalidArgument, "camera sim", "not started"};
+    std::unique_lock lock(mu_);
+    // The world has no way to wake this wait when the cable is pulled, so
+    // wait in slices and look.
+    const auto deadline = Clock::now() + timeout;
+    while (ready_.empty()) {
+      if (!world_->camera_plugged()) return lost();
+      if (cv_.wait_until(lock, std::min(deadline, Clock::now() + std::chrono::milliseconds(20))) == std::cv_status::timeout &&
+          Clock::now() >= deadline && ready_.empty())
+        return Error{ErrorCode::kTimeout, "camera sim", "no frame within " + std::to_string(timeout.count()) + " ms"};
+    }
+    Frame f = std::move(ready_.front());
+    ready_.pop_front();
+    ++stats_.delivered;
+    return f;
+  }
+
+  Status software_trigger() override {
+    if (!world_->camera_plugged()) return lost();
+    if (!running_) return Error{ErrorCode::kInvalidArgument, "camera sim: TriggerSoftware", "the camera is not started"};
+    if (!settings_.trigger.enabled || settings_.trigger.source != "Software")
+      return invalid("camera sim: TriggerSoftware", "TriggerSource is not Software (or the trigger is off)");
+    request();
+    return Status::Ok();
+  }
+
+  CameraStats stats() const override {
+    std::lock_guard lock(mu_);
+    return stats_;
+  }
+
+ private:
+  static constexpr int kMaxPending = 64;
+
+  Error lost() const { return Error{ErrorCode::kDeviceLost, "camera sim", "the camera is gone (unplugged)"}; }
+
+  void request() {
+    {
+      std::lock_guard lock(mu_);
+      if (pending_ >= kMaxPending) {
+        ++stats_.underruns;
+        ++frame_index_;
+        return;
+      }
+      ++pending_;
+    }
+    cv_.notify_all();
+  }
+
+  void run() {
+    const bool free_run = !settings_.trigger.enabled;
+    const auto period = std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(1.0 / world_->options().free_run_fps));
+    auto next_tick = Clock::now() + period;
+    for (;;) {
+      std::uint64_t index = 0;
+      {
+        std::unique_lock lock(mu_);
+        if (free_run) {
+          cv_.wait_until(lock, next_tick, [&] { return stopping_; });
+          if (stopping_) return;
+          next_tick += period;
+        } else {
+          cv_.wait(lock, [&] { return stopping_ || pending_ > 0; });
+          if (stopping_) return;
+          --pending_;
+        }
+        index = frame_index_++;
+      }
+      produce(index);
+    }
+  }
+
+  void produce(std::uint64_t index) {
+    std::size_t slot = 0;
+    {
+      std::lock_guard lock(pool_->mu);
+      if (pool_->free.empty()) {
+        std::lock_guard l2(mu_);
+        ++stats_.underruns;
+        return;
+      }
+      slot = pool_->free.back();
+      pool_->free.pop_back();
+    }
+    auto give_back = [pool = pool_, slot] {
+      std::lock_guard lock(pool->mu);
+      pool->free.push_back(slot);
+    };
+    auto image = world_->render(index);
+    if (!image.ok()) {
+      give_back();
+      std::lock_guard lock(mu_);
+      ++stats_.incomplete;
+      return;
+    }
+    const Roi roi = *settings_.roi;
+    FrameInfo fi;
+    fi.frame_id = index;
+    fi.width = roi.width;
+    fi.height = roi.height;
+    fi.format = settings_.pixel_format;
+    fi.stride = row_bytes(fi.format, roi.width);
+    std::vector<std::byte>& buf = pool_->buffers[slot];
+    const int shift = fi.format == PixelFormat::kMono8 ? std::max(0, world_->scene().render.bit_depth - 8) : 0;
+    for (int y = 0; y < roi.height; ++y) {
+      const std::uint16_t* src = &(*image)(roi.x, roi.y + y);
+      std::byte* dst = buf.data() + fi.stride * static_cast<std::size_t>(y);
+      for (int x = 0; x < roi.width; ++x) {
+        if (fi.format == PixelFormat::kMono8) {
+          dst[x] = static_cast<std::byte>(src[x] >> shift);
+        } else {
+          dst[2 * x] = static_cast<std::byte>(src[x] & 0xff);
+          dst[2 * x + 1] = static_cast<std::byte>(src[x] >> 8);
+        }
+      }
+    }
+    fi.host_timestamp = monotonic_now();
+    fi.device_timestamp_ns = static_cast<std::uint64_t>(fi.host_timestamp.count());
+    Frame frame(fi, std::span<const std::byte>(buf.data(), buf.size()), give_back);
+    {
+      std::lock_guard lock(mu_);
+      ready_.push_back(std::move(frame));
+    }
+    cv_.notify_all();
+  }
+
+  std::shared_ptr<World> world_;
+  CameraInfo info_;
+  CameraSettings settings_;
+  std::shared_ptr<Pool> pool_;
+  std::thread worker_;
+  std::atomic<bool> running_{false};
+  mutable std::mutex mu_;
+  std::condition_variable cv_;
+  bool stopping_ = false;
+  int pending_ = 0;
+  std::uint64_t frame_index_ = 0;
+  std::deque<Frame> ready_;
+  CameraStats stats_;
+};
+
+// ---------------------------------------------------------------- trigger
+
+class SimTrigger final : public Trigger {
+ public:
+  SimTrigger(std::shared_ptr<World> world, PulseSettings pulse) : world_(std::move(world)), pulse_(pulse) {}
+  ~SimTrigger() override { (void)disarm(); }
+  Status arm() override {
+    armed_ = true;
+    return Status::Ok();
+  }
+  Status fire() override {
+    if (!armed_) return Error{ErrorCode::kInvalidArgument, "trigger sim", "fire before arm"};
+    std::this_thread::sleep_for(pulse_.width);  // the pulse's rising edge starts the exposure; fire returns at its end
+    world_->pulse();
+    ++count_;
+    return Status::Ok();
+  }
+  std::uint64_t count() const override { return count_; }
+  Status disarm() override {
+    armed_ = false;
+    return Status::Ok();
+  }
+
+ private:
+  std::shared_ptr<World> world_;
+  PulseSettings pulse_;
+  bool armed_ = false;
+  std::atomic<std::uint64_t> count_{0};
+};
+
+// ------------------------------------------------------------------ stage
+
+class SimStage final : public StageIo {
+ public:
+  explicit SimStage(std::shared_ptr<World> world) : world_(std::move(world)) {}
+  ~SimStage() override { (void)safe_state(); }
+  std::vector<std::string> output_names() const override { return {"vacuum", "lift_pins"}; }
+  std::vector<std::string> input_names() const override { return {"wafer_present", "door_closed", "vacuum_ok"}; }
+  Status set_output(std::string_view name, bool active) override { return world_->set_output(name, active); }
+  Expected<bool> output(std::string_view name) override { return world_->output(name); }
+  Expected<bool> input(std::string_view name) override { return world_->input(name); }
+  Status wait_input(std::string_view name, bool level, std::chrono::milliseconds timeout) override {
+    const auto deadline = Clock::now() + timeout;
+    std::uint64_t seen = world_->io_generation();
+    for (;;) {
+      PMD_TRY_ASSIGN(const bool v, world_->input(name));
+      if (v == level) return Status::Ok();
+      if (Clock::now() >= deadline)
+        return Error{ErrorCode::kTimeout, "stage sim: " + std::string(name),
+                     std::string("did not become ") + (level ? "active" : "inactive") + " within " + std::to_string(timeout.count()) + " ms"};
+      seen = world_->wait_io_change(seen, deadline);
+    }
+  }
+  Status safe_state() override {
+    PMD_TRY(world_->set_output("vacuum", false));
+    return world_->set_output("lift_pins", false);
+  }
+
+ private:
+  std::shared_ptr<World> world_;
+};
+
+}  // namespace
+
+void add_backends(Backends& b) {
+  b.displays["sim"] = [](const nlohmann::json& section, const std::string& path, OpenContext& ctx) -> Expected<std::unique_ptr<Display>> {
+    PMD_TRY(check_known_fields(section, path, {"backend"}));
+    PMD_TRY_ASSIGN(auto world, world_of(ctx));
+    return std::unique_ptr<Display>(std::make_unique<SimDisplay>(std::move(world)));
+  };
+  b.cameras["sim"] = [](const nlohmann::json& section, const std::string& path, OpenContext& ctx) -> Expected<std::unique_ptr<Camera>> {
+    PMD_TRY(check_known_fields(section, path, {"backend", "pixel_format", "exposure_us", "gain_db", "roi", "buffers", "trigger"}));
+    PMD_TRY_ASSIGN(const CameraSettings settings, parse_camera_settings(section, path));
+    PMD_TRY_ASSIGN(auto world, world_of(ctx));
+    auto cam = std::make_unique<SimCamera>(std::move(world));
+    PMD_TRY(cam->configure(settings));
+    return std::unique_ptr<Camera>(std::move(cam));
+  };
+  b.triggers["sim"] = [](const nlohmann::json& section, const std::string& path, OpenContext& ctx) -> Expected<std::unique_ptr<Trigger>> {
+    PMD_TRY(check_known_fields(section, path, {"backend", "width_us", "active_low"}));
+    PMD_TRY_ASSIGN(const PulseSettings pulse, parse_pulse_settings(section, path));
+    PMD_TRY_ASSIGN(auto world, world_of(ctx));
+    return std::unique_ptr<Trigger>(std::make_unique<SimTrigger>(std::move(world), pulse));
+  };
+  b.stages["sim"] = [](const nlohmann::json& section, const std::string& path, OpenContext& ctx) -> Expected<std::unique_ptr<StageIo>> {
+    PMD_TRY(check_known_fields(section, path, {"backend"}));
+    PMD_TRY_ASSIGN(auto world, world_of(ctx));
+    return std::unique_ptr<StageIo>(std::make_unique<SimStage>(std::move(world)));
+  };
+}
+
+}  // namespace pmd::hal::sim
+
+namespace pmd::hal::sim {
+
+std::shared_ptr<World> world_of(const Devices& devices) {
+  const auto it = devices.shared.find("sim");
+  return it == devices.shared.end() ? nullptr : std::static_pointer_cast<World>(it->second);
+}
+
+}  // namespace pmd::hal::sim

@@ -1,0 +1,189 @@
+#include "hal/sim/world.hpp"
+
+#include <algorithm>
+#include <cstring>
+
+#include <nlohmann/json.hpp>
+
+#include "hal/config.hpp"
+#include "json/json_fields.hpp"
+#include "sim/scene.hpp"
+
+namespace pmd::hal::sim {
+namespace {
+
+PanelContent analyse(std::span<const std::uint8_t> image, int width, int height) {
+  const auto W = static_cast<std::size_t>(width), H = static_cast<std::size_t>(height);
+  bool rows_equal = true, cols_equal = true;
+  for (std::size_t y = 1; y < H && rows_equal; ++y) rows_equal = std::memcmp(image.data(), image.data() + y * W, W) == 0;
+  for (std::size_t y = 0; y < H && cols_equal; ++y) {
+    const std::uint8_t* row = image.data() + y * W;
+    cols_equal = std::all_of(row, row + W, [&](std::uint8_t c) { return c == row[0]; });
+  }
+  PanelContent p;
+  if (rows_equal) {
+    p.profile_axis = Axis::kU;  // one code per column
+    p.codes.assign(image.begin(), image.begin() + static_cast<std::ptrdiff_t>(W));
+  } else if (cols_equal) {
+    p.profile_axis = Axis::kV;  // one code per row
+    p.codes.resize(H);
+    for (std::size_t y = 0; y < H; ++y) p.codes[y] = image[y * W];
+  } else {
+    p.codes.assign(image.begin(), image.end());
+  }
+  return p;
+}
+
+}  // namespace
+
+Expected<std::shared_ptr<World>> World::create(const pmd::sim::Scene& scene, const WorldOptions& options) {
+  PMD_TRY_ASSIGN(pmd::sim::Renderer r, pmd::sim::Renderer::create(scene, options.threads));
+  std::shared_ptr<World> w(new World(std::move(r), options));
+  w->wafer_present_ = options.wafer_present;
+  w->door_closed_ = options.door_closed;
+  return w;
+}
+
+Expected<std::shared_ptr<World>> World::from_config(const nlohmann::json* sim, const std::string& path) {
+  WorldOptions o;
+  pmd::sim::Scene scene = pmd::sim::default_scene();
+  if (sim != nullptr) {
+    PMD_TRY(check_known_fields(*sim, path, {"scene", "vblank_hz", "free_run_fps", "wafer_present", "door_closed", "threads"}));
+    if (jf::optional_member(*sim, "scene") != nullptr) {
+      PMD_TRY_ASSIGN(const std::string file, jf::string(*sim, "scene", path));
+      PMD_TRY_ASSIGN(scene, pmd::sim::scene_from_file(file));
+    }
+    PMD_TRY_ASSIGN(o.vblank_hz, jf::number_or(*sim, "vblank_hz", path, o.vblank_hz));
+    if (!(o.vblank_hz >= 1 && o.vblank_hz <= 1000)) return invalid(jf::join(path, "vblank_hz"), "must be 1 .. 1000 Hz");
+    PMD_TRY_ASSIGN(o.free_run_fps, jf::number_or(*sim, "free_run_fps", path, o.free_run_fps));
+    if (!(o.free_run_fps > 0 && o.free_run_fps <= 1000)) return invalid(jf::join(path, "free_run_fps"), "must be > 0 and <= 1000");
+    PMD_TRY_ASSIGN(o.wafer_present, jf::boolean_or(*sim, "wafer_present", path, o.wafer_present));
+    PMD_TRY_ASSIGN(o.door_closed, jf::boolean_or(*sim, "door_closed", path, o.door_closed));
+    PMD_TRY_ASSIGN(o.threads, jf::integer_or(*sim, "threads", path, o.threads));
+    if (o.threads < 1 || o.threads > 256) return invalid(jf::join(path, "threads"), "must be 1 .. 256");
+  }
+  auto w = create(scene, o);
+  if (!w.ok()) {
+    Error e = w.error();
+    e.field = jf::join(jf::join(path, "scene"), e.field);
+    return e;
+  }
+  return w;
+}
+
+Status World::show(std::span<const std::uint8_t> image, int width, int height) {
+  auto content = catch_bad_alloc("sim panel", [&]() -> Expected<std::shared_ptr<const PanelContent>> {
+    return std::make_shared<const PanelContent>(analyse(image, width, height));
+  });
+  if (!content.ok()) return content.error();
+  std::lock_guard lock(mu_);
+  panel_ = std::move(*content);
+  return Status::Ok();
+}
+
+Expected<Image<std::uint16_t>> World::render(std::uint64_t frame_index) const {
+  std::shared_ptr<const PanelContent> panel;
+  {
+    std::lock_guard lock(mu_);
+    panel = panel_;
+  }
+  return catch_bad_alloc("sim camera", [&]() -> Expected<Image<std::uint16_t>> {
+    if (!panel) {
+      // Panel off: what the camera sees with no light from the panel.
+      const auto& s = renderer_.scene().screen;
+      const std::vector<std::uint8_t> black(static_cast<std::size_t>(s.width_px), 0);
+      return renderer_.render_profile(Axis::kU, black, frame_index);
+    }
+    if (panel->profile_axis) return renderer_.render_profile(*panel->profile_axis, panel->codes, frame_index);
+    return renderer_.render_panel(panel->codes, frame_index);
+  });
+}
+
+void World::pulse() {
+  Listener l;
+  {
+    std::lock_guard lock(mu_);
+    ++pulses_;
+    l = listener_;
+  }
+  if (l) l();
+}
+
+std::uint64_t World::pulses() const {
+  std::lock_guard lock(mu_);
+  return pulses_;
+}
+
+void World::set_pulse_listener(Listener listener) {
+  std::lock_guard lock(mu_);
+  listener_ = std::move(listener);
+}
+
+Expected<bool> World::input(std::string_view name) const {
+  std::lock_guard lock(mu_);
+  if (name == "wafer_present") return wafer_present_;
+  if (name == "door_closed") return door_closed_;
+  if (name == "vacuum_ok") return vacuum_ && wafer_present_ && !lift_pins_;
+  return Error{ErrorCode::kNotFound, std::string(name), "no such input on the simulated stage (wafer_present, door_closed, vacuum_ok)"};
+}
+
+Status World::set_output(std::string_view name, bool on) {
+  std::lock_guard lock(mu_);
+  if (name == "vacuum") vacuum_ = on;
+  else if (name == "lift_pins") lift_pins_ = on;
+  else return Error{ErrorCode::kNotFound, std::string(name), "no such output on the simulated stage (vacuum, lift_pins)"};
+  ++io_generation_;
+  changed_.notify_all();
+  return Status::Ok();
+}
+
+Expected<bool> World::output(std::string_view name) const {
+  std::lock_guard lock(mu_);
+  if (name == "vacuum") return vacuum_;
+  if (name == "lift_pins") return lift_pins_;
+  return Error{ErrorCode::kNotFound, std::string(name), "no such output on the simulated stage (vacuum, lift_pins)"};
+}
+
+void World::set_wafer_present(bool present) {
+  std::lock_guard lock(mu_);
+  wafer_present_ = present;
+  ++io_generation_;
+  changed_.notify_all();
+}
+
+void World::set_door_closed(bool closed) {
+  std::lock_guard lock(mu_);
+  door_closed_ = closed;
+  ++io_generation_;
+  changed_.notify_all();
+}
+
+void World::unplug_camera() {
+  std::lock_guard lock(mu_);
+  camera_plugged_ = false;
+  ++io_generation_;
+  changed_.notify_all();
+}
+
+bool World::camera_plugged() const {
+  std::lock_guard lock(mu_);
+  return camera_plugged_;
+}
+
+void World::clear_panel() {
+  std::lock_guard lock(mu_);
+  panel_.reset();
+}
+
+std::uint64_t World::io_generation() const {
+  std::lock_guard lock(mu_);
+  return io_generation_;
+}
+
+std::uint64_t World::wait_io_change(std::uint64_t seen, std::chrono::steady_clock::time_point deadline) const {
+  std::unique_lock lock(mu_);
+  changed_.wait_until(lock, deadline, [&] { return io_generation_ != seen; });
+  return io_generation_;
+}
+
+}  // namespace pmd::hal::sim

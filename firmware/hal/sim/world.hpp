@@ -1,0 +1,99 @@
+// The simulated tool: one world that the sim display, camera, trigger and
+// stage I/O act on. The display puts a pattern on the simulated panel; a
+// trigger pulse makes the camera render, through firmware/sim, what it sees
+// of the scene on the stage while that pattern is up. A frame exists only
+// when the trigger fires (or the camera runs free). Stage I/O follows the
+// same physics as a real stage: vacuum holds only with a wafer on the
+// chuck and the lift pins down.
+#pragma once
+
+#include <chrono>
+#include <condition_variable>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json_fwd.hpp>
+
+#include "metrology/core/grid.hpp"
+#include "metrology/core/status.hpp"
+#include "metrology/fringe/pattern.hpp"
+#include "sim/render.hpp"
+
+namespace pmd::hal::sim {
+
+struct WorldOptions {
+  double vblank_hz = 60;        // the panel's refresh: a flip completes at the next vblank
+  double free_run_fps = 10;     // frame rate with the camera's trigger off
+  bool wafer_present = true;
+  bool door_closed = true;
+  int threads = 2;              // for tracing the scene once
+};
+
+// The panel's content, kept in the form the renderer draws fastest: a
+// profile along one axis when the image is constant along the other (every
+// fringe pattern), else the whole image.
+struct PanelContent {
+  std::optional<Axis> profile_axis;
+  std::vector<std::uint8_t> codes;  // the profile, or the image row-major
+};
+
+class World {
+ public:
+  static Expected<std::shared_ptr<World>> create(const pmd::sim::Scene& scene, const WorldOptions& options);
+  // From the config's "sim" section: {"scene": "file.json" (default: the
+  // built-in 300 mm scene), "vblank_hz", "free_run_fps", "wafer_present",
+  // "door_closed", "threads"}.
+  static Expected<std::shared_ptr<World>> from_config(const nlohmann::json* sim, const std::string& path);
+
+  const pmd::sim::Scene& scene() const { return renderer_.scene(); }
+  const WorldOptions& options() const { return options_; }
+
+  // Display side: the panel shows `image` (panel size, row-major) from now on.
+  Status show(std::span<const std::uint8_t> image, int width, int height);
+  // What the camera records with the panel as it is now; frame_index seeds the noise.
+  Expected<Image<std::uint16_t>> render(std::uint64_t frame_index) const;
+
+  // The trigger line: each pulse reaches whoever listens (the camera).
+  void pulse();
+  std::uint64_t pulses() const;
+  using Listener = std::function<void()>;
+  void set_pulse_listener(Listener listener);
+
+  // Stage I/O. Inputs: "wafer_present", "door_closed", "vacuum_ok";
+  // outputs: "vacuum", "lift_pins".
+  Expected<bool> input(std::string_view name) const;
+  Status set_output(std::string_view name, bool on);
+  Expected<bool> output(std::string_view name) const;
+  // What an operator or a robot does: place or remove the wafer, open the door.
+  void set_wafer_present(bool present);
+  void set_door_closed(bool closed);
+  // The camera's cable pulled: every camera call fails with kDeviceLost.
+  void unplug_camera();
+  bool camera_plugged() const;
+  // The panel off (all black).
+  void clear_panel();
+  // Stage I/O changes are numbered; wait_io_change returns the number once
+  // it differs from `seen`, or at `deadline` (the stage's edge waits).
+  std::uint64_t io_generation() const;
+  std::uint64_t wait_io_change(std::uint64_t seen, std::chrono::steady_clock::time_point deadline) const;
+
+ private:
+  World(pmd::sim::Renderer renderer, const WorldOptions& options) : renderer_(std::move(renderer)), options_(options) {}
+
+  pmd::sim::Renderer renderer_;
+  WorldOptions options_;
+  mutable std::mutex mu_;
+  mutable std::condition_variable changed_;
+  std::shared_ptr<const PanelContent> panel_;  // null: panel dark
+  std::uint64_t pulses_ = 0;
+  Listener listener_;
+  bool wafer_present_ = true, door_closed_ = true, vacuum_ = false, lift_pins_ = false, camera_plugged_ = true;
+  std::uint64_t io_generation_ = 0;
+};
+
+}  // namespace pmd::hal::sim
