@@ -49,6 +49,7 @@ struct CameraStats {
   std::uint64_t delivered = 0;   // complete frames handed out
   std::uint64_t incomplete = 0;  // frames with missing or bad data, reported as errors
   std::uint64_t underruns = 0;   // frames the camera sent while every buffer was held
+  std::uint64_t resend_requests = 0;  // packets asked for again (GigE Vision)
   std::uint64_t resent = 0;      // packets recovered by resend (GigE Vision)
   std::uint64_t missing = 0;     // packets never recovered
 };

@@ -44,6 +44,14 @@ using GPtr = std::unique_ptr<T, GObjectDeleter<T>>;
 
 std::string text_or(const char* s, const char* fallback = "") { return s != nullptr ? s : fallback; }
 
+// The device did not answer on its control channel: on GigE Vision, after
+// Aravis's own retries; that is a camera gone, not a refused value.
+bool is_link_error(const GErr& err) {
+  return err.e != nullptr && err.e->domain == ARV_DEVICE_ERROR &&
+         (err.e->code == ARV_DEVICE_ERROR_TIMEOUT || err.e->code == ARV_DEVICE_ERROR_NOT_CONNECTED ||
+          err.e->code == ARV_DEVICE_ERROR_TRANSFER_ERROR);
+}
+
 struct FormatCode {
   PixelFormat format;
   ArvPixelFormat code;
@@ -124,6 +132,9 @@ struct Options {
   std::string id;
   std::optional<int> packet_size;  // GigE: unset = negotiate
   bool packet_resend = true;
+  // GigE: how long a frame with missing packets waits for their resends.
+  // Aravis's default (100 ms) loses frames on a loaded host.
+  milliseconds frame_retention{1000};
   CameraSettings settings;
 };
 
@@ -206,7 +217,9 @@ class AravisCamera final : public Camera {
     ArvStream* stream = arv_camera_create_stream(cam_.get(), nullptr, nullptr, serr.out());
     if (stream == nullptr) return Error{ErrorCode::kIo, name_, "cannot open a stream: " + serr.text()};
     if (ARV_IS_GV_STREAM(stream))
-      g_object_set(stream, "packet-resend", o_.packet_resend ? ARV_GV_STREAM_PACKET_RESEND_ALWAYS : ARV_GV_STREAM_PACKET_RESEND_NEVER, nullptr);
+      g_object_set(stream, "packet-resend", o_.packet_resend ? ARV_GV_STREAM_PACKET_RESEND_ALWAYS : ARV_GV_STREAM_PACKET_RESEND_NEVER,
+                   "frame-retention", static_cast<guint>(std::chrono::duration_cast<std::chrono::microseconds>(o_.frame_retention).count()),
+                   nullptr);
     for (int i = 0; i < settings_.buffers; ++i) arv_stream_push_buffer(stream, arv_buffer_new(payload, nullptr));
     hold_ = std::make_shared<StreamHold>();
     hold_->stream = stream;
@@ -290,6 +303,10 @@ class AravisCamera final : public Camera {
     if (lost_) return lost();
     GErr err;
     arv_camera_software_trigger(cam_.get(), err.out());
+    if (is_link_error(err)) {
+      lost_ = true;
+      return lost();
+    }
     if (err) return feature_error("TriggerSoftware", err);
     return Status::Ok();
   }
@@ -303,6 +320,7 @@ class AravisCamera final : public Camera {
       arv_stream_get_statistics(stream_, &completed, &failures, &underruns);
       s.underruns = underruns;
       if (ARV_IS_GV_STREAM(stream_)) {
+        s.resend_requests = arv_stream_get_info_uint64_by_name(stream_, "n_resend_requests");
         s.resent = arv_stream_get_info_uint64_by_name(stream_, "n_resent_packets");
         s.missing = arv_stream_get_info_uint64_by_name(stream_, "n_missing_packets");
       }
@@ -325,7 +343,7 @@ class AravisCamera final : public Camera {
   bool alive() {
     GErr err;
     (void)arv_camera_get_integer(cam_.get(), "Width", err.out());
-    return !err;
+    return !is_link_error(err);
   }
 
   bool has(const char* feature) {
@@ -388,7 +406,7 @@ class AravisCamera final : public Camera {
 
 void add_backends(Backends& b) {
   b.cameras["aravis"] = [](const nlohmann::json& section, const std::string& path, OpenContext&) -> Expected<std::unique_ptr<Camera>> {
-    PMD_TRY(check_known_fields(section, path, {"backend", "id", "interfaces", "packet_size", "packet_resend", "pixel_format", "exposure_us",
+    PMD_TRY(check_known_fields(section, path, {"backend", "id", "interfaces", "packet_size", "packet_resend", "frame_retention_ms", "pixel_format", "exposure_us",
                                                "gain_db", "roi", "buffers", "trigger"}));
     Options o;
     PMD_TRY_ASSIGN(o.id, jf::string(section, "id", path));
@@ -406,6 +424,9 @@ void add_backends(Backends& b) {
       o.packet_size = ps;
     }
     PMD_TRY_ASSIGN(o.packet_resend, jf::boolean_or(section, "packet_resend", path, true));
+    PMD_TRY_ASSIGN(const int retention, jf::integer_or(section, "frame_retention_ms", path, static_cast<int>(o.frame_retention.count())));
+    if (retention < 10 || retention > 60000) return invalid(jf::join(path, "frame_retention_ms"), "must be 10 .. 60000 ms");
+    o.frame_retention = milliseconds(retention);
     PMD_TRY_ASSIGN(o.settings, parse_camera_settings(section, path));
     PMD_TRY_ASSIGN(auto cam, AravisCamera::open(o, path));
     return std::unique_ptr<Camera>(std::move(cam));
