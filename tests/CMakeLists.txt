@@ -21,3 +21,4 @@ endif()
 add_subdirectory(bench)
 add_subdirectory(install)
 add_subdirectory(fuzz)  # libFuzzer targets (PMD_FUZZ) or their bounded CTest run
+add_subdirectory(target/hal)

@@ -32,3 +32,15 @@ pmd_warnings(pmd_hal_aravis)
 # GLib's type-check and callback macros expand to C casts inside our code.
 target_compile_options(pmd_hal_aravis PRIVATE -Wno-old-style-cast)
 target_link_libraries(pmd_hal PRIVATE pmd_hal_aravis)
+
+pkg_check_modules(LIBGPIOD REQUIRED IMPORTED_TARGET libgpiod)
+add_library(pmd_hal_gpiod STATIC gpiod/lines.cpp)
+target_link_libraries(pmd_hal_gpiod PUBLIC pmd_hal_core PRIVATE PkgConfig::LIBGPIOD)
+pmd_warnings(pmd_hal_gpiod)
+target_link_libraries(pmd_hal PRIVATE pmd_hal_gpiod)
+
+pkg_check_modules(LIBDRM REQUIRED IMPORTED_TARGET GLOBAL libdrm)
+add_library(pmd_hal_drm STATIC drm/display.cpp)
+target_link_libraries(pmd_hal_drm PUBLIC pmd_hal_core PRIVATE PkgConfig::LIBDRM)
+pmd_warnings(pmd_hal_drm)
+target_link_libraries(pmd_hal PRIVATE pmd_hal_drm)

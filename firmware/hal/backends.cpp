@@ -2,6 +2,8 @@
 // and one folder beside this file.
 #include "hal/aravis/backend.hpp"
 #include "hal/camera_software/backend.hpp"
+#include "hal/drm/backend.hpp"
+#include "hal/gpiod/backend.hpp"
 #include "hal/modbus/backend.hpp"
 #include "hal/registry.hpp"
 #include "hal/sim/backend.hpp"
@@ -15,6 +17,8 @@ const Backends& builtin_backends() {
     aravis::add_backends(b);
     camera_software::add_backends(b);
     modbus::add_backends(b);
+    gpiod::add_backends(b);
+    drm::add_backends(b);
     return b;
   }();
   return backends;

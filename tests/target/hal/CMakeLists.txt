@@ -1,0 +1,10 @@
+# HAL backends that need real kernel drivers, run in the target rig
+# (tests/target/README.md): gpiod against gpio-sim, drm against bochs-drm.
+# Built like any test; registered to run inside the VM.
+foreach(t gpiod drm)
+  add_executable(test_target_${t} test_target_${t}.cpp)
+  target_link_libraries(test_target_${t} PRIVATE pmd_hal GTest::gtest_main)
+  target_include_directories(test_target_${t} PRIVATE ${PROJECT_SOURCE_DIR}/tests/common ${CMAKE_CURRENT_SOURCE_DIR})
+  pmd_warnings(test_target_${t})
+endforeach()
+target_link_libraries(test_target_drm PRIVATE pmd_fringe PkgConfig::LIBDRM)
