@@ -135,6 +135,7 @@ struct Options {
   // GigE: how long a frame with missing packets waits for their resends.
   // Aravis's default (100 ms) loses frames on a loaded host.
   milliseconds frame_retention{1000};
+  std::optional<double> frame_rate_hz;  // free-running rate (AcquisitionFrameRate); unset: the camera's
   CameraSettings settings;
 };
 
@@ -192,6 +193,11 @@ class AravisCamera final : public Camera {
       PMD_TRY(set_string("TriggerMode", "Off"));
     }
     if (has("AcquisitionMode")) PMD_TRY(set_string("AcquisitionMode", "Continuous"));
+    if (o_.frame_rate_hz) {
+      GErr err;
+      arv_camera_set_frame_rate(cam_.get(), *o_.frame_rate_hz, err.out());
+      if (err) return feature_error("AcquisitionFrameRate", err);
+    }
     if (arv_camera_is_gv_device(cam_.get())) {
       GErr err;
       if (o_.packet_size) arv_camera_gv_set_packet_size(cam_.get(), *o_.packet_size, err.out());
@@ -406,7 +412,7 @@ class AravisCamera final : public Camera {
 
 void add_backends(Backends& b) {
   b.cameras["aravis"] = [](const nlohmann::json& section, const std::string& path, OpenContext&) -> Expected<std::unique_ptr<Camera>> {
-    PMD_TRY(check_known_fields(section, path, {"backend", "id", "interfaces", "packet_size", "packet_resend", "frame_retention_ms", "pixel_format", "exposure_us",
+    PMD_TRY(check_known_fields(section, path, {"backend", "id", "interfaces", "packet_size", "packet_resend", "frame_retention_ms", "frame_rate_hz", "pixel_format", "exposure_us",
                                                "gain_db", "roi", "buffers", "trigger"}));
     Options o;
     PMD_TRY_ASSIGN(o.id, jf::string(section, "id", path));
@@ -427,6 +433,11 @@ void add_backends(Backends& b) {
     PMD_TRY_ASSIGN(const int retention, jf::integer_or(section, "frame_retention_ms", path, static_cast<int>(o.frame_retention.count())));
     if (retention < 10 || retention > 60000) return invalid(jf::join(path, "frame_retention_ms"), "must be 10 .. 60000 ms");
     o.frame_retention = milliseconds(retention);
+    if (jf::optional_member(section, "frame_rate_hz") != nullptr) {
+      PMD_TRY_ASSIGN(const double fps, jf::number(section, "frame_rate_hz", path));
+      if (!(fps > 0 && fps <= 10000)) return invalid(jf::join(path, "frame_rate_hz"), "must be > 0 and <= 10000");
+      o.frame_rate_hz = fps;
+    }
     PMD_TRY_ASSIGN(o.settings, parse_camera_settings(section, path));
     PMD_TRY_ASSIGN(auto cam, AravisCamera::open(o, path));
     return std::unique_ptr<Camera>(std::move(cam));

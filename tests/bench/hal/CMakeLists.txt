@@ -1,0 +1,5 @@
+find_program(PMD_ARV_FAKE_GV_CAMERA arv-fake-gv-camera-0.8 REQUIRED)
+pmd_add_bench(bench_hal bench_hal.cpp)
+target_link_libraries(bench_hal PRIVATE pmd_hal pmd_hal_sim pmd_sim)
+target_include_directories(bench_hal PRIVATE ${PROJECT_SOURCE_DIR}/tests/common ${PROJECT_SOURCE_DIR}/tests/unit/sim)
+target_compile_definitions(bench_hal PRIVATE PMD_ARV_FAKE_GV_CAMERA="${PMD_ARV_FAKE_GV_CAMERA}")
