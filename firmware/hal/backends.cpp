@@ -24,4 +24,24 @@ const Backends& builtin_backends() {
   return backends;
 }
 
+namespace {
+template <class Map>
+std::vector<std::string> names(const Map& m) {
+  std::vector<std::string> out;
+  for (const auto& [n, f] : m) out.push_back(n);
+  return out;
+}
+}  // namespace
+
+std::vector<std::string> backend_names(DeviceKind kind) {
+  const Backends& b = builtin_backends();
+  switch (kind) {
+    case DeviceKind::kDisplay: return names(b.displays);
+    case DeviceKind::kCamera: return names(b.cameras);
+    case DeviceKind::kTrigger: return names(b.triggers);
+    case DeviceKind::kStage: return names(b.stages);
+  }
+  return {};
+}
+
 }  // namespace pmd::hal

@@ -25,13 +25,6 @@ Expected<std::unique_ptr<Device>> open_one(const nlohmann::json& config, const s
   return it->second(*section, field, ctx);
 }
 
-template <class Map>
-std::vector<std::string> names(const Map& m) {
-  std::vector<std::string> out;
-  for (const auto& [n, f] : m) out.push_back(n);
-  return out;
-}
-
 }  // namespace
 
 const char* to_string(DeviceKind kind) {
@@ -42,17 +35,6 @@ const char* to_string(DeviceKind kind) {
     case DeviceKind::kStage: return "stage";
   }
   return "device";
-}
-
-std::vector<std::string> backend_names(DeviceKind kind) {
-  const Backends& b = builtin_backends();
-  switch (kind) {
-    case DeviceKind::kDisplay: return names(b.displays);
-    case DeviceKind::kCamera: return names(b.cameras);
-    case DeviceKind::kTrigger: return names(b.triggers);
-    case DeviceKind::kStage: return names(b.stages);
-  }
-  return {};
 }
 
 Devices::~Devices() {

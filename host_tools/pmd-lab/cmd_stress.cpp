@@ -9,6 +9,7 @@
 #include "common/plot.hpp"
 #include "dataset/files.hpp"
 #include "pipeline/result_io.hpp"
+#include "pipeline/stress.hpp"
 #include "metrology/analysis/maps.hpp"
 #include "metrology/core/limits.hpp"
 #include "pmd-lab/commands.hpp"
@@ -85,25 +86,14 @@ Status run(const StressArgs& a) {
   }
   PMD_TRY_ASSIGN(StoredMeasurement pre, read_measurement(a.pre));
   PMD_TRY_ASSIGN(StoredMeasurement post, read_measurement(a.post));
-  if (!same_grid(pre.grid, post.grid))
-    return invalid(a.post, "grid differs from --pre's (" + std::to_string(post.grid.nx) + "x" +
-                               std::to_string(post.grid.ny) + " at " + std::to_string(post.grid.dx_mm) + " mm vs " +
-                               std::to_string(pre.grid.nx) + "x" + std::to_string(pre.grid.ny) + " at " +
-                               std::to_string(pre.grid.dx_mm) + " mm); measure both on one grid");
-  post.height.grid = post.curvature.kx.grid = post.curvature.ky.grid = post.curvature.mean.grid = pre.grid;
-  if (!(a.smoothing_mm >= 0 && a.smoothing_mm <= limits::kMaxDiameterMm))
-    return invalid("--smoothing-mm", "must be >= 0 and <= " + std::to_string(static_cast<int>(limits::kMaxDiameterMm)) + " mm");
-  if (a.smoothing_mm > 0)
-    for (StoredMeasurement* m : {&pre, &post})
-      for (Map* k : {&m->curvature.kx, &m->curvature.ky, &m->curvature.mean}) *k = box_smooth(*k, a.smoothing_mm);
-  auto stress = stoney_stress(pre.curvature, post.curvature, in);
-  if (!stress.ok()) return stress.error();
-  auto dz = difference(post.height, pre.height);
-  if (!dz.ok()) return dz.error();
-  auto dh = difference(post.curvature.mean, pre.curvature.mean);
-  if (!dh.ok()) return dh.error();
-  PMD_TRY_ASSIGN(StressSummary sum, summarize_stress(*stress, {a.center_radius_mm}));
   const double diameter = pre.summary.value("options", nlohmann::json::object()).value("diameter_mm", 0.0);
+  auto step = stress_step(std::move(pre), std::move(post), in, a.smoothing_mm, a.center_radius_mm, a.post);
+  if (!step.ok()) {
+    Error e = step.error();
+    if (e.field == "smoothing_mm") e.field = "--smoothing-mm";
+    return e;
+  }
+  const StressSummary& sum = step->summary;
   const nlohmann::json extra{{"pre", fs::absolute(a.pre).string()},
                              {"post", fs::absolute(a.post).string()},
                              {"inputs",
@@ -113,8 +103,8 @@ Status run(const StressArgs& a) {
                                {"center_radius_mm", a.center_radius_mm},
                                {"smoothing_mm", a.smoothing_mm}}}};
   PMD_TRY(write_directory_atomic(a.out, [&](const fs::path& tmp) -> Status {
-    PMD_TRY(write_stress_files(tmp, pre.grid, *stress, *dz, *dh, sum, extra));
-    return write_pictures(tmp, *stress, sum, diameter);
+    PMD_TRY(write_stress_files(tmp, step->grid, step->stress, step->height_change_mm, step->mean_curvature_change, sum, extra));
+    return write_pictures(tmp, step->stress, sum, diameter);
   }));
   std::printf("stress: centre sigma_x %.1f MPa, sigma_y %.1f MPa, mean %.1f MPa; result in %s\n",
               sum.stress_x_center_mpa, sum.stress_y_center_mpa, sum.stress_mean_mpa, a.out.c_str());

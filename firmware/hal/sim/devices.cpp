@@ -32,7 +32,7 @@ Expected<std::shared_ptr<World>> world_of(OpenContext& ctx) {
 class SimDisplay final : public Display {
  public:
   explicit SimDisplay(std::shared_ptr<World> world) : world_(std::move(world)), epoch_(Clock::now()) {
-    const auto& s = world_->scene().screen;
+    const auto s = world_->scene().screen;
     mode_.width = s.width_px;
     mode_.height = s.height_px;
     mode_.refresh_hz = world_->options().vblank_hz;
@@ -100,14 +100,14 @@ struct Pool {
 class SimCamera final : public Camera {
  public:
   explicit SimCamera(std::shared_ptr<World> world) : world_(std::move(world)) {
-    const auto& c = world_->scene().camera;
+    const auto c = world_->scene().camera;
     info_.id = "sim";
     info_.vendor = "pmd";
     info_.model = "simulated camera";
     info_.serial = "SIM0001";
     info_.sensor = {c.width, c.height};
     info_.formats = {PixelFormat::kMono8, PixelFormat::kMono16};
-    if (world_->scene().render.bit_depth <= 12) info_.formats.insert(info_.formats.begin() + 1, PixelFormat::kMono12);
+    if (world_->bit_depth() <= 12) info_.formats.insert(info_.formats.begin() + 1, PixelFormat::kMono12);
     settings_.roi = Roi{0, 0, c.width, c.height};
   }
   ~SimCamera() override { (void)stop(); }
@@ -279,16 +279,19 @@ class SimCamera final : public Camera {
     fi.format = settings_.pixel_format;
     fi.stride = row_bytes(fi.format, roi.width);
     std::vector<std::byte>& buf = pool_->buffers[slot];
-    const int shift = fi.format == PixelFormat::kMono8 ? std::max(0, world_->scene().render.bit_depth - 8) : 0;
+    // Counts scaled to the format's depth, MSB-aligned as most cameras do:
+    // a 12-bit sensor in Mono16 reads 0 .. 65520.
+    const int depth = world_->bit_depth(), target = bit_depth(fi.format);
     for (int y = 0; y < roi.height; ++y) {
       const std::uint16_t* src = &(*image)(roi.x, roi.y + y);
       std::byte* dst = buf.data() + fi.stride * static_cast<std::size_t>(y);
       for (int x = 0; x < roi.width; ++x) {
+        const auto v = static_cast<std::uint16_t>(target >= depth ? src[x] << (target - depth) : src[x] >> (depth - target));
         if (fi.format == PixelFormat::kMono8) {
-          dst[x] = static_cast<std::byte>(src[x] >> shift);
+          dst[x] = static_cast<std::byte>(v);
         } else {
-          dst[2 * x] = static_cast<std::byte>(src[x] & 0xff);
-          dst[2 * x + 1] = static_cast<std::byte>(src[x] >> 8);
+          dst[2 * x] = static_cast<std::byte>(v & 0xff);
+          dst[2 * x + 1] = static_cast<std::byte>(v >> 8);
         }
       }
     }

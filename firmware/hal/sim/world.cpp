@@ -38,7 +38,7 @@ PanelContent analyse(std::span<const std::uint8_t> image, int width, int height)
 
 Expected<std::shared_ptr<World>> World::create(const pmd::sim::Scene& scene, const WorldOptions& options) {
   PMD_TRY_ASSIGN(pmd::sim::Renderer r, pmd::sim::Renderer::create(scene, options.threads));
-  std::shared_ptr<World> w(new World(std::move(r), options));
+  std::shared_ptr<World> w(new World(std::make_shared<const pmd::sim::Renderer>(std::move(r)), options));
   w->wafer_present_ = options.wafer_present;
   w->door_closed_ = options.door_closed;
   return w;
@@ -81,21 +81,49 @@ Status World::show(std::span<const std::uint8_t> image, int width, int height) {
   return Status::Ok();
 }
 
+pmd::sim::Scene World::scene() const {
+  std::lock_guard lock(mu_);
+  return renderer_->scene();
+}
+
+int World::bit_depth() const {
+  std::lock_guard lock(mu_);
+  return renderer_->scene().render.bit_depth;
+}
+
+Status World::place_wafer(const pmd::sim::Scene& scene) {
+  {
+    std::lock_guard lock(mu_);
+    const auto& now = renderer_->scene();
+    if (scene.screen.width_px != now.screen.width_px || scene.screen.height_px != now.screen.height_px ||
+        scene.camera.width != now.camera.width || scene.camera.height != now.camera.height)
+      return invalid("scene", "is another rig (camera or panel size differs from the simulated tool's)");
+  }
+  PMD_TRY_ASSIGN(pmd::sim::Renderer r, pmd::sim::Renderer::create(scene, options_.threads));
+  auto next = std::make_shared<const pmd::sim::Renderer>(std::move(r));
+  std::lock_guard lock(mu_);
+  renderer_ = std::move(next);
+  return Status::Ok();
+}
+
 Expected<Image<std::uint16_t>> World::render(std::uint64_t frame_index) const {
   std::shared_ptr<const PanelContent> panel;
+  std::shared_ptr<const pmd::sim::Renderer> renderer;
   {
     std::lock_guard lock(mu_);
     panel = panel_;
+    renderer = renderer_;
   }
+  const pmd::sim::Renderer& renderer_ref = *renderer;
   return catch_bad_alloc("sim camera", [&]() -> Expected<Image<std::uint16_t>> {
     if (!panel) {
       // Panel off: what the camera sees with no light from the panel.
-      const auto& s = renderer_.scene().screen;
+      const auto& s = renderer_ref.scene().screen;
       const std::vector<std::uint8_t> black(static_cast<std::size_t>(s.width_px), 0);
-      return renderer_.render_profile(Axis::kU, black, frame_index);
+      return renderer_ref.render_profile(Axis::kU, black, frame_index);
     }
-    if (panel->profile_axis) return renderer_.render_profile(*panel->profile_axis, panel->codes, frame_index);
-    return renderer_.render_panel(panel->codes, frame_index);
+    if (panel->profile_axis) return renderer_ref.render_profile(*panel->profile_axis, panel->codes, frame_index);
+    return renderer_ref.render_panel(panel->codes, frame_index);
   });
 }
 

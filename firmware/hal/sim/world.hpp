@@ -50,7 +50,13 @@ class World {
   // "door_closed", "threads"}.
   static Expected<std::shared_ptr<World>> from_config(const nlohmann::json* sim, const std::string& path);
 
-  const pmd::sim::Scene& scene() const { return renderer_.scene(); }
+  // The scene on the stage now (a copy: place_wafer may replace it).
+  pmd::sim::Scene scene() const;
+  int bit_depth() const;  // the scene's camera counts
+  // A robot places another wafer: the scene's wafer, surface, scattering,
+  // rear reflection and render settings; the rig (camera and panel) must be
+  // this world's. Traces the new scene before it takes effect.
+  Status place_wafer(const pmd::sim::Scene& scene);
   const WorldOptions& options() const { return options_; }
 
   // Display side: the panel shows `image` (panel size, row-major) from now on.
@@ -83,9 +89,9 @@ class World {
   std::uint64_t wait_io_change(std::uint64_t seen, std::chrono::steady_clock::time_point deadline) const;
 
  private:
-  World(pmd::sim::Renderer renderer, const WorldOptions& options) : renderer_(std::move(renderer)), options_(options) {}
+  World(std::shared_ptr<const pmd::sim::Renderer> renderer, const WorldOptions& options) : renderer_(std::move(renderer)), options_(options) {}
 
-  pmd::sim::Renderer renderer_;
+  std::shared_ptr<const pmd::sim::Renderer> renderer_;  // guarded by mu_; each render holds its own reference
   WorldOptions options_;
   mutable std::mutex mu_;
   mutable std::condition_variable changed_;

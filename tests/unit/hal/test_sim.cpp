@@ -39,7 +39,7 @@ class SimTool : public ::testing::Test {
   json config(const std::string& trigger_source = "Line0") const {
     return json{{"sim", {{"scene", (dir_ / "scene.json").string()}, {"vblank_hz", 240}}},
                 {"display", {{"backend", "sim"}}},
-                {"camera", {{"backend", "sim"}, {"pixel_format", "Mono16"}, {"buffers", 4}, {"trigger", {{"source", trigger_source}}}}},
+                {"camera", {{"backend", "sim"}, {"pixel_format", "Mono12"}, {"buffers", 4}, {"trigger", {{"source", trigger_source}}}}},
                 {"trigger", {{"backend", trigger_source == "Software" ? "camera-software" : "sim"}}},
                 {"stage", {{"backend", "sim"}}}};
   }

@@ -1,0 +1,70 @@
+#include "controller/faults.hpp"
+
+#include <array>
+
+namespace pmd::controller {
+namespace {
+
+constexpr std::array<FaultInfo, 33> kTable{{
+    {Fault::kNone, "none", "no error", ""},
+    {Fault::kDoorOpen, "door_open", "the door interlock was open at the start", "close the door, then start again"},
+    {Fault::kNoWafer, "no_wafer", "no wafer on the chuck at the start", "load a wafer, then start again"},
+    {Fault::kVacuumNotOk, "vacuum_not_ok", "the vacuum did not hold the wafer within the recipe's time", "check the wafer seats flat and the vacuum supply"},
+    {Fault::kInterlockOpenedMidRun, "interlock_opened", "an interlock (door, wafer, vacuum) opened during the capture; the run was aborted safely",
+     "close the door or reseat the wafer, reset the error, measure again"},
+    {Fault::kDisplayFailed, "display_failed", "the pattern display refused a pattern or gave no flip event", "check the panel's cable and that no other program holds the display"},
+    {Fault::kFrameTimeout, "frame_timeout", "a frame did not arrive after its trigger, after the retries", "check the trigger wiring and the camera's trigger source"},
+    {Fault::kCameraLost, "camera_lost", "the camera stopped answering", "check the camera's power and cable; pmdd reopens it at the next start"},
+    {Fault::kFrameMismatch, "frame_mismatch", "a frame did not belong to its pattern (frame id or trigger count out of step), after the retries",
+     "check that nothing else triggers the camera"},
+    {Fault::kTriggerFailed, "trigger_failed", "the trigger line could not be pulsed", "check the GPIO chip and line in the config"},
+    {Fault::kStageIoFailed, "stage_io_failed", "the stage I/O did not answer or refused", "check the remote-I/O module or GPIO lines"},
+    {Fault::kFrameIncomplete, "frame_incomplete", "frames kept arriving incomplete (lost packets), after the retries", "check the network: packet size, cable, switch"},
+    {Fault::kHardwareUnavailable, "hardware_unavailable", "a device in the config could not be opened", "see the message: it names the device and the cause"},
+    {Fault::kDecodeFailed, "decode_failed", "no pixel decoded: no wafer in view, or the fringes were not seen", "check exposure and that a polished wafer is on the chuck"},
+    {Fault::kReconstructionFailed, "reconstruction_failed", "the surface could not be reconstructed from the decoded data", "see the message; check the calibration"},
+    {Fault::kNoPreMeasurement, "no_pre", "a post measurement found no pre measurement of the same wafer id", "measure the wafer as pre before the film, or measure as single"},
+    {Fault::kCalibrationInvalid, "calibration_invalid", "the calibration is missing, corrupted or stale", "calibrate the tool, then activate the calibration"},
+    {Fault::kCalibrationMismatch, "calibration_mismatch", "the calibration belongs to another camera or panel", "calibrate with this tool's camera and panel"},
+    {Fault::kRecipeInvalid, "recipe_invalid", "the recipe has a wrong type, an unknown key or a value out of range", "fix the field the message names"},
+    {Fault::kRecipeNotFound, "recipe_not_found", "no recipe of that name (or version)", "list the recipes; store the recipe first"},
+    {Fault::kWaferIdInvalid, "wafer_id_invalid", "the wafer id is empty, longer than 32 characters or not printable ASCII", "send a printable id of 1 to 32 characters"},
+    {Fault::kLotOrSlotInvalid, "lot_or_slot_invalid", "the lot id (16 printable characters at most) or the slot (0 .. 255) is out of range", "fix the field the message names"},
+    {Fault::kBusy, "busy", "a measurement is already running", "wait for it, or abort it"},
+    {Fault::kStartWhileNotReady, "start_while_not_ready", "START came while the tool was not READY (PLC)", "wait for READY before START"},
+    {Fault::kMeasurementNotFound, "measurement_not_found", "no stored measurement with that id", "list the measurements"},
+    {Fault::kStoreWriteFailed, "store_write_failed", "the result could not be written; nothing stored was changed", "see the message: it names the path"},
+    {Fault::kDiskFull, "disk_full", "the state directory's disk is full; nothing stored was changed", "free space or lower the quota so that old results are retired"},
+    {Fault::kStoreCorrupt, "store_corrupt", "the measurement index could not be read", "restore the state directory from a backup"},
+    {Fault::kAbortedByOperator, "aborted", "the measurement was aborted on request; the hardware was left safe", "start again when ready"},
+    {Fault::kAbortedByShutdown, "aborted_by_shutdown", "pmdd stopped (SIGTERM) during the measurement; the hardware was left safe", "start again"},
+    {Fault::kHandshakeTimeout, "handshake_timeout", "the PLC did not clear START within the configured time after DONE", "clear START after reading the results"},
+    {Fault::kOutOfMemory, "out_of_memory", "the machine ran out of memory during the measurement", "lower the grid resolution or the camera ROI"},
+    {Fault::kInternal, "internal", "an error that should not happen", "report it with the log"},
+}};
+
+}  // namespace
+
+std::span<const FaultInfo> fault_table() { return kTable; }
+
+const FaultInfo& info(Fault f) {
+  for (const auto& i : kTable)
+    if (i.fault == f) return i;
+  return kTable.back();
+}
+
+std::string errors_markdown() {
+  std::string s =
+      "# Error codes\n\n"
+      "Generated from firmware/controller/faults.cpp (the test `Faults.DocMatchesTable`\n"
+      "fails when they differ; `PMD_WRITE_ERRORS_DOC=1` rewrites this file). A\n"
+      "measurement that fails carries one of these numbers: in the store, in the\n"
+      "PLC's input register 1, in the API's error details. Numbers are a contract:\n"
+      "they are never reused, only added.\n\n"
+      "| code | name | meaning | what to do |\n|---|---|---|---|\n";
+  for (const auto& i : kTable)
+    s += "| " + std::to_string(code(i.fault)) + " | `" + i.name + "` | " + i.meaning + " | " + i.action + " |\n";
+  return s;
+}
+
+}  // namespace pmd::controller

@@ -1,0 +1,138 @@
+#include "controller/sequencer.hpp"
+
+#include <algorithm>
+#include <thread>
+
+namespace pmd::controller {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+using namespace std::chrono_literals;
+
+FaultError fault(Fault f, Error e) { return FaultError{f, std::move(e)}; }
+
+Fault fault_of_frame_error(const Error& e) {
+  switch (e.code) {
+    case ErrorCode::kTimeout: return Fault::kFrameTimeout;
+    case ErrorCode::kDeviceLost: return Fault::kCameraLost;
+    case ErrorCode::kIo:
+    case ErrorCode::kFormat: return Fault::kFrameIncomplete;
+    default: return Fault::kFrameMismatch;
+  }
+}
+
+std::chrono::nanoseconds monotonic_now() { return std::chrono::duration_cast<std::chrono::nanoseconds>(Clock::now().time_since_epoch()); }
+
+// Frames nobody asked for (a free-running camera, a second trigger source)
+// are taken off the queue before each trigger, so the next frame is ours.
+void drain(hal::Camera& camera) {
+  for (int i = 0; i < 64; ++i) {
+    auto f = camera.next_frame(0ms);
+    if (!f.ok()) return;
+  }
+}
+
+}  // namespace
+
+std::variant<std::monostate, FaultError> check_interlocks(hal::StageIo& stage, const std::vector<std::string>& names) {
+  const auto have = stage.input_names();
+  for (const auto& n : names) {
+    if (std::find(have.begin(), have.end(), n) == have.end()) continue;
+    auto v = stage.input(n);
+    if (!v.ok()) return fault(Fault::kStageIoFailed, v.error());
+    if (!*v) {
+      const Fault f = n == "door_closed" ? Fault::kDoorOpen : n == "wafer_present" ? Fault::kNoWafer : Fault::kVacuumNotOk;
+      return fault(f, Error{ErrorCode::kInvalidArgument, "stage: " + n, "is not active"});
+    }
+  }
+  return std::monostate{};
+}
+
+CaptureResult capture(hal::Devices& d, const CapturePlan& plan, const std::atomic<bool>& cancel, const Progress& progress) {
+  if (!d.display || !d.camera || !d.trigger)
+    return fault(Fault::kHardwareUnavailable, Error{ErrorCode::kNotFound, "hardware", "a capture needs a display, a camera and a trigger"});
+  struct Safe {  // every way out: dark, idle, stopped
+    hal::Devices& d;
+    ~Safe() {
+      (void)d.trigger->disarm();
+      (void)d.camera->stop();
+      (void)d.display->dark(1000ms);
+    }
+  } safe{d};
+  const auto t0 = Clock::now();
+  if (d.stage)
+    if (auto r = check_interlocks(*d.stage, plan.interlocks); std::holds_alternative<FaultError>(r)) return std::get<FaultError>(r);
+  if (Status s = d.trigger->arm(); !s.ok()) return fault(Fault::kTriggerFailed, s.error());
+  if (Status s = d.camera->start(); !s.ok()) return fault(s.error().code == ErrorCode::kDeviceLost ? Fault::kCameraLost : Fault::kHardwareUnavailable, s.error());
+  const hal::DisplayMode mode = d.display->mode();
+  Capture out;
+  out.shown.reserve(plan.frames.size());
+  out.images.reserve(plan.frames.size());
+  std::uint64_t last_id = 0;
+  bool have_last = false;
+  for (std::size_t k = 0; k < plan.frames.size(); ++k) {
+    if (cancel) return fault(Fault::kAbortedByOperator, Error{ErrorCode::kInvalidArgument, "capture", "aborted at pattern " + std::to_string(k + 1)});
+    if (d.stage)
+      if (auto r = check_interlocks(*d.stage, plan.interlocks); std::holds_alternative<FaultError>(r)) {
+        FaultError e = std::get<FaultError>(r);
+        if (e.fault != Fault::kStageIoFailed) e.fault = Fault::kInterlockOpenedMidRun;
+        return e;
+      }
+    std::vector<std::uint8_t> pattern;
+    try {
+      pattern = pattern_image(plan.frames[k], mode.width, mode.height, plan.precomp_gamma);
+    } catch (const std::bad_alloc&) {
+      return fault(Fault::kOutOfMemory, Error{ErrorCode::kInternal, "pattern", "out of memory"});
+    }
+    auto flip = d.display->show({pattern.data(), mode.width, mode.height, static_cast<std::size_t>(mode.width)}, 2000ms);
+    if (!flip.ok()) return fault(Fault::kDisplayFailed, flip.error());
+    // The settle time counts from the vblank that put the pattern up.
+    std::this_thread::sleep_until(Clock::time_point(std::chrono::duration_cast<Clock::duration>(flip->vblank + plan.settle)));
+    Error last_error{ErrorCode::kTimeout, "camera", "no frame"};
+    Fault last_fault = Fault::kFrameTimeout;
+    bool ok = false;
+    for (int attempt = 0; attempt <= plan.retries && !ok; ++attempt) {
+      if (cancel) return fault(Fault::kAbortedByOperator, Error{ErrorCode::kInvalidArgument, "capture", "aborted at pattern " + std::to_string(k + 1)});
+      if (attempt > 0) ++out.retries_used;
+      drain(*d.camera);
+      const std::uint64_t count_before = d.trigger->count();
+      const auto fired_at = monotonic_now();
+      if (Status s = d.trigger->fire(); !s.ok()) return fault(Fault::kTriggerFailed, s.error());
+      auto f = d.camera->next_frame(plan.frame_timeout);
+      if (!f.ok()) {
+        last_error = f.error();
+        last_fault = fault_of_frame_error(f.error());
+        if (last_fault == Fault::kCameraLost) return fault(last_fault, last_error);
+        continue;
+      }
+      // Ours: fired exactly once for it, it arrived after the pulse, and it
+      // comes after the previous frame of this run.
+      const auto& fi = f->info();
+      if (d.trigger->count() != count_before + 1 || fi.host_timestamp < fired_at || (have_last && fi.frame_id <= last_id)) {
+        last_error = Error{ErrorCode::kInvalidArgument, "camera: frame " + std::to_string(fi.frame_id),
+                           "does not belong to pattern " + std::to_string(k + 1) + " (trigger count or frame id out of step)"};
+        last_fault = Fault::kFrameMismatch;
+        continue;
+      }
+      Image<std::uint16_t> img;
+      if (Status s = hal::to_counts(f->info(), f->bytes(), img); !s.ok()) {
+        last_error = s.error();
+        last_fault = s.error().code == ErrorCode::kInternal ? Fault::kOutOfMemory : Fault::kFrameIncomplete;
+        if (last_fault == Fault::kOutOfMemory) return fault(last_fault, last_error);
+        continue;
+      }
+      if (out.bit_depth == 0) out.bit_depth = hal::bit_depth(fi.format);
+      last_id = fi.frame_id;
+      have_last = true;
+      out.shown.push_back(plan.frames[k]);
+      out.images.push_back(std::move(img));
+      ok = true;
+    }
+    if (!ok) return fault(last_fault, last_error);
+    if (progress) progress(k + 1, plan.frames.size());
+  }
+  out.capture_time = Clock::now() - t0;
+  return out;
+}
+
+}  // namespace pmd::controller

@@ -1,0 +1,52 @@
+// One capture sequence on the tool's hardware: interlocks, then for every
+// pattern of the recipe show it, wait for the flip plus the settle time,
+// fire the trigger, take the frame and check that it belongs to that
+// pattern. A late, incomplete or foreign frame is retried a bounded number
+// of times, then the run fails with its code. Every way out leaves the
+// hardware safe: screen dark, trigger idle, camera stopped (the vacuum by
+// the caller's policy).
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <functional>
+#include <variant>
+#include <vector>
+
+#include "controller/faults.hpp"
+#include "hal/registry.hpp"
+#include "metrology/core/grid.hpp"
+#include "metrology/fringe/pattern.hpp"
+
+namespace pmd::controller {
+
+struct CapturePlan {
+  std::vector<FringeFrame> frames;
+  double precomp_gamma = 2.2;
+  std::chrono::milliseconds settle{20};
+  std::chrono::milliseconds frame_timeout{5000};
+  int retries = 2;  // per pattern, after the first attempt
+  // Interlock inputs that must be active before and during the run (those
+  // the stage has; a stage without the input skips it).
+  std::vector<std::string> interlocks{"door_closed", "wafer_present"};
+};
+
+struct Capture {
+  std::vector<FringeFrame> shown;
+  std::vector<Image<std::uint16_t>> images;
+  int bit_depth = 0;
+  int retries_used = 0;
+  std::chrono::nanoseconds capture_time{0};
+};
+
+using CaptureResult = std::variant<Capture, FaultError>;
+using Progress = std::function<void(std::size_t done, std::size_t total)>;
+
+// `cancel` is polled between patterns and while waiting; a cancelled run
+// is kAbortedByOperator (the caller may say shutdown instead).
+CaptureResult capture(hal::Devices& devices, const CapturePlan& plan, const std::atomic<bool>& cancel, const Progress& progress);
+
+// The interlock inputs of `plan` that the stage has, each active.
+std::variant<std::monostate, FaultError> check_interlocks(hal::StageIo& stage, const std::vector<std::string>& names);
+
+}  // namespace pmd::controller

@@ -1,0 +1,3 @@
+pmd_add_test(test_controller_core test_controller_core.cpp)
+target_link_libraries(test_controller_core PRIVATE pmd_controller_core)
+target_compile_definitions(test_controller_core PRIVATE PMD_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
