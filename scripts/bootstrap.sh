@@ -3,6 +3,9 @@
 # what is missing, so a second run is a quick no-op.
 set -euo pipefail
 
+SUDO=""
+if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+
 PACKAGES=(
   # toolchain
   build-essential cmake ninja-build pkg-config git
@@ -19,7 +22,29 @@ PACKAGES=(
   clang-14 libclang-rt-14-dev llvm-14
   # real peers for tests (PLC / remote I/O)
   mbpoll python3 python3-pymodbus
+  # target rig (tests/target): Debian's kernel in qemu with real DRM and GPIO
+  # drivers; gpio-sim is built out of tree against the headers (below)
+  qemu-system-x86 busybox-static cpio kmod gpiod
 )
+
+# The rig boots the kernel that linux-image-amd64 depends on (downloaded into a
+# cache, not installed) and builds gpio-sim against its headers, so the headers
+# package is the one of that same ABI, not of the running kernel (uname -r).
+kernel_abi() {
+  apt-cache depends linux-image-amd64 2>/dev/null |
+    sed -n 's/^ *Depends: linux-image-\([0-9][^ ]*\)-amd64$/\1/p' | head -n1
+}
+abi=$(kernel_abi)
+if [ -z "$abi" ]; then
+  # No package lists yet (fresh machine): fetch them once and ask again.
+  $SUDO apt-get update -qq
+  abi=$(kernel_abi)
+fi
+if [ -z "$abi" ]; then
+  echo "bootstrap: cannot tell which kernel linux-image-amd64 depends on (apt-cache depends linux-image-amd64)" >&2
+  exit 1
+fi
+PACKAGES+=("linux-headers-$abi-amd64")
 
 missing=()
 for p in "${PACKAGES[@]}"; do
@@ -32,8 +57,6 @@ if [ ${#missing[@]} -eq 0 ]; then
   exit 0
 fi
 
-SUDO=""
-if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
 echo "bootstrap: installing ${missing[*]}" >&2
 export DEBIAN_FRONTEND=noninteractive
 $SUDO apt-get update -qq
