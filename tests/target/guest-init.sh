@@ -11,8 +11,8 @@ export PATH=/bin
 mount -t proc proc /proc
 mount -t sysfs sysfs /sys
 mount -t devtmpfs devtmpfs /dev
-# The initramfs has no /dev/console node: take stdio from devtmpfs's.
-exec </dev/console >/dev/console 2>&1
+# The initramfs has no /dev/console node; stdio is ttyS0 (run.sh: qemu stdio).
+exec </dev/ttyS0 >/dev/ttyS0 2>&1
 
 # shellcheck source=/dev/null
 . /rig/params   # PMD_RIG_SHARE, PMD_RIG_VERBOSE, PMD_RIG_GPIO_LINES, PMD_RIG_MSIZE

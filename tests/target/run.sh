@@ -297,12 +297,21 @@ mkdir -p "$rundir/cpio/rig"
   die "packing the run's initramfs part failed"
 cat "$kdir/initramfs.cpio.gz" "$rundir/run.cpio.gz" >"$rundir/initrd"
 
-loglevel=1
-[ "$verbose" = 0 ] || loglevel=7
+# ttyS0 (stdio): CMD's output; ttyS1: the exit code; ttyS2: the kernel's log,
+# shown when the rig fails (and live on stdout too with --verbose).
+console="console=ttyS2"
+[ "$verbose" = 0 ] || console="console=ttyS2 console=ttyS0"
 bochs="bochs-display"
 [ -z "$display" ] || bochs="bochs-display,xres=${display%x*},yres=${display#*x}"
 monitor="$rundir/monitor.sock"
 : >"$rundir/status"
+: >"$rundir/kernel.log"
+# The kernel's last words, for a run that failed.
+kernel_tail() {
+  [ -s "$rundir/kernel.log" ] || return 0
+  msg "last lines of the guest kernel's log:"
+  tail -n 25 "$rundir/kernel.log" | tr -d '\r' | sed 's/^/  | /' >&2
+}
 
 # KVM is present on these machines but a boot under it stalls: TCG only.
 # setpriv --pdeathsig: qemu dies with this script even when it is SIGKILLed.
@@ -311,9 +320,10 @@ setpriv --pdeathsig KILL -- qemu-system-x86_64 \
   -accel tcg -cpu max -smp "$smp" -m "$mem" \
   -nodefaults -no-user-config -no-reboot -display none \
   -kernel "$vmlinux" -initrd "$rundir/initrd" \
-  -append "console=ttyS0 loglevel=$loglevel panic=-1 rdinit=/init" \
-  -chardev stdio,id=console,signal=off -serial chardev:console \
+  -append "$console loglevel=7 panic=-1 rdinit=/init" \
+  -chardev stdio,id=stdio,signal=off -serial chardev:stdio \
   -chardev file,id=status,path="$rundir/status" -serial chardev:status \
+  -chardev file,id=klog,path="$rundir/kernel.log" -serial chardev:klog \
   -monitor unix:"$monitor",server=on,wait=off \
   -fsdev local,id=hostroot,path=/,security_model=none,readonly=on,multidevs=remap \
   -device virtio-9p-pci,fsdev=hostroot,mount_tag=hostroot \
@@ -345,7 +355,9 @@ while kill -0 "$qpid" 2>/dev/null; do
   fi
   if [ "$SECONDS" -ge "$deadline" ]; then
     msg "timeout: the VM ran for ${timeout} s (--timeout); killing qemu"
+    kernel_tail
     cleanup
+    trap - EXIT
     exit "$EXIT_TIMEOUT"
   fi
   sleep 0.05
@@ -356,6 +368,7 @@ qpid=""
 [ "$verbose" = 0 ] || msg "the VM ran for $(since "$t_boot") s"
 status=$(tr -dc '0-9' <"$rundir/status")
 if [ -z "$status" ]; then
+  kernel_tail
   die "the guest stopped without reporting CMD's exit code (qemu exited with $qrc; rerun with --verbose for the kernel's messages)"
 fi
 exit "$status"
