@@ -7,6 +7,9 @@ function(pmd_add_test name)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 endfunction()
 
+# pmd_add_target_test(): a test binary run in the target rig (tests/target).
+include(${PROJECT_SOURCE_DIR}/cmake/target_rig.cmake)
+
 add_subdirectory(unit)
 if("accuracy" IN_LIST PMD_TEST_PARTS)
   add_subdirectory(accuracy)
@@ -14,3 +17,4 @@ endif()
 add_subdirectory(bench)
 add_subdirectory(install)
 add_subdirectory(fuzz)  # libFuzzer targets (PMD_FUZZ) or their bounded CTest run
+add_subdirectory(target)  # a VM with real kernel drivers (DRM/KMS, GPIO)

@@ -49,7 +49,11 @@ now() { date +%s.%N; }
 since() { awk -v a="$1" -v b="$(now)" 'BEGIN { printf "%.1f", b - a }'; }
 
 share="" timeout=120 mem=1024 smp=1 display="" gpio_lines=16 verbose=0 prepare_only=0
-cache="${PMD_TARGET_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/pmd-target}"
+if [ -n "${PMD_TARGET_CACHE:-}" ]; then cache=$PMD_TARGET_CACHE
+elif [ -n "${XDG_CACHE_HOME:-}" ]; then cache=$XDG_CACHE_HOME/pmd-target
+elif [ -n "${HOME:-}" ]; then cache=$HOME/.cache/pmd-target
+else cache=/var/tmp/pmd-target
+fi
 envs=()
 while [ $# -gt 0 ]; do
   case "$1" in
