@@ -38,7 +38,12 @@ mount -t devtmpfs devtmpfs "$R/dev" || fail "mounting devtmpfs on /dev failed"
 mkdir -p "$R/dev/pts"; mount -t devpts devpts "$R/dev/pts" 2>/dev/null
 mount -t proc proc "$R/proc" || fail "mounting proc failed"
 mount -t sysfs sysfs "$R/sys" || fail "mounting sysfs failed"
-mount -t tmpfs -o mode=1777 tmpfs "$R/tmp" || fail "mounting tmpfs on /tmp failed"
+# /tmp: the host's /tmp (read-only lower layer, so host paths under /tmp still
+# work) with a tmpfs on top that takes every write; the host's stays untouched.
+mkdir -p /rigtmp && mount -t tmpfs -o mode=755 tmpfs /rigtmp && mkdir -p /rigtmp/upper /rigtmp/work &&
+  chmod 1777 /rigtmp/upper || fail "mounting the tmpfs for /tmp failed"
+mount -t overlay overlay -o "lowerdir=$R/tmp,upperdir=/rigtmp/upper,workdir=/rigtmp/work" "$R/tmp" ||
+  fail "mounting /tmp (overlay of the host's /tmp and a tmpfs) failed"
 mount -t tmpfs -o mode=755 tmpfs "$R/run" || fail "mounting tmpfs on /run failed"
 mount -t configfs configfs "$R/sys/kernel/config" || fail "mounting configfs failed"
 mkdir -p "$R/run/pmd-target"

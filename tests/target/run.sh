@@ -120,9 +120,9 @@ vmlinux="$kdir/vmlinux"
 mkdir -p "$kdir" || die "cannot create the cache directory $kdir"
 
 # The modules the guest loads before it runs CMD, in this order (each with
-# its dependencies): 9p over virtio for the host's root, configfs and gpio-sim
-# for GPIO, bochs for DRM/KMS.
-readonly GUEST_MODULES=(virtio_pci 9pnet_virtio 9p configfs gpio-sim bochs)
+# its dependencies): 9p over virtio for the host's root, overlay for /tmp,
+# configfs and gpio-sim for GPIO, bochs for DRM/KMS.
+readonly GUEST_MODULES=(virtio_pci 9pnet_virtio 9p overlay configfs gpio-sim bochs)
 
 # apt-get download PKG into DIR; fails with the reason on stderr.
 download() {
