@@ -2,7 +2,8 @@
 # target_rig_smoke: runs in the guest (tests/target/run.sh -- sh smoke.sh) and
 # checks what the rig promises: bochs-drm at /dev/dri/card0, the gpio-sim chip
 # with its named lines, pulls set through sysfs read back through the chip and
-# the reverse, and a screendump round trip of a pattern drawn into /dev/fb0.
+# the reverse, edge events, and a screendump round trip of a pattern drawn
+# into /dev/fb0.
 set -u
 here=$(cd "$(dirname "$0")" && pwd)
 failures=0 passed=0
@@ -48,6 +49,19 @@ for level in 1 0; do
   kill "$pid"; wait "$pid" 2>/dev/null
   if [ "$v" = "$level" ]; then ok "gpioset 7=$level reads $v in sim_gpio7/value"; else bad "gpioset 7=$level reads '$v' in sim_gpio7/value"; fi
 done
+
+# Edge events (gpio-sim's interrupts come from the rebuilt irq_sim): two pull
+# changes on line 3 give a rising and a falling edge through the chip.
+echo pull-down >"$sysfs/sim_gpio3/pull"
+timeout 20 gpiomon --num-events=2 "$chip" 3 >/tmp/edges 2>&1 &
+pid=$!
+sleep 0.5
+echo pull-up >"$sysfs/sim_gpio3/pull"
+sleep 0.2
+echo pull-down >"$sysfs/sim_gpio3/pull"
+wait "$pid"
+edges=$(sed -n 's/^event: *\([A-Z]*\) EDGE offset: 3 .*/\1/p' /tmp/edges | tr '\n' ' ')
+if [ "$edges" = "RISING FALLING " ]; then ok "edge events on line 3: $edges"; else bad "edge events on line 3: '$edges' ($(tr '\n' ' ' </tmp/edges)), expected RISING FALLING"; fi
 
 # Screendump round trip: fill /dev/fb0 with grey 0x40 (XRGB8888: every byte
 # 0x40), ask the host for qemu's screendump and check that every pixel of it
