@@ -28,6 +28,7 @@ usage: tests/target/run.sh [options] -- CMD [ARGS...]
   --env NAME=VALUE  set NAME in CMD's environment (repeatable)
   --cache DIR       kernel/module cache (default $PMD_TARGET_CACHE or
                     ${XDG_CACHE_HOME:-$HOME/.cache}/pmd-target)
+  --kernel-args S   more kernel command-line arguments
   --verbose         kernel and rig messages of the guest on stdout too
   --prepare         only download and build what the rig needs, then exit 0
 EOF
@@ -48,7 +49,7 @@ cannot_run() {
 now() { date +%s.%N; }
 since() { awk -v a="$1" -v b="$(now)" 'BEGIN { printf "%.1f", b - a }'; }
 
-share="" timeout=120 mem=1024 smp=1 display="" gpio_lines=16 verbose=0 prepare_only=0
+kargs="" share="" timeout=120 mem=1024 smp=1 display="" gpio_lines=16 verbose=0 prepare_only=0
 if [ -n "${PMD_TARGET_CACHE:-}" ]; then cache=$PMD_TARGET_CACHE
 elif [ -n "${XDG_CACHE_HOME:-}" ]; then cache=$XDG_CACHE_HOME/pmd-target
 elif [ -n "${HOME:-}" ]; then cache=$HOME/.cache/pmd-target
@@ -65,6 +66,7 @@ while [ $# -gt 0 ]; do
     --gpio-lines) gpio_lines=${2:?--gpio-lines needs a count}; shift 2 ;;
     --env) envs+=("${2:?--env needs NAME=VALUE}"); shift 2 ;;
     --cache) cache=${2:?--cache needs a directory}; shift 2 ;;
+    --kernel-args) kargs=${2?--kernel-args needs arguments}; shift 2 ;;
     --verbose) verbose=1; shift ;;
     --prepare) prepare_only=1; shift ;;
     -h|--help) usage; exit 0 ;;
@@ -93,21 +95,12 @@ if ldd "$BUSYBOX" >/dev/null 2>&1; then
   cannot_run "$BUSYBOX is dynamically linked; the initramfs needs busybox-static"
 fi
 
-# The kernel: the ABI that linux-image-amd64 depends on, if its headers are
-# installed; otherwise the newest installed linux-headers-*-amd64 (the host
-# runs another kernel, so uname -r says nothing here).
-want_abi=$(apt-cache depends linux-image-amd64 2>/dev/null |
-  sed -n 's/^ *Depends: linux-image-\([0-9][^ ]*\)-amd64$/\1/p' | head -n1 || true)
-kver=""
-if [ -n "$want_abi" ] && [ -f "/usr/src/linux-headers-$want_abi-amd64/Makefile" ]; then
-  kver="$want_abi-amd64"
-else
-  for d in /usr/src/linux-headers-*-amd64; do
-    [ -f "$d/Makefile" ] && kver=${d#/usr/src/linux-headers-}
-  done
-  [ -n "$kver" ] || cannot_run "no linux-headers-*-amd64 installed (scripts/bootstrap.sh installs linux-headers-${want_abi:-ABI}-amd64)"
-  [ -z "$want_abi" ] || msg "note: linux-image-amd64 wants $want_abi-amd64, but only the headers of $kver are installed; using $kver"
-fi
+# The kernel: the one whose headers are installed (scripts/bootstrap.sh
+# installs those of the ABI linux-image-amd64 depends on; the host runs another
+# kernel, so uname -r says nothing here). With several, the newest.
+kver=$(find /usr/src -maxdepth 2 -path '/usr/src/linux-headers-*-amd64/Makefile' 2>/dev/null |
+  sed 's|^/usr/src/linux-headers-||; s|/Makefile$||' | sort -V | tail -n1)
+[ -n "$kver" ] || cannot_run "no linux-headers-*-amd64 installed (scripts/bootstrap.sh installs the one linux-image-amd64 depends on)"
 kpkgver=$(dpkg-query -W -f='${Version}' "linux-headers-$kver" 2>/dev/null) ||
   die "dpkg-query cannot tell the version of linux-headers-$kver"
 kseries=$(echo "$kpkgver" | sed -n 's/^\([0-9]*\.[0-9]*\)\..*/\1/p')
@@ -302,9 +295,10 @@ mkdir -p "$rundir/cpio/rig"
 cat "$kdir/initramfs.cpio.gz" "$rundir/run.cpio.gz" >"$rundir/initrd"
 
 # ttyS0 (stdio): CMD's output; ttyS1: the exit code; ttyS2: the kernel's log,
-# shown when the rig fails (and live on stdout too with --verbose).
+# shown when the rig fails. With --verbose the kernel writes to ttyS0 instead
+# (one serial driver is one kernel console: it cannot write to both).
 console="console=ttyS2"
-[ "$verbose" = 0 ] || console="console=ttyS2 console=ttyS0"
+[ "$verbose" = 0 ] || console="console=ttyS0"
 bochs="bochs-display"
 [ -z "$display" ] || bochs="bochs-display,xres=${display%x*},yres=${display#*x}"
 monitor="$rundir/monitor.sock"
@@ -324,7 +318,7 @@ setpriv --pdeathsig KILL -- qemu-system-x86_64 \
   -accel tcg -cpu max -smp "$smp" -m "$mem" \
   -nodefaults -no-user-config -no-reboot -display none \
   -kernel "$vmlinux" -initrd "$rundir/initrd" \
-  -append "$console loglevel=7 panic=-1 rdinit=/init" \
+  -append "$console loglevel=7 panic=-1 rdinit=/init $kargs" \
   -chardev stdio,id=stdio,signal=off -serial chardev:stdio \
   -chardev file,id=status,path="$rundir/status" -serial chardev:status \
   -chardev file,id=klog,path="$rundir/kernel.log" -serial chardev:klog \
