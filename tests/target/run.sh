@@ -22,6 +22,8 @@ usage: tests/target/run.sh [options] -- CMD [ARGS...]
                     guest (default: a temporary one, removed at exit)
   --timeout SEC     kill the VM after SEC seconds, boot included (default 120)
   --mem MIB         guest memory (default 1024)
+  --cpu MODEL       qemu CPU model (default qemu64,+rdrand: TCG's best-trodden
+                    model, with RDRAND so getrandom() does not wait for entropy)
   --smp N           guest CPUs (default 1)
   --display WxH     bochs-display resolution (default: qemu's, 1280x800)
   --gpio-lines N    lines of the gpio-sim chip (default 16)
@@ -49,7 +51,7 @@ cannot_run() {
 now() { date +%s.%N; }
 since() { awk -v a="$1" -v b="$(now)" 'BEGIN { printf "%.1f", b - a }'; }
 
-kargs="" share="" timeout=120 mem=1024 smp=1 display="" gpio_lines=16 verbose=0 prepare_only=0
+cpu=qemu64,+rdrand kargs="" share="" timeout=120 mem=1024 smp=1 display="" gpio_lines=16 verbose=0 prepare_only=0
 if [ -n "${PMD_TARGET_CACHE:-}" ]; then cache=$PMD_TARGET_CACHE
 elif [ -n "${XDG_CACHE_HOME:-}" ]; then cache=$XDG_CACHE_HOME/pmd-target
 elif [ -n "${HOME:-}" ]; then cache=$HOME/.cache/pmd-target
@@ -61,6 +63,7 @@ while [ $# -gt 0 ]; do
     --share) share=${2:?--share needs a directory}; shift 2 ;;
     --timeout) timeout=${2:?--timeout needs seconds}; shift 2 ;;
     --mem) mem=${2:?--mem needs MiB}; shift 2 ;;
+    --cpu) cpu=${2:?--cpu needs a model}; shift 2 ;;
     --smp) smp=${2:?--smp needs a count}; shift 2 ;;
     --display) display=${2:?--display needs WxH}; shift 2 ;;
     --gpio-lines) gpio_lines=${2:?--gpio-lines needs a count}; shift 2 ;;
@@ -312,13 +315,14 @@ kernel_tail() {
 }
 
 # KVM is present on these machines but a boot under it stalls: TCG only.
+# cryptomgr.notests: the crypto self-tests take a second of a TCG boot.
 # setpriv --pdeathsig: qemu dies with this script even when it is SIGKILLed.
 t_boot=$(now)
 setpriv --pdeathsig KILL -- qemu-system-x86_64 \
-  -accel tcg -cpu max -smp "$smp" -m "$mem" \
+  -accel tcg -cpu "$cpu" -smp "$smp" -m "$mem" \
   -nodefaults -no-user-config -no-reboot -display none \
   -kernel "$vmlinux" -initrd "$rundir/initrd" \
-  -append "$console loglevel=7 panic=-1 rdinit=/init $kargs" \
+  -append "$console loglevel=7 panic=-1 rdinit=/init cryptomgr.notests $kargs" \
   -chardev stdio,id=stdio,signal=off -serial chardev:stdio \
   -chardev file,id=status,path="$rundir/status" -serial chardev:status \
   -chardev file,id=klog,path="$rundir/kernel.log" -serial chardev:klog \
