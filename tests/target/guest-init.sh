@@ -32,7 +32,10 @@ say "modules loaded"
 
 R=/newroot
 mkdir -p "$R"
-mount -t 9p -o "trans=virtio,version=9p2000.L,ro,msize=$PMD_RIG_MSIZE" hostroot "$R" ||
+# cache=loose: the host's root is read-only and does not change under a test,
+# and the page and dentry caches halve the cost of every exec under TCG. The
+# shared directory (below) stays uncached: both sides write there.
+mount -t 9p -o "trans=virtio,version=9p2000.L,ro,cache=loose,msize=$PMD_RIG_MSIZE" hostroot "$R" ||
   fail "mounting the host's root (9p tag hostroot) failed"
 mount -t devtmpfs devtmpfs "$R/dev" || fail "mounting devtmpfs on /dev failed"
 mkdir -p "$R/dev/pts"; mount -t devpts devpts "$R/dev/pts" 2>/dev/null
