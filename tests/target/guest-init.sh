@@ -38,7 +38,13 @@ mkdir -p "$R"
 mount -t 9p -o "trans=virtio,version=9p2000.L,ro,cache=loose,msize=$PMD_RIG_MSIZE" hostroot "$R" ||
   fail "mounting the host's root (9p tag hostroot) failed"
 mount -t devtmpfs devtmpfs "$R/dev" || fail "mounting devtmpfs on /dev failed"
-mkdir -p "$R/dev/pts"; mount -t devpts devpts "$R/dev/pts" 2>/dev/null
+mkdir -p "$R/dev/pts" "$R/dev/shm"
+mount -t devpts devpts "$R/dev/pts" || fail "mounting devpts failed"
+mount -t tmpfs -o mode=1777 tmpfs "$R/dev/shm" || fail "mounting tmpfs on /dev/shm failed"
+ln -sf /proc/self/fd "$R/dev/fd"
+ln -sf /proc/self/fd/0 "$R/dev/stdin"
+ln -sf /proc/self/fd/1 "$R/dev/stdout"
+ln -sf /proc/self/fd/2 "$R/dev/stderr"
 mount -t proc proc "$R/proc" || fail "mounting proc failed"
 mount -t sysfs sysfs "$R/sys" || fail "mounting sysfs failed"
 # /tmp: the host's /tmp (read-only lower layer, so host paths under /tmp still

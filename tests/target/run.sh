@@ -269,9 +269,12 @@ if [ -z "$share" ]; then
   tmpshare=$(mktemp -d "${TMPDIR:-/tmp}/pmd-target-share.XXXXXX") || die "mktemp for the shared directory failed"
   share=$tmpshare
 fi
+case "$share" in *"'"*|*$'\n'*) die "--share $share: a path with a quote or a newline is not supported" ;; esac
 mkdir -p "$share" || die "cannot create the shared directory $share"
 share=$(cd "$share" && pwd -P)
-case "$share" in /) die "--share / is not allowed (the host's root is already the guest's, read-only)" ;; esac
+case "$share" in
+  /) die "--share / is not allowed (the host's root is already the guest's, read-only)" ;;
+esac
 rm -f "$share/screendump.request" "$share/screendump.done" "$share/screendump.ppm"
 
 # Single-quoted for sh.
