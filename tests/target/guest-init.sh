@@ -106,8 +106,12 @@ mount -t 9p -o "trans=virtio,version=9p2000.L,msize=$PMD_RIG_MSIZE" pmdshare "$R
 
 if [ -e "$R/dev/dri/card0" ]; then say "drm /dev/dri/card0"; fi
 say "running the command"
-chroot "$R" /bin/sh /run/pmd-target/cmd.sh </dev/null
+# CMD's stdout and stderr are a pipe, as under CTest on the host (no colours,
+# the same buffering), not the serial terminal; its status is CMD's.
+set -o pipefail
+chroot "$R" /bin/sh /run/pmd-target/cmd.sh </dev/null 2>&1 | cat
 rc=$?
+set +o pipefail
 say "command exited with $rc"
 sync
 umount "$R$PMD_RIG_SHARE" 2>/dev/null

@@ -289,7 +289,7 @@ mkdir -p "$rundir/cpio/rig"
 } >"$rundir/cpio/rig/params"
 {
   echo ". /run/pmd-target/env"
-  echo "export PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin HOME=/tmp TMPDIR=/tmp"
+  echo "export PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin HOME=/tmp TMPDIR=/tmp TERM=dumb"
   for e in "${envs[@]}"; do echo "export ${e%%=*}=$(sq "${e#*=}")"; done
   echo "cd $(sq "$PWD") 2>/dev/null || cd /"
   printf 'exec'
