@@ -49,8 +49,10 @@ mount -t proc proc "$R/proc" || fail "mounting proc failed"
 mount -t sysfs sysfs "$R/sys" || fail "mounting sysfs failed"
 # /tmp: the host's /tmp (read-only lower layer, so host paths under /tmp still
 # work) with a tmpfs on top that takes every write; the host's stays untouched.
-mkdir -p /rigtmp && mount -t tmpfs -o mode=755 tmpfs /rigtmp && mkdir -p /rigtmp/upper /rigtmp/work &&
-  chmod 1777 /rigtmp/upper || fail "mounting the tmpfs for /tmp failed"
+mkdir -p /rigtmp
+mount -t tmpfs -o mode=755 tmpfs /rigtmp || fail "mounting the tmpfs for /tmp failed"
+mkdir -p /rigtmp/upper /rigtmp/work
+chmod 1777 /rigtmp/upper
 mount -t overlay overlay -o "lowerdir=$R/tmp,upperdir=/rigtmp/upper,workdir=/rigtmp/work" "$R/tmp" ||
   fail "mounting /tmp (overlay of the host's /tmp and a tmpfs) failed"
 mount -t tmpfs -o mode=755 tmpfs "$R/run" || fail "mounting tmpfs on /run failed"
@@ -71,8 +73,8 @@ echo pmd-sim > "$G/gpio-bank0/label"
 echo "$PMD_RIG_GPIO_LINES" > "$G/gpio-bank0/num_lines"
 i=0
 while [ "$i" -lt "$PMD_RIG_GPIO_LINES" ]; do
-  mkdir "$G/gpio-bank0/line$i" && echo "pmd$i" > "$G/gpio-bank0/line$i/name" ||
-    fail "gpio-sim: naming line $i failed"
+  mkdir "$G/gpio-bank0/line$i" || fail "gpio-sim: mkdir line$i failed"
+  echo "pmd$i" > "$G/gpio-bank0/line$i/name" || fail "gpio-sim: naming line $i failed"
   i=$((i + 1))
 done
 echo 1 > "$G/live" || fail "gpio-sim: writing 1 to $G/live failed"
@@ -108,9 +110,11 @@ if [ -e "$R/dev/dri/card0" ]; then say "drm /dev/dri/card0"; fi
 say "running the command"
 # CMD's stdout and stderr are a pipe, as under CTest on the host (no colours,
 # the same buffering), not the serial terminal; its status is CMD's.
+# shellcheck disable=SC3040 # busybox ash has pipefail
 set -o pipefail
 chroot "$R" /bin/sh /run/pmd-target/cmd.sh </dev/null 2>&1 | cat
 rc=$?
+# shellcheck disable=SC3040
 set +o pipefail
 say "command exited with $rc"
 sync

@@ -235,6 +235,19 @@ extract_vmlinux() {
   msg "uncompressed the kernel in $(since "$t0") s"
 }
 
+# A kernel the headers no longer name is dead weight (about 440 MB each).
+prune_old_kernels() {
+  local d
+  for d in "$cache"/*-amd64; do
+    if [ ! -d "$d" ] || [ "$d" = "$kdir" ]; then continue; fi
+    # Only when no run holds it.
+    if flock -n "$d/.lock" true 2>/dev/null; then
+      msg "removing the cached kernel ${d##*/} (the installed headers are $kver)"
+      rm -rf "$d"
+    fi
+  done
+}
+
 prepare() {
   exec 9>"$kdir/.lock"
   flock 9 || die "cannot lock $kdir/.lock"
@@ -243,6 +256,7 @@ prepare() {
   build_module
   build_initramfs
   exec 9>&-
+  prune_old_kernels
 }
 prepare
 if [ "$prepare_only" = 1 ]; then msg "ready: $kver in $kdir"; exit 0; fi
