@@ -141,8 +141,10 @@ fetch_kernel() {
   fi
   msg "downloaded linux-image-$kver and linux-source-$kseries in $(since "$t0") s"
   t0=$(now)
-  dpkg-deb -x "$dl"/linux-image-"$kver"_*.deb "$kroot" || die "dpkg-deb -x of linux-image-$kver failed"
-  [ -f "$vmlinuz" ] || die "linux-image-$kver has no boot/vmlinuz-$kver"
+  # The image and the source unpack side by side (both are xz: CPU-bound).
+  local image_pid
+  dpkg-deb -x "$dl"/linux-image-"$kver"_*.deb "$kroot" &
+  image_pid=$!
   rm -rf "$kdir/src" && mkdir -p "$kdir/src"
   dpkg-deb --fsys-tarfile "$dl"/linux-source-"$kseries"_*.deb |
     tar -xO "./usr/src/linux-source-$kseries.tar.xz" |
@@ -152,6 +154,8 @@ fetch_kernel() {
       "linux-source-$kseries/kernel/irq/irq_sim.c" \
       "linux-source-$kseries/Documentation/admin-guide/gpio/gpio-sim.rst" ||
     die "unpacking gpio-sim.c, gpiolib.h and irq_sim.c from linux-source-$kseries failed"
+  wait "$image_pid" || die "dpkg-deb -x of linux-image-$kver failed"
+  [ -f "$vmlinuz" ] || die "linux-image-$kver has no boot/vmlinuz-$kver"
   rm -rf "$dl"
   touch "$kdir/.kernel-ok"
   msg "unpacked the kernel and the gpio-sim sources in $(since "$t0") s"
