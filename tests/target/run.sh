@@ -132,8 +132,14 @@ fetch_kernel() {
   local t0 dl="$kdir/download"
   t0=$(now)
   rm -rf "$dl" "$kroot" && mkdir -p "$dl"
-  download "$dl" "linux-image-$kver=$kpkgver" ||
-    cannot_run "apt-get download linux-image-$kver=$kpkgver failed (no package registry here?): $(tail -n1 "$dl/download.log")"
+  if ! download "$dl" "linux-image-$kver=$kpkgver" && [ "$(id -u)" -eq 0 ]; then
+    # Stale package lists name files the archive no longer has: refresh once.
+    msg "apt-get download linux-image-$kver=$kpkgver failed; apt-get update and one more try"
+    apt-get update -qq >"$dl/update.log" 2>&1 || true
+    download "$dl" "linux-image-$kver=$kpkgver" || true
+  fi
+  ls "$dl"/linux-image-"$kver"_*.deb >/dev/null 2>&1 ||
+    cannot_run "apt-get download linux-image-$kver=$kpkgver failed (no network to Debian's archive, or the version is gone from it: then scripts/bootstrap.sh installs the current headers): $(tail -n1 "$dl/download.log")"
   if ! download "$dl" "linux-source-$kseries=$kpkgver"; then
     msg "note: linux-source-$kseries=$kpkgver not downloadable, taking the archive's linux-source-$kseries"
     download "$dl" "linux-source-$kseries" ||
