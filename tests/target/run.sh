@@ -342,14 +342,15 @@ kernel_tail() {
 }
 
 # KVM is present on these machines but a boot under it stalls: TCG only.
-# cryptomgr.notests: the crypto self-tests take a second of a TCG boot.
+# cryptomgr.notests: the crypto self-tests take a second of a TCG boot; the
+# SP800-108 KDF's own self-test (built in, ignores notests) took 0.1 to 1.7 s.
 # setpriv --pdeathsig: qemu dies with this script even when it is SIGKILLed.
 t_boot=$(now)
 setpriv --pdeathsig KILL -- qemu-system-x86_64 \
   -accel tcg -cpu "$cpu" -smp "$smp" -m "$mem" \
   -nodefaults -no-user-config -no-reboot -display none \
   -kernel "$vmlinux" -initrd "$rundir/initrd" \
-  -append "$console loglevel=7 panic=-1 rdinit=/init cryptomgr.notests $kargs" \
+  -append "$console loglevel=7 panic=-1 rdinit=/init cryptomgr.notests initcall_blacklist=crypto_kdf108_init $kargs" \
   -chardev stdio,id=stdio,signal=off -serial chardev:stdio \
   -chardev file,id=status,path="$rundir/status" -serial chardev:status \
   -chardev file,id=klog,path="$rundir/kernel.log" -serial chardev:klog \
