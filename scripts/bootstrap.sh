@@ -40,11 +40,12 @@ if [ -z "$abi" ]; then
   $SUDO apt-get update -qq
   abi=$(kernel_abi)
 fi
-if [ -z "$abi" ]; then
-  echo "bootstrap: cannot tell which kernel linux-image-amd64 depends on (apt-cache depends linux-image-amd64)" >&2
-  exit 1
+if [ -n "$abi" ]; then
+  PACKAGES+=("linux-headers-$abi-amd64")
+else
+  # Only the target rig needs them; it says so itself (and fails in CI).
+  echo "bootstrap: warning: cannot tell which kernel linux-image-amd64 depends on (apt-cache depends linux-image-amd64); not installing linux-headers for tests/target" >&2
 fi
-PACKAGES+=("linux-headers-$abi-amd64")
 
 missing=()
 for p in "${PACKAGES[@]}"; do
