@@ -57,6 +57,9 @@ mount -t overlay overlay -o "lowerdir=$R/tmp,upperdir=/rigtmp/upper,workdir=/rig
   fail "mounting /tmp (overlay of the host's /tmp and a tmpfs) failed"
 mount -t tmpfs -o mode=755 tmpfs "$R/run" || fail "mounting tmpfs on /run failed"
 mount -t configfs configfs "$R/sys/kernel/config" || fail "mounting configfs failed"
+# tracefs: the gpio_value tracepoint counts what a program drives on a line.
+mount -t tracefs tracefs "$R/sys/kernel/tracing" || fail "mounting tracefs failed"
+mount -t debugfs debugfs "$R/sys/kernel/debug" || fail "mounting debugfs failed"
 mkdir -p "$R/run/pmd-target"
 
 # Keep the display for the program under test: no text console on it.
@@ -82,6 +85,11 @@ chip=$(cat "$G/gpio-bank0/chip_name")
 dev=$(cat "$G/dev_name")
 [ -d "$R/sys/devices/platform/$dev/$chip" ] ||
   fail "gpio-sim: /sys/devices/platform/$dev/$chip does not exist"
+base=""
+for c in "$R"/sys/class/gpio/gpiochip*; do
+  [ "$(cat "$c/label" 2>/dev/null)" = pmd-sim ] && base=$(cat "$c/base")
+done
+[ -n "$base" ] || fail "gpio-sim: no /sys/class/gpio/gpiochip* labelled pmd-sim"
 i=0
 while [ ! -e "$R/dev/$chip" ] && [ "$i" -lt 50 ]; do sleep 0.1; i=$((i + 1)); done
 [ -e "$R/dev/$chip" ] || fail "gpio-sim: /dev/$chip did not appear"
@@ -94,6 +102,7 @@ export PMD_GPIOSIM_CHIP='/dev/$chip'
 export PMD_GPIOSIM_NAME='$chip'
 export PMD_GPIOSIM_LABEL='pmd-sim'
 export PMD_GPIOSIM_LINES='$PMD_RIG_GPIO_LINES'
+export PMD_GPIOSIM_BASE='$base'
 export PMD_GPIOSIM_SYSFS='/sys/devices/platform/$dev/$chip'
 export PMD_GPIOSIM_CONFIGFS='/sys/kernel/config/gpio-sim/pmd'
 EOF

@@ -50,6 +50,19 @@ for level in 1 0; do
   if [ "$v" = "$level" ]; then ok "gpioset 7=$level reads $v in sim_gpio7/value"; else bad "gpioset 7=$level reads '$v' in sim_gpio7/value"; fi
 done
 
+# Output pulses counted by the kernel's gpio_value tracepoint (gpio-sim has
+# no events for outputs): three pulses on line 4 are six "set" records.
+T=/sys/kernel/tracing
+gpio=$((PMD_GPIOSIM_BASE + 4))
+echo "gpio == $gpio" >"$T/events/gpio/gpio_value/filter"
+echo 1 >"$T/events/gpio/gpio_value/enable"
+echo >"$T/trace"
+for v in 1 0 1 0 1 0; do gpioset "$chip" "4=$v"; done
+echo 0 >"$T/events/gpio/gpio_value/enable"
+sets=$(grep -c "gpio_value: $gpio set" "$T/trace")
+rises=$(grep -c "gpio_value: $gpio set 1" "$T/trace")
+if [ "$sets" = 6 ] && [ "$rises" = 3 ]; then ok "gpio_value trace: 3 pulses on line 4 (gpio $gpio)"; else bad "gpio_value trace: $sets sets, $rises of them to 1, on gpio $gpio; expected 6 and 3"; fi
+
 # Edge events (gpio-sim's interrupts come from the rebuilt irq_sim): two pull
 # changes on line 3 give a rising and a falling edge through the chip.
 echo pull-down >"$sysfs/sim_gpio3/pull"
