@@ -365,13 +365,16 @@ qpid=$!
 # Screendump handshake: whenever $share/screendump.request exists and
 # $share/screendump.done does not, write $share/screendump.ppm from qemu's
 # monitor, then create screendump.done (empty on success, the error otherwise).
+# qemu writes into the run directory (an HMP argument cannot hold spaces, a
+# share path may), and the picture is renamed into the share whole.
 screendump() {
-  local out="$share/screendump.ppm" err
-  rm -f "$out"
-  if err=$("$PYTHON" "$HERE/monitor.py" "$monitor" "screendump $out" 2>&1) && [ -s "$out" ]; then
+  local out="$share/screendump.ppm" dump="$rundir/screendump.ppm" err
+  rm -f "$out" "$dump"
+  if err=$("$PYTHON" "$HERE/monitor.py" "$monitor" "screendump $dump" 2>&1) && [ -s "$dump" ] &&
+    err=$(cp "$dump" "$out.tmp" 2>&1 && mv "$out.tmp" "$out" 2>&1); then
     : >"$share/screendump.done.tmp"
   else
-    [ -n "$err" ] || err="qemu wrote no $out"
+    [ -n "$err" ] || err="qemu wrote no $dump"
     msg "screendump failed: $err"
     echo "screendump failed: $err" >"$share/screendump.done.tmp"
   fi
