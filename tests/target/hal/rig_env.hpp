@@ -1,22 +1,21 @@
-// What the target rig (tests/target/README.md) tells a test in the guest.
+// Small helpers of the hal tests in the target rig (tests/target/README.md),
+// over tests/common/target_rig.hpp.
 #pragma once
 
-#include <cstdlib>
 #include <fstream>
 #include <string>
 
+#include "target_rig.hpp"
+
 namespace pmd::test {
 
-inline std::string rig_env(const char* name) {
-  const char* v = std::getenv(name);
-  return v != nullptr ? v : "";
-}
+inline std::string rig_env(const char* name) { return target::env(name); }
 
 // Runs only in the rig (pmd_add_target_test registers it there); anywhere
 // else the test says so and skips.
 #define PMD_REQUIRE_TARGET_RIG()                                                                  \
   do {                                                                                            \
-    if (::pmd::test::rig_env("PMD_TARGET") != "1")                                                \
+    if (!::pmd::target::in_rig())                                                                 \
       GTEST_SKIP() << "runs in the target rig only (tests/target/run.sh sets PMD_TARGET=1)";      \
   } while (0)
 

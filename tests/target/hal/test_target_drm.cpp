@@ -9,9 +9,6 @@
 #include <xf86drm.h>
 #include <xf86drmMode.h>
 
-#include <filesystem>
-#include <fstream>
-#include <thread>
 
 #include <nlohmann/json.hpp>
 
@@ -19,6 +16,7 @@
 #include "metrology/fringe/pattern.hpp"
 #include "must.hpp"
 #include "rig_env.hpp"
+#include "target_rig.hpp"
 
 namespace pmd::hal {
 namespace {
@@ -54,26 +52,6 @@ CrtcState crtc_state() {
   return s;
 }
 
-// QEMU's view of the display, through the rig's screendump handshake.
-std::vector<std::uint8_t> screendump(int* w, int* h) {
-  const std::string share = test::rig_env("PMD_TARGET_SHARE");
-  std::filesystem::remove(share + "/screendump.done");
-  std::ofstream(share + "/screendump.request").close();
-  for (int i = 0; i < 600 && !std::filesystem::exists(share + "/screendump.done"); ++i) std::this_thread::sleep_for(50ms);
-  std::filesystem::remove(share + "/screendump.request");
-  if (!std::filesystem::exists(share + "/screendump.done")) return {};
-  std::filesystem::remove(share + "/screendump.done");
-  std::ifstream f(share + "/screendump.ppm", std::ios::binary);
-  std::string magic;
-  int maxv = 0;
-  f >> magic >> *w >> *h >> maxv;
-  f.get();
-  if (magic != "P6" || maxv != 255) return {};
-  std::vector<std::uint8_t> rgb(static_cast<std::size_t>(*w) * static_cast<std::size_t>(*h) * 3);
-  f.read(reinterpret_cast<char*>(rgb.data()), static_cast<std::streamsize>(rgb.size()));
-  return f ? rgb : std::vector<std::uint8_t>{};
-}
-
 TEST(TargetDrm, PatternsFlipInOrderAndTheScreenShowsThemExactly) {
   PMD_REQUIRE_TARGET_RIG();
   const CrtcState before = crtc_state();
@@ -104,14 +82,14 @@ TEST(TargetDrm, PatternsFlipInOrderAndTheScreenShowsThemExactly) {
     for (int y = 0; y < m.height; ++y)
       for (int x = 0; x < m.width; ++x) img[static_cast<std::size_t>(y) * static_cast<std::size_t>(m.width) + static_cast<std::size_t>(x)] = static_cast<std::uint8_t>((x * 7 + y * 13) & 0xff);
     must(d.display->show({img.data(), m.width, m.height, static_cast<std::size_t>(m.width)}, 2000ms), "show");
-    int w = 0, h = 0;
-    const auto rgb = screendump(&w, &h);
-    ASSERT_FALSE(rgb.empty()) << "no screendump from the host";
-    ASSERT_EQ(w, m.width);
-    ASSERT_EQ(h, m.height);
+    const target::Screendump dump = target::screendump();
+    ASSERT_TRUE(dump.ok()) << dump.error;
+    ASSERT_EQ(dump.width, m.width);
+    ASSERT_EQ(dump.height, m.height);
     std::size_t wrong = 0;
-    for (std::size_t i = 0; i < img.size(); ++i)
-      if (rgb[3 * i] != img[i] || rgb[3 * i + 1] != img[i] || rgb[3 * i + 2] != img[i]) ++wrong;
+    for (int y = 0; y < m.height; ++y)
+      for (int x = 0; x < m.width; ++x)
+        if (dump.at(x, y) != 0x010101u * img[static_cast<std::size_t>(y) * static_cast<std::size_t>(m.width) + static_cast<std::size_t>(x)]) ++wrong;
     EXPECT_EQ(wrong, 0u) << "pixels that differ from the pattern";
   }
   const CrtcState after = crtc_state();

@@ -7,6 +7,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <fstream>
 #include <future>
 #include <thread>
 
@@ -37,30 +38,59 @@ json stage_config() {
                 {"inputs", {{"wafer_present", {{"line", "pmd4"}, {"debounce_ms", 10}}}, {"door_closed", {{"line", "pmd5"}, {"active_low", true}}}}}}}};
 }
 
-TEST(TargetGpiod, TriggerPulsesAreSeenOnTheLine) {
+// Every value the kernel sets on a gpio-sim line, from its gpio_value
+// tracepoint (gpio-sim has no events for outputs, and sampling would miss
+// 100 us pulses): the rig's recipe, tests/target/README.md.
+class LineTrace {
+ public:
+  explicit LineTrace(int offset) : gpio_(std::stoi(rig_env("PMD_GPIOSIM_BASE")) + offset) {
+    EXPECT_TRUE(test::write_file_text(kT + "/events/gpio/gpio_value/filter", "gpio == " + std::to_string(gpio_)));
+    EXPECT_TRUE(test::write_file_text(kT + "/events/gpio/gpio_value/enable", "1"));
+    EXPECT_TRUE(test::write_file_text(kT + "/trace", ""));
+  }
+  ~LineTrace() { (void)test::write_file_text(kT + "/events/gpio/gpio_value/enable", "0"); }
+  // The values set, in order.
+  std::vector<int> sets() const {
+    std::ifstream f(kT + "/trace");
+    std::vector<int> out;
+    const std::string key = "gpio_value: " + std::to_string(gpio_) + " set ";
+    for (std::string line; std::getline(f, line);) {
+      const auto p = line.find(key);
+      if (p != std::string::npos) out.push_back(line[p + key.size()] - '0');
+    }
+    return out;
+  }
+
+ private:
+  inline static const std::string kT = "/sys/kernel/tracing";
+  int gpio_;
+};
+
+TEST(TargetGpiod, TriggerPulsesAreCountedOnTheLine) {
   PMD_REQUIRE_TARGET_RIG();
   for (bool active_low : {false, true}) {
     SCOPED_TRACE(active_low ? "active low" : "active high");
     const int offset = active_low ? 1 : 0;
     Devices d = must(open_devices(json{{"trigger", {{"backend", "gpiod"}, {"chip", rig_env("PMD_GPIOSIM_CHIP")},
-                                                    {"line", "pmd" + std::to_string(offset)}, {"width_us", 30000},
+                                                    {"line", "pmd" + std::to_string(offset)}, {"width_us", 100},
                                                     {"active_low", active_low}}}}),
                      "open");
-    must(d.trigger->arm(), "arm");
     const int idle = active_low ? 1 : 0;
+    LineTrace trace(offset);
+    must(d.trigger->arm(), "arm");
     EXPECT_EQ(line_value(offset), idle);
-    int seen = 0;
-    const int n = 5;
-    for (int k = 0; k < n; ++k) {
-      auto pulse = std::async(std::launch::async, [&] { return d.trigger->fire(); });
-      std::this_thread::sleep_for(10ms);  // inside the 30 ms pulse
-      if (line_value(offset) == 1 - idle) ++seen;
-      must(pulse.get(), "fire");
-      EXPECT_EQ(line_value(offset), idle);
-    }
-    EXPECT_EQ(seen, n);
-    EXPECT_EQ(d.trigger->count(), static_cast<std::uint64_t>(n));
+    const int n = 20;
+    for (int k = 0; k < n; ++k) must(d.trigger->fire(), "fire");
+    EXPECT_EQ(line_value(offset), idle);
     must(d.trigger->disarm(), "disarm");
+    // Each pulse is one set to the active level and one back; arm and
+    // disarm set the idle level.
+    const std::vector<int> sets = trace.sets();
+    int pulses = 0;
+    for (std::size_t i = 0; i + 1 < sets.size(); ++i)
+      if (sets[i] == 1 - idle && sets[i + 1] == idle) ++pulses;
+    EXPECT_EQ(pulses, n);
+    EXPECT_EQ(d.trigger->count(), static_cast<std::uint64_t>(n));
   }
 }
 
