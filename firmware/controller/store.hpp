@@ -1,0 +1,192 @@
+// The durable result store of pmdd (issue 10, item 5): recipe versions and
+// measurement results on disk, indexed by one SQLite file.
+//
+// Layout under the state directory (docs/store.md):
+//   <state>/index.sqlite            the index (WAL mode, synchronous=FULL)
+//   <state>/lock                    flock()ed while a Store is open
+//   <state>/results/<id>/           one directory per finished measurement
+//   <state>/recipes/<name>/<v>.json each recipe version, immutable
+//
+// The guarantees, in one place:
+//  - A measurement is visible as "done" only after its files are durable:
+//    the result directory is filled under a temporary name, every file and
+//    the directory are fsynced, it is renamed to results/<id>, and only then
+//    is the row updated, in one transaction (DESIGN.md "Persistence").
+//  - After a crash (kill -9, power loss) the next open() repairs: rows left
+//    "running" become "aborted", and anything under results/ that is not
+//    the directory of a "done" row (temporaries, a renamed directory whose
+//    row never committed, a purge cut short) is removed.
+//  - A failure (full disk, a fill that fails, an abort while writing)
+//    changes no stored result and marks nothing done.
+//
+// Threads: every public member may be called from any thread; one mutex
+// guards the SQLite connection. finish_measurement() runs `fill` without
+// holding it, so a long write never blocks queries.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <set>
+#include <string>
+#include <vector>
+
+#include "metrology/core/status.hpp"
+
+struct sqlite3;  // the connection is private: callers never see SQLite
+
+namespace pmd::controller {
+
+struct StoreOptions {
+  // Upper bound on the bytes of all "done" result directories; 0 = none.
+  // Enforced after each finish_measurement() and at open() (see purge rules
+  // on finish_measurement).
+  std::uint64_t quota_bytes = 0;
+  // error_code given to rows found "running" at open (the process died):
+  // the controller's numbered code for "interrupted", from its table.
+  int interrupted_error_code = 0;
+};
+
+struct RecipeVersion {
+  std::string name;
+  int version = 0;
+  std::string json_text;
+  std::int64_t created_unix_ms = 0;
+};
+
+struct MeasurementRecord {
+  std::int64_t id = 0;
+  std::string wafer_id;  // 1..32 printable ASCII
+  std::string lot;       // 0..16 printable ASCII
+  int slot = 0;          // 0..255
+  std::string kind;      // "single" | "pre" | "post"
+  std::string recipe_name;
+  int recipe_version = 0;
+  std::string calibration_id;  // 0..128 printable ASCII
+  std::string state;           // "running" | "done" | "failed" | "aborted" | "purged"
+  int error_code = 0;          // the controller's numbered code (failed/aborted)
+  std::string error_message;
+  std::int64_t started_unix_ms = 0, finished_unix_ms = 0;
+  std::optional<double> stress_mean_mpa, stress_x_center_mpa, stress_y_center_mpa, bow_um, warp_um, radius_m;
+  std::string judgement = "none";      // "none" | "pass" | "fail"
+  std::optional<std::int64_t> pre_id;  // a post measurement: the pre it was paired with
+  std::uint64_t bytes = 0;             // size of its result directory (sum of file sizes)
+};
+
+struct MeasurementQuery {
+  std::optional<std::string> wafer_id, lot, state;
+  std::optional<std::int64_t> from_unix_ms, to_unix_ms;  // started_unix_ms in [from, to)
+  std::optional<std::int64_t> before_id;                 // paging: only ids below this one
+  int limit = 100;                                       // 1..10000
+};
+
+// What open() repaired, for the daemon's log.
+struct RecoveryReport {
+  std::vector<std::int64_t> aborted;       // rows that were "running"
+  std::vector<std::string> removed;        // entries removed under results/ and recipes/
+  std::vector<std::int64_t> missing;       // "done" rows whose directory had gone: now "purged"
+  std::vector<std::int64_t> purged;        // purged to meet the quota at open
+};
+
+// What finish_measurement() did beyond marking the measurement done.
+struct FinishOutcome {
+  std::vector<std::int64_t> purged;  // measurements whose files were deleted for the quota
+  bool over_quota = false;           // still over the quota: nothing more could be purged
+};
+
+class Store {
+ public:
+  // Opens (creating if needed) the store in state_dir and recovers from a
+  // crash. Errors: kBusy if another Store holds the directory (any process);
+  // kFormat naming index.sqlite if it is not an SQLite database or has a
+  // newer schema; kNotFound if index.sqlite is missing while results/ holds
+  // results (a new empty index would delete them); kIo otherwise.
+  static Expected<std::unique_ptr<Store>> open(const std::filesystem::path& state_dir, StoreOptions options = {});
+  ~Store();
+  Store(const Store&) = delete;
+  Store& operator=(const Store&) = delete;
+
+  // --- Recipes: each version immutable, files the truth, rows the index.
+  // Returns the new version number (1, 2, ...); text identical to the latest
+  // version returns that version and stores nothing. Putting a deleted name
+  // again revives it with the next version number. json_text must be JSON
+  // (1 byte .. 1 MiB); its schema is the recipe module's business.
+  Expected<int> put_recipe(const std::string& name, const std::string& json_text);
+  // The latest version when `version` is unset (kNotFound if the name was
+  // deleted); any stored version, deleted name or not, when it is set.
+  Expected<RecipeVersion> get_recipe(const std::string& name, std::optional<int> version = std::nullopt);
+  // The latest version of each name not deleted, by name.
+  Expected<std::vector<RecipeVersion>> list_recipes();
+  // No new measurement may use the name; every version stays readable by
+  // number, so measurements that used one can always be reprocessed.
+  Status delete_recipe(const std::string& name);
+
+  // --- Measurements.
+  // Validates the draft (every error names its field), checks that its
+  // recipe version exists and is not deleted, and, for a post with pre_id,
+  // that pre_id is a "done" pre of the same wafer; commits a "running" row
+  // and returns its id. started_unix_ms = 0 means now. id, state, metrics,
+  // judgement, bytes, errors and finished time of the draft are ignored.
+  Expected<std::int64_t> begin_measurement(MeasurementRecord draft);
+
+  // Writes results/<id> through `fill` (given a temporary directory to fill;
+  // the store fsyncs every file in it, so `fill` may use plain writes), then
+  // sets the row "done" with final_fields' metrics, judgement and
+  // finished_unix_ms (0 = now) and the directory's bytes, in one
+  // transaction. Then, if the done results exceed the quota, deletes the
+  // files of the oldest done measurements (their rows stay, state "purged")
+  // until under it: never the one just written, never a pre referenced by a
+  // running or done post.
+  // On failure nothing is done and the row stays "running" for the caller to
+  // fail_measurement() with its code: kIo naming the path with "no space
+  // left on device" on a full disk, fill's own error, kInvalidArgument if the
+  // row is not running (or was failed/aborted while fill ran: its files are
+  // then discarded), kBusy if another finish of the same id is under way.
+  // fill may be called from any thread; it runs without the store's lock.
+  Expected<FinishOutcome> finish_measurement(std::int64_t id,
+                                             const std::function<Status(const std::filesystem::path& dir)>& fill,
+                                             const MeasurementRecord& final_fields);
+  // A running measurement ends "failed" or "aborted" with the controller's
+  // code and message (truncated to 1024 bytes).
+  Status fail_measurement(std::int64_t id, const std::string& state, int error_code, const std::string& message);
+
+  Expected<MeasurementRecord> get(std::int64_t id);
+  // Newest first (by id, which grows in begin order).
+  Expected<std::vector<MeasurementRecord>> query(const MeasurementQuery& q);
+  // The latest "done" pre of that wafer, or nullopt: what a post pairs with.
+  Expected<std::optional<MeasurementRecord>> latest_pre(const std::string& wafer_id);
+
+  // Where a measurement's files are; meaningful only while its row is "done".
+  std::filesystem::path result_dir(std::int64_t id) const;
+  const std::filesystem::path& state_dir() const { return state_dir_; }
+  const RecoveryReport& recovery() const { return recovery_; }
+  // Bytes of all done results, as the quota counts them.
+  Expected<std::uint64_t> used_bytes();
+
+ private:
+  Store(std::filesystem::path state_dir, StoreOptions options);
+  Status init();                                  // schema, then recover()
+  Status recover();                               // the crash repair described above
+  Status enforce_quota(std::int64_t keep_id, FinishOutcome* out);  // lock held
+  Expected<MeasurementRecord> get_locked(std::int64_t id);
+  Expected<std::optional<RecipeVersion>> latest_recipe_locked(const std::string& name, bool* deleted);
+
+  std::filesystem::path state_dir_;
+  std::filesystem::path index_path_;
+  StoreOptions options_;
+  std::mutex mu_;                          // guards db_ and finishing_
+  sqlite3* db_ = nullptr;
+  int lock_fd_ = -1;                       // flock on <state>/lock, held for the Store's life
+  std::set<std::int64_t> finishing_;       // ids inside finish_measurement()
+  RecoveryReport recovery_;
+};
+
+// Input checks, exposed for the controller's own early validation (recipes,
+// the gRPC service): each returns an error naming `field`.
+Status validate_wafer_id(const std::string& wafer_id, const std::string& field = "wafer_id");
+Status validate_recipe_name(const std::string& name, const std::string& field = "recipe_name");
+
+}  // namespace pmd::controller

@@ -1,0 +1,11 @@
+# The controller (issue 10). test_store: the durable result store on a real
+# SQLite file, with store_crash_helper for the kill -9 loop.
+add_executable(store_crash_helper store_crash_helper.cpp)
+target_link_libraries(store_crash_helper PRIVATE pmd_store pmd_dataset)
+pmd_warnings(store_crash_helper)
+
+find_package(SQLite3 REQUIRED)  # the test reads the index's pragmas itself
+pmd_add_test(test_store test_store.cpp)
+target_link_libraries(test_store PRIVATE pmd_store pmd_dataset SQLite::SQLite3 Threads::Threads)
+add_dependencies(test_store store_crash_helper)
+target_compile_definitions(test_store PRIVATE PMD_STORE_CRASH_HELPER="$<TARGET_FILE:store_crash_helper>")

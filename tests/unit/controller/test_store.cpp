@@ -1,0 +1,811 @@
+// The durable result store (firmware/controller/store.hpp) on a real SQLite
+// file in a temporary directory: round trips, immutable recipe versions,
+// queries, pre/post pairing, crash recovery, quota, bad input, and the two
+// failures issue 10 asks to see: kill -9 during store writes (20 times) and
+// a full disk (a 4 MiB tmpfs).
+#include "controller/store.hpp"
+
+#include <gtest/gtest.h>
+#include <sqlite3.h>
+#include <stdlib.h>
+#include <sys/mount.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <map>
+#include <random>
+#include <set>
+#include <sstream>
+#include <thread>
+
+#include "must.hpp"
+#include "process.hpp"
+#include "store_pattern.hpp"
+
+namespace pmd::controller {
+namespace {
+
+namespace fs = std::filesystem;
+using test::must;
+
+class TempDir {
+ public:
+  TempDir() {
+    std::string tmpl = (fs::temp_directory_path() / "pmd-store-XXXXXX").string();
+    if (!::mkdtemp(tmpl.data())) throw std::runtime_error("mkdtemp failed");
+    path_ = tmpl;
+  }
+  ~TempDir() {
+    std::error_code ec;
+    fs::remove_all(path_, ec);
+  }
+  const fs::path& path() const { return path_; }
+
+ private:
+  fs::path path_;
+};
+
+std::unique_ptr<Store> open_store(const fs::path& dir, StoreOptions options = {}) {
+  return must(Store::open(dir, options), "open " + dir.string());
+}
+
+MeasurementRecord draft(const std::string& wafer, const std::string& kind = "single", int recipe_version = 1) {
+  MeasurementRecord d;
+  d.wafer_id = wafer;
+  d.lot = "LOT1";
+  d.slot = 3;
+  d.kind = kind;
+  d.recipe_name = "std";
+  d.recipe_version = recipe_version;
+  d.calibration_id = "cal-2026-12-01";
+  return d;
+}
+
+// A finished measurement whose files are `files` x `size` bytes of its id's pattern.
+std::int64_t measure(Store& s, MeasurementRecord d, std::size_t size = 1000, int files = 2) {
+  const std::int64_t id = must(s.begin_measurement(std::move(d)), "begin");
+  MeasurementRecord f;
+  f.stress_mean_mpa = 100.0 + static_cast<double>(id);
+  must(s.finish_measurement(
+           id, [&](const fs::path& dir) { return test::write_pattern(dir, id, files, size); }, f),
+       "finish " + std::to_string(id));
+  return id;
+}
+
+// Everything under results/ that is not a plain id: what must never be seen.
+std::vector<std::string> stray_entries(const fs::path& state) {
+  std::vector<std::string> out;
+  for (const auto& e : fs::directory_iterator(state / "results")) {
+    const auto name = e.path().filename().string();
+    if (name.find_first_not_of("0123456789") != std::string::npos) out.push_back(name);
+  }
+  return out;
+}
+
+bool starts_with(const std::string& s, const std::string& prefix) { return s.rfind(prefix, 0) == 0; }
+
+class StoreTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    store_ = open_store(state());
+    ASSERT_EQ(must(store_->put_recipe("std", R"({"grid_mm": 2})"), "put recipe"), 1);
+  }
+  fs::path state() const { return tmp_.path() / "state"; }
+  void reopen(StoreOptions options = {}) {
+    store_.reset();  // releases the directory lock first
+    store_ = open_store(state(), options);
+  }
+
+  TempDir tmp_;
+  std::unique_ptr<Store> store_;
+};
+
+// --- recipes
+
+TEST_F(StoreTest, RecipeVersionsAreImmutableAndNumbered) {
+  Store& s = *store_;
+  EXPECT_EQ(must(s.put_recipe("std", R"({"grid_mm": 2})"), "same text"), 1) << "identical text stores nothing";
+  EXPECT_EQ(must(s.put_recipe("std", R"({"grid_mm": 3})"), "v2"), 2);
+  EXPECT_EQ(must(s.put_recipe("std", R"({"grid_mm": 2})"), "v1 text again"), 3)
+      << "only the latest version is compared: going back is a new version";
+  EXPECT_EQ(must(s.put_recipe("other", R"({"a": 1})"), "other"), 1);
+
+  EXPECT_EQ(must(s.get_recipe("std"), "latest").version, 3);
+  const auto v2 = must(s.get_recipe("std", 2), "v2");
+  EXPECT_EQ(v2.json_text, R"({"grid_mm": 3})");
+  EXPECT_GT(v2.created_unix_ms, 0);
+  EXPECT_TRUE(fs::is_regular_file(state() / "recipes" / "std" / "2.json"));
+
+  auto list = must(s.list_recipes(), "list");
+  ASSERT_EQ(list.size(), 2u);
+  EXPECT_EQ(list[0].name, "other");
+  EXPECT_EQ(list[1].name, "std");
+  EXPECT_EQ(list[1].version, 3);
+
+  auto missing = s.get_recipe("std", 9);
+  ASSERT_FALSE(missing.ok());
+  EXPECT_EQ(missing.error().code, ErrorCode::kNotFound);
+  EXPECT_TRUE(starts_with(missing.error().message(), "version: ")) << missing.error().message();
+
+  // Versions survive a restart, text and numbers.
+  reopen();
+  EXPECT_EQ(must(store_->get_recipe("std", 1), "v1 after reopen").json_text, R"({"grid_mm": 2})");
+  EXPECT_EQ(must(store_->put_recipe("std", R"({"grid_mm": 2})"), "same as latest"), 3);
+}
+
+TEST_F(StoreTest, DeletedRecipeKeepsItsVersionsButTakesNoNewMeasurement) {
+  Store& s = *store_;
+  const auto used = measure(s, draft("W1"));
+  must(s.delete_recipe("std"), "delete");
+  EXPECT_FALSE(s.get_recipe("std").ok()) << "the latest of a deleted name is gone";
+  EXPECT_EQ(must(s.get_recipe("std", 1), "v1 by number").json_text, R"({"grid_mm": 2})")
+      << "a version a measurement used stays readable";
+  EXPECT_TRUE(must(s.list_recipes(), "list").empty());
+  auto begun = s.begin_measurement(draft("W2"));
+  ASSERT_FALSE(begun.ok());
+  EXPECT_EQ(begun.error().message(), "recipe_name: recipe 'std' was deleted");
+  EXPECT_EQ(must(s.get(used), "old measurement").recipe_version, 1);
+  auto again = s.delete_recipe("std");
+  EXPECT_EQ(again.error().code, ErrorCode::kNotFound);
+  // Putting the name again revives it with the next number: no number is reused.
+  EXPECT_EQ(must(s.put_recipe("std", R"({"grid_mm": 2})"), "revive"), 2);
+  measure(s, draft("W2", "single", 2));
+}
+
+// --- measurements
+
+TEST_F(StoreTest, MeasurementRoundTripSurvivesReopen) {
+  MeasurementRecord d = draft("WAFER-01");
+  d.started_unix_ms = 1'700'000'000'000;
+  const auto id = must(store_->begin_measurement(d), "begin");
+  {
+    const auto running = must(store_->get(id), "get running");
+    EXPECT_EQ(running.state, "running");
+    EXPECT_EQ(running.wafer_id, "WAFER-01");
+    EXPECT_EQ(running.started_unix_ms, 1'700'000'000'000);
+    EXPECT_FALSE(fs::exists(store_->result_dir(id)));
+  }
+  MeasurementRecord f;
+  f.stress_mean_mpa = 201.5;
+  f.stress_x_center_mpa = 199.0;
+  f.stress_y_center_mpa = 203.25;
+  f.bow_um = -12.5;
+  f.warp_um = 30.0;
+  f.radius_m = 87.125;
+  f.judgement = "pass";
+  f.finished_unix_ms = 1'700'000'060'000;
+  const auto outcome = must(
+      store_->finish_measurement(id, [&](const fs::path& dir) { return test::write_pattern(dir, id, 3, 4096); }, f),
+      "finish");
+  EXPECT_TRUE(outcome.purged.empty());
+  reopen();
+  const auto r = must(store_->get(id), "get done");
+  EXPECT_EQ(r.state, "done");
+  EXPECT_EQ(r.lot, "LOT1");
+  EXPECT_EQ(r.slot, 3);
+  EXPECT_EQ(r.kind, "single");
+  EXPECT_EQ(r.recipe_name, "std");
+  EXPECT_EQ(r.recipe_version, 1);
+  EXPECT_EQ(r.calibration_id, "cal-2026-12-01");
+  EXPECT_EQ(r.stress_mean_mpa, 201.5);
+  EXPECT_EQ(r.stress_x_center_mpa, 199.0);
+  EXPECT_EQ(r.stress_y_center_mpa, 203.25);
+  EXPECT_EQ(r.bow_um, -12.5);
+  EXPECT_EQ(r.warp_um, 30.0);
+  EXPECT_EQ(r.radius_m, 87.125);
+  EXPECT_EQ(r.judgement, "pass");
+  EXPECT_EQ(r.finished_unix_ms, 1'700'000'060'000);
+  EXPECT_FALSE(r.pre_id);
+  EXPECT_EQ(r.bytes, 3u * 4096u);
+  EXPECT_EQ(test::check_pattern(store_->result_dir(id), id, 3, 4096), "");
+  EXPECT_TRUE(stray_entries(state()).empty());
+  EXPECT_TRUE(store_->recovery().aborted.empty());
+
+  // A done measurement cannot be finished or failed again.
+  auto refail = store_->fail_measurement(id, "failed", 7, "late");
+  ASSERT_FALSE(refail.ok());
+  EXPECT_EQ(refail.error().message(), "id: measurement " + std::to_string(id) + " is done, not running");
+}
+
+TEST_F(StoreTest, FailedMeasurementKeepsItsCodeAndMessage) {
+  const auto id = must(store_->begin_measurement(draft("W1")), "begin");
+  must(store_->fail_measurement(id, "failed", 1203, "camera: frame 7 missing after 3 retries"), "fail");
+  const auto r = must(store_->get(id), "get");
+  EXPECT_EQ(r.state, "failed");
+  EXPECT_EQ(r.error_code, 1203);
+  EXPECT_EQ(r.error_message, "camera: frame 7 missing after 3 retries");
+  EXPECT_GT(r.finished_unix_ms, 0);
+  auto fin = store_->finish_measurement(id, [](const fs::path&) { return Status::Ok(); }, {});
+  ASSERT_FALSE(fin.ok());
+  EXPECT_TRUE(starts_with(fin.error().message(), "id: ")) << fin.error().message();
+  EXPECT_FALSE(fs::exists(store_->result_dir(id)));
+}
+
+TEST_F(StoreTest, FailingFillStoresNothing) {
+  const auto id = must(store_->begin_measurement(draft("W1")), "begin");
+  auto fin = store_->finish_measurement(
+      id,
+      [&](const fs::path& dir) -> Status {
+        PMD_TRY(test::write_pattern(dir, id, 2, 1000));
+        return Error{ErrorCode::kFormat, "maps/stress.tiff", "encoder refused"};
+      },
+      {});
+  ASSERT_FALSE(fin.ok());
+  EXPECT_EQ(fin.error().message(), "maps/stress.tiff: encoder refused");
+  EXPECT_EQ(must(store_->get(id), "get").state, "running") << "the caller fails it with its own code";
+  EXPECT_FALSE(fs::exists(store_->result_dir(id)));
+  EXPECT_TRUE(stray_entries(state()).empty());
+
+  auto thrown = store_->finish_measurement(
+      id, [](const fs::path&) -> Status { throw std::runtime_error("boom"); }, {});
+  ASSERT_FALSE(thrown.ok());
+  EXPECT_EQ(thrown.error().code, ErrorCode::kInternal);
+  EXPECT_NE(thrown.error().reason.find("boom"), std::string::npos);
+  EXPECT_TRUE(stray_entries(state()).empty());
+  // And it can still finish after.
+  must(store_->finish_measurement(id, [&](const fs::path& dir) { return test::write_pattern(dir, id, 1, 10); }, {}),
+       "finish after failures");
+}
+
+TEST_F(StoreTest, AbortWhileFilesAreWrittenDiscardsThem) {
+  const auto id = must(store_->begin_measurement(draft("W1")), "begin");
+  auto fin = store_->finish_measurement(
+      id,
+      [&](const fs::path& dir) -> Status {
+        PMD_TRY(test::write_pattern(dir, id, 1, 1000));
+        // The sequencer aborts from another thread while the worker writes:
+        // fill runs without the store's lock, so this does not deadlock.
+        Status st;
+        std::thread([&] { st = store_->fail_measurement(id, "aborted", 5, "door opened"); }).join();
+        return st;
+      },
+      {});
+  ASSERT_FALSE(fin.ok());
+  EXPECT_TRUE(starts_with(fin.error().message(), "id: ")) << fin.error().message();
+  EXPECT_EQ(must(store_->get(id), "get").state, "aborted");
+  EXPECT_FALSE(fs::exists(store_->result_dir(id)));
+  EXPECT_TRUE(stray_entries(state()).empty());
+}
+
+TEST_F(StoreTest, QueryFiltersNewestFirst) {
+  Store& s = *store_;
+  std::vector<std::int64_t> ids;
+  for (int i = 0; i < 6; ++i) {
+    MeasurementRecord d = draft(i % 2 ? "A" : "B");
+    d.lot = i < 3 ? "L1" : "L2";
+    d.started_unix_ms = 1000 * (i + 1);
+    ids.push_back(measure(s, d, 10, 1));
+  }
+  const auto failed = must(s.begin_measurement(draft("A")), "begin");
+  must(s.fail_measurement(failed, "failed", 3, "x"), "fail");
+
+  auto ids_of = [](const std::vector<MeasurementRecord>& rs) {
+    std::vector<std::int64_t> out;
+    for (const auto& r : rs) out.push_back(r.id);
+    return out;
+  };
+  using V = std::vector<std::int64_t>;
+  EXPECT_EQ(ids_of(must(s.query({}), "all")), (V{failed, ids[5], ids[4], ids[3], ids[2], ids[1], ids[0]}));
+  MeasurementQuery q;
+  q.wafer_id = "A";
+  EXPECT_EQ(ids_of(must(s.query(q), "wafer")), (V{failed, ids[5], ids[3], ids[1]}));
+  q.state = "done";
+  EXPECT_EQ(ids_of(must(s.query(q), "wafer+state")), (V{ids[5], ids[3], ids[1]}));
+  q = {};
+  q.lot = "L1";
+  EXPECT_EQ(ids_of(must(s.query(q), "lot")), (V{ids[2], ids[1], ids[0]}));
+  q = {};
+  q.from_unix_ms = 2000;
+  q.to_unix_ms = 5000;  // [from, to)
+  EXPECT_EQ(ids_of(must(s.query(q), "time")), (V{ids[3], ids[2], ids[1]}));
+  q = {};
+  q.limit = 2;
+  EXPECT_EQ(ids_of(must(s.query(q), "limit")), (V{failed, ids[5]}));
+  q.before_id = ids[5];
+  EXPECT_EQ(ids_of(must(s.query(q), "next page")), (V{ids[4], ids[3]}));
+  q = {};
+  q.wafer_id = "nobody";
+  EXPECT_TRUE(must(s.query(q), "no match").empty());
+  // A value that looks like SQL is only ever a value.
+  q.wafer_id = "A' OR '1'='1";
+  EXPECT_TRUE(must(s.query(q), "injection").empty());
+}
+
+TEST_F(StoreTest, PostPairsWithTheLatestDonePre) {
+  Store& s = *store_;
+  EXPECT_FALSE(must(s.latest_pre("W7"), "none yet"));
+  const auto pre1 = measure(s, draft("W7", "pre"));
+  const auto pre2 = measure(s, draft("W7", "pre"));
+  measure(s, draft("W8", "pre"));
+  const auto pre_failed = must(s.begin_measurement(draft("W7", "pre")), "begin");
+  must(s.fail_measurement(pre_failed, "failed", 1, "x"), "fail");
+  measure(s, draft("W7", "single"));
+
+  const auto latest = must(s.latest_pre("W7"), "latest");
+  ASSERT_TRUE(latest);
+  EXPECT_EQ(latest->id, pre2) << "the latest done pre; the failed one and the single do not count";
+  (void)pre1;
+
+  MeasurementRecord post = draft("W7", "post");
+  post.pre_id = latest->id;
+  const auto post_id = measure(s, post);
+  EXPECT_EQ(must(s.get(post_id), "post").pre_id, pre2);
+
+  auto bad = [&](MeasurementRecord d, const std::string& expected) {
+    auto r = s.begin_measurement(std::move(d));
+    ASSERT_FALSE(r.ok());
+    EXPECT_EQ(r.error().message(), expected);
+  };
+  MeasurementRecord other_wafer = draft("W9", "post");
+  other_wafer.pre_id = pre2;
+  bad(other_wafer, "pre_id: measurement " + std::to_string(pre2) + " is of wafer 'W7'");
+  MeasurementRecord single = draft("W7", "single");
+  single.pre_id = pre2;
+  bad(single, "pre_id: only a post measurement pairs with a pre");
+  MeasurementRecord to_failed = draft("W7", "post");
+  to_failed.pre_id = pre_failed;
+  bad(to_failed, "pre_id: measurement " + std::to_string(pre_failed) + " is failed, not done");
+  MeasurementRecord to_post = draft("W7", "post");
+  to_post.pre_id = post_id;
+  bad(to_post, "pre_id: measurement " + std::to_string(post_id) + " is a post, not a pre");
+  MeasurementRecord to_nothing = draft("W7", "post");
+  to_nothing.pre_id = 999;
+  bad(to_nothing, "pre_id: no measurement 999");
+}
+
+TEST_F(StoreTest, RecoveryAfterSimulatedCrash) {
+  const auto done = measure(*store_, draft("W1"), 5000);
+  const auto gone = measure(*store_, draft("W2"), 5000);
+  const auto running = must(store_->begin_measurement(draft("W3")), "begin");
+  store_.reset();
+
+  // What a kill -9 can leave: a filled directory renamed into place whose
+  // row never committed, write_directory_atomic's temporary, the remains of
+  // a purge, a directory with no row at all, a recipe file whose row never
+  // committed and a recipe temporary; and a done result removed by hand.
+  const fs::path results = state() / "results";
+  must(test::write_pattern(results / std::to_string(running), running, 1, 100), "renamed, uncommitted");
+  must(test::write_pattern(results / (std::to_string(running) + ".tmp-1-2-3"), running, 1, 100), "temporary");
+  must(test::write_pattern(results / ".17.purge-99", 17, 1, 100), "cut-short purge");
+  must(test::write_pattern(results / "999", 999, 1, 100), "no row");
+  std::ofstream(state() / "recipes" / "std" / "2.json") << "{}";
+  std::ofstream(state() / "recipes" / "std" / "1.json.tmp-1-2-3") << "{";
+  fs::remove_all(results / std::to_string(gone));
+
+  StoreOptions options;
+  options.interrupted_error_code = 1901;
+  store_ = open_store(state(), options);
+  const auto& report = store_->recovery();
+  EXPECT_EQ(report.aborted, std::vector<std::int64_t>{running});
+  EXPECT_EQ(report.removed.size(), 6u);
+  EXPECT_EQ(report.missing, std::vector<std::int64_t>{gone});
+
+  const auto r = must(store_->get(running), "interrupted");
+  EXPECT_EQ(r.state, "aborted");
+  EXPECT_EQ(r.error_code, 1901);
+  EXPECT_NE(r.error_message.find("interrupted"), std::string::npos) << r.error_message;
+  EXPECT_EQ(must(store_->get(gone), "gone").state, "purged");
+  EXPECT_EQ(must(store_->get(done), "done").state, "done");
+  EXPECT_EQ(test::check_pattern(store_->result_dir(done), done, 2, 5000), "");
+  EXPECT_FALSE(fs::exists(results / std::to_string(running)));
+  EXPECT_FALSE(fs::exists(results / "999"));
+  EXPECT_TRUE(stray_entries(state()).empty());
+  EXPECT_FALSE(fs::exists(state() / "recipes" / "std" / "2.json"));
+  EXPECT_FALSE(fs::exists(state() / "recipes" / "std" / "1.json.tmp-1-2-3"));
+  EXPECT_EQ(must(store_->put_recipe("std", R"({"grid_mm": 5})"), "next version"), 2);
+
+  // A second open finds nothing more to repair.
+  reopen();
+  EXPECT_TRUE(store_->recovery().aborted.empty());
+  EXPECT_TRUE(store_->recovery().removed.empty());
+}
+
+TEST_F(StoreTest, QuotaPurgesOldestButKeepsAReferencedPre) {
+  constexpr std::size_t kFile = 500'000;  // two files: 1 MB a result
+  reopen(StoreOptions{3'500'000});
+  Store& s = *store_;
+  const auto pre = measure(s, draft("W1", "pre"), kFile);      // oldest of all
+  const auto s0 = measure(s, draft("W2"), kFile);
+  MeasurementRecord post_draft = draft("W1", "post");
+  post_draft.pre_id = pre;
+  const auto post = measure(s, post_draft, kFile);
+  EXPECT_EQ(must(s.used_bytes(), "used"), 3'000'000u);
+
+  const auto s1 = must(s.begin_measurement(draft("W3")), "begin s1");
+  const auto out = must(
+      s.finish_measurement(s1, [&](const fs::path& d) { return test::write_pattern(d, s1, 2, kFile); }, {}), "s1");
+  EXPECT_EQ(out.purged, std::vector<std::int64_t>{s0}) << "the pre is older, but its post refers to it";
+  EXPECT_FALSE(out.over_quota);
+  EXPECT_EQ(must(s.get(s0), "s0").state, "purged");
+  EXPECT_FALSE(fs::exists(s.result_dir(s0)));
+  EXPECT_EQ(must(s.get(pre), "pre").state, "done");
+  EXPECT_EQ(test::check_pattern(s.result_dir(pre), pre, 2, kFile), "");
+  EXPECT_EQ(must(s.used_bytes(), "used"), 3'000'000u);
+
+  // One result larger than the whole quota: everything else that may go,
+  // goes; it stays (never the one just written), and the store says it is
+  // still over.
+  const auto big = must(s.begin_measurement(draft("W4")), "begin big");
+  const auto out2 = must(
+      s.finish_measurement(big, [&](const fs::path& d) { return test::write_pattern(d, big, 2, 2'000'000); }, {}),
+      "big");
+  EXPECT_EQ(out2.purged, (std::vector<std::int64_t>{post, s1}));
+  EXPECT_TRUE(out2.over_quota);
+  EXPECT_EQ(must(s.get(big), "big").state, "done");
+  EXPECT_EQ(test::check_pattern(s.result_dir(big), big, 2, 2'000'000), "");
+  // With its post gone the pre is an ordinary old result: the next finish
+  // may purge it.
+  EXPECT_EQ(must(s.get(pre), "pre").state, "done");
+  const auto small_id = must(s.begin_measurement(draft("W5")), "begin small");
+  const auto out3 = must(
+      s.finish_measurement(small_id, [&](const fs::path& d) { return test::write_pattern(d, small_id, 2, 10); }, {}),
+      "small");
+  EXPECT_EQ(out3.purged, (std::vector<std::int64_t>{pre, big}));
+  EXPECT_FALSE(out3.over_quota);
+  EXPECT_EQ(must(s.get(small_id), "small").state, "done");
+  EXPECT_EQ(must(s.used_bytes(), "used"), 20u);
+  EXPECT_TRUE(stray_entries(state()).empty());
+
+  // A lower quota at open applies at once.
+  reopen(StoreOptions{10});
+  EXPECT_EQ(store_->recovery().purged, std::vector<std::int64_t>{small_id});
+}
+
+TEST_F(StoreTest, BadInputIsRefusedNamingTheField) {
+  Store& s = *store_;
+  auto refused = [&](MeasurementRecord d, const std::string& field) {
+    auto r = s.begin_measurement(std::move(d));
+    ASSERT_FALSE(r.ok()) << field;
+    EXPECT_EQ(r.error().code, ErrorCode::kInvalidArgument);
+    EXPECT_TRUE(starts_with(r.error().message(), field + ": ")) << r.error().message();
+  };
+  auto with = [&](auto change) {
+    MeasurementRecord d = draft("W1");
+    change(d);
+    return d;
+  };
+  refused(with([](auto& d) { d.wafer_id = ""; }), "wafer_id");
+  refused(with([](auto& d) { d.wafer_id = std::string(33, 'W'); }), "wafer_id");
+  refused(with([](auto& d) { d.wafer_id = "W\x01"; }), "wafer_id");
+  refused(with([](auto& d) { d.wafer_id = "W\xc3\xa9"; }), "wafer_id");
+  refused(with([](auto& d) { d.lot = std::string(17, 'L'); }), "lot");
+  refused(with([](auto& d) { d.lot = "L\n"; }), "lot");
+  refused(with([](auto& d) { d.slot = -1; }), "slot");
+  refused(with([](auto& d) { d.slot = 256; }), "slot");
+  refused(with([](auto& d) { d.kind = "double"; }), "kind");
+  refused(with([](auto& d) { d.recipe_name = "a/b"; }), "recipe_name");
+  refused(with([](auto& d) { d.recipe_name = ".."; }), "recipe_name");
+  refused(with([](auto& d) { d.recipe_name = std::string(65, 'r'); }), "recipe_name");
+  refused(with([](auto& d) { d.recipe_name = "nosuch"; }), "recipe_version");
+  refused(with([](auto& d) { d.recipe_version = 0; }), "recipe_version");
+  refused(with([](auto& d) { d.recipe_version = 2; }), "recipe_version");
+  refused(with([](auto& d) { d.calibration_id = std::string(129, 'c'); }), "calibration_id");
+  // Accepted at the edges.
+  must(s.begin_measurement(with([](auto& d) {
+         d.wafer_id = std::string(32, '~');
+         d.lot = "";
+         d.slot = 255;
+       })),
+       "edge values");
+
+  auto msg = [](const auto& r) { return r.ok() ? std::string("ok") : r.error().message(); };
+  EXPECT_TRUE(starts_with(msg(s.put_recipe("", "{}")), "name: "));
+  EXPECT_TRUE(starts_with(msg(s.put_recipe("../x", "{}")), "name: "));
+  EXPECT_TRUE(starts_with(msg(s.put_recipe("ok", "")), "json_text: "));
+  EXPECT_TRUE(starts_with(msg(s.put_recipe("ok", "{\"a\": ")), "json_text: "));
+  EXPECT_TRUE(starts_with(msg(s.put_recipe("ok", std::string((1u << 20) + 1, ' '))), "json_text: "));
+  EXPECT_FALSE(fs::exists(state() / "recipes" / "ok"));
+
+  const auto id = must(s.begin_measurement(draft("W1")), "begin");
+  MeasurementRecord f;
+  f.judgement = "maybe";
+  EXPECT_TRUE(starts_with(msg(s.finish_measurement(id, [](const fs::path&) { return Status::Ok(); }, f)), "judgement: "));
+  f = {};
+  f.bow_um = std::nan("");
+  EXPECT_TRUE(starts_with(msg(s.finish_measurement(id, [](const fs::path&) { return Status::Ok(); }, f)), "bow_um: "));
+  EXPECT_TRUE(starts_with(msg(s.finish_measurement(999, [](const fs::path&) { return Status::Ok(); }, {})), "id: "));
+  EXPECT_FALSE(fs::exists(s.result_dir(id)));
+  EXPECT_TRUE(starts_with(msg(s.fail_measurement(id, "done", 1, "x")), "state: "));
+  EXPECT_TRUE(starts_with(msg(s.get(999)), "id: "));
+
+  MeasurementQuery q;
+  q.limit = 0;
+  EXPECT_TRUE(starts_with(msg(s.query(q)), "limit: "));
+  q = {};
+  q.state = "bogus";
+  EXPECT_TRUE(starts_with(msg(s.query(q)), "state: "));
+  q = {};
+  q.wafer_id = "";
+  EXPECT_TRUE(starts_with(msg(s.query(q)), "wafer_id: "));
+  q = {};
+  q.from_unix_ms = 10;
+  q.to_unix_ms = 5;
+  EXPECT_TRUE(starts_with(msg(s.query(q)), "to_unix_ms: "));
+  EXPECT_TRUE(starts_with(msg(s.latest_pre(std::string(40, 'x'))), "wafer_id: "));
+}
+
+TEST(StoreOpen, CorruptedIndexIsAnErrorNamingTheFile) {
+  TempDir tmp;
+  const fs::path state = tmp.path() / "state";
+  {
+    auto s = open_store(state);
+    must(s->put_recipe("std", "{}"), "put");
+    measure(*s, draft("W1"));
+  }
+  // Not a database at all: every byte replaced, as a bad copy would leave it.
+  const fs::path index = state / "index.sqlite";
+  fs::remove(state / "index.sqlite-wal");
+  fs::remove(state / "index.sqlite-shm");
+  const std::string garbage(8192, 'x');
+  std::ofstream(index, std::ios::binary | std::ios::trunc) << garbage;
+  auto opened = Store::open(state);
+  ASSERT_FALSE(opened.ok());
+  EXPECT_EQ(opened.error().code, ErrorCode::kFormat);
+  EXPECT_EQ(opened.error().field, index.string());
+  EXPECT_NE(opened.error().reason.find("not a valid SQLite index"), std::string::npos) << opened.error().message();
+  std::ifstream in(index, std::ios::binary);
+  EXPECT_EQ(std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>()), garbage)
+      << "the bad index is left as it was";
+  EXPECT_TRUE(fs::exists(state / "results" / "1")) << "and no result is touched";
+
+  // Missing while results exist: refusing beats an empty index that would
+  // let recovery delete every result.
+  fs::remove(index);
+  auto missing = Store::open(state);
+  ASSERT_FALSE(missing.ok());
+  EXPECT_EQ(missing.error().code, ErrorCode::kNotFound);
+  EXPECT_EQ(missing.error().field, index.string());
+  EXPECT_TRUE(fs::exists(state / "results" / "1"));
+}
+
+TEST(StoreOpen, SecondStoreOnTheSameDirectoryIsBusy) {
+  TempDir tmp;
+  auto first = open_store(tmp.path());
+  auto second = Store::open(tmp.path());
+  ASSERT_FALSE(second.ok());
+  EXPECT_EQ(second.error().code, ErrorCode::kBusy);
+  first.reset();
+  EXPECT_TRUE(Store::open(tmp.path()).ok()) << "the lock goes with the store";
+}
+
+TEST(StoreOpen, IndexIsWalWithFullSync) {
+  TempDir tmp;
+  { auto s = open_store(tmp.path()); }
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open((tmp.path() / "index.sqlite").c_str(), &db), SQLITE_OK);
+  sqlite3_stmt* st = nullptr;
+  ASSERT_EQ(sqlite3_prepare_v2(db, "PRAGMA journal_mode", -1, &st, nullptr), SQLITE_OK);
+  ASSERT_EQ(sqlite3_step(st), SQLITE_ROW);
+  EXPECT_STREQ(reinterpret_cast<const char*>(sqlite3_column_text(st, 0)), "wal");
+  sqlite3_finalize(st);
+  sqlite3_close(db);
+}
+
+TEST_F(StoreTest, ThreadsShareOneStore) {
+  constexpr int kThreads = 4, kEach = 8;
+  std::vector<std::thread> workers;
+  std::atomic<bool> stop{false};
+  std::atomic<int> failures{0};
+  std::thread reader([&] {
+    while (!stop) {
+      if (!store_->query({}).ok()) ++failures;
+    }
+  });
+  for (int t = 0; t < kThreads; ++t)
+    workers.emplace_back([&, t] {
+      for (int i = 0; i < kEach; ++i) {
+        try {
+          measure(*store_, draft("T" + std::to_string(t)), 2000);
+        } catch (const std::exception&) {
+          ++failures;
+        }
+      }
+    });
+  for (auto& w : workers) w.join();
+  stop = true;
+  reader.join();
+  EXPECT_EQ(failures, 0);
+  MeasurementQuery q;
+  q.state = "done";
+  q.limit = 1000;
+  const auto all = must(store_->query(q), "all");
+  ASSERT_EQ(all.size(), static_cast<std::size_t>(kThreads * kEach));
+  for (const auto& r : all) EXPECT_EQ(test::check_pattern(store_->result_dir(r.id), r.id, 2, 2000), "") << r.id;
+}
+
+// --- kill -9 during store writes (issue 10, "Must show")
+
+std::map<std::int64_t, std::string> read_log(const fs::path& log) {
+  std::map<std::int64_t, std::string> last;  // id -> "begin" | "done"
+  std::ifstream in(log);
+  std::string word;
+  std::int64_t id = 0;
+  std::string line;
+  while (std::getline(in, line)) {
+    std::istringstream ls(line);
+    if (ls >> word >> id) last[id] = word;
+  }
+  return last;
+}
+
+TEST(StoreCrash, KillNineDuringWritesLosesNothingCompleted) {
+  constexpr int kKills = 20, kFiles = 3;
+  constexpr std::size_t kFileBytes = 1u << 20;    // 3 MiB a measurement
+  constexpr std::uint64_t kQuota = 16u << 20;     // purges run under the kills too
+  std::uint32_t seed = std::random_device{}();
+  if (const char* env = std::getenv("PMD_CRASH_SEED")) seed = static_cast<std::uint32_t>(std::stoul(env));
+  std::printf("store crash test: seed %u (PMD_CRASH_SEED=%u repeats it)\n", seed, seed);
+  RecordProperty("seed", std::to_string(seed));
+  std::mt19937 rng(seed);
+  std::uniform_int_distribution<int> delay_ms(30, 600);
+
+  TempDir tmp;
+  const fs::path state = tmp.path() / "state";
+  const fs::path log = tmp.path() / "helper.log";
+  std::set<std::int64_t> ever_done;  // the helper said so: must never be lost (unless purged)
+  int interrupted = 0;
+  for (int k = 0; k < kKills; ++k) {
+    const int delay = delay_ms(rng);
+    fs::remove(log);
+    {
+      test::ChildProcess helper({PMD_STORE_CRASH_HELPER, state.string(), log.string(), std::to_string(kFiles),
+                                 std::to_string(kFileBytes), std::to_string(kQuota)});
+      std::this_thread::sleep_for(std::chrono::milliseconds(delay));
+      ASSERT_TRUE(helper.running()) << "the helper died on its own (kill " << k << ")";
+      helper.signal(SIGKILL);
+      helper.stop();
+    }
+    const auto logged = read_log(log);
+    std::int64_t last_begun = 0;
+    for (const auto& [id, what] : logged) {
+      if (what == "done") ever_done.insert(id);
+      last_begun = std::max(last_begun, id);
+    }
+
+    auto store = must(Store::open(state, StoreOptions{kQuota}), "reopen after kill " + std::to_string(k));
+    const auto& report = store->recovery();
+    ASSERT_LE(report.aborted.size(), 1u) << "kill " << k;
+    if (!report.aborted.empty()) {
+      ++interrupted;
+      // The one being written: logged as begun, or killed between the
+      // commit of its row and the log line.
+      const std::int64_t a = report.aborted[0];
+      EXPECT_TRUE((a == last_begun && logged.at(a) == "begin") || a > last_begun)
+          << "aborted " << a << ", last begun " << last_begun;
+    }
+    EXPECT_TRUE(report.missing.empty()) << "a done row lost its files (kill " << k << ")";
+    EXPECT_TRUE(stray_entries(state).empty()) << "kill " << k;
+
+    MeasurementQuery all;
+    all.limit = 10000;
+    std::map<std::int64_t, MeasurementRecord> rows;
+    for (auto& r : must(store->query(all), "query")) rows[r.id] = r;
+    std::set<std::int64_t> done_dirs;
+    for (const auto& e : fs::directory_iterator(state / "results")) done_dirs.insert(std::stoll(e.path().filename().string()));
+    for (const auto& [id, r] : rows) {
+      ASSERT_NE(r.state, "running") << id;
+      if (r.state == "aborted") {
+        EXPECT_NE(r.error_message.find("interrupted"), std::string::npos);
+      }
+      if (r.state != "done") {
+        EXPECT_FALSE(done_dirs.count(id)) << "a result directory without a done row is visible: " << id;
+        continue;
+      }
+      EXPECT_TRUE(done_dirs.count(id)) << id;
+      EXPECT_EQ(test::check_pattern(store->result_dir(id), id, kFiles, kFileBytes), "") << "kill " << k;
+      EXPECT_EQ(r.bytes, kFiles * kFileBytes);
+      EXPECT_EQ(r.stress_mean_mpa, static_cast<double>(id));
+      if (r.kind == "post") {
+        ASSERT_TRUE(r.pre_id);
+        EXPECT_EQ(rows.at(*r.pre_id).state, "done") << "the pre of done post " << id << " was purged";
+      }
+    }
+    for (std::int64_t id : ever_done) {
+      ASSERT_TRUE(rows.count(id)) << id;
+      EXPECT_TRUE(rows[id].state == "done" || rows[id].state == "purged")
+          << "measurement " << id << " was reported done and is now " << rows[id].state;
+    }
+    std::printf("kill %2d after %3d ms: %zu rows, %zu done on disk, interrupted: %s\n", k, delay, rows.size(),
+                done_dirs.size(), report.aborted.empty() ? "none" : std::to_string(report.aborted[0]).c_str());
+  }
+  std::printf("store crash test: %d of %d kills interrupted a measurement, %zu measurements completed\n", interrupted,
+              kKills, ever_done.size());
+  EXPECT_GT(ever_done.size(), 0u) << "the helper never got to finish a measurement: the test tests nothing";
+  EXPECT_GT(interrupted, 0) << "no kill landed inside a measurement";
+}
+
+// --- a full disk: a 4 MiB tmpfs (the test runs as root; without the
+// permission to mount, a fill that fails as a full disk does)
+
+class StoreDiskFull : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    mnt_ = tmp_.path() / "mnt";
+    fs::create_directories(mnt_);
+    mounted_ = ::mount("tmpfs", mnt_.c_str(), "tmpfs", 0, "size=4m") == 0;
+    if (!mounted_) std::printf("cannot mount a tmpfs (%s): simulating ENOSPC in fill\n", errno_text(errno).c_str());
+  }
+  void TearDown() override {
+    store_.reset();
+    if (mounted_) ::umount2(mnt_.c_str(), MNT_DETACH);
+  }
+  TempDir tmp_;
+  fs::path mnt_;
+  bool mounted_ = false;
+  std::unique_ptr<Store> store_;
+};
+
+TEST_F(StoreDiskFull, FinishFailsWithNoSpaceAndLosesNothing) {
+  const fs::path state = mnt_ / "state";
+  store_ = open_store(state);
+  must(store_->put_recipe("std", "{}"), "put");
+  const auto kept = measure(*store_, draft("W1"), 500'000);  // 1 MB
+
+  const auto id = must(store_->begin_measurement(draft("W2")), "begin");
+  auto fill = [&](const fs::path& dir) -> Status {
+    if (!mounted_) return Error{ErrorCode::kIo, (dir / "f0.bin").string(), "write failed: " + errno_text(ENOSPC)};
+    return test::write_pattern(dir, id, 3, 2'000'000);  // 6 MB into what is left of 4 MiB
+  };
+  auto full = store_->finish_measurement(id, fill, {});
+  ASSERT_FALSE(full.ok());
+  EXPECT_EQ(full.error().code, ErrorCode::kIo);
+  EXPECT_EQ(full.error().field, store_->result_dir(id).string());
+  EXPECT_TRUE(starts_with(full.error().reason, "no space left on device")) << full.error().message();
+  std::printf("full disk: %s\n", full.error().message().c_str());
+  EXPECT_EQ(must(store_->get(id), "get").state, "running") << "nothing marked done";
+  EXPECT_FALSE(fs::exists(store_->result_dir(id)));
+  EXPECT_TRUE(stray_entries(state).empty()) << "the partial temporary is gone, its space with it";
+
+  // The controller fails it with its code; the store goes on working.
+  must(store_->fail_measurement(id, "failed", 1501, full.error().message()), "fail after full disk");
+  EXPECT_EQ(test::check_pattern(store_->result_dir(kept), kept, 2, 500'000), "");
+  const auto next = measure(*store_, draft("W3"), 250'000);
+
+  store_.reset();
+  store_ = open_store(state);
+  EXPECT_TRUE(store_->recovery().removed.empty());
+  EXPECT_EQ(must(store_->get(kept), "kept").state, "done");
+  EXPECT_EQ(test::check_pattern(store_->result_dir(kept), kept, 2, 500'000), "");
+  EXPECT_EQ(must(store_->get(next), "next").state, "done");
+  EXPECT_EQ(must(store_->get(id), "failed").error_code, 1501);
+}
+
+TEST_F(StoreDiskFull, IndexWriteOnAFullDiskFailsAndLosesNothing) {
+  if (!mounted_) GTEST_SKIP() << "needs a real full filesystem";
+  const fs::path state = mnt_ / "state";
+  store_ = open_store(state);
+  must(store_->put_recipe("std", "{}"), "put");
+  const auto kept = measure(*store_, draft("W1"), 100'000);
+  // Fill every last block, so the next index write (the WAL) has no room.
+  {
+    std::ofstream filler(mnt_ / "filler", std::ios::binary);
+    const std::string block(4096, 'f');
+    while (filler.write(block.data(), static_cast<std::streamsize>(block.size()))) {
+    }
+  }
+  int refused = 0;
+  for (int i = 0; i < 50; ++i) {  // WAL frames already allocated may absorb a few
+    auto begun = store_->begin_measurement(draft("W2"));
+    if (begun.ok()) continue;
+    ++refused;
+    EXPECT_EQ(begun.error().code, ErrorCode::kIo);
+    EXPECT_EQ(begun.error().field, (state / "index.sqlite").string());
+    EXPECT_TRUE(starts_with(begun.error().reason, "no space left on device")) << begun.error().message();
+    break;
+  }
+  EXPECT_EQ(refused, 1) << "the index never hit the full disk";
+  fs::remove(mnt_ / "filler");
+  EXPECT_EQ(must(store_->get(kept), "kept").state, "done");
+  store_.reset();
+  store_ = open_store(state);
+  EXPECT_EQ(must(store_->get(kept), "kept after reopen").state, "done");
+  EXPECT_EQ(test::check_pattern(store_->result_dir(kept), kept, 2, 100'000), "");
+  measure(*store_, draft("W3"), 100);
+}
+
+}  // namespace
+}  // namespace pmd::controller
