@@ -647,7 +647,7 @@ TEST(StoreCrash, KillNineDuringWritesLosesNothingCompleted) {
   const fs::path state = tmp.path() / "state";
   const fs::path log = tmp.path() / "helper.log";
   std::set<std::int64_t> ever_done;  // the helper said so: must never be lost (unless purged)
-  int interrupted = 0;
+  int interrupted = 0, tally_temps = 0, tally_uncommitted = 0, tally_purges = 0;
   for (int k = 0; k < kKills; ++k) {
     const int delay = delay_ms(rng);
     fs::remove(log);
@@ -709,11 +709,28 @@ TEST(StoreCrash, KillNineDuringWritesLosesNothingCompleted) {
       EXPECT_TRUE(rows[id].state == "done" || rows[id].state == "purged")
           << "measurement " << id << " was reported done and is now " << rows[id].state;
     }
-    std::printf("kill %2d after %3d ms: %zu rows, %zu done on disk, interrupted: %s\n", k, delay, rows.size(),
-                done_dirs.size(), report.aborted.empty() ? "none" : std::to_string(report.aborted[0]).c_str());
+    // Where the kill landed, as recovery saw it: inside fill (a temporary),
+    // between the rename and the commit (a plain id without a done row), or
+    // inside a purge (a renamed-away directory).
+    int temps = 0, uncommitted = 0, purges = 0;
+    for (const auto& p : report.removed) {
+      const auto name = fs::path(p).filename().string();
+      if (name.find(".tmp-") != std::string::npos) ++temps;
+      else if (name.find(".purge-") != std::string::npos) ++purges;
+      else if (name.find_first_not_of("0123456789") == std::string::npos) ++uncommitted;
+    }
+    tally_temps += temps;
+    tally_uncommitted += uncommitted;
+    tally_purges += purges;
+    std::printf("kill %2d after %3d ms: %zu rows, %zu done on disk, interrupted: %s, removed: %d temporary, "
+                "%d renamed but uncommitted, %d cut-short purge\n",
+                k, delay, rows.size(), done_dirs.size(),
+                report.aborted.empty() ? "none" : std::to_string(report.aborted[0]).c_str(), temps, uncommitted,
+                purges);
   }
-  std::printf("store crash test: %d of %d kills interrupted a measurement, %zu measurements completed\n", interrupted,
-              kKills, ever_done.size());
+  std::printf("store crash test: %d of %d kills interrupted a measurement, %zu measurements completed; recovery "
+              "removed %d temporaries, %d renamed-but-uncommitted directories, %d cut-short purges\n",
+              interrupted, kKills, ever_done.size(), tally_temps, tally_uncommitted, tally_purges);
   EXPECT_GT(ever_done.size(), 0u) << "the helper never got to finish a measurement: the test tests nothing";
   EXPECT_GT(interrupted, 0) << "no kill landed inside a measurement";
 }
