@@ -142,7 +142,8 @@ Error db_error(sqlite3* db, const fs::path& index, int rc, const std::string& wh
   if (primary == SQLITE_FULL) return Error{ErrorCode::kIo, index.string(), "no space left on device (" + what + ")"};
   if (primary == SQLITE_NOTADB || primary == SQLITE_CORRUPT)
     return Error{ErrorCode::kFormat, index.string(),
-                 "not a valid SQLite index (" + msg + "); move it away to rebuild, results/ stay on disk"};
+                 "not a valid SQLite index (" + msg + "); restore it from a backup: pmdd starts no new index "
+                 "over stored results"};
   if (primary == SQLITE_BUSY || primary == SQLITE_LOCKED)
     return Error{ErrorCode::kBusy, index.string(), "index is locked (" + what + ": " + msg + ")"};
   return Error{ErrorCode::kIo, index.string(), what + ": " + msg};
@@ -391,9 +392,12 @@ Status Store::init() {
     Stmt s(db_, "PRAGMA quick_check");
     rc = s.step();
     if (rc != SQLITE_ROW) return db_error(db_, index_path_, rc, "quick_check");
-    if (s.text(0) != "ok")
+    if (std::string first = s.text(0); first != "ok") {
+      std::replace(first.begin(), first.end(), '\n', ' ');  // the one line a tool prints
       return Error{ErrorCode::kFormat, index_path_.string(),
-                   "index is corrupted (" + s.text(0) + "); move it away to rebuild, results/ stay on disk"};
+                   "not a valid SQLite index (quick_check: " + first + "); restore it from a backup: pmdd "
+                   "starts no new index over stored results"};
+    }
   }
   int version = 0;
   {

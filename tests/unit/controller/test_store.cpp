@@ -12,6 +12,7 @@
 #include <unistd.h>
 
 #include <atomic>
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -547,6 +548,7 @@ TEST(StoreOpen, CorruptedIndexIsAnErrorNamingTheFile) {
   EXPECT_EQ(opened.error().code, ErrorCode::kFormat);
   EXPECT_EQ(opened.error().field, index.string());
   EXPECT_NE(opened.error().reason.find("not a valid SQLite index"), std::string::npos) << opened.error().message();
+  std::printf("corrupted index: %s\n", opened.error().message().c_str());
   std::ifstream in(index, std::ios::binary);
   EXPECT_EQ(std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>()), garbage)
       << "the bad index is left as it was";
@@ -560,6 +562,29 @@ TEST(StoreOpen, CorruptedIndexIsAnErrorNamingTheFile) {
   EXPECT_EQ(missing.error().code, ErrorCode::kNotFound);
   EXPECT_EQ(missing.error().field, index.string());
   EXPECT_TRUE(fs::exists(state / "results" / "1"));
+}
+
+TEST(StoreOpen, DamagedPagesBehindAValidHeaderAreAnError) {
+  TempDir tmp;
+  {
+    auto s = open_store(tmp.path());
+    must(s->put_recipe("std", "{}"), "put");
+    for (int i = 0; i < 300; ++i) must(s->begin_measurement(draft("W" + std::to_string(i))), "begin");
+  }
+  const fs::path index = tmp.path() / "index.sqlite";
+  ASSERT_GT(fs::file_size(index), 4u * 4096u);
+  {
+    // Pages 2 and 3 overwritten: the header still says SQLite.
+    std::fstream f(index, std::ios::in | std::ios::out | std::ios::binary);
+    f.seekp(4096);
+    const std::string junk(2 * 4096, '\x5a');
+    f.write(junk.data(), static_cast<std::streamsize>(junk.size()));
+  }
+  auto opened = Store::open(tmp.path());
+  ASSERT_FALSE(opened.ok());
+  EXPECT_EQ(opened.error().code, ErrorCode::kFormat);
+  EXPECT_EQ(opened.error().field, index.string());
+  std::printf("damaged index: %s\n", opened.error().message().c_str());
 }
 
 TEST(StoreOpen, SecondStoreOnTheSameDirectoryIsBusy) {
@@ -615,6 +640,37 @@ TEST_F(StoreTest, ThreadsShareOneStore) {
   const auto all = must(store_->query(q), "all");
   ASSERT_EQ(all.size(), static_cast<std::size_t>(kThreads * kEach));
   for (const auto& r : all) EXPECT_EQ(test::check_pattern(store_->result_dir(r.id), r.id, 2, 2000), "") << r.id;
+}
+
+// Figures for docs/store.md, printed, not asserted: they depend on the disk.
+TEST_F(StoreTest, TimingOnThisDisk) {
+  using clock = std::chrono::steady_clock;
+  auto ms = [](clock::duration d) { return std::chrono::duration<double, std::milli>(d).count(); };
+  std::vector<double> begin_ms, finish_ms;
+  for (int i = 0; i < 7; ++i) {
+    auto t0 = clock::now();
+    const auto id = must(store_->begin_measurement(draft("T")), "begin");
+    auto t1 = clock::now();
+    must(store_->finish_measurement(
+             id, [&](const fs::path& d) { return test::write_pattern(d, id, 3, 1u << 20); }, {}),
+         "finish");
+    auto t2 = clock::now();
+    begin_ms.push_back(ms(t1 - t0));
+    finish_ms.push_back(ms(t2 - t1));
+  }
+  for (int i = 0; i < 200; ++i) {
+    const auto id = must(store_->begin_measurement(draft("R")), "begin");
+    must(store_->fail_measurement(id, "failed", 1, "x"), "fail");
+  }
+  const auto t0 = clock::now();
+  reopen();
+  const double open_ms = ms(clock::now() - t0);
+  std::sort(begin_ms.begin(), begin_ms.end());
+  std::sort(finish_ms.begin(), finish_ms.end());
+  std::printf("timing on %s: begin median %.2f ms, finish of 3 x 1 MiB median %.1f ms (min %.1f, max %.1f), "
+              "open with 207 rows and 7 results %.1f ms\n",
+              fs::temp_directory_path().c_str(), begin_ms[3], finish_ms[3], finish_ms.front(), finish_ms.back(),
+              open_ms);
 }
 
 // --- kill -9 during store writes (issue 10, "Must show")
