@@ -71,7 +71,7 @@ Status make_dir_durable(const fs::path& dir) {
   if (fs::is_directory(dir, ec)) return Status::Ok();
   if (!fs::create_directories(dir, ec) && !fs::is_directory(dir))
     return Error{ErrorCode::kIo, dir.string(), "cannot create directory: " + ec.message()};
-  return fsync_dir(dir.parent_path());
+  return fsync_dir(dir.has_parent_path() ? dir.parent_path() : fs::path("."));
 }
 
 // fill() may write with plain streams: every file and directory it made is
@@ -337,10 +337,25 @@ Expected<std::unique_ptr<Store>> Store::open(const fs::path& state_dir, StoreOpt
   return store;
 }
 
+// A new empty index over stored files would make recovery delete every one
+// of them (no row, so not a result): refused, whatever emptied the index.
+Status Store::refuse_new_index_over_stored_files(const std::string& how) const {
+  std::error_code ec;
+  std::size_t results = 0, recipes = 0;
+  for (const auto& e : fs::directory_iterator(state_dir_ / "results", ec))
+    if (is_decimal(e.path().filename().string())) ++results;
+  for (const auto& dir : fs::directory_iterator(state_dir_ / "recipes", ec))
+    for (const auto& f : fs::directory_iterator(dir.path(), ec))
+      if (f.path().extension() == ".json") ++recipes;
+  if (results + recipes == 0) return Status::Ok();
+  return Error{ErrorCode::kNotFound, index_path_.string(),
+               how + ", but the state directory holds " + std::to_string(results) + " results and " +
+                   std::to_string(recipes) + " recipe versions; restore the index from a backup"};
+}
+
 Status Store::init() {
   std::error_code ec;
-  if (!fs::is_directory(state_dir_, ec) && !fs::create_directories(state_dir_, ec))
-    return Error{ErrorCode::kIo, state_dir_.string(), "cannot create state directory: " + ec.message()};
+  PMD_TRY(make_dir_durable(state_dir_));
 
   // Two daemons on one state directory would each "recover" the other's
   // running measurement; the kernel drops the lock when a process dies.
@@ -355,16 +370,7 @@ Status Store::init() {
   }
 
   const fs::path results = state_dir_ / "results";
-  if (!fs::exists(index_path_, ec)) {
-    // A new empty index would make recovery delete every result on disk.
-    std::size_t found = 0;
-    for (const auto& e : fs::directory_iterator(results, ec))
-      if (is_decimal(e.path().filename().string())) ++found;
-    if (found > 0)
-      return Error{ErrorCode::kNotFound, index_path_.string(),
-                   "missing, but results/ holds " + std::to_string(found) +
-                       " result directories; restore the index or move results/ away"};
-  }
+  if (!fs::exists(index_path_, ec)) PMD_TRY(refuse_new_index_over_stored_files("missing"));
   PMD_TRY(make_dir_durable(results));
   PMD_TRY(make_dir_durable(state_dir_ / "recipes"));
 
@@ -410,6 +416,7 @@ Status Store::init() {
     return Error{ErrorCode::kFormat, index_path_.string(),
                  "schema version " + std::to_string(version) + " is newer than this pmdd's (" +
                      std::to_string(kSchemaVersion) + ")"};
+  if (version == 0) PMD_TRY(refuse_new_index_over_stored_files("empty (no schema)"));
   if (version < kSchemaVersion) {
     Txn t(db_, index_path_);
     PMD_TRY(t.begin());

@@ -102,8 +102,9 @@ class Store {
   // Opens (creating if needed) the store in state_dir and recovers from a
   // crash. Errors: kBusy if another Store holds the directory (any process);
   // kFormat naming index.sqlite if it is not an SQLite database or has a
-  // newer schema; kNotFound if index.sqlite is missing while results/ holds
-  // results (a new empty index would delete them); kIo otherwise.
+  // newer schema; kNotFound if index.sqlite is missing or empty while
+  // results/ or recipes/ hold files (a new empty index would let recovery
+  // delete them); kIo otherwise.
   static Expected<std::unique_ptr<Store>> open(const std::filesystem::path& state_dir, StoreOptions options = {});
   ~Store();
   Store(const Store&) = delete;
@@ -170,6 +171,7 @@ class Store {
   Store(std::filesystem::path state_dir, StoreOptions options);
   Status init();                                  // schema, then recover()
   Status recover();                               // the crash repair described above
+  Status refuse_new_index_over_stored_files(const std::string& how) const;
   Status enforce_quota(std::int64_t keep_id, FinishOutcome* out);  // lock held
   Expected<MeasurementRecord> get_locked(std::int64_t id);
   Expected<std::optional<RecipeVersion>> latest_recipe_locked(const std::string& name, bool* deleted);

@@ -561,7 +561,15 @@ TEST(StoreOpen, CorruptedIndexIsAnErrorNamingTheFile) {
   ASSERT_FALSE(missing.ok());
   EXPECT_EQ(missing.error().code, ErrorCode::kNotFound);
   EXPECT_EQ(missing.error().field, index.string());
+  std::printf("missing index: %s\n", missing.error().message().c_str());
   EXPECT_TRUE(fs::exists(state / "results" / "1"));
+  // Truncated to nothing (SQLite would take it for a new database): the same.
+  std::ofstream(index, std::ios::binary | std::ios::trunc).close();
+  auto empty = Store::open(state);
+  ASSERT_FALSE(empty.ok());
+  EXPECT_EQ(empty.error().code, ErrorCode::kNotFound);
+  EXPECT_TRUE(fs::exists(state / "results" / "1"));
+  EXPECT_TRUE(fs::exists(state / "recipes" / "std" / "1.json"));
 }
 
 TEST(StoreOpen, DamagedPagesBehindAValidHeaderAreAnError) {
@@ -675,6 +683,11 @@ TEST_F(StoreTest, TimingOnThisDisk) {
 
 // --- kill -9 during store writes (issue 10, "Must show")
 
+std::string read_log_text(const fs::path& log) {
+  std::ifstream in(log);
+  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+}
+
 std::map<std::int64_t, std::string> read_log(const fs::path& log) {
   std::map<std::int64_t, std::string> last;  // id -> "begin" | "done"
   std::ifstream in(log);
@@ -697,20 +710,63 @@ TEST(StoreCrash, KillNineDuringWritesLosesNothingCompleted) {
   std::printf("store crash test: seed %u (PMD_CRASH_SEED=%u repeats it)\n", seed, seed);
   RecordProperty("seed", std::to_string(seed));
   std::mt19937 rng(seed);
-  std::uniform_int_distribution<int> delay_ms(30, 600);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
 
   TempDir tmp;
   const fs::path state = tmp.path() / "state";
   const fs::path log = tmp.path() / "helper.log";
+  using clock = std::chrono::steady_clock;
+  // Polls the helper's log until `pred` holds; false after 60 s.
+  auto wait_log = [&](auto pred) {
+    const auto deadline = clock::now() + std::chrono::seconds(60);
+    while (!pred(read_log_text(log))) {
+      if (clock::now() > deadline) return false;
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    return true;
+  };
+  auto count = [](const std::string& text, const std::string& word) {
+    std::size_t n = 0;
+    for (auto at = text.find(word); at != std::string::npos; at = text.find(word, at + 1)) ++n;
+    return n;
+  };
+  // Delays are in units of one measurement as this build runs it (an
+  // optimised build writes 3 MiB in about 80 ms, an ASan one takes ten
+  // times that), measured by the first run: kill 0 comes right after the
+  // helper's second finished measurement.
+  double period_ms = 0;
   std::set<std::int64_t> ever_done;  // the helper said so: must never be lost (unless purged)
   int interrupted = 0, tally_temps = 0, tally_uncommitted = 0, tally_purges = 0;
   for (int k = 0; k < kKills; ++k) {
-    const int delay = delay_ms(rng);
+    int waited = 0;
+    const char* from = "open";
+    const double u = unit(rng);
     fs::remove(log);
     {
       test::ChildProcess helper({PMD_STORE_CRASH_HELPER, state.string(), log.string(), std::to_string(kFiles),
                                  std::to_string(kFileBytes), std::to_string(kQuota)});
-      std::this_thread::sleep_for(std::chrono::milliseconds(delay));
+      // Delays count from the helper's "open" line (its store opened and
+      // recovered), not from the fork: a kill before main tests nothing.
+      // One kill in four instead comes within the first 60 ms after the
+      // fork, to land in startup or in open()'s recovery.
+      if (k % 4 == 3) {
+        waited = 5 + static_cast<int>(u * 55);
+        from = "the fork";
+        std::this_thread::sleep_for(std::chrono::milliseconds(waited));
+      } else {
+        ASSERT_TRUE(wait_log([](const std::string& t) { return t.find("open") != std::string::npos; }))
+            << "the helper never opened its store (kill " << k << ")";
+        const auto opened_at = clock::now();
+        if (k == 0) {
+          ASSERT_TRUE(wait_log([&](const std::string& t) { return count(t, "done ") >= 2; }));
+          period_ms = std::chrono::duration<double, std::milli>(clock::now() - opened_at).count() / 2;
+          std::printf("store crash test: one measurement of %d x %zu bytes takes %.0f ms here\n", kFiles,
+                      kFileBytes, period_ms);
+        } else {
+          std::this_thread::sleep_until(opened_at + std::chrono::microseconds(static_cast<long>(u * 4 * period_ms * 1000)));
+        }
+        waited = static_cast<int>(std::chrono::duration<double, std::milli>(clock::now() - opened_at).count());
+      }
       ASSERT_TRUE(helper.running()) << "the helper died on its own (kill " << k << ")";
       helper.signal(SIGKILL);
       helper.stop();
@@ -766,21 +822,28 @@ TEST(StoreCrash, KillNineDuringWritesLosesNothingCompleted) {
           << "measurement " << id << " was reported done and is now " << rows[id].state;
     }
     // Where the kill landed, as recovery saw it: inside fill (a temporary),
-    // between the rename and the commit (a plain id without a done row), or
-    // inside a purge (a renamed-away directory).
+    // between the rename and the commit (a plain id whose row was running,
+    // now aborted), or inside a purge (a plain id whose row is already
+    // purged, or a directory renamed away for removal).
     int temps = 0, uncommitted = 0, purges = 0;
     for (const auto& p : report.removed) {
       const auto name = fs::path(p).filename().string();
-      if (name.find(".tmp-") != std::string::npos) ++temps;
-      else if (name.find(".purge-") != std::string::npos) ++purges;
-      else if (name.find_first_not_of("0123456789") == std::string::npos) ++uncommitted;
+      if (name.find(".tmp-") != std::string::npos) {
+        ++temps;
+      } else if (name.find(".purge-") != std::string::npos) {
+        ++purges;
+      } else if (name.find_first_not_of("0123456789") == std::string::npos) {
+        const auto row = rows.find(std::stoll(name));
+        if (row != rows.end() && row->second.state == "purged") ++purges;
+        else ++uncommitted;
+      }
     }
     tally_temps += temps;
     tally_uncommitted += uncommitted;
     tally_purges += purges;
-    std::printf("kill %2d after %3d ms: %zu rows, %zu done on disk, interrupted: %s, removed: %d temporary, "
+    std::printf("kill %2d %3d ms after %s: %zu rows, %zu done on disk, interrupted: %s, removed: %d temporary, "
                 "%d renamed but uncommitted, %d cut-short purge\n",
-                k, delay, rows.size(), done_dirs.size(),
+                k, waited, from, rows.size(), done_dirs.size(),
                 report.aborted.empty() ? "none" : std::to_string(report.aborted[0]).c_str(), temps, uncommitted,
                 purges);
   }
