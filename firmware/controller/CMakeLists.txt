@@ -5,3 +5,13 @@ add_library(pmd_controller_core STATIC recipe.cpp faults.cpp events.cpp sim_wafe
 target_include_directories(pmd_controller_core PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/firmware>)
 target_link_libraries(pmd_controller_core PUBLIC pmd_hal pmd_hal_sim pmd_sim pmd_analysis pmd_json)
 pmd_warnings(pmd_controller_core)
+
+# The controller (issue 10). pmd_store: the durable result store, recipe
+# versions and measurement results on disk with an SQLite index.
+find_package(SQLite3 REQUIRED)
+add_library(pmd_store STATIC store.cpp)
+target_include_directories(pmd_store PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/firmware>)
+# pmd_dataset: write_directory_atomic and the other durable writes;
+# pmd_json: read_text and the JSON parser with its bounds.
+target_link_libraries(pmd_store PUBLIC pmd_core PRIVATE pmd_dataset pmd_json SQLite::SQLite3)
+pmd_warnings(pmd_store)
