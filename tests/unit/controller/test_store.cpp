@@ -252,6 +252,22 @@ TEST_F(StoreTest, FailingFillStoresNothing) {
        "finish after failures");
 }
 
+TEST_F(StoreTest, AResultHoldsOnlyFilesAndDirectories) {
+  const auto id = must(store_->begin_measurement(draft("W1")), "begin");
+  auto fin = store_->finish_measurement(
+      id,
+      [&](const fs::path& dir) -> Status {
+        fs::create_symlink("/etc/passwd", dir / "link");
+        return Status::Ok();
+      },
+      {});
+  ASSERT_FALSE(fin.ok());
+  EXPECT_EQ(fin.error().code, ErrorCode::kInvalidArgument);
+  EXPECT_NE(fin.error().message().find("only regular files and directories"), std::string::npos);
+  EXPECT_FALSE(fs::exists(store_->result_dir(id)));
+  EXPECT_TRUE(stray_entries(state()).empty());
+}
+
 TEST_F(StoreTest, AbortWhileFilesAreWrittenDiscardsThem) {
   const auto id = must(store_->begin_measurement(draft("W1")), "begin");
   auto fin = store_->finish_measurement(
@@ -595,6 +611,20 @@ TEST(StoreOpen, DamagedPagesBehindAValidHeaderAreAnError) {
   std::printf("damaged index: %s\n", opened.error().message().c_str());
 }
 
+TEST(StoreOpen, IndexOfANewerSchemaIsRefused) {
+  TempDir tmp;
+  { auto s = open_store(tmp.path()); }
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open((tmp.path() / "index.sqlite").c_str(), &db), SQLITE_OK);
+  ASSERT_EQ(sqlite3_exec(db, "PRAGMA user_version=2", nullptr, nullptr, nullptr), SQLITE_OK);
+  sqlite3_close(db);
+  auto opened = Store::open(tmp.path());
+  ASSERT_FALSE(opened.ok());
+  EXPECT_EQ(opened.error().code, ErrorCode::kFormat);
+  EXPECT_EQ(opened.error().message(),
+            (tmp.path() / "index.sqlite").string() + ": schema version 2 is newer than this pmdd's (1)");
+}
+
 TEST(StoreOpen, SecondStoreOnTheSameDirectoryIsBusy) {
   TempDir tmp;
   auto first = open_store(tmp.path());
@@ -730,10 +760,10 @@ TEST(StoreCrash, KillNineDuringWritesLosesNothingCompleted) {
     for (auto at = text.find(word); at != std::string::npos; at = text.find(word, at + 1)) ++n;
     return n;
   };
-  // Delays are in units of one measurement as this build runs it (an
-  // optimised build writes 3 MiB in about 80 ms, an ASan one takes ten
-  // times that), measured by the first run: kill 0 comes right after the
-  // helper's second finished measurement.
+  // Delays are 0..8 measurements, in units of one measurement as this build
+  // runs it (an optimised build finishes 3 MiB in 40..80 ms here, an ASan
+  // one in about 580 ms), measured by the first run: kill 0 comes right
+  // after the helper's second finished measurement.
   double period_ms = 0;
   std::set<std::int64_t> ever_done;  // the helper said so: must never be lost (unless purged)
   int interrupted = 0, tally_temps = 0, tally_uncommitted = 0, tally_purges = 0;
@@ -763,7 +793,7 @@ TEST(StoreCrash, KillNineDuringWritesLosesNothingCompleted) {
           std::printf("store crash test: one measurement of %d x %zu bytes takes %.0f ms here\n", kFiles,
                       kFileBytes, period_ms);
         } else {
-          std::this_thread::sleep_until(opened_at + std::chrono::microseconds(static_cast<long>(u * 4 * period_ms * 1000)));
+          std::this_thread::sleep_until(opened_at + std::chrono::microseconds(static_cast<long>(u * 8 * period_ms * 1000)));
         }
         waited = static_cast<int>(std::chrono::duration<double, std::milli>(clock::now() - opened_at).count());
       }
