@@ -14,7 +14,7 @@ PACKAGES=(
   # hardware backends (HAL)
   libaravis-dev aravis-tools libusb-1.0-0-dev libgpiod-dev libmodbus-dev libdrm-dev
   # controller, protocol, storage
-  libsqlite3-dev libprotobuf-dev protobuf-compiler libasio-dev nlohmann-json3-dev
+  libsqlite3-dev libprotobuf-dev protobuf-compiler libasio-dev nlohmann-json3-dev libsystemd-dev
   libcli11-dev libspdlog-dev libzstd-dev libssl-dev libtiff-dev
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev

@@ -3,7 +3,7 @@
 # Controller itself, which needs the store, in pmd_controller.
 add_library(pmd_controller_core STATIC recipe.cpp faults.cpp events.cpp sim_wafer.cpp sequencer.cpp)
 target_include_directories(pmd_controller_core PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/firmware>)
-target_link_libraries(pmd_controller_core PUBLIC pmd_hal pmd_hal_sim pmd_sim pmd_analysis pmd_json)
+target_link_libraries(pmd_controller_core PUBLIC pmd_hal pmd_hal_sim pmd_sim pmd_analysis pmd_json pmd_store)
 pmd_warnings(pmd_controller_core)
 
 # The controller (issue 10). pmd_store: the durable result store, recipe
@@ -15,3 +15,10 @@ target_include_directories(pmd_store PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_D
 # pmd_json: read_text and the JSON parser with its bounds.
 target_link_libraries(pmd_store PUBLIC pmd_core PRIVATE pmd_dataset pmd_json SQLite::SQLite3)
 pmd_warnings(pmd_store)
+# The Controller (needs the store, pmd_store) and the PLC's Modbus TCP server.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(PLC_MODBUS REQUIRED IMPORTED_TARGET GLOBAL libmodbus)
+add_library(pmd_controller STATIC controller.cpp plc_server.cpp)
+target_link_libraries(pmd_controller PUBLIC pmd_controller_core pmd_store pmd_pipeline pmd_results pmd_dataset
+                      PRIVATE PkgConfig::PLC_MODBUS)
+pmd_warnings(pmd_controller)

@@ -5,7 +5,7 @@
 namespace pmd::controller {
 namespace {
 
-constexpr std::array<FaultInfo, 33> kTable{{
+constexpr std::array<FaultInfo, 35> kTable{{
     {Fault::kNone, "none", "no error", ""},
     {Fault::kDoorOpen, "door_open", "the door interlock was open at the start", "close the door, then start again"},
     {Fault::kNoWafer, "no_wafer", "no wafer on the chuck at the start", "load a wafer, then start again"},
@@ -33,6 +33,7 @@ constexpr std::array<FaultInfo, 33> kTable{{
     {Fault::kBusy, "busy", "a measurement is already running", "wait for it, or abort it"},
     {Fault::kStartWhileNotReady, "start_while_not_ready", "START came while the tool was not READY (PLC)", "wait for READY before START"},
     {Fault::kMeasurementNotFound, "measurement_not_found", "no stored measurement with that id", "list the measurements"},
+    {Fault::kKindInvalid, "kind_invalid", "the measurement kind is not single (0), pre (1) or post (2)", "send 0, 1 or 2"},
     {Fault::kStoreWriteFailed, "store_write_failed", "the result could not be written; nothing stored was changed", "see the message: it names the path"},
     {Fault::kDiskFull, "disk_full", "the state directory's disk is full; nothing stored was changed", "free space or lower the quota so that old results are retired"},
     {Fault::kStoreCorrupt, "store_corrupt", "the measurement index could not be read", "restore the state directory from a backup"},
@@ -41,6 +42,8 @@ constexpr std::array<FaultInfo, 33> kTable{{
     {Fault::kHandshakeTimeout, "handshake_timeout", "the PLC did not clear START within the configured time after DONE", "clear START after reading the results"},
     {Fault::kOutOfMemory, "out_of_memory", "the machine ran out of memory during the measurement", "lower the grid resolution or the camera ROI"},
     {Fault::kInternal, "internal", "an error that should not happen", "report it with the log"},
+    {Fault::kInterrupted, "interrupted", "pmdd stopped unexpectedly (killed, power loss) during the measurement; found at the next start, nothing of it was kept",
+     "measure the wafer again"},
 }};
 
 }  // namespace
@@ -50,7 +53,9 @@ std::span<const FaultInfo> fault_table() { return kTable; }
 const FaultInfo& info(Fault f) {
   for (const auto& i : kTable)
     if (i.fault == f) return i;
-  return kTable.back();
+  for (const auto& i : kTable)
+    if (i.fault == Fault::kInternal) return i;
+  return kTable.front();
 }
 
 std::string errors_markdown() {

@@ -43,6 +43,7 @@ enum class Fault : std::uint16_t {
   kBusy = 405,
   kStartWhileNotReady = 406,
   kMeasurementNotFound = 407,
+  kKindInvalid = 408,
   // 5xx storage
   kStoreWriteFailed = 501,
   kDiskFull = 502,
@@ -53,6 +54,7 @@ enum class Fault : std::uint16_t {
   kHandshakeTimeout = 603,
   kOutOfMemory = 604,
   kInternal = 605,
+  kInterrupted = 606,
 };
 
 struct FaultInfo {

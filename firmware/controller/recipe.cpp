@@ -1,5 +1,7 @@
 #include "controller/recipe.hpp"
 
+#include "controller/store.hpp"  // validate_recipe_name: one rule for names, the store's
+
 #include <cctype>
 #include <cmath>
 #include <cstdio>
@@ -76,15 +78,6 @@ Expected<MeasurementKind> parse_kind(const std::string& text, const std::string&
   if (text == "pre") return MeasurementKind::kPre;
   if (text == "post") return MeasurementKind::kPost;
   return invalid(field, "must be single, pre or post, got \"" + text + "\"");
-}
-
-Status validate_recipe_name(const std::string& name, const std::string& field) {
-  if (name.empty() || name.size() > 64) return invalid(field, "must be 1 .. 64 characters");
-  for (char c : name)
-    if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '.' || c == '_' || c == '-'))
-      return invalid(field, "may hold only letters, digits, '.', '_' and '-'");
-  if (name == "." || name == "..") return invalid(field, "may not be . or ..");
-  return Status::Ok();
 }
 
 Expected<double> Recipe::biaxial_modulus_pa() const {

@@ -58,7 +58,6 @@ inline constexpr int kMaxRecipeFrames = 512;  // 2 axes x periods x steps
 Expected<Recipe> recipe_from_json(const nlohmann::json& j, const std::string& path = "recipe");
 nlohmann::json recipe_to_json(const Recipe& r);  // complete; recipe_from_json reads it back
 Status validate(const Recipe& r, const std::string& path = "recipe");
-Status validate_recipe_name(const std::string& name, const std::string& field);
 
 // The built-in recipe for the simulated tool's wafers (sim-<d>-<MPa>...):
 // Si(100), 775 um at 300 mm and 725 um at 200 mm, a 500 nm film, the

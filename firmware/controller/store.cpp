@@ -104,11 +104,11 @@ Status sync_tree(const fs::path& root, std::uint64_t* bytes) {
   return Status::Ok();
 }
 
-// Whether a failed write failed for want of space: its errno text says so,
+// Whether a failed write failed for want of space: its code says so,
 // or (a fill writing through iostreams loses errno) it is an I/O error on
 // a filesystem with less than 64 KiB left when it failed.
 bool out_of_space(const Error& e, const fs::path& on) {
-  if (e.reason.find(errno_text(ENOSPC)) != std::string::npos) return true;
+  if (e.code == ErrorCode::kNoSpace) return true;
   struct statvfs v {};
   return e.code == ErrorCode::kIo && ::statvfs(on.c_str(), &v) == 0 &&
          static_cast<std::uint64_t>(v.f_bavail) * v.f_frsize < (64u << 10);
@@ -118,7 +118,7 @@ bool out_of_space(const Error& e, const fs::path& on) {
 // result, whichever write inside it hit the wall.
 Error disk_full_or(Error e, const fs::path& on, const fs::path& where) {
   if (out_of_space(e, on))
-    return Error{ErrorCode::kIo, where.string(), "no space left on device (" + e.message() + ")"};
+    return Error{ErrorCode::kNoSpace, where.string(), "no space left on device (" + e.message() + ")"};
   return e;
 }
 
@@ -139,7 +139,7 @@ void remove_dir_unseen(const fs::path& dir, const std::string& tag) {
 Error db_error(sqlite3* db, const fs::path& index, int rc, const std::string& what) {
   const int primary = rc & 0xff;
   const std::string msg = db ? sqlite3_errmsg(db) : sqlite3_errstr(rc);
-  if (primary == SQLITE_FULL) return Error{ErrorCode::kIo, index.string(), "no space left on device (" + what + ")"};
+  if (primary == SQLITE_FULL) return Error{ErrorCode::kNoSpace, index.string(), "no space left on device (" + what + ")"};
   if (primary == SQLITE_NOTADB || primary == SQLITE_CORRUPT)
     return Error{ErrorCode::kFormat, index.string(),
                  "not a valid SQLite index (" + msg + "); restore it from a backup: pmdd starts no new index "

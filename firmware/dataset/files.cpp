@@ -27,7 +27,10 @@ namespace {
 }
 
 Error io_error(const fs::path& path, const std::string& what, int err) {
-  return Error{ErrorCode::kIo, path.string(), what + ": " + errno_text(err)};
+  // A full disk is its own code: a daemon tells the operator to free space,
+  // and must not need to read the text to know.
+  const ErrorCode code = err == ENOSPC || err == EDQUOT ? ErrorCode::kNoSpace : ErrorCode::kIo;
+  return Error{code, path.string(), what + ": " + errno_text(err)};
 }
 
 // Unique per process, thread and call: two writers of the same target, in

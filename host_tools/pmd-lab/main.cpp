@@ -10,6 +10,7 @@ namespace pmd::lab {
 int exit_code(const Error& e) {
   switch (e.code) {
     case ErrorCode::kIo:
+    case ErrorCode::kNoSpace:
     case ErrorCode::kNumerical:
     case ErrorCode::kTimeout:
     case ErrorCode::kDeviceLost:

@@ -7,6 +7,7 @@ const char* to_string(ErrorCode code) {
     case ErrorCode::kInvalidArgument: return "invalid argument";
     case ErrorCode::kNotFound: return "not found";
     case ErrorCode::kIo: return "i/o error";
+    case ErrorCode::kNoSpace: return "no space";
     case ErrorCode::kFormat: return "format error";
     case ErrorCode::kDegenerate: return "degenerate";
     case ErrorCode::kNumerical: return "numerical failure";

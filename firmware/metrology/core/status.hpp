@@ -15,6 +15,7 @@ enum class ErrorCode {
   kInvalidArgument,  // a value is out of its allowed range or malformed
   kNotFound,         // a file or key that must exist does not
   kIo,               // the operating system refused a read or write
+  kNoSpace,          // a write failed for want of space (ENOSPC, a quota)
   kFormat,           // a file exists but does not follow its format
   kDegenerate,       // the data cannot determine the answer
   kNumerical,        // a solver failed to converge or factorize

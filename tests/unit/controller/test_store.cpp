@@ -918,7 +918,7 @@ TEST_F(StoreDiskFull, FinishFailsWithNoSpaceAndLosesNothing) {
   };
   auto full = store_->finish_measurement(id, fill, {});
   ASSERT_FALSE(full.ok());
-  EXPECT_EQ(full.error().code, ErrorCode::kIo);
+  EXPECT_EQ(full.error().code, ErrorCode::kNoSpace);
   EXPECT_EQ(full.error().field, store_->result_dir(id).string());
   EXPECT_TRUE(starts_with(full.error().reason, "no space left on device")) << full.error().message();
   std::printf("full disk: %s\n", full.error().message().c_str());
@@ -958,7 +958,7 @@ TEST_F(StoreDiskFull, IndexWriteOnAFullDiskFailsAndLosesNothing) {
     auto begun = store_->begin_measurement(draft("W2"));
     if (begun.ok()) continue;
     ++refused;
-    EXPECT_EQ(begun.error().code, ErrorCode::kIo);
+    EXPECT_EQ(begun.error().code, ErrorCode::kNoSpace);
     EXPECT_EQ(begun.error().field, (state / "index.sqlite").string());
     EXPECT_TRUE(starts_with(begun.error().reason, "no space left on device")) << begun.error().message();
     break;

@@ -1,0 +1,568 @@
+#include "controller/controller.hpp"
+
+#include <cctype>
+#include <cmath>
+
+#include "controller/sequencer.hpp"
+#include "controller/sim_wafer.hpp"
+#include "dataset/calibration_file.hpp"
+#include "dataset/files.hpp"
+#include "dataset/images.hpp"
+#include "hal/config.hpp"
+#include "hal/sim/backend.hpp"
+#include "hal/sim/world.hpp"
+#include "json/json_fields.hpp"
+#include "pipeline/measure.hpp"
+#include "pipeline/result_io.hpp"
+#include "pipeline/stress.hpp"
+
+namespace pmd::controller {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+using namespace std::chrono_literals;
+namespace fs = std::filesystem;
+
+std::int64_t unix_ms() {
+  return std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
+}
+
+FaultError fault(Fault f, Error e) { return FaultError{f, std::move(e)}; }
+
+Event state_event(State s, std::int64_t id = 0) {
+  Event e;
+  e.type = Event::Type::kState;
+  e.state = s;
+  e.measurement_id = id;
+  return e;
+}
+
+bool printable(const std::string& s) {
+  for (unsigned char c : s)
+    if (c < 0x20 || c > 0x7e) return false;
+  return true;
+}
+
+// A metric within a limit (an unset bound always passes).
+bool within(const Limit& l, double v) { return (!l.min || v >= *l.min) && (!l.max || v <= *l.max); }
+
+}  // namespace
+
+struct Controller::Job {
+  std::int64_t id = 0;
+  StartRequest request;
+  MeasurementKind kind = MeasurementKind::kSingle;
+  Recipe recipe;
+  int recipe_version = 0;
+  std::optional<SimWafer> sim_wafer;
+  std::optional<std::int64_t> pre_id;
+  Capture capture;
+  IntegrationCache* cache = nullptr;
+};
+
+nlohmann::json default_sim_hardware() {
+  return nlohmann::json{{"sim", {{"vblank_hz", 60}}},
+                        {"display", {{"backend", "sim"}}},
+                        {"camera", {{"backend", "sim"}, {"pixel_format", "Mono12"}}},
+                        {"trigger", {{"backend", "sim"}}},
+                        {"stage", {{"backend", "sim"}}}};
+}
+
+Expected<ControllerConfig> controller_config_from_json(const nlohmann::json& j, const std::string& path) {
+  PMD_TRY(hal::check_known_fields(j, path, {"hardware", "state_dir", "calibration", "calibration_max_age_days", "capture", "processing", "store"}));
+  ControllerConfig c;
+  if (const auto* hw = jf::optional_member(j, "hardware")) c.hardware = *hw;
+  PMD_TRY_ASSIGN(const std::string dir, jf::string_or(j, "state_dir", path, ""));
+  if (!dir.empty()) c.state_dir = dir;
+  if (jf::optional_member(j, "calibration") != nullptr) {
+    PMD_TRY_ASSIGN(const std::string cal, jf::string(j, "calibration", path));
+    c.calibration = cal;
+  }
+  if (jf::optional_member(j, "calibration_max_age_days") != nullptr) {
+    PMD_TRY_ASSIGN(const double d, jf::number(j, "calibration_max_age_days", path));
+    if (!(d > 0)) return invalid(jf::join(path, "calibration_max_age_days"), "must be > 0");
+    c.calibration_max_age_days = d;
+  }
+  if (const auto* cap = jf::optional_member(j, "capture")) {
+    const std::string p = jf::join(path, "capture");
+    PMD_TRY(hal::check_known_fields(*cap, p, {"retries", "frame_timeout_ms"}));
+    PMD_TRY_ASSIGN(c.frame_retries, jf::integer_or(*cap, "retries", p, c.frame_retries));
+    if (c.frame_retries < 0 || c.frame_retries > 10) return invalid(jf::join(p, "retries"), "must be 0 .. 10");
+    PMD_TRY_ASSIGN(const int ms, jf::integer_or(*cap, "frame_timeout_ms", p, static_cast<int>(c.frame_timeout.count())));
+    if (ms < 10 || ms > 600000) return invalid(jf::join(p, "frame_timeout_ms"), "must be 10 .. 600000");
+    c.frame_timeout = std::chrono::milliseconds(ms);
+  }
+  if (const auto* pr = jf::optional_member(j, "processing")) {
+    const std::string p = jf::join(path, "processing");
+    PMD_TRY(hal::check_known_fields(*pr, p, {"overlap", "threads"}));
+    PMD_TRY_ASSIGN(c.overlap, jf::boolean_or(*pr, "overlap", p, c.overlap));
+    PMD_TRY_ASSIGN(c.threads, jf::integer_or(*pr, "threads", p, c.threads));
+    if (c.threads < 1 || c.threads > 256) return invalid(jf::join(p, "threads"), "must be 1 .. 256");
+  }
+  if (const auto* st = jf::optional_member(j, "store")) {
+    const std::string p = jf::join(path, "store");
+    PMD_TRY(hal::check_known_fields(*st, p, {"quota_mb"}));
+    PMD_TRY_ASSIGN(const double mb, jf::number_or(*st, "quota_mb", p, 0));
+    if (mb < 0 || mb > 1e9) return invalid(jf::join(p, "quota_mb"), "must be 0 (none) .. 1e9");
+    c.quota_bytes = static_cast<std::uint64_t>(mb * 1024 * 1024);
+  }
+  return c;
+}
+
+Controller::Controller(ControllerConfig config) : config_(std::move(config)) {}
+
+Expected<std::unique_ptr<Controller>> Controller::create(ControllerConfig config) {
+  if (config.state_dir.empty()) return invalid("state_dir", "is required");
+  if (config.hardware.is_null() || config.hardware.empty()) config.hardware = default_sim_hardware();
+  std::unique_ptr<Controller> c(new Controller(std::move(config)));
+  PMD_TRY(c->init());
+  return c;
+}
+
+Status Controller::init() {
+  PMD_TRY_ASSIGN(devices_, hal::open_devices(config_.hardware));
+  StoreOptions so;
+  so.quota_bytes = config_.quota_bytes;
+  so.interrupted_error_code = code(Fault::kInterrupted);
+  PMD_TRY_ASSIGN(store_, Store::open(config_.state_dir, so));
+  auto world = hal::sim::world_of(devices_);
+  sim_ = world != nullptr;
+  if (config_.calibration) {
+    PMD_TRY_ASSIGN(CalibrationFile cal, read_calibration_file(*config_.calibration));
+    CalibrationPolicy policy;
+    policy.max_age_days = config_.calibration_max_age_days;
+    PMD_TRY(check_calibration(cal, config_.calibration->string(), policy));
+    if (devices_.camera) {
+      const auto sensor = devices_.camera->info().sensor;
+      if (cal.camera.width != sensor.width || cal.camera.height != sensor.height)
+        return invalid(config_.calibration->string(), "is for a " + std::to_string(cal.camera.width) + " x " + std::to_string(cal.camera.height) +
+                                                          " camera, this one is " + std::to_string(sensor.width) + " x " + std::to_string(sensor.height));
+    }
+    camera_model_ = cal.camera;
+    screen_model_ = cal.screen;
+    PMD_TRY_ASSIGN(calibration_id_, sha256_file(*config_.calibration));
+  } else if (sim_) {
+    // The simulated tool measures with the simulator's own geometry: the
+    // calibration error is the subject of docs/calibration.md, not of pmdd.
+    const auto scene = world->scene();
+    camera_model_ = scene.camera;
+    screen_model_ = scene.screen;
+    calibration_id_ = "sim-truth";
+  } else {
+    return invalid("calibration", "a tool with real hardware needs a calibration file");
+  }
+  // The built-in recipes of the simulated wafers, stored like any other so
+  // that a measurement records a name and version.
+  for (double d : {200.0, 300.0}) {
+    const Recipe r = default_sim_recipe(d);
+    PMD_TRY(store_->put_recipe(r.name, recipe_to_json(r).dump(2)));
+  }
+  status_.state = State::kReady;
+  sequencer_ = std::thread([this] { sequencer_loop(); });
+  worker_ = std::thread([this] { worker_loop(); });
+  bus_.publish(state_event(State::kReady));
+  return Status::Ok();
+}
+
+Controller::~Controller() {
+  shutdown();
+  if (sequencer_.joinable()) sequencer_.join();
+  if (worker_.joinable()) worker_.join();
+  (void)devices_.safe_state();
+}
+
+void Controller::shutdown() {
+  {
+    std::lock_guard lock(mu_);
+    stopping_ = true;
+  }
+  cancel_ = true;
+  cv_.notify_all();
+}
+
+void Controller::set_state(State s, std::int64_t id) {
+  {
+    std::lock_guard lock(mu_);
+    status_.state = s;
+    if (s == State::kLoading) status_.current_id = id;
+  }
+  Event e;
+  e.type = Event::Type::kState;
+  e.state = s;
+  e.measurement_id = id;
+  bus_.publish(e);
+}
+
+void Controller::publish_progress(std::int64_t id, double percent, const std::string& step) {
+  State s;
+  {
+    std::lock_guard lock(mu_);
+    status_.progress_percent = percent;
+    s = status_.state;
+  }
+  Event e;
+  e.type = Event::Type::kProgress;
+  e.state = s;
+  e.measurement_id = id;
+  e.progress_percent = percent;
+  e.step = step;
+  bus_.publish(e);
+}
+
+ToolStatus Controller::status() const {
+  std::lock_guard lock(mu_);
+  return status_;
+}
+
+StartOutcome Controller::start(const StartRequest& req) {
+  StartOutcome out;
+  auto refuse = [&](Fault f, Error e) {
+    out.error = fault(f, std::move(e));
+    return out;
+  };
+  if (req.wafer_id.empty() || req.wafer_id.size() > 32 || !printable(req.wafer_id))
+    return refuse(Fault::kWaferIdInvalid, invalid("wafer_id", "must be 1 .. 32 printable ASCII characters"));
+  if (req.lot.size() > 16 || !printable(req.lot)) return refuse(Fault::kLotOrSlotInvalid, invalid("lot", "must be 0 .. 16 printable ASCII characters"));
+  if (req.slot < 0 || req.slot > 255) return refuse(Fault::kLotOrSlotInvalid, invalid("slot", "must be 0 .. 255"));
+  auto job = std::make_unique<Job>();
+  job->request = req;
+  job->sim_wafer = parse_sim_wafer_id(req.wafer_id);
+  std::string name = req.recipe;
+  if (name.empty()) {
+    if (!job->sim_wafer) return refuse(Fault::kRecipeNotFound, invalid("recipe", "no recipe given"));
+    name = default_sim_recipe(job->sim_wafer->diameter_mm).name;
+  }
+  auto stored = store_->get_recipe(name, req.recipe_version);
+  if (!stored.ok()) return refuse(stored.error().code == ErrorCode::kNotFound ? Fault::kRecipeNotFound : Fault::kStoreCorrupt, stored.error());
+  auto doc = jf::parse_json_text(stored->json_text, "recipe " + name);
+  if (!doc.ok()) return refuse(Fault::kRecipeInvalid, doc.error());
+  auto recipe = recipe_from_json(*doc);
+  if (!recipe.ok()) return refuse(Fault::kRecipeInvalid, recipe.error());
+  job->recipe = std::move(*recipe);
+  job->recipe_version = stored->version;
+  job->kind = req.kind.value_or(job->recipe.kind);
+  if (job->kind == MeasurementKind::kPost) {
+    auto pre = store_->latest_pre(req.wafer_id);
+    if (!pre.ok()) return refuse(Fault::kStoreCorrupt, pre.error());
+    if (!*pre) return refuse(Fault::kNoPreMeasurement, invalid("wafer_id", "no pre measurement of \"" + req.wafer_id + "\" is stored"));
+    job->pre_id = (*pre)->id;
+  }
+  {
+    std::lock_guard lock(mu_);
+    if (stopping_) return refuse(Fault::kAbortedByShutdown, Error{ErrorCode::kInvalidArgument, "pmdd", "is shutting down"});
+    if (status_.state == State::kError)
+      return refuse(Fault::kStartWhileNotReady, Error{ErrorCode::kInvalidArgument, "state", "the tool is in error (" + status_.last_message + "): reset it first"});
+    const bool capturing = !capture_queue_.empty() || status_.state == State::kLoading || status_.state == State::kCapturing ||
+                           status_.state == State::kAborting;
+    const bool processing_full = !process_queue_.empty() || (processing_busy_ && !config_.overlap);
+    if (capturing || processing_full)
+      return refuse(Fault::kBusy, Error{ErrorCode::kBusy, "state", std::string("a measurement is ") + to_string(status_.state)});
+    MeasurementRecord rec;
+    rec.wafer_id = req.wafer_id;
+    rec.lot = req.lot;
+    rec.slot = req.slot;
+    rec.kind = to_string(job->kind);
+    rec.recipe_name = job->recipe.name;
+    rec.recipe_version = job->recipe_version;
+    rec.calibration_id = calibration_id_;
+    rec.started_unix_ms = unix_ms();
+    rec.pre_id = job->pre_id;
+    auto id = store_->begin_measurement(rec);
+    if (!id.ok()) {
+      out.error = fault(Fault::kStoreWriteFailed, id.error());
+      return out;
+    }
+    job->id = *id;
+    out.id = *id;
+    cancel_ = false;
+    status_.state = State::kLoading;  // taken now, so a second start is busy
+    status_.current_id = *id;
+    capture_queue_.push_back(std::move(job));
+  }
+  cv_.notify_all();
+  return out;
+}
+
+Status Controller::abort() {
+  std::lock_guard lock(mu_);
+  if (status_.state != State::kLoading && status_.state != State::kCapturing && status_.state != State::kProcessing && capture_queue_.empty())
+    return Status::Ok();
+  cancel_ = true;
+  cv_.notify_all();
+  return Status::Ok();
+}
+
+Status Controller::reset_error() {
+  {
+    std::lock_guard lock(mu_);
+    if (status_.state != State::kError) return Status::Ok();
+    status_.last_fault = Fault::kNone;
+    status_.last_message.clear();
+  }
+  set_state(State::kReady);
+  return Status::Ok();
+}
+
+Expected<MeasurementRecord> Controller::wait(std::int64_t id, std::chrono::milliseconds timeout) {
+  const auto deadline = Clock::now() + timeout;
+  for (;;) {
+    PMD_TRY_ASSIGN(MeasurementRecord r, store_->get(id));
+    if (r.state != "running") return r;
+    if (Clock::now() >= deadline) return Error{ErrorCode::kTimeout, "measurement " + std::to_string(id), "still running"};
+    std::unique_lock lock(mu_);
+    cv_.wait_for(lock, 50ms);
+  }
+}
+
+void Controller::fail(Job& job, FaultError e) {
+  const bool aborted = e.fault == Fault::kAbortedByOperator || e.fault == Fault::kAbortedByShutdown;
+  (void)store_->fail_measurement(job.id, aborted ? "aborted" : "failed", code(e.fault), e.error.message());
+  (void)devices_.safe_state();
+  {
+    std::lock_guard lock(mu_);
+    status_.last_fault = e.fault;
+    status_.last_message = e.message();
+  }
+  Event ev;
+  ev.type = Event::Type::kWarning;
+  ev.measurement_id = job.id;
+  ev.fault = e.fault;
+  ev.text = e.message();
+  bus_.publish(ev);
+  set_state(aborted ? State::kReady : State::kError, job.id);
+  cv_.notify_all();
+}
+
+void Controller::sequencer_loop() {
+  for (;;) {
+    std::unique_ptr<Job> job;
+    {
+      std::unique_lock lock(mu_);
+      cv_.wait(lock, [&] { return stopping_ || !capture_queue_.empty(); });
+      if (capture_queue_.empty()) return;  // stopping, nothing queued
+      job = std::move(capture_queue_.front());
+      capture_queue_.pop_front();
+    }
+    run_capture(*job);
+    if (job->capture.images.empty()) continue;  // failed: fail() said why
+    {
+      // Hand over; the queue holds one job, so capture waits for a worker
+      // that is two wafers behind (bounded memory).
+      std::unique_lock lock(mu_);
+      cv_.wait(lock, [&] { return stopping_ || process_queue_.empty(); });
+      if (stopping_) {
+        lock.unlock();
+        fail(*job, fault(Fault::kAbortedByShutdown, Error{ErrorCode::kInvalidArgument, "pmdd", "stopped before processing"}));
+        continue;
+      }
+      process_queue_.push_back(std::move(job));
+      status_.state = State::kProcessing;
+    }
+    cv_.notify_all();
+    bus_.publish(state_event(State::kProcessing));
+  }
+}
+
+void Controller::run_capture(Job& job) {
+  set_state(State::kLoading, job.id);
+  publish_progress(job.id, 0, "loading");
+  auto world = hal::sim::world_of(devices_);
+  if (world && job.sim_wafer) {
+    auto scene = sim_wafer_scene(*job.sim_wafer, job.kind, world->scene());
+    if (!scene.ok()) return fail(job, fault(Fault::kInternal, scene.error()));
+    if (Status s = world->place_wafer(*scene); !s.ok()) return fail(job, fault(Fault::kInternal, s.error()));
+  }
+  if (devices_.stage) {
+    const auto outs = devices_.stage->output_names();
+    const auto ins = devices_.stage->input_names();
+    if (auto r = check_interlocks(*devices_.stage, {"door_closed", "wafer_present"}); std::holds_alternative<FaultError>(r))
+      return fail(job, std::get<FaultError>(r));
+    if (std::find(outs.begin(), outs.end(), "vacuum") != outs.end()) {
+      if (Status s = devices_.stage->set_output("vacuum", true); !s.ok()) return fail(job, fault(Fault::kStageIoFailed, s.error()));
+      if (std::find(ins.begin(), ins.end(), "vacuum_ok") != ins.end())
+        if (Status s = devices_.stage->wait_input("vacuum_ok", true, 3000ms); !s.ok())
+          return fail(job, fault(s.error().code == ErrorCode::kTimeout ? Fault::kVacuumNotOk : Fault::kStageIoFailed, s.error()));
+    }
+  }
+  // The recipe's exposure and gain over the config's camera settings.
+  if (devices_.camera) {
+    const nlohmann::json* cam = jf::optional_member(config_.hardware, "camera");
+    auto settings = hal::parse_camera_settings(cam != nullptr ? *cam : nlohmann::json::object(), "hardware.camera");
+    if (!settings.ok()) return fail(job, fault(Fault::kHardwareUnavailable, settings.error()));
+    settings->exposure_us = job.recipe.exposure_us;
+    if (job.recipe.gain_db) settings->gain_db = job.recipe.gain_db;
+    if (Status s = devices_.camera->configure(*settings); !s.ok()) return fail(job, fault(Fault::kHardwareUnavailable, s.error()));
+  }
+  set_state(State::kCapturing, job.id);
+  CapturePlan plan;
+  const hal::DisplayMode mode = devices_.display ? devices_.display->mode() : hal::DisplayMode{};
+  FringeSequence seq = default_sequence(mode.width, mode.height);
+  if (!job.recipe.periods_u_px.empty()) {
+    seq.periods_u_px = job.recipe.periods_u_px;
+    seq.periods_v_px = job.recipe.periods_v_px;
+  }
+  seq.steps = job.recipe.steps;
+  plan.frames = seq.frames();
+  plan.settle = std::chrono::milliseconds(static_cast<int>(job.recipe.settle_ms));
+  plan.retries = config_.frame_retries;
+  plan.frame_timeout = config_.frame_timeout;
+  auto result = capture(devices_, plan, cancel_, [&](std::size_t done, std::size_t total) {
+    publish_progress(job.id, 80.0 * static_cast<double>(done) / static_cast<double>(total),
+                     "capture " + std::to_string(done) + "/" + std::to_string(total));
+  });
+  if (devices_.stage) (void)devices_.stage->set_output("vacuum", false);  // the wafer may leave
+  if (std::holds_alternative<FaultError>(result)) {
+    FaultError e = std::get<FaultError>(result);
+    bool stopping;
+    {
+      std::lock_guard lock(mu_);
+      stopping = stopping_;
+    }
+    if (e.fault == Fault::kAbortedByOperator && stopping) e.fault = Fault::kAbortedByShutdown;
+    return fail(job, e);
+  }
+  job.capture = std::move(std::get<Capture>(result));
+}
+
+void Controller::worker_loop() {
+  IntegrationCache cache;  // one per worker, reused across wafers of one mask and grid
+  for (;;) {
+    std::unique_ptr<Job> job;
+    {
+      std::unique_lock lock(mu_);
+      cv_.wait(lock, [&] { return stopping_ || !process_queue_.empty(); });
+      if (process_queue_.empty()) return;
+      job = std::move(process_queue_.front());
+      process_queue_.pop_front();
+      processing_busy_ = true;
+    }
+    cv_.notify_all();  // the sequencer may hand over the next wafer
+    job->cache = &cache;
+    try {
+      run_processing(*job);
+    } catch (const std::bad_alloc&) {
+      fail(*job, fault(Fault::kOutOfMemory, Error{ErrorCode::kInternal, "processing", "out of memory"}));
+    } catch (const std::exception& ex) {
+      fail(*job, fault(Fault::kInternal, Error{ErrorCode::kInternal, "processing", ex.what()}));
+    }
+    {
+      std::lock_guard lock(mu_);
+      processing_busy_ = false;
+    }
+    cv_.notify_all();
+  }
+}
+
+void Controller::run_processing(Job& job) {
+  if (cancel_) return fail(job, fault(Fault::kAbortedByOperator, Error{ErrorCode::kInvalidArgument, "processing", "aborted before processing"}));
+  publish_progress(job.id, 80, "decode and reconstruct");
+  const Recipe& r = job.recipe;
+  ProcessOptions o;
+  o.diameter_mm = r.wafer_diameter_mm;
+  o.grid_mm = r.grid_mm;
+  o.edge_exclusion_mm = r.edge_exclusion_mm;
+  if (Status s = validate(o); !s.ok()) return fail(job, fault(Fault::kRecipeInvalid, s.error()));
+  std::vector<CapturedFrame> frames;
+  for (std::size_t k = 0; k < job.capture.images.size(); ++k) frames.push_back({job.capture.shown[k], &job.capture.images[k]});
+  auto decoded = decode_frames(frames, job.capture.bit_depth, screen_model_, o.decode);
+  if (!decoded.ok()) return fail(job, fault(Fault::kDecodeFailed, decoded.error()));
+  auto m = process_decoded(*decoded, camera_model_, screen_model_, o, job.cache);
+  if (!m.ok()) return fail(job, fault(Fault::kReconstructionFailed, m.error()));
+  for (const auto& w : m->warnings) {
+    Event ev;
+    ev.type = Event::Type::kWarning;
+    ev.measurement_id = job.id;
+    ev.text = w;
+    bus_.publish(ev);
+  }
+  publish_progress(job.id, 95, "store");
+  MeasurementRecord fin;
+  // The same numbers as summary.json's metrics (NaN and a flat wafer's
+  // infinite radius are absent).
+  auto finite = [](double v) { return std::isfinite(v) ? std::optional<double>(v) : std::nullopt; };
+  fin.bow_um = finite(m->shape.bow_um);
+  fin.warp_um = finite(m->shape.warp_um);
+  fin.radius_m = finite(m->shape.radius_m);
+  const nlohmann::json extra{
+      {"measurement",
+       {{"id", job.id}, {"wafer_id", job.request.wafer_id}, {"lot", job.request.lot}, {"slot", job.request.slot},
+        {"kind", to_string(job.kind)}, {"recipe", r.name}, {"recipe_version", job.recipe_version}, {"calibration", calibration_id_},
+        {"pre_id", job.pre_id ? nlohmann::json(*job.pre_id) : nlohmann::json(nullptr)}}},
+      {"options",
+       {{"grid_mm", o.grid_mm}, {"diameter_mm", o.diameter_mm}, {"edge_exclusion_mm", o.edge_exclusion_mm},
+        {"integrator", to_string(o.integrator)}, {"iterations", o.iterations}, {"curvature_window", o.curvature.window},
+        {"screen_sag", screen_model_.sag.has_value()}, {"seed_mm", {o.seed_x_mm, o.seed_y_mm, o.seed_z_mm}}}},
+      {"recipe", recipe_to_json(r)}};
+  // A post's stress, before anything is written: the pre as stored, this
+  // measurement as computed (the same maps its files will hold).
+  std::optional<StressStep> stress;
+  nlohmann::json stress_extra;
+  if (job.kind == MeasurementKind::kPost && job.pre_id) {
+    auto pre = read_measurement(store_->result_dir(*job.pre_id));
+    if (!pre.ok()) return fail(job, fault(Fault::kNoPreMeasurement, pre.error()));
+    StoredMeasurement post{m->grid, m->height, m->curvature, nlohmann::json::object()};
+    auto M = r.biaxial_modulus_pa();
+    if (!M.ok()) return fail(job, fault(Fault::kRecipeInvalid, M.error()));
+    const StoneyInputs in{*M, r.substrate_thickness_um * 1e-3, r.film_thickness_nm * 1e-6};
+    const double radius = StressSummaryOptions{}.center_radius_mm;
+    auto st = stress_step(std::move(*pre), std::move(post), in, 0.0, radius, "measurement " + std::to_string(job.id));
+    if (!st.ok()) return fail(job, fault(Fault::kReconstructionFailed, st.error()));
+    stress = std::move(*st);
+    stress_extra = {{"pre_id", *job.pre_id}, {"post_id", job.id},
+                    {"inputs", {{"biaxial_modulus_gpa", *M * 1e-9}, {"substrate_thickness_um", r.substrate_thickness_um},
+                                {"film_thickness_nm", r.film_thickness_nm}, {"center_radius_mm", radius}, {"smoothing_mm", 0.0}}}};
+    fin.stress_mean_mpa = finite(stress->summary.stress_mean_mpa);
+    fin.stress_x_center_mpa = finite(stress->summary.stress_x_center_mpa);
+    fin.stress_y_center_mpa = finite(stress->summary.stress_y_center_mpa);
+  }
+  bool judged = false, pass = true;
+  auto judge = [&](const Limit& l, const std::optional<double>& v) {
+    if (l.empty() || !v) return;
+    judged = true;
+    pass = pass && within(l, *v);
+  };
+  judge(r.stress_mpa, fin.stress_mean_mpa);
+  judge(r.bow_um, fin.bow_um);
+  judge(r.warp_um, fin.warp_um);
+  fin.judgement = judged ? (pass ? "pass" : "fail") : "none";
+  fin.finished_unix_ms = unix_ms();
+  const auto stored = store_->finish_measurement(job.id, [&](const fs::path& dir) -> Status {
+    PMD_TRY(write_measurement_files(dir, *m, extra));
+    if (r.keep_raw_frames) {
+      fs::create_directories(dir / "frames");
+      for (std::size_t k = 0; k < job.capture.images.size(); ++k) {
+        char name[32];
+        std::snprintf(name, sizeof name, "frame_%03zu.png", k);
+        PMD_TRY(write_frame_png(dir / "frames" / name, job.capture.images[k], job.capture.bit_depth));
+      }
+    }
+    if (stress) {
+      fs::create_directories(dir / "stress");
+      PMD_TRY(write_stress_files(dir / "stress", stress->grid, stress->stress, stress->height_change_mm, stress->mean_curvature_change,
+                                 stress->summary, stress_extra));
+    }
+    return Status::Ok();
+  }, fin);
+  if (!stored.ok()) {
+    return fail(job, fault(stored.error().code == ErrorCode::kNoSpace ? Fault::kDiskFull : Fault::kStoreWriteFailed, stored.error()));
+  }
+  {
+    std::lock_guard lock(mu_);
+    ++status_.results;
+    status_.last_result_id = static_cast<std::uint64_t>(job.id);
+  }
+  Event ev;
+  ev.type = Event::Type::kResult;
+  ev.measurement_id = job.id;
+  ev.progress_percent = 100;
+  bus_.publish(ev);
+  bool idle;
+  {
+    std::lock_guard lock(mu_);
+    idle = capture_queue_.empty() && (status_.state == State::kProcessing);
+  }
+  if (idle) set_state(State::kDone, job.id);
+  cv_.notify_all();
+}
+
+}  // namespace pmd::controller

@@ -1,0 +1,124 @@
+// The engine of pmdd (issue 10), as an in-process API: the gRPC service,
+// the PLC server and the tests drive it. It owns the hardware (hal), the
+// store and the event bus; one sequencer thread captures, one worker
+// processes, so processing of wafer N overlaps the capture of wafer N+1
+// (unless `overlap` is off). Every failure of a wafer is a numbered Fault
+// on that measurement; none takes the daemon down.
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <deque>
+#include <filesystem>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+
+#include <nlohmann/json.hpp>
+
+#include "controller/events.hpp"
+#include "controller/faults.hpp"
+#include "controller/recipe.hpp"
+#include "controller/store.hpp"
+#include "hal/registry.hpp"
+#include "metrology/geometry/camera.hpp"
+#include "metrology/geometry/screen.hpp"
+
+namespace pmd::controller {
+
+struct ControllerConfig {
+  nlohmann::json hardware;                        // hal::open_devices; empty: the simulated tool
+  std::filesystem::path state_dir;
+  std::optional<std::filesystem::path> calibration;  // calibration.json; none: the simulator's own geometry (sim only)
+  std::optional<double> calibration_max_age_days;
+  int frame_retries = 2;
+  std::chrono::milliseconds frame_timeout{5000};
+  bool overlap = true;
+  std::uint64_t quota_bytes = 0;
+  int threads = 2;                                // for decode and reconstruction
+};
+
+// The config file's "controller" part (docs/config.md); errors name the field.
+Expected<ControllerConfig> controller_config_from_json(const nlohmann::json& j, const std::string& path);
+// The simulated tool's hardware config (every device "sim").
+nlohmann::json default_sim_hardware();
+
+struct StartRequest {
+  std::string wafer_id, lot;
+  int slot = 0;
+  std::optional<MeasurementKind> kind;  // unset: the recipe's
+  std::string recipe;                   // empty: the built-in recipe of a sim wafer
+  std::optional<int> recipe_version;    // unset: the latest
+};
+
+struct StartOutcome {
+  std::int64_t id = 0;
+  std::optional<FaultError> error;
+  bool ok() const { return !error; }
+};
+
+struct ToolStatus {
+  State state = State::kIdle;
+  Fault last_fault = Fault::kNone;
+  std::string last_message;
+  std::int64_t current_id = 0;      // the measurement being captured
+  double progress_percent = 0;
+  std::uint64_t results = 0;        // results made durable since start
+  std::uint64_t last_result_id = 0;
+};
+
+class Controller {
+ public:
+  static Expected<std::unique_ptr<Controller>> create(ControllerConfig config);
+  ~Controller();  // aborts what runs, joins, leaves the hardware safe
+  Controller(const Controller&) = delete;
+  Controller& operator=(const Controller&) = delete;
+
+  StartOutcome start(const StartRequest& request);
+  Status abort();        // the running capture (and the queued processing stops at its next checkpoint)
+  Status reset_error();  // error -> ready
+  ToolStatus status() const;
+  std::shared_ptr<Subscription> subscribe(std::size_t capacity = 256) { return bus_.subscribe(capacity); }
+  // Blocks until measurement `id` is done, failed or aborted (or the timeout).
+  Expected<MeasurementRecord> wait(std::int64_t id, std::chrono::milliseconds timeout);
+  Store& store() { return *store_; }
+  hal::Devices& devices() { return devices_; }
+  // Stops accepting starts; the running measurement is aborted (shutdown).
+  void shutdown();
+
+ private:
+  struct Job;
+  explicit Controller(ControllerConfig config);
+  Status init();
+  void sequencer_loop();
+  void worker_loop();
+  void run_capture(Job& job);
+  void run_processing(Job& job);
+  void fail(Job& job, FaultError error);
+  void set_state(State s, std::int64_t id = 0);
+  void publish_progress(std::int64_t id, double percent, const std::string& step);
+
+  ControllerConfig config_;
+  hal::Devices devices_;
+  std::unique_ptr<Store> store_;
+  EventBus bus_;
+  CameraModel camera_model_;
+  ScreenModel screen_model_;
+  std::string calibration_id_;
+  bool sim_ = false;
+
+  mutable std::mutex mu_;
+  std::condition_variable cv_;
+  ToolStatus status_;
+  std::deque<std::unique_ptr<Job>> capture_queue_;   // at most 1
+  std::deque<std::unique_ptr<Job>> process_queue_;   // at most 1 (bounded: the sequencer waits)
+  bool processing_busy_ = false;
+  bool stopping_ = false;
+  std::atomic<bool> cancel_{false};
+  std::thread sequencer_, worker_;
+};
+
+}  // namespace pmd::controller

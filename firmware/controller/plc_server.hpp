@@ -1,0 +1,90 @@
+// The PLC's interface to pmdd: a Modbus TCP server (libmodbus) whose
+// register map is a contract (docs/plc-register-map.md), on the same
+// in-process Controller API as the gRPC service. One thread per PLC
+// connection (a half-sent frame stalls only its own connection, for at
+// most the indication timeout), one thread for the handshake and the
+// heartbeat.
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <nlohmann/json_fwd.hpp>
+
+#include "controller/controller.hpp"
+
+namespace pmd::controller {
+
+struct PlcConfig {
+  std::string address = "127.0.0.1";  // 0.0.0.0 to serve the tool's network
+  int port = 1502;                    // 502 needs CAP_NET_BIND_SERVICE (docs/plc-register-map.md)
+  int unit_id = 1;
+  bool word_order_cdab = false;       // floats: ABCD (high word first) unless set
+  std::map<int, std::string> recipes{{1, "sim-300"}};  // recipe number -> recipe name
+  std::vector<std::string> allowlist;  // client IPv4 addresses; empty: any
+  std::chrono::milliseconds indication_timeout{1000};  // a frame must complete within this
+  std::chrono::milliseconds done_timeout{30000};       // START not cleared after DONE: back to READY
+  int max_connections = 8;
+};
+
+Expected<PlcConfig> plc_config_from_json(const nlohmann::json& j, const std::string& path);
+
+// Register addresses (0-based), docs/plc-register-map.md.
+namespace plc {
+inline constexpr int kCoilStart = 0, kCoilAbort = 1, kCoilResetError = 2, kCoils = 3;
+inline constexpr int kDiReady = 0, kDiBusy = 1, kDiDone = 2, kDiError = 3, kDiWaferPresent = 4, kDiCalibrationValid = 5, kDis = 6;
+inline constexpr int kHrRecipe = 0, kHrSlot = 1, kHrWaferId = 2, kHrLot = 18, kHrKind = 26, kHrs = 27;
+inline constexpr int kIrState = 0, kIrError = 1, kIrCounter = 2, kIrProgress = 3, kIrHeartbeat = 4, kIrTestValue = 5,
+                     kIrStressMean = 7, kIrSigmaX = 9, kIrSigmaY = 11, kIrBow = 13, kIrWarp = 15, kIrRadius = 17,
+                     kIrJudgement = 19, kIrMeasurementId = 20, kIrs = 22;
+}  // namespace plc
+
+class PlcServer {
+ public:
+  // Binds and starts serving. Errors: the address or port (kIo, naming it).
+  static Expected<std::unique_ptr<PlcServer>> start(Controller& controller, const PlcConfig& config);
+  ~PlcServer();  // stops, closes every connection
+  int port() const { return port_; }
+
+ private:
+  PlcServer(Controller& c, PlcConfig cfg) : controller_(c), cfg_(std::move(cfg)) {}
+  void accept_loop();
+  void serve(int fd, std::string peer);
+  void tick_loop();
+  void tick();
+  void latch_and_start();
+  void publish_result(const MeasurementRecord& r);
+  void put_float(int reg, double v);
+
+  Controller& controller_;
+  PlcConfig cfg_;
+  int port_ = 0;
+  int listen_fd_ = -1;
+  std::atomic<bool> stopping_{false};
+  std::thread acceptor_, ticker_;
+  std::mutex threads_mu_;
+  std::vector<std::thread> connections_;
+  std::atomic<int> open_connections_{0};
+
+  // The register image, guarded by mu_ (the connections read and write it,
+  // the ticker reads the PLC's writes and publishes the tool's state).
+  std::mutex mu_;
+  std::vector<std::uint8_t> coils_, dis_;
+  std::vector<std::uint16_t> hrs_, irs_;
+  // Handshake.
+  enum class Phase { kReady, kBusy, kDone, kError } phase_ = Phase::kReady;
+  bool start_seen_ = false, abort_seen_ = false, reset_seen_ = false;
+  std::int64_t running_id_ = 0;
+  std::chrono::steady_clock::time_point done_at_{};
+  std::uint16_t error_code_ = 0;
+  std::uint16_t counter_ = 0, heartbeat_ = 0;
+  std::chrono::steady_clock::time_point last_beat_{};
+};
+
+}  // namespace pmd::controller

@@ -1,0 +1,116 @@
+// pmdd: the tool's controller daemon (docs/config.md). Builds the object
+// graph from the config and waits for SIGTERM; everything else is the
+// controller's (firmware/controller).
+//
+//   pmdd [--config FILE] [--state-dir DIR]
+//
+// With no config every device is simulated: the embedded default tool.
+#include <signal.h>
+#include <systemd/sd-daemon.h>
+
+#include <atomic>
+#include <cstdio>
+#include <cstdlib>
+#include <thread>
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
+
+#include "controller/controller.hpp"
+#include "controller/plc_server.hpp"
+#include "json/json_fields.hpp"
+
+namespace {
+
+// The config file's members the servers read; the rest is the controller's.
+constexpr const char* kServerKeys[] = {"api", "plc", "log"};
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"pmdd: phase-measuring deflectometry controller daemon"};
+  std::string config_file, state_dir;
+  app.add_option("--config", config_file, "config file (JSON, docs/config.md); none: the simulated tool");
+  app.add_option("--state-dir", state_dir, "where results, recipes and the index live (overrides the config)");
+  CLI11_PARSE(app, argc, argv);
+
+  // SIGTERM and SIGINT are taken in order by the main thread (sigwait), not
+  // in a handler: shutting down runs the controller's normal safe path.
+  sigset_t stop;
+  sigemptyset(&stop);
+  sigaddset(&stop, SIGTERM);
+  sigaddset(&stop, SIGINT);
+  pthread_sigmask(SIG_BLOCK, &stop, nullptr);  // before any thread starts, so all inherit it
+
+  nlohmann::json doc = nlohmann::json::object();
+  if (!config_file.empty()) {
+    auto d = pmd::jf::read_json_file(config_file);
+    if (!d.ok()) {
+      std::fprintf(stderr, "pmdd: %s\n", d.error().message().c_str());
+      return 2;
+    }
+    doc = std::move(*d);
+  }
+  nlohmann::json controller_part = doc;
+  for (const char* k : kServerKeys) controller_part.erase(k);
+  auto config = pmd::controller::controller_config_from_json(controller_part, config_file.empty() ? "config" : config_file);
+  if (!config.ok()) {
+    std::fprintf(stderr, "pmdd: %s\n", config.error().message().c_str());
+    return 2;
+  }
+  if (!state_dir.empty()) config->state_dir = state_dir;
+  if (config->state_dir.empty()) {
+    const char* s = std::getenv("STATE_DIRECTORY");  // systemd's StateDirectory=
+    config->state_dir = s != nullptr ? s : "/var/lib/pmdd";
+  }
+  auto controller = pmd::controller::Controller::create(*config);
+  if (!controller.ok()) {
+    spdlog::error("{}", controller.error().message());
+    return 1;
+  }
+  // The PLC's Modbus TCP server: on by default (127.0.0.1:1502), off with "plc": false.
+  std::unique_ptr<pmd::controller::PlcServer> plc;
+  const bool plc_off = doc.contains("plc") && doc["plc"].is_boolean() && !doc["plc"].get<bool>();
+  if (!plc_off) {
+    auto pc = pmd::controller::plc_config_from_json(doc.contains("plc") ? doc["plc"] : nlohmann::json::object(), "plc");
+    if (!pc.ok()) {
+      std::fprintf(stderr, "pmdd: %s\n", pc.error().message().c_str());
+      return 2;
+    }
+    auto server = pmd::controller::PlcServer::start(**controller, *pc);
+    if (!server.ok()) {
+      spdlog::error("{}", server.error().message());
+      return 1;
+    }
+    plc = std::move(*server);
+    spdlog::info("PLC Modbus TCP server on {}:{}", pc->address, plc->port());
+  }
+  spdlog::info("pmdd ready: state in {}", config->state_dir.string());
+  sd_notify(0, "READY=1");
+
+  // The watchdog is fed while the controller's state can be read, i.e.
+  // while its lock is not stuck.
+  std::atomic<bool> running{true};
+  std::thread watchdog;
+  std::uint64_t usec = 0;
+  if (sd_watchdog_enabled(0, &usec) > 0 && usec > 0) {
+    watchdog = std::thread([&] {
+      while (running) {
+        (void)(*controller)->status();
+        sd_notify(0, "WATCHDOG=1");
+        std::this_thread::sleep_for(std::chrono::microseconds(usec / 3));
+      }
+    });
+  }
+  int sig = 0;
+  sigwait(&stop, &sig);
+  spdlog::info("pmdd: {} received, stopping", sig == SIGTERM ? "SIGTERM" : "SIGINT");
+  sd_notify(0, "STOPPING=1");
+  plc.reset();
+  (*controller)->shutdown();
+  controller->reset();  // joins the sequencer and worker, applies the safe state
+  running = false;
+  if (watchdog.joinable()) watchdog.join();
+  return 0;
+}

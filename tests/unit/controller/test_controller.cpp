@@ -1,0 +1,209 @@
+// The controller through its in-process API on the simulated tool: pre and
+// post of a 200 mm and a 300 mm wafer with the stress of their ids as the
+// truth, results stored and read back, judgements, and the bad inputs of
+// issue 10 (wafer ids, a post without a pre, busy, an interlock that opens
+// mid-run, a camera that vanishes, an abort), each leaving the hardware
+// safe and the daemon serving.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <thread>
+#include <unistd.h>
+
+#include <nlohmann/json.hpp>
+
+#include "controller/controller.hpp"
+#include "hal/sim/backend.hpp"
+#include "hal/sim/world.hpp"
+#include "json/json_fields.hpp"
+#include "must.hpp"
+
+namespace pmd::controller {
+namespace {
+
+using nlohmann::json;
+using namespace std::chrono_literals;
+using test::must;
+namespace fs = std::filesystem;
+
+class SimToolController : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() / ("pmd_controller_" + std::to_string(::getpid()) + "_" +
+                                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(dir_);
+    ControllerConfig c;
+    c.state_dir = dir_;
+    c.hardware = default_sim_hardware();
+    c.hardware["sim"]["vblank_hz"] = 240;  // quicker flips; the sequence is the same
+    c.frame_timeout = 10000ms;
+    controller_ = must(Controller::create(c), "create");
+  }
+  void TearDown() override {
+    controller_.reset();
+    fs::remove_all(dir_);
+  }
+
+  MeasurementRecord measure(const std::string& wafer, MeasurementKind kind, const std::string& recipe = "") {
+    StartRequest r;
+    r.wafer_id = wafer;
+    r.lot = "LOT7";
+    r.slot = 3;
+    r.kind = kind;
+    r.recipe = recipe;
+    const StartOutcome s = controller_->start(r);
+    if (!s.ok()) throw std::runtime_error("start: " + s.error->message());
+    return must(controller_->wait(s.id, 300000ms), "wait");
+  }
+
+  std::shared_ptr<hal::sim::World> world() { return hal::sim::world_of(controller_->devices()); }
+
+  fs::path dir_;
+  std::unique_ptr<Controller> controller_;
+};
+
+TEST_F(SimToolController, PreAndPostGiveTheFilmStressOfTheirIds) {
+  for (const char* id : {"sim-300-200", "sim-200--150"}) {
+    SCOPED_TRACE(id);
+    const double truth = std::string(id) == "sim-300-200" ? 200.0 : -150.0;
+    const MeasurementRecord pre = measure(id, MeasurementKind::kPre);
+    ASSERT_EQ(pre.state, "done") << pre.error_message;
+    EXPECT_FALSE(pre.stress_mean_mpa);  // a pre has no stress
+    const MeasurementRecord post = measure(id, MeasurementKind::kPost);
+    ASSERT_EQ(post.state, "done") << post.error_message;
+    ASSERT_TRUE(post.pre_id);
+    EXPECT_EQ(*post.pre_id, pre.id);
+    // The reconstruction issue's tolerance: centre values within 1 %.
+    ASSERT_TRUE(post.stress_x_center_mpa && post.stress_y_center_mpa && post.stress_mean_mpa);
+    EXPECT_NEAR(*post.stress_x_center_mpa, truth, 0.01 * std::abs(truth));
+    EXPECT_NEAR(*post.stress_y_center_mpa, truth, 0.01 * std::abs(truth));
+    EXPECT_NEAR(*post.stress_mean_mpa, truth, 0.01 * std::abs(truth));
+    EXPECT_EQ(post.judgement, "none");  // the built-in recipe has no limits
+    // Stored and read back: the index holds exactly the numbers of the files.
+    const json summary = must(jf::read_json_file(controller_->store().result_dir(post.id) / "stress" / "summary.json"), "summary");
+    EXPECT_EQ(summary["metrics"]["stress_mean_mpa"].get<double>(), *post.stress_mean_mpa);
+    EXPECT_EQ(summary["metrics"]["stress_x_center_mpa"].get<double>(), *post.stress_x_center_mpa);
+    const json shape = must(jf::read_json_file(controller_->store().result_dir(post.id) / "summary.json"), "shape summary");
+    EXPECT_EQ(shape["metrics"]["bow_um"].get<double>(), *post.bow_um);
+    EXPECT_EQ(shape["measurement"]["wafer_id"], id);
+    EXPECT_EQ(shape["measurement"]["recipe_version"], post.recipe_version);
+  }
+  EXPECT_EQ(controller_->status().results, 4u);
+}
+
+TEST_F(SimToolController, LimitsJudgeAMeasurement) {
+  Recipe r = default_sim_recipe(300);
+  r.name = "bow-limit";
+  r.bow_um = Limit{std::nullopt, 0.001};  // a bowed wafer fails
+  must(controller_->store().put_recipe(r.name, recipe_to_json(r).dump()), "put");
+  const MeasurementRecord m = measure("sim-300-100", MeasurementKind::kSingle, "bow-limit");
+  ASSERT_EQ(m.state, "done") << m.error_message;
+  EXPECT_EQ(m.judgement, "fail");
+  r.name = "bow-loose";
+  r.bow_um = Limit{-1e4, 1e4};
+  must(controller_->store().put_recipe(r.name, recipe_to_json(r).dump()), "put");
+  EXPECT_EQ(measure("sim-300-100", MeasurementKind::kSingle, "bow-loose").judgement, "pass");
+}
+
+TEST_F(SimToolController, BadRequestsAreRefusedWithTheirCodes) {
+  auto code_of = [&](StartRequest r) {
+    const StartOutcome s = controller_->start(r);
+    return s.ok() ? Fault::kNone : s.error->fault;
+  };
+  StartRequest r;
+  r.wafer_id = "";
+  EXPECT_EQ(code_of(r), Fault::kWaferIdInvalid);
+  r.wafer_id = std::string(33, 'W');
+  EXPECT_EQ(code_of(r), Fault::kWaferIdInvalid);
+  r.wafer_id = "W\x01";
+  EXPECT_EQ(code_of(r), Fault::kWaferIdInvalid);
+  r.wafer_id = "sim-300-50";
+  r.lot = std::string(17, 'L');
+  EXPECT_EQ(code_of(r), Fault::kLotOrSlotInvalid);
+  r.lot = "";
+  r.slot = 300;
+  EXPECT_EQ(code_of(r), Fault::kLotOrSlotInvalid);
+  r.slot = 1;
+  r.kind = MeasurementKind::kPost;
+  EXPECT_EQ(code_of(r), Fault::kNoPreMeasurement);
+  r.kind = MeasurementKind::kSingle;
+  r.recipe = "no-such-recipe";
+  EXPECT_EQ(code_of(r), Fault::kRecipeNotFound);
+  r.recipe = "";
+  r.wafer_id = "W0001";  // not a sim wafer and no recipe
+  EXPECT_EQ(code_of(r), Fault::kRecipeNotFound);
+  // Busy while one runs.
+  r.wafer_id = "sim-300-50";
+  const StartOutcome first = controller_->start(r);
+  ASSERT_TRUE(first.ok());
+  EXPECT_EQ(code_of(r), Fault::kBusy);
+  EXPECT_EQ(must(controller_->wait(first.id, 300000ms), "wait").state, "done");
+}
+
+TEST_F(SimToolController, DoorOpenedMidRunAbortsSafelyAndTheToolStillServes) {
+  auto events = controller_->subscribe(4096);
+  StartRequest r;
+  r.wafer_id = "sim-300-120";
+  const StartOutcome s = controller_->start(r);
+  ASSERT_TRUE(s.ok());
+  // Open the door once the capture is under way.
+  for (int i = 0; i < 2000; ++i) {
+    auto e = events->next(100ms);
+    if (e && e->type == Event::Type::kProgress && e->progress_percent > 10) break;
+  }
+  world()->set_door_closed(false);
+  const MeasurementRecord m = must(controller_->wait(s.id, 120000ms), "wait");
+  EXPECT_EQ(m.state, "failed");
+  EXPECT_EQ(m.error_code, code(Fault::kInterlockOpenedMidRun)) << m.error_message;
+  EXPECT_EQ(controller_->status().state, State::kError);
+  // Safe: vacuum off, lift pins down.
+  EXPECT_FALSE(*world()->output("vacuum"));
+  EXPECT_FALSE(*world()->output("lift_pins"));
+  // A start while the door is open is refused at the interlock, after a reset.
+  must(controller_->reset_error(), "reset");
+  const StartOutcome again = controller_->start(r);
+  ASSERT_TRUE(again.ok());
+  EXPECT_EQ(must(controller_->wait(again.id, 120000ms), "wait").error_code, code(Fault::kDoorOpen));
+  must(controller_->reset_error(), "reset");
+  world()->set_door_closed(true);
+  EXPECT_EQ(measure("sim-300-120", MeasurementKind::kSingle).state, "done");
+}
+
+TEST_F(SimToolController, CameraThatVanishesMidRunIsCameraLost) {
+  auto events = controller_->subscribe(4096);
+  StartRequest r;
+  r.wafer_id = "sim-300-80";
+  const StartOutcome s = controller_->start(r);
+  ASSERT_TRUE(s.ok());
+  for (int i = 0; i < 2000; ++i) {
+    auto e = events->next(100ms);
+    if (e && e->type == Event::Type::kProgress && e->progress_percent > 10) break;
+  }
+  world()->unplug_camera();
+  const MeasurementRecord m = must(controller_->wait(s.id, 120000ms), "wait");
+  EXPECT_EQ(m.state, "failed");
+  EXPECT_EQ(m.error_code, code(Fault::kCameraLost)) << m.error_message;
+  EXPECT_FALSE(*world()->output("vacuum"));
+}
+
+TEST_F(SimToolController, AbortLeavesTheToolReady) {
+  auto events = controller_->subscribe(4096);
+  StartRequest r;
+  r.wafer_id = "sim-300-80";
+  const StartOutcome s = controller_->start(r);
+  ASSERT_TRUE(s.ok());
+  for (int i = 0; i < 2000; ++i) {
+    auto e = events->next(100ms);
+    if (e && e->type == Event::Type::kProgress && e->progress_percent > 5) break;
+  }
+  must(controller_->abort(), "abort");
+  const MeasurementRecord m = must(controller_->wait(s.id, 120000ms), "wait");
+  EXPECT_EQ(m.state, "aborted");
+  EXPECT_EQ(m.error_code, code(Fault::kAbortedByOperator));
+  EXPECT_EQ(controller_->status().state, State::kReady);
+  EXPECT_FALSE(*world()->output("vacuum"));
+}
+
+}  // namespace
+}  // namespace pmd::controller
