@@ -129,3 +129,33 @@ inline DecodeResult render_and_decode(const sim::Scene& s) {
 }
 
 }  // namespace pmd::calibtest
+
+namespace pmd::calibtest {
+
+// A rig other than section 6.1's, for checking that the calibration's
+// accuracy is not a property of one geometry: the same camera and panel,
+// the camera `camera_mm` from the wafer centre at `camera_deg` from the z
+// axis (+x side, aimed at the centre), the panel centred on the specular
+// ray of the wafer centre `screen_mm` away, facing the wafer and then
+// turned by `screen_tilt_deg` about world y (so that it no longer faces the
+// ray square on).
+inline sim::Scene rig_geometry(double camera_mm, double camera_deg, double screen_mm, double screen_tilt_deg) {
+  sim::Scene s = sim::default_scene();
+  CameraModel& c = s.camera;
+  const double a = deg2rad(camera_deg);
+  const Eigen::Vector3d eye(camera_mm * std::sin(a), 0.0, camera_mm * std::cos(a));
+  c.R_wc = look_at_R(eye, Eigen::Vector3d::Zero(), Eigen::Vector3d::UnitY());
+  c.t_wc = -c.R_wc * eye;
+  ScreenModel& sc = s.screen;
+  const Eigen::Vector3d centre = screen_mm * Eigen::Vector3d(-std::sin(a), 0.0, std::cos(a));
+  const Eigen::Matrix3d R_sw =
+      Eigen::AngleAxisd(deg2rad(screen_tilt_deg), Eigen::Vector3d::UnitY()).toRotationMatrix() *
+      look_at_R(Eigen::Vector3d::Zero(), centre, Eigen::Vector3d::UnitY()).transpose();
+  const Eigen::Vector3d origin_s = centre - 0.5 * (sc.width_px - 1) * sc.pitch_u_mm * R_sw.col(0) -
+                                   0.5 * (sc.height_px - 1) * sc.pitch_v_mm * R_sw.col(1);
+  sc.R_sc = c.R_wc * R_sw;
+  sc.t_sc = c.R_wc * origin_s + c.t_wc;
+  return s;
+}
+
+}  // namespace pmd::calibtest

@@ -1,0 +1,143 @@
+// Issue 8, item 7: calibration accuracy through the optical forward model.
+// Five mirror poses rendered (1920x1200, 12 bit, lens blur 0.8 px, read
+// noise 0.3 % of full scale) and decoded, on two rig geometries, then the
+// whole screen calibration (closed form, inverse ray-trace adjustment, sag
+// model selection) against the simulator's truth. The targets are the
+// issue's: screen translation <= 0.02 mm, rotation <= 0.001 deg, every
+// mirror normal <= 0.001 deg.
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+
+#include <gtest/gtest.h>
+
+#include "calib_sim.hpp"
+#include "metrology/calibration/screen_calibration.hpp"
+#include "metrology/fringe/decode.hpp"
+
+namespace pmd {
+namespace {
+using namespace calibtest;
+
+constexpr double kReadNoiseFs = 0.003;  // the issue's 0.3 % intensity noise
+constexpr double kMaxTranslationMm = 0.02;
+constexpr double kMaxRotationDeg = 0.001;
+constexpr double kMaxNormalDeg = 0.001;
+
+struct RenderedPoses {
+  std::vector<PoseObservations> poses;
+  std::vector<MirrorPlane> truth;
+};
+
+// The first `count` of the twelve test poses (any prefix of three or more
+// is tilted about both axes), rendered with their own noise seeds and
+// decoded; correspondences every `stride` pixels.
+RenderedPoses render_poses(const sim::Scene& rig, int count, int stride, std::uint64_t seed) {
+  RenderedPoses out;
+  const auto specs = twelve_poses();
+  for (int k = 0; k < count; ++k) {
+    sim::Scene s = mirror_scene(rig, specs[static_cast<std::size_t>(k)]);
+    s.render.read_noise_fs = kReadNoiseFs;
+    s.render.seed = seed + static_cast<std::uint64_t>(k);
+    const DecodeResult d = render_and_decode(s);
+    ObservationOptions oo;
+    oo.stride_px = stride;
+    PoseObservations o =
+        test::must(observations_from_decode(d, "pose" + std::to_string(k), rig.screen.width_px, rig.screen.height_px, oo),
+                   "observations");
+    // The decode's own error against the traced truth: RMS and mean (a
+    // mean is a bias that no number of pixels averages away).
+    const sim::Tracer tracer(s);
+    double ss = 0;
+    Eigen::Vector2d sum(0, 0);
+    int n = 0;
+    for (std::size_t i = 0; i < o.size(); i += 5) {
+      const auto t = tracer.trace(o.pixel[i]);
+      if (!t || !t->on_panel) continue;
+      const Eigen::Vector2d e = o.uv[i] - t->uv;
+      ss += e.squaredNorm();
+      sum += e;
+      ++n;
+    }
+    std::printf("  pose %d: %zu correspondences, decoded - traced RMS %.4f screen px, mean (%.5f, %.5f)\n", k,
+                o.size(), std::sqrt(ss / std::max(n, 1)), sum.x() / std::max(n, 1), sum.y() / std::max(n, 1));
+    out.poses.push_back(std::move(o));
+    out.truth.push_back(true_mirror(s));
+  }
+  return out;
+}
+
+struct PoseErrors {
+  double t_mm = 0, rot_deg = 0, normal_deg = 0;
+};
+
+PoseErrors errors(const ScreenCalibration& r, const sim::Scene& rig, const std::vector<MirrorPlane>& truth) {
+  PoseErrors e;
+  e.t_mm = (r.screen.t_sc - rig.screen.t_sc).norm();
+  e.rot_deg = rotation_error_deg(r.screen.R_sc, rig.screen.R_sc);
+  for (std::size_t k = 0; k < truth.size(); ++k)
+    e.normal_deg = std::max(e.normal_deg, normal_error_deg(r.mirrors[k].normal_c, truth[k].normal_c));
+  return e;
+}
+
+// The central w x h pixels of the rig's camera (the principal point moves
+// with the crop): the same geometry, fewer pixels to render.
+[[maybe_unused]] sim::Scene crop_camera(sim::Scene s, int w, int h) {
+  s.camera.K(0, 2) -= 0.5 * (s.camera.width - w);
+  s.camera.K(1, 2) -= 0.5 * (s.camera.height - h);
+  s.camera.width = w;
+  s.camera.height = h;
+  return s;
+}
+
+void expect_accurate(sim::Scene rig, const char* name, std::uint64_t seed) {
+#ifdef __SANITIZE_ADDRESS__
+  // Rendering 48 frames of 1920x1200 per pose is many times slower under
+  // ASan: there three poses on the central 960 x 600 pixels, every 8th
+  // pixel. They see a quarter of the mirror and have a 40th of the
+  // correspondences of the full case,
+  // so their statistical error is several times larger; the issue's
+  // tolerances are asserted on the full case (the plain build) only, the
+  // sanitized run checks the same code path against issue 4's targets.
+  constexpr int kPoses = 3, kStride = 8;
+  constexpr double kT = 0.05, kR = 0.005, kN = 0.005;
+  rig = crop_camera(rig, 960, 600);
+#else
+  // Every 4th pixel: the adjustment's statistical error at 0.3 % noise is
+  // then a quarter of the tolerances (measured, docs/calibration.md).
+  constexpr int kPoses = 5, kStride = 4;
+  constexpr double kT = kMaxTranslationMm, kR = kMaxRotationDeg, kN = kMaxNormalDeg;
+#endif
+  const auto t0 = std::chrono::steady_clock::now();
+  std::printf("%s:\n", name);
+  const RenderedPoses rp = render_poses(rig, kPoses, kStride, seed);
+  const double render_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  auto r = calibrate_screen(rig.camera, rig.screen, rp.poses);
+  ASSERT_TRUE(r.ok()) << r.error().message();
+  const PoseErrors e = errors(*r, rig, rp.truth);
+  const BundleUncertainty& U = r->bundle.uncertainty;
+  double n_sd = 0;
+  for (double v : U.mirror_normal_deg) n_sd = std::max(n_sd, v);
+  std::printf("%s, %d poses, stride %d: screen t %.4f mm (1-sigma %.4f), rotation %.5f deg (1-sigma %.5f), worst normal %.5f deg "
+              "(1-sigma %.5f); residual RMS %.4f screen px; sag degree %d; render+decode %.1f s, calibration %.2f s\n",
+              name, kPoses, kStride, e.t_mm, U.screen_translation_mm.norm(), e.rot_deg, U.screen_rotation_deg.norm(),
+              e.normal_deg, n_sd, r->bundle.residuals[0].rms_px, r->sag_degree, render_s, r->time_s);
+  EXPECT_LE(e.t_mm, kT) << name;
+  EXPECT_LE(e.rot_deg, kR) << name;
+  EXPECT_LE(e.normal_deg, kN) << name;
+  EXPECT_EQ(r->sag_degree, 0) << name << ": the panels are flat; a fitted sag would be noise";
+}
+
+TEST(CalibrationAccuracy, FiveRenderedPosesSection61Rig) {
+  expect_accurate(sim::default_scene(), "section 6.1 rig (camera 700 mm at 25 deg, panel 400 mm)", 1000);
+}
+
+TEST(CalibrationAccuracy, FiveRenderedPosesSecondRig) {
+  // Closer camera at a steeper angle, farther panel turned 10 deg off the
+  // specular ray: different magnification, incidence and lever arms.
+  expect_accurate(rig_geometry(600.0, 32.0, 460.0, 10.0), "second rig (camera 600 mm at 32 deg, panel 460 mm, 10 deg)",
+                  2000);
+}
+
+}  // namespace
+}  // namespace pmd
