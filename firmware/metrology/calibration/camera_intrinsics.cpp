@@ -80,6 +80,12 @@ std::optional<std::vector<Eigen::Vector2d>> detect_checkerboard(const BoardImage
   return out;
 }
 
+namespace {
+Expected<CameraCalibration> calibrate_views(std::span<const BoardCorners> views, int width, int height,
+                                            const CameraCalibrationOptions& options, const std::string& board_what,
+                                            const std::string& board_kind);
+}  // namespace
+
 Expected<CameraCalibration> calibrate_camera(std::span<const BoardImage> images, const CheckerboardSpec& board,
                                              const CameraCalibrationOptions& options) {
   PMD_TRY(validate(board));
@@ -96,33 +102,70 @@ Expected<CameraCalibration> calibrate_camera(std::span<const BoardImage> images,
                                  "'s " + std::to_string(first.bit_depth) + ": the images mix camera settings");
   }
 
-  std::vector<cv::Point3f> board_points;
+  std::vector<Eigen::Vector3d> board_points;
   for (int r = 0; r < board.rows; ++r)
-    for (int c = 0; c < board.cols; ++c)
-      board_points.emplace_back(static_cast<float>(c * board.square_mm), static_cast<float>(r * board.square_mm), 0.f);
+    for (int c = 0; c < board.cols; ++c) board_points.emplace_back(c * board.square_mm, r * board.square_mm, 0.0);
+  std::vector<BoardCorners> views;
+  for (const BoardImage& im : images) {
+    BoardCorners v;
+    v.name = im.name;
+    if (auto corners = detect_checkerboard(im, board)) {
+      v.pixel = std::move(*corners);
+      v.board_mm = board_points;
+    }
+    views.push_back(std::move(v));
+  }
+  std::ostringstream what;
+  what << "the board (" << board.cols << "x" << board.rows << " inner corners)";
+  return calibrate_views(views, first.image.width, first.image.height, options, what.str(), "checkerboard");
+}
 
+Expected<CameraCalibration> calibrate_camera_from_corners(std::span<const BoardCorners> views, int width, int height,
+                                                          const CameraCalibrationOptions& options) {
+  return calibrate_views(views, width, height, options, "the board", "board");
+}
+
+namespace {
+
+// `board_what` and `board_kind` only word the messages.
+Expected<CameraCalibration> calibrate_views(std::span<const BoardCorners> views, int width, int height,
+                                            const CameraCalibrationOptions& options, const std::string& board_what,
+                                            const std::string& board_kind) {
+  if (views.empty()) return invalid("images", "no board views given");
+  if (width <= 0 || height <= 0) return invalid("width", "camera size must be > 0");
   CameraCalibration out;
   std::vector<std::vector<cv::Point3f>> object_points;
   std::vector<std::vector<cv::Point2f>> image_points;
-  std::vector<std::size_t> view_of;  // detected view -> index in `images`
-  for (std::size_t i = 0; i < images.size(); ++i) {
+  std::vector<std::size_t> view_of;  // detected view -> index in `views`
+  for (std::size_t i = 0; i < views.size(); ++i) {
+    const BoardCorners& bc = views[i];
+    if (bc.board_mm.size() != bc.pixel.size())
+      return invalid(bc.name, std::to_string(bc.board_mm.size()) + " board points for " +
+                                  std::to_string(bc.pixel.size()) + " pixels");
     BoardView v;
-    v.name = images[i].name;
-    if (auto corners = detect_checkerboard(images[i], board)) {
-      v.detected = true;
-      v.corners = static_cast<int>(corners->size());
+    v.name = bc.name;
+    if (bc.size() >= kMinBoardCorners) {
+      std::vector<cv::Point3f> obj;
       std::vector<cv::Point2f> pts;
-      for (const Eigen::Vector2d& c : *corners) pts.emplace_back(static_cast<float>(c.x()), static_cast<float>(c.y()));
+      for (std::size_t k = 0; k < bc.size(); ++k) {
+        if (!bc.pixel[k].allFinite() || !bc.board_mm[k].allFinite())
+          return invalid(bc.name, "corner " + std::to_string(k) + " is not finite");
+        obj.emplace_back(static_cast<float>(bc.board_mm[k].x()), static_cast<float>(bc.board_mm[k].y()),
+                         static_cast<float>(bc.board_mm[k].z()));
+        pts.emplace_back(static_cast<float>(bc.pixel[k].x()), static_cast<float>(bc.pixel[k].y()));
+      }
+      v.detected = true;
+      v.corners = static_cast<int>(bc.size());
+      object_points.push_back(std::move(obj));
       image_points.push_back(std::move(pts));
-      object_points.push_back(board_points);
       view_of.push_back(i);
+      out.corners.push_back(bc);
     }
     out.views.push_back(v);
   }
   if (static_cast<int>(image_points.size()) < options.min_images) {
     std::ostringstream os;
-    os << "the board (" << board.cols << "x" << board.rows << " inner corners) was found in "
-       << image_points.size() << " of " << images.size() << " images, need >= " << options.min_images;
+    os << board_what << " was found in " << image_points.size() << " of " << views.size() << " images, need >= " << options.min_images;
     const auto missing = out.undetected();
     if (!missing.empty()) os << "; not detected: " << join_names(missing);
     return Error{ErrorCode::kDegenerate, "images", os.str()};
@@ -132,7 +175,7 @@ Expected<CameraCalibration> calibrate_camera(std::span<const BoardImage> images,
   if (options.fix_k3) flags |= cv::CALIB_FIX_K3;
   if (options.fix_tangential) flags |= cv::CALIB_ZERO_TANGENT_DIST;
   if (options.square_pixels) flags |= cv::CALIB_FIX_ASPECT_RATIO;  // the ratio of the initial K (eye: 1)
-  const cv::Size size(first.image.width, first.image.height);
+  const cv::Size size(width, height);
   cv::Mat K = cv::Mat::eye(3, 3, CV_64F), dist = cv::Mat::zeros(5, 1, CV_64F);
   std::vector<cv::Mat> rvecs, tvecs;
   cv::Mat std_intr, std_extr, per_view;
@@ -167,9 +210,21 @@ Expected<CameraCalibration> calibrate_camera(std::span<const BoardImage> images,
       out.warnings.push_back(v.name + ": reprojection RMS " + std::to_string(v.rms_px) +
                              " px is high (motion blur, bent board or misdetection?)");
   }
-  for (const std::string& n : out.undetected()) out.warnings.push_back(n + ": checkerboard not detected, image not used");
+  for (std::size_t k = 0; k < view_of.size(); ++k) {
+    cv::Mat Rm;
+    cv::Rodrigues(rvecs[k], Rm);
+    BoardPose p;
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 3; ++c) p.R(r, c) = Rm.at<double>(r, c);
+      p.t(r) = tvecs[k].at<double>(r);
+    }
+    out.board_poses.push_back(p);
+  }
+  for (const std::string& n : out.undetected()) out.warnings.push_back(n + ": " + board_kind + " not detected, image not used");
   PMD_TRY(validate(cam, "camera"));
   return out;
 }
+
+}  // namespace
 
 }  // namespace pmd

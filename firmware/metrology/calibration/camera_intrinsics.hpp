@@ -67,11 +67,35 @@ struct BoardView {
   double rms_px = 0;    // this image's reprojection RMS (detected only)
 };
 
+// What a detector found in one image: each seen board point (board frame,
+// mm, z = 0) and its sub-pixel position. A checkerboard gives all of its
+// corners or none; a ChArUco board (dataset/charuco.hpp) the ones it saw,
+// so a view may show only part of the board. Fewer than
+// kMinBoardCorners points: the view counts as not detected.
+struct BoardCorners {
+  std::string name;  // the image, for reports and errors
+  std::vector<Eigen::Vector3d> board_mm;
+  std::vector<Eigen::Vector2d> pixel;
+
+  std::size_t size() const { return pixel.size(); }
+};
+inline constexpr std::size_t kMinBoardCorners = 6;
+
+// A board's pose in the camera frame, X_c = R X_b + t.
+struct BoardPose {
+  Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
+  Eigen::Vector3d t = Eigen::Vector3d::Zero();
+};
+
 struct CameraCalibration {
   CameraModel camera;  // intrinsics; R_wc = I, t_wc = 0 (the stage frame comes later)
   double rms_px = 0;   // over every corner of every detected image
   IntrinsicsStd std;
   std::vector<BoardView> views;  // every input image, in input order
+  // The detected views only, in input order: their corners and the fitted
+  // board poses (the start of a joint refinement, joint.hpp).
+  std::vector<BoardCorners> corners;
+  std::vector<BoardPose> board_poses;
   std::vector<std::string> warnings;
 
   std::vector<std::string> undetected() const;
@@ -88,5 +112,14 @@ std::optional<std::vector<Eigen::Vector2d>> detect_checkerboard(const BoardImage
 // images that did not detect), a fit that fails (kNumerical).
 Expected<CameraCalibration> calibrate_camera(std::span<const BoardImage> images, const CheckerboardSpec& board,
                                              const CameraCalibrationOptions& options = {});
+
+// The same from corners a detector already found (a ChArUco detector
+// outside metrology, or a file), one entry per image of a width x height
+// camera; an entry with fewer than kMinBoardCorners points is an image
+// that did not detect. Errors: a bad size, points and pixels of different
+// counts or non-finite (naming the image), too few detected images
+// (listing those that failed), a fit that fails (kNumerical).
+Expected<CameraCalibration> calibrate_camera_from_corners(std::span<const BoardCorners> views, int width, int height,
+                                                          const CameraCalibrationOptions& options = {});
 
 }  // namespace pmd

@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <thread>
 #include <vector>
 
 #include <Eigen/Geometry>
@@ -208,12 +209,16 @@ inline const std::vector<BoardImage>& standard_board_images(const CameraModel& c
     const auto spread = board_poses(b);
     views.insert(views.end(), spread.begin(), spread.end());
     const RayMap map(c);
-    std::vector<BoardImage> out;
-    std::uint64_t seed = 1;
-    for (const auto& [R, t] : views) {
-      out.push_back(render_board(map, b, R, t, seed, "board_" + std::to_string(seed) + ".png"));
-      ++seed;
-    }
+    // Two workers (the machine's cores; each view has its own seed, so the
+    // images do not depend on the split).
+    std::vector<BoardImage> out(views.size());
+    const auto work = [&](std::size_t first) {
+      for (std::size_t i = first; i < views.size(); i += 2)
+        out[i] = render_board(map, b, views[i].first, views[i].second, i + 1, "board_" + std::to_string(i + 1) + ".png");
+    };
+    std::thread other(work, 1);
+    work(0);
+    other.join();
     return out;
   }();
   return images;

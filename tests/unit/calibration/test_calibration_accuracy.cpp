@@ -11,7 +11,11 @@
 
 #include <gtest/gtest.h>
 
+#include <Eigen/SVD>
+
+#include "board_sim.hpp"
 #include "calib_sim.hpp"
+#include "metrology/calibration/joint.hpp"
 #include "metrology/calibration/screen_calibration.hpp"
 #include "metrology/fringe/decode.hpp"
 
@@ -137,6 +141,110 @@ TEST(CalibrationAccuracy, FiveRenderedPosesSecondRig) {
   // specular ray: different magnification, incidence and lever arms.
   expect_accurate(rig_geometry(600.0, 32.0, 460.0, 10.0), "second rig (camera 600 mm at 32 deg, panel 460 mm, 10 deg)",
                   2000);
+}
+
+// The rotation that best aligns the rays of `cam` with those of `truth`
+// (Kabsch over a pixel grid). The camera frame is defined by the
+// intrinsics (a principal point 0.3 px off turns it by 0.007 deg), so a
+// screen pose calibrated through estimated intrinsics is compared in the
+// truth's frame through this rotation, as CameraIntrinsics.* does.
+struct RayAlignment {
+  Eigen::Matrix3d R;
+  double rms_px = 0, max_px = 0;  // ray angle after the rotation, times f
+};
+
+RayAlignment align_rays(const CameraModel& cam, const CameraModel& truth) {
+  std::vector<Eigen::Vector3d> rt, rc;
+  for (int y = 0; y < truth.height; y += 40)
+    for (int x = 0; x < truth.width; x += 40) {
+      rt.push_back(pixel_ray_camera(truth, Eigen::Vector2d(x, y)));
+      rc.push_back(pixel_ray_camera(cam, Eigen::Vector2d(x, y)));
+    }
+  Eigen::Matrix3d H = Eigen::Matrix3d::Zero();
+  for (std::size_t i = 0; i < rt.size(); ++i) H += rc[i] * rt[i].transpose();
+  Eigen::JacobiSVD<Eigen::Matrix3d> svd(H, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::Matrix3d D = Eigen::Matrix3d::Identity();
+  D(2, 2) = (svd.matrixV() * svd.matrixU().transpose()).determinant() < 0 ? -1.0 : 1.0;
+  RayAlignment a;
+  a.R = svd.matrixV() * D * svd.matrixU().transpose();
+  double ss = 0;
+  for (std::size_t i = 0; i < rt.size(); ++i) {
+    const double e = std::acos(std::clamp((a.R * rc[i]).dot(rt[i]), -1.0, 1.0)) * truth.K(0, 0);
+    a.max_px = std::max(a.max_px, e);
+    ss += e * e;
+  }
+  a.rms_px = std::sqrt(ss / static_cast<double>(rt.size()));
+  return a;
+}
+
+// The whole chain: intrinsics from 25 rendered checkerboard views, then
+// the screen from the five rendered mirror poses through those
+// intrinsics, then both refined jointly. The screen translation through
+// the board intrinsics alone is 0.078 mm off (docs/calibration.md); the
+// issue's target is 0.05 mm.
+TEST(CalibrationAccuracy, WholeChainJointBoardAndMirrorRefinement) {
+  const sim::Scene rig = sim::default_scene();
+#ifdef __SANITIZE_ADDRESS__
+  // 25 board images and five mirror poses of 1920 x 1200 take many minutes
+  // under ASan: there three mirror poses and the 10 spread board views on
+  // the full sensor. Fewer views leave the intrinsics (and so the screen)
+  // worse determined; the 0.05 mm target is asserted in the plain build,
+  // the sanitized run checks the joint adjustment's code path and that it
+  // does not make the screen worse.
+  constexpr int kPoses = 3;
+  const bool full = false;
+#else
+  constexpr int kPoses = 5;
+  const bool full = true;
+#endif
+  const auto t0 = std::chrono::steady_clock::now();
+  std::vector<BoardImage> images;
+  if (full) {
+    images = standard_board_images(rig.camera);
+  } else {
+    const RayMap map(rig.camera);
+    std::uint64_t seed = 1;
+    for (const auto& [R, t] : board_poses(standard_board()))
+      images.push_back(render_board(map, standard_board(), R, t, seed, "board_" + std::to_string(seed) + ".png")), ++seed;
+  }
+  const double images_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const CameraCalibration cam = test::must(calibrate_camera(images, standard_board()), "camera calibration");
+  const double camera_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() - images_s;
+  const RenderedPoses rp = render_poses(rig, kPoses, 8, 1000);
+  const double prep_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  ScreenCalibrationOptions so;
+  so.fit_sag = false;  // the panel is flat (FiveRenderedPoses* select no sag on it)
+  const ScreenCalibration scr = test::must(calibrate_screen(cam.camera, rig.screen, rp.poses, so), "screen calibration");
+  const JointCalibration joint =
+      test::must(refine_jointly(cam, scr.screen, scr.mirrors, scr.bundle.uncertainty.sigma0, rp.poses), "joint refinement");
+
+  const RayAlignment a0 = align_rays(cam.camera, rig.camera), a1 = align_rays(joint.camera, rig.camera);
+  const double t0_mm = (a0.R * scr.screen.t_sc - rig.screen.t_sc).norm();
+  const double r0_deg = rotation_error_deg(a0.R * scr.screen.R_sc, rig.screen.R_sc);
+  const double t1_mm = (a1.R * joint.screen.t_sc - rig.screen.t_sc).norm();
+  const double r1_deg = rotation_error_deg(a1.R * joint.screen.R_sc, rig.screen.R_sc);
+  double n1_deg = 0;
+  for (std::size_t k = 0; k < rp.truth.size(); ++k)
+    n1_deg = std::max(n1_deg, normal_error_deg(a1.R * joint.mirrors[k].normal_c, rp.truth[k].normal_c));
+  const JointUncertainty& U = joint.uncertainty;
+  std::printf("board intrinsics: fx %+.3f px, cx %+.3f px, cy %+.3f px off; rays %.4f px RMS, %.3f px max\n",
+              cam.camera.K(0, 0) - rig.camera.K(0, 0), cam.camera.K(0, 2) - rig.camera.K(0, 2),
+              cam.camera.K(1, 2) - rig.camera.K(1, 2), a0.rms_px, a0.max_px);
+  std::printf("joint intrinsics: fx %+.3f px (1-sigma %.3f), cx %+.3f px (%.3f), cy %+.3f px (%.3f) off; rays %.4f px "
+              "RMS, %.3f px max\n",
+              joint.camera.K(0, 0) - rig.camera.K(0, 0), U.intrinsics[0], joint.camera.K(0, 2) - rig.camera.K(0, 2),
+              U.intrinsics[2], joint.camera.K(1, 2) - rig.camera.K(1, 2), U.intrinsics[3], a1.rms_px, a1.max_px);
+  std::printf("screen in the truth's camera frame, %d poses: board intrinsics t %.4f mm, R %.5f deg; joint t %.4f mm "
+              "(1-sigma %.4f mm), R %.5f deg (1-sigma %.5f deg), worst normal %.5f deg; sigma0 %.3f (board %.4f px, "
+              "screen %.5f mm), board RMS %.4f px, mirror residual %.4f screen px; %d iterations; images+render %.1f s, "
+              "joint %.1f s (board images %.1f s, camera calibration %.1f s)\n",
+              kPoses, t0_mm, r0_deg, t1_mm, U.screen_translation_mm.norm(), r1_deg, U.screen_rotation_deg.norm(), n1_deg,
+              U.sigma0, joint.board_sigma_px, joint.screen_sigma_mm, joint.board_rms_px, joint.residuals[0].rms_px,
+              joint.summary.iterations, prep_s, joint.summary.time_s, images_s, camera_s);
+  EXPECT_TRUE(joint.summary.converged) << joint.summary.message;
+  EXPECT_LE(t1_mm, full ? 0.05 : t0_mm);
+  EXPECT_LE(r1_deg, full ? 0.005 : r0_deg);
+  EXPECT_LE(a1.rms_px, a0.rms_px);
 }
 
 }  // namespace
