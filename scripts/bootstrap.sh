@@ -8,6 +8,8 @@ PACKAGES=(
   build-essential cmake ninja-build pkg-config git
   # metrology core
   libeigen3-dev libopencv-dev libceres-dev libsuitesparse-dev
+  # ChArUco detection (OpenCV's aruco module; firmware/dataset/charuco.*)
+  libopencv-contrib-dev
   # hardware backends (HAL)
   libaravis-dev aravis-tools libusb-1.0-0-dev libgpiod-dev libmodbus-dev libdrm-dev
   # controller, protocol, storage

@@ -13,3 +13,9 @@ pmd_warnings(pmd_dataset)
 add_library(pmd_calibration_io STATIC calibration_assembly.cpp)
 target_link_libraries(pmd_calibration_io PUBLIC pmd_dataset pmd_calibration)
 pmd_warnings(pmd_calibration_io)
+
+# ChArUco detection (OpenCV's aruco, a contrib module: kept out of
+# metrology, which takes the corners it finds).
+add_library(pmd_charuco STATIC charuco.cpp)
+target_link_libraries(pmd_charuco PUBLIC pmd_calibration PRIVATE opencv_aruco opencv_imgproc opencv_core)
+pmd_warnings(pmd_charuco)

@@ -10,3 +10,8 @@ target_compile_definitions(test_calibration PRIVATE PMD_LAB_EXE="$<TARGET_FILE:p
 # no pmd-lab to build, and its long cases stand apart in CTest).
 pmd_add_test(test_calibration_accuracy test_calibration_accuracy.cpp)
 target_link_libraries(test_calibration_accuracy PRIVATE pmd_calibration pmd_sim)
+
+# ChArUco boards: detection (pmd_charuco, OpenCV's aruco) and intrinsics
+# from partial views.
+pmd_add_test(test_charuco test_charuco.cpp)
+target_link_libraries(test_charuco PRIVATE pmd_charuco pmd_calibration pmd_sim)

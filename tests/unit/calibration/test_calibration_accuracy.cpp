@@ -11,8 +11,6 @@
 
 #include <gtest/gtest.h>
 
-#include <Eigen/SVD>
-
 #include "board_sim.hpp"
 #include "calib_sim.hpp"
 #include "metrology/calibration/joint.hpp"
@@ -141,40 +139,6 @@ TEST(CalibrationAccuracy, FiveRenderedPosesSecondRig) {
   // specular ray: different magnification, incidence and lever arms.
   expect_accurate(rig_geometry(600.0, 32.0, 460.0, 10.0), "second rig (camera 600 mm at 32 deg, panel 460 mm, 10 deg)",
                   2000);
-}
-
-// The rotation that best aligns the rays of `cam` with those of `truth`
-// (Kabsch over a pixel grid). The camera frame is defined by the
-// intrinsics (a principal point 0.3 px off turns it by 0.007 deg), so a
-// screen pose calibrated through estimated intrinsics is compared in the
-// truth's frame through this rotation, as CameraIntrinsics.* does.
-struct RayAlignment {
-  Eigen::Matrix3d R;
-  double rms_px = 0, max_px = 0;  // ray angle after the rotation, times f
-};
-
-RayAlignment align_rays(const CameraModel& cam, const CameraModel& truth) {
-  std::vector<Eigen::Vector3d> rt, rc;
-  for (int y = 0; y < truth.height; y += 40)
-    for (int x = 0; x < truth.width; x += 40) {
-      rt.push_back(pixel_ray_camera(truth, Eigen::Vector2d(x, y)));
-      rc.push_back(pixel_ray_camera(cam, Eigen::Vector2d(x, y)));
-    }
-  Eigen::Matrix3d H = Eigen::Matrix3d::Zero();
-  for (std::size_t i = 0; i < rt.size(); ++i) H += rc[i] * rt[i].transpose();
-  Eigen::JacobiSVD<Eigen::Matrix3d> svd(H, Eigen::ComputeFullU | Eigen::ComputeFullV);
-  Eigen::Matrix3d D = Eigen::Matrix3d::Identity();
-  D(2, 2) = (svd.matrixV() * svd.matrixU().transpose()).determinant() < 0 ? -1.0 : 1.0;
-  RayAlignment a;
-  a.R = svd.matrixV() * D * svd.matrixU().transpose();
-  double ss = 0;
-  for (std::size_t i = 0; i < rt.size(); ++i) {
-    const double e = std::acos(std::clamp((a.R * rc[i]).dot(rt[i]), -1.0, 1.0)) * truth.K(0, 0);
-    a.max_px = std::max(a.max_px, e);
-    ss += e * e;
-  }
-  a.rms_px = std::sqrt(ss / static_cast<double>(rt.size()));
-  return a;
 }
 
 // The whole chain: intrinsics from 25 rendered checkerboard views, then
