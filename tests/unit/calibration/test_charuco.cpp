@@ -7,7 +7,9 @@
 
 #include <gtest/gtest.h>
 
+#include "calib_sim.hpp"
 #include "charuco_sim.hpp"
+#include "metrology/calibration/screen_calibration.hpp"
 #include "dataset/charuco.hpp"
 #include "metrology/calibration/camera_intrinsics.hpp"
 #include "sim/scene.hpp"
@@ -129,6 +131,30 @@ TEST(Charuco, PartialViewsDetectAndCalibrateTheCamera) {
   if (kFull) {
     EXPECT_LT(a.rms_px, 0.05);
     EXPECT_LT(a.max_px, 0.5 * 0.23);
+  }
+
+  // What these intrinsics give the screen on their own (step 3 with the
+  // intrinsics fixed, no joint refinement): twelve traced mirror poses with
+  // 0.02 px phase noise, as CameraIntrinsics.* does for the checkerboard
+  // set (0.078 mm there), compared in the truth's camera frame.
+  const sim::Scene rig = sim::default_scene();
+  std::vector<PoseObservations> mirror_poses;
+  const auto specs = twelve_poses();
+  for (int k = 0; k < 12; ++k)
+    mirror_poses.push_back(traced_observations(mirror_scene(rig, specs[static_cast<std::size_t>(k)]), 16, 0.02,
+                                               700 + static_cast<std::uint64_t>(k), "pose" + std::to_string(k)));
+  ScreenCalibrationOptions so;
+  so.fit_sag = false;
+  const ScreenCalibration sc = test::must(calibrate_screen(c.camera, rig.screen, mirror_poses, so), "screen");
+  const double t_mm = (a.R * sc.screen.t_sc - rig.screen.t_sc).norm();
+  const double r_deg = rotation_error_deg(a.R * sc.screen.R_sc, rig.screen.R_sc);
+  std::printf("screen through the ChArUco intrinsics alone: t %.4f mm, R %.5f deg in the truth's camera frame\n", t_mm,
+              r_deg);
+  // The whole-chain target, met here without the joint refinement
+  // (the five views under ASan determine the intrinsics too loosely).
+  if (kFull) {
+    EXPECT_LE(t_mm, 0.05);
+    EXPECT_LE(r_deg, 0.005);
   }
 }
 
