@@ -94,11 +94,9 @@ Expected<std::vector<CharucoMarker>> charuco_markers(const CharucoSpec& b) {
   return out;
 }
 
-Expected<BoardCorners> detect_charuco(const BoardImage& image, const CharucoSpec& b) {
-  PMD_TRY_ASSIGN(auto board, make_board(b));
-  if (image.image.width <= 0 || image.image.height <= 0) return invalid(image.name, "empty image");
-  BoardCorners out;
-  out.name = image.name;
+namespace {
+
+Expected<BoardCorners> detect(const cv::Ptr<cv::aruco::CharucoBoard>& board, const BoardImage& image, BoardCorners out) {
   const cv::Mat gray = to_8bit(image);
   auto params = cv::aruco::DetectorParameters::create();
   params->cornerRefinementMethod = cv::aruco::CORNER_REFINE_SUBPIX;
@@ -116,7 +114,7 @@ Expected<BoardCorners> detect_charuco(const BoardImage& image, const CharucoSpec
   // OpenCV 4.6 returns these corners 0.5 px off along x and y (it shifts
   // them by -0.5 px for cornerSubPix and back by +0.5 px after, but
   // cornerSubPix converges to the saddle point whatever the start: the
-  // shift back is a bias; opencv#25539, fixed upstream in 2026). Measured
+  // shift back is a bias: opencv#25539, fixed upstream by opencv#28380). Measured
   // here on simulated boards: 0.71 px RMS against the truth, the principal
   // point 0.54 px off. So refine once more in cornerSubPix's own pixel
   // convention, the one findChessboardCorners and this project use (pixel
@@ -134,6 +132,23 @@ Expected<BoardCorners> detect_charuco(const BoardImage& image, const CharucoSpec
     out.pixel.emplace_back(corners[i].x, corners[i].y);
   }
   return out;
+}
+
+}  // namespace
+
+Expected<BoardCorners> detect_charuco(const BoardImage& image, const CharucoSpec& b) {
+  PMD_TRY_ASSIGN(auto board, make_board(b));
+  if (image.image.width <= 0 || image.image.height <= 0) return invalid(image.name, "empty image");
+  BoardCorners out;
+  out.name = image.name;
+  // OpenCV reports trouble by exception; none leaves this Expected API.
+  return catch_bad_alloc(image.name, [&]() -> Expected<BoardCorners> {
+    try {
+      return detect(board, image, std::move(out));
+    } catch (const cv::Exception& e) {
+      return Error{ErrorCode::kNumerical, image.name, std::string("ChArUco detection failed: ") + e.what()};
+    }
+  });
 }
 
 }  // namespace pmd

@@ -16,6 +16,7 @@
 #include "metrology/calibration/joint.hpp"
 #include "metrology/calibration/screen_calibration.hpp"
 #include "metrology/fringe/decode.hpp"
+#include "sim/rng.hpp"
 
 namespace pmd {
 namespace {
@@ -209,6 +210,78 @@ TEST(CalibrationAccuracy, WholeChainJointBoardAndMirrorRefinement) {
   EXPECT_LE(t1_mm, full ? 0.05 : t0_mm);
   EXPECT_LE(r1_deg, full ? 0.005 : r0_deg);
   EXPECT_LE(a1.rms_px, a0.rms_px);
+}
+
+// The joint adjustment itself, on exact geometry: board corners projected
+// with the true camera plus 0.02 px of noise, mirror correspondences traced
+// with 0.02 screen px, and a start whose intrinsics are off by what a poor
+// board calibration leaves (fx +1.5 px, cx -1 px, cy +0.8 px, k1 +0.003)
+// and whose screen is 0.5 mm off. Converging back to the truth within its
+// own reported uncertainty checks the derivatives through the inverse
+// distortion (implicit function theorem) and the weighting. Cheap: no
+// rendering, so the sanitized build runs it in full.
+TEST(CalibrationAccuracy, JointRefinementRecoversPerturbedIntrinsics) {
+  const sim::Scene rig = sim::default_scene();
+  const CameraModel& truth = rig.camera;
+  const CheckerboardSpec b = standard_board();
+  CameraCalibration start;
+  start.camera = truth;
+  start.camera.K(0, 0) += 1.5;
+  start.camera.K(0, 2) -= 1.0;
+  start.camera.K(1, 2) += 0.8;
+  start.camera.dist[0] += 0.003;
+  constexpr double kCornerNoisePx = 0.02;
+  start.rms_px = kCornerNoisePx * std::sqrt(2.0);
+  sim::Rng rng(5);
+  auto views = board_poses_filling(truth, b);
+  const auto spread = board_poses(b);
+  views.insert(views.end(), spread.begin(), spread.end());
+  for (std::size_t v = 0; v < views.size(); ++v) {
+    BoardCorners bc;
+    bc.name = "view" + std::to_string(v);
+    for (int j = 0; j < b.rows; ++j)
+      for (int i = 0; i < b.cols; ++i) {
+        const Eigen::Vector3d X(i * b.square_mm, j * b.square_mm, 0.0);
+        bc.board_mm.push_back(X);
+        bc.pixel.push_back(project_camera(truth, views[v].first * X + views[v].second) +
+                           kCornerNoisePx * Eigen::Vector2d(rng.normal(), rng.normal()));
+      }
+    start.corners.push_back(std::move(bc));
+    start.board_poses.push_back({views[v].first, views[v].second});
+  }
+  std::vector<PoseObservations> poses;
+  std::vector<MirrorPlane> mirrors;
+  const auto specs = twelve_poses();
+  for (int k = 0; k < 5; ++k) {
+    const sim::Scene s = mirror_scene(rig, specs[static_cast<std::size_t>(k)]);
+    poses.push_back(traced_observations(s, 16, 0.02, 40 + static_cast<std::uint64_t>(k), "pose" + std::to_string(k)));
+    mirrors.push_back(true_mirror(s));
+  }
+  ScreenModel screen = rig.screen;
+  screen.t_sc += Eigen::Vector3d(0.3, -0.3, 0.3);
+  const JointCalibration j =
+      test::must(refine_jointly(start, screen, mirrors, 0.02 * rig.screen.pitch_u_mm, poses), "joint refinement");
+  const JointUncertainty& U = j.uncertainty;
+  const double dfx = j.camera.K(0, 0) - truth.K(0, 0), dcx = j.camera.K(0, 2) - truth.K(0, 2),
+               dcy = j.camera.K(1, 2) - truth.K(1, 2), dk1 = j.camera.dist[0] - truth.dist[0];
+  const Eigen::Vector3d dt = j.screen.t_sc - rig.screen.t_sc;
+  std::printf("joint from a perturbed start: fx %+.4f (1-sigma %.4f), cx %+.4f (%.4f), cy %+.4f (%.4f) px, k1 %+.6f "
+              "(%.6f); screen t (%+.4f, %+.4f, %+.4f) mm (1-sigma %.4f, %.4f, %.4f), R %.5f deg; sigma0 %.3f, %d "
+              "iterations\n",
+              dfx, U.intrinsics[0], dcx, U.intrinsics[2], dcy, U.intrinsics[3], dk1, U.intrinsics[4], dt.x(), dt.y(),
+              dt.z(), U.screen_translation_mm.x(), U.screen_translation_mm.y(), U.screen_translation_mm.z(),
+              rotation_error_deg(j.screen.R_sc, rig.screen.R_sc), U.sigma0, j.summary.iterations);
+  EXPECT_TRUE(j.summary.converged) << j.summary.message;
+  // The noise levels given are the true ones: sigma0 near 1.
+  EXPECT_NEAR(U.sigma0, 1.0, 0.1);
+  // Within 4 sigma of the truth (the reported uncertainty is honest).
+  EXPECT_LT(std::abs(dfx), 4 * U.intrinsics[0]);
+  EXPECT_LT(std::abs(dcx), 4 * U.intrinsics[2]);
+  EXPECT_LT(std::abs(dcy), 4 * U.intrinsics[3]);
+  EXPECT_LT(std::abs(dk1), 4 * U.intrinsics[4]);
+  // (Every 16th pixel only: the screen's 1-sigma here is several times the
+  // five rendered poses', so the 0.02 mm is not the bound here.)
+  for (int i = 0; i < 3; ++i) EXPECT_LT(std::abs(dt(i)), 4 * U.screen_translation_mm(i)) << "t axis " << i;
 }
 
 }  // namespace
