@@ -4,7 +4,10 @@
 // whole screen calibration (closed form, inverse ray-trace adjustment, sag
 // model selection) against the simulator's truth. The targets are the
 // issue's: screen translation <= 0.02 mm, rotation <= 0.001 deg, every
-// mirror normal <= 0.001 deg.
+// mirror normal <= 0.001 deg. Then the whole chain, intrinsics from
+// rendered board images refined jointly with the mirror data
+// (metrology/calibration/joint.hpp), to the 0.05 mm; and the joint
+// adjustment alone from a perturbed start on exact geometry.
 #include <chrono>
 #include <cmath>
 #include <cstdio>
