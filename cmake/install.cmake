@@ -5,7 +5,7 @@ include(CMakePackageConfigHelpers)
 
 set(PMD_INSTALLED_LIBRARIES
     pmd_cholmod pmd_core pmd_json pmd_fringe pmd_integration pmd_reconstruction pmd_analysis pmd_calibration
-    pmd_pipeline pmd_dataset pmd_calibration_io pmd_results pmd_sim)
+    pmd_pipeline pmd_dataset pmd_calibration_io pmd_charuco pmd_results pmd_sim)
 
 install(TARGETS ${PMD_INSTALLED_LIBRARIES} EXPORT pmdTargets
         ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
