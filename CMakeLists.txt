@@ -27,6 +27,8 @@ add_library(pmd_cholmod INTERFACE)
 target_include_directories(pmd_cholmod SYSTEM INTERFACE ${CHOLMOD_INCLUDE_DIR})
 target_link_libraries(pmd_cholmod INTERFACE ${CHOLMOD_LIBRARY} ${SUITESPARSE_CONFIG_LIBRARY})
 
+# protocol/ first: the controller (pmdd's gRPC service) and the SDK build on it.
+add_subdirectory(protocol)
 add_subdirectory(firmware)
 add_subdirectory(host_tools)
 

@@ -16,6 +16,10 @@ PACKAGES=(
   # controller, protocol, storage
   libsqlite3-dev libprotobuf-dev protobuf-compiler libasio-dev nlohmann-json3-dev
   libcli11-dev libspdlog-dev libzstd-dev libssl-dev libtiff-dev
+  # the tool's API (protocol/): gRPC 1.51 for C++ (grpc_cpp_plugin) and Python
+  # (grpc_python_plugin, the runtime for the Python SDK's stubs); protoc's own
+  # --python_out with python3-protobuf 3.21 matches libprotobuf 3.21
+  libgrpc++-dev protobuf-compiler-grpc python3-grpcio python3-protobuf
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev
   # fuzzing (tests/fuzz, scripts/fuzz.sh): clang with libFuzzer and ASan
