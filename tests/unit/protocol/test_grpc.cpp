@@ -5,7 +5,6 @@
 // The services are test implementations (pmdd's own come with its server);
 // the channel, the transport, the stubs and the status details are real.
 #include <algorithm>
-#include <atomic>
 #include <chrono>
 #include <cstdlib>
 #include <filesystem>
@@ -21,6 +20,7 @@
 #include "pmd/protocol/crc32c.hpp"
 #include "pmd/protocol/errors.hpp"
 #include "pmd/v1/measurements.grpc.pb.h"
+#include "pmd/v1/recipes.grpc.pb.h"
 #include "pmd/v1/tool.grpc.pb.h"
 
 namespace {
@@ -42,18 +42,16 @@ class TestTool final : public pmd::v1::Tool::Service {
   }
 };
 
-// One map, measurement 1, "height": 601 x 601 float32 (the benchmark's
-// size), pseudo-random bytes so that a misplaced chunk cannot go unseen.
+// Measurement 1 with two maps of pseudo-random bytes (so that a misplaced
+// chunk cannot go unseen): "height", 601 x 601 float32 (the benchmark's
+// size), and "big", larger than two of the largest chunks.
 class TestMeasurements final : public pmd::v1::Measurements::Service {
  public:
-  TestMeasurements() : object_(std::size_t{601} * 601 * 4, '\0') {
-    std::mt19937 rng(11);
-    for (auto& c : object_) c = static_cast<char>(rng());
-    object_crc_ = crc32c(object_);
-  }
-  const std::string& object() const { return object_; }
-  std::uint32_t object_crc() const { return object_crc_; }
-  int streams_cancelled() const { return cancelled_.load(); }
+  TestMeasurements()
+      : height_(random_bytes(std::size_t{601} * 601 * 4, 11)),
+        big_(random_bytes(2 * std::size_t{pmd::protocol::kMaxChunkBytes} + 12345, 12)) {}
+  const std::string& height() const { return height_; }
+  const std::string& big() const { return big_; }
 
   grpc::Status FetchMap(grpc::ServerContext* context, const pmd::v1::FetchMapRequest* request,
                         grpc::ServerWriter<pmd::v1::FetchMapResponse>* writer) override {
@@ -65,18 +63,21 @@ class TestMeasurements final : public pmd::v1::Measurements::Service {
       bad.set_reason("no stored measurement " + std::to_string(request->id()));
       return pmd::protocol::fault_status(bad);
     }
-    if (request->map() != "height") {
+    const bool is_height = request->map() == "height";
+    if (!is_height && request->map() != "big") {
       bad.set_field("map");
       bad.set_reason("measurement 1 has no map \"" + request->map() + "\"");
       return pmd::protocol::make_status(grpc::StatusCode::NOT_FOUND, bad);
     }
-    std::uint32_t chunk = request->chunk_bytes() == 0 ? pmd::protocol::kDefaultChunkBytes : request->chunk_bytes();
+    const std::uint32_t chunk = request->chunk_bytes() == 0 ? pmd::protocol::kDefaultChunkBytes : request->chunk_bytes();
     if (chunk > pmd::protocol::kMaxChunkBytes) {
       bad.set_field("chunk_bytes");
       bad.set_reason("must be at most " + std::to_string(pmd::protocol::kMaxChunkBytes));
       return pmd::protocol::make_status(grpc::StatusCode::INVALID_ARGUMENT, bad);
     }
-    const std::uint64_t total = object_.size();
+    const std::string& object = is_height ? height_ : big_;
+    const std::uint32_t object_crc = crc32c(object);
+    const std::uint64_t total = object.size();
     if (request->offset() > total) {
       bad.set_field("offset");
       bad.set_reason(std::to_string(request->offset()) + " is beyond the map's " + std::to_string(total) + " bytes");
@@ -85,20 +86,17 @@ class TestMeasurements final : public pmd::v1::Measurements::Service {
     std::uint64_t at = request->offset();
     bool first = true;
     do {
-      if (context->IsCancelled()) {
-        ++cancelled_;
-        return grpc::Status::CANCELLED;
-      }
+      if (context->IsCancelled()) return grpc::Status::CANCELLED;
       const std::uint64_t n = std::min<std::uint64_t>(chunk, total - at);
       pmd::v1::FetchMapResponse response;
       auto* c = response.mutable_chunk();
       c->set_offset(at);
       c->set_total_size(total);
-      c->set_data(object_.substr(at, n));
+      c->set_data(object.substr(at, n));
       c->set_crc32c(crc32c(c->data()));
-      c->set_object_crc32c(object_crc_);
+      c->set_object_crc32c(object_crc);
       c->set_last(at + n == total);
-      if (first) {
+      if (first && is_height) {
         auto* g = response.mutable_grid();
         g->set_x0_mm(-150);
         g->set_y0_mm(-150);
@@ -107,21 +105,34 @@ class TestMeasurements final : public pmd::v1::Measurements::Service {
         g->set_nx(601);
         g->set_ny(601);
         response.set_unit("um");
-        first = false;
       }
-      if (!writer->Write(response)) {
-        ++cancelled_;
-        return grpc::Status::CANCELLED;  // the client went away
-      }
+      first = false;
+      if (!writer->Write(response)) return grpc::Status::CANCELLED;  // the client went away
       at += n;
     } while (at < total);
     return grpc::Status::OK;
   }
 
  private:
-  std::string object_;
-  std::uint32_t object_crc_ = 0;
-  std::atomic<int> cancelled_{0};
+  static std::string random_bytes(std::size_t n, unsigned seed) {
+    std::string s(n, '\0');
+    std::mt19937 rng(seed);
+    for (auto& ch : s) ch = static_cast<char>(rng());
+    return s;
+  }
+  std::string height_, big_;
+};
+
+// Recipes.Put, to see the message limit at work: it accepts whatever
+// reaches it.
+class TestRecipes final : public pmd::v1::Recipes::Service {
+  grpc::Status Put(grpc::ServerContext*, const pmd::v1::PutRecipeRequest* request,
+                   pmd::v1::PutRecipeResponse* out) override {
+    out->set_name("received " + std::to_string(request->json().size()) + " bytes");
+    out->set_version(1);
+    out->set_created(true);
+    return grpc::Status::OK;
+  }
 };
 
 class GrpcUnixSocket : public ::testing::Test {
@@ -139,6 +150,7 @@ class GrpcUnixSocket : public ::testing::Test {
     builder.SetMaxSendMessageSize(static_cast<int>(pmd::protocol::kMaxMessageBytes));
     builder.RegisterService(&tool_);
     builder.RegisterService(&measurements_);
+    builder.RegisterService(&recipes_);
     server_ = builder.BuildAndStart();
     ASSERT_NE(server_, nullptr) << "no server on " << socket_;
     ASSERT_TRUE(std::filesystem::is_socket(socket_)) << socket_;
@@ -160,6 +172,7 @@ class GrpcUnixSocket : public ::testing::Test {
   std::string socket_;
   TestTool tool_;
   TestMeasurements measurements_;
+  TestRecipes recipes_;
   std::unique_ptr<grpc::Server> server_;
   std::shared_ptr<grpc::Channel> channel_;
 };
@@ -251,11 +264,11 @@ TEST_F(GrpcUnixSocket, FetchMapInterruptedThenResumedFromItsOffset) {
   ASSERT_TRUE(second.ok()) << second.error_code() << " " << second.error_message();
   EXPECT_TRUE(got.last_seen);
   EXPECT_EQ(got.grids, 2) << "each stream's first response carries the grid";
-  ASSERT_EQ(got.total, measurements_.object().size());
+  ASSERT_EQ(got.total, measurements_.height().size());
   EXPECT_EQ(got.bytes.size(), got.total);
   EXPECT_EQ(got.crc, got.object_crc) << "the reassembled object's CRC32C";
-  EXPECT_EQ(got.object_crc, measurements_.object_crc());
-  EXPECT_TRUE(got.bytes == measurements_.object()) << "bit for bit";
+  EXPECT_EQ(got.object_crc, crc32c(measurements_.height()));
+  EXPECT_TRUE(got.bytes == measurements_.height()) << "bit for bit";
   // The chunk count follows from the sizes: ceil(total / chunk) in all.
   EXPECT_EQ(static_cast<std::uint64_t>(got.chunks), (got.total + chunk - 1) / chunk);
 }
@@ -265,10 +278,10 @@ TEST_F(GrpcUnixSocket, FetchMapAtTheEndGivesOneEmptyLastChunk) {
   pmd::v1::FetchMapRequest request;
   request.set_id(1);
   request.set_map("height");
-  request.set_offset(measurements_.object().size());
+  request.set_offset(measurements_.height().size());
   Received got;
-  got.bytes = measurements_.object();  // the client holds everything already
-  got.crc = measurements_.object_crc();
+  got.bytes = measurements_.height();  // the client holds everything already
+  got.crc = crc32c(measurements_.height());
   const grpc::Status s = fetch(*stub, request, got, -1);
   ASSERT_TRUE(s.ok()) << s.error_message();
   EXPECT_EQ(got.chunks, 1);
@@ -290,7 +303,7 @@ TEST_F(GrpcUnixSocket, BadFetchesAreRefusedByNameInTheStatusDetails) {
   const std::vector<Case> cases{
       {2, "height", 0, 0, grpc::StatusCode::NOT_FOUND, 407, "id"},
       {1, "no_such_map", 0, 0, grpc::StatusCode::NOT_FOUND, 0, "map"},
-      {1, "height", measurements_.object().size() + 1, 0, grpc::StatusCode::OUT_OF_RANGE, 0, "offset"},
+      {1, "height", measurements_.height().size() + 1, 0, grpc::StatusCode::OUT_OF_RANGE, 0, "offset"},
       {1, "height", 0, pmd::protocol::kMaxChunkBytes + 1, grpc::StatusCode::INVALID_ARGUMENT, 0, "chunk_bytes"},
   };
   for (const Case& c : cases) {
@@ -322,6 +335,52 @@ TEST_F(GrpcUnixSocket, AnUnimplementedMethodIsUnimplementedNotAHang) {
   pmd::v1::GetStatusResponse status;
   const grpc::Status s = stub->GetStatus(&context, pmd::v1::GetStatusRequest(), &status);
   EXPECT_EQ(s.error_code(), grpc::StatusCode::UNIMPLEMENTED);
+}
+
+}  // namespace
+
+namespace {
+
+TEST_F(GrpcUnixSocket, TheLargestChunkFitsAClientsDefaultLimit) {
+  // SPEC.md "Limits": a chunk of max_chunk_bytes with its envelope fits in
+  // one message under the 4 MiB every gRPC client accepts by default (this
+  // channel sets no limit of its own).
+  auto stub = pmd::v1::Measurements::NewStub(channel_);
+  pmd::v1::FetchMapRequest request;
+  request.set_id(1);
+  request.set_map("big");
+  request.set_chunk_bytes(pmd::protocol::kMaxChunkBytes);
+  Received got;
+  const grpc::Status s = fetch(*stub, request, got, -1);
+  ASSERT_TRUE(s.ok()) << s.error_code() << " " << s.error_message();
+  EXPECT_EQ(got.chunks, 3);
+  EXPECT_TRUE(got.bytes == measurements_.big());
+  EXPECT_EQ(got.crc, got.object_crc);
+}
+
+TEST_F(GrpcUnixSocket, AMessageAboveTheLimitIsRefusedBeforeTheServiceSeesIt) {
+  auto stub = pmd::v1::Recipes::NewStub(channel_);
+  for (const std::size_t size : {std::size_t{1000}, std::size_t{pmd::protocol::kMaxMessageBytes} + 1}) {
+    SCOPED_TRACE(size);
+    grpc::ClientContext context;
+    deadline(context);
+    pmd::v1::PutRecipeRequest request;
+    request.set_json(std::string(size, ' '));
+    pmd::v1::PutRecipeResponse response;
+    const grpc::Status s = stub->Put(&context, request, &response);
+    if (size < pmd::protocol::kMaxMessageBytes) {
+      ASSERT_TRUE(s.ok()) << s.error_message();
+      EXPECT_EQ(response.name(), "received 1000 bytes");
+    } else {
+      EXPECT_EQ(s.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << s.error_message();
+      EXPECT_FALSE(pmd::protocol::error_detail(s).has_value()) << "gRPC's own refusal carries no detail";
+    }
+  }
+  // The server serves on after it.
+  grpc::ClientContext context;
+  deadline(context);
+  pmd::v1::PutRecipeResponse response;
+  EXPECT_TRUE(stub->Put(&context, pmd::v1::PutRecipeRequest(), &response).ok());
 }
 
 }  // namespace
