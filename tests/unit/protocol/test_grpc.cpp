@@ -13,6 +13,7 @@
 #include <string>
 #include <vector>
 
+#include <grpc/grpc.h>
 #include <grpcpp/grpcpp.h>
 #include <gtest/gtest.h>
 
@@ -137,6 +138,17 @@ class TestRecipes final : public pmd::v1::Recipes::Service {
 
 class GrpcUnixSocket : public ::testing::Test {
  protected:
+  // gRPC 1.51 tears its library down when the last object using it goes
+  // (here ~Server), and that joins its executor thread, which may be in an
+  // epoll_wait of up to 10 s: seen as a TearDown of 10 s in some runs, the
+  // main thread in grpc_shutdown -> grpc_iomgr_shutdown ->
+  // Executor::ShutdownAll -> pthread_join (gdb). One reference held for
+  // the process's life, never released, keeps that teardown out of the tests.
+  static void SetUpTestSuite() {
+    static const bool held = (grpc_init(), true);
+    (void)held;
+  }
+
   void SetUp() override {
     // A fresh directory per test: the socket path must be short (108 bytes
     // for sun_path), so under /tmp rather than the build tree.
