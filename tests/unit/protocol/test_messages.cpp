@@ -348,6 +348,7 @@ TEST(Faults, ErrorDetailTravelsInTheStatus) {
   d.set_name("recipe_invalid");
   d.set_field("recipe.fringes.steps");
   d.set_reason("must be 3 .. 64, got 2");
+  d.set_action("fix the field the message names");
   const grpc::Status s = pmd::protocol::fault_status(d);
   EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_EQ(s.error_message(), "401 recipe_invalid: recipe.fringes.steps: must be 3 .. 64, got 2");
