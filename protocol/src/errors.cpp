@@ -11,7 +11,7 @@ namespace {
 
 // The codes whose status differs from their family's (SPEC.md has the
 // reasons, one per row).
-constexpr std::array<std::pair<std::uint32_t, grpc::StatusCode>, 11> kExceptions{{
+constexpr std::array<std::pair<std::uint32_t, grpc::StatusCode>, 12> kExceptions{{
     {402, grpc::StatusCode::NOT_FOUND},            // recipe_not_found
     {405, grpc::StatusCode::FAILED_PRECONDITION},  // busy
     {406, grpc::StatusCode::FAILED_PRECONDITION},  // start_while_not_ready
@@ -23,6 +23,7 @@ constexpr std::array<std::pair<std::uint32_t, grpc::StatusCode>, 11> kExceptions
     {603, grpc::StatusCode::FAILED_PRECONDITION},  // handshake_timeout
     {604, grpc::StatusCode::RESOURCE_EXHAUSTED},   // out_of_memory
     {605, grpc::StatusCode::INTERNAL},             // internal
+    {606, grpc::StatusCode::ABORTED},              // interrupted
 }};
 
 constexpr std::string_view kDetailTypeUrl = "type.googleapis.com/pmd.v1.ErrorDetail";
