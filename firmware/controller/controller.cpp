@@ -27,8 +27,6 @@ std::int64_t unix_ms() {
   return std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
 
-FaultError fault(Fault f, Error e) { return FaultError{f, std::move(e)}; }
-
 Event state_event(State s, std::int64_t id = 0) {
   Event e;
   e.type = Event::Type::kState;

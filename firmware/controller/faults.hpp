@@ -75,6 +75,8 @@ struct FaultError {
   std::string message() const { return std::to_string(code(fault)) + " " + info(fault).name + ": " + error.message(); }
 };
 
+inline FaultError fault(Fault f, Error e) { return FaultError{f, std::move(e)}; }
+
 // docs/errors.md as generated from the table.
 std::string errors_markdown();
 

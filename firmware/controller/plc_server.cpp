@@ -14,6 +14,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "dataset/files.hpp"  // errno_text
 #include "hal/config.hpp"
 #include "json/json_fields.hpp"
 
@@ -22,11 +23,6 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 using namespace std::chrono_literals;
-
-std::string errno_text(int err) {
-  char buf[128];
-  return std::string(strerror_r(err, buf, sizeof buf));
-}
 
 std::uint16_t state_register(State s) {
   switch (s) {

@@ -9,8 +9,6 @@ namespace {
 using Clock = std::chrono::steady_clock;
 using namespace std::chrono_literals;
 
-FaultError fault(Fault f, Error e) { return FaultError{f, std::move(e)}; }
-
 Fault fault_of_frame_error(const Error& e) {
   switch (e.code) {
     case ErrorCode::kTimeout: return Fault::kFrameTimeout;

@@ -27,6 +27,15 @@ using namespace std::chrono_literals;
 using test::must;
 namespace fs = std::filesystem;
 
+// Returns once a measurement reports more than `percent` progress (or
+// after 200 s without it: the test's own assertions then fail).
+void wait_for_progress(Subscription& events, double percent) {
+  for (int i = 0; i < 2000; ++i) {
+    auto e = events.next(100ms);
+    if (e && e->type == Event::Type::kProgress && e->progress_percent > percent) return;
+  }
+}
+
 class SimToolController : public ::testing::Test {
  protected:
   void SetUp() override {
@@ -148,10 +157,7 @@ TEST_F(SimToolController, DoorOpenedMidRunAbortsSafelyAndTheToolStillServes) {
   const StartOutcome s = controller_->start(r);
   ASSERT_TRUE(s.ok());
   // Open the door once the capture is under way.
-  for (int i = 0; i < 2000; ++i) {
-    auto e = events->next(100ms);
-    if (e && e->type == Event::Type::kProgress && e->progress_percent > 10) break;
-  }
+  wait_for_progress(*events, 10);
   world()->set_door_closed(false);
   const MeasurementRecord m = must(controller_->wait(s.id, 120000ms), "wait");
   EXPECT_EQ(m.state, "failed");
@@ -176,10 +182,7 @@ TEST_F(SimToolController, CameraThatVanishesMidRunIsCameraLost) {
   r.wafer_id = "sim-300-80";
   const StartOutcome s = controller_->start(r);
   ASSERT_TRUE(s.ok());
-  for (int i = 0; i < 2000; ++i) {
-    auto e = events->next(100ms);
-    if (e && e->type == Event::Type::kProgress && e->progress_percent > 10) break;
-  }
+  wait_for_progress(*events, 10);
   world()->unplug_camera();
   const MeasurementRecord m = must(controller_->wait(s.id, 120000ms), "wait");
   EXPECT_EQ(m.state, "failed");
@@ -193,10 +196,7 @@ TEST_F(SimToolController, AbortLeavesTheToolReady) {
   r.wafer_id = "sim-300-80";
   const StartOutcome s = controller_->start(r);
   ASSERT_TRUE(s.ok());
-  for (int i = 0; i < 2000; ++i) {
-    auto e = events->next(100ms);
-    if (e && e->type == Event::Type::kProgress && e->progress_percent > 5) break;
-  }
+  wait_for_progress(*events, 5);
   must(controller_->abort(), "abort");
   const MeasurementRecord m = must(controller_->wait(s.id, 120000ms), "wait");
   EXPECT_EQ(m.state, "aborted");
