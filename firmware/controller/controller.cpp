@@ -275,6 +275,7 @@ StartOutcome Controller::start(const StartRequest& req) {
     cancel_ = false;
     status_.state = State::kLoading;  // taken now, so a second start is busy
     status_.current_id = *id;
+    in_flight_.insert(*id);
     capture_queue_.push_back(std::move(job));
   }
   cv_.notify_all();
@@ -305,9 +306,11 @@ Expected<MeasurementRecord> Controller::wait(std::int64_t id, std::chrono::milli
   const auto deadline = Clock::now() + timeout;
   for (;;) {
     PMD_TRY_ASSIGN(MeasurementRecord r, store_->get(id));
-    if (r.state != "running") return r;
-    if (Clock::now() >= deadline) return Error{ErrorCode::kTimeout, "measurement " + std::to_string(id), "still running"};
     std::unique_lock lock(mu_);
+    // The record is final before the state moves on (durable first), so a
+    // caller that acts on the state, e.g. resets an error, waits for both.
+    if (r.state != "running" && in_flight_.count(id) == 0) return r;
+    if (Clock::now() >= deadline) return Error{ErrorCode::kTimeout, "measurement " + std::to_string(id), "still running"};
     cv_.wait_for(lock, 50ms);
   }
 }
@@ -328,6 +331,14 @@ void Controller::fail(Job& job, FaultError e) {
   ev.text = e.message();
   bus_.publish(ev);
   set_state(aborted ? State::kReady : State::kError, job.id);
+  settled(job);
+}
+
+void Controller::settled(const Job& job) {
+  {
+    std::lock_guard lock(mu_);
+    in_flight_.erase(job.id);
+  }
   cv_.notify_all();
 }
 
@@ -560,7 +571,7 @@ void Controller::run_processing(Job& job) {
     idle = capture_queue_.empty() && (status_.state == State::kProcessing);
   }
   if (idle) set_state(State::kDone, job.id);
-  cv_.notify_all();
+  settled(job);
 }
 
 }  // namespace pmd::controller

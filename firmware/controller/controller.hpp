@@ -14,6 +14,7 @@
 #include <memory>
 #include <mutex>
 #include <optional>
+#include <set>
 #include <string>
 #include <thread>
 
@@ -82,7 +83,8 @@ class Controller {
   Status reset_error();  // error -> ready
   ToolStatus status() const;
   std::shared_ptr<Subscription> subscribe(std::size_t capacity = 256) { return bus_.subscribe(capacity); }
-  // Blocks until measurement `id` is done, failed or aborted (or the timeout).
+  // Blocks until measurement `id` is done, failed or aborted (or the timeout)
+  // and the controller has settled after it: its state already says so.
   Expected<MeasurementRecord> wait(std::int64_t id, std::chrono::milliseconds timeout);
   Store& store() { return *store_; }
   hal::Devices& devices() { return devices_; }
@@ -98,6 +100,7 @@ class Controller {
   void run_capture(Job& job);
   void run_processing(Job& job);
   void fail(Job& job, FaultError error);
+  void settled(const Job& job);
   void set_state(State s, std::int64_t id = 0);
   void publish_progress(std::int64_t id, double percent, const std::string& step);
 
@@ -116,6 +119,7 @@ class Controller {
   std::deque<std::unique_ptr<Job>> capture_queue_;   // at most 1
   std::deque<std::unique_ptr<Job>> process_queue_;   // at most 1 (bounded: the sequencer waits)
   bool processing_busy_ = false;
+  std::set<std::int64_t> in_flight_;  // started, not yet settled (record final and state set)
   bool stopping_ = false;
   std::atomic<bool> cancel_{false};
   std::thread sequencer_, worker_;
