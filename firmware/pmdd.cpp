@@ -17,6 +17,7 @@
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
+#include "api/server.hpp"
 #include "controller/controller.hpp"
 #include "controller/plc_server.hpp"
 #include "json/json_fields.hpp"
@@ -86,6 +87,26 @@ int main(int argc, char** argv) {
     plc = std::move(*server);
     spdlog::info("PLC Modbus TCP server on {}:{}", pc->address, plc->port());
   }
+  // The gRPC API (protocol/SPEC.md): <state-dir>/pmdd.sock and
+  // 127.0.0.1:50051 by default, off with "api": false.
+  std::unique_ptr<pmd::api::ApiServer> api;
+  const bool api_off = doc.contains("api") && doc["api"].is_boolean() && !doc["api"].get<bool>();
+  if (!api_off) {
+    auto ac = pmd::api::api_config_from_json(doc.contains("api") ? doc["api"] : nlohmann::json::object(), "api", config->state_dir);
+    if (!ac.ok()) {
+      std::fprintf(stderr, "pmdd: %s\n", ac.error().message().c_str());
+      return 2;
+    }
+    ac->document = doc;
+    auto server = pmd::api::ApiServer::start(**controller, *ac);
+    if (!server.ok()) {
+      spdlog::error("{}", server.error().message());
+      return 1;
+    }
+    api = std::move(*server);
+    if (!api->unix_socket().empty()) spdlog::info("API on unix:{}", api->unix_socket().string());
+    if (!ac->tcp.empty()) spdlog::info("API on {} (port {})", ac->tcp, api->tcp_port());
+  }
   spdlog::info("pmdd ready: state in {}", config->state_dir.string());
   sd_notify(0, "READY=1");
 
@@ -107,6 +128,7 @@ int main(int argc, char** argv) {
   sigwait(&stop, &sig);
   spdlog::info("pmdd: {} received, stopping", sig == SIGTERM ? "SIGTERM" : "SIGINT");
   sd_notify(0, "STOPPING=1");
+  api.reset();
   plc.reset();
   (*controller)->shutdown();
   controller->reset();  // joins the sequencer and worker, applies the safe state

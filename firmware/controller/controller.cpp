@@ -331,6 +331,14 @@ void Controller::fail(Job& job, FaultError e) {
   ev.text = e.message();
   bus_.publish(ev);
   set_state(aborted ? State::kReady : State::kError, job.id);
+  // Every end is a result event, as a success is: watchers learn the
+  // record is final without polling.
+  Event end;
+  end.type = Event::Type::kResult;
+  end.measurement_id = job.id;
+  end.fault = e.fault;
+  end.text = e.message();
+  bus_.publish(end);
   settled(job);
 }
 

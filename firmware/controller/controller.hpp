@@ -87,6 +87,12 @@ class Controller {
   // and the controller has settled after it: its state already says so.
   Expected<MeasurementRecord> wait(std::int64_t id, std::chrono::milliseconds timeout);
   Store& store() { return *store_; }
+  // The calibration measurements record ("sim-truth" on the simulated tool
+  // without a calibration file), whether every device is simulated, and
+  // the config the controller was made with.
+  const std::string& calibration_id() const { return calibration_id_; }
+  bool simulated() const { return sim_; }
+  const ControllerConfig& config() const { return config_; }
   hal::Devices& devices() { return devices_; }
   // Stops accepting starts; the running measurement is aborted (shutdown).
   void shutdown();

@@ -875,6 +875,8 @@ Expected<std::vector<MeasurementRecord>> Store::query(const MeasurementQuery& q)
   if (q.wafer_id) sql += " AND wafer_id = ?";
   if (q.lot) sql += " AND lot = ?";
   if (q.state) sql += " AND state = ?";
+  if (q.kind) sql += " AND kind = ?";
+  if (q.recipe_name) sql += " AND recipe_name = ?";
   if (q.from_unix_ms) sql += " AND started_unix_ms >= ?";
   if (q.to_unix_ms) sql += " AND started_unix_ms < ?";
   if (q.before_id) sql += " AND id < ?";
@@ -886,6 +888,8 @@ Expected<std::vector<MeasurementRecord>> Store::query(const MeasurementQuery& q)
   if (q.wafer_id) s.bind(++i, *q.wafer_id);
   if (q.lot) s.bind(++i, *q.lot);
   if (q.state) s.bind(++i, *q.state);
+  if (q.kind) s.bind(++i, *q.kind);
+  if (q.recipe_name) s.bind(++i, *q.recipe_name);
   if (q.from_unix_ms) s.bind(++i, *q.from_unix_ms);
   if (q.to_unix_ms) s.bind(++i, *q.to_unix_ms);
   if (q.before_id) s.bind(++i, *q.before_id);

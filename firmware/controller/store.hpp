@@ -77,7 +77,7 @@ struct MeasurementRecord {
 };
 
 struct MeasurementQuery {
-  std::optional<std::string> wafer_id, lot, state;
+  std::optional<std::string> wafer_id, lot, state, kind, recipe_name;
   std::optional<std::int64_t> from_unix_ms, to_unix_ms;  // started_unix_ms in [from, to)
   std::optional<std::int64_t> before_id;                 // paging: only ids below this one
   int limit = 100;                                       // 1..10000

@@ -1,0 +1,58 @@
+// pmdd's gRPC service (issue 11 item 2; protocol/SPEC.md): the pmd.v1
+// services on the controller's in-process API, on a Unix socket and on
+// loopback TCP, with server reflection, explicit message limits, keepalive
+// and the tokens of access.hpp.
+#pragma once
+
+#include <filesystem>
+#include <memory>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "controller/controller.hpp"
+#include "metrology/core/status.hpp"
+
+namespace pmd::api {
+
+// The config file's "api" part (docs/config.md).
+struct ApiConfig {
+  // Empty: none. Default <state-dir>/pmdd.sock.
+  std::filesystem::path unix_socket;
+  // "host:port"; empty: no TCP. Default 127.0.0.1:50051. Port 0: any free
+  // port (ApiServer::tcp_port says which).
+  std::string tcp = "127.0.0.1:50051";
+  // Default <state-dir>/tokens and <state-dir>/audit.log.
+  std::filesystem::path tokens_file, audit_log;
+  // The tool's name in GetInfo.
+  std::string tool_id = "pmd-sim";
+  // The whole config file as pmdd read it, for Config.Get ({} when none).
+  nlohmann::json document = nlohmann::json::object();
+};
+
+// Reads "api" (every key optional; unknown keys refused by name). The
+// defaults that depend on the state directory are filled from it.
+Expected<ApiConfig> api_config_from_json(const nlohmann::json& j, const std::string& path, const std::filesystem::path& state_dir);
+
+class ApiServer {
+ public:
+  // Binds and serves; returns once the listeners are up. Refused, by field:
+  // a TCP address beyond loopback (TLS is not built yet: such a listener
+  // would hand tokens over in clear), a socket path that exists and is not
+  // a socket, a port in use, a bad tokens file.
+  static Expected<std::unique_ptr<ApiServer>> start(controller::Controller& controller, const ApiConfig& config);
+  ~ApiServer();  // stops accepting, ends every stream (UNAVAILABLE), waits up to 2 s for calls in flight
+  ApiServer(const ApiServer&) = delete;
+  ApiServer& operator=(const ApiServer&) = delete;
+
+  int tcp_port() const;
+  const std::filesystem::path& unix_socket() const;
+
+  struct Impl;
+
+ private:
+  explicit ApiServer(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace pmd::api
