@@ -173,9 +173,9 @@ std::chrono::milliseconds Access::failure_delay() {
     failures_ = 0;
   }
   ++failures_;
-  if (failures_ <= kFreeFailures) return std::chrono::milliseconds(0);
-  const int doublings = std::min(failures_ - kFreeFailures - 1, 10);
-  return std::min(kMaxDelay, kFirstDelay * (1 << doublings));
+  if (failures_ <= policy_.free_failures) return std::chrono::milliseconds(0);
+  const int doublings = std::min(failures_ - policy_.free_failures - 1, 16);
+  return std::min(policy_.max_delay, policy_.first_delay * (1 << doublings));
 }
 
 grpc::Status Access::check(grpc::ServerContext& context, const google::protobuf::MethodDescriptor& method, Caller* caller) {

@@ -66,23 +66,27 @@ struct Caller {
   std::string client;  // the peer (unix: or ipv4:...)
 };
 
+// How refused calls are slowed down (Access::check).
+struct FailurePolicy {
+  int free_failures = 5;                       // within a minute, answered at once
+  std::chrono::milliseconds first_delay{100};  // then this, doubling per failure
+  std::chrono::milliseconds max_delay{3000};
+};
+
 class Access {
  public:
-  explicit Access(Tokens tokens) : tokens_(std::move(tokens)) {}
+  explicit Access(Tokens tokens, FailurePolicy policy = {}) : tokens_(std::move(tokens)), policy_(policy) {}
   // OK with the caller, or UNAUTHENTICATED / PERMISSION_DENIED with an
-  // ErrorDetail naming "authorization". Every refusal is logged; after
-  // kFreeFailures wrong or missing tokens within a minute, each further one
-  // is answered only after a delay that doubles up to kMaxDelay (the caller's
-  // own thread waits; other clients are not slowed).
+  // ErrorDetail naming "authorization". Every refusal is logged; after the
+  // policy's free failures within a minute, each further one is answered
+  // only after a delay that doubles up to its maximum (the refused call's
+  // own thread waits; calls with a good token are never slowed).
   grpc::Status check(grpc::ServerContext& context, const google::protobuf::MethodDescriptor& method, Caller* caller);
-
-  static constexpr int kFreeFailures = 5;
-  static constexpr std::chrono::milliseconds kFirstDelay{100};
-  static constexpr std::chrono::milliseconds kMaxDelay{3000};
 
  private:
   std::chrono::milliseconds failure_delay();
   Tokens tokens_;
+  FailurePolicy policy_;
   std::mutex mu_;
   std::chrono::steady_clock::time_point window_start_{};
   int failures_ = 0;

@@ -10,6 +10,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "api/access.hpp"
 #include "controller/controller.hpp"
 #include "metrology/core/status.hpp"
 
@@ -26,6 +27,9 @@ struct ApiConfig {
   std::filesystem::path tokens_file, audit_log;
   // The tool's name in GetInfo.
   std::string tool_id = "pmd-sim";
+  // Slowing down of refused calls (not in the config file: the tests
+  // alone change it).
+  FailurePolicy failures;
   // The whole config file as pmdd read it, for Config.Get ({} when none).
   nlohmann::json document = nlohmann::json::object();
 };
