@@ -21,6 +21,9 @@ add_subdirectory(unit)
 if("accuracy" IN_LIST PMD_TEST_PARTS)
   add_subdirectory(accuracy)
 endif()
+if("sdk" IN_LIST PMD_TEST_PARTS)
+  add_subdirectory(python)  # the Python SDK against a real pmdd
+endif()
 add_subdirectory(bench)
 add_subdirectory(install)
 add_subdirectory(fuzz)  # libFuzzer targets (PMD_FUZZ) or their bounded CTest run

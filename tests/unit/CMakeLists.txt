@@ -6,11 +6,11 @@ target_link_libraries(test_geometry PRIVATE pmd_core opencv_core opencv_calib3d)
 # Each module's tests live in their own folder with their own CMakeLists.txt.
 # PMD_TEST_PARTS narrows the set while a module is being written; a part
 # named without its folder is an error, not a silently smaller suite.
-# "accuracy" is tests/accuracy (tests/CMakeLists.txt).
-set(PMD_TEST_PARTS "fringe;sim;integration;reconstruction;analysis;calibration;dataset;plot;cli;hal;controller;protocol;accuracy"
+# "accuracy" is tests/accuracy and "sdk" tests/python (tests/CMakeLists.txt).
+set(PMD_TEST_PARTS "fringe;sim;integration;reconstruction;analysis;calibration;dataset;plot;cli;hal;controller;protocol;accuracy;sdk"
     CACHE STRING "test folders to build")
 foreach(part ${PMD_TEST_PARTS})
-  if(part STREQUAL "accuracy")
+  if(part STREQUAL "accuracy" OR part STREQUAL "sdk")
     continue()
   endif()
   if(NOT EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${part}/CMakeLists.txt)

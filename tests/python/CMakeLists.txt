@@ -1,0 +1,24 @@
+# tests/python: the Python SDK (sdk/python) under pytest, by Debian's own
+# interpreter (python3-grpcio, python3-protobuf, python3-numpy,
+# python3-pytest; the python3 first on PATH may be another, e.g. pyenv's).
+#   sdk_python          test_offline.py (no daemon: CRC32C, the error model,
+#                       tokens, maps, TIFF, the client against a fake server
+#                       that breaks streams) and test_sdk.py (a real pmdd on
+#                       simulated hardware, started by the test itself).
+#                       Fails, never skips, when pmdd is missing.
+#   sdk_python_package  the staged package (target pmd_sdk_python) imports
+#                       on its own, pmd.v1 inside it.
+set(PMD_SYSTEM_PYTHON /usr/bin/python3 CACHE FILEPATH "the python3 that has Debian's python3-* test packages")
+
+add_test(NAME sdk_python
+         COMMAND ${PMD_SYSTEM_PYTHON} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR})
+# The source tree's package and the generated modules: what a developer uses.
+set_tests_properties(sdk_python PROPERTIES
+  ENVIRONMENT "PMD_PMDD=$<TARGET_FILE:pmdd>;PYTHONPATH=${PROJECT_SOURCE_DIR}/sdk/python:${PMD_PROTOCOL_PYTHON_DIR};PYTHONDONTWRITEBYTECODE=1"
+  # Two measurements (~10-20 s each on an idle machine) and every map
+  # fetched in both encodings; a shared CI machine is slower.
+  TIMEOUT 1200)
+
+add_test(NAME sdk_python_package
+         COMMAND ${PMD_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_package.py ${PMD_SDK_PYTHON_DIR})
+set_tests_properties(sdk_python_package PROPERTIES ENVIRONMENT "PYTHONDONTWRITEBYTECODE=1" TIMEOUT 60)

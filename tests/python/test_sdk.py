@@ -1,0 +1,396 @@
+"""The pmd SDK against a real pmdd on simulated hardware.
+
+The fixture starts pmdd itself (the binary named by PMD_PMDD; CTest passes
+$<TARGET_FILE:pmdd>) with a fresh state directory and a config that turns
+the PLC server and the TCP listener off, so that tests in parallel do not
+share ports; only the Unix socket <state>/pmdd.sock stays. Without PMD_PMDD
+these tests fail: they do not skip.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import threading
+import time
+
+import grpc
+import numpy as np
+import pytest
+
+import pmd
+from fakes import BreakFirstStreams
+from pmd.v1 import common_pb2, measurements_pb2, tool_pb2
+
+WAFER = "sim-300-200"          # 300 mm, 200 MPa film (firmware/controller/sim_wafer.hpp)
+MEASURE_TIMEOUT_S = 600        # ~10-20 s each on an idle machine; CI machines are shared
+START_TIMEOUT_S = 60
+
+
+class Daemon:
+    def __init__(self, binary, state, log_path):
+        self.binary = binary
+        self.state = state
+        self.socket = os.path.join(state, "pmdd.sock")
+        self.target = "unix:" + self.socket
+        self.tokens = os.path.join(state, "tokens")
+        self.log_path = log_path
+        self.process = None
+
+    def start(self, config):
+        with open(self.log_path, "ab") as log:
+            self.process = subprocess.Popen([self.binary, "--config", config, "--state-dir", self.state],
+                                            stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        deadline = time.monotonic() + START_TIMEOUT_S
+        # Ready: the socket exists and GetInfo answers.
+        while True:
+            if self.process.poll() is not None:
+                pytest.fail(f"pmdd exited with {self.process.returncode} before it was ready:\n{self.log_tail()}")
+            if os.path.exists(self.socket):
+                try:
+                    with pmd.Client(self.target) as c:
+                        c.info(timeout=2)
+                    break
+                except pmd.PmdError:
+                    pass
+            if time.monotonic() > deadline:
+                self.stop()
+                pytest.fail(f"pmdd not ready after {START_TIMEOUT_S} s:\n{self.log_tail()}")
+            time.sleep(0.1)
+
+    def stop(self):
+        if self.process is None or self.process.poll() is not None:
+            return self.process.returncode if self.process else None
+        self.process.send_signal(signal.SIGTERM)
+        try:
+            return self.process.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+            return "killed after 60 s"
+
+    def log_tail(self, lines=40):
+        try:
+            with open(self.log_path, errors="replace") as f:
+                return "".join(f.readlines()[-lines:])
+        except OSError:
+            return "(no log)"
+
+    def client(self, role=None, **kwargs):
+        return pmd.Client(self.target, token_file=self.tokens, role=role, **kwargs)
+
+
+@pytest.fixture(scope="module")
+def daemon(tmp_path_factory):
+    binary = os.environ.get("PMD_PMDD")
+    if not binary:
+        pytest.fail("PMD_PMDD is not set: it names the pmdd binary these tests start "
+                    "(CTest sets it to $<TARGET_FILE:pmdd>)")
+    if not (os.path.isfile(binary) and os.access(binary, os.X_OK)):
+        pytest.fail(f"PMD_PMDD={binary} is not an executable file")
+    root = tmp_path_factory.mktemp("pmdd")
+    state = root / "state"
+    state.mkdir()
+    config = root / "config.json"
+    config.write_text(json.dumps({"plc": False, "api": {"tcp": ""}}))
+    d = Daemon(binary, str(state), str(root / "pmdd.log"))
+    d.start(str(config))
+    yield d
+    code = d.stop()
+    assert code == 0, f"pmdd ended with {code} on SIGTERM:\n{d.log_tail()}"
+
+
+@pytest.fixture(scope="module")
+def operator(daemon):
+    with daemon.client("operator") as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def viewer(daemon):
+    with daemon.client("viewer") as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def measured(daemon, operator):
+    """A pre then a post of WAFER, measured once for the tests below, with
+    the events seen meanwhile."""
+    events = []
+    stream = operator.events()
+    reader = threading.Thread(target=lambda: events.extend(stream), daemon=True)
+    reader.start()
+    pre = operator.measurements.measure(WAFER, kind="pre", lot="PYTEST", slot=1, timeout=MEASURE_TIMEOUT_S)
+    assert pmd.state_name(pre.state) == "done", f"pre: {pre}\n{daemon.log_tail()}"
+    post = operator.measurements.measure(WAFER, kind="post", lot="PYTEST", slot=1, timeout=MEASURE_TIMEOUT_S)
+    assert pmd.state_name(post.state) == "done", f"post: {post}\n{daemon.log_tail()}"
+    time.sleep(0.5)
+    stream.cancel()
+    reader.join(timeout=10)
+    return {"pre": pre, "post": post, "events": events}
+
+
+# -- Tool ------------------------------------------------------------------------
+
+def test_info_without_token(daemon):
+    with pmd.Client(daemon.target) as c:
+        assert c.token is None
+        info = c.info()
+    assert info.product == "pmdd" and info.api_major == 1
+    assert info.simulated
+    assert info.limits.max_chunk_bytes > 0 and info.limits.default_chunk_bytes <= info.limits.max_chunk_bytes
+    assert "measurements.fetch_map" in info.capabilities
+
+
+def test_tokens_file_has_every_role(daemon):
+    assert os.stat(daemon.tokens).st_mode & 0o077 == 0, "the tokens file must be 0600"
+    with open(daemon.tokens) as f:
+        tokens = pmd.parse_tokens(f.read())
+    assert set(tokens) == set(pmd.ROLES)
+    with daemon.client() as c:
+        assert c.role == "admin"  # the highest of the file by default
+
+
+def test_status_with_a_viewer_token(viewer):
+    status = viewer.status()
+    assert pmd.tool_state_name(status.state) in ("idle", "ready", "done")
+    assert status.time_unix_ms > 0
+
+
+def test_status_without_or_with_a_wrong_token(daemon):
+    for token in (None, "not-a-token"):
+        with pmd.Client(daemon.target, token=token) as c:
+            with pytest.raises(pmd.PmdError) as e:
+                c.status()
+        assert e.value.code == grpc.StatusCode.UNAUTHENTICATED
+        assert e.value.field == "authorization" and e.value.fault == 0
+
+
+# -- Recipes ---------------------------------------------------------------------
+
+def builtin_recipe(client):
+    names = [r.name for r in client.recipes.list()]
+    assert "sim-300" in names, names
+    return client.recipes.get_json("sim-300")
+
+
+def test_put_get_validate_delete_a_recipe(daemon):
+    with daemon.client("engineer") as eng:
+        recipe = builtin_recipe(eng)
+        recipe["name"] = "pytest-300"
+        recipe["description"] = "from tests/python"
+        put = eng.recipes.put(recipe)
+        assert put.name == "pytest-300" and put.version >= 1 and put.created
+        again = eng.recipes.put(recipe)  # the same text: nothing new
+        assert again.version == put.version and not again.created
+        stored = eng.recipes.get("pytest-300")
+        assert json.loads(stored.json) == recipe and stored.version == put.version
+        assert "pytest-300" in [r.name for r in eng.recipes.list()]
+        v = eng.recipes.validate(recipe)
+        assert v.valid and json.loads(v.normalized_json)["name"] == "pytest-300"
+        with pytest.raises(pmd.PmdError) as e:
+            eng.recipes.put(recipe, expected_latest_version=put.version + 7)
+        assert e.value.code == grpc.StatusCode.ABORTED
+        eng.recipes.delete("pytest-300")
+        assert "pytest-300" not in [r.name for r in eng.recipes.list()]
+        assert eng.recipes.get("pytest-300", version=put.version).json == stored.json  # versions stay readable
+        with pytest.raises(pmd.PmdError) as e:
+            eng.recipes.get("pytest-300")
+        assert e.value.code == grpc.StatusCode.NOT_FOUND and e.value.fault == 402
+
+
+def test_a_bad_recipe_names_its_field(daemon):
+    with daemon.client("engineer") as eng:
+        recipe = builtin_recipe(eng)
+        recipe["name"] = "pytest-bad"
+        recipe.setdefault("fringes", {})["steps"] = 2
+        v = eng.recipes.validate(recipe)
+        assert not v.valid
+        assert v.error.code == 401 and v.error.name == "recipe_invalid"
+        assert v.error.field == "recipe.fringes.steps", v.error
+        assert v.error.reason
+        with pytest.raises(pmd.PmdError) as e:
+            eng.recipes.put(recipe)
+        assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT
+        assert (e.value.fault, e.value.name, e.value.field) == (401, "recipe_invalid", "recipe.fringes.steps")
+        assert e.value.action  # what the operator does about it
+
+
+def test_a_viewer_cannot_put_a_recipe(viewer):
+    recipe = builtin_recipe(viewer)
+    recipe["name"] = "pytest-viewer"
+    with pytest.raises(pmd.PmdError) as e:
+        viewer.recipes.put(recipe)
+    assert e.value.code == grpc.StatusCode.PERMISSION_DENIED and e.value.field == "authorization"
+    with pytest.raises(pmd.PmdError) as e:
+        viewer.measurements.start(WAFER, kind="pre")
+    assert e.value.code == grpc.StatusCode.PERMISSION_DENIED
+
+
+# -- Measurements ----------------------------------------------------------------
+
+def test_start_refusals_carry_the_fault(operator):
+    with pytest.raises(pmd.PmdError) as e:
+        operator.measurements.start("", kind="pre")
+    assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT and e.value.fault == 403
+    assert e.value.field == "wafer_id"
+    with pytest.raises(pmd.PmdError) as e:
+        operator.measurements.start(WAFER, recipe="no-such-recipe")
+    assert e.value.code == grpc.StatusCode.NOT_FOUND and e.value.fault == 402
+    with pytest.raises(pmd.PmdError) as e:
+        operator.measurements.get(10 ** 12)
+    assert e.value.code == grpc.StatusCode.NOT_FOUND and e.value.fault == 407
+
+
+def test_measure_pre_and_post(measured):
+    pre, post = measured["pre"], measured["post"]
+    assert pmd.kind_name(pre.kind) == "pre" and pmd.kind_name(post.kind) == "post"
+    assert post.id > pre.id and post.HasField("pre_id") and post.pre_id == pre.id
+    assert (pre.wafer_id, pre.lot, pre.slot) == (WAFER, "PYTEST", 1)
+    assert post.HasField("stress_mean_mpa")
+    # The simulated film is 200 MPa; accuracy is tests/accuracy's business,
+    # this only checks that the number is the stress and not something else.
+    assert 100 < post.stress_mean_mpa < 300, post.stress_mean_mpa
+    assert not pre.HasField("stress_mean_mpa")
+    assert pre.finished_unix_ms >= pre.started_unix_ms > 0
+
+
+def test_events_followed_the_measurements(measured):
+    events = measured["events"]
+    assert events and events[0].type == tool_pb2.EVENT_TYPE_STATE  # the stream starts with the state
+    results = [e.measurement_id for e in events if e.type == tool_pb2.EVENT_TYPE_RESULT]
+    assert measured["pre"].id in results and measured["post"].id in results
+    assert any(e.type == tool_pb2.EVENT_TYPE_PROGRESS and e.measurement_id == measured["pre"].id for e in events)
+    sequences = [e.sequence for e in events]
+    assert sequences == sorted(sequences)
+
+
+def test_watch_and_wait_of_an_ended_measurement(viewer, measured):
+    post = measured["post"]
+    with viewer.measurements.watch(post.id) as stream:
+        messages = list(stream)
+    assert messages and messages[-1].ended and messages[-1].measurement.id == post.id
+    assert viewer.measurements.wait(post.id, timeout=10) == viewer.measurements.get(post.id)
+
+
+def test_list_results(viewer, measured):
+    pre, post = measured["pre"], measured["post"]
+    listed = viewer.measurements.list(wafer_id=WAFER)
+    ids = [m.id for m in listed]
+    assert ids[:2] == [post.id, pre.id]  # newest first
+    assert [m.id for m in viewer.measurements.list(wafer_id=WAFER, page_size=1)] == ids  # pages followed
+    assert [m.id for m in viewer.measurements.list(wafer_id=WAFER, kind="post")] == [post.id]
+    assert [m.id for m in viewer.measurements.list(lot="PYTEST", state="done", limit=1)] == [post.id]
+    assert viewer.measurements.list(wafer_id="sim-300-no-such") == []
+    page, token = viewer.measurements.list_page(page_size=1, wafer_id=WAFER)
+    assert len(page) == 1 and token
+    with pytest.raises(pmd.PmdError) as e:
+        viewer.measurements.list_page(page_token=token, page_size=1, wafer_id="other")
+    assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT and e.value.field == "page.page_token"
+
+
+def test_abort_when_nothing_runs(operator):
+    r = operator.measurements.abort()
+    assert not r.was_running
+
+
+def test_summary(viewer, measured):
+    for which, names in (("pre", {"height", "slope_x", "slope_y", "curvature_x", "curvature_y", "mean_curvature"}),
+                         ("post", {"height", "stress_x", "stress_y", "stress_mean", "height_change",
+                                   "mean_curvature_change"})):
+        m = measured[which]
+        s = viewer.measurements.summary(m.id)
+        assert s["measurement"].id == m.id
+        assert isinstance(s["summary"], dict) and s["summary"] == json.loads(s["summary_json"])
+        assert names <= set(s["maps"]), (which, list(s["maps"]))
+        for info in s["maps"].values():
+            assert info["grid"].nx > 0 and info["grid"].ny > 0 and info["tiff_bytes"] > 0
+    assert not any(n.startswith("stress") for n in viewer.measurements.summary(measured["pre"].id)["maps"])
+
+
+def result_files(state, mid):
+    """{map name: path} of the .tif files under <state>/results/<id>/
+    (docs/store.md; a post's stress maps are in its stress/ folder)."""
+    found = {}
+    for root, _, files in os.walk(os.path.join(state, "results", str(mid))):
+        for f in files:
+            if f.endswith(".tif"):
+                found.setdefault(f[:-4], os.path.join(root, f))
+    return found
+
+
+def test_fetch_every_map_and_compare_with_the_stored_tiffs(daemon, viewer, measured):
+    for which in ("pre", "post"):
+        mid = measured[which].id
+        s = viewer.measurements.summary(mid)
+        files = result_files(daemon.state, mid)
+        compared = 0
+        for name, info in s["maps"].items():
+            raw = viewer.measurements.fetch_map(mid, name, "raw")
+            assert isinstance(raw, pmd.Map) and raw.values.dtype == np.float32
+            assert raw.grid == info["grid"] and raw.values.shape == (info["grid"].ny, info["grid"].nx)
+            assert raw.unit == info["unit"]
+            assert 0 < raw.valid_fraction() <= 1, name
+            tiff = viewer.measurements.fetch_map_bytes(mid, name, "tiff")
+            assert len(tiff.data) == info["tiff_bytes"] and tiff.crc32c == info["tiff_crc32c"], name
+            decoded = pmd.Map.from_tiff(tiff.data, tiff.grid, tiff.unit, name)
+            # The two encodings of one map: the same float32 values, NaN included.
+            assert np.array_equal(decoded.values.view(np.uint32), raw.values.view(np.uint32)), name
+            if name in files:
+                with open(files[name], "rb") as f:
+                    assert f.read() == tiff.data, f"{name}: the TIFF served is not the file stored"
+                compared += 1
+        if which == "post":
+            assert {"stress_x", "stress_y", "stress_mean"} <= set(files), files
+        assert compared >= 6, (which, sorted(files), list(s["maps"]))
+    # Row j = 0 is the smallest y: the stored stress map's first row is the values' first row.
+    stress = viewer.measurements.fetch_map(measured["post"].id, "stress_mean")
+    centre = stress.values[stress.grid.ny // 2, stress.grid.nx // 2]
+    assert 100 < centre < 300, centre
+
+
+def test_fetch_resumes_after_a_lost_stream(viewer, measured):
+    mid = measured["post"].id
+    whole = viewer.measurements.fetch_map_bytes(mid, "stress_mean", "raw")
+    chunk = 64 * 1024
+    assert len(whole.data) > 3 * chunk
+    m = viewer.measurements
+    real = m._stub.FetchMap
+    broken = m._stub.FetchMap = BreakFirstStreams(real, after=2)
+    try:
+        resumed = m.fetch_map_bytes(mid, "stress_mean", "raw", chunk_bytes=chunk)
+    finally:
+        m._stub.FetchMap = real
+    assert resumed.data == whole.data and resumed.crc32c == whole.crc32c and resumed.streams == 2
+    assert [r.offset for r in broken.requests] == [0, 2 * chunk]
+    assert resumed.grid == whole.grid and resumed.unit == whole.unit
+
+
+def test_fetch_from_an_offset(viewer, measured):
+    mid = measured["post"].id
+    whole = viewer.measurements.fetch_map_bytes(mid, "stress_x", "tiff")
+    for held in (1, 12345, len(whole.data) - 1, len(whole.data)):
+        got = viewer.measurements.fetch_map_bytes(mid, "stress_x", "tiff", have=whole.data[:held])
+        assert got.data == whole.data and got.streams == 1
+    with pytest.raises(pmd.PmdError) as e:
+        viewer.measurements.fetch_map_bytes(mid, "stress_x", "tiff", have=whole.data + b"\0")
+    assert e.value.code == grpc.StatusCode.OUT_OF_RANGE and e.value.field == "offset"
+    with pytest.raises(pmd.PmdError) as e:
+        viewer.measurements.fetch_map(mid, "no_such_map")
+    assert e.value.code == grpc.StatusCode.NOT_FOUND and e.value.field == "map"
+    with pytest.raises(pmd.PmdError) as e:
+        viewer.measurements.fetch_map_bytes(mid, "stress_x", chunk_bytes=64 * 1024 * 1024)
+    assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT and e.value.field == "chunk_bytes"
+
+
+def test_fetch_frames_of_a_result_without_frames(viewer, measured):
+    s = viewer.measurements.summary(measured["pre"].id)
+    if s["frames"]:
+        frames = list(viewer.measurements.fetch_frames(measured["pre"].id))
+        assert [f.name for f in frames] == [f["name"] for f in s["frames"]]
+        assert [len(f.data) for f in frames] == [f["bytes"] for f in s["frames"]]
+        assert all(f.data[:8] == b"\x89PNG\r\n\x1a\n" for f in frames)
+    else:
+        with pytest.raises(pmd.PmdError) as e:
+            list(viewer.measurements.fetch_frames(measured["pre"].id))
+        assert e.value.code == grpc.StatusCode.FAILED_PRECONDITION
