@@ -64,6 +64,8 @@ add_custom_command(
   COMMENT "protoc: pmd/v1 Python modules and gRPC stubs"
   VERBATIM)
 add_custom_target(pmd_protocol_python ALL DEPENDS ${py_outputs})
+# The files themselves, for sdk/python's installable copy.
+set(PMD_PROTOCOL_PYTHON_FILES ${py_outputs} CACHE INTERNAL "the generated pmd/v1/*.py(i) files")
 
 add_library(pmd_protocol STATIC ${cpp_outputs} src/crc32c.cpp src/errors.cpp src/api.cpp)
 # SYSTEM: the generated headers are protoc's code, not ours; consumers

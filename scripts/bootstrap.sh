@@ -22,6 +22,8 @@ PACKAGES=(
   # (grpc_python_plugin, the runtime for the Python SDK's stubs); protoc's own
   # --python_out with python3-protobuf 3.21 matches libprotobuf 3.21
   libgrpc++-dev protobuf-compiler-grpc python3-grpcio python3-protobuf
+  # the Python SDK (sdk/python): maps as numpy arrays; its tests (tests/python) under pytest
+  python3-numpy python3-pytest
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev
   # fuzzing (tests/fuzz, scripts/fuzz.sh): clang with libFuzzer and ASan

@@ -1,0 +1,39 @@
+# sdk/python: the pmd Python package. Nothing to compile. In the source tree
+# it finds the generated pmd.v1 modules (protocol/CMakeLists.txt, in
+# ${PMD_PROTOCOL_PYTHON_DIR}/pmd/v1) through the import path (pmd/__init__.py
+# joins every pmd/ directory on sys.path); for installing, this target stages
+# one self-contained tree, ${PMD_SDK_PYTHON_DIR}: pyproject.toml, README.md,
+# pmd/*.py and the stubs as pmd/v1, which `pip install --no-build-isolation`
+# takes as it is (sdk/python/README.md).
+set(PMD_SDK_PYTHON_DIR ${CMAKE_BINARY_DIR}/sdk/python CACHE INTERNAL "the staged, installable pmd Python package")
+
+set(sdk_sources __init__.py client.py crc32c.py errors.py maps.py tiff.py tokens.py)
+set(sdk_inputs)
+set(sdk_outputs)
+foreach(f ${sdk_sources})
+  list(APPEND sdk_inputs ${CMAKE_CURRENT_SOURCE_DIR}/pmd/${f})
+  list(APPEND sdk_outputs ${PMD_SDK_PYTHON_DIR}/pmd/${f})
+endforeach()
+set(stub_outputs)
+foreach(f ${PMD_PROTOCOL_PYTHON_FILES})
+  get_filename_component(name ${f} NAME)
+  list(APPEND stub_outputs ${PMD_SDK_PYTHON_DIR}/pmd/v1/${name})
+endforeach()
+
+# `copy`, not `copy_if_different`: the outputs must be newer than the inputs
+# afterwards, or the command would run on every build.
+add_custom_command(
+  OUTPUT ${sdk_outputs} ${stub_outputs} ${PMD_SDK_PYTHON_DIR}/pmd/v1/__init__.py
+         ${PMD_SDK_PYTHON_DIR}/pyproject.toml ${PMD_SDK_PYTHON_DIR}/README.md
+  COMMAND ${CMAKE_COMMAND} -E make_directory ${PMD_SDK_PYTHON_DIR}/pmd/v1
+  COMMAND ${CMAKE_COMMAND} -E copy ${sdk_inputs} ${PMD_SDK_PYTHON_DIR}/pmd
+  COMMAND ${CMAKE_COMMAND} -E copy ${PMD_PROTOCOL_PYTHON_FILES} ${PMD_SDK_PYTHON_DIR}/pmd/v1
+  COMMAND ${CMAKE_COMMAND} -E touch ${PMD_SDK_PYTHON_DIR}/pmd/v1/__init__.py
+  COMMAND ${CMAKE_COMMAND} -E copy ${CMAKE_CURRENT_SOURCE_DIR}/pyproject.toml ${CMAKE_CURRENT_SOURCE_DIR}/README.md
+          ${PMD_SDK_PYTHON_DIR}
+  DEPENDS ${sdk_inputs} ${PMD_PROTOCOL_PYTHON_FILES} ${CMAKE_CURRENT_SOURCE_DIR}/pyproject.toml
+          ${CMAKE_CURRENT_SOURCE_DIR}/README.md
+  COMMENT "sdk/python: staging the pmd package with its pmd.v1 modules"
+  VERBATIM)
+add_custom_target(pmd_sdk_python ALL DEPENDS ${sdk_outputs} ${stub_outputs})
+add_dependencies(pmd_sdk_python pmd_protocol_python)
