@@ -394,3 +394,53 @@ def test_fetch_frames_of_a_result_without_frames(viewer, measured):
         with pytest.raises(pmd.PmdError) as e:
             list(viewer.measurements.fetch_frames(measured["pre"].id))
         assert e.value.code == grpc.StatusCode.FAILED_PRECONDITION
+
+
+@pytest.fixture(scope="module")
+def with_frames(daemon, operator):
+    """A single measurement whose recipe keeps its raw frames: few of them
+    (2 periods x 2 axes x 3 steps), so that fetching them all is quick."""
+    with daemon.client("engineer") as eng:
+        recipe = builtin_recipe(eng)
+        recipe.update(name="pytest-frames", kind="single", keep_raw_frames=True,
+                      fringes={"periods_u_px": [4224, 264], "periods_v_px": [2376, 144], "steps": 3})
+        eng.recipes.put(recipe)
+    m = operator.measurements.measure("sim-300-0", recipe="pytest-frames", timeout=MEASURE_TIMEOUT_S)
+    assert pmd.state_name(m.state) == "done", f"{m}\n{daemon.log_tail()}"
+    return m
+
+
+def test_fetch_frames(daemon, viewer, with_frames):
+    mid = with_frames.id
+    listed = viewer.measurements.summary(mid)["frames"]
+    assert len(listed) == 12, listed
+    frames = list(viewer.measurements.fetch_frames(mid))
+    assert [f.index for f in frames] == list(range(len(listed)))
+    assert [f.name for f in frames] == [f["name"] for f in listed]
+    for f in frames:
+        with open(os.path.join(daemon.state, "results", str(mid), f.name), "rb") as stored:
+            assert stored.read() == f.data, f.name
+        assert f.data[:8] == b"\x89PNG\r\n\x1a\n"
+    later = list(viewer.measurements.fetch_frames(mid, frame_index=10))
+    assert [f.name for f in later] == [f.name for f in frames[10:]]
+    with pytest.raises(pmd.PmdError) as e:
+        list(viewer.measurements.fetch_frames(mid, frame_index=len(listed)))
+    assert e.value.code == grpc.StatusCode.OUT_OF_RANGE and e.value.field == "frame_index"
+
+
+def test_fetch_frames_resumes_inside_a_frame(viewer, with_frames):
+    mid = with_frames.id
+    whole = list(viewer.measurements.fetch_frames(mid))
+    chunk = 16 * 1024
+    per_frame = [(len(f.data) + chunk - 1) // chunk for f in whole]
+    assert per_frame[0] >= 2 and per_frame[1] >= 3
+    m = viewer.measurements
+    real = m._stub.FetchFrames
+    # Lost two chunks into the second frame.
+    broken = m._stub.FetchFrames = BreakFirstStreams(real, after=per_frame[0] + 2)
+    try:
+        resumed = list(m.fetch_frames(mid, chunk_bytes=chunk))
+    finally:
+        m._stub.FetchFrames = real
+    assert [(f.name, f.data) for f in resumed] == [(f.name, f.data) for f in whole]
+    assert [(r.frame_index, r.offset) for r in broken.requests] == [(0, 0), (1, 2 * chunk)]

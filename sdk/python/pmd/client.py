@@ -570,10 +570,7 @@ class Measurements:
             call = self._stub.FetchFrames(request, timeout=timeout, metadata=self._c.metadata())
             try:
                 for response in call:
-                    if response.frame_count == 0 or response.frame_index >= response.frame_count:
-                        finished = True
-                        break
-                    if response.frame_index != index:
+                    if response.frame_index != index or index >= response.frame_count:
                         problem = PmdError.local_error(grpc.StatusCode.DATA_LOSS, "frame_index",
                                                        f"frame {response.frame_index} while {index} was due")
                         break
@@ -601,10 +598,9 @@ class Measurements:
             if finished:
                 return
             if problem is None:
-                if asm is None:
-                    return  # the stream ended on a frame boundary: that was the last
+                # An OK end before the last frame's last chunk: resume too.
                 problem = PmdError.local_error(grpc.StatusCode.DATA_LOSS, f"frame {index}",
-                                               "the stream ended inside the frame")
+                                               "the stream ended before the last frame was complete")
             failures = 0 if progressed else failures + 1
             if failures > retries:
                 raise problem
