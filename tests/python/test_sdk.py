@@ -166,6 +166,18 @@ def test_status_without_or_with_a_wrong_token(daemon):
         assert e.value.field == "authorization" and e.value.fault == 0
 
 
+def test_calibration_list_and_config_get(daemon, viewer):
+    calibrations = viewer.calibration.list()
+    assert all(c.id for c in calibrations)
+    with pytest.raises(pmd.PmdError) as e:
+        viewer.config.get()  # the config is the engineer's to read
+    assert e.value.code == grpc.StatusCode.PERMISSION_DENIED
+    with daemon.client("engineer") as eng:
+        config = eng.config.get()
+    assert json.loads(config.json) == {"plc": False, "api": {"tcp": ""}}
+    assert json.loads(config.effective_json) and config.revision
+
+
 # -- Recipes ---------------------------------------------------------------------
 
 def builtin_recipe(client):
