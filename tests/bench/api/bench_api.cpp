@@ -1,0 +1,261 @@
+// pmdd's gRPC service under load (docs/performance.md "API"), against
+// baselines measured in the same run:
+//  - fetching a 601 x 601 float32 map (RAW_F32LE) over the Unix socket and
+//    loopback TCP, against a memcpy of its 1.4 MB;
+//  - bulk transfer of the raw frames (FetchFrames), MB/s;
+//  - GetStatus round trips: alone, and with 64 clients connected, each
+//    holding an event stream, during a measurement (p50, p99);
+//  - the measurement's capture time with and without those 64 clients.
+// One simulated tool for the whole run; two measurements are made first.
+#include <benchmark/benchmark.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cstring>
+#include <filesystem>
+#include <thread>
+
+#include <grpc/grpc.h>
+#include <grpcpp/create_channel.h>
+#include <nlohmann/json.hpp>
+
+#include "api/server.hpp"
+#include "pmd/v1/measurements.grpc.pb.h"
+#include "pmd/v1/recipes.grpc.pb.h"
+#include "pmd/v1/tool.grpc.pb.h"
+
+namespace {
+
+namespace fs = std::filesystem;
+using namespace std::chrono_literals;
+using namespace pmd;
+
+struct Tool {
+  fs::path dir;
+  std::unique_ptr<controller::Controller> controller;
+  std::unique_ptr<api::ApiServer> server;
+  api::Tokens tokens;
+  std::int64_t with_frames = 0;  // a done measurement that kept its frames
+  std::string error;
+
+  Tool() {
+    grpc_init();
+    char tmpl[] = "/tmp/pmd-bench-api-XXXXXX";
+    dir = mkdtemp(tmpl);
+    controller::ControllerConfig c;
+    c.state_dir = dir / "state";
+    c.hardware = controller::default_sim_hardware();
+    c.hardware["sim"]["vblank_hz"] = 240;
+    auto ctl = controller::Controller::create(c);
+    if (!ctl.ok()) {
+      error = ctl.error().message();
+      return;
+    }
+    controller = std::move(*ctl);
+    auto cfg = api::api_config_from_json(nlohmann::json{{"tcp", "127.0.0.1:0"}}, "api", c.state_dir);
+    auto srv = api::ApiServer::start(*controller, *cfg);
+    if (!srv.ok()) {
+      error = srv.error().message();
+      return;
+    }
+    server = std::move(*srv);
+    tokens = *api::load_or_create_tokens(c.state_dir / "tokens");
+    // The built-in recipe, keeping its frames.
+    auto v = controller->store().get_recipe("sim-300");
+    auto doc = nlohmann::json::parse(v->json_text);
+    doc["name"] = "keep-frames";
+    doc["keep_raw_frames"] = true;
+    (void)controller->store().put_recipe("keep-frames", doc.dump());
+    with_frames = measure("keep-frames");
+  }
+  ~Tool() {
+    server.reset();
+    controller.reset();
+    std::error_code ec;
+    fs::remove_all(dir, ec);
+  }
+
+  std::int64_t measure(const std::string& recipe) {
+    controller::StartRequest r;
+    r.wafer_id = "sim-300-200";
+    r.recipe = recipe;
+    auto s = controller->start(r);
+    if (!s.ok()) {
+      error = s.error->message();
+      return 0;
+    }
+    auto m = controller->wait(s.id, 300s);
+    if (!m.ok() || m->state != "done") error = "measurement failed";
+    return s.id;
+  }
+
+  std::shared_ptr<grpc::Channel> channel(bool tcp) const {
+    grpc::ChannelArguments args;
+    args.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);  // a connection of its own
+    args.SetMaxReceiveMessageSize(4 << 20);
+    const std::string target =
+        tcp ? "127.0.0.1:" + std::to_string(server->tcp_port()) : "unix:" + server->unix_socket().string();
+    return grpc::CreateCustomChannel(target, grpc::InsecureChannelCredentials(), args);
+  }
+  void auth(grpc::ClientContext& c) const {
+    c.AddMetadata("authorization", "Bearer " + tokens.of(v1::ROLE_VIEWER));
+    c.set_deadline(std::chrono::system_clock::now() + 30s);
+  }
+};
+
+Tool& tool() {
+  static Tool t;
+  return t;
+}
+
+constexpr std::size_t kMapBytes = 601u * 601u * 4u;
+
+void BM_MemcpyMap(benchmark::State& state) {
+  std::vector<char> a(kMapBytes, 1), b(kMapBytes);
+  for (auto _ : state) {
+    std::memcpy(b.data(), a.data(), kMapBytes);
+    benchmark::DoNotOptimize(b.data());
+    benchmark::ClobberMemory();
+  }
+  state.SetBytesProcessed(static_cast<std::int64_t>(state.iterations() * kMapBytes));
+}
+BENCHMARK(BM_MemcpyMap)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+void BM_FetchMap(benchmark::State& state) {
+  Tool& t = tool();
+  if (!t.error.empty()) return state.SkipWithError(t.error.c_str());
+  auto stub = v1::Measurements::NewStub(t.channel(state.range(0) == 1));
+  v1::FetchMapRequest req;
+  req.set_id(t.with_frames);
+  req.set_map("height");
+  req.set_encoding(v1::MAP_ENCODING_RAW_F32LE);
+  std::size_t bytes = 0;
+  for (auto _ : state) {
+    grpc::ClientContext c;
+    t.auth(c);
+    auto reader = stub->FetchMap(&c, req);
+    v1::FetchMapResponse r;
+    std::string got;
+    while (reader->Read(&r)) got += r.chunk().data();
+    if (!reader->Finish().ok() || got.size() != kMapBytes) return state.SkipWithError("fetch failed");
+    bytes += got.size();
+  }
+  state.SetBytesProcessed(static_cast<std::int64_t>(bytes));
+  state.SetLabel(state.range(0) == 1 ? "loopback TCP" : "Unix socket");
+}
+BENCHMARK(BM_FetchMap)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+void BM_FetchFrames(benchmark::State& state) {
+  Tool& t = tool();
+  if (!t.error.empty()) return state.SkipWithError(t.error.c_str());
+  auto stub = v1::Measurements::NewStub(t.channel(false));
+  v1::FetchFramesRequest req;
+  req.set_id(t.with_frames);
+  req.set_chunk_bytes(2u << 20);
+  std::size_t bytes = 0;
+  for (auto _ : state) {
+    grpc::ClientContext c;
+    t.auth(c);
+    auto reader = stub->FetchFrames(&c, req);
+    v1::FetchFramesResponse r;
+    while (reader->Read(&r)) bytes += r.chunk().data().size();
+    if (!reader->Finish().ok()) return state.SkipWithError("fetch failed");
+  }
+  state.SetBytesProcessed(static_cast<std::int64_t>(bytes));
+}
+BENCHMARK(BM_FetchFrames)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+double percentile(std::vector<double> v, double p) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  return v[std::min(v.size() - 1, static_cast<std::size_t>(p * static_cast<double>(v.size())))];
+}
+
+// GetStatus round trips while `clients` other connections each hold an
+// event stream they read, during a measurement (range 1) or with the tool
+// idle (range 0). One iteration is one measurement's worth of round trips
+// (or 2000 when idle); counters: p50 and p99 in ms, and the capture's
+// seconds from its first to its last frame.
+void BM_StatusRoundTrip(benchmark::State& state) {
+  Tool& t = tool();
+  if (!t.error.empty()) return state.SkipWithError(t.error.c_str());
+  const int clients = static_cast<int>(state.range(0));
+  const bool measuring = state.range(1) == 1;
+  std::atomic<bool> stop{false};
+  std::vector<std::thread> watchers;
+  std::vector<std::unique_ptr<grpc::ClientContext>> contexts(static_cast<std::size_t>(clients));
+  std::atomic<int> connected{0};
+  for (int k = 0; k < clients; ++k) {
+    watchers.emplace_back([&, k] {
+      auto stub = v1::Tool::NewStub(t.channel(k % 2 == 1));
+      auto& c = contexts[static_cast<std::size_t>(k)];
+      c = std::make_unique<grpc::ClientContext>();
+      c->AddMetadata("authorization", "Bearer " + t.tokens.of(v1::ROLE_VIEWER));
+      auto reader = stub->WatchEvents(c.get(), v1::WatchEventsRequest());
+      v1::Event e;
+      if (reader->Read(&e)) ++connected;
+      while (!stop && reader->Read(&e)) {
+      }
+      c->TryCancel();
+      (void)reader->Finish();
+    });
+  }
+  while (connected < clients) std::this_thread::sleep_for(10ms);
+  auto stub = v1::Tool::NewStub(t.channel(false));
+  std::vector<double> ms;
+  double capture_s = 0;
+  for (auto _ : state) {
+    std::shared_ptr<controller::Subscription> sub;
+    std::int64_t id = 0;
+    if (measuring) {
+      sub = t.controller->subscribe(4096);
+      controller::StartRequest r;
+      r.wafer_id = "sim-300-200";
+      auto s = t.controller->start(r);
+      if (!s.ok()) return state.SkipWithError(s.error->message().c_str());
+      id = s.id;
+    }
+    for (int n = 0;; ++n) {
+      if (!measuring && n == 2000) break;
+      if (measuring && t.controller->store().get(id)->state != "running") break;
+      grpc::ClientContext c;
+      t.auth(c);
+      v1::GetStatusResponse r;
+      const auto t0 = std::chrono::steady_clock::now();
+      if (!stub->GetStatus(&c, v1::GetStatusRequest(), &r).ok()) return state.SkipWithError("status failed");
+      ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+      if (measuring) std::this_thread::sleep_for(5ms);
+    }
+    if (measuring) {
+      (void)t.controller->wait(id, 300s);
+      std::optional<std::chrono::system_clock::time_point> first, last;
+      while (auto e = sub->next(0ms)) {
+        if (e->type != controller::Event::Type::kProgress || e->measurement_id != id) continue;
+        if (e->step.rfind("capture 1/", 0) == 0) first = e->time;
+        if (e->step.rfind("capture ", 0) == 0) last = e->time;
+      }
+      if (first && last) capture_s += std::chrono::duration<double>(*last - *first).count();
+    }
+  }
+  stop = true;
+  for (auto& c : contexts)
+    if (c) c->TryCancel();
+  for (auto& w : watchers) w.join();
+  state.counters["p50_ms"] = percentile(ms, 0.50);
+  state.counters["p99_ms"] = percentile(ms, 0.99);
+  state.counters["round_trips"] = static_cast<double>(ms.size());
+  if (measuring) state.counters["capture_s"] = capture_s / static_cast<double>(state.iterations());
+}
+BENCHMARK(BM_StatusRoundTrip)
+    ->Args({0, 0})
+    ->Args({0, 1})
+    ->Args({64, 1})
+    ->ArgNames({"clients", "measuring"})
+    ->Iterations(1)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
+
+}  // namespace
+
+BENCHMARK_MAIN();
