@@ -21,6 +21,30 @@
 namespace pmd::controller {
 namespace {
 
+// The function codes whose frame length libmodbus (3.1) works out itself.
+bool libmodbus_frames(std::uint8_t function) {
+  switch (function) {
+    case 0x01: case 0x02: case 0x03: case 0x04: case 0x05: case 0x06: case 0x07:
+    case 0x0F: case 0x10: case 0x11: case 0x16: case 0x17: return true;
+    default: return false;
+  }
+}
+
+// Reads and drops `n` bytes of `fd` within half a second; false if they do not come.
+bool drain(int fd, std::size_t n) {
+  unsigned char buf[256];
+  const auto until = std::chrono::steady_clock::now() + std::chrono::milliseconds(500);
+  while (n > 0) {
+    pollfd p{fd, POLLIN, 0};
+    const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(until - std::chrono::steady_clock::now()).count();
+    if (left <= 0 || ::poll(&p, 1, static_cast<int>(left)) <= 0) return false;
+    const ssize_t got = ::read(fd, buf, std::min(n, sizeof buf));
+    if (got <= 0) return false;
+    n -= static_cast<std::size_t>(got);
+  }
+  return true;
+}
+
 using Clock = std::chrono::steady_clock;
 using namespace std::chrono_literals;
 
@@ -188,6 +212,23 @@ void PlcServer::serve(int fd, std::string /*peer*/) {
     const int n = modbus_receive(ctx, req.data());
     if (n < 0) break;   // closed, broken, or a frame not completed in time
     if (n == 0) continue;  // not for us (libmodbus filtered it)
+    // libmodbus frames a request by its function code and leaves the MBAP
+    // header's length and protocol id unchecked; a header that disagrees
+    // with the frame means the stream's framing is lost (what follows
+    // would be read from the middle of a frame), so the connection ends.
+    const int mbap_length = req[4] << 8 | req[5];
+    if (req[2] != 0 || req[3] != 0) break;
+    if (mbap_length != n - 6) {
+      // One exception: a function libmodbus does not know it frames by the
+      // code alone; the body the header announces is read and dropped, and
+      // the answer is the illegal-function exception.
+      if (mbap_length > n - 6 && mbap_length <= 254 && !libmodbus_frames(req[7]) &&
+          drain(modbus_get_socket(ctx), static_cast<std::size_t>(mbap_length - (n - 6)))) {
+        modbus_reply_exception(ctx, req.data(), MODBUS_EXCEPTION_ILLEGAL_FUNCTION);
+        continue;
+      }
+      break;
+    }
     const int header = modbus_get_header_length(ctx);
     if (req[static_cast<std::size_t>(header - 1)] != cfg_.unit_id) {
       modbus_reply_exception(ctx, req.data(), MODBUS_EXCEPTION_GATEWAY_TARGET);

@@ -11,9 +11,11 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <cstdio>
 #include <filesystem>
 #include <thread>
+#include <vector>
 
 #include <modbus.h>
 #include <nlohmann/json.hpp>
@@ -41,6 +43,46 @@ std::string run(const std::string& cmd) {
   ::pclose(p);
   return out;
 }
+
+
+// A raw Modbus TCP exchange: sends `frame`, returns what the server answers
+// within `wait` (empty if it answers nothing or closes).
+std::vector<unsigned char> raw_exchange(int port, const std::vector<unsigned char>& frame, std::chrono::milliseconds wait = 1000ms) {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_port = htons(static_cast<std::uint16_t>(port));
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  std::vector<unsigned char> out;
+  if (::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0 &&
+      ::write(fd, frame.data(), frame.size()) == static_cast<ssize_t>(frame.size())) {
+    timeval tv{};
+    tv.tv_sec = static_cast<time_t>(wait.count() / 1000);
+    tv.tv_usec = static_cast<suseconds_t>((wait.count() % 1000) * 1000);
+    ::setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+    unsigned char buf[512];
+    const ssize_t n = ::read(fd, buf, sizeof buf);
+    if (n > 0) out.assign(buf, buf + n);
+  }
+  ::close(fd);
+  return out;
+}
+
+// An MBAP header (transaction 7, protocol 0, unit 1) before `pdu`, with the
+// length field as given (the true one unless a test lies).
+std::vector<unsigned char> mbap(std::vector<unsigned char> pdu, int length = -1) {
+  const int len = length >= 0 ? length : static_cast<int>(pdu.size()) + 1;
+  // Built byte by byte: GCC 12's -Warray-bounds misreads a vector insert here.
+  std::vector<unsigned char> f;
+  f.reserve(7 + pdu.size());
+  for (int b : {0x00, 0x07, 0x00, 0x00}) f.push_back(static_cast<unsigned char>(b));
+  f.push_back(static_cast<unsigned char>(len >> 8));
+  f.push_back(static_cast<unsigned char>(len & 0xff));
+  f.push_back(0x01);
+  for (unsigned char b : pdu) f.push_back(b);
+  return f;
+}
+
 
 class Plc : public ::testing::Test {
  protected:
@@ -199,6 +241,180 @@ TEST_F(Plc, StartWhileNotReadyIsIgnoredAndCounted) {
   EXPECT_EQ(ir[1], code(Fault::kStartWhileNotReady));
   modbus_close(c);
   modbus_free(c);
+}
+
+TEST_F(Plc, MalformedFramesAreAnsweredOrDroppedAndTheServerServes) {
+  const int port = plc_->port();
+  // An unknown function code: exception 01 (illegal function).
+  auto r = raw_exchange(port, mbap({0x55, 0x00, 0x00}));
+  ASSERT_EQ(r.size(), 9u);
+  EXPECT_EQ(r[7], 0x55 | 0x80);
+  EXPECT_EQ(r[8], 0x01);
+  // 2000 input registers at once (a request holds at most 125): exception 03.
+  r = raw_exchange(port, mbap({0x04, 0x00, 0x00, 0x07, 0xD0}));
+  ASSERT_EQ(r.size(), 9u);
+  EXPECT_EQ(r[7], 0x04 | 0x80);
+  EXPECT_EQ(r[8], 0x03);
+  // 2000 holding registers written: the byte count cannot match; refused.
+  r = raw_exchange(port, mbap({0x10, 0x00, 0x00, 0x07, 0xD0, 0x04, 0x00, 0x01, 0x00, 0x02}));
+  ASSERT_FALSE(r.empty());
+  EXPECT_EQ(r[7] & 0x80, 0x80);
+  // A header whose length disagrees with its frame (shorter, longer) or
+  // whose protocol id is not 0: the framing is lost, the connection closed
+  // without an answer, and never a hang.
+  for (int length : {2, 200}) {
+    SCOPED_TRACE(length);
+    EXPECT_TRUE(raw_exchange(port, mbap({0x04, 0x00, 0x05, 0x00, 0x02}, length), 500ms).empty());
+  }
+  auto foreign = mbap({0x04, 0x00, 0x05, 0x00, 0x02});
+  foreign[3] = 0x01;
+  EXPECT_TRUE(raw_exchange(port, foreign, 500ms).empty());
+  // The same frame with its true header is answered: two registers.
+  r = raw_exchange(port, mbap({0x04, 0x00, 0x05, 0x00, 0x02}));
+  ASSERT_EQ(r.size(), 13u);
+  EXPECT_EQ(r[7], 0x04);
+  EXPECT_EQ(r[8], 4);
+  // Nothing of that reached the registers, and the server answers at once.
+  const auto t0 = std::chrono::steady_clock::now();
+  const std::string v = mbpoll("-t 3:float -B -r 5 -c 1");
+  EXPECT_NE(v.find("123.45"), std::string::npos) << v;
+  EXPECT_LT(std::chrono::steady_clock::now() - t0, 1500ms);
+  EXPECT_EQ(controller_->status().state, State::kReady);
+}
+
+TEST_F(Plc, AnUnknownRecipeNumberOrANonAsciiWaferIdIsAnErrorWithItsCode) {
+  modbus_t* c = modbus_new_tcp("127.0.0.1", plc_->port());
+  ASSERT_EQ(modbus_connect(c), 0);
+  modbus_set_slave(c, 1);
+  struct Case {
+    std::uint16_t recipe;
+    std::uint16_t wafer0;
+    Fault fault;
+  };
+  // Recipe 77 is mapped to nothing; 0xC3A9 is "é" in UTF-8, not ASCII.
+  for (const Case k : {Case{77, ('s' << 8) | 'i', Fault::kRecipeNotFound}, Case{1, 0xC3A9, Fault::kWaferIdInvalid}}) {
+    SCOPED_TRACE(static_cast<int>(k.fault));
+    std::uint16_t hr[27] = {};
+    hr[0] = k.recipe;
+    hr[2] = k.wafer0;
+    hr[3] = ('m' << 8) | '-';
+    ASSERT_EQ(modbus_write_registers(c, 0, 27, hr), 27);
+    ASSERT_EQ(modbus_write_bit(c, 0, 1), 1);
+    std::uint8_t di[6] = {};
+    std::uint16_t ir[3] = {};
+    for (int i = 0; i < 50 && di[3] == 0; ++i) {
+      std::this_thread::sleep_for(20ms);
+      ASSERT_EQ(modbus_read_input_bits(c, 0, 6, di), 6);
+    }
+    ASSERT_EQ(modbus_read_input_registers(c, 0, 3, ir), 3);
+    EXPECT_EQ(di[3], 1);  // ERROR
+    EXPECT_EQ(di[1], 0);  // never BUSY
+    EXPECT_EQ(ir[1], code(k.fault));
+    EXPECT_EQ(ir[2], 0);  // no result counted
+    ASSERT_EQ(modbus_write_bit(c, 0, 0), 1);
+    ASSERT_EQ(modbus_write_bit(c, 2, 1), 1);  // RESET_ERROR
+    for (int i = 0; i < 50 && di[0] == 0; ++i) {
+      std::this_thread::sleep_for(20ms);
+      ASSERT_EQ(modbus_read_input_bits(c, 0, 6, di), 6);
+    }
+    EXPECT_EQ(di[0], 1);  // READY again
+    ASSERT_EQ(modbus_write_bit(c, 2, 0), 1);
+    std::this_thread::sleep_for(60ms);
+  }
+  // Nothing was stored.
+  EXPECT_TRUE(must(controller_->store().query({}), "query").empty());
+  modbus_close(c);
+  modbus_free(c);
+}
+
+TEST_F(Plc, TwoPlcsWritingAtOnceNeverMixTheirFrames) {
+  // Each writes its whole wafer id in one request, 300 times, at once; a
+  // request is applied whole, so the registers always hold one id or the
+  // other, never a mix, and both are answered every time.
+  auto writer = [&](char letter, int* answered) {
+    modbus_t* c = modbus_new_tcp("127.0.0.1", plc_->port());
+    if (modbus_connect(c) != 0) return;
+    modbus_set_slave(c, 1);
+    std::uint16_t id[16];
+    for (auto& r : id) r = static_cast<std::uint16_t>((letter << 8) | letter);
+    for (int i = 0; i < 300; ++i)
+      if (modbus_write_registers(c, 2, 16, id) == 16) ++*answered;
+    modbus_close(c);
+    modbus_free(c);
+  };
+  int a = 0, b = 0, mixed = 0, reads = 0;
+  std::atomic<bool> done{false};
+  std::thread reader([&] {
+    modbus_t* c = modbus_new_tcp("127.0.0.1", plc_->port());
+    if (modbus_connect(c) != 0) return;
+    modbus_set_slave(c, 1);
+    std::uint16_t got[16];
+    while (!done) {
+      if (modbus_read_registers(c, 2, 16, got) != 16) continue;
+      ++reads;
+      for (int k = 1; k < 16; ++k)
+        if (got[k] != got[0]) {
+          ++mixed;
+          break;
+        }
+    }
+    modbus_close(c);
+    modbus_free(c);
+  });
+  std::thread ta(writer, 'A', &a), tb(writer, 'B', &b);
+  ta.join();
+  tb.join();
+  done = true;
+  reader.join();
+  EXPECT_EQ(a, 300);
+  EXPECT_EQ(b, 300);
+  EXPECT_GT(reads, 10);
+  EXPECT_EQ(mixed, 0);
+}
+
+TEST_F(Plc, APlcThatDisconnectsMidSequenceFindsItDoneWhenItReturns) {
+  modbus_t* c = modbus_new_tcp("127.0.0.1", plc_->port());
+  ASSERT_EQ(modbus_connect(c), 0);
+  modbus_set_slave(c, 1);
+  std::uint16_t hr[27] = {};
+  hr[0] = 1;
+  const char* id = "sim-300-80";
+  for (int k = 0; k < 10; k += 2) hr[2 + k / 2] = static_cast<std::uint16_t>((id[k] << 8) | (k + 1 < 10 ? id[k + 1] : 0));
+  ASSERT_EQ(modbus_write_registers(c, 0, 27, hr), 27);
+  ASSERT_EQ(modbus_write_bit(c, 0, 1), 1);
+  std::uint8_t di[6] = {};
+  for (int i = 0; i < 100 && di[1] == 0; ++i) {
+    std::this_thread::sleep_for(20ms);
+    ASSERT_EQ(modbus_read_input_bits(c, 0, 6, di), 6);
+  }
+  ASSERT_EQ(di[1], 1);  // BUSY
+  modbus_close(c);      // the PLC goes away mid-measurement
+  modbus_free(c);
+  // It comes back (a new connection) and finds the measurement DONE, with
+  // its result counted, then completes the handshake.
+  std::this_thread::sleep_for(2s);
+  modbus_t* d = modbus_new_tcp("127.0.0.1", plc_->port());
+  ASSERT_EQ(modbus_connect(d), 0);
+  modbus_set_slave(d, 1);
+  di[2] = 0;
+  for (int i = 0; i < 3000 && di[2] == 0; ++i) {
+    std::this_thread::sleep_for(50ms);
+    ASSERT_EQ(modbus_read_input_bits(d, 0, 6, di), 6);
+  }
+  std::uint16_t ir[3] = {};
+  ASSERT_EQ(modbus_read_input_registers(d, 0, 3, ir), 3);
+  EXPECT_EQ(di[2], 1) << "DONE";
+  EXPECT_EQ(ir[0], 4);  // state done
+  EXPECT_EQ(ir[2], 1);  // one result
+  ASSERT_EQ(modbus_write_bit(d, 0, 0), 1);  // START cleared
+  for (int i = 0; i < 100 && di[0] == 0; ++i) {
+    std::this_thread::sleep_for(20ms);
+    ASSERT_EQ(modbus_read_input_bits(d, 0, 6, di), 6);
+  }
+  EXPECT_EQ(di[0], 1);  // READY
+  EXPECT_EQ(di[2], 0);
+  modbus_close(d);
+  modbus_free(d);
 }
 
 }  // namespace
