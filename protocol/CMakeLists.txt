@@ -24,6 +24,8 @@ set(py_out ${CMAKE_CURRENT_BINARY_DIR}/python)
 # modules are.
 set(PMD_PROTOCOL_PROTO_DIR ${proto_root} CACHE INTERNAL "root of pmd/v1/*.proto")
 set(PMD_PROTOCOL_PYTHON_DIR ${py_out} CACHE INTERNAL "generated Python modules (import pmd.v1.tool_pb2)")
+# The SDK installs the generated C++ headers from here.
+set(PMD_PROTOCOL_CPP_DIR ${cpp_out} CACHE INTERNAL "generated C++ messages and stubs (pmd/v1/*.pb.h)")
 
 set(protos)
 set(cpp_outputs)
@@ -72,6 +74,8 @@ target_include_directories(pmd_protocol SYSTEM PUBLIC $<BUILD_INTERFACE:${cpp_ou
 target_include_directories(pmd_protocol PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
 target_link_libraries(pmd_protocol PUBLIC protobuf::libprotobuf PkgConfig::GRPCPP)
 pmd_warnings(pmd_protocol)
+# PIC: the SDK's C library (libpmd_sdk_c.so) links it in.
+set_target_properties(pmd_protocol PROPERTIES POSITION_INDEPENDENT_CODE ON)
 # ... and their sources are compiled without our warnings for the same
 # reason (-w after pmd_warnings' flags silences them, -Werror included).
 set_source_files_properties(${cpp_outputs} PROPERTIES COMPILE_OPTIONS -w)

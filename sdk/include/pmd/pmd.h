@@ -1,0 +1,207 @@
+/* pmd.h: the C API of the pmd SDK (libpmd_sdk_c), for C, C#, LabVIEW's
+ * Call Library Function node, Python ctypes and anything with a C FFI.
+ *
+ *   pmd_client* c = NULL;
+ *   if (pmd_connect("unix:/var/lib/pmdd/pmdd.sock", NULL, NULL, "operator", &c) != PMD_OK) {
+ *     fprintf(stderr, "%s\n", pmd_last_error_message());
+ *     return 1;
+ *   }
+ *   int64_t id = 0;
+ *   pmd_start(c, "W1", "", 0, PMD_KIND_UNSPECIFIED, "", &id);
+ *   pmd_measurement m;
+ *   pmd_wait(c, id, 600000, &m);
+ *   pmd_close(c);
+ *
+ * Conventions:
+ *  - Every function but pmd_close, pmd_version and pmd_strerror returns a
+ *    pmd_code (PMD_OK is 0). On failure the calling thread's last error
+ *    (pmd_last_error, pmd_last_error_message) says why: the gRPC code and,
+ *    when pmdd sent one, the fault of docs/errors.md with its field, reason
+ *    and action. No C++ exception crosses this API.
+ *  - Handles are opaque; pmd_close(NULL) is harmless. One pmd_client may be
+ *    used from several threads.
+ *  - Strings in are UTF-8, NUL-terminated; NULL means empty. Strings out
+ *    are fixed-size char arrays in the structs, NUL-terminated, truncated
+ *    when longer (so the structs are plain memory for every FFI).
+ *  - Numbers a measurement did not produce are NaN (the has_* flags say so
+ *    too).
+ */
+#ifndef PMD_PMD_H
+#define PMD_PMD_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#if defined(_WIN32)
+#if defined(PMD_SDK_C_BUILD)
+#define PMD_EXPORT __declspec(dllexport)
+#else
+#define PMD_EXPORT __declspec(dllimport)
+#endif
+#else
+#define PMD_EXPORT __attribute__((visibility("default")))
+#endif
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* The SDK's version; pmd_version() returns the library's own, which a
+ * program compares with the header it was built with. */
+#define PMD_SDK_VERSION_MAJOR 0
+#define PMD_SDK_VERSION_MINOR 1
+#define PMD_SDK_VERSION_PATCH 0
+#define PMD_SDK_VERSION "0.1.0"
+PMD_EXPORT const char* pmd_version(void);
+
+/* Return codes. Numbers are stable: new ones are only added. */
+typedef enum pmd_code {
+  PMD_OK = 0,
+  PMD_E_INVALID_ARGUMENT = 1, /* a bad argument (this API's, or a request field pmdd refused) */
+  PMD_E_CONNECT = 2,          /* pmdd cannot be reached (not running, socket permission, network) */
+  PMD_E_UNAUTHENTICATED = 3,  /* no token, or not one of pmdd's */
+  PMD_E_PERMISSION = 4,       /* the token's role is below the call's */
+  PMD_E_NOT_FOUND = 5,        /* no such measurement, recipe or map */
+  PMD_E_REFUSED = 6,          /* the tool's state or setup refuses it (busy, interlock, no pre, ...) */
+  PMD_E_HARDWARE = 7,         /* a 2xx hardware fault (UNAVAILABLE with a fault) */
+  PMD_E_TIMEOUT = 8,          /* the deadline passed */
+  PMD_E_BUFFER_TOO_SMALL = 9, /* the caller's buffer is smaller than the answer: query the size first */
+  PMD_E_UNIMPLEMENTED = 10,   /* this pmdd does not serve the call */
+  PMD_E_DATA = 11,            /* a transfer failed its CRC32C, or stored data are corrupt */
+  PMD_E_CANCELLED = 12,
+  PMD_E_MEASUREMENT_FAILED = 13, /* pmd_wait: the measurement ended failed or aborted (see its error_*) */
+  PMD_E_INTERNAL = 14            /* anything else (a bug, out of memory): the message says what */
+} pmd_code;
+
+/* "ok", "cannot connect", ...: a constant string for a code. */
+PMD_EXPORT const char* pmd_strerror(int code);
+
+typedef struct pmd_error {
+  int code;            /* pmd_code */
+  int grpc_code;       /* grpc::StatusCode (0 .. 16); 0 for errors of this API */
+  uint32_t fault_code; /* docs/errors.md (401, 405, ...); 0: none */
+  char fault_name[64]; /* "recipe_invalid" */
+  char field[256];     /* "wafer_id", "recipe.fringes.steps", "map" */
+  char reason[1024];   /* why, for a person */
+  char action[512];    /* what the operator does about it */
+  char message[2048];  /* one line with all of it */
+} pmd_error;
+
+/* The calling thread's last error (code PMD_OK when the last call worked). */
+PMD_EXPORT int pmd_last_error(pmd_error* out);
+/* The same line as pmd_error.message; valid until this thread's next call. */
+PMD_EXPORT const char* pmd_last_error_message(void);
+
+typedef struct pmd_client pmd_client;
+
+/* Connects and calls GetInfo. target: "unix:/var/lib/pmdd/pmdd.sock" or
+ * "127.0.0.1:50051" (NULL: $PMDD_SOCKET, else the default socket). token:
+ * the bearer token, or NULL to read tokens_file (NULL: the tokens file
+ * beside the socket); role: "viewer" .. "admin" (NULL: the highest). */
+PMD_EXPORT int pmd_connect(const char* target, const char* token, const char* tokens_file, const char* role,
+                           pmd_client** out);
+PMD_EXPORT void pmd_close(pmd_client* client);
+
+typedef struct pmd_info {
+  char product[32];
+  char daemon_version[64];
+  char build_revision[64];
+  uint32_t api_major, api_minor;
+  char tool_id[128];
+  char hostname[128];
+  int simulated;
+  char active_calibration_id[80];
+} pmd_info;
+PMD_EXPORT int pmd_get_info(pmd_client* client, pmd_info* out);
+/* Just the daemon's version string into buf (capacity bytes with the NUL). */
+PMD_EXPORT int pmd_daemon_version(pmd_client* client, char* buf, size_t capacity);
+
+/* pmd.v1.ToolState numbers. */
+enum {
+  PMD_STATE_UNSPECIFIED = 0, PMD_STATE_IDLE = 1, PMD_STATE_READY = 2, PMD_STATE_LOADING = 3, PMD_STATE_CAPTURING = 4,
+  PMD_STATE_PROCESSING = 5, PMD_STATE_DONE = 6, PMD_STATE_ERROR = 7, PMD_STATE_ABORTING = 8
+};
+
+typedef struct pmd_tool_status {
+  int state;        /* PMD_STATE_* */
+  char state_name[32];
+  int64_t current_measurement_id;
+  double progress_percent;
+  char step[128];
+  uint32_t last_error_code;
+  char last_error_name[64];
+  char last_error_reason[1024];
+  uint64_t results_since_start;
+  int64_t last_result_id;
+} pmd_tool_status;
+PMD_EXPORT int pmd_get_status(pmd_client* client, pmd_tool_status* out);
+
+/* pmd.v1.MeasurementKind numbers; UNSPECIFIED: the recipe's. */
+enum { PMD_KIND_UNSPECIFIED = 0, PMD_KIND_SINGLE = 1, PMD_KIND_PRE = 2, PMD_KIND_POST = 3 };
+/* pmd.v1.MeasurementState numbers. */
+enum { PMD_MEAS_RUNNING = 1, PMD_MEAS_DONE = 2, PMD_MEAS_FAILED = 3, PMD_MEAS_ABORTED = 4, PMD_MEAS_PURGED = 5 };
+
+/* Starts a measurement; *id_out is its id once accepted. recipe NULL or
+ * "": the simulated wafer's built-in recipe. */
+PMD_EXPORT int pmd_start(pmd_client* client, const char* wafer_id, const char* lot, uint32_t slot, int kind,
+                         const char* recipe, int64_t* id_out);
+
+typedef struct pmd_measurement {
+  int64_t id;
+  char wafer_id[40];
+  char lot[24];
+  uint32_t slot;
+  int kind;  /* PMD_KIND_* */
+  char recipe_name[72];
+  uint32_t recipe_version;
+  int state; /* PMD_MEAS_* */
+  char state_name[16];
+  uint32_t error_code;
+  char error_name[64];
+  char error_message[1024];
+  int64_t started_unix_ms, finished_unix_ms;
+  int has_stress, has_shape;
+  double stress_mean_mpa, stress_x_center_mpa, stress_y_center_mpa; /* NaN unless has_stress */
+  double bow_um, warp_um, radius_m;                                 /* NaN unless has_shape */
+  int judgement;  /* 0 not judged, 1 none, 2 pass, 3 fail */
+  int64_t pre_id; /* 0: none */
+} pmd_measurement;
+
+/* Waits until measurement id ends (at most timeout_ms; <= 0: 10 min) and
+ * fills *out (may be NULL). PMD_E_MEASUREMENT_FAILED when it ended failed
+ * or aborted: *out and the last error carry its fault. */
+PMD_EXPORT int pmd_wait(pmd_client* client, int64_t id, int32_t timeout_ms, pmd_measurement* out);
+PMD_EXPORT int pmd_get_measurement(pmd_client* client, int64_t id, pmd_measurement* out);
+PMD_EXPORT int pmd_abort(pmd_client* client, int64_t id);
+PMD_EXPORT int pmd_reset_error(pmd_client* client);
+
+typedef struct pmd_map_grid {
+  double x0_mm, y0_mm, dx_mm, dy_mm;
+  uint32_t nx, ny;
+  char unit[16];
+} pmd_map_grid;
+
+/* The grid of map `name` of measurement id (from its summary), without
+ * fetching it: values = nx * ny floats. */
+PMD_EXPORT int pmd_map_grid_of(pmd_client* client, int64_t id, const char* name, pmd_map_grid* grid);
+/* Fetches map `name` as float32 values (row j = 0, the smallest y, first;
+ * NaN: no data) into values[0 .. capacity). *count_out (may be NULL) is
+ * nx * ny. values NULL or capacity too small: PMD_E_BUFFER_TOO_SMALL with
+ * *count_out and *grid (may be NULL) set, nothing transferred. */
+PMD_EXPORT int pmd_fetch_map(pmd_client* client, int64_t id, const char* name, float* values, size_t capacity,
+                             size_t* count_out, pmd_map_grid* grid);
+/* The stored float32 TIFF of the map, byte for byte; as pmd_fetch_map for
+ * the buffer (*size_out is its size). */
+PMD_EXPORT int pmd_fetch_map_tiff(pmd_client* client, int64_t id, const char* name, unsigned char* buf, size_t capacity,
+                                  size_t* size_out);
+
+/* Stores a new version of the recipe in `json` (engineer); *version_out
+ * (may be NULL) is the version stored, or the latest when the text was
+ * unchanged. */
+PMD_EXPORT int pmd_recipe_put(pmd_client* client, const char* json, uint32_t* version_out);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* PMD_PMD_H */

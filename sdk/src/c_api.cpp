@@ -1,0 +1,386 @@
+// The C API (pmd.h) over pmd::Client: every entry point catches everything
+// and leaves its error in the calling thread's last error.
+#include "pmd/pmd.h"
+
+#include <cmath>
+#include <cstring>
+#include <limits>
+#include <new>
+#include <string>
+
+#include "pmd/client.hpp"
+
+struct pmd_client {
+  std::unique_ptr<pmd::Client> client;
+};
+
+namespace {
+
+thread_local pmd_error g_error{};
+
+template <std::size_t N>
+void copy(char (&dst)[N], const std::string& src) {
+  const std::size_t n = std::min(src.size(), N - 1);
+  std::memcpy(dst, src.data(), n);
+  dst[n] = 0;
+}
+
+std::string str(const char* s) { return s != nullptr ? std::string(s) : std::string(); }
+
+int code_for(const pmd::RpcError& e) {
+  switch (e.grpc_code) {
+    case 0: return PMD_OK;
+    case 1: return PMD_E_CANCELLED;
+    case 3: case 11: return PMD_E_INVALID_ARGUMENT;
+    case 4: return PMD_E_TIMEOUT;
+    case 5: return PMD_E_NOT_FOUND;
+    case 7: return PMD_E_PERMISSION;
+    case 9: case 10: return PMD_E_REFUSED;
+    case 12: return PMD_E_UNIMPLEMENTED;
+    case 14: return e.has_detail ? PMD_E_HARDWARE : PMD_E_CONNECT;
+    case 15: return PMD_E_DATA;
+    case 16: return PMD_E_UNAUTHENTICATED;
+    default: return PMD_E_INTERNAL;
+  }
+}
+
+int set_ok() {
+  g_error = pmd_error{};
+  return PMD_OK;
+}
+
+int set_error(int code, const std::string& message, const std::string& field = {}) {
+  g_error = pmd_error{};
+  g_error.code = code;
+  copy(g_error.field, field);
+  copy(g_error.reason, message);
+  copy(g_error.message, field.empty() ? message : field + ": " + message);
+  return code;
+}
+
+int set_error(const pmd::RpcError& e) {
+  g_error = pmd_error{};
+  g_error.code = code_for(e);
+  g_error.grpc_code = e.grpc_code;
+  g_error.fault_code = e.fault_code;
+  copy(g_error.fault_name, e.fault_name);
+  copy(g_error.field, e.field);
+  copy(g_error.reason, e.reason.empty() ? e.message : e.reason);
+  copy(g_error.action, e.action);
+  copy(g_error.message, e.describe());
+  return g_error.code;
+}
+
+// Runs `f` (returning a pmd_code) with every exception turned into one.
+template <class F>
+int guarded(F&& f) noexcept {
+  try {
+    return f();
+  } catch (const std::bad_alloc&) {
+    return set_error(PMD_E_INTERNAL, "out of memory");
+  } catch (const std::exception& x) {
+    try {
+      return set_error(PMD_E_INTERNAL, x.what());
+    } catch (...) {
+      return PMD_E_INTERNAL;
+    }
+  } catch (...) {
+    return set_error(PMD_E_INTERNAL, "unknown exception");
+  }
+}
+
+void fill(const pmd::v1::Measurement& m, pmd_measurement* out) {
+  *out = pmd_measurement{};
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  out->id = m.id();
+  copy(out->wafer_id, m.wafer_id());
+  copy(out->lot, m.lot());
+  out->slot = m.slot();
+  out->kind = m.kind();
+  copy(out->recipe_name, m.recipe_name());
+  out->recipe_version = m.recipe_version();
+  out->state = m.state();
+  copy(out->state_name, pmd::to_string(m.state()));
+  out->error_code = m.error_code();
+  copy(out->error_name, m.error_name());
+  copy(out->error_message, m.error_message());
+  out->started_unix_ms = m.started_unix_ms();
+  out->finished_unix_ms = m.finished_unix_ms();
+  out->has_stress = m.has_stress_mean_mpa() ? 1 : 0;
+  out->stress_mean_mpa = m.has_stress_mean_mpa() ? m.stress_mean_mpa() : nan;
+  out->stress_x_center_mpa = m.has_stress_x_center_mpa() ? m.stress_x_center_mpa() : nan;
+  out->stress_y_center_mpa = m.has_stress_y_center_mpa() ? m.stress_y_center_mpa() : nan;
+  out->has_shape = m.has_bow_um() ? 1 : 0;
+  out->bow_um = m.has_bow_um() ? m.bow_um() : nan;
+  out->warp_um = m.has_warp_um() ? m.warp_um() : nan;
+  out->radius_m = m.has_radius_m() ? m.radius_m() : nan;
+  out->judgement = m.judgement();
+  out->pre_id = m.has_pre_id() ? m.pre_id() : 0;
+}
+
+bool no_client(const pmd_client* c) { return c == nullptr || !c->client; }
+
+// The summary's entry for map `name`, or the error (NOT_FOUND naming "map").
+int find_map(pmd_client* c, int64_t id, const std::string& name, pmd::v1::MapInfo* out) {
+  auto s = c->client->summary(id);
+  if (!s.ok()) return set_error(s.error());
+  for (const auto& m : s->maps())
+    if (m.name() == name) {
+      *out = m;
+      return PMD_OK;
+    }
+  std::string names;
+  for (const auto& m : s->maps()) names += (names.empty() ? "" : ", ") + m.name();
+  if (s->measurement().state() != pmd::v1::MEASUREMENT_STATE_DONE)
+    return set_error(PMD_E_REFUSED, "measurement " + std::to_string(id) + " is " + pmd::to_string(s->measurement().state()) +
+                                        ": it has no maps", "id");
+  return set_error(PMD_E_NOT_FOUND, "measurement " + std::to_string(id) + " has no map \"" + name + "\" (it has: " + names + ")",
+                   "map");
+}
+
+void fill_grid(const pmd::v1::MapInfo& m, pmd_map_grid* g) {
+  if (g == nullptr) return;
+  *g = pmd_map_grid{};
+  g->x0_mm = m.grid().x0_mm();
+  g->y0_mm = m.grid().y0_mm();
+  g->dx_mm = m.grid().dx_mm();
+  g->dy_mm = m.grid().dy_mm();
+  g->nx = m.grid().nx();
+  g->ny = m.grid().ny();
+  copy(g->unit, m.unit());
+}
+
+}  // namespace
+
+extern "C" {
+
+const char* pmd_version(void) { return pmd::sdk_version(); }
+
+const char* pmd_strerror(int code) {
+  switch (code) {
+    case PMD_OK: return "ok";
+    case PMD_E_INVALID_ARGUMENT: return "invalid argument";
+    case PMD_E_CONNECT: return "cannot connect to pmdd";
+    case PMD_E_UNAUTHENTICATED: return "not authenticated (no or a wrong token)";
+    case PMD_E_PERMISSION: return "permission denied (the token's role is too low)";
+    case PMD_E_NOT_FOUND: return "not found";
+    case PMD_E_REFUSED: return "refused in the tool's state";
+    case PMD_E_HARDWARE: return "hardware fault";
+    case PMD_E_TIMEOUT: return "timed out";
+    case PMD_E_BUFFER_TOO_SMALL: return "buffer too small";
+    case PMD_E_UNIMPLEMENTED: return "not served by this pmdd";
+    case PMD_E_DATA: return "data check failed";
+    case PMD_E_CANCELLED: return "cancelled";
+    case PMD_E_MEASUREMENT_FAILED: return "the measurement failed";
+    case PMD_E_INTERNAL: return "internal error";
+    default: return "unknown code";
+  }
+}
+
+int pmd_last_error(pmd_error* out) {
+  if (out == nullptr) return PMD_E_INVALID_ARGUMENT;
+  *out = g_error;
+  return PMD_OK;
+}
+
+const char* pmd_last_error_message(void) { return g_error.message; }
+
+int pmd_connect(const char* target, const char* token, const char* tokens_file, const char* role, pmd_client** out) {
+  return guarded([&]() -> int {
+    if (out == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "out");
+    *out = nullptr;
+    pmd::ConnectOptions o;
+    o.target = str(target);
+    o.token = str(token);
+    o.tokens_file = str(tokens_file);
+    o.role = str(role);
+    auto c = pmd::Client::connect(o);
+    if (!c.ok()) return set_error(c.error());
+    *out = new pmd_client{std::move(*c)};
+    return set_ok();
+  });
+}
+
+void pmd_close(pmd_client* client) {
+  try {
+    delete client;
+  } catch (...) {  // a destructor that throws: nothing to report it to
+  }
+}
+
+int pmd_get_info(pmd_client* c, pmd_info* out) {
+  return guarded([&]() -> int {
+    if (no_client(c) || out == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client and out must not be NULL");
+    auto i = c->client->info();
+    if (!i.ok()) return set_error(i.error());
+    *out = pmd_info{};
+    copy(out->product, i->product());
+    copy(out->daemon_version, i->daemon_version());
+    copy(out->build_revision, i->build_revision());
+    out->api_major = i->api_major();
+    out->api_minor = i->api_minor();
+    copy(out->tool_id, i->tool_id());
+    copy(out->hostname, i->hostname());
+    out->simulated = i->simulated() ? 1 : 0;
+    copy(out->active_calibration_id, i->active_calibration_id());
+    return set_ok();
+  });
+}
+
+int pmd_daemon_version(pmd_client* c, char* buf, size_t capacity) {
+  return guarded([&]() -> int {
+    if (no_client(c) || buf == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client and buf must not be NULL");
+    auto i = c->client->info();
+    if (!i.ok()) return set_error(i.error());
+    const std::string& v = i->daemon_version();
+    if (capacity < v.size() + 1)
+      return set_error(PMD_E_BUFFER_TOO_SMALL, "needs " + std::to_string(v.size() + 1) + " bytes", "capacity");
+    std::memcpy(buf, v.c_str(), v.size() + 1);
+    return set_ok();
+  });
+}
+
+int pmd_get_status(pmd_client* c, pmd_tool_status* out) {
+  return guarded([&]() -> int {
+    if (no_client(c) || out == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client and out must not be NULL");
+    auto s = c->client->status();
+    if (!s.ok()) return set_error(s.error());
+    *out = pmd_tool_status{};
+    out->state = s->state();
+    copy(out->state_name, pmd::to_string(s->state()));
+    out->current_measurement_id = s->current_measurement_id();
+    out->progress_percent = s->progress_percent();
+    copy(out->step, s->step());
+    out->last_error_code = s->last_error().code();
+    copy(out->last_error_name, s->last_error().name());
+    copy(out->last_error_reason, s->last_error().reason());
+    out->results_since_start = s->results_since_start();
+    out->last_result_id = s->last_result_id();
+    return set_ok();
+  });
+}
+
+int pmd_start(pmd_client* c, const char* wafer_id, const char* lot, uint32_t slot, int kind, const char* recipe, int64_t* id_out) {
+  return guarded([&]() -> int {
+    if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");
+    if (kind < PMD_KIND_UNSPECIFIED || kind > PMD_KIND_POST)
+      return set_error(PMD_E_INVALID_ARGUMENT, "must be PMD_KIND_UNSPECIFIED .. PMD_KIND_POST, got " + std::to_string(kind), "kind");
+    pmd::StartOptions o;
+    o.wafer_id = str(wafer_id);
+    o.lot = str(lot);
+    o.slot = slot;
+    o.kind = static_cast<pmd::v1::MeasurementKind>(kind);
+    o.recipe = str(recipe);
+    auto m = c->client->start(o);
+    if (!m.ok()) return set_error(m.error());
+    if (id_out != nullptr) *id_out = m->id();
+    return set_ok();
+  });
+}
+
+int pmd_wait(pmd_client* c, int64_t id, int32_t timeout_ms, pmd_measurement* out) {
+  return guarded([&]() -> int {
+    if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");
+    const auto timeout = timeout_ms > 0 ? std::chrono::milliseconds(timeout_ms) : std::chrono::milliseconds(600000);
+    auto m = c->client->wait(id, timeout);
+    if (!m.ok()) return set_error(m.error());
+    if (out != nullptr) fill(*m, out);
+    if (m->state() == pmd::v1::MEASUREMENT_STATE_FAILED || m->state() == pmd::v1::MEASUREMENT_STATE_ABORTED) {
+      set_error(PMD_E_MEASUREMENT_FAILED, "measurement " + std::to_string(id) + " " + pmd::to_string(m->state()) + ": " +
+                                              std::to_string(m->error_code()) + " " + m->error_name() + ": " + m->error_message());
+      g_error.fault_code = m->error_code();
+      copy(g_error.fault_name, m->error_name());
+      return PMD_E_MEASUREMENT_FAILED;
+    }
+    return set_ok();
+  });
+}
+
+int pmd_get_measurement(pmd_client* c, int64_t id, pmd_measurement* out) {
+  return guarded([&]() -> int {
+    if (no_client(c) || out == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client and out must not be NULL");
+    auto m = c->client->get(id);
+    if (!m.ok()) return set_error(m.error());
+    fill(*m, out);
+    return set_ok();
+  });
+}
+
+int pmd_abort(pmd_client* c, int64_t id) {
+  return guarded([&]() -> int {
+    if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");
+    auto r = c->client->abort(id);
+    if (!r.ok()) return set_error(r.error());
+    return set_ok();
+  });
+}
+
+int pmd_reset_error(pmd_client* c) {
+  return guarded([&]() -> int {
+    if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");
+    auto r = c->client->reset_error();
+    if (!r.ok()) return set_error(r.error());
+    return set_ok();
+  });
+}
+
+int pmd_map_grid_of(pmd_client* c, int64_t id, const char* name, pmd_map_grid* grid) {
+  return guarded([&]() -> int {
+    if (no_client(c) || grid == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client and grid must not be NULL");
+    pmd::v1::MapInfo m;
+    if (int rc = find_map(c, id, str(name), &m); rc != PMD_OK) return rc;
+    fill_grid(m, grid);
+    return set_ok();
+  });
+}
+
+int pmd_fetch_map(pmd_client* c, int64_t id, const char* name, float* values, size_t capacity, size_t* count_out,
+                  pmd_map_grid* grid) {
+  return guarded([&]() -> int {
+    if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");
+    pmd::v1::MapInfo info;
+    if (int rc = find_map(c, id, str(name), &info); rc != PMD_OK) return rc;
+    const std::size_t n = std::size_t{info.grid().nx()} * info.grid().ny();
+    if (count_out != nullptr) *count_out = n;
+    fill_grid(info, grid);
+    if (values == nullptr || capacity < n)
+      return set_error(PMD_E_BUFFER_TOO_SMALL, "map \"" + str(name) + "\" has " + std::to_string(n) + " values, the buffer holds " +
+                                                   std::to_string(values == nullptr ? 0 : capacity), "capacity");
+    auto m = c->client->fetch_map(id, str(name));
+    if (!m.ok()) return set_error(m.error());
+    if (m->values.size() > capacity) return set_error(PMD_E_BUFFER_TOO_SMALL, "the map changed size", "capacity");
+    std::memcpy(values, m->values.data(), m->values.size() * sizeof(float));
+    if (count_out != nullptr) *count_out = m->values.size();
+    return set_ok();
+  });
+}
+
+int pmd_fetch_map_tiff(pmd_client* c, int64_t id, const char* name, unsigned char* buf, size_t capacity, size_t* size_out) {
+  return guarded([&]() -> int {
+    if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");
+    pmd::v1::MapInfo info;
+    if (int rc = find_map(c, id, str(name), &info); rc != PMD_OK) return rc;
+    const std::size_t n = info.tiff_bytes();
+    if (size_out != nullptr) *size_out = n;
+    if (buf == nullptr || capacity < n)
+      return set_error(PMD_E_BUFFER_TOO_SMALL, "map \"" + str(name) + "\" is " + std::to_string(n) + " bytes", "capacity");
+    auto b = c->client->fetch_map_bytes(id, str(name));
+    if (!b.ok()) return set_error(b.error());
+    if (b->size() > capacity) return set_error(PMD_E_BUFFER_TOO_SMALL, "the map changed size", "capacity");
+    std::memcpy(buf, b->data(), b->size());
+    if (size_out != nullptr) *size_out = b->size();
+    return set_ok();
+  });
+}
+
+int pmd_recipe_put(pmd_client* c, const char* json, uint32_t* version_out) {
+  return guarded([&]() -> int {
+    if (no_client(c) || json == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client and json must not be NULL");
+    auto r = c->client->put_recipe(json);
+    if (!r.ok()) return set_error(r.error());
+    if (version_out != nullptr) *version_out = r->version();
+    return set_ok();
+  });
+}
+
+}  // extern "C"

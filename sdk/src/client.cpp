@@ -1,0 +1,601 @@
+// pmd::Client over the generated stubs: deadlines, tokens, the error model
+// and resumable, CRC-checked fetches (protocol/SPEC.md).
+#include "pmd/client.hpp"
+
+#include <algorithm>
+#include <bit>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <new>
+#include <sstream>
+#include <thread>
+
+#include <grpcpp/grpcpp.h>
+
+#include "pmd/protocol/api.hpp"
+#include "pmd/protocol/crc32c.hpp"
+#include "pmd/protocol/errors.hpp"
+#include "pmd/v1/measurements.grpc.pb.h"
+#include "pmd/v1/recipes.grpc.pb.h"
+#include "pmd/v1/tool.grpc.pb.h"
+
+#ifndef PMD_SDK_VERSION_STRING
+#define PMD_SDK_VERSION_STRING "0.0.0"
+#endif
+
+namespace pmd {
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::system_clock;
+
+constexpr const char* kRoles[] = {"viewer", "operator", "engineer", "admin"};
+
+RpcError client_error(grpc::StatusCode code, std::string message, std::string field = {}) {
+  RpcError e;
+  e.grpc_code = static_cast<int>(code);
+  e.message = std::move(message);
+  e.field = std::move(field);
+  e.reason = e.message;
+  return e;
+}
+
+RpcError from_status(const grpc::Status& st) {
+  RpcError e;
+  e.grpc_code = static_cast<int>(st.error_code());
+  e.message = st.error_message();
+  if (auto d = protocol::error_detail(st)) {
+    e.has_detail = true;
+    e.fault_code = d->code();
+    e.fault_name = d->name();
+    e.field = d->field();
+    e.reason = d->reason();
+    e.action = d->action();
+  }
+  return e;
+}
+
+// Runs `f` (returning a Result) and turns an escaping exception into an
+// RpcError: none crosses the API.
+template <class F>
+auto guarded(F&& f) -> decltype(f()) {
+  try {
+    return f();
+  } catch (const std::bad_alloc&) {
+    return client_error(grpc::StatusCode::RESOURCE_EXHAUSTED, "out of memory");
+  } catch (const std::exception& x) {
+    return client_error(grpc::StatusCode::INTERNAL, std::string("pmd sdk: ") + x.what());
+  } catch (...) {
+    return client_error(grpc::StatusCode::INTERNAL, "pmd sdk: unknown exception");
+  }
+}
+
+// "unix:/p", "unix:///p", "/p" -> "/p"; a TCP target -> "".
+std::string socket_path(const std::string& target) {
+  if (target.rfind("unix://", 0) == 0) return target.substr(7);
+  if (target.rfind("unix:", 0) == 0) return target.substr(5);
+  if (!target.empty() && target[0] == '/') return target;
+  return {};
+}
+
+std::string trim(const std::string& s) {
+  const auto b = s.find_first_not_of(" \t\r\n");
+  if (b == std::string::npos) return {};
+  const auto e = s.find_last_not_of(" \t\r\n");
+  return s.substr(b, e - b + 1);
+}
+
+struct TokenChoice {
+  std::string token, role;
+};
+
+// The tokens file: `ROLE TOKEN` per line, '#' comments and blank lines.
+Result<TokenChoice> read_tokens(const std::string& path, const std::string& role) {
+  std::ifstream in(path);
+  if (!in)
+    return client_error(grpc::StatusCode::INVALID_ARGUMENT,
+                        "cannot read the tokens file " + path + " (" + std::strerror(errno) + ")", "tokens_file");
+  std::vector<std::pair<std::string, std::string>> found;
+  std::string line;
+  while (std::getline(in, line)) {
+    line = trim(line);
+    if (line.empty() || line[0] == '#') continue;
+    std::istringstream ls(line);
+    std::string r, t;
+    ls >> r >> t;
+    if (!t.empty()) found.emplace_back(r, t);
+  }
+  if (!role.empty()) {
+    if (std::find(std::begin(kRoles), std::end(kRoles), role) == std::end(kRoles))
+      return client_error(grpc::StatusCode::INVALID_ARGUMENT,
+                          "unknown role \"" + role + "\" (viewer, operator, engineer, admin)", "role");
+    for (const auto& [r, t] : found)
+      if (r == role) return TokenChoice{t, r};
+    return client_error(grpc::StatusCode::INVALID_ARGUMENT, "the tokens file " + path + " has no " + role + " token", "role");
+  }
+  for (int k = 3; k >= 0; --k)
+    for (const auto& [r, t] : found)
+      if (r == kRoles[k]) return TokenChoice{t, r};
+  return client_error(grpc::StatusCode::INVALID_ARGUMENT, "the tokens file " + path + " holds no token", "tokens_file");
+}
+
+void set_grid(const v1::Grid& g, MapGrid& out) {
+  out.x0_mm = g.x0_mm();
+  out.y0_mm = g.y0_mm();
+  out.dx_mm = g.dx_mm();
+  out.dy_mm = g.dy_mm();
+  out.nx = g.nx();
+  out.ny = g.ny();
+}
+
+template <class E>
+std::string enum_name(const std::string& full, const char* prefix, int number) {
+  if (full.empty()) return "unknown(" + std::to_string(number) + ")";
+  std::string s = full.substr(std::strlen(prefix));
+  for (char& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return s;
+}
+
+}  // namespace
+
+const char* sdk_version() { return PMD_SDK_VERSION_STRING; }
+
+std::string RpcError::describe() const {
+  std::string s;
+  if (has_detail) {
+    v1::ErrorDetail d;
+    d.set_code(fault_code);
+    d.set_name(fault_name);
+    d.set_field(field);
+    d.set_reason(reason);
+    s = protocol::describe(d);
+    if (s.empty()) s = message;
+    if (!action.empty()) s += " (" + action + ")";
+    return s;
+  }
+  s = message.empty() ? std::string(code_name()) : message;
+  return s;
+}
+
+const char* RpcError::code_name() const {
+  static const char* const names[] = {"OK",           "CANCELLED",          "UNKNOWN",        "INVALID_ARGUMENT",
+                                      "DEADLINE_EXCEEDED", "NOT_FOUND",      "ALREADY_EXISTS", "PERMISSION_DENIED",
+                                      "RESOURCE_EXHAUSTED", "FAILED_PRECONDITION", "ABORTED",  "OUT_OF_RANGE",
+                                      "UNIMPLEMENTED", "INTERNAL",          "UNAVAILABLE",    "DATA_LOSS",
+                                      "UNAUTHENTICATED"};
+  if (grpc_code < 0 || grpc_code > 16) return "UNKNOWN";
+  return names[grpc_code];
+}
+
+std::string default_target() {
+  const char* env = std::getenv("PMDD_SOCKET");
+  if (env != nullptr && *env != 0) {
+    const std::string s = env;
+    return s[0] == '/' ? "unix:" + s : s;
+  }
+  return "unix:/var/lib/pmdd/pmdd.sock";
+}
+
+struct Client::Impl {
+  ConnectOptions options;
+  std::string target, role, token_note;
+  std::shared_ptr<grpc::Channel> channel;
+  std::unique_ptr<v1::Tool::Stub> tool;
+  std::unique_ptr<v1::Recipes::Stub> recipes;
+  std::unique_ptr<v1::Measurements::Stub> measurements;
+  v1::GetInfoResponse info;
+
+  // Deadline and token of one call. `timeout` zero: no deadline.
+  void prepare(grpc::ClientContext& ctx, std::chrono::milliseconds timeout) const {
+    if (timeout.count() > 0) ctx.set_deadline(Clock::now() + timeout);
+    if (!options.token.empty()) ctx.AddMetadata("authorization", "Bearer " + options.token);
+  }
+  void prepare(grpc::ClientContext& ctx) const { prepare(ctx, options.call_timeout); }
+
+  RpcError error(const grpc::Status& st) const {
+    RpcError e = from_status(st);
+    if (e.grpc_code == grpc::StatusCode::UNAUTHENTICATED && !token_note.empty()) e.message += " (" + token_note + ")";
+    if (e.grpc_code == grpc::StatusCode::UNAVAILABLE && !e.has_detail) e.message = "cannot reach pmdd at " + target + ": " + e.message;
+    return e;
+  }
+
+  template <class Resp, class Req, class Call>
+  Result<Resp> unary(const Req& req, Call call) const {
+    return guarded([&]() -> Result<Resp> {
+      grpc::ClientContext ctx;
+      prepare(ctx);
+      Resp resp;
+      const grpc::Status st = call(&ctx, req, &resp);
+      if (!st.ok()) return error(st);
+      return resp;
+    });
+  }
+};
+
+Client::Client(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+Client::~Client() = default;
+const std::string& Client::target() const { return impl_->target; }
+const std::string& Client::role() const { return impl_->role; }
+const v1::GetInfoResponse& Client::cached_info() const { return impl_->info; }
+
+Result<std::unique_ptr<Client>> Client::connect(const ConnectOptions& options) {
+  return guarded([&]() -> Result<std::unique_ptr<Client>> {
+    auto impl = std::make_unique<Impl>();
+    impl->options = options;
+    std::string target = options.target.empty() ? default_target() : options.target;
+    if (!target.empty() && target[0] == '/') target = "unix:" + target;
+    impl->target = target;
+    const std::string sock = socket_path(target);
+    if (!sock.empty() && sock.size() > 107)
+      return client_error(grpc::StatusCode::INVALID_ARGUMENT, "a Unix socket path is at most 107 bytes: " + sock, "target");
+    if (options.token.empty()) {
+      std::string file = options.tokens_file;
+      const bool named = !file.empty();
+      if (!named && !sock.empty()) file = (fs::path(sock).parent_path() / "tokens").string();
+      if (!file.empty()) {
+        auto t = read_tokens(file, options.role);
+        if (t.ok()) {
+          impl->options.token = t->token;
+          impl->role = t->role;
+        } else if (named || !options.role.empty()) {
+          return t.error();
+        } else {
+          impl->token_note = "no token: " + t.error().message;
+        }
+      } else {
+        impl->token_note = "no token given, and a TCP target has no tokens file beside it";
+      }
+    }
+
+    grpc::ChannelArguments args;
+    args.SetMaxReceiveMessageSize(static_cast<int>(protocol::kMaxMessageBytes));
+    args.SetMaxSendMessageSize(static_cast<int>(protocol::kMaxMessageBytes));
+    impl->channel = grpc::CreateCustomChannel(target, grpc::InsecureChannelCredentials(), args);
+    if (!impl->channel) return client_error(grpc::StatusCode::INVALID_ARGUMENT, "bad target \"" + target + "\"", "target");
+    if (!impl->channel->WaitForConnected(Clock::now() + options.connect_timeout))
+      return client_error(grpc::StatusCode::UNAVAILABLE,
+                          "cannot connect to pmdd at " + target + " (is pmdd running, and may this user open its socket?)");
+    impl->tool = v1::Tool::NewStub(impl->channel);
+    impl->recipes = v1::Recipes::NewStub(impl->channel);
+    impl->measurements = v1::Measurements::NewStub(impl->channel);
+    grpc::ClientContext ctx;
+    impl->prepare(ctx, options.connect_timeout);
+    const grpc::Status st = impl->tool->GetInfo(&ctx, v1::GetInfoRequest(), &impl->info);
+    if (!st.ok()) return impl->error(st);
+    if (impl->info.api_major() != protocol::kApiMajor)
+      return client_error(grpc::StatusCode::FAILED_PRECONDITION,
+                          "pmdd at " + target + " serves API v" + std::to_string(impl->info.api_major()) + ", this SDK speaks v" +
+                              std::to_string(protocol::kApiMajor));
+    return std::unique_ptr<Client>(new Client(std::move(impl)));
+  });
+}
+
+Result<v1::GetInfoResponse> Client::info() {
+  auto r = impl_->unary<v1::GetInfoResponse>(v1::GetInfoRequest(), [&](auto* c, const auto& q, auto* a) { return impl_->tool->GetInfo(c, q, a); });
+  if (r.ok()) impl_->info = *r;
+  return r;
+}
+
+Result<v1::GetStatusResponse> Client::status() {
+  return impl_->unary<v1::GetStatusResponse>(v1::GetStatusRequest(),
+                                             [&](auto* c, const auto& q, auto* a) { return impl_->tool->GetStatus(c, q, a); });
+}
+
+Result<void> Client::watch_events(const std::function<bool(const v1::Event&)>& on_event, const std::vector<v1::EventType>& types) {
+  return guarded([&]() -> Result<void> {
+    grpc::ClientContext ctx;
+    impl_->prepare(ctx, std::chrono::milliseconds(0));
+    v1::WatchEventsRequest req;
+    for (auto t : types) req.add_types(t);
+    auto reader = impl_->tool->WatchEvents(&ctx, req);
+    v1::Event e;
+    bool stopped = false;
+    while (reader->Read(&e)) {
+      if (!on_event(e)) {
+        stopped = true;
+        ctx.TryCancel();
+        break;
+      }
+    }
+    const grpc::Status st = reader->Finish();
+    if (stopped || st.ok()) return {};
+    return impl_->error(st);
+  });
+}
+
+Result<std::vector<v1::RecipeSummary>> Client::list_recipes() {
+  auto r = impl_->unary<v1::ListRecipesResponse>(v1::ListRecipesRequest(),
+                                                 [&](auto* c, const auto& q, auto* a) { return impl_->recipes->List(c, q, a); });
+  if (!r.ok()) return r.error();
+  return std::vector<v1::RecipeSummary>(r->recipes().begin(), r->recipes().end());
+}
+
+Result<v1::RecipeVersion> Client::get_recipe(const std::string& name, std::optional<std::uint32_t> version) {
+  v1::GetRecipeRequest req;
+  req.set_name(name);
+  if (version) req.set_version(*version);
+  auto r = impl_->unary<v1::GetRecipeResponse>(req, [&](auto* c, const auto& q, auto* a) { return impl_->recipes->Get(c, q, a); });
+  if (!r.ok()) return r.error();
+  return r->recipe();
+}
+
+Result<v1::PutRecipeResponse> Client::put_recipe(const std::string& json, std::optional<std::uint32_t> expected_latest_version) {
+  v1::PutRecipeRequest req;
+  req.set_json(json);
+  if (expected_latest_version) req.set_expected_latest_version(*expected_latest_version);
+  return impl_->unary<v1::PutRecipeResponse>(req, [&](auto* c, const auto& q, auto* a) { return impl_->recipes->Put(c, q, a); });
+}
+
+Result<v1::ValidateRecipeResponse> Client::validate_recipe(const std::string& json) {
+  v1::ValidateRecipeRequest req;
+  req.set_json(json);
+  return impl_->unary<v1::ValidateRecipeResponse>(req, [&](auto* c, const auto& q, auto* a) { return impl_->recipes->Validate(c, q, a); });
+}
+
+Result<void> Client::remove_recipe(const std::string& name) {
+  v1::DeleteRecipeRequest req;
+  req.set_name(name);
+  auto r = impl_->unary<v1::DeleteRecipeResponse>(req, [&](auto* c, const auto& q, auto* a) { return impl_->recipes->Delete(c, q, a); });
+  if (!r.ok()) return r.error();
+  return {};
+}
+
+Result<v1::Measurement> Client::start(const StartOptions& o) {
+  v1::StartRequest req;
+  req.set_wafer_id(o.wafer_id);
+  req.set_lot(o.lot);
+  req.set_slot(o.slot);
+  req.set_kind(o.kind);
+  req.set_recipe_name(o.recipe);
+  if (o.recipe_version) req.set_recipe_version(*o.recipe_version);
+  req.set_request_id(o.request_id);
+  auto r = impl_->unary<v1::StartResponse>(req, [&](auto* c, const auto& q, auto* a) { return impl_->measurements->Start(c, q, a); });
+  if (!r.ok()) return r.error();
+  return r->measurement();
+}
+
+namespace {
+
+// One measurement followed until it ends; `deadline` max(): none.
+Result<v1::Measurement> follow(Client::Impl& impl, std::int64_t id, const std::function<bool(const v1::MeasurementProgress&)>& cb,
+                               Clock::time_point deadline) {
+  return guarded([&]() -> Result<v1::Measurement> {
+    for (int attempt = 0;; ++attempt) {
+      grpc::ClientContext ctx;
+      impl.prepare(ctx, std::chrono::milliseconds(0));
+      if (deadline != Clock::time_point::max()) ctx.set_deadline(deadline);
+      if (attempt > 0) ctx.set_wait_for_ready(true);
+      v1::WatchMeasurementRequest req;
+      req.set_id(id);
+      auto reader = impl.measurements->Watch(&ctx, req);
+      v1::MeasurementProgress p;
+      std::optional<v1::Measurement> final_record;
+      bool stopped = false;
+      while (reader->Read(&p)) {
+        if (cb && !cb(p)) {
+          stopped = true;
+          ctx.TryCancel();
+          break;
+        }
+        if (p.ended()) final_record = p.measurement();
+      }
+      const grpc::Status st = reader->Finish();
+      if (final_record) return *final_record;
+      if (stopped) return client_error(grpc::StatusCode::CANCELLED, "stopped watching measurement " + std::to_string(id));
+      RpcError e = st.ok() ? client_error(grpc::StatusCode::UNAVAILABLE, "the watch of measurement " + std::to_string(id) + " ended early")
+                           : impl.error(st);
+      if ((st.ok() || e.connection_lost()) && attempt < impl.options.fetch_retries) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(200 << std::min(attempt, 4)));
+        continue;
+      }
+      return e;
+    }
+  });
+}
+
+}  // namespace
+
+Result<v1::Measurement> Client::watch(std::int64_t id, const std::function<bool(const v1::MeasurementProgress&)>& on_progress) {
+  return follow(*impl_, id, on_progress, Clock::time_point::max());
+}
+
+Result<v1::Measurement> Client::wait(std::int64_t id, std::chrono::milliseconds timeout) {
+  return follow(*impl_, id, nullptr, Clock::now() + timeout);
+}
+
+Result<v1::AbortResponse> Client::abort(std::int64_t id) {
+  v1::AbortRequest req;
+  req.set_id(id);
+  return impl_->unary<v1::AbortResponse>(req, [&](auto* c, const auto& q, auto* a) { return impl_->measurements->Abort(c, q, a); });
+}
+
+Result<v1::ToolState> Client::reset_error() {
+  auto r = impl_->unary<v1::ResetErrorResponse>(v1::ResetErrorRequest(),
+                                                [&](auto* c, const auto& q, auto* a) { return impl_->measurements->ResetError(c, q, a); });
+  if (!r.ok()) return r.error();
+  return r->state();
+}
+
+Result<v1::Measurement> Client::get(std::int64_t id) {
+  v1::GetMeasurementRequest req;
+  req.set_id(id);
+  auto r = impl_->unary<v1::GetMeasurementResponse>(req, [&](auto* c, const auto& q, auto* a) { return impl_->measurements->Get(c, q, a); });
+  if (!r.ok()) return r.error();
+  return r->measurement();
+}
+
+Result<std::vector<v1::Measurement>> Client::list(const v1::MeasurementFilter& filter, std::size_t max_records) {
+  return guarded([&]() -> Result<std::vector<v1::Measurement>> {
+    std::vector<v1::Measurement> out;
+    v1::ListMeasurementsRequest req;
+    *req.mutable_filter() = filter;
+    std::uint32_t page = impl_->info.limits().max_page_size();
+    if (page == 0) page = protocol::kDefaultPageSize;
+    if (max_records > 0 && max_records < page) page = static_cast<std::uint32_t>(max_records);
+    req.mutable_page()->set_page_size(page);
+    for (;;) {
+      auto r = impl_->unary<v1::ListMeasurementsResponse>(req, [&](auto* c, const auto& q, auto* a) { return impl_->measurements->List(c, q, a); });
+      if (!r.ok()) return r.error();
+      for (const auto& m : r->measurements()) {
+        out.push_back(m);
+        if (max_records > 0 && out.size() >= max_records) return out;
+      }
+      if (r->next_page_token().empty()) return out;
+      req.mutable_page()->set_page_token(r->next_page_token());
+    }
+  });
+}
+
+Result<v1::GetSummaryResponse> Client::summary(std::int64_t id) {
+  v1::GetSummaryRequest req;
+  req.set_id(id);
+  return impl_->unary<v1::GetSummaryResponse>(req, [&](auto* c, const auto& q, auto* a) { return impl_->measurements->GetSummary(c, q, a); });
+}
+
+Result<void> Client::fetch_map_into(std::int64_t id, const std::string& name, Transfer& t, const FetchOptions& options) {
+  return guarded([&]() -> Result<void> {
+    int failures = 0;
+    std::string why;
+    while (!t.complete) {
+      grpc::ClientContext ctx;
+      // SPEC.md "Deadlines": proportional to the size. Before the first
+      // chunk the size is unknown: a minute covers the largest map on a
+      // slow link; then the unary deadline plus 2 s per MiB left.
+      std::chrono::milliseconds timeout(60000);
+      if (t.started)
+        timeout = impl_->options.call_timeout +
+                  std::chrono::milliseconds(2000 * ((t.total_size - t.data.size()) >> 20) + 2000);
+      impl_->prepare(ctx, timeout);
+      if (failures > 0) ctx.set_wait_for_ready(true);
+      v1::FetchMapRequest req;
+      req.set_id(id);
+      req.set_map(name);
+      req.set_encoding(options.encoding);
+      req.set_offset(t.data.size());
+      req.set_chunk_bytes(impl_->options.chunk_bytes);
+      auto reader = impl_->measurements->FetchMap(&ctx, req);
+      v1::FetchMapResponse r;
+      bool bad = false, stopped = false, restart = false;
+      while (reader->Read(&r)) {
+        if (r.has_grid()) {
+          set_grid(r.grid(), t.grid);
+          t.unit = r.unit();
+        }
+        const v1::Chunk& c = r.chunk();
+        if (t.started && (c.total_size() != t.total_size || c.object_crc32c() != t.object_crc32c)) {
+          // Another object than the one begun (purged and remade): start over.
+          why = "the object changed between streams";
+          restart = true;
+          break;
+        }
+        if (c.offset() != t.data.size() || c.offset() + c.data().size() > c.total_size()) {
+          why = "chunk at offset " + std::to_string(c.offset()) + " where " + std::to_string(t.data.size()) + " was due";
+          bad = true;
+          break;
+        }
+        if (protocol::crc32c(c.data()) != c.crc32c()) {
+          why = "chunk at offset " + std::to_string(c.offset()) + " failed its CRC32C";
+          bad = true;
+          break;
+        }
+        t.started = true;
+        t.total_size = c.total_size();
+        t.object_crc32c = c.object_crc32c();
+        t.data += c.data();
+        if (t.data.size() == t.total_size) {
+          if (protocol::crc32c(t.data) != t.object_crc32c) {
+            why = "the whole object failed its CRC32C";
+            restart = true;
+            break;
+          }
+          t.complete = true;
+        }
+        if (options.on_chunk && !options.on_chunk(t.data.size(), t.total_size)) {
+          stopped = !t.complete;
+          break;
+        }
+        if (t.complete) break;
+      }
+      if (!t.complete || stopped || bad || restart) ctx.TryCancel();
+      const grpc::Status st = reader->Finish();
+      if (t.complete) return {};
+      if (stopped)
+        return client_error(grpc::StatusCode::CANCELLED, "fetch of map \"" + name + "\" stopped by the caller at byte " +
+                                                              std::to_string(t.data.size()) + " of " + std::to_string(t.total_size));
+      if (restart) {
+        t = Transfer{};
+      } else if (!bad) {
+        if (!st.ok()) {
+          RpcError e = impl_->error(st);
+          if (!e.connection_lost() && e.grpc_code != grpc::StatusCode::DEADLINE_EXCEEDED) return e;
+          why = e.message;
+        } else {
+          why = "the stream ended before the last chunk";
+        }
+      }
+      if (++failures > impl_->options.fetch_retries)
+        return client_error(grpc::StatusCode::DATA_LOSS, "fetch of map \"" + name + "\" of measurement " + std::to_string(id) +
+                                                              " failed after " + std::to_string(failures) + " attempts: " + why);
+      std::this_thread::sleep_for(std::chrono::milliseconds(100 << std::min(failures, 5)));
+    }
+    return {};
+  });
+}
+
+Result<std::string> Client::fetch_map_bytes(std::int64_t id, const std::string& name, v1::MapEncoding encoding) {
+  Transfer t;
+  FetchOptions o;
+  o.encoding = encoding;
+  auto r = fetch_map_into(id, name, t, o);
+  if (!r.ok()) return r.error();
+  return std::move(t.data);
+}
+
+Result<MapData> Client::fetch_map(std::int64_t id, const std::string& name) {
+  return guarded([&]() -> Result<MapData> {
+    Transfer t;
+    FetchOptions o;
+    o.encoding = v1::MAP_ENCODING_RAW_F32LE;
+    auto r = fetch_map_into(id, name, t, o);
+    if (!r.ok()) return r.error();
+    MapData m;
+    m.grid = t.grid;
+    m.unit = t.unit;
+    if (!decode_raw_f32le(t.data, m))
+      return client_error(grpc::StatusCode::DATA_LOSS, "map \"" + name + "\": " + std::to_string(t.data.size()) +
+                                                            " bytes do not fit its " + std::to_string(m.grid.nx) + " x " +
+                                                            std::to_string(m.grid.ny) + " grid");
+    return m;
+  });
+}
+
+bool decode_raw_f32le(const std::string& bytes, MapData& out) {
+  const std::size_t n = out.grid.size();
+  if (bytes.size() != n * 4) return false;
+  out.values.resize(n);
+  for (std::size_t k = 0; k < n; ++k) {
+    std::uint32_t u = 0;
+    for (int b = 3; b >= 0; --b) u = (u << 8) | static_cast<unsigned char>(bytes[4 * k + static_cast<std::size_t>(b)]);
+    out.values[k] = std::bit_cast<float>(u);
+  }
+  return true;
+}
+
+std::string to_string(v1::ToolState s) { return enum_name<v1::ToolState>(v1::ToolState_Name(s), "TOOL_STATE_", s); }
+std::string to_string(v1::MeasurementState s) {
+  return enum_name<v1::MeasurementState>(v1::MeasurementState_Name(s), "MEASUREMENT_STATE_", s);
+}
+std::string to_string(v1::MeasurementKind k) { return enum_name<v1::MeasurementKind>(v1::MeasurementKind_Name(k), "MEASUREMENT_KIND_", k); }
+std::string to_string(v1::Judgement j) { return enum_name<v1::Judgement>(v1::Judgement_Name(j), "JUDGEMENT_", j); }
+std::string to_string(v1::EventType t) { return enum_name<v1::EventType>(v1::EventType_Name(t), "EVENT_TYPE_", t); }
+
+std::optional<v1::MeasurementKind> kind_from_string(const std::string& text) {
+  if (text == "single") return v1::MEASUREMENT_KIND_SINGLE;
+  if (text == "pre") return v1::MEASUREMENT_KIND_PRE;
+  if (text == "post") return v1::MEASUREMENT_KIND_POST;
+  return std::nullopt;
+}
+
+}  // namespace pmd
