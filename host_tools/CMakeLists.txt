@@ -1,2 +1,3 @@
 add_subdirectory(common)
 add_subdirectory(pmd-lab)
+add_subdirectory(pmdctl)

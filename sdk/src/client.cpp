@@ -477,8 +477,8 @@ Result<void> Client::fetch_map_into(std::int64_t id, const std::string& name, Tr
       req.set_chunk_bytes(impl_->options.chunk_bytes);
       auto reader = impl_->measurements->FetchMap(&ctx, req);
       v1::FetchMapResponse r;
-      bool bad = false, stopped = false, restart = false;
-      while (reader->Read(&r)) {
+      bool bad = false, stopped = false, restart = false, left_early = true;
+      while ((left_early = reader->Read(&r))) {
         if (r.has_grid()) {
           set_grid(r.grid(), t.grid);
           t.unit = r.unit();
@@ -518,7 +518,9 @@ Result<void> Client::fetch_map_into(std::int64_t id, const std::string& name, Tr
         }
         if (t.complete) break;
       }
-      if (!t.complete || stopped || bad || restart) ctx.TryCancel();
+      // Leaving a stream before its end cancels it (the server stops);
+      // one that ended by itself keeps its status (NOT_FOUND naming "map").
+      if (left_early) ctx.TryCancel();
       const grpc::Status st = reader->Finish();
       if (t.complete) return {};
       if (stopped)
