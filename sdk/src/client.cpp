@@ -263,7 +263,14 @@ Result<std::unique_ptr<Client>> Client::connect(const ConnectOptions& options) {
     grpc::ClientContext ctx;
     impl->prepare(ctx, options.connect_timeout);
     const grpc::Status st = impl->tool->GetInfo(&ctx, v1::GetInfoRequest(), &impl->info);
-    if (!st.ok()) return impl->error(st);
+    if (!st.ok()) {
+      RpcError e = impl->error(st);
+      // A connection that was up a moment ago (gRPC shares it between
+      // channels) and is gone now: the same as none at all.
+      if (e.connection_lost() || e.grpc_code == grpc::StatusCode::DEADLINE_EXCEEDED)
+        return client_error(grpc::StatusCode::UNAVAILABLE, "cannot connect to pmdd at " + target + " (" + st.error_message() + ")");
+      return e;
+    }
     if (impl->info.api_major() != protocol::kApiMajor)
       return client_error(grpc::StatusCode::FAILED_PRECONDITION,
                           "pmdd at " + target + " serves API v" + std::to_string(impl->info.api_major()) + ", this SDK speaks v" +

@@ -7,7 +7,7 @@ target_link_libraries(test_geometry PRIVATE pmd_core opencv_core opencv_calib3d)
 # PMD_TEST_PARTS narrows the set while a module is being written; a part
 # named without its folder is an error, not a silently smaller suite.
 # "accuracy" is tests/accuracy (tests/CMakeLists.txt).
-set(PMD_TEST_PARTS "fringe;sim;integration;reconstruction;analysis;calibration;dataset;plot;cli;hal;controller;protocol;accuracy"
+set(PMD_TEST_PARTS "fringe;sim;integration;reconstruction;analysis;calibration;dataset;plot;cli;hal;controller;protocol;sdk;accuracy"
     CACHE STRING "test folders to build")
 foreach(part ${PMD_TEST_PARTS})
   if(part STREQUAL "accuracy")

@@ -1,9 +1,13 @@
 // pmd::Client: the C++ client of pmdd's API (protocol/SPEC.md), synchronous
 // calls over the generated pmd.v1 stubs.
 //
-//   auto c = pmd::Client::connect({.target = "unix:/var/lib/pmdd/pmdd.sock"});
+//   pmd::ConnectOptions o;
+//   o.target = "unix:/var/lib/pmdd/pmdd.sock";
+//   auto c = pmd::Client::connect(o);
 //   if (!c) { std::cerr << c.error().describe() << "\n"; return 1; }
-//   auto m = (*c)->start({.wafer_id = "W1"});
+//   pmd::StartOptions s;
+//   s.wafer_id = "W1";
+//   auto m = (*c)->start(s);
 //   auto done = (*c)->wait(m->id());
 //   auto height = (*c)->fetch_map(done->id(), "height");
 //

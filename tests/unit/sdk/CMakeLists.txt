@@ -1,0 +1,27 @@
+# The SDK (issue 11 items 4 and 5) against a live pmdd of this build, each
+# test with its own state directory under /tmp and no TCP port (so that
+# tests run in parallel): the C++ client, the C API, pmdctl, and the
+# installed package used out of tree by the examples. PMD_SDK_TEST_PMDD in
+# the environment runs them with another pmdd binary.
+# One binary per API: a process holds the C++ client or the C library,
+# not both (each carries pmd.v1's protobuf descriptors).
+pmd_add_test(test_sdk test_sdk.cpp)
+target_link_libraries(test_sdk PRIVATE pmd_sdk pmd_dataset)
+target_compile_definitions(test_sdk PRIVATE PMD_PMDD="$<TARGET_FILE:pmdd>")
+pmd_add_test(test_sdk_c test_c_api.cpp)
+target_link_libraries(test_sdk_c PRIVATE pmd_sdk_c pmd_dataset)
+target_compile_definitions(test_sdk_c PRIVATE PMD_PMDD="$<TARGET_FILE:pmdd>")
+
+set(PMD_SYSTEM_PYTHON /usr/bin/python3 CACHE FILEPATH "the python3 that has Debian's python3-* test packages")
+add_test(NAME sdk_pmdctl
+         COMMAND ${PMD_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_pmdctl.py $<TARGET_FILE:pmdctl> $<TARGET_FILE:pmdd>)
+set_tests_properties(sdk_pmdctl PROPERTIES TIMEOUT 300 ENVIRONMENT "PYTHONDONTWRITEBYTECODE=1")
+
+# `cmake --install --component sdk` into a scratch prefix, then the
+# examples configured and built out of tree with find_package(PmdSdk) (and
+# the C one with pkg-config), run against a pmdd the script starts: what
+# an equipment vendor does (as tests/install does for the pmd package).
+add_test(NAME sdk_install_examples
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/check_sdk_install.sh ${PROJECT_BINARY_DIR} ${CMAKE_CURRENT_BINARY_DIR}/install-work
+                 ${CMAKE_C_COMPILER} ${CMAKE_CXX_COMPILER} $<TARGET_FILE:pmdd>)
+set_tests_properties(sdk_install_examples PROPERTIES TIMEOUT 600)

@@ -1,0 +1,175 @@
+#!/usr/bin/python3
+"""pmdctl against a live pmdd (docs/pmdctl.md): status --json, recipe put,
+measure --wait, results list --json, fetch to .tif/.png/.csv, and the
+exit codes of bad input: an unknown map (1, naming the map), a wrong token
+(4), no daemon (3), bad usage (2), reprocess (5).
+
+    check_pmdctl.py PMDCTL PMDD      (PMD_SDK_TEST_PMDD overrides PMDD)
+"""
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+
+PMDCTL = sys.argv[1]
+PMDD = os.environ.get("PMD_SDK_TEST_PMDD") or sys.argv[2]
+failures = []
+
+
+def check(cond, what):
+    if not cond:
+        failures.append(what)
+        print("FAIL:", what, flush=True)
+
+
+def run(*args, env=None):
+    p = subprocess.run([PMDCTL, *args], capture_output=True, text=True, timeout=240, env=env)
+    print("$ pmdctl", " ".join(args), "->", p.returncode, flush=True)
+    return p
+
+
+work = tempfile.mkdtemp(prefix="pmdctl-", dir="/tmp")
+state = os.path.join(work, "state")
+sock = os.path.join(state, "pmdd.sock")
+config = os.path.join(work, "config.json")
+with open(config, "w") as f:
+    f.write('{"plc": false, "api": {"tcp": ""}}')
+log = open(os.path.join(work, "pmdd.log"), "w")
+pmdd = subprocess.Popen([PMDD, "--config", config, "--state-dir", state], stdout=log, stderr=subprocess.STDOUT)
+try:
+    base = ["--socket", sock]
+    deadline = time.time() + 30
+    up = False
+    while time.time() < deadline and pmdd.poll() is None:
+        if os.path.exists(sock) and run("status", *base).returncode == 0:
+            up = True
+            break
+        time.sleep(0.2)
+    check(up, "pmdd came up and pmdctl status worked")
+
+    p = run("status", "--json", *base)
+    check(p.returncode == 0, "status --json exit 0")
+    s = json.loads(p.stdout)
+    check(s["info"]["product"] == "pmdd" and s["info"]["api_major"] == 1, "status --json has the info")
+    check(s["status"]["state"] in ("idle", "ready"), "status --json has the state: " + s["status"]["state"])
+    check(s["role"] == "admin", "the highest role of the tokens file by default")
+
+    # PMDD_SOCKET instead of --socket; the options after the command too.
+    env = dict(os.environ, PMDD_SOCKET=sock)
+    p = run("status", "--json", env=env)
+    check(p.returncode == 0, "PMDD_SOCKET names the socket")
+
+    recipe = os.path.join(work, "r.json")
+    with open(recipe, "w") as f:
+        json.dump({"name": "ctl-300", "substrate": {"material": "si100", "thickness_um": 775},
+                   "film": {"thickness_nm": 500}, "kind": "single"}, f)
+    p = run("recipe", "put", recipe, "--json", *base, "--role", "engineer")
+    check(p.returncode == 0 and json.loads(p.stdout)["version"] == 1, "recipe put: " + p.stdout + p.stderr)
+    p = run("recipe", "put", recipe, *base, "--role", "operator")
+    check(p.returncode == 4, "recipe put as operator: auth exit code 4, got %d" % p.returncode)
+    check("PERMISSION_DENIED" in p.stderr or "role" in p.stderr, "says why: " + p.stderr)
+    p = run("recipe", "list", "--json", *base)
+    check(p.returncode == 0 and "ctl-300" in [r["name"] for r in json.loads(p.stdout)["recipes"]], "recipe list")
+    p = run("recipe", "show", "ctl-300", *base)
+    check(p.returncode == 0 and '"ctl-300"' in p.stdout, "recipe show")
+    bad = os.path.join(work, "bad.json")
+    with open(bad, "w") as f:
+        f.write('{"name": "b", "fringes": {"steps": 2}}')
+    p = run("recipe", "validate", bad, *base)
+    check(p.returncode == 1 and "recipe.fringes.steps" in p.stdout, "validate names the field: " + p.stdout)
+    p = run("recipe", "put", bad, *base)
+    check(p.returncode == 1 and "401 recipe_invalid" in p.stderr, "a wrong recipe: exit 1 with the fault: " + p.stderr)
+
+    # One measurement with the stored recipe (the simulated wafer's shape).
+    p = run("measure", "--recipe", "ctl-300", "--wafer-id", "sim-300-200", "--lot", "L1", "--slot", "2", "--wait", "--json", *base)
+    check(p.returncode == 0, "measure --wait: " + p.stderr)
+    m = json.loads(p.stdout)["measurement"]
+    check(m["state"] == "done" and m["kind"] == "single" and m["recipe_name"] == "ctl-300", "measured: %s" % m)
+    mid = m["id"]
+    p = run("measure", "--wafer-id", "x", "--kind", "sideways", *base)
+    check(p.returncode == 2, "a bad --kind is usage: %d" % p.returncode)
+    p = run("measure", "--wafer-id", "sim-300-200", "--recipe", "no-such-recipe", *base)
+    check(p.returncode == 1 and "402" in p.stderr, "an unknown recipe: exit 1 with 402: " + p.stderr)
+
+    p = run("results", "list", "--json", *base)
+    check(p.returncode == 0 and [x["id"] for x in json.loads(p.stdout)["measurements"]] == [mid], "results list --json")
+    p = run("results", "list", "--wafer-id", "other", "--json", *base)
+    check(p.returncode == 0 and json.loads(p.stdout)["measurements"] == [], "results list --wafer-id filters")
+    p = run("results", "show", str(mid), *base)
+    check(p.returncode == 0 and "height" in p.stdout, "results show lists the maps")
+    p = run("results", "show", str(mid), "--json", *base)
+    check(p.returncode == 0 and json.loads(p.stdout)["summary"]["format"] == "pmd-result/1", "results show --json")
+
+    tif = os.path.join(work, "x.tif")
+    p = run("fetch", str(mid), "--map", "height", "--out", tif, *base)
+    with open(os.path.join(state, "results", str(mid), "height.tif"), "rb") as f:
+        stored = f.read()
+    check(p.returncode == 0 and open(tif, "rb").read() == stored, "fetch .tif: the stored bytes")
+    png = os.path.join(work, "x.png")
+    p = run("fetch", str(mid), "--map", "height", "--out", png, *base)
+    check(p.returncode == 0 and open(png, "rb").read(8) == b"\x89PNG\r\n\x1a\n", "fetch .png: a PNG")
+    csv = os.path.join(work, "x.csv")
+    p = run("fetch", str(mid), "--map", "height", "--out", csv, "--json", *base)
+    check(p.returncode == 0 and json.loads(p.stdout)["unit"] == "um", "fetch .csv --json")
+    with open(csv) as f:
+        lines = f.read().splitlines()
+    check(lines[0] == "x_mm,y_mm,value" and len(lines) == 601 * 601 + 1, "csv header and one line per node")
+    vals = [l.split(",")[2] for l in lines[1:] if l.split(",")[2] != ""]
+    check(len(vals) > 601 * 601 // 2, "csv holds values")
+    check(lines[1].startswith("-150,-150,"), "csv starts at the grid origin: " + lines[1])
+
+    p = run("fetch", str(mid), "--map", "no_such_map", "--out", tif, *base)
+    check(p.returncode == 1 and "no_such_map" in p.stderr, "unknown map: exit 1 naming the map: " + p.stderr)
+    p = run("fetch", str(mid), "--map", "height", "--out", os.path.join(work, "x.bmp"), *base)
+    check(p.returncode == 2, "unknown output type: usage")
+    p = run("fetch", str(mid), "--map", "height", "--out", "/nonexistent-dir/x.tif", *base)
+    check(p.returncode == 6, "cannot write the output: exit 6, got %d" % p.returncode)
+    p = run("results", "show", "999999", *base)
+    check(p.returncode == 1 and "407" in p.stderr, "unknown measurement: 407")
+
+    p = run("status", *base, "--token", "wrong-token-wrong-token")
+    check(p.returncode == 4 and "UNAUTHENTICATED" in p.stderr, "a wrong token: exit 4: " + p.stderr)
+    tokens = os.path.join(work, "tokens")
+    with open(tokens, "w") as f:
+        f.write("admin wrong-token-wrong-token\n")
+    p = run("status", *base, "--token-file", tokens, "--json")
+    check(p.returncode == 4 and json.loads(p.stdout)["grpc_code"] == "UNAUTHENTICATED", "a wrong tokens file: exit 4")
+    p = run("status", *base, "--token-file", os.path.join(work, "none"))
+    check(p.returncode == 2 or p.returncode == 1, "a missing tokens file: refused (%d) " % p.returncode + p.stderr)
+    check("tokens" in p.stderr, "says which file")
+
+    p = run("reprocess", str(mid), *base)
+    check(p.returncode == 5 and "UNIMPLEMENTED" in p.stderr, "reprocess: exit 5 UNIMPLEMENTED: " + p.stderr)
+    p = run("calibrate", *base)
+    check(p.returncode == 5 and "not served" in p.stderr, "calibrate: exit 5")
+    p = run("watch", "--count", "1", "--json", *base)
+    check(p.returncode == 0 and json.loads(p.stdout.splitlines()[0])["type"] == "state", "watch --count 1")
+    p = run("bogus", *base)
+    check(p.returncode == 2, "an unknown command: usage")
+    p = run("--help")
+    check(p.returncode == 0 and "measure" in p.stdout, "--help")
+finally:
+    pmdd.send_signal(signal.SIGTERM)
+    try:
+        rc = pmdd.wait(timeout=15)
+        check(rc == 0, "pmdd ended on SIGTERM with 0, got %s" % rc)
+    except subprocess.TimeoutExpired:
+        pmdd.kill()
+        check(False, "pmdd ended on SIGTERM")
+    log.close()
+
+p = run("status", "--socket", sock)
+check(p.returncode == 3 and "cannot connect" in p.stderr, "no daemon: exit 3: " + p.stderr)
+p = run("status", "--host", "127.0.0.1:1", "--token", "x" * 20, "--timeout", "2")
+check(p.returncode == 3, "no daemon on TCP: exit 3, got %d" % p.returncode)
+
+if failures:
+    print("\n%d failed; pmdd's log:" % len(failures))
+    print(open(os.path.join(work, "pmdd.log")).read()[-4000:])
+    sys.exit(1)
+shutil.rmtree(work, ignore_errors=True)
+print("all pmdctl checks passed")

@@ -1,0 +1,93 @@
+// A live pmdd for the SDK's tests: its own state directory under /tmp (a
+// Unix socket path must stay under 108 bytes), no PLC server and no TCP
+// listener (parallel tests share no port), ready once its socket answers
+// GetInfo (asked through `answers`, so that a test of the C API needs no
+// C++ client: a process holds one of the two, never both, or protobuf would
+// register pmd.v1's descriptors twice); stopped with SIGTERM, as systemd stops it, and killed only if
+// it does not end within 15 s.
+#pragma once
+
+#include <signal.h>
+#include <stdlib.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <functional>
+#include <filesystem>
+#include <fstream>
+#include <string>
+#include <thread>
+
+#include "process.hpp"
+
+namespace pmd::test {
+
+class LivePmdd {
+ public:
+  // `answers(target)`: true once GetInfo answers on the socket.
+  explicit LivePmdd(const std::function<bool(const std::string&)>& answers) {
+    char tmpl[] = "/tmp/pmd-sdk-XXXXXX";
+    if (::mkdtemp(tmpl) == nullptr) throw std::runtime_error("mkdtemp failed");
+    dir_ = tmpl;
+    state_ = dir_ / "state";
+    std::ofstream(dir_ / "config.json") << R"({"plc": false, "api": {"tcp": ""}})";
+    const char* other = std::getenv("PMD_SDK_TEST_PMDD");
+    const std::string pmdd = other != nullptr && *other != 0 ? other : PMD_PMDD;
+    const std::string log = (dir_ / "pmdd.log").string();
+    // Through sh for the log redirection; exec keeps the pid pmdd's.
+    process_ = std::make_unique<ChildProcess>(std::vector<std::string>{
+        "/bin/sh", "-c", "exec \"$0\" --config \"$1\" --state-dir \"$2\" >\"$3\" 2>&1", pmdd, (dir_ / "config.json").string(),
+        state_.string(), log});
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+    while (std::chrono::steady_clock::now() < until) {
+      if (std::filesystem::exists(socket_path()) && answers(target())) {
+        ready_ = true;
+        return;
+      }
+      if (!process_->running()) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+  }
+  ~LivePmdd() {
+    stop();
+    std::error_code ec;
+    if (std::getenv("PMD_SDK_TEST_KEEP") == nullptr) std::filesystem::remove_all(dir_, ec);
+  }
+  LivePmdd(const LivePmdd&) = delete;
+  LivePmdd& operator=(const LivePmdd&) = delete;
+
+  // True when pmdd answered GetInfo.
+  bool ready() const { return ready_; }
+  // SIGTERM, then up to 15 s for pmdd to end; true when it ended by itself.
+  bool stop() {
+    if (!process_) return true;
+    process_->signal(SIGTERM);
+    bool ended = false;
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(15);
+    while (std::chrono::steady_clock::now() < until) {
+      if (!process_->running()) {
+        ended = true;
+        break;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    process_.reset();  // kills it if it is still there
+    return ended;
+  }
+
+  const std::filesystem::path& state_dir() const { return state_; }
+  std::filesystem::path socket_path() const { return state_ / "pmdd.sock"; }
+  std::string target() const { return "unix:" + socket_path().string(); }
+  std::string log() const {
+    std::ifstream in(dir_ / "pmdd.log");
+    return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  }
+
+ private:
+  std::filesystem::path dir_, state_;
+  std::unique_ptr<ChildProcess> process_;
+  bool ready_ = false;
+};
+
+}  // namespace pmd::test
