@@ -46,8 +46,9 @@ int exit_code_for(const pmd::RpcError& e) {
 int report(const Globals& g, const pmd::RpcError& e, const std::string& doing = {}) {
   std::string line = e.describe();
   if (e.auth_failed())
-    line += e.grpc_code == 16 ? " — check --token-file / --role (the tokens file is <state-dir>/tokens)"
-                              : " — this needs a token of a higher role (--role)";
+    line = e.grpc_code == 16 ? "not authenticated (UNAUTHENTICATED): " + line +
+                                   " — check --token-file / --role / --token (pmdd's tokens file is <state-dir>/tokens)"
+                             : "permission denied (PERMISSION_DENIED): " + line + " — this needs a token of a higher role (--role)";
   std::cerr << "pmdctl: " << (doing.empty() ? "" : doing + ": ") << line << "\n";
   const int code = exit_code_for(e);
   if (g.json) {

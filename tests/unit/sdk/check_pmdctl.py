@@ -78,7 +78,8 @@ try:
     check(p.returncode == 0 and '"ctl-300"' in p.stdout, "recipe show")
     bad = os.path.join(work, "bad.json")
     with open(bad, "w") as f:
-        f.write('{"name": "b", "fringes": {"steps": 2}}')
+        f.write('{"name": "b", "substrate": {"material": "si100", "thickness_um": 775}, "film": {"thickness_nm": 500}, '
+            '"fringes": {"steps": 2}}')
     p = run("recipe", "validate", bad, *base)
     check(p.returncode == 1 and "recipe.fringes.steps" in p.stdout, "validate names the field: " + p.stdout)
     p = run("recipe", "put", bad, *base)
