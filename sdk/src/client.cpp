@@ -230,6 +230,15 @@ Result<std::unique_ptr<Client>> Client::connect(const ConnectOptions& options) {
     const std::string sock = socket_path(target);
     if (!sock.empty() && sock.size() > 107)
       return client_error(grpc::StatusCode::INVALID_ARGUMENT, "a Unix socket path is at most 107 bytes: " + sock, "target");
+    grpc::ChannelArguments args;
+    args.SetMaxReceiveMessageSize(static_cast<int>(protocol::kMaxMessageBytes));
+    args.SetMaxSendMessageSize(static_cast<int>(protocol::kMaxMessageBytes));
+    impl->channel = grpc::CreateCustomChannel(target, grpc::InsecureChannelCredentials(), args);
+    if (!impl->channel) return client_error(grpc::StatusCode::INVALID_ARGUMENT, "bad target \"" + target + "\"", "target");
+    if (!impl->channel->WaitForConnected(Clock::now() + options.connect_timeout))
+      return client_error(grpc::StatusCode::UNAVAILABLE,
+                          "cannot connect to pmdd at " + target + " (is pmdd running, and may this user open its socket?)");
+    // The token after the channel: with no daemon, that is what to say.
     if (options.token.empty()) {
       std::string file = options.tokens_file;
       const bool named = !file.empty();
@@ -249,14 +258,6 @@ Result<std::unique_ptr<Client>> Client::connect(const ConnectOptions& options) {
       }
     }
 
-    grpc::ChannelArguments args;
-    args.SetMaxReceiveMessageSize(static_cast<int>(protocol::kMaxMessageBytes));
-    args.SetMaxSendMessageSize(static_cast<int>(protocol::kMaxMessageBytes));
-    impl->channel = grpc::CreateCustomChannel(target, grpc::InsecureChannelCredentials(), args);
-    if (!impl->channel) return client_error(grpc::StatusCode::INVALID_ARGUMENT, "bad target \"" + target + "\"", "target");
-    if (!impl->channel->WaitForConnected(Clock::now() + options.connect_timeout))
-      return client_error(grpc::StatusCode::UNAVAILABLE,
-                          "cannot connect to pmdd at " + target + " (is pmdd running, and may this user open its socket?)");
     impl->tool = v1::Tool::NewStub(impl->channel);
     impl->recipes = v1::Recipes::NewStub(impl->channel);
     impl->measurements = v1::Measurements::NewStub(impl->channel);
