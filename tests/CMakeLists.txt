@@ -21,7 +21,7 @@ add_subdirectory(unit)
 if("accuracy" IN_LIST PMD_TEST_PARTS)
   add_subdirectory(accuracy)
 endif()
-if("sdk" IN_LIST PMD_TEST_PARTS)
+if("python" IN_LIST PMD_TEST_PARTS)
   add_subdirectory(python)  # the Python SDK against a real pmdd
 endif()
 add_subdirectory(bench)
