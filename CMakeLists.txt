@@ -30,11 +30,7 @@ target_link_libraries(pmd_cholmod INTERFACE ${CHOLMOD_LIBRARY} ${SUITESPARSE_CON
 # protocol/ first: the controller (pmdd's gRPC service) and the SDK build on it.
 add_subdirectory(protocol)
 add_subdirectory(firmware)
-<<<<<<< HEAD
-add_subdirectory(sdk)
-=======
-add_subdirectory(sdk)  # the client library on protocol/; pmdctl (host_tools) builds on it
->>>>>>> cpp-sdk
+add_subdirectory(sdk)  # the client libraries on protocol/; pmdctl (host_tools) builds on the C++ one
 add_subdirectory(host_tools)
 
 if(BUILD_TESTING)

@@ -1,7 +1,3 @@
-<<<<<<< HEAD
-# sdk/: the client libraries. So far the Python package (sdk/python).
-add_subdirectory(python)
-=======
 # The SDK (issue 11 item 4): the C++ client pmd_sdk (include/pmd/client.hpp)
 # over protocol/'s generated stubs, and the C API pmd_sdk_c
 # (include/pmd/pmd.h), a shared library for C, C#, LabVIEW and ctypes.
@@ -59,4 +55,6 @@ foreach(pc pmd-sdk pmd-sdk-c)
   install(FILES ${CMAKE_CURRENT_BINARY_DIR}/${pc}.pc DESTINATION ${CMAKE_INSTALL_LIBDIR}/pkgconfig COMPONENT sdk)
 endforeach()
 install(DIRECTORY examples/ DESTINATION ${CMAKE_INSTALL_DOCDIR}/sdk-examples COMPONENT sdk)
->>>>>>> cpp-sdk
+
+# The Python package (sdk/python): nothing to compile, a staged tree to install.
+add_subdirectory(python)
