@@ -18,6 +18,7 @@
 #include <nlohmann/json_fwd.hpp>
 
 #include "controller/controller.hpp"
+#include "controller/plc_registers.hpp"
 
 namespace pmd::controller {
 
@@ -35,15 +36,6 @@ struct PlcConfig {
 
 Expected<PlcConfig> plc_config_from_json(const nlohmann::json& j, const std::string& path);
 
-// Register addresses (0-based), docs/plc-register-map.md.
-namespace plc {
-inline constexpr int kCoilStart = 0, kCoilAbort = 1, kCoilResetError = 2, kCoils = 3;
-inline constexpr int kDiReady = 0, kDiBusy = 1, kDiDone = 2, kDiError = 3, kDiWaferPresent = 4, kDiCalibrationValid = 5, kDis = 6;
-inline constexpr int kHrRecipe = 0, kHrSlot = 1, kHrWaferId = 2, kHrLot = 18, kHrKind = 26, kHrs = 27;
-inline constexpr int kIrState = 0, kIrError = 1, kIrCounter = 2, kIrProgress = 3, kIrHeartbeat = 4, kIrTestValue = 5,
-                     kIrStressMean = 7, kIrSigmaX = 9, kIrSigmaY = 11, kIrBow = 13, kIrWarp = 15, kIrRadius = 17,
-                     kIrJudgement = 19, kIrMeasurementId = 20, kIrs = 22;
-}  // namespace plc
 
 class PlcServer {
  public:

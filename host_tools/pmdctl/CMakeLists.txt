@@ -1,6 +1,8 @@
 # pmdctl (docs/pmdctl.md): the daemon from a shell, on the SDK.
-add_executable(pmdctl main.cpp)
+add_executable(pmdctl main.cpp plc_view.cpp)
 target_include_directories(pmdctl PRIVATE ${PROJECT_SOURCE_DIR}/host_tools)
-target_link_libraries(pmdctl PRIVATE pmd_sdk pmd_plot pmd_dataset CLI11::CLI11 nlohmann_json::nlohmann_json)
+# plc_view.cpp: libmodbus, and the register map's one header (controller/plc_registers.hpp).
+target_include_directories(pmdctl PRIVATE ${PROJECT_SOURCE_DIR}/firmware)
+target_link_libraries(pmdctl PRIVATE pmd_sdk pmd_plot pmd_dataset CLI11::CLI11 nlohmann_json::nlohmann_json PkgConfig::PLC_MODBUS)
 pmd_warnings(pmdctl)
 install(TARGETS pmdctl RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

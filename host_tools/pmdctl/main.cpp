@@ -20,6 +20,7 @@
 #include "common/plot.hpp"
 #include "dataset/files.hpp"
 #include "pmd/client.hpp"
+#include "pmdctl/plc_view.hpp"
 
 namespace {
 
@@ -666,6 +667,18 @@ int main(int argc, char** argv) {
   auto* calibrate = app.add_subcommand("calibrate", "verify or upload a calibration (not served yet)");
   calibrate->allow_extras();
   calibrate->callback([&] { code = cmd_not_yet(g, "Calibration (Upload, Activate, Verify)", "calibration.verify"); });
+
+  pmdctl::PlcViewArgs pa;
+  auto* plcv = app.add_subcommand("plc", "the PLC's live registers, read over Modbus TCP as a PLC reads them (writes nothing)");
+  plcv->add_option("--plc", pa.address, "pmdd's PLC server, HOST:PORT (default 127.0.0.1:1502)");
+  plcv->add_option("--unit", pa.unit_id, "Modbus unit id (default 1)")->check(CLI::Range(0, 255));
+  plcv->add_option("--word-order", pa.word_order, "float word order, ABCD or CDAB (as pmdd's plc.word_order)");
+  plcv->add_flag("--watch", pa.watch, "refresh twice a second until Ctrl-C");
+  plcv->add_option("--count", pa.count, "with --watch: stop after this many reads");
+  plcv->callback([&] {
+    pa.json = g.json;
+    code = pmdctl::plc_view(pa);
+  });
 
   try {
     app.parse(argc, argv);

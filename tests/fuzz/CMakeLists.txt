@@ -24,6 +24,8 @@ else()
     # 15 s per target (6 targets: 90 s of fuzzing) plus the fuzz tree's
     # build; the whole suite stays well under its 30 min.
     add_test(NAME fuzz_bounded COMMAND ${PROJECT_SOURCE_DIR}/scripts/fuzz.sh 15)
-    set_tests_properties(fuzz_bounded PROPERTIES TIMEOUT 1800 LABELS fuzz)
+    # COST: started first (CTest runs the costliest first when it has no
+    # timings of its own yet, as on a fresh CI clone), beside the rest.
+    set_tests_properties(fuzz_bounded PROPERTIES TIMEOUT 1800 LABELS fuzz COST 1000)
   endif()
 endif()

@@ -18,7 +18,7 @@ set_tests_properties(sdk_python PROPERTIES
   ENVIRONMENT "PMD_PMDD=$<TARGET_FILE:pmdd>;PYTHONPATH=${PROJECT_SOURCE_DIR}/sdk/python:${PMD_PROTOCOL_PYTHON_DIR};PYTHONDONTWRITEBYTECODE=1"
   # Two measurements (~10-20 s each on an idle machine) and every map
   # fetched in both encodings; a shared CI machine is slower.
-  TIMEOUT 1200)
+  TIMEOUT 1200 COST 200)
 
 # pmdd killed with SIGKILL twenty times mid-measurement (issue 10), on its
 # own so that CTest runs it beside the others.
@@ -26,7 +26,7 @@ add_test(NAME pmdd_kill9
          COMMAND ${PMD_SYSTEM_PYTHON} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/test_crash.py)
 set_tests_properties(pmdd_kill9 PROPERTIES
   ENVIRONMENT "PMD_PMDD=$<TARGET_FILE:pmdd>;PYTHONPATH=${PROJECT_SOURCE_DIR}/sdk/python:${PMD_PROTOCOL_PYTHON_DIR};PYTHONDONTWRITEBYTECODE=1"
-  TIMEOUT 1200)
+  TIMEOUT 1200 COST 500)  # started early, beside the rest (tests/fuzz: COST)
 
 add_test(NAME sdk_python_package
          COMMAND ${PMD_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_package.py ${PMD_SDK_PYTHON_DIR})

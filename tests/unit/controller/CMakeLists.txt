@@ -19,4 +19,6 @@ pmd_add_test(test_controller test_controller.cpp)
 target_link_libraries(test_controller PRIVATE pmd_controller)
 pmd_add_test(test_plc test_plc.cpp)
 target_link_libraries(test_plc PRIVATE pmd_controller PkgConfig::PLC_MODBUS)
-target_compile_definitions(test_plc PRIVATE PMD_SYSTEM_PYTHON="${PMD_SYSTEM_PYTHON}" PMD_PLC_CLIENT="${CMAKE_CURRENT_SOURCE_DIR}/plc_client.py")
+target_compile_definitions(test_plc PRIVATE PMD_SYSTEM_PYTHON="${PMD_SYSTEM_PYTHON}" PMD_PLC_CLIENT="${CMAKE_CURRENT_SOURCE_DIR}/plc_client.py"
+                           PMD_PMDCTL="$<TARGET_FILE:pmdctl>")
+add_dependencies(test_plc pmdctl)  # `pmdctl plc` against the server

@@ -13,6 +13,8 @@
 
 #include <atomic>
 #include <cstdio>
+#include <cstdlib>
+#include <sys/wait.h>
 #include <filesystem>
 #include <thread>
 #include <vector>
@@ -415,6 +417,66 @@ TEST_F(Plc, APlcThatDisconnectsMidSequenceFindsItDoneWhenItReturns) {
   EXPECT_EQ(di[2], 0);
   modbus_close(d);
   modbus_free(d);
+}
+
+TEST_F(Plc, PmdctlShowsTheLiveRegistersInBothWordOrders) {
+  const std::string base = std::string(PMD_PMDCTL) + " plc --plc 127.0.0.1:" + std::to_string(plc_->port());
+  auto read = [&](const std::string& extra) {
+    const std::string out = run(base + " --json" + extra + " 2>&1");
+    try {
+      return json::parse(out);
+    } catch (const std::exception&) {
+      ADD_FAILURE() << "pmdctl printed: " << out;
+      return json::object();
+    }
+  };
+  const json j = read("");
+  ASSERT_TRUE(j.contains("status")) << j;
+  EXPECT_NEAR(j["status"]["test_value"].get<double>(), 123.45, 1e-4);
+  EXPECT_EQ(j["status"]["state"], "ready");
+  EXPECT_EQ(j["inputs"]["ready"], true);
+  EXPECT_EQ(j["inputs"]["busy"], false);
+  EXPECT_EQ(j["coils"]["start"], false);
+  // The heartbeat advances between two reads a second and a half apart.
+  std::this_thread::sleep_for(1500ms);
+  EXPECT_GT(read("")["status"]["heartbeat"].get<int>(), j["status"]["heartbeat"].get<int>());
+  // Parameters written by a PLC are shown decoded.
+  modbus_t* c = modbus_new_tcp("127.0.0.1", plc_->port());
+  ASSERT_EQ(modbus_connect(c), 0);
+  modbus_set_slave(c, 1);
+  std::uint16_t hr[27] = {};
+  hr[0] = 1;
+  hr[1] = 12;
+  hr[2] = ('W' << 8) | '1';
+  hr[18] = ('L' << 8) | '9';
+  hr[26] = 2;
+  ASSERT_EQ(modbus_write_registers(c, 0, 27, hr), 27);
+  modbus_close(c);
+  modbus_free(c);
+  const json p = read("")["parameters"];
+  EXPECT_EQ(p["wafer_id"], "W1");
+  EXPECT_EQ(p["lot"], "L9");
+  EXPECT_EQ(p["slot"], 12);
+  EXPECT_EQ(p["kind"], "post");
+  // A server in CDAB order reads right only with --word-order CDAB.
+  PlcConfig cdab;
+  cdab.word_order_cdab = true;
+  open(cdab);
+  const std::string cdab_base = std::string(PMD_PMDCTL) + " plc --plc 127.0.0.1:" + std::to_string(plc_->port());
+  const json right = json::parse(run(cdab_base + " --json --word-order CDAB"));
+  EXPECT_NEAR(right["status"]["test_value"].get<double>(), 123.45, 1e-4);
+  const json wrong = json::parse(run(cdab_base + " --json"));
+  EXPECT_FALSE(std::abs(wrong["status"]["test_value"].get<double>() - 123.45) < 1);
+  // A person's view, and the bad inputs: exit 3 with nothing listening or
+  // another unit id, 2 for a bad address or word order.
+  const std::string text = run(cdab_base + " --word-order CDAB");
+  EXPECT_NE(text.find("test_value=123.45"), std::string::npos) << text;
+  EXPECT_NE(text.find("state=ready"), std::string::npos) << text;
+  auto exit_code = [](const std::string& cmd) { return WEXITSTATUS(std::system((cmd + " >/dev/null 2>&1").c_str())); };
+  EXPECT_EQ(exit_code(cdab_base + " --unit 9"), 3);
+  EXPECT_EQ(exit_code(std::string(PMD_PMDCTL) + " plc --plc 127.0.0.1:1"), 3);
+  EXPECT_EQ(exit_code(std::string(PMD_PMDCTL) + " plc --plc nowhere"), 2);
+  EXPECT_EQ(exit_code(cdab_base + " --word-order BADC"), 2);
 }
 
 }  // namespace

@@ -24,4 +24,4 @@ set_tests_properties(sdk_pmdctl PROPERTIES TIMEOUT 300 ENVIRONMENT "PYTHONDONTWR
 add_test(NAME sdk_install_examples
          COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/check_sdk_install.sh ${PROJECT_BINARY_DIR} ${CMAKE_CURRENT_BINARY_DIR}/install-work
                  ${CMAKE_C_COMPILER} ${CMAKE_CXX_COMPILER} $<TARGET_FILE:pmdd>)
-set_tests_properties(sdk_install_examples PROPERTIES TIMEOUT 600)
+set_tests_properties(sdk_install_examples PROPERTIES TIMEOUT 600 COST 300)  # started early (tests/fuzz: COST)
