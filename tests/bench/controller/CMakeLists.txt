@@ -1,0 +1,2 @@
+pmd_add_bench(bench_controller bench_controller.cpp)
+target_link_libraries(bench_controller PRIVATE pmd_controller)
