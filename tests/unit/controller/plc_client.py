@@ -3,6 +3,8 @@
 docs/plc-register-map.md once and prints what it read as one JSON line.
 
 usage: plc_client.py PORT WAFER_ID KIND [--abort-after-busy]
+       plc_client.py PORT --latency N   START to BUSY, N times (each then
+                                        aborted and reset): median and max ms
 """
 import json
 import math
@@ -35,7 +37,43 @@ def f32(regs, i):  # ABCD: high word first; NaN (no value) as null, which JSON h
     return None if math.isnan(v) else v
 
 
+def latency(port, n):
+    """START to BUSY as a PLC sees it: the START coil written, then the
+    discrete inputs read back to back until BUSY is set."""
+    c = ModbusTcpClient("127.0.0.1", port=port, timeout=3)
+    if not c.connect():
+        print(json.dumps({"error": "no connection"}))
+        return 1
+    c.write_registers(0, [1, 0] + text_registers("sim-300-80", 16) + text_registers("LAT", 8) + [0], slave=UNIT)
+    ms = []
+    for _ in range(n):
+        if not wait_for(c, 0, True, 30):
+            print(json.dumps({"error": "not READY"}))
+            return 1
+        t0 = time.perf_counter()
+        c.write_coil(0, True, slave=UNIT)
+        while not c.read_discrete_inputs(0, 6, slave=UNIT).bits[1]:
+            if time.perf_counter() - t0 > 5:
+                print(json.dumps({"error": "no BUSY"}))
+                return 1
+        ms.append((time.perf_counter() - t0) * 1000)
+        c.write_coil(1, True, slave=UNIT)
+        wait_for(c, 3, True, 30)
+        c.write_coil(1, False, slave=UNIT)
+        c.write_coil(0, False, slave=UNIT)
+        c.write_coil(2, True, slave=UNIT)
+        wait_for(c, 0, True, 10)
+        c.write_coil(2, False, slave=UNIT)
+        time.sleep(0.06)
+    ms.sort()
+    print(json.dumps({"n": n, "median_ms": ms[len(ms) // 2], "max_ms": ms[-1], "mean_ms": sum(ms) / len(ms)}))
+    c.close()
+    return 0
+
+
 def main():
+    if sys.argv[2] == "--latency":
+        return latency(int(sys.argv[1]), int(sys.argv[3]))
     port, wafer, kind = int(sys.argv[1]), sys.argv[2], int(sys.argv[3])
     abort = "--abort-after-busy" in sys.argv
     c = ModbusTcpClient("127.0.0.1", port=port, timeout=3)
@@ -76,6 +114,8 @@ def main():
         out["sigma_x_mpa"] = f32(ir, 9)
         out["sigma_y_mpa"] = f32(ir, 11)
         out["bow_um"] = f32(ir, 13)
+        out["warp_um"] = f32(ir, 15)
+        out["radius_m"] = f32(ir, 17)
         out["judgement"] = ir[19]
         out["measurement_id"] = ir[20] << 16 | ir[21]
         c.write_coil(0, False, slave=UNIT)

@@ -145,7 +145,7 @@ TEST_F(Plc, MbpollReadsTheTestValueInBothWordOrdersAndTheHeartbeat) {
   EXPECT_NE(swapped.find("[5]: \t123.45"), std::string::npos) << swapped;
 }
 
-TEST_F(Plc, HandshakePreThenPostGivesTheStressOfTheWafer) {
+TEST_F(Plc, HandshakePrePostThenSingleGiveTheStoredResults) {
   const json pre = plc_client("sim-300-200", 1);
   ASSERT_EQ(pre.value("done", false), true) << pre.dump();
   EXPECT_TRUE(pre["ready_before"].get<bool>());
@@ -164,7 +164,35 @@ TEST_F(Plc, HandshakePreThenPostGivesTheStressOfTheWafer) {
   EXPECT_EQ(rec.wafer_id, "sim-300-200");
   EXPECT_EQ(rec.lot, "LOT-A");
   EXPECT_EQ(rec.slot, 7);
-  EXPECT_EQ(static_cast<float>(*rec.stress_mean_mpa), static_cast<float>(post["stress_mean_mpa"].get<double>()));
+  // Every result register is the stored record's value as float32; NaN
+  // (JSON null) where the record has none.
+  auto same = [](const std::optional<double>& stored, const json& read, const char* what) {
+    SCOPED_TRACE(what);
+    if (!stored) {
+      EXPECT_TRUE(read.is_null()) << read;
+      return;
+    }
+    ASSERT_FALSE(read.is_null());
+    EXPECT_EQ(static_cast<float>(*stored), static_cast<float>(read.get<double>()));
+  };
+  same(rec.stress_mean_mpa, post["stress_mean_mpa"], "stress mean");
+  same(rec.stress_x_center_mpa, post["sigma_x_mpa"], "sigma x");
+  same(rec.stress_y_center_mpa, post["sigma_y_mpa"], "sigma y");
+  same(rec.bow_um, post["bow_um"], "bow");
+  same(rec.warp_um, post["warp_um"], "warp");
+  same(rec.radius_m, post["radius_m"], "radius");
+  // The third sequence: a single measurement (shape only, no stress).
+  const json single = plc_client("sim-300-80", 0);
+  ASSERT_EQ(single.value("done", false), true) << single.dump();
+  EXPECT_EQ(single["counter_delta"], 1);
+  const auto srec = must(controller_->store().get(single["measurement_id"].get<std::int64_t>()), "record");
+  EXPECT_EQ(srec.kind, "single");
+  EXPECT_FALSE(srec.stress_mean_mpa.has_value());
+  same(srec.stress_mean_mpa, single["stress_mean_mpa"], "single: stress mean");
+  same(srec.bow_um, single["bow_um"], "single: bow");
+  same(srec.warp_um, single["warp_um"], "single: warp");
+  same(srec.radius_m, single["radius_m"], "single: radius");
+  EXPECT_EQ(single["judgement"], 1 + (srec.judgement == "pass" ? 0 : srec.judgement == "fail" ? 1 : -1));
 }
 
 TEST_F(Plc, AbortEndsInErrorUntilReset) {
