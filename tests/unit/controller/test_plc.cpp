@@ -310,6 +310,7 @@ TEST_F(Plc, MalformedFramesAreAnsweredOrDroppedAndTheServerServes) {
   EXPECT_NE(v.find("123.45"), std::string::npos) << v;
   EXPECT_LT(std::chrono::steady_clock::now() - t0, 1500ms);
   EXPECT_EQ(controller_->status().state, State::kReady);
+  EXPECT_TRUE(must(controller_->store().query({}), "query").empty());  // no measurement started by accident
 }
 
 TEST_F(Plc, AnUnknownRecipeNumberOrANonAsciiWaferIdIsAnErrorWithItsCode) {
@@ -418,6 +419,18 @@ TEST_F(Plc, APlcThatDisconnectsMidSequenceFindsItDoneWhenItReturns) {
     ASSERT_EQ(modbus_read_input_bits(c, 0, 6, di), 6);
   }
   ASSERT_EQ(di[1], 1);  // BUSY
+  // START again while BUSY (a new rising edge): ignored and counted (406),
+  // the running measurement goes on.
+  ASSERT_EQ(modbus_write_bit(c, 0, 0), 1);
+  std::this_thread::sleep_for(60ms);
+  ASSERT_EQ(modbus_write_bit(c, 0, 1), 1);
+  std::this_thread::sleep_for(60ms);
+  std::uint16_t err[2] = {};
+  ASSERT_EQ(modbus_read_input_registers(c, 0, 2, err), 2);
+  EXPECT_EQ(err[1], code(Fault::kStartWhileNotReady));
+  ASSERT_EQ(modbus_read_input_bits(c, 0, 6, di), 6);
+  EXPECT_EQ(di[1], 1);  // still BUSY
+  EXPECT_EQ(di[3], 0);  // and not in ERROR
   modbus_close(c);      // the PLC goes away mid-measurement
   modbus_free(c);
   // It comes back (a new connection) and finds the measurement DONE, with
