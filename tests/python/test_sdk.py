@@ -456,3 +456,102 @@ def test_fetch_frames_resumes_inside_a_frame(viewer, with_frames):
         m._stub.FetchFrames = real
     assert [(f.name, f.data) for f in resumed] == [(f.name, f.data) for f in whole]
     assert [(r.frame_index, r.offset) for r in broken.requests] == [(0, 0), (1, 2 * chunk)]
+
+
+# -- Compatibility (SPEC.md "Compatibility") -----------------------------------
+#
+# An older peer is built here from the v1 .proto files with one field
+# removed (Measurement.lot, number 3), compiled by protoc at test time into
+# a directory of its own and run in a subprocess (its pmd.v1 modules would
+# clash with this process's).
+
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+def older_protos(tmp_path):
+    import re
+    import shutil
+    protoc, plugin = shutil.which("protoc"), shutil.which("grpc_python_plugin")
+    assert protoc and plugin, "protoc and grpc_python_plugin (scripts/bootstrap.sh) are needed"
+    src = tmp_path / "proto" / "pmd" / "v1"
+    src.mkdir(parents=True)
+    for f in os.listdir(os.path.join(REPO, "protocol", "pmd", "v1")):
+        text = open(os.path.join(REPO, "protocol", "pmd", "v1", f)).read()
+        if f == "measurements.proto":
+            # Only the Measurement message's field 3.
+            head, rest = text.split("message Measurement {", 1)
+            body, tail = rest.split("\n}\n", 1)
+            body, n = re.subn(r"\n  string lot = 3;", "", body)
+            assert n == 1, "Measurement.lot not found where expected"
+            text = head + "message Measurement {" + body + "\n}\n" + tail
+        (src / f).write_text(text)
+    out = tmp_path / "older"
+    out.mkdir()
+    protos = [str(src / f) for f in sorted(os.listdir(src))]
+    subprocess.run([protoc, "-I", str(tmp_path / "proto"), "-I", "/usr/include", f"--python_out={out}",
+                    f"--grpc_python_out={out}", f"--plugin=protoc-gen-grpc_python={plugin}"] + protos, check=True)
+    return out
+
+
+OLDER_CLIENT = r'''
+import json, sys, grpc
+from pmd.v1 import measurements_pb2 as m, measurements_pb2_grpc as mg
+target, token, mid = sys.argv[1], sys.argv[2], int(sys.argv[3])
+stub = mg.MeasurementsStub(grpc.insecure_channel(target))
+r = stub.Get(m.GetMeasurementRequest(id=mid), metadata=[("authorization", "Bearer " + token)], timeout=10).measurement
+print(json.dumps({"has_lot_field": "lot" in m.Measurement.DESCRIPTOR.fields_by_name, "id": r.id, "wafer_id": r.wafer_id,
+                  "slot": r.slot, "kind": r.kind, "state": r.state, "stress_mean_mpa": r.stress_mean_mpa,
+                  "pre_id": r.pre_id, "unknown_bytes": len(r.SerializeToString()) - len(m.Measurement(id=r.id).SerializeToString())}))
+'''
+
+OLDER_DAEMON = r'''
+import sys, time, grpc
+from concurrent import futures
+from pmd.v1 import measurements_pb2 as m, measurements_pb2_grpc as mg
+class Older(mg.MeasurementsServicer):
+    def Get(self, request, context):
+        return m.GetMeasurementResponse(measurement=m.Measurement(
+            id=request.id, wafer_id="W-OLD", slot=5, kind=m.MEASUREMENT_KIND_POST,
+            state=2, stress_mean_mpa=123.5, pre_id=request.id - 1))
+server = grpc.server(futures.ThreadPoolExecutor(max_workers=2))
+mg.add_MeasurementsServicer_to_server(Older(), server)
+server.add_insecure_port(sys.argv[1])
+server.start()
+print("ready", flush=True)
+time.sleep(120)
+'''
+
+
+def test_a_client_built_without_a_field_talks_to_this_daemon(tmp_path, daemon, measured):
+    older = older_protos(tmp_path)
+    post = measured["post"]
+    token = open(daemon.tokens).read().split("viewer ")[1].split()[0]
+    run = subprocess.run(["/usr/bin/python3", "-c", OLDER_CLIENT, daemon.target, token, str(post.id)],
+                         env={"PYTHONPATH": str(older), "PATH": os.environ.get("PATH", "")},
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    got = json.loads(run.stdout)
+    assert got["has_lot_field"] is False
+    assert got["id"] == post.id and got["wafer_id"] == WAFER and got["slot"] == post.slot
+    assert got["state"] == post.state and got["kind"] == post.kind and got["pre_id"] == post.pre_id
+    assert got["stress_mean_mpa"] == post.stress_mean_mpa
+    assert got["unknown_bytes"] > 0  # the lot arrived as an unknown field and did not disturb the rest
+
+
+def test_this_client_talks_to_a_daemon_built_without_a_field(tmp_path):
+    older = older_protos(tmp_path)
+    sock = f"unix:{tmp_path}/older.sock"
+    proc = subprocess.Popen(["/usr/bin/python3", "-c", OLDER_DAEMON, sock],
+                            env={"PYTHONPATH": str(older), "PATH": os.environ.get("PATH", "")},
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "ready", proc.stderr.read()
+        with pmd.Client(sock, token="any-token-the-older-daemon-ignores") as c:
+            r = c.measurements.get(42)
+        assert r.id == 42 and r.wafer_id == "W-OLD" and r.slot == 5
+        assert r.lot == ""  # the field the older daemon does not have: its default
+        assert r.stress_mean_mpa == 123.5 and r.pre_id == 41
+        assert pmd.state_name(r.state) == "done"
+    finally:
+        proc.kill()
+        proc.wait()
