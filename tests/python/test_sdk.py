@@ -507,11 +507,11 @@ print(json.dumps({"has_lot_field": "lot" in m.Measurement.DESCRIPTOR.fields_by_n
 OLDER_DAEMON = r'''
 import sys, time, grpc
 from concurrent import futures
-from pmd.v1 import measurements_pb2 as m, measurements_pb2_grpc as mg
+from pmd.v1 import common_pb2 as common, measurements_pb2 as m, measurements_pb2_grpc as mg
 class Older(mg.MeasurementsServicer):
     def Get(self, request, context):
         return m.GetMeasurementResponse(measurement=m.Measurement(
-            id=request.id, wafer_id="W-OLD", slot=5, kind=m.MEASUREMENT_KIND_POST,
+            id=request.id, wafer_id="W-OLD", slot=5, kind=common.MEASUREMENT_KIND_POST,
             state=2, stress_mean_mpa=123.5, pre_id=request.id - 1))
 server = grpc.server(futures.ThreadPoolExecutor(max_workers=2))
 mg.add_MeasurementsServicer_to_server(Older(), server)
