@@ -61,11 +61,16 @@ std::vector<fs::path> result_frames(const fs::path& dir) {
   return out;
 }
 
+// The whole file in one read of its size (a stream iterator would copy it
+// a byte at a time: the bulk transfers' bottleneck, measured).
 Expected<std::string> read_bytes(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
+  std::ifstream in(p, std::ios::binary | std::ios::ate);
   if (!in) return Error{ErrorCode::kIo, p.string(), "cannot read"};
-  std::string s((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  if (in.bad()) return Error{ErrorCode::kIo, p.string(), "read failed"};
+  const std::streamoff size = in.tellg();
+  if (size < 0) return Error{ErrorCode::kIo, p.string(), "cannot tell its size"};
+  std::string s(static_cast<std::size_t>(size), '\0');
+  in.seekg(0);
+  if (!in.read(s.data(), size)) return Error{ErrorCode::kIo, p.string(), "read failed"};
   return s;
 }
 
