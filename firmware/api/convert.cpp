@@ -122,26 +122,22 @@ void to_proto(const controller::Event& e, v1::Event* out) {
   out->set_progress_percent(e.progress_percent);
   out->set_step(e.step);
   out->set_text(e.text);
-  if (e.fault != controller::Fault::kNone) {
-    const auto& f = controller::info(e.fault);
-    out->mutable_fault()->set_code(controller::code(e.fault));
-    out->mutable_fault()->set_name(f.name);
-    out->mutable_fault()->set_action(f.action);
-    out->mutable_fault()->set_reason(e.text);
-  }
+  if (e.fault != controller::Fault::kNone) *out->mutable_fault() = detail(e.fault, e.text);
   out->set_lost(e.lost);
 }
 
-v1::ErrorDetail detail(const controller::FaultError& f) {
+v1::ErrorDetail detail(controller::Fault fault, const std::string& reason, const std::string& field) {
   v1::ErrorDetail d;
-  const auto& i = controller::info(f.fault);
-  d.set_code(controller::code(f.fault));
+  const auto& i = controller::info(fault);
+  d.set_code(controller::code(fault));
   d.set_name(i.name);
-  d.set_field(f.error.field);
-  d.set_reason(f.error.reason);
+  d.set_field(field);
+  d.set_reason(reason);
   d.set_action(i.action);
   return d;
 }
+
+v1::ErrorDetail detail(const controller::FaultError& f) { return detail(f.fault, f.error.reason, f.error.field); }
 
 grpc::Status status(const controller::FaultError& f) { return protocol::fault_status(detail(f)); }
 

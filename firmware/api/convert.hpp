@@ -27,6 +27,7 @@ void to_proto(const controller::Event& e, v1::Event* out);
 
 // The fault's detail (number, name, action, field, reason).
 v1::ErrorDetail detail(const controller::FaultError& f);
+v1::ErrorDetail detail(controller::Fault fault, const std::string& reason, const std::string& field = {});
 grpc::Status status(const controller::FaultError& f);
 // An API-level error: code 0, the field and why.
 grpc::Status api_error(grpc::StatusCode code, const std::string& field, const std::string& reason);

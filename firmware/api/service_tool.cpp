@@ -61,13 +61,7 @@ class ToolService final : public v1::Tool::Service {
     if (auto st = s_.check(ctx, v1::Tool::service_full_name(), "GetStatus", &caller); !st.ok()) return st;
     const controller::ToolStatus t = s_.controller.status();
     out->set_state(to_proto(t.state));
-    if (t.last_fault != controller::Fault::kNone) {
-      const auto& f = controller::info(t.last_fault);
-      out->mutable_last_error()->set_code(controller::code(t.last_fault));
-      out->mutable_last_error()->set_name(f.name);
-      out->mutable_last_error()->set_reason(t.last_message);
-      out->mutable_last_error()->set_action(f.action);
-    }
+    if (t.last_fault != controller::Fault::kNone) *out->mutable_last_error() = detail(t.last_fault, t.last_message);
     out->set_current_measurement_id(t.current_id);
     out->set_progress_percent(t.progress_percent);
     out->set_results_since_start(t.results);
