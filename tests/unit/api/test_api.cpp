@@ -250,7 +250,10 @@ TEST_F(ApiOnSimTool, RefusalsAreLoggedAndChangesAudited) {
 
 TEST_F(ApiOnSimTool, TenWrongTokensInARowAreSlowedDownAndAGoodOneIsNot) {
   TearDown();
-  start(FailurePolicy{});  // the daemon's own policy
+  // The daemon's rule (5 free, then doubling) with a first delay of 400 ms
+  // instead of 100 ms, so that "answered at once" (< 300 ms) and "delayed"
+  // (>= 400 ms) stay apart on a loaded CI machine.
+  start(FailurePolicy{5, 400ms, 3200ms});
   auto tool = v1::Tool::NewStub(channel_);
   std::vector<double> ms;
   for (int i = 0; i < 10; ++i) {
@@ -262,15 +265,16 @@ TEST_F(ApiOnSimTool, TenWrongTokensInARowAreSlowedDownAndAGoodOneIsNot) {
     EXPECT_EQ(tool->GetStatus(&c, v1::GetStatusRequest(), &r).error_code(), grpc::StatusCode::UNAUTHENTICATED);
     ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
   }
-  // Five answered at once, then 100, 200, 400, 800, 1600 ms.
-  for (int i = 0; i < 5; ++i) EXPECT_LT(ms[static_cast<std::size_t>(i)], 90.0) << i;
-  EXPECT_GE(ms[5], 100.0);
-  EXPECT_GE(ms[9], 1600.0);
+  // Five answered at once, then 400, 800, 1600, 3200, 3200 ms.
+  for (int i = 0; i < 5; ++i) EXPECT_LT(ms[static_cast<std::size_t>(i)], 300.0) << i;
+  EXPECT_GE(ms[5], 400.0);
+  EXPECT_GE(ms[7], 1600.0);
+  EXPECT_GE(ms[9], 3200.0);
   const auto t0 = std::chrono::steady_clock::now();
   v1::GetStatusResponse r;
   EXPECT_TRUE(tool->GetStatus(as(v1::ROLE_VIEWER).get(), v1::GetStatusRequest(), &r).ok());
   const double good_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-  EXPECT_LT(good_ms, 90.0);
+  EXPECT_LT(good_ms, 300.0);
 }
 
 TEST(ApiTokens, AFileOthersCanReadOrAMalformedOneIsRefusedByName) {

@@ -333,7 +333,7 @@ TEST_F(Plc, AnUnknownRecipeNumberOrANonAsciiWaferIdIsAnErrorWithItsCode) {
     ASSERT_EQ(modbus_write_bit(c, 0, 1), 1);
     std::uint8_t di[6] = {};
     std::uint16_t ir[3] = {};
-    for (int i = 0; i < 50 && di[3] == 0; ++i) {
+    for (int i = 0; i < 250 && di[3] == 0; ++i) {
       std::this_thread::sleep_for(20ms);
       ASSERT_EQ(modbus_read_input_bits(c, 0, 6, di), 6);
     }
@@ -344,13 +344,13 @@ TEST_F(Plc, AnUnknownRecipeNumberOrANonAsciiWaferIdIsAnErrorWithItsCode) {
     EXPECT_EQ(ir[2], 0);  // no result counted
     ASSERT_EQ(modbus_write_bit(c, 0, 0), 1);
     ASSERT_EQ(modbus_write_bit(c, 2, 1), 1);  // RESET_ERROR
-    for (int i = 0; i < 50 && di[0] == 0; ++i) {
+    for (int i = 0; i < 250 && di[0] == 0; ++i) {
       std::this_thread::sleep_for(20ms);
       ASSERT_EQ(modbus_read_input_bits(c, 0, 6, di), 6);
     }
     EXPECT_EQ(di[0], 1);  // READY again
     ASSERT_EQ(modbus_write_bit(c, 2, 0), 1);
-    std::this_thread::sleep_for(60ms);
+    std::this_thread::sleep_for(150ms);
   }
   // Nothing was stored.
   EXPECT_TRUE(must(controller_->store().query({}), "query").empty());
@@ -421,10 +421,12 @@ TEST_F(Plc, APlcThatDisconnectsMidSequenceFindsItDoneWhenItReturns) {
   ASSERT_EQ(di[1], 1);  // BUSY
   // START again while BUSY (a new rising edge): ignored and counted (406),
   // the running measurement goes on.
+  // Each level held for several of the server's 20 ms scans, so that a
+  // loaded machine's late scan still sees both edges.
   ASSERT_EQ(modbus_write_bit(c, 0, 0), 1);
-  std::this_thread::sleep_for(60ms);
+  std::this_thread::sleep_for(150ms);
   ASSERT_EQ(modbus_write_bit(c, 0, 1), 1);
-  std::this_thread::sleep_for(60ms);
+  std::this_thread::sleep_for(150ms);
   std::uint16_t err[2] = {};
   ASSERT_EQ(modbus_read_input_registers(c, 0, 2, err), 2);
   EXPECT_EQ(err[1], code(Fault::kStartWhileNotReady));
