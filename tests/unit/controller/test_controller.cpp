@@ -7,13 +7,16 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <ctime>
 #include <fstream>
 #include <thread>
 #include <unistd.h>
 
 #include <nlohmann/json.hpp>
 
+#include "calibration_sample.hpp"
 #include "controller/controller.hpp"
+#include "dataset/calibration_file.hpp"
 #include "hal/sim/backend.hpp"
 #include "hal/sim/world.hpp"
 #include "json/json_fields.hpp"
@@ -26,6 +29,11 @@ using nlohmann::json;
 using namespace std::chrono_literals;
 using test::must;
 namespace fs = std::filesystem;
+
+std::string read_text_for_test(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+}
 
 // Returns once a measurement reports more than `percent` progress (or
 // after 200 s without it: the test's own assertions then fail).
@@ -203,6 +211,72 @@ TEST_F(SimToolController, AbortLeavesTheToolReady) {
   EXPECT_EQ(m.error_code, code(Fault::kAbortedByOperator));
   EXPECT_EQ(controller_->status().state, State::kReady);
   EXPECT_FALSE(*world()->output("vacuum"));
+}
+
+// The calibration pmdd is started with (docs/config.md): a good one is
+// used and recorded by its SHA-256; a stale one, one for another camera, a
+// corrupted or a missing file refuse the start with one line naming the
+// file and the reason, after which the good one still starts the tool.
+TEST(ControllerCalibration, AGoodOneIsUsedAndAStaleForeignOrCorruptOneIsRefusedByName) {
+  const fs::path dir = fs::temp_directory_path() / ("pmd_ctl_cal_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  auto config = [&](const fs::path& cal, std::optional<double> max_age) {
+    ControllerConfig c;
+    c.state_dir = dir / "state";
+    c.hardware = default_sim_hardware();
+    c.calibration = cal;
+    c.calibration_max_age_days = max_age;
+    return c;
+  };
+  auto now_iso = [] {
+    const std::time_t t = std::time(nullptr);
+    char buf[32];
+    std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&t));
+    return std::string(buf);
+  };
+  CalibrationFile good = test::sample_calibration();
+  good.created = now_iso();
+  const fs::path good_file = dir / "good.json";
+  must(write_calibration_file(good_file, good), "write good");
+  {
+    auto c = must(Controller::create(config(good_file, 30.0)), "create with a good calibration");
+    EXPECT_EQ(c->calibration_id().size(), 64u) << c->calibration_id();
+    EXPECT_NE(c->calibration_id(), "sim-truth");
+  }
+  struct Case {
+    const char* what;
+    fs::path file;
+    std::optional<double> max_age;
+    const char* reason;
+  };
+  CalibrationFile stale = test::sample_calibration();  // created 2025-11-20
+  must(write_calibration_file(dir / "stale.json", stale), "write stale");
+  CalibrationFile foreign = good;
+  foreign.camera.width += 16;
+  must(write_calibration_file(dir / "foreign.json", foreign), "write foreign");
+  {
+    const std::string text = read_text_for_test(good_file);
+    std::ofstream(dir / "corrupt.json") << text.substr(0, text.size() / 2);
+  }
+  const Case cases[] = {
+      {"stale", dir / "stale.json", 30.0, "days old"},
+      {"another camera", dir / "foreign.json", std::nullopt, "camera"},
+      {"corrupted", dir / "corrupt.json", std::nullopt, ""},
+      {"missing", dir / "none.json", std::nullopt, ""},
+  };
+  for (const Case& k : cases) {
+    SCOPED_TRACE(k.what);
+    auto c = Controller::create(config(k.file, k.max_age));
+    ASSERT_FALSE(c.ok());
+    const std::string m = c.error().message();
+    EXPECT_NE(m.find(k.file.string()), std::string::npos) << m;
+    EXPECT_NE(m.find(k.reason), std::string::npos) << m;
+    EXPECT_EQ(m.find('\n'), std::string::npos) << m;
+  }
+  // The good calibration still starts the tool: nothing was left behind.
+  EXPECT_TRUE(Controller::create(config(good_file, 30.0)).ok());
+  fs::remove_all(dir);
 }
 
 }  // namespace
