@@ -3,7 +3,6 @@
 // fetch of one object returns the same bytes and resumes by offset.
 #include <algorithm>
 #include <cstring>
-#include <fstream>
 
 #include <spdlog/spdlog.h>
 
@@ -59,19 +58,6 @@ std::vector<fs::path> result_frames(const fs::path& dir) {
     if (e.is_regular_file() && e.path().extension() == ".png") out.push_back(e.path());
   std::sort(out.begin(), out.end());
   return out;
-}
-
-// The whole file in one read of its size (a stream iterator would copy it
-// a byte at a time: the bulk transfers' bottleneck, measured).
-Expected<std::string> read_bytes(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary | std::ios::ate);
-  if (!in) return Error{ErrorCode::kIo, p.string(), "cannot read"};
-  const std::streamoff size = in.tellg();
-  if (size < 0) return Error{ErrorCode::kIo, p.string(), "cannot tell its size"};
-  std::string s(static_cast<std::size_t>(size), '\0');
-  in.seekg(0);
-  if (!in.read(s.data(), size)) return Error{ErrorCode::kIo, p.string(), "read failed"};
-  return s;
 }
 
 // The map's values as float32 little-endian, row j = 0 first.
@@ -293,7 +279,7 @@ class MeasurementsService final : public v1::Measurements::Service {
     if (auto st = record(req->id(), out->mutable_measurement()); !st.ok()) return st;
     if (out->measurement().state() != v1::MEASUREMENT_STATE_DONE) return grpc::Status::OK;
     const fs::path dir = s_.controller.store().result_dir(req->id());
-    auto text = read_bytes(dir / "summary.json");
+    auto text = read_text(dir / "summary.json");
     if (!text.ok()) return status(text.error());
     out->set_summary_json(*text);
     auto maps = result_maps(dir);
@@ -303,7 +289,7 @@ class MeasurementsService final : public v1::Measurements::Service {
       i->set_name(m.name);
       i->set_unit(m.unit);
       set_grid(m.grid, i->mutable_grid());
-      auto bytes = read_bytes(m.path);
+      auto bytes = read_text(m.path);
       if (!bytes.ok()) return status(bytes.error());
       i->set_tiff_bytes(bytes->size());
       i->set_tiff_crc32c(protocol::crc32c(*bytes));
@@ -330,7 +316,7 @@ class MeasurementsService final : public v1::Measurements::Service {
     const auto m = std::find_if(maps->begin(), maps->end(), [&](const MapFile& x) { return x.name == req->map(); });
     if (m == maps->end())
       return api_error(grpc::StatusCode::NOT_FOUND, "map", "measurement " + std::to_string(req->id()) + " has no map \"" + req->map() + "\"");
-    auto bytes = req->encoding() == v1::MAP_ENCODING_RAW_F32LE ? raw_f32le(*m) : read_bytes(m->path);
+    auto bytes = req->encoding() == v1::MAP_ENCODING_RAW_F32LE ? raw_f32le(*m) : read_text(m->path);
     if (!bytes.ok()) return status(bytes.error());
     bool first = true;
     return send_chunks(*bytes, req->offset(), chunk, ctx, [&](v1::Chunk&& c) {
@@ -364,7 +350,7 @@ class MeasurementsService final : public v1::Measurements::Service {
       return api_error(grpc::StatusCode::OUT_OF_RANGE, "frame_index",
                        std::to_string(req->frame_index()) + " is beyond the " + std::to_string(frames.size()) + " frames");
     for (std::size_t k = req->frame_index(); k < frames.size(); ++k) {
-      auto bytes = read_bytes(frames[k]);
+      auto bytes = read_text(frames[k]);
       if (!bytes.ok()) return status(bytes.error());
       bool first = true;
       bool gone = false;

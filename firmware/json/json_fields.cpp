@@ -14,11 +14,16 @@ Expected<std::string> read_text(const std::filesystem::path& path) {
   std::error_code ec;
   if (!std::filesystem::exists(path, ec)) return Error{ErrorCode::kNotFound, path.string(), "no such file"};
   if (std::filesystem::is_directory(path, ec)) return Error{ErrorCode::kInvalidArgument, path.string(), "is a directory, not a file"};
-  std::ifstream in(path, std::ios::binary);
+  // One read of the file's size: the API server sends frames and maps
+  // through here, and a stream copy costs more than the read itself.
+  std::ifstream in(path, std::ios::binary | std::ios::ate);
   if (!in) return Error{ErrorCode::kIo, path.string(), "cannot open for reading"};
-  std::ostringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
+  const std::streamoff size = in.tellg();
+  if (size < 0) return Error{ErrorCode::kIo, path.string(), "cannot tell its size"};
+  std::string text(static_cast<std::size_t>(size), '\0');
+  in.seekg(0);
+  if (!in.read(text.data(), size)) return Error{ErrorCode::kIo, path.string(), "read failed"};
+  return text;
 }
 
 }  // namespace pmd

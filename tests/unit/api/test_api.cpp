@@ -26,6 +26,7 @@
 
 #include "api/server.hpp"
 #include "dataset/images.hpp"
+#include "json/json_fields.hpp"
 #include "must.hpp"
 #include "pmd/protocol/crc32c.hpp"
 #include "pmd/protocol/errors.hpp"
@@ -42,10 +43,7 @@ namespace fs = std::filesystem;
 using namespace std::chrono_literals;
 using test::must;
 
-std::string read_file(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-}
+std::string read_file(const fs::path& p) { return must(read_text(p), "read " + p.string()); }
 
 // Every call has a deadline, as SPEC.md asks of clients.
 void deadline(grpc::ClientContext& c, std::chrono::milliseconds d = 10s) { c.set_deadline(std::chrono::system_clock::now() + d); }

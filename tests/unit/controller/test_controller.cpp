@@ -30,11 +30,6 @@ using namespace std::chrono_literals;
 using test::must;
 namespace fs = std::filesystem;
 
-std::string read_text_for_test(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-}
-
 // Returns once a measurement reports more than `percent` progress (or
 // after 200 s without it: the test's own assertions then fail).
 void wait_for_progress(Subscription& events, double percent) {
@@ -256,7 +251,7 @@ TEST(ControllerCalibration, AGoodOneIsUsedAndAStaleForeignOrCorruptOneIsRefusedB
   foreign.camera.width += 16;
   must(write_calibration_file(dir / "foreign.json", foreign), "write foreign");
   {
-    const std::string text = read_text_for_test(good_file);
+    const std::string text = must(read_text(good_file), "read good");
     std::ofstream(dir / "corrupt.json") << text.substr(0, text.size() / 2);
   }
   const Case cases[] = {
