@@ -6,6 +6,7 @@
 #include "controller/sequencer.hpp"
 #include "controller/sim_wafer.hpp"
 #include "dataset/calibration_file.hpp"
+#include "dataset/dataset.hpp"
 #include "dataset/files.hpp"
 #include "dataset/images.hpp"
 #include "hal/config.hpp"
@@ -44,6 +45,47 @@ bool printable(const std::string& s) {
 // A metric within a limit (an unset bound always passes).
 bool within(const Limit& l, double v) { return (!l.min || v >= *l.min) && (!l.max || v <= *l.max); }
 
+struct LoadedRecipe {
+  Recipe recipe;
+  int version = 0;
+};
+
+// A stored recipe version (unset: the latest), parsed and validated.
+std::variant<LoadedRecipe, FaultError> load_recipe(Store& store, const std::string& name, std::optional<int> version) {
+  auto stored = store.get_recipe(name, version);
+  if (!stored.ok()) return fault(stored.error().code == ErrorCode::kNotFound ? Fault::kRecipeNotFound : Fault::kStoreCorrupt, stored.error());
+  auto doc = jf::parse_json_text(stored->json_text, "recipe " + name);
+  if (!doc.ok()) return fault(Fault::kRecipeInvalid, doc.error());
+  auto recipe = recipe_from_json(*doc);
+  if (!recipe.ok()) return fault(Fault::kRecipeInvalid, recipe.error());
+  return LoadedRecipe{std::move(*recipe), stored->version};
+}
+
+// The raw frames as a pmd-dataset/1 (../shared/spec/dataset-format.md)
+// beside the maps, so that pmdd can reprocess them and `pmd-lab process`
+// can read the result directory offline.
+Dataset raw_frames_dataset(const CameraModel& camera, const ScreenModel& screen, const ProcessOptions& o, const Capture& c,
+                           const std::vector<std::string>& files) {
+  Dataset ds;
+  ds.camera = camera;
+  ds.screen = screen;
+  ds.bit_depth = c.bit_depth;
+  ds.wafer = WaferInfo{o.diameter_mm, o.seed_z_mm, o.seed_x_mm, o.seed_y_mm};
+  for (std::size_t k = 0; k < c.shown.size(); ++k) ds.frames.push_back({c.shown[k], files[k]});
+  return ds;
+}
+
+// A hard link when source and target share a file system (the frames of a
+// reprocessing are those of its source, byte for byte), else a copy.
+Status link_or_copy(const fs::path& from, const fs::path& to) {
+  std::error_code ec;
+  fs::create_hard_link(from, to, ec);
+  if (!ec) return Status::Ok();
+  fs::copy_file(from, to, ec);
+  if (ec) return Error{ec == std::errc::no_space_on_device ? ErrorCode::kNoSpace : ErrorCode::kIo, to.string(), ec.message()};
+  return Status::Ok();
+}
+
 }  // namespace
 
 struct Controller::Job {
@@ -54,6 +96,16 @@ struct Controller::Job {
   int recipe_version = 0;
   std::optional<SimWafer> sim_wafer;
   std::optional<std::int64_t> pre_id;
+  // The geometry the frames are processed with: the controller's for a
+  // capture, the stored frames' own for a reprocessing.
+  CameraModel camera;
+  ScreenModel screen;
+  std::string calibration_id;
+  // A reprocessing: the measurement whose raw frames (a pmd-dataset/1 in
+  // its result directory) the worker loads instead of a capture.
+  std::optional<std::int64_t> reprocessed_from;
+  std::optional<Dataset> frames_dataset;
+  fs::path frames_dir;
   Capture capture;
   IntegrationCache* cache = nullptr;
 };
@@ -230,14 +282,16 @@ StartOutcome Controller::start(const StartRequest& req) {
     if (!job->sim_wafer) return refuse(Fault::kRecipeNotFound, invalid("recipe", "no recipe given"));
     name = default_sim_recipe(job->sim_wafer->diameter_mm).name;
   }
-  auto stored = store_->get_recipe(name, req.recipe_version);
-  if (!stored.ok()) return refuse(stored.error().code == ErrorCode::kNotFound ? Fault::kRecipeNotFound : Fault::kStoreCorrupt, stored.error());
-  auto doc = jf::parse_json_text(stored->json_text, "recipe " + name);
-  if (!doc.ok()) return refuse(Fault::kRecipeInvalid, doc.error());
-  auto recipe = recipe_from_json(*doc);
-  if (!recipe.ok()) return refuse(Fault::kRecipeInvalid, recipe.error());
-  job->recipe = std::move(*recipe);
-  job->recipe_version = stored->version;
+  auto loaded = load_recipe(*store_, name, req.recipe_version);
+  if (auto* e = std::get_if<FaultError>(&loaded)) {
+    out.error = std::move(*e);
+    return out;
+  }
+  job->recipe = std::move(std::get<LoadedRecipe>(loaded).recipe);
+  job->recipe_version = std::get<LoadedRecipe>(loaded).version;
+  job->camera = camera_model_;
+  job->screen = screen_model_;
+  job->calibration_id = calibration_id_;
   job->kind = req.kind.value_or(job->recipe.kind);
   if (job->kind == MeasurementKind::kPost) {
     auto pre = store_->latest_pre(req.wafer_id);
@@ -282,6 +336,88 @@ StartOutcome Controller::start(const StartRequest& req) {
   return out;
 }
 
+StartOutcome Controller::reprocess(const ReprocessRequest& req) {
+  StartOutcome out;
+  auto refuse = [&](Fault f, Error e) {
+    out.error = fault(f, std::move(e));
+    return out;
+  };
+  const std::string what = "measurement " + std::to_string(req.id);
+  auto src = store_->get(req.id);
+  if (!src.ok()) return refuse(src.error().code == ErrorCode::kNotFound ? Fault::kMeasurementNotFound : Fault::kStoreCorrupt, src.error());
+  if (src->state != "done") return refuse(Fault::kNoRawFrames, invalid("id", what + " is " + src->state + ": only a done measurement can be reprocessed"));
+  auto job = std::make_unique<Job>();
+  job->frames_dir = store_->result_dir(req.id);
+  std::error_code ec;
+  if (!fs::exists(job->frames_dir / "dataset.json", ec))
+    return refuse(Fault::kNoRawFrames, invalid("id", what + " kept no raw frames (its recipe's keep_raw_frames was false)"));
+  auto ds = read_dataset(job->frames_dir);
+  if (!ds.ok()) return refuse(Fault::kStoreCorrupt, ds.error());
+  auto loaded = load_recipe(*store_, req.recipe.empty() ? src->recipe_name : req.recipe, req.recipe_version);
+  if (auto* e = std::get_if<FaultError>(&loaded)) {
+    out.error = std::move(*e);
+    return out;
+  }
+  auto kind = parse_kind(src->kind, "kind");
+  if (!kind.ok()) return refuse(Fault::kStoreCorrupt, kind.error());
+  job->recipe = std::move(std::get<LoadedRecipe>(loaded).recipe);
+  job->recipe_version = std::get<LoadedRecipe>(loaded).version;
+  job->kind = *kind;
+  job->request.wafer_id = src->wafer_id;
+  job->request.lot = src->lot;
+  job->request.slot = src->slot;
+  job->pre_id = src->pre_id;
+  job->camera = ds->camera;
+  job->screen = ds->screen;
+  job->calibration_id = src->calibration_id;
+  job->reprocessed_from = req.id;
+  job->frames_dataset = std::move(*ds);
+  if (job->pre_id) {
+    auto pre = store_->get(*job->pre_id);
+    if (!pre.ok() || pre->state != "done")
+      return refuse(Fault::kNoPreMeasurement, invalid("id", what + " is a post of pre " + std::to_string(*job->pre_id) + ", which is " +
+                                                                (pre.ok() ? pre->state : std::string("missing")) + ": its stress cannot be computed again"));
+  }
+  {
+    std::lock_guard lock(mu_);
+    if (stopping_) return refuse(Fault::kAbortedByShutdown, Error{ErrorCode::kInvalidArgument, "pmdd", "is shutting down"});
+    if (status_.state == State::kError)
+      return refuse(Fault::kStartWhileNotReady, Error{ErrorCode::kInvalidArgument, "state", "the tool is in error (" + status_.last_message + "): reset it first"});
+    // It takes the worker's one queue place, so it is refused while a wafer
+    // is being captured (that wafer would wait for it) or queued.
+    const bool capturing = !capture_queue_.empty() || status_.state == State::kLoading || status_.state == State::kCapturing ||
+                           status_.state == State::kAborting;
+    if (capturing || !process_queue_.empty())
+      return refuse(Fault::kBusy, Error{ErrorCode::kBusy, "state", std::string("a measurement is ") + to_string(status_.state)});
+    MeasurementRecord rec;
+    rec.wafer_id = src->wafer_id;
+    rec.lot = src->lot;
+    rec.slot = src->slot;
+    rec.kind = src->kind;
+    rec.recipe_name = job->recipe.name;
+    rec.recipe_version = job->recipe_version;
+    rec.calibration_id = src->calibration_id;
+    rec.started_unix_ms = unix_ms();
+    rec.pre_id = src->pre_id;
+    rec.reprocessed_from = req.id;
+    auto id = store_->begin_measurement(rec);
+    if (!id.ok()) {
+      out.error = fault(Fault::kStoreWriteFailed, id.error());
+      return out;
+    }
+    job->id = *id;
+    out.id = *id;
+    cancel_ = false;
+    status_.state = State::kProcessing;
+    status_.current_id = *id;
+    in_flight_.insert(*id);
+    process_queue_.push_back(std::move(job));
+  }
+  cv_.notify_all();
+  bus_.publish(state_event(State::kProcessing, out.id));
+  return out;
+}
+
 Status Controller::abort() {
   std::lock_guard lock(mu_);
   if (status_.state != State::kLoading && status_.state != State::kCapturing && status_.state != State::kProcessing && capture_queue_.empty())
@@ -315,14 +451,27 @@ Expected<MeasurementRecord> Controller::wait(std::int64_t id, std::chrono::milli
   }
 }
 
+void Controller::fail_capture(Job& job, FaultError e) {
+  (void)devices_.safe_state();
+  fail(job, std::move(e));
+}
+
 void Controller::fail(Job& job, FaultError e) {
   const bool aborted = e.fault == Fault::kAbortedByOperator || e.fault == Fault::kAbortedByShutdown;
   (void)store_->fail_measurement(job.id, aborted ? "aborted" : "failed", code(e.fault), e.error.message());
-  (void)devices_.safe_state();
+  // A reprocessing touched no hardware and no PLC waits for it: its failure
+  // is its measurement's alone. The tool goes back to ready if that was all
+  // it did, and keeps its own last fault.
+  std::optional<State> next;
   {
     std::lock_guard lock(mu_);
-    status_.last_fault = e.fault;
-    status_.last_message = e.message();
+    if (!job.reprocessed_from) {
+      status_.last_fault = e.fault;
+      status_.last_message = e.message();
+      next = aborted ? State::kReady : State::kError;
+    } else if (status_.state == State::kProcessing && capture_queue_.empty()) {
+      next = State::kReady;
+    }
   }
   Event ev;
   ev.type = Event::Type::kWarning;
@@ -330,7 +479,7 @@ void Controller::fail(Job& job, FaultError e) {
   ev.fault = e.fault;
   ev.text = e.message();
   bus_.publish(ev);
-  set_state(aborted ? State::kReady : State::kError, job.id);
+  if (next) set_state(*next, job.id);
   // Every end is a result event, as a success is: watchers learn the
   // record is final without polling.
   Event end;
@@ -386,29 +535,29 @@ void Controller::run_capture(Job& job) {
   auto world = hal::sim::world_of(devices_);
   if (world && job.sim_wafer) {
     auto scene = sim_wafer_scene(*job.sim_wafer, job.kind, world->scene());
-    if (!scene.ok()) return fail(job, fault(Fault::kInternal, scene.error()));
-    if (Status s = world->place_wafer(*scene); !s.ok()) return fail(job, fault(Fault::kInternal, s.error()));
+    if (!scene.ok()) return fail_capture(job, fault(Fault::kInternal, scene.error()));
+    if (Status s = world->place_wafer(*scene); !s.ok()) return fail_capture(job, fault(Fault::kInternal, s.error()));
   }
   if (devices_.stage) {
     const auto outs = devices_.stage->output_names();
     const auto ins = devices_.stage->input_names();
     if (auto r = check_interlocks(*devices_.stage, {"door_closed", "wafer_present"}); std::holds_alternative<FaultError>(r))
-      return fail(job, std::get<FaultError>(r));
+      return fail_capture(job, std::get<FaultError>(r));
     if (std::find(outs.begin(), outs.end(), "vacuum") != outs.end()) {
-      if (Status s = devices_.stage->set_output("vacuum", true); !s.ok()) return fail(job, fault(Fault::kStageIoFailed, s.error()));
+      if (Status s = devices_.stage->set_output("vacuum", true); !s.ok()) return fail_capture(job, fault(Fault::kStageIoFailed, s.error()));
       if (std::find(ins.begin(), ins.end(), "vacuum_ok") != ins.end())
         if (Status s = devices_.stage->wait_input("vacuum_ok", true, 3000ms); !s.ok())
-          return fail(job, fault(s.error().code == ErrorCode::kTimeout ? Fault::kVacuumNotOk : Fault::kStageIoFailed, s.error()));
+          return fail_capture(job, fault(s.error().code == ErrorCode::kTimeout ? Fault::kVacuumNotOk : Fault::kStageIoFailed, s.error()));
     }
   }
   // The recipe's exposure and gain over the config's camera settings.
   if (devices_.camera) {
     const nlohmann::json* cam = jf::optional_member(config_.hardware, "camera");
     auto settings = hal::parse_camera_settings(cam != nullptr ? *cam : nlohmann::json::object(), "hardware.camera");
-    if (!settings.ok()) return fail(job, fault(Fault::kHardwareUnavailable, settings.error()));
+    if (!settings.ok()) return fail_capture(job, fault(Fault::kHardwareUnavailable, settings.error()));
     settings->exposure_us = job.recipe.exposure_us;
     if (job.recipe.gain_db) settings->gain_db = job.recipe.gain_db;
-    if (Status s = devices_.camera->configure(*settings); !s.ok()) return fail(job, fault(Fault::kHardwareUnavailable, s.error()));
+    if (Status s = devices_.camera->configure(*settings); !s.ok()) return fail_capture(job, fault(Fault::kHardwareUnavailable, s.error()));
   }
   set_state(State::kCapturing, job.id);
   CapturePlan plan;
@@ -436,7 +585,7 @@ void Controller::run_capture(Job& job) {
       stopping = stopping_;
     }
     if (e.fault == Fault::kAbortedByOperator && stopping) e.fault = Fault::kAbortedByShutdown;
-    return fail(job, e);
+    return fail_capture(job, e);
   }
   job.capture = std::move(std::get<Capture>(result));
 }
@@ -479,11 +628,21 @@ void Controller::run_processing(Job& job) {
   o.grid_mm = r.grid_mm;
   o.edge_exclusion_mm = r.edge_exclusion_mm;
   if (Status s = validate(o); !s.ok()) return fail(job, fault(Fault::kRecipeInvalid, s.error()));
+  if (job.frames_dataset) {
+    publish_progress(job.id, 5, "load frames");
+    auto images = load_frames(job.frames_dir, *job.frames_dataset);
+    if (!images.ok()) return fail(job, fault(Fault::kStoreCorrupt, images.error()));
+    job.capture.images = std::move(*images);
+    job.capture.bit_depth = job.frames_dataset->bit_depth;
+    job.capture.shown.clear();
+    for (const DatasetFrame& f : job.frames_dataset->frames) job.capture.shown.push_back(f.shown);
+    publish_progress(job.id, 80, "decode and reconstruct");
+  }
   std::vector<CapturedFrame> frames;
   for (std::size_t k = 0; k < job.capture.images.size(); ++k) frames.push_back({job.capture.shown[k], &job.capture.images[k]});
-  auto decoded = decode_frames(frames, job.capture.bit_depth, screen_model_, o.decode);
+  auto decoded = decode_frames(frames, job.capture.bit_depth, job.screen, o.decode);
   if (!decoded.ok()) return fail(job, fault(Fault::kDecodeFailed, decoded.error()));
-  auto m = process_decoded(*decoded, camera_model_, screen_model_, o, job.cache);
+  auto m = process_decoded(*decoded, job.camera, job.screen, o, job.cache);
   if (!m.ok()) return fail(job, fault(Fault::kReconstructionFailed, m.error()));
   for (const auto& w : m->warnings) {
     Event ev;
@@ -503,12 +662,13 @@ void Controller::run_processing(Job& job) {
   const nlohmann::json extra{
       {"measurement",
        {{"id", job.id}, {"wafer_id", job.request.wafer_id}, {"lot", job.request.lot}, {"slot", job.request.slot},
-        {"kind", to_string(job.kind)}, {"recipe", r.name}, {"recipe_version", job.recipe_version}, {"calibration", calibration_id_},
-        {"pre_id", job.pre_id ? nlohmann::json(*job.pre_id) : nlohmann::json(nullptr)}}},
+        {"kind", to_string(job.kind)}, {"recipe", r.name}, {"recipe_version", job.recipe_version}, {"calibration", job.calibration_id},
+        {"pre_id", job.pre_id ? nlohmann::json(*job.pre_id) : nlohmann::json(nullptr)},
+        {"reprocessed_from", job.reprocessed_from ? nlohmann::json(*job.reprocessed_from) : nlohmann::json(nullptr)}}},
       {"options",
        {{"grid_mm", o.grid_mm}, {"diameter_mm", o.diameter_mm}, {"edge_exclusion_mm", o.edge_exclusion_mm},
         {"integrator", to_string(o.integrator)}, {"iterations", o.iterations}, {"curvature_window", o.curvature.window},
-        {"screen_sag", screen_model_.sag.has_value()}, {"seed_mm", {o.seed_x_mm, o.seed_y_mm, o.seed_z_mm}}}},
+        {"screen_sag", job.screen.sag.has_value()}, {"seed_mm", {o.seed_x_mm, o.seed_y_mm, o.seed_z_mm}}}},
       {"recipe", recipe_to_json(r)}};
   // A post's stress, before anything is written: the pre as stored, this
   // measurement as computed (the same maps its files will hold).
@@ -547,11 +707,17 @@ void Controller::run_processing(Job& job) {
     PMD_TRY(write_measurement_files(dir, *m, extra));
     if (r.keep_raw_frames) {
       fs::create_directories(dir / "frames");
+      std::vector<std::string> files;
       for (std::size_t k = 0; k < job.capture.images.size(); ++k) {
         char name[32];
         std::snprintf(name, sizeof name, "frame_%03zu.png", k);
-        PMD_TRY(write_frame_png(dir / "frames" / name, job.capture.images[k], job.capture.bit_depth));
+        files.push_back(std::string("frames/") + name);
+        if (job.frames_dataset)
+          PMD_TRY(link_or_copy(job.frames_dir / job.frames_dataset->frames[k].file, dir / files.back()));
+        else
+          PMD_TRY(write_frame_png(dir / files.back(), job.capture.images[k], job.capture.bit_depth));
       }
+      PMD_TRY(write_text_atomic(dir / "dataset.json", dataset_to_json(raw_frames_dataset(job.camera, job.screen, o, job.capture, files)).dump(2) + "\n"));
     }
     if (stress) {
       fs::create_directories(dir / "stress");

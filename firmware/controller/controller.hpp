@@ -55,6 +55,15 @@ struct StartRequest {
   std::optional<int> recipe_version;    // unset: the latest
 };
 
+// Processing a stored measurement's raw frames again (its recipe kept
+// them) with another recipe or recipe version: a new measurement of the
+// same wafer and kind, with the calibration the frames were taken with.
+struct ReprocessRequest {
+  std::int64_t id = 0;                // the done measurement whose frames are used
+  std::string recipe;                 // empty: the recipe name it ran with
+  std::optional<int> recipe_version;  // unset: the latest of that name
+};
+
 struct StartOutcome {
   std::int64_t id = 0;
   std::optional<FaultError> error;
@@ -79,6 +88,11 @@ class Controller {
   Controller& operator=(const Controller&) = delete;
 
   StartOutcome start(const StartRequest& request);
+  // Queues the reprocessing for the worker; no hardware is touched, and a
+  // capture may start while it runs. Refused (kBusy) while a wafer is being
+  // captured or waits for the worker, while the tool is in error, or when
+  // the measurement is not done or kept no frames (kNoRawFrames).
+  StartOutcome reprocess(const ReprocessRequest& request);
   Status abort();        // the running capture (and the queued processing stops at its next checkpoint)
   Status reset_error();  // error -> ready
   ToolStatus status() const;
@@ -105,7 +119,8 @@ class Controller {
   void worker_loop();
   void run_capture(Job& job);
   void run_processing(Job& job);
-  void fail(Job& job, FaultError error);
+  void fail(Job& job, FaultError error);          // a processing failure: the hardware is not touched
+  void fail_capture(Job& job, FaultError error);  // the hardware made safe first
   void settled(const Job& job);
   void set_state(State s, std::int64_t id = 0);
   void publish_progress(std::int64_t id, double percent, const std::string& step);

@@ -44,6 +44,7 @@ enum class Fault : std::uint16_t {
   kStartWhileNotReady = 406,
   kMeasurementNotFound = 407,
   kKindInvalid = 408,
+  kNoRawFrames = 409,
   // 5xx storage
   kStoreWriteFailed = 501,
   kDiskFull = 502,

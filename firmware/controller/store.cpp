@@ -23,7 +23,9 @@ namespace fs = std::filesystem;
 
 namespace {
 
-constexpr int kSchemaVersion = 1;
+// 1: the first index; 2: measurements.reprocessed_from (added by ALTER TABLE
+// when a version-1 index is opened).
+constexpr int kSchemaVersion = 2;
 constexpr std::size_t kMaxRecipeBytes = 1u << 20;
 constexpr std::size_t kMaxErrorMessage = 1024;
 
@@ -251,6 +253,7 @@ CREATE TABLE IF NOT EXISTS measurements(
   judgement TEXT NOT NULL DEFAULT 'none' CHECK(judgement IN ('none','pass','fail')),
   pre_id INTEGER REFERENCES measurements(id),
   bytes INTEGER NOT NULL DEFAULT 0,
+  reprocessed_from INTEGER REFERENCES measurements(id),  -- schema 2: the measurement whose frames it used
   FOREIGN KEY(recipe_name, recipe_version) REFERENCES recipe_versions(name, version)
 );
 CREATE INDEX IF NOT EXISTS measurements_wafer ON measurements(wafer_id, kind, state);
@@ -262,7 +265,7 @@ CREATE INDEX IF NOT EXISTS measurements_pre ON measurements(pre_id);
 #define PMD_MEASUREMENT_COLUMNS                                                                                 \
   "id, wafer_id, lot, slot, kind, recipe_name, recipe_version, calibration_id, state, error_code, "            \
   "error_message, started_unix_ms, finished_unix_ms, stress_mean_mpa, stress_x_center_mpa, stress_y_center_mpa, " \
-  "bow_um, warp_um, radius_m, judgement, pre_id, bytes"
+  "bow_um, warp_um, radius_m, judgement, pre_id, bytes, reprocessed_from"
 
 MeasurementRecord read_row(const Stmt& s) {
   MeasurementRecord r;
@@ -288,6 +291,7 @@ MeasurementRecord read_row(const Stmt& s) {
   r.judgement = s.text(19);
   r.pre_id = s.opt_i64(20);
   r.bytes = static_cast<std::uint64_t>(s.i64(21));
+  r.reprocessed_from = s.opt_i64(22);
   return r;
 }
 
@@ -420,9 +424,16 @@ Status Store::init() {
   if (version < kSchemaVersion) {
     Txn t(db_, index_path_);
     PMD_TRY(t.begin());
+    // A version-1 index gains the column in place; CREATE ... IF NOT EXISTS
+    // then leaves its tables as they are.
+    if (version == 1) {
+      rc = sqlite3_exec(db_, "ALTER TABLE measurements ADD COLUMN reprocessed_from INTEGER REFERENCES measurements(id)", nullptr,
+                        nullptr, nullptr);
+      if (rc != SQLITE_OK) return db_error(db_, index_path_, rc, "upgrade schema 1 to 2");
+    }
     rc = sqlite3_exec(db_, kSchema, nullptr, nullptr, nullptr);
     if (rc != SQLITE_OK) return db_error(db_, index_path_, rc, "create schema");
-    rc = sqlite3_exec(db_, "PRAGMA user_version=1", nullptr, nullptr, nullptr);
+    rc = sqlite3_exec(db_, ("PRAGMA user_version=" + std::to_string(kSchemaVersion)).c_str(), nullptr, nullptr, nullptr);
     if (rc != SQLITE_OK) return db_error(db_, index_path_, rc, "set schema version");
     PMD_TRY(t.commit());
   }
@@ -666,6 +677,7 @@ Expected<std::int64_t> Store::begin_measurement(MeasurementRecord d) {
   PMD_TRY(check_printable(d.calibration_id, "calibration_id", 0, 128));
   if (d.started_unix_ms < 0) return invalid("started_unix_ms", "must not be negative");
   if (d.pre_id && d.kind != "post") return invalid("pre_id", "only a post measurement pairs with a pre");
+  if (d.reprocessed_from && *d.reprocessed_from < 1) return invalid("reprocessed_from", "must be a measurement id");
   if (d.started_unix_ms == 0) d.started_unix_ms = now_unix_ms();
 
   std::lock_guard lock(mu_);
@@ -690,11 +702,23 @@ Expected<std::int64_t> Store::begin_measurement(MeasurementRecord d) {
     if (pre->state != "done")
       return invalid("pre_id", "measurement " + std::to_string(*d.pre_id) + " is " + pre->state + ", not done");
   }
+  if (d.reprocessed_from) {
+    // Its frames are read while this one runs: it must be done (and the
+    // quota keeps it until this one ends, see enforce_quota).
+    auto src = get_locked(*d.reprocessed_from);
+    if (!src.ok()) return invalid("reprocessed_from", "no measurement " + std::to_string(*d.reprocessed_from));
+    if (src->state != "done")
+      return invalid("reprocessed_from", "measurement " + std::to_string(*d.reprocessed_from) + " is " + src->state + ", not done");
+    if (src->wafer_id != d.wafer_id || src->kind != d.kind)
+      return invalid("reprocessed_from", "measurement " + std::to_string(*d.reprocessed_from) + " is a " + src->kind + " of wafer '" +
+                                             src->wafer_id + "', not a " + d.kind + " of '" + d.wafer_id + "'");
+  }
   Stmt s(db_,
          "INSERT INTO measurements(wafer_id, lot, slot, kind, recipe_name, recipe_version, calibration_id, state, "
-         "started_unix_ms, pre_id) VALUES(?1, ?2, ?3, ?4, ?5, ?6, ?7, 'running', ?8, ?9)");
+         "started_unix_ms, pre_id, reprocessed_from) VALUES(?1, ?2, ?3, ?4, ?5, ?6, ?7, 'running', ?8, ?9, ?10)");
   s.bind(1, d.wafer_id).bind(2, d.lot).bind(3, std::int64_t{d.slot}).bind(4, d.kind).bind(5, d.recipe_name);
   s.bind(6, std::int64_t{d.recipe_version}).bind(7, d.calibration_id).bind(8, d.started_unix_ms).bind(9, d.pre_id);
+  s.bind(10, d.reprocessed_from);
   const int rc = s.step();  // autocommit: one statement, one transaction
   if (rc != SQLITE_DONE) return db_error(db_, index_path_, rc, "begin measurement");
   return static_cast<std::int64_t>(sqlite3_last_insert_rowid(db_));
@@ -795,10 +819,12 @@ Status Store::enforce_quota(std::int64_t keep_id, FinishOutcome* out) {
   std::vector<std::int64_t> victims;
   {
     // Oldest first; a pre stays while a post that is running or done refers
-    // to it (the post's stress is relative to it).
+    // to it (the post's stress is relative to it), and a measurement stays
+    // while a reprocessing of it runs (its frames are being read).
     Stmt s(db_,
            "SELECT m.id, m.bytes FROM measurements m WHERE m.state = 'done' AND m.id != ?1 AND NOT EXISTS "
-           "(SELECT 1 FROM measurements p WHERE p.pre_id = m.id AND p.state IN ('running', 'done')) "
+           "(SELECT 1 FROM measurements p WHERE p.pre_id = m.id AND p.state IN ('running', 'done')) AND NOT EXISTS "
+           "(SELECT 1 FROM measurements r WHERE r.reprocessed_from = m.id AND r.state = 'running') "
            "ORDER BY m.id");
     s.bind(1, keep_id);
     int rc = SQLITE_DONE;

@@ -74,6 +74,9 @@ struct MeasurementRecord {
   std::string judgement = "none";      // "none" | "pass" | "fail"
   std::optional<std::int64_t> pre_id;  // a post measurement: the pre it was paired with
   std::uint64_t bytes = 0;             // size of its result directory (sum of file sizes)
+  // A reprocessing: the done measurement of the same wafer and kind whose
+  // raw frames it processed again.
+  std::optional<std::int64_t> reprocessed_from;
 };
 
 struct MeasurementQuery {
@@ -131,6 +134,8 @@ class Store {
   // that pre_id is a "done" pre of the same wafer; commits a "running" row
   // and returns its id. started_unix_ms = 0 means now. id, state, metrics,
   // judgement, bytes, errors and finished time of the draft are ignored.
+  // reprocessed_from, if set, must be a done measurement of the same wafer
+  // id and kind; the quota keeps it while this one runs.
   Expected<std::int64_t> begin_measurement(MeasurementRecord draft);
 
   // Writes results/<id> through `fill` (given a temporary directory to fill;

@@ -10,6 +10,7 @@
 #include <ctime>
 #include <fstream>
 #include <thread>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <nlohmann/json.hpp>
@@ -206,6 +207,110 @@ TEST_F(SimToolController, AbortLeavesTheToolReady) {
   EXPECT_EQ(m.error_code, code(Fault::kAbortedByOperator));
   EXPECT_EQ(controller_->status().state, State::kReady);
   EXPECT_FALSE(*world()->output("vacuum"));
+}
+
+std::string file_bytes(const fs::path& p) { return must(pmd::read_text(p), p.string()); }
+
+// Reprocessing (issue 10 item 5): a post whose recipe kept its raw frames,
+// processed again with the same recipe version, gives the very same files;
+// with another version, the same maps judged by its limits and its edge
+// exclusion, and a grid its pre does not share refused as that
+// measurement's failure. The frames are the source's (hard links), stored as a dataset
+// that pmd-lab can read. The bad requests are refused with their codes, and
+// a reprocessing that fails is its measurement's failure, not the tool's.
+TEST_F(SimToolController, ReprocessingStoredFramesGivesTheSameMapsOrThoseOfAnotherRecipe) {
+  Recipe keep = default_sim_recipe(200);
+  keep.name = "keep-200";
+  keep.keep_raw_frames = true;
+  const int v1 = must(controller_->store().put_recipe(keep.name, recipe_to_json(keep).dump()), "put v1");
+  const MeasurementRecord pre = measure("sim-200-100", MeasurementKind::kPre);  // no frames kept
+  ASSERT_EQ(pre.state, "done") << pre.error_message;
+  const MeasurementRecord post = measure("sim-200-100", MeasurementKind::kPost, keep.name);
+  ASSERT_EQ(post.state, "done") << post.error_message;
+  const fs::path src = controller_->store().result_dir(post.id);
+  ASSERT_TRUE(fs::exists(src / "dataset.json"));
+
+  auto reprocess = [&](ReprocessRequest r) {
+    const StartOutcome s = controller_->reprocess(r);
+    if (!s.ok()) throw std::runtime_error("reprocess: " + s.error->message());
+    return must(controller_->wait(s.id, 300000ms), "wait");
+  };
+  ReprocessRequest same;
+  same.id = post.id;
+  const MeasurementRecord again = reprocess(same);
+  ASSERT_EQ(again.state, "done") << again.error_message;
+  EXPECT_EQ(again.reprocessed_from, post.id);
+  EXPECT_EQ(again.pre_id, post.pre_id);
+  EXPECT_EQ(again.kind, "post");
+  EXPECT_EQ(again.wafer_id, post.wafer_id);
+  EXPECT_EQ(again.recipe_version, v1);
+  EXPECT_EQ(again.calibration_id, post.calibration_id);
+  EXPECT_EQ(again.stress_mean_mpa, post.stress_mean_mpa);
+  EXPECT_EQ(again.bow_um, post.bow_um);
+  const fs::path dst = controller_->store().result_dir(again.id);
+  for (const char* f : {"height.tif", "slope_x.tif", "mean_curvature.tif", "stress/stress_mean.tif", "dataset.json"})
+    EXPECT_EQ(file_bytes(dst / f), file_bytes(src / f)) << f;
+  struct stat a {}, b {};
+  ASSERT_EQ(::stat((src / "frames" / "frame_000.png").c_str(), &a), 0);
+  ASSERT_EQ(::stat((dst / "frames" / "frame_000.png").c_str(), &b), 0);
+  EXPECT_EQ(a.st_ino, b.st_ino) << "the frames are the source's, linked";
+
+  // Another version: a wider edge exclusion and a stress limit the film
+  // exceeds. Same maps and stress, bow and warp of the new exclusion, and
+  // the judgement of the new limit.
+  Recipe judged = keep;
+  judged.edge_exclusion_mm = 10;
+  judged.stress_mpa = Limit{std::nullopt, 50.0};
+  const int v2 = must(controller_->store().put_recipe(keep.name, recipe_to_json(judged).dump()), "put v2");
+  ASSERT_EQ(v2, v1 + 1);
+  const MeasurementRecord other = reprocess(same);  // the latest version of the name
+  ASSERT_EQ(other.state, "done") << other.error_message;
+  EXPECT_EQ(other.recipe_version, v2);
+  EXPECT_EQ(other.judgement, "fail");
+  EXPECT_EQ(post.judgement, "none");
+  EXPECT_EQ(other.stress_mean_mpa, post.stress_mean_mpa);
+  EXPECT_NE(other.warp_um, post.warp_um);
+  const json summary = must(jf::read_json_file(controller_->store().result_dir(other.id) / "summary.json"), "summary");
+  EXPECT_EQ(summary["options"]["edge_exclusion_mm"].get<double>(), 10.0);
+  EXPECT_EQ(summary["measurement"]["reprocessed_from"].get<std::int64_t>(), post.id);
+  EXPECT_EQ(file_bytes(controller_->store().result_dir(other.id) / "height.tif"), file_bytes(src / "height.tif"));
+  // A grid other than its pre's: the post's stress cannot be formed, said
+  // as that measurement's failure; the tool stays ready.
+  Recipe coarse = keep;
+  coarse.grid_mm = 1.0;
+  ASSERT_EQ(must(controller_->store().put_recipe(keep.name, recipe_to_json(coarse).dump()), "put v3"), v2 + 1);
+  const MeasurementRecord mismatch = reprocess(same);
+  EXPECT_EQ(mismatch.state, "failed");
+  EXPECT_EQ(mismatch.error_code, code(Fault::kReconstructionFailed));
+  EXPECT_NE(mismatch.error_message.find("grid differs from the pre"), std::string::npos) << mismatch.error_message;
+  EXPECT_EQ(controller_->status().state, State::kReady);
+
+  auto code_of = [&](ReprocessRequest r) {
+    const StartOutcome s = controller_->reprocess(r);
+    return s.ok() ? Fault::kNone : s.error->fault;
+  };
+  ReprocessRequest bad;
+  bad.id = pre.id;
+  EXPECT_EQ(code_of(bad), Fault::kNoRawFrames);
+  bad.id = 9999;
+  EXPECT_EQ(code_of(bad), Fault::kMeasurementNotFound);
+  bad.id = post.id;
+  bad.recipe = "no-such-recipe";
+  EXPECT_EQ(code_of(bad), Fault::kRecipeNotFound);
+  bad.recipe = keep.name;
+  bad.recipe_version = 7;
+  EXPECT_EQ(code_of(bad), Fault::kRecipeNotFound);
+  same.recipe_version = v1;
+  // A frame lost from the source: that reprocessing fails, naming the file,
+  // and the tool stays ready with no fault of its own.
+  fs::remove(src / "frames" / "frame_005.png");
+  const MeasurementRecord broken = reprocess(same);
+  EXPECT_EQ(broken.state, "failed");
+  EXPECT_EQ(broken.error_code, code(Fault::kStoreCorrupt));
+  EXPECT_NE(broken.error_message.find("frame_005.png"), std::string::npos) << broken.error_message;
+  EXPECT_EQ(controller_->status().state, State::kReady);
+  EXPECT_EQ(controller_->status().last_fault, Fault::kNone);
+  EXPECT_EQ(must(controller_->store().get(post.id), "source").state, "done");
 }
 
 // The calibration pmdd is started with (docs/config.md): a good one is

@@ -472,6 +472,53 @@ TEST_F(StoreTest, QuotaPurgesOldestButKeepsAReferencedPre) {
   EXPECT_EQ(store_->recovery().purged, std::vector<std::int64_t>{small_id});
 }
 
+// A reprocessing names a done measurement of the same wafer and kind, and
+// the quota keeps that one while the reprocessing runs (its frames are
+// being read), then treats it as any other.
+TEST_F(StoreTest, ReprocessedFromIsADoneMeasurementKeptWhileItIsRead) {
+  constexpr std::size_t kFile = 500'000;
+  reopen(StoreOptions{2'500'000});
+  Store& s = *store_;
+  const auto src = measure(s, draft("W1"), kFile);
+  const auto other = measure(s, draft("W2"), kFile);
+  auto refused = [&](MeasurementRecord d, const std::string& why) {
+    auto r = s.begin_measurement(std::move(d));
+    if (r.ok()) return std::string("accepted");
+    EXPECT_EQ(r.error().field, "reprocessed_from");
+    return r.error().reason.find(why) != std::string::npos ? std::string() : r.error().message();
+  };
+  MeasurementRecord d = draft("W1");
+  d.reprocessed_from = 999;
+  EXPECT_EQ(refused(d, "no measurement 999"), "");
+  d.reprocessed_from = 0;
+  EXPECT_EQ(refused(d, "must be a measurement id"), "");
+  d.reprocessed_from = src;
+  d.wafer_id = "W2";
+  EXPECT_EQ(refused(d, "of wafer 'W1'"), "");
+  d.wafer_id = "W1";
+  d.kind = "pre";
+  EXPECT_EQ(refused(d, "is a single"), "");
+  const auto running = must(s.begin_measurement(draft("W9")), "begin running");
+  must(s.fail_measurement(running, "failed", 42, "test"), "fail");
+  MeasurementRecord of_failed = draft("W9");
+  of_failed.reprocessed_from = running;
+  EXPECT_EQ(refused(of_failed, "is failed, not done"), "");
+
+  MeasurementRecord again = draft("W1");
+  again.reprocessed_from = src;
+  const auto rep = must(s.begin_measurement(again), "begin reprocess");
+  // Over the quota while the reprocessing runs: the oldest that may go is
+  // `other`, not its source.
+  const auto third = must(s.begin_measurement(draft("W3")), "begin third");
+  const auto out = must(s.finish_measurement(third, [&](const fs::path& dir) { return test::write_pattern(dir, third, 2, kFile); }, {}),
+                        "third");
+  EXPECT_EQ(out.purged, std::vector<std::int64_t>{other});
+  EXPECT_EQ(must(s.get(src), "src").state, "done");
+  const auto out2 = must(s.finish_measurement(rep, [&](const fs::path& dir) { return test::write_pattern(dir, rep, 2, kFile); }, {}),
+                         "reprocess");
+  EXPECT_EQ(out2.purged, std::vector<std::int64_t>{src}) << "done reading: the oldest again";
+}
+
 TEST_F(StoreTest, BadInputIsRefusedNamingTheField) {
   Store& s = *store_;
   auto refused = [&](MeasurementRecord d, const std::string& field) {
@@ -616,13 +663,49 @@ TEST(StoreOpen, IndexOfANewerSchemaIsRefused) {
   { auto s = open_store(tmp.path()); }
   sqlite3* db = nullptr;
   ASSERT_EQ(sqlite3_open((tmp.path() / "index.sqlite").c_str(), &db), SQLITE_OK);
-  ASSERT_EQ(sqlite3_exec(db, "PRAGMA user_version=2", nullptr, nullptr, nullptr), SQLITE_OK);
+  ASSERT_EQ(sqlite3_exec(db, "PRAGMA user_version=3", nullptr, nullptr, nullptr), SQLITE_OK);
   sqlite3_close(db);
   auto opened = Store::open(tmp.path());
   ASSERT_FALSE(opened.ok());
   EXPECT_EQ(opened.error().code, ErrorCode::kFormat);
   EXPECT_EQ(opened.error().message(),
-            (tmp.path() / "index.sqlite").string() + ": schema version 2 is newer than this pmdd's (1)");
+            (tmp.path() / "index.sqlite").string() + ": schema version 3 is newer than this pmdd's (2)");
+}
+
+// An index of schema 1 (before reprocessed_from) is upgraded in place at
+// open: its rows and files stay, the new column is empty, and it takes
+// reprocessings at once.
+TEST(StoreOpen, IndexOfSchemaOneIsUpgradedKeepingEverything) {
+  TempDir tmp;
+  std::int64_t old_id = 0;
+  {
+    auto s = open_store(tmp.path());
+    must(s->put_recipe("std", R"({"grid_mm": 2})"), "put");
+    old_id = measure(*s, draft("W1"));
+  }
+  sqlite3* db = nullptr;
+  ASSERT_EQ(sqlite3_open((tmp.path() / "index.sqlite").c_str(), &db), SQLITE_OK);
+  ASSERT_EQ(sqlite3_exec(db, "ALTER TABLE measurements DROP COLUMN reprocessed_from; PRAGMA user_version=1", nullptr, nullptr, nullptr),
+            SQLITE_OK);
+  sqlite3_close(db);
+  auto s = open_store(tmp.path());
+  const MeasurementRecord old = must(s->get(old_id), "old");
+  EXPECT_EQ(old.state, "done");
+  EXPECT_EQ(old.stress_mean_mpa, 100.0 + static_cast<double>(old_id));
+  EXPECT_FALSE(old.reprocessed_from);
+  EXPECT_EQ(test::check_pattern(s->result_dir(old_id), old_id, 2, 1000), "");
+  MeasurementRecord again = draft("W1");
+  again.reprocessed_from = old_id;
+  const auto id = measure(*s, again);
+  EXPECT_EQ(must(s->get(id), "again").reprocessed_from, old_id);
+  s.reset();
+  ASSERT_EQ(sqlite3_open((tmp.path() / "index.sqlite").c_str(), &db), SQLITE_OK);
+  sqlite3_stmt* st = nullptr;
+  ASSERT_EQ(sqlite3_prepare_v2(db, "PRAGMA user_version", -1, &st, nullptr), SQLITE_OK);
+  ASSERT_EQ(sqlite3_step(st), SQLITE_ROW);
+  EXPECT_EQ(sqlite3_column_int(st, 0), 2);
+  sqlite3_finalize(st);
+  sqlite3_close(db);
 }
 
 TEST(StoreOpen, SecondStoreOnTheSameDirectoryIsBusy) {
