@@ -103,6 +103,7 @@ void to_proto(const controller::MeasurementRecord& r, v1::Measurement* m) {
   if (r.radius_m) m->set_radius_m(*r.radius_m);
   m->set_judgement(judgement(r.judgement, r.state));
   if (r.pre_id) m->set_pre_id(*r.pre_id);
+  if (r.reprocessed_from) m->set_reprocessed_from_id(*r.reprocessed_from);
   m->set_bytes(r.bytes);
 }
 

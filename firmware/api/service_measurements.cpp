@@ -1,8 +1,10 @@
 // Measurements: start, watch, abort, the records and their files. A
 // result directory is immutable once its measurement is done, so every
 // fetch of one object returns the same bytes and resumes by offset.
+#include <limits>
 #include <algorithm>
 #include <cstring>
+#include <limits>
 
 #include <spdlog/spdlog.h>
 
@@ -331,8 +333,22 @@ class MeasurementsService final : public v1::Measurements::Service {
     });
   }
 
-  grpc::Status Reprocess(grpc::ServerContext* ctx, const v1::ReprocessRequest*, v1::ReprocessResponse*) override {
-    return not_yet(s_, ctx, v1::Measurements::service_full_name(), "Reprocess");
+  grpc::Status Reprocess(grpc::ServerContext* ctx, const v1::ReprocessRequest* req, v1::ReprocessResponse* out) override {
+    Caller caller;
+    if (auto st = s_.check(ctx, v1::Measurements::service_full_name(), "Reprocess", &caller); !st.ok()) return st;
+    controller::ReprocessRequest r;
+    r.id = req->id();
+    r.recipe = req->recipe_name();
+    if (req->has_recipe_version()) {
+      if (req->recipe_version() < 1 || req->recipe_version() > static_cast<std::uint32_t>(std::numeric_limits<int>::max()))
+        return status(fault(Fault::kRecipeNotFound, invalid("recipe_version", "must be >= 1, got " + std::to_string(req->recipe_version()))));
+      r.recipe_version = static_cast<int>(req->recipe_version());
+    }
+    const controller::StartOutcome o = s_.controller.reprocess(r);
+    if (!o.ok()) return status(*o.error);
+    spdlog::info("API: measurement {} reprocesses {} with {} ({} by {})", o.id, r.id, r.recipe.empty() ? "its recipe" : r.recipe,
+                 role_name(caller.role), caller.client);
+    return record(o.id, out->mutable_measurement());
   }
 
   grpc::Status FetchFrames(grpc::ServerContext* ctx, const v1::FetchFramesRequest* req,

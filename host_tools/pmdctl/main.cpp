@@ -111,6 +111,7 @@ json to_json(const pmd::v1::Measurement& m) {
           {"radius_m", optional_number(m.has_radius_m(), m.radius_m())},
           {"judgement", pmd::to_string(m.judgement())},
           {"pre_id", m.has_pre_id() ? json(m.pre_id()) : json(nullptr)},
+          {"reprocessed_from_id", m.has_reprocessed_from_id() ? json(m.reprocessed_from_id()) : json(nullptr)},
           {"bytes", m.bytes()}};
 }
 
@@ -153,6 +154,7 @@ void print_record(const pmd::v1::Measurement& m) {
               << " m\n";
   if (m.state() == pmd::v1::MEASUREMENT_STATE_DONE) std::cout << "  judgement " << pmd::to_string(m.judgement()) << "\n";
   if (m.has_pre_id()) std::cout << "  paired with pre " << m.pre_id() << "\n";
+  if (m.has_reprocessed_from_id()) std::cout << "  reprocessed from " << m.reprocessed_from_id() << "\n";
 }
 
 pmd::Result<std::string> read_file(const std::string& path) {
@@ -356,6 +358,8 @@ int cmd_recipe_rm(const Globals& g, const std::string& name) {
   return kOk;
 }
 
+int follow(const Globals& g, pmd::Client& client, const pmd::v1::Measurement& started);
+
 struct MeasureArgs {
   std::string recipe, wafer_id, lot, kind;
   unsigned slot = 0;
@@ -385,10 +389,18 @@ int cmd_measure(const Globals& g, const MeasureArgs& a) {
                 << m->recipe_version() << ")\n";
     return kOk;
   }
+  return follow(g, **c, *m);
+}
+
+// --wait: follows a started measurement to its end (a progress bar on a
+// terminal), prints the final record; exit 1 if it failed.
+int follow(const Globals& g, pmd::Client& client, const pmd::v1::Measurement& started) {
+  const pmd::v1::Measurement* m = &started;
+  auto* c = &client;
   const bool bar = !g.json && ::isatty(STDOUT_FILENO) != 0;
   if (!g.json && !bar) std::cout << "measurement " << m->id() << " started" << std::endl;
   std::string last_step;
-  auto done = (*c)->watch(m->id(), [&](const pmd::v1::MeasurementProgress& p) {
+  auto done = c->watch(m->id(), [&](const pmd::v1::MeasurementProgress& p) {
     if (g.json || p.ended()) return true;
     if (bar) {
       const int width = 30;
@@ -416,6 +428,29 @@ int cmd_measure(const Globals& g, const MeasureArgs& a) {
     return kFailed;
   }
   return kOk;
+}
+
+struct ReprocessArgs {
+  std::int64_t id = 0;
+  std::string recipe;
+  unsigned version = 0;  // 0: the latest
+  bool wait = false;
+};
+
+int cmd_reprocess(const Globals& g, const ReprocessArgs& a) {
+  auto c = connect(g);
+  if (!c) return report(g, c.error());
+  auto m = (*c)->reprocess(a.id, a.recipe, a.version > 0 ? std::optional<std::uint32_t>(a.version) : std::nullopt);
+  if (!m) return report(g, m.error(), "reprocess " + std::to_string(a.id));
+  if (!a.wait) {
+    if (g.json)
+      std::cout << json{{"ok", true}, {"measurement", to_json(*m)}}.dump(2) << "\n";
+    else
+      std::cout << "measurement " << m->id() << " reprocesses " << a.id << " (recipe " << m->recipe_name() << " v" << m->recipe_version()
+                << ")\n";
+    return kOk;
+  }
+  return follow(g, **c, *m);
 }
 
 struct ListArgs {
@@ -659,11 +694,13 @@ int main(int argc, char** argv) {
   fetch->add_option("--out", out, "FILE.tif (the stored float32 TIFF), FILE.csv (x_mm,y_mm,value) or FILE.png (a heatmap)")->required();
   fetch->callback([&] { code = cmd_fetch(g, id, map, out); });
 
-  auto* reprocess = app.add_subcommand("reprocess", "process a stored measurement's frames again (not served yet)");
-  std::string reprocess_recipe;
-  reprocess->add_option("ID", id, "measurement id")->required();
-  reprocess->add_option("--recipe", reprocess_recipe, "recipe name (default: the one it was measured with)");
-  reprocess->callback([&] { code = cmd_not_yet(g, "Measurements.Reprocess", "measurements.reprocess"); });
+  ReprocessArgs ra;
+  auto* reprocess = app.add_subcommand("reprocess", "process a stored measurement's raw frames again into a new measurement (operator)");
+  reprocess->add_option("ID", ra.id, "measurement id (its recipe kept raw frames)")->required();
+  reprocess->add_option("--recipe", ra.recipe, "recipe name (default: the one it was measured with)");
+  reprocess->add_option("--version", ra.version, "recipe version (default: the latest)")->check(CLI::PositiveNumber);
+  reprocess->add_flag("--wait", ra.wait, "follow it until it ends; exit 1 if it failed");
+  reprocess->callback([&] { code = cmd_reprocess(g, ra); });
   auto* calibrate = app.add_subcommand("calibrate", "verify or upload a calibration (not served yet)");
   calibrate->allow_extras();
   calibrate->callback([&] { code = cmd_not_yet(g, "Calibration (Upload, Activate, Verify)", "calibration.verify"); });

@@ -11,11 +11,12 @@ namespace {
 
 // The codes whose status differs from their family's (SPEC.md has the
 // reasons, one per row).
-constexpr std::array<std::pair<std::uint32_t, grpc::StatusCode>, 12> kExceptions{{
+constexpr std::array<std::pair<std::uint32_t, grpc::StatusCode>, 13> kExceptions{{
     {402, grpc::StatusCode::NOT_FOUND},            // recipe_not_found
     {405, grpc::StatusCode::FAILED_PRECONDITION},  // busy
     {406, grpc::StatusCode::FAILED_PRECONDITION},  // start_while_not_ready
     {407, grpc::StatusCode::NOT_FOUND},            // measurement_not_found
+    {409, grpc::StatusCode::FAILED_PRECONDITION},  // no_raw_frames
     {502, grpc::StatusCode::RESOURCE_EXHAUSTED},   // disk_full
     {503, grpc::StatusCode::DATA_LOSS},            // store_corrupt
     {601, grpc::StatusCode::ABORTED},              // aborted

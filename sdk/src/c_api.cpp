@@ -278,6 +278,16 @@ int pmd_start(pmd_client* c, const char* wafer_id, const char* lot, uint32_t slo
   });
 }
 
+int pmd_reprocess(pmd_client* c, int64_t id, const char* recipe, uint32_t recipe_version, int64_t* id_out) {
+  return guarded([&]() -> int {
+    if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");
+    auto m = c->client->reprocess(id, str(recipe), recipe_version > 0 ? std::optional<std::uint32_t>(recipe_version) : std::nullopt);
+    if (!m.ok()) return set_error(m.error());
+    if (id_out != nullptr) *id_out = m->id();
+    return set_ok();
+  });
+}
+
 int pmd_wait(pmd_client* c, int64_t id, int32_t timeout_ms, pmd_measurement* out) {
   return guarded([&]() -> int {
     if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");

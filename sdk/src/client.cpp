@@ -364,6 +364,16 @@ Result<v1::Measurement> Client::start(const StartOptions& o) {
   return r->measurement();
 }
 
+Result<v1::Measurement> Client::reprocess(std::int64_t id, const std::string& recipe, std::optional<std::uint32_t> version) {
+  v1::ReprocessRequest req;
+  req.set_id(id);
+  req.set_recipe_name(recipe);
+  if (version) req.set_recipe_version(*version);
+  auto r = impl_->unary<v1::ReprocessResponse>(req, [&](auto* c, const auto& q, auto* a) { return impl_->measurements->Reprocess(c, q, a); });
+  if (!r.ok()) return r.error();
+  return r->measurement();
+}
+
 namespace {
 
 // One measurement followed until it ends; `deadline` max(): none.

@@ -458,6 +458,40 @@ def test_fetch_frames_resumes_inside_a_frame(viewer, with_frames):
     assert [(r.frame_index, r.offset) for r in broken.requests] == [(0, 0), (1, 2 * chunk)]
 
 
+def test_reprocess(daemon, operator, viewer, with_frames):
+    """Measurements.Reprocess: the same frames and recipe version give the
+    same maps; another version its own judgement; the refusals carry their
+    fault."""
+    mid = with_frames.id
+    with pytest.raises(pmd.PmdError) as e:
+        viewer.measurements.reprocess(mid)
+    assert e.value.code == grpc.StatusCode.PERMISSION_DENIED
+    again = operator.measurements.wait(operator.measurements.reprocess(mid).id, MEASURE_TIMEOUT_S)
+    assert pmd.state_name(again.state) == "done", f"{again}\n{daemon.log_tail()}"
+    assert again.HasField("reprocessed_from_id") and again.reprocessed_from_id == mid
+    assert (again.wafer_id, again.kind, again.recipe_version) == (with_frames.wafer_id, with_frames.kind, with_frames.recipe_version)
+    assert viewer.measurements.fetch_map_bytes(again.id, "height").data == viewer.measurements.fetch_map_bytes(mid, "height").data
+    with daemon.client("engineer") as eng:
+        recipe = eng.recipes.get_json("pytest-frames")
+        recipe["limits"] = {"bow_um": {"max": 0.001}}
+        v2 = eng.recipes.put(recipe).version
+    judged = operator.measurements.wait(operator.measurements.reprocess(mid, recipe_version=v2).id, MEASURE_TIMEOUT_S)
+    assert pmd.state_name(judged.state) == "done" and judged.recipe_version == v2
+    assert judged.judgement == measurements_pb2.JUDGEMENT_FAIL and with_frames.judgement == measurements_pb2.JUDGEMENT_NONE
+    with pytest.raises(pmd.PmdError) as e:
+        operator.measurements.reprocess(10 ** 12)
+    assert e.value.code == grpc.StatusCode.NOT_FOUND and e.value.fault == 407
+    with pytest.raises(pmd.PmdError) as e:
+        operator.measurements.reprocess(mid, recipe_version=99)
+    assert e.value.code == grpc.StatusCode.NOT_FOUND and e.value.fault == 402
+
+
+def test_reprocess_of_a_result_without_frames(operator, measured):
+    with pytest.raises(pmd.PmdError) as e:
+        operator.measurements.reprocess(measured["pre"].id)
+    assert e.value.code == grpc.StatusCode.FAILED_PRECONDITION and e.value.fault == 409 and e.value.field == "id"
+
+
 # -- Compatibility (SPEC.md "Compatibility") -----------------------------------
 #
 # An older peer is built here from the v1 .proto files with one field

@@ -213,6 +213,10 @@ class Client {
   // Measurements
   // The accepted (running) record.
   Result<v1::Measurement> start(const StartOptions& options);
+  // A stored measurement's raw frames processed again (SPEC.md
+  // "Reprocess"): the accepted (running) record of the new measurement.
+  // recipe empty: the one it ran with; version unset: the latest.
+  Result<v1::Measurement> reprocess(std::int64_t id, const std::string& recipe = {}, std::optional<std::uint32_t> version = {});
   // Follows measurement `id` until it ends and returns its final record;
   // `on_progress` sees every message (false: stop watching, CANCELLED).
   // A lost stream is watched again (fetch_retries times).

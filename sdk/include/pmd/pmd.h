@@ -148,6 +148,11 @@ enum { PMD_MEAS_RUNNING = 1, PMD_MEAS_DONE = 2, PMD_MEAS_FAILED = 3, PMD_MEAS_AB
 PMD_EXPORT int pmd_start(pmd_client* client, const char* wafer_id, const char* lot, uint32_t slot, int kind,
                          const char* recipe, int64_t* id_out);
 
+/* Processes stored measurement `id`'s raw frames again into a new
+ * measurement (its recipe kept them); *id_out is the new id. recipe NULL
+ * or "": the one it ran with; recipe_version 0: the latest. */
+PMD_EXPORT int pmd_reprocess(pmd_client* client, int64_t id, const char* recipe, uint32_t recipe_version, int64_t* id_out);
+
 typedef struct pmd_measurement {
   int64_t id;
   char wafer_id[40];

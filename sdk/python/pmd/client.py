@@ -378,6 +378,16 @@ class Measurements:
             request.recipe_version = recipe_version
         return self._c._unary(self._stub.Start, request).measurement
 
+    def reprocess(self, id, recipe=None, recipe_version=None):
+        """Measurements.Reprocess: processes stored measurement `id`'s raw
+        frames again (its recipe kept them) into a new measurement; returns
+        its `running` record (reprocessed_from_id = id). recipe None: the
+        one it ran with; recipe_version None: the latest."""
+        request = measurements_pb2.ReprocessRequest(id=id, recipe_name=recipe or "")
+        if recipe_version is not None:
+            request.recipe_version = recipe_version
+        return self._c._unary(self._stub.Reprocess, request).measurement
+
     def watch(self, id):
         """Measurements.Watch: a Stream of pmd.v1.MeasurementProgress, the last
         with `ended` and the final record."""

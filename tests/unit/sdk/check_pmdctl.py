@@ -2,7 +2,8 @@
 """pmdctl against a live pmdd (docs/pmdctl.md): status --json, recipe put,
 measure --wait, results list --json, fetch to .tif/.png/.csv, and the
 exit codes of bad input: an unknown map (1, naming the map), a wrong token
-(4), no daemon (3), bad usage (2), reprocess (5).
+(4), no daemon (3), bad usage (2), calibrate (5); reprocess of a result with
+frames (--wait, the same height.tif) and without (1, 409).
 
     check_pmdctl.py PMDCTL PMDD      (PMD_SDK_TEST_PMDD overrides PMDD)
 """
@@ -144,7 +145,32 @@ try:
     check("tokens" in p.stderr, "says which file")
 
     p = run("reprocess", str(mid), *base)
-    check(p.returncode == 5 and "UNIMPLEMENTED" in p.stderr, "reprocess: exit 5 UNIMPLEMENTED: " + p.stderr)
+    check(p.returncode == 1 and "409 no_raw_frames" in p.stderr, "reprocess of a result without frames: exit 1 with 409: " + p.stderr)
+    # A measurement that keeps its frames (few: 2 periods x 2 axes x 3
+    # steps), reprocessed as it was, then with a version that is not there.
+    frames_recipe = os.path.join(work, "frames.json")
+    with open(frames_recipe, "w") as f:
+        json.dump({"name": "ctl-frames", "substrate": {"material": "si100", "thickness_um": 775},
+                   "film": {"thickness_nm": 500}, "kind": "single", "keep_raw_frames": True,
+                   "fringes": {"periods_u_px": [4224, 264], "periods_v_px": [2376, 144], "steps": 3}}, f)
+    p = run("recipe", "put", frames_recipe, *base)
+    check(p.returncode == 0, "recipe put ctl-frames: " + p.stderr)
+    p = run("measure", "--recipe", "ctl-frames", "--wafer-id", "sim-300-0", "--wait", "--json", *base)
+    check(p.returncode == 0, "measure with frames: " + p.stderr)
+    fid = json.loads(p.stdout)["measurement"]["id"]
+    p = run("reprocess", str(fid), "--wait", "--json", *base)
+    check(p.returncode == 0, "reprocess --wait: " + p.stderr)
+    r = json.loads(p.stdout)["measurement"] if p.returncode == 0 else {}
+    check(r.get("state") == "done" and r.get("reprocessed_from_id") == fid and r.get("recipe_name") == "ctl-frames",
+          "reprocessed: %s" % r)
+    if r:
+        with open(os.path.join(state, "results", str(r["id"]), "height.tif"), "rb") as a, \
+                open(os.path.join(state, "results", str(fid), "height.tif"), "rb") as b:
+            check(a.read() == b.read(), "reprocessed with the same recipe version: the same height.tif")
+    p = run("reprocess", str(fid), "--version", "9", *base)
+    check(p.returncode == 1 and "402" in p.stderr, "reprocess with a version that is not there: exit 1 with 402: " + p.stderr)
+    p = run("reprocess", str(fid), *base, "--role", "viewer")
+    check(p.returncode == 4, "reprocess as viewer: exit 4, got %d" % p.returncode)
     p = run("calibrate", *base)
     check(p.returncode == 5 and "not served" in p.stderr, "calibrate: exit 5")
     p = run("watch", "--count", "1", "--json", *base)
