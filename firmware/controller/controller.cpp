@@ -188,6 +188,15 @@ Status Controller::init() {
         return invalid(config_.calibration->string(), "is for a " + std::to_string(cal.camera.width) + " x " + std::to_string(cal.camera.height) +
                                                           " camera, this one is " + std::to_string(sensor.width) + " x " + std::to_string(sensor.height));
     }
+    if (devices_.display) {
+      // The fringes are drawn for the panel's mode and decoded in the
+      // calibration's screen pixels: they must be the same panel.
+      const hal::DisplayMode mode = devices_.display->mode();
+      if (cal.screen.width_px != mode.width || cal.screen.height_px != mode.height)
+        return invalid(config_.calibration->string(), "is for a " + std::to_string(cal.screen.width_px) + " x " +
+                                                          std::to_string(cal.screen.height_px) + " screen, the display shows " +
+                                                          std::to_string(mode.width) + " x " + std::to_string(mode.height));
+    }
     camera_model_ = cal.camera;
     screen_model_ = cal.screen;
     PMD_TRY_ASSIGN(calibration_id_, sha256_file(*config_.calibration));

@@ -355,6 +355,9 @@ TEST(ControllerCalibration, AGoodOneIsUsedAndAStaleForeignOrCorruptOneIsRefusedB
   CalibrationFile foreign = good;
   foreign.camera.width += 16;
   must(write_calibration_file(dir / "foreign.json", foreign), "write foreign");
+  CalibrationFile other_panel = good;
+  other_panel.screen.width_px /= 2;
+  must(write_calibration_file(dir / "panel.json", other_panel), "write other panel");
   {
     const std::string text = must(read_text(good_file), "read good");
     std::ofstream(dir / "corrupt.json") << text.substr(0, text.size() / 2);
@@ -362,6 +365,7 @@ TEST(ControllerCalibration, AGoodOneIsUsedAndAStaleForeignOrCorruptOneIsRefusedB
   const Case cases[] = {
       {"stale", dir / "stale.json", 30.0, "days old"},
       {"another camera", dir / "foreign.json", std::nullopt, "camera"},
+      {"another screen", dir / "panel.json", std::nullopt, "screen, the display shows"},
       {"corrupted", dir / "corrupt.json", std::nullopt, ""},
       {"missing", dir / "none.json", std::nullopt, ""},
   };

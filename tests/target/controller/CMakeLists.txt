@@ -1,0 +1,10 @@
+# pmdd's engine on the rig's real backends: drm, gpiod (trigger and stage)
+# and arv-fake-gv-camera-0.8 over the guest's loopback.
+find_program(PMD_ARV_FAKE_GV_CAMERA arv-fake-gv-camera-0.8 REQUIRED)
+find_program(PMD_IP ip PATHS /usr/sbin /sbin REQUIRED)
+add_executable(test_target_controller test_target_controller.cpp)
+target_link_libraries(test_target_controller PRIVATE pmd_controller GTest::gtest_main)
+target_include_directories(test_target_controller PRIVATE ${PROJECT_SOURCE_DIR}/tests/common ${PROJECT_SOURCE_DIR}/tests/target/hal)
+target_compile_definitions(test_target_controller PRIVATE PMD_ARV_FAKE_GV_CAMERA="${PMD_ARV_FAKE_GV_CAMERA}" PMD_IP="${PMD_IP}")
+pmd_warnings(test_target_controller)
+pmd_add_target_test(NAME target_controller COMMAND $<TARGET_FILE:test_target_controller> TIMEOUT 400)
