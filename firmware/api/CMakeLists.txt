@@ -3,7 +3,7 @@
 # server reflection comes from libgrpc++_reflection (Debian's
 # libgrpc++-dev ships it without a pkg-config file of its own).
 find_library(PMD_GRPCPP_REFLECTION grpc++_reflection REQUIRED)
-add_library(pmd_api STATIC access.cpp convert.cpp server.cpp service_tool.cpp service_recipes.cpp service_measurements.cpp)
+add_library(pmd_api STATIC access.cpp convert.cpp request_ids.cpp server.cpp service_tool.cpp service_recipes.cpp service_measurements.cpp)
 target_include_directories(pmd_api PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/firmware>)
 target_link_libraries(pmd_api PUBLIC pmd_controller pmd_protocol PRIVATE ${PMD_GRPCPP_REFLECTION} spdlog::spdlog)
 target_compile_definitions(pmd_api PRIVATE PMD_VERSION="${PROJECT_VERSION}")

@@ -127,10 +127,24 @@ class MeasurementsService final : public v1::Measurements::Service {
     r.kind = *kind;
     r.recipe = req->recipe_name();
     if (req->has_recipe_version()) r.recipe_version = static_cast<int>(req->recipe_version());
-    const controller::StartOutcome o = s_.controller.start(r);
-    if (!o.ok()) return status(*o.error);
-    spdlog::info("API: measurement {} of {} started by {} ({})", o.id, r.wafer_id, role_name(caller.role), caller.client);
-    return record(o.id, out->mutable_measurement());
+    const std::string params = r.wafer_id + '\n' + r.lot + '\n' + std::to_string(r.slot) + '\n' + std::to_string(req->kind()) + '\n' +
+                               r.recipe + '\n' + (r.recipe_version ? std::to_string(*r.recipe_version) : "latest");
+    grpc::Status refused;
+    auto o = s_.request_ids.once("Start", req->request_id(), params, [&]() -> std::optional<std::int64_t> {
+      const controller::StartOutcome started = s_.controller.start(r);
+      if (!started.ok()) {
+        refused = status(*started.error);
+        return std::nullopt;
+      }
+      return started.id;
+    });
+    if (!o.ok()) return status(o.error());
+    if (o->failed) return refused;
+    if (o->repeated)
+      spdlog::info("API: Start request {} again from {}: measurement {}", req->request_id(), caller.client, o->id);
+    else
+      spdlog::info("API: measurement {} of {} started by {} ({})", o->id, r.wafer_id, role_name(caller.role), caller.client);
+    return record(o->id, out->mutable_measurement());
   }
 
   grpc::Status Watch(grpc::ServerContext* ctx, const v1::WatchMeasurementRequest* req,
@@ -344,11 +358,22 @@ class MeasurementsService final : public v1::Measurements::Service {
         return status(fault(Fault::kRecipeNotFound, invalid("recipe_version", "must be >= 1, got " + std::to_string(req->recipe_version()))));
       r.recipe_version = static_cast<int>(req->recipe_version());
     }
-    const controller::StartOutcome o = s_.controller.reprocess(r);
-    if (!o.ok()) return status(*o.error);
-    spdlog::info("API: measurement {} reprocesses {} with {} ({} by {})", o.id, r.id, r.recipe.empty() ? "its recipe" : r.recipe,
-                 role_name(caller.role), caller.client);
-    return record(o.id, out->mutable_measurement());
+    const std::string params = std::to_string(r.id) + '\n' + r.recipe + '\n' + (r.recipe_version ? std::to_string(*r.recipe_version) : "latest");
+    grpc::Status refused;
+    auto o = s_.request_ids.once("Reprocess", req->request_id(), params, [&]() -> std::optional<std::int64_t> {
+      const controller::StartOutcome started = s_.controller.reprocess(r);
+      if (!started.ok()) {
+        refused = status(*started.error);
+        return std::nullopt;
+      }
+      return started.id;
+    });
+    if (!o.ok()) return status(o.error());
+    if (o->failed) return refused;
+    if (!o->repeated)
+      spdlog::info("API: measurement {} reprocesses {} with {} ({} by {})", o->id, r.id, r.recipe.empty() ? "its recipe" : r.recipe,
+                   role_name(caller.role), caller.client);
+    return record(o->id, out->mutable_measurement());
   }
 
   grpc::Status FetchFrames(grpc::ServerContext* ctx, const v1::FetchFramesRequest* req,

@@ -64,6 +64,7 @@ class ToolService final : public v1::Tool::Service {
     if (t.last_fault != controller::Fault::kNone) *out->mutable_last_error() = detail(t.last_fault, t.last_message);
     out->set_current_measurement_id(t.current_id);
     out->set_progress_percent(t.progress_percent);
+    out->set_step(t.step);
     out->set_results_since_start(t.results);
     out->set_last_result_id(static_cast<std::int64_t>(t.last_result_id));
     out->set_active_calibration_id(s_.controller.calibration_id());
@@ -168,6 +169,6 @@ std::unique_ptr<grpc::Service> make_tool_service(Shared& s) { return std::make_u
 std::unique_ptr<grpc::Service> make_calibration_service(Shared& s) { return std::make_unique<CalibrationService>(s); }
 std::unique_ptr<grpc::Service> make_config_service(Shared& s) { return std::make_unique<ConfigService>(s); }
 
-std::vector<std::string> capabilities() { return {"measurements.fetch_map", "measurements.fetch_frames", "measurements.reprocess"}; }
+std::vector<std::string> capabilities() { return {"measurements.fetch_map", "measurements.fetch_frames", "measurements.reprocess", "measurements.start_request_id"}; }
 
 }  // namespace pmd::api

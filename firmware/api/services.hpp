@@ -12,6 +12,7 @@
 #include <nlohmann/json.hpp>
 
 #include "api/access.hpp"
+#include "api/request_ids.hpp"
 #include "api/server.hpp"
 #include "controller/controller.hpp"
 
@@ -22,6 +23,7 @@ struct Shared {
   ApiConfig config;
   Access access;
   AuditLog audit;
+  RequestIds request_ids;  // Start and Reprocess made idempotent
   std::atomic<bool> stopping{false};
 
   // The caller's role for `method` ("Put") of `service` ("pmd.v1.Recipes"),

@@ -257,6 +257,7 @@ void Controller::publish_progress(std::int64_t id, double percent, const std::st
   {
     std::lock_guard lock(mu_);
     status_.progress_percent = percent;
+    status_.step = step;
     s = status_.state;
   }
   Event e;

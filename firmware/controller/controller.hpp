@@ -76,6 +76,7 @@ struct ToolStatus {
   std::string last_message;
   std::int64_t current_id = 0;      // the measurement being captured
   double progress_percent = 0;
+  std::string step;                 // of the last progress ("capture 12/48", "decode and reconstruct", ...)
   std::uint64_t results = 0;        // results made durable since start
   std::uint64_t last_result_id = 0;
 };

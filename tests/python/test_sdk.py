@@ -486,6 +486,36 @@ def test_reprocess(daemon, operator, viewer, with_frames):
     assert e.value.code == grpc.StatusCode.NOT_FOUND and e.value.fault == 402
 
 
+def test_a_retried_start_with_its_request_id_starts_nothing_new(daemon, operator, viewer, with_frames):
+    """StartRequest.request_id (capability measurements.start_request_id):
+    the same id and request answer the first measurement; the id with
+    another request, or a bad id, is refused naming request_id. GetStatus
+    names the step while it runs."""
+    assert "measurements.start_request_id" in viewer.info().capabilities
+    first = operator.measurements.start("sim-300-0", recipe="pytest-frames", request_id="pytest-retry-1")
+    steps = set()
+    while True:
+        s = viewer.status()
+        if s.current_measurement_id == first.id and s.step:
+            steps.add(s.step)
+        if pmd.state_name(viewer.measurements.get(first.id).state) != "running":
+            break
+        time.sleep(0.05)
+    again = operator.measurements.start("sim-300-0", recipe="pytest-frames", request_id="pytest-retry-1")
+    assert again.id == first.id
+    assert any(step.startswith("capture ") for step in steps), steps
+    with pytest.raises(pmd.PmdError) as e:
+        operator.measurements.start("sim-300-1", recipe="pytest-frames", request_id="pytest-retry-1")
+    assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT and e.value.field == "request_id"
+    with pytest.raises(pmd.PmdError) as e:
+        operator.measurements.start("sim-300-0", recipe="pytest-frames", request_id="x" * 65)
+    assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT and e.value.field == "request_id"
+    done = operator.measurements.wait(first.id, MEASURE_TIMEOUT_S)
+    assert pmd.state_name(done.state) == "done", f"{done}\n{daemon.log_tail()}"
+    listed = [m.id for m in viewer.measurements.list(wafer_id="sim-300-0")]
+    assert listed.count(first.id) == 1 and len([i for i in listed if i > first.id]) == 0
+
+
 def test_reprocess_of_a_result_without_frames(operator, measured):
     with pytest.raises(pmd.PmdError) as e:
         operator.measurements.reprocess(measured["pre"].id)
