@@ -1,6 +1,7 @@
 // Tool (info, status, events), Calibration (the list) and Config (read).
 #include <unistd.h>
 
+#include <algorithm>
 #include <set>
 
 #include <google/protobuf/descriptor.h>
@@ -8,7 +9,9 @@
 
 #include "api/convert.hpp"
 #include "api/services.hpp"
+#include "dataset/calibration_file.hpp"
 #include "pmd/protocol/api.hpp"
+#include "pmd/protocol/crc32c.hpp"
 #include "pmd/v1/calibration.grpc.pb.h"
 #include "pmd/v1/config.grpc.pb.h"
 #include "pmd/v1/tool.grpc.pb.h"
@@ -108,35 +111,105 @@ class ToolService final : public v1::Tool::Service {
   Shared& s_;
 };
 
+// A stored calibration as the API shows it: what the file itself says
+// (date, camera and panel sizes) read from it.
+void to_proto(const controller::StoredCalibration& c, bool active, v1::CalibrationInfo* out) {
+  out->set_id(c.id);
+  out->set_label(c.label);
+  out->set_uploaded_unix_ms(c.uploaded_unix_ms);
+  out->set_bytes(c.bytes);
+  out->set_active(active);
+  if (c.file.empty()) return;
+  auto cal = read_calibration_file(c.file);
+  if (!cal.ok()) return;
+  if (auto t = parse_iso8601_utc(cal->created))
+    out->set_created_unix_ms(std::chrono::duration_cast<std::chrono::milliseconds>(t->time_since_epoch()).count());
+  out->set_camera(std::to_string(cal->camera.width) + " x " + std::to_string(cal->camera.height) + " px");
+  out->set_panel(std::to_string(cal->screen.width_px) + " x " + std::to_string(cal->screen.height_px) + " px");
+}
+
 class CalibrationService final : public v1::Calibration::Service {
  public:
   explicit CalibrationService(Shared& s) : s_(s) {}
-  grpc::Status Upload(grpc::ServerContext* ctx, grpc::ServerReader<v1::UploadCalibrationRequest>*, v1::UploadCalibrationResponse*) override {
-    return not_yet(s_, ctx, v1::Calibration::service_full_name(), "Upload");
+
+  // All or nothing: the file is assembled in memory from chunks that each
+  // start where the last ended and pass their CRC32C, checked whole (size,
+  // CRC32C), validated, and only then stored.
+  grpc::Status Upload(grpc::ServerContext* ctx, grpc::ServerReader<v1::UploadCalibrationRequest>* reader,
+                      v1::UploadCalibrationResponse* out) override {
+    Caller caller;
+    if (auto st = s_.check(ctx, v1::Calibration::service_full_name(), "Upload", &caller); !st.ok()) return st;
+    v1::UploadCalibrationRequest msg;
+    if (!reader->Read(&msg) || !msg.has_header())
+      return api_error(grpc::StatusCode::INVALID_ARGUMENT, "header", "the first message must be the UploadCalibrationHeader");
+    const v1::UploadCalibrationHeader header = msg.header();
+    if (header.total_size() == 0 || header.total_size() > protocol::kMaxCalibrationBytes)
+      return api_error(grpc::StatusCode::INVALID_ARGUMENT, "header.total_size",
+                       "must be 1 .. " + std::to_string(protocol::kMaxCalibrationBytes) + " bytes, got " + std::to_string(header.total_size()));
+    std::string bytes;
+    bytes.reserve(static_cast<std::size_t>(header.total_size()));
+    while (reader->Read(&msg)) {
+      if (!msg.has_chunk()) return api_error(grpc::StatusCode::INVALID_ARGUMENT, "header", "only the first message may be a header");
+      const v1::Chunk& c = msg.chunk();
+      if (c.offset() != bytes.size())
+        return api_error(grpc::StatusCode::INVALID_ARGUMENT, "chunk.offset",
+                         std::to_string(c.offset()) + " is not where the file so far ends (" + std::to_string(bytes.size()) + ")");
+      if (bytes.size() + c.data().size() > header.total_size())
+        return api_error(grpc::StatusCode::INVALID_ARGUMENT, "chunk.data", "goes beyond header.total_size");
+      if (protocol::crc32c(c.data()) != c.crc32c())
+        return api_error(grpc::StatusCode::DATA_LOSS, "chunk.crc32c", "chunk at " + std::to_string(c.offset()) + " is damaged: send the file again");
+      bytes += c.data();
+    }
+    if (ctx->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "upload cancelled: nothing stored");
+    if (bytes.size() != header.total_size())
+      return api_error(grpc::StatusCode::INVALID_ARGUMENT, "header.total_size",
+                       "the stream ended after " + std::to_string(bytes.size()) + " of " + std::to_string(header.total_size()) + " bytes: nothing stored");
+    if (protocol::crc32c(bytes) != header.crc32c())
+      return api_error(grpc::StatusCode::DATA_LOSS, "header.crc32c", "the file's CRC32C does not match: nothing stored, send it again");
+    const controller::CalibrationOutcome o = s_.controller.upload_calibration(bytes, header.label(), header.activate());
+    if (!o.ok() && o.calibration.id.empty()) {
+      s_.audit_change(caller, "Calibration.Upload", header.label(), "refused: " + o.error->message());
+      return status(*o.error);
+    }
+    s_.audit_change(caller, "Calibration.Upload", o.calibration.id,
+                    std::string(o.created ? "stored" : "already stored") + (header.activate() ? (o.ok() ? ", activated" : ", not activated: " + o.error->message()) : ""));
+    if (!o.ok()) return status(*o.error);  // stored, but the activation was refused
+    spdlog::info("API: calibration {} {} by {} ({})", o.calibration.id, o.created ? "uploaded" : "uploaded again", role_name(caller.role), caller.client);
+    to_proto(o.calibration, s_.controller.calibration_id() == o.calibration.id, out->mutable_calibration());
+    out->set_created(o.created);
+    return grpc::Status::OK;
   }
-  grpc::Status Activate(grpc::ServerContext* ctx, const v1::ActivateCalibrationRequest*, v1::ActivateCalibrationResponse*) override {
-    return not_yet(s_, ctx, v1::Calibration::service_full_name(), "Activate");
+
+  grpc::Status Activate(grpc::ServerContext* ctx, const v1::ActivateCalibrationRequest* req, v1::ActivateCalibrationResponse* out) override {
+    Caller caller;
+    if (auto st = s_.check(ctx, v1::Calibration::service_full_name(), "Activate", &caller); !st.ok()) return st;
+    if (auto known = s_.controller.calibration_store().get(req->id()); !known.ok()) return status(known.error());
+    const controller::CalibrationOutcome o = s_.controller.activate_calibration(req->id());
+    s_.audit_change(caller, "Calibration.Activate", req->id(), o.ok() ? "activated" : "refused: " + o.error->message());
+    if (!o.ok()) return status(*o.error);
+    spdlog::info("API: calibration {} activated by {} ({})", req->id(), role_name(caller.role), caller.client);
+    to_proto(o.calibration, true, out->mutable_calibration());
+    return grpc::Status::OK;
   }
+
   grpc::Status Verify(grpc::ServerContext* ctx, const v1::VerifyCalibrationRequest*, v1::VerifyCalibrationResponse*) override {
     return not_yet(s_, ctx, v1::Calibration::service_full_name(), "Verify");
   }
+
   grpc::Status List(grpc::ServerContext* ctx, const v1::ListCalibrationsRequest*, v1::ListCalibrationsResponse* out) override {
     Caller caller;
     if (auto st = s_.check(ctx, v1::Calibration::service_full_name(), "List", &caller); !st.ok()) return st;
-    // The calibration pmdd was started with; uploads and activation are
-    // not served yet (UNIMPLEMENTED), so it is the only one.
-    const std::string& id = s_.controller.calibration_id();
-    if (!id.empty()) {
+    const std::string active = s_.controller.calibration_id();
+    auto all = s_.controller.calibrations();
+    if (!all.ok()) return status(all.error());
+    const bool listed = std::any_of(all->begin(), all->end(), [&](const auto& c) { return c.id == active; });
+    if (!listed && !active.empty()) {  // the simulator's own geometry ("sim-truth")
       auto* c = out->add_calibrations();
-      c->set_id(id);
+      c->set_id(active);
       c->set_active(true);
-      const auto& file = s_.controller.config().calibration;
-      c->set_label(file ? file->string() : "the simulator's own geometry");
-      if (file) {
-        std::error_code ec;
-        c->set_bytes(std::filesystem::file_size(*file, ec));
-      }
+      c->set_label("the simulator's own geometry");
     }
+    for (const auto& c : *all) to_proto(c, c.id == active, out->add_calibrations());
     return grpc::Status::OK;
   }
 
@@ -169,6 +242,6 @@ std::unique_ptr<grpc::Service> make_tool_service(Shared& s) { return std::make_u
 std::unique_ptr<grpc::Service> make_calibration_service(Shared& s) { return std::make_unique<CalibrationService>(s); }
 std::unique_ptr<grpc::Service> make_config_service(Shared& s) { return std::make_unique<ConfigService>(s); }
 
-std::vector<std::string> capabilities() { return {"measurements.fetch_map", "measurements.fetch_frames", "measurements.reprocess", "measurements.start_request_id"}; }
+std::vector<std::string> capabilities() { return {"measurements.fetch_map", "measurements.fetch_frames", "measurements.reprocess", "measurements.start_request_id", "calibration.upload", "calibration.activate"}; }
 
 }  // namespace pmd::api

@@ -159,7 +159,7 @@ Expected<ControllerConfig> controller_config_from_json(const nlohmann::json& j, 
   return c;
 }
 
-Controller::Controller(ControllerConfig config) : config_(std::move(config)) {}
+Controller::Controller(ControllerConfig config) : config_(std::move(config)), calibrations_(config_.state_dir) {}
 
 Expected<std::unique_ptr<Controller>> Controller::create(ControllerConfig config) {
   if (config.state_dir.empty()) return invalid("state_dir", "is required");
@@ -177,29 +177,16 @@ Status Controller::init() {
   PMD_TRY_ASSIGN(store_, Store::open(config_.state_dir, so));
   auto world = hal::sim::world_of(devices_);
   sim_ = world != nullptr;
-  if (config_.calibration) {
-    PMD_TRY_ASSIGN(CalibrationFile cal, read_calibration_file(*config_.calibration));
-    CalibrationPolicy policy;
-    policy.max_age_days = config_.calibration_max_age_days;
-    PMD_TRY(check_calibration(cal, config_.calibration->string(), policy));
-    if (devices_.camera) {
-      const auto sensor = devices_.camera->info().sensor;
-      if (cal.camera.width != sensor.width || cal.camera.height != sensor.height)
-        return invalid(config_.calibration->string(), "is for a " + std::to_string(cal.camera.width) + " x " + std::to_string(cal.camera.height) +
-                                                          " camera, this one is " + std::to_string(sensor.width) + " x " + std::to_string(sensor.height));
-    }
-    if (devices_.display) {
-      // The fringes are drawn for the panel's mode and decoded in the
-      // calibration's screen pixels: they must be the same panel.
-      const hal::DisplayMode mode = devices_.display->mode();
-      if (cal.screen.width_px != mode.width || cal.screen.height_px != mode.height)
-        return invalid(config_.calibration->string(), "is for a " + std::to_string(cal.screen.width_px) + " x " +
-                                                          std::to_string(cal.screen.height_px) + " screen, the display shows " +
-                                                          std::to_string(mode.width) + " x " + std::to_string(mode.height));
-    }
-    camera_model_ = cal.camera;
-    screen_model_ = cal.screen;
-    PMD_TRY_ASSIGN(calibration_id_, sha256_file(*config_.calibration));
+  // The active calibration: the one last activated through the API (kept
+  // in the state directory), else the config's file.
+  std::optional<fs::path> source = config_.calibration;
+  PMD_TRY_ASSIGN(const std::optional<std::string> active, calibrations_.active());
+  if (active) {
+    PMD_TRY_ASSIGN(const StoredCalibration stored, calibrations_.get(*active));
+    source = stored.file;
+  }
+  if (source) {
+    if (auto e = load_calibration(*source, source->string())) return e->error;
   } else if (sim_) {
     // The simulated tool measures with the simulator's own geometry: the
     // calibration error is the subject of docs/calibration.md, not of pmdd.
@@ -221,6 +208,138 @@ Status Controller::init() {
   worker_ = std::thread([this] { worker_loop(); });
   bus_.publish(state_event(State::kReady));
   return Status::Ok();
+}
+
+std::optional<FaultError> Controller::check_fits(const CalibrationFile& cal, const std::string& what) const {
+  CalibrationPolicy policy;
+  policy.max_age_days = config_.calibration_max_age_days;
+  if (Status s = check_calibration(cal, what, policy); !s.ok()) return fault(Fault::kCalibrationInvalid, s.error());
+  if (devices_.camera) {
+    const auto sensor = devices_.camera->info().sensor;
+    if (cal.camera.width != sensor.width || cal.camera.height != sensor.height)
+      return fault(Fault::kCalibrationMismatch, invalid(what, "is for a " + std::to_string(cal.camera.width) + " x " + std::to_string(cal.camera.height) +
+                                                                  " camera, this one is " + std::to_string(sensor.width) + " x " +
+                                                                  std::to_string(sensor.height)));
+  }
+  if (devices_.display) {
+    // The fringes are drawn for the panel's mode and decoded in the
+    // calibration's screen pixels: they must be the same panel.
+    const hal::DisplayMode mode = devices_.display->mode();
+    if (cal.screen.width_px != mode.width || cal.screen.height_px != mode.height)
+      return fault(Fault::kCalibrationMismatch, invalid(what, "is for a " + std::to_string(cal.screen.width_px) + " x " +
+                                                                  std::to_string(cal.screen.height_px) + " screen, the display shows " +
+                                                                  std::to_string(mode.width) + " x " + std::to_string(mode.height)));
+  }
+  return std::nullopt;
+}
+
+std::optional<FaultError> Controller::load_calibration(const fs::path& file, const std::string& what) {
+  auto cal = read_calibration_file(file);
+  if (!cal.ok()) return fault(Fault::kCalibrationInvalid, cal.error());
+  if (auto e = check_fits(*cal, what)) return e;
+  auto id = sha256_file(file);
+  if (!id.ok()) return fault(Fault::kCalibrationInvalid, id.error());
+  std::lock_guard lock(mu_);
+  camera_model_ = cal->camera;
+  screen_model_ = cal->screen;
+  calibration_id_ = *id;
+  calibration_file_ = file;
+  return std::nullopt;
+}
+
+std::string Controller::calibration_id() const {
+  std::lock_guard lock(mu_);
+  return calibration_id_;
+}
+
+CalibrationOutcome Controller::upload_calibration(const std::string& bytes, const std::string& label, bool activate) {
+  CalibrationOutcome out;
+  auto doc = jf::parse_json_text(bytes, "calibration");
+  if (!doc.ok()) {
+    out.error = fault(Fault::kCalibrationInvalid, doc.error());
+    return out;
+  }
+  auto cal = calibration_from_json(*doc, "calibration");
+  if (!cal.ok()) {
+    out.error = fault(Fault::kCalibrationInvalid, cal.error());
+    return out;
+  }
+  if (auto e = check_fits(*cal, "calibration")) {
+    out.error = std::move(e);
+    return out;
+  }
+  auto put = calibrations_.put(bytes, label);
+  if (!put.ok()) {
+    out.error = fault(put.error().code == ErrorCode::kNoSpace ? Fault::kDiskFull : Fault::kStoreWriteFailed, put.error());
+    return out;
+  }
+  out.calibration = put->calibration;
+  out.created = put->created;
+  if (activate) {
+    CalibrationOutcome a = activate_calibration(out.calibration.id);
+    if (!a.ok()) out.error = a.error;
+  }
+  return out;
+}
+
+CalibrationOutcome Controller::activate_calibration(const std::string& id) {
+  CalibrationOutcome out;
+  auto stored = calibrations_.get(id);
+  if (!stored.ok()) {
+    out.error = fault(Fault::kCalibrationInvalid, stored.error());
+    return out;
+  }
+  out.calibration = *stored;
+  {
+    std::lock_guard lock(mu_);
+    if (!in_flight_.empty()) {
+      out.error = fault(Fault::kBusy, Error{ErrorCode::kBusy, "state", "a measurement is in flight: activate when it has ended"});
+      return out;
+    }
+  }
+  // Checked again as it is now (age, this camera and panel), then marked
+  // active before it is used, so a restart comes back with it.
+  auto cal = read_calibration_file(stored->file);
+  if (!cal.ok()) {
+    out.error = fault(Fault::kCalibrationInvalid, cal.error());
+    return out;
+  }
+  if (auto e = check_fits(*cal, "calibration " + id)) {
+    out.error = std::move(e);
+    return out;
+  }
+  if (Status s = calibrations_.set_active(id); !s.ok()) {
+    out.error = fault(s.error().code == ErrorCode::kNoSpace ? Fault::kDiskFull : Fault::kStoreWriteFailed, s.error());
+    return out;
+  }
+  std::lock_guard lock(mu_);
+  camera_model_ = cal->camera;
+  screen_model_ = cal->screen;
+  calibration_id_ = id;
+  calibration_file_ = stored->file;
+  return out;
+}
+
+Expected<std::vector<StoredCalibration>> Controller::calibrations() const {
+  PMD_TRY_ASSIGN(std::vector<StoredCalibration> out, calibrations_.list());
+  std::string id;
+  std::optional<fs::path> file;
+  {
+    std::lock_guard lock(mu_);
+    id = calibration_id_;
+    file = calibration_file_;
+  }
+  const bool stored = std::any_of(out.begin(), out.end(), [&](const StoredCalibration& c) { return c.id == id; });
+  if (!stored && file) {
+    StoredCalibration c;
+    c.id = id;
+    c.label = file->string();
+    c.file = *file;
+    std::error_code ec;
+    c.bytes = fs::file_size(*file, ec);
+    out.insert(out.begin(), std::move(c));
+  }
+  return out;
 }
 
 Controller::~Controller() {
@@ -299,9 +418,6 @@ StartOutcome Controller::start(const StartRequest& req) {
   }
   job->recipe = std::move(std::get<LoadedRecipe>(loaded).recipe);
   job->recipe_version = std::get<LoadedRecipe>(loaded).version;
-  job->camera = camera_model_;
-  job->screen = screen_model_;
-  job->calibration_id = calibration_id_;
   job->kind = req.kind.value_or(job->recipe.kind);
   if (job->kind == MeasurementKind::kPost) {
     auto pre = store_->latest_pre(req.wafer_id);
@@ -319,6 +435,9 @@ StartOutcome Controller::start(const StartRequest& req) {
     const bool processing_full = !process_queue_.empty() || (processing_busy_ && !config_.overlap);
     if (capturing || processing_full)
       return refuse(Fault::kBusy, Error{ErrorCode::kBusy, "state", std::string("a measurement is ") + to_string(status_.state)});
+    job->camera = camera_model_;  // the active calibration, as of this start
+    job->screen = screen_model_;
+    job->calibration_id = calibration_id_;
     MeasurementRecord rec;
     rec.wafer_id = req.wafer_id;
     rec.lot = req.lot;

@@ -20,10 +20,12 @@
 
 #include <nlohmann/json.hpp>
 
+#include "controller/calibrations.hpp"
 #include "controller/events.hpp"
 #include "controller/faults.hpp"
 #include "controller/recipe.hpp"
 #include "controller/store.hpp"
+#include "dataset/calibration_file.hpp"
 #include "hal/registry.hpp"
 #include "metrology/geometry/camera.hpp"
 #include "metrology/geometry/screen.hpp"
@@ -62,6 +64,14 @@ struct ReprocessRequest {
   std::int64_t id = 0;                // the done measurement whose frames are used
   std::string recipe;                 // empty: the recipe name it ran with
   std::optional<int> recipe_version;  // unset: the latest of that name
+};
+
+// What an upload or activation of a calibration did.
+struct CalibrationOutcome {
+  std::optional<FaultError> error;  // 304 invalid or stale, 305 for another camera or screen, 405 busy
+  StoredCalibration calibration;
+  bool created = false;             // upload: new bytes (false: the same file was stored before)
+  bool ok() const { return !error; }
 };
 
 struct StartOutcome {
@@ -105,7 +115,19 @@ class Controller {
   // The calibration measurements record ("sim-truth" on the simulated tool
   // without a calibration file), whether every device is simulated, and
   // the config the controller was made with.
-  const std::string& calibration_id() const { return calibration_id_; }
+  std::string calibration_id() const;
+
+  // Calibration files (docs/config.md "Calibration"). Upload: validates
+  // (304, 305) and stores the bytes by their SHA-256, then activates them
+  // if asked. Activate: refused while a measurement is in flight (405);
+  // measurements started after it use it (each keeps the geometry it
+  // started with), and it stays active across restarts.
+  CalibrationOutcome upload_calibration(const std::string& bytes, const std::string& label, bool activate);
+  CalibrationOutcome activate_calibration(const std::string& id);
+  // The stored calibrations, newest first, and the config's file when it
+  // is the active one and was never uploaded.
+  Expected<std::vector<StoredCalibration>> calibrations() const;
+  CalibrationStore& calibration_store() { return calibrations_; }
   bool simulated() const { return sim_; }
   const ControllerConfig& config() const { return config_; }
   hal::Devices& devices() { return devices_; }
@@ -125,14 +147,22 @@ class Controller {
   void settled(const Job& job);
   void set_state(State s, std::int64_t id = 0);
   void publish_progress(std::int64_t id, double percent, const std::string& step);
+  // A calibration pmdd can measure with on these devices, or why not
+  // (304 invalid or stale, 305 another camera or screen).
+  std::optional<FaultError> check_fits(const CalibrationFile& cal, const std::string& what) const;
+  std::optional<FaultError> load_calibration(const std::filesystem::path& file, const std::string& what);
 
   ControllerConfig config_;
   hal::Devices devices_;
   std::unique_ptr<Store> store_;
   EventBus bus_;
+  CalibrationStore calibrations_;
+  // The active calibration's geometry and id: written under mu_ (an
+  // activation), read under it by start().
   CameraModel camera_model_;
   ScreenModel screen_model_;
   std::string calibration_id_;
+  std::optional<std::filesystem::path> calibration_file_;
   bool sim_ = false;
 
   mutable std::mutex mu_;

@@ -44,6 +44,12 @@ struct MdCtx {
   MdCtx& operator=(const MdCtx&) = delete;
 };
 
+bool is_hash(const std::string& s) {
+  return s.size() == 64 && std::all_of(s.begin(), s.end(), [](char ch) { return (ch >= '0' && ch <= '9') || (ch >= 'a' && ch <= 'f'); });
+}
+
+}  // namespace
+
 Expected<std::string> sha256_bytes(const std::string& bytes) {
   MdCtx c;
   unsigned char md[EVP_MAX_MD_SIZE];
@@ -53,12 +59,6 @@ Expected<std::string> sha256_bytes(const std::string& bytes) {
     return Error{ErrorCode::kInternal, "sha256", "OpenSSL digest failed"};
   return hex(md, n);
 }
-
-bool is_hash(const std::string& s) {
-  return s.size() == 64 && std::all_of(s.begin(), s.end(), [](char ch) { return (ch >= '0' && ch <= '9') || (ch >= 'a' && ch <= 'f'); });
-}
-
-}  // namespace
 
 Expected<std::string> sha256_file(const fs::path& path) {
   std::ifstream in(path, std::ios::binary);

@@ -30,6 +30,8 @@ inline constexpr const char* kCalibrationFileFormat = "pmd-calibration/1";
 
 // SHA-256 of a file, 64 lower-case hex digits.
 Expected<std::string> sha256_file(const std::filesystem::path& path);
+// The same of bytes in memory.
+Expected<std::string> sha256_bytes(const std::string& bytes);
 // SHA-256 of a dataset directory: of the text made of one line
 // "<sha256 of file>  <path relative to the dataset>\n" for dataset.json and
 // every frame it lists, sorted by relative path. Renaming or moving the

@@ -596,6 +596,61 @@ int cmd_fetch(const Globals& g, std::int64_t id, const std::string& map, const s
   return kOk;
 }
 
+json to_json(const pmd::v1::CalibrationInfo& c) {
+  return {{"id", c.id()}, {"label", c.label()}, {"active", c.active()}, {"created_unix_ms", c.created_unix_ms()},
+          {"uploaded_unix_ms", c.uploaded_unix_ms()}, {"camera", c.camera()}, {"panel", c.panel()}, {"bytes", c.bytes()}};
+}
+
+void print_calibration(const pmd::v1::CalibrationInfo& c) {
+  std::cout << (c.active() ? "* " : "  ") << c.id() << "  " << (c.label().empty() ? "-" : c.label()) << "\n";
+  if (!c.camera().empty())
+    std::cout << "    camera " << c.camera() << "  panel " << c.panel() << "  created " << time_text(c.created_unix_ms()) << "  uploaded "
+              << time_text(c.uploaded_unix_ms()) << "  " << c.bytes() << " bytes\n";
+}
+
+int cmd_calibration_list(const Globals& g) {
+  auto c = connect(g);
+  if (!c) return report(g, c.error());
+  auto l = (*c)->list_calibrations();
+  if (!l) return report(g, l.error());
+  if (g.json) {
+    json arr = json::array();
+    for (const auto& x : *l) arr.push_back(to_json(x));
+    std::cout << json{{"ok", true}, {"calibrations", arr}}.dump(2) << "\n";
+  } else {
+    for (const auto& x : *l) print_calibration(x);
+  }
+  return kOk;
+}
+
+int cmd_calibration_upload(const Globals& g, const std::string& file, const std::string& label, bool activate) {
+  auto bytes = read_file(file);
+  if (!bytes) return usage_error(g, bytes.error().message);
+  auto c = connect(g);
+  if (!c) return report(g, c.error());
+  auto r = (*c)->upload_calibration(*bytes, label.empty() ? std::filesystem::path(file).filename().string() : label, activate);
+  if (!r) return report(g, r.error(), "upload " + file);
+  if (g.json) {
+    std::cout << json{{"ok", true}, {"created", r->created()}, {"calibration", to_json(r->calibration())}}.dump(2) << "\n";
+  } else {
+    std::cout << "calibration " << r->calibration().id() << (r->created() ? " stored" : " was already stored")
+              << (r->calibration().active() ? ", active" : "") << "\n";
+  }
+  return kOk;
+}
+
+int cmd_calibration_activate(const Globals& g, const std::string& id) {
+  auto c = connect(g);
+  if (!c) return report(g, c.error());
+  auto r = (*c)->activate_calibration(id);
+  if (!r) return report(g, r.error(), "activate " + id);
+  if (g.json)
+    std::cout << json{{"ok", true}, {"calibration", to_json(*r)}}.dump(2) << "\n";
+  else
+    std::cout << "calibration " << r->id() << " active: measurements started from now on use it\n";
+  return kOk;
+}
+
 // Commands whose RPCs this pmdd may not serve: asked by capability
 // (SPEC.md "Compatibility": clients test for a name).
 int cmd_not_yet(const Globals& g, const char* what, const char* capability) {
@@ -701,9 +756,23 @@ int main(int argc, char** argv) {
   reprocess->add_option("--version", ra.version, "recipe version (default: the latest)")->check(CLI::PositiveNumber);
   reprocess->add_flag("--wait", ra.wait, "follow it until it ends; exit 1 if it failed");
   reprocess->callback([&] { code = cmd_reprocess(g, ra); });
-  auto* calibrate = app.add_subcommand("calibrate", "verify or upload a calibration (not served yet)");
-  calibrate->allow_extras();
-  calibrate->callback([&] { code = cmd_not_yet(g, "Calibration (Upload, Activate, Verify)", "calibration.verify"); });
+  auto* calibrate = app.add_subcommand("calibrate", "the tool's calibration files (docs/calibration.md makes them)");
+  calibrate->require_subcommand(1);
+  auto* clist = calibrate->add_subcommand("list", "stored calibrations, newest first; * marks the active one");
+  clist->callback([&] { code = cmd_calibration_list(g); });
+  std::string cal_file, cal_label, cal_id;
+  bool cal_activate = false;
+  auto* cupload = calibrate->add_subcommand("upload", "store a calibration.json on the tool (admin)");
+  cupload->add_option("FILE", cal_file, "calibration.json from pmd-lab calibrate")->required();
+  cupload->add_option("--label", cal_label, "for people (default: the file's name)");
+  cupload->add_flag("--activate", cal_activate, "make it the active one once stored");
+  cupload->callback([&] { code = cmd_calibration_upload(g, cal_file, cal_label, cal_activate); });
+  auto* cactivate = calibrate->add_subcommand("activate", "make a stored calibration the one measurements use (admin)");
+  cactivate->add_option("ID", cal_id, "its id (calibrate list)")->required();
+  cactivate->callback([&] { code = cmd_calibration_activate(g, cal_id); });
+  auto* cverify = calibrate->add_subcommand("verify", "measure the reference sphere with a calibration (not served yet)");
+  cverify->allow_extras();
+  cverify->callback([&] { code = cmd_not_yet(g, "Calibration.Verify", "calibration.verify"); });
 
   pmdctl::PlcViewArgs pa;
   auto* plcv = app.add_subcommand("plc", "the PLC's live registers, read over Modbus TCP as a PLC reads them (writes nothing)");

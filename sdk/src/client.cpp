@@ -17,6 +17,7 @@
 #include "pmd/protocol/api.hpp"
 #include "pmd/protocol/crc32c.hpp"
 #include "pmd/protocol/errors.hpp"
+#include "pmd/v1/calibration.grpc.pb.h"
 #include "pmd/v1/measurements.grpc.pb.h"
 #include "pmd/v1/recipes.grpc.pb.h"
 #include "pmd/v1/tool.grpc.pb.h"
@@ -185,6 +186,7 @@ struct Client::Impl {
   std::unique_ptr<v1::Tool::Stub> tool;
   std::unique_ptr<v1::Recipes::Stub> recipes;
   std::unique_ptr<v1::Measurements::Stub> measurements;
+  std::unique_ptr<v1::Calibration::Stub> calibration;
   v1::GetInfoResponse info;
 
   // Deadline and token of one call. `timeout` zero: no deadline.
@@ -261,6 +263,7 @@ Result<std::unique_ptr<Client>> Client::connect(const ConnectOptions& options) {
     impl->tool = v1::Tool::NewStub(impl->channel);
     impl->recipes = v1::Recipes::NewStub(impl->channel);
     impl->measurements = v1::Measurements::NewStub(impl->channel);
+    impl->calibration = v1::Calibration::NewStub(impl->channel);
     grpc::ClientContext ctx;
     impl->prepare(ctx, options.connect_timeout);
     const grpc::Status st = impl->tool->GetInfo(&ctx, v1::GetInfoRequest(), &impl->info);
@@ -362,6 +365,56 @@ Result<v1::Measurement> Client::start(const StartOptions& o) {
   auto r = impl_->unary<v1::StartResponse>(req, [&](auto* c, const auto& q, auto* a) { return impl_->measurements->Start(c, q, a); });
   if (!r.ok()) return r.error();
   return r->measurement();
+}
+
+Result<std::vector<v1::CalibrationInfo>> Client::list_calibrations() {
+  auto r = impl_->unary<v1::ListCalibrationsResponse>(v1::ListCalibrationsRequest(),
+                                                      [&](auto* c, const auto& q, auto* a) { return impl_->calibration->List(c, q, a); });
+  if (!r.ok()) return r.error();
+  return std::vector<v1::CalibrationInfo>(r->calibrations().begin(), r->calibrations().end());
+}
+
+Result<v1::UploadCalibrationResponse> Client::upload_calibration(const std::string& bytes, const std::string& label, bool activate) {
+  return guarded([&]() -> Result<v1::UploadCalibrationResponse> {
+    grpc::ClientContext ctx;
+    // The file's size over a slow link, at least the call timeout.
+    impl_->prepare(ctx, std::max(impl_->options.call_timeout, std::chrono::milliseconds(120000)));
+    v1::UploadCalibrationResponse resp;
+    auto writer = impl_->calibration->Upload(&ctx, &resp);
+    const std::uint32_t total = protocol::crc32c(bytes);
+    v1::UploadCalibrationRequest req;
+    auto* h = req.mutable_header();
+    h->set_label(label);
+    h->set_total_size(bytes.size());
+    h->set_crc32c(total);
+    h->set_activate(activate);
+    bool sent = writer->Write(req);
+    constexpr std::size_t kChunk = std::size_t{1} << 20;
+    for (std::size_t off = 0; sent && off < bytes.size(); off += kChunk) {
+      const std::string piece = bytes.substr(off, kChunk);
+      v1::UploadCalibrationRequest c;
+      auto* ch = c.mutable_chunk();
+      ch->set_offset(off);
+      ch->set_total_size(bytes.size());
+      ch->set_data(piece);
+      ch->set_crc32c(protocol::crc32c(piece));
+      ch->set_object_crc32c(total);
+      ch->set_last(off + piece.size() == bytes.size());
+      sent = writer->Write(c);
+    }
+    writer->WritesDone();
+    const grpc::Status st = writer->Finish();
+    if (!st.ok()) return impl_->error(st);
+    return resp;
+  });
+}
+
+Result<v1::CalibrationInfo> Client::activate_calibration(const std::string& id) {
+  v1::ActivateCalibrationRequest req;
+  req.set_id(id);
+  auto r = impl_->unary<v1::ActivateCalibrationResponse>(req, [&](auto* c, const auto& q, auto* a) { return impl_->calibration->Activate(c, q, a); });
+  if (!r.ok()) return r.error();
+  return r->calibration();
 }
 
 Result<v1::Measurement> Client::reprocess(std::int64_t id, const std::string& recipe, std::optional<std::uint32_t> version) {

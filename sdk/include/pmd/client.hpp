@@ -34,6 +34,7 @@
 #include <variant>
 #include <vector>
 
+#include "pmd/v1/calibration.pb.h"
 #include "pmd/v1/measurements.pb.h"
 #include "pmd/v1/recipes.pb.h"
 #include "pmd/v1/tool.pb.h"
@@ -209,6 +210,14 @@ class Client {
   // OK with valid = false and the error when the recipe is wrong.
   Result<v1::ValidateRecipeResponse> validate_recipe(const std::string& json);
   Result<void> remove_recipe(const std::string& name);
+
+  // Calibration (admin: upload and activate; viewer: list)
+  Result<std::vector<v1::CalibrationInfo>> list_calibrations();
+  // The file's bytes, sent in chunks with their CRC32C; all or nothing on
+  // the daemon's side (a broken upload stores nothing: call again).
+  Result<v1::UploadCalibrationResponse> upload_calibration(const std::string& bytes, const std::string& label = {},
+                                                           bool activate = false);
+  Result<v1::CalibrationInfo> activate_calibration(const std::string& id);
 
   // Measurements
   // The accepted (running) record.

@@ -2,7 +2,8 @@
 """pmdctl against a live pmdd (docs/pmdctl.md): status --json, recipe put,
 measure --wait, results list --json, fetch to .tif/.png/.csv, and the
 exit codes of bad input: an unknown map (1, naming the map), a wrong token
-(4), no daemon (3), bad usage (2), calibrate (5); reprocess of a result with
+(4), no daemon (3), bad usage (2), calibrate verify (5), calibrate upload and
+list; reprocess of a result with
 frames (--wait, the same height.tif) and without (1, 409).
 
     check_pmdctl.py PMDCTL PMDD      (PMD_SDK_TEST_PMDD overrides PMDD)
@@ -171,8 +172,21 @@ try:
     check(p.returncode == 1 and "402" in p.stderr, "reprocess with a version that is not there: exit 1 with 402: " + p.stderr)
     p = run("reprocess", str(fid), *base, "--role", "viewer")
     check(p.returncode == 4, "reprocess as viewer: exit 4, got %d" % p.returncode)
-    p = run("calibrate", *base)
-    check(p.returncode == 5 and "not served" in p.stderr, "calibrate: exit 5")
+    p = run("calibrate", "verify", *base)
+    check(p.returncode == 5 and "not served" in p.stderr, "calibrate verify: exit 5")
+    golden = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "data", "golden",
+                          "calibration.json")
+    p = run("calibrate", "upload", golden, *base, "--role", "operator")
+    check(p.returncode == 4, "calibrate upload as operator: exit 4, got %d" % p.returncode)
+    p = run("calibrate", "upload", golden, "--json", *base)
+    check(p.returncode == 0 and json.loads(p.stdout)["created"], "calibrate upload: " + p.stdout + p.stderr)
+    cal_id = json.loads(p.stdout)["calibration"]["id"] if p.returncode == 0 else ""
+    p = run("calibrate", "list", *base)
+    check(p.returncode == 0 and cal_id in p.stdout and "* sim-truth" in p.stdout, "calibrate list: " + p.stdout)
+    p = run("calibrate", "activate", "f" * 64, *base)
+    check(p.returncode == 1 and "NOT_FOUND" in p.stderr + p.stdout or "no calibration" in p.stderr, "activate unknown: " + p.stderr)
+    p = run("calibrate", "upload", os.path.join(work, "none.json"), *base)
+    check(p.returncode == 2, "calibrate upload of a missing file: usage, got %d" % p.returncode)
     p = run("watch", "--count", "1", "--json", *base)
     check(p.returncode == 0 and json.loads(p.stdout.splitlines()[0])["type"] == "state", "watch --count 1")
     p = run("bogus", *base)

@@ -1,0 +1,130 @@
+"""The Calibration service against a live pmdd on simulated hardware, with a
+daemon of its own (activating a calibration changes what every later
+measurement of that daemon measures with): upload by the admin only, all
+or nothing (a damaged chunk, a file that does not validate, one for
+another camera store nothing), the same bytes again, List, Activate
+refused while a measurement is in flight, measurements recording the
+active id, and the activation surviving a restart.
+
+The file is tests/data/golden/calibration.json: the simulator's own camera
+and panel (so it fits the simulated tool), with a screen sag grid.
+"""
+import hashlib
+import json
+import os
+
+import grpc
+import pytest
+
+import pmd
+from pmd.v1 import calibration_pb2, common_pb2
+from test_sdk import Daemon, MEASURE_TIMEOUT_S
+
+REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+with open(os.path.join(REPO, "tests", "data", "golden", "calibration.json"), "rb") as f:
+    GOLDEN = f.read()
+
+
+def variant(**changes):
+    """The golden file with top-level fields changed: other bytes, other id."""
+    doc = json.loads(GOLDEN)
+    doc.update(changes)
+    return json.dumps(doc, indent=1).encode()
+
+
+@pytest.fixture(scope="module")
+def tool(tmp_path_factory):
+    binary = os.environ.get("PMD_PMDD")
+    if not binary:
+        pytest.fail("PMD_PMDD is not set (CTest sets it to $<TARGET_FILE:pmdd>)")
+    root = tmp_path_factory.mktemp("pmdd-cal")
+    state = root / "state"
+    state.mkdir()
+    config = root / "config.json"
+    config.write_text(json.dumps({"plc": False, "api": {"tcp": ""}}))
+    d = Daemon(binary, str(state), str(root / "pmdd.log"))
+    d.config = str(config)
+    d.start(d.config)
+    yield d
+    code = d.stop()
+    assert code == 0, f"pmdd ended with {code} on SIGTERM:\n{d.log_tail()}"
+
+
+def listed(client):
+    return {c.id: c for c in client.calibration.list()}
+
+
+def test_only_the_admin_uploads_and_a_bad_file_stores_nothing(tool):
+    for role in ("viewer", "operator", "engineer"):
+        with tool.client(role) as c, pytest.raises(pmd.PmdError) as e:
+            c.calibration.upload(GOLDEN, label="x")
+        assert e.value.code == grpc.StatusCode.PERMISSION_DENIED, role
+    with tool.client("admin") as admin:
+        before = listed(admin)
+        # Not JSON, a field that does not validate, another camera.
+        for data, fault, what in ((b"{not json", 304, "calibration"), (variant(format="pmd-calibration/99"), 304, "format"),
+                                  (variant(camera=dict(json.loads(GOLDEN)["camera"], width=640)), 305, "camera")):
+            with pytest.raises(pmd.PmdError) as e:
+                admin.calibration.upload(data, label="bad")
+            assert e.value.code == grpc.StatusCode.FAILED_PRECONDITION and e.value.fault == fault, (what, e.value)
+        # A chunk damaged on the way: DATA_LOSS, nothing stored.
+        stub = admin.calibration._stub
+        crc = pmd.crc32c(GOLDEN)
+        header = calibration_pb2.UploadCalibrationRequest(header=calibration_pb2.UploadCalibrationHeader(
+            label="damaged", total_size=len(GOLDEN), crc32c=crc))
+        chunk = calibration_pb2.UploadCalibrationRequest(chunk=common_pb2.Chunk(
+            offset=0, total_size=len(GOLDEN), data=GOLDEN, crc32c=crc ^ 1, object_crc32c=crc, last=True))
+        with pytest.raises(grpc.RpcError) as e:
+            stub.Upload(iter([header, chunk]), metadata=admin.metadata(), timeout=30)
+        assert e.value.code() == grpc.StatusCode.DATA_LOSS
+        # A stream that ends early: nothing stored.
+        half = calibration_pb2.UploadCalibrationRequest(chunk=common_pb2.Chunk(
+            offset=0, total_size=len(GOLDEN), data=GOLDEN[:100], crc32c=pmd.crc32c(GOLDEN[:100]), object_crc32c=crc))
+        with pytest.raises(grpc.RpcError) as e:
+            stub.Upload(iter([header, half]), metadata=admin.metadata(), timeout=30)
+        assert e.value.code() == grpc.StatusCode.INVALID_ARGUMENT
+        assert listed(admin).keys() == before.keys()
+
+
+def test_upload_list_activate_and_the_id_measurements_record(tool):
+    with tool.client("admin") as admin, tool.client("operator") as op:
+        first = admin.calibration.upload(GOLDEN, label="golden")
+        assert first.created and first.calibration.id == hashlib.sha256(GOLDEN).hexdigest()
+        assert not first.calibration.active and first.calibration.label == "golden"
+        assert first.calibration.camera and first.calibration.created_unix_ms > 0
+        again = admin.calibration.upload(GOLDEN, label="another label")
+        assert not again.created and again.calibration.id == first.calibration.id and again.calibration.label == "golden"
+        other = admin.calibration.upload(variant(software="pmd test b"), label="b").calibration
+        ids = listed(admin)
+        assert first.calibration.id in ids and other.id in ids
+        assert [c.active for c in ids.values()].count(True) == 1  # the simulator's own geometry, until one is activated
+
+        with pytest.raises(pmd.PmdError) as e:
+            op.calibration.activate(first.calibration.id)
+        assert e.value.code == grpc.StatusCode.PERMISSION_DENIED
+        with pytest.raises(pmd.PmdError) as e:
+            admin.calibration.activate("0" * 64)
+        assert e.value.code == grpc.StatusCode.NOT_FOUND
+        active = admin.calibration.activate(first.calibration.id)
+        assert active.active and active.id == first.calibration.id
+        assert op.info().active_calibration_id == first.calibration.id
+
+        # In flight: another activation waits for the measurement's end.
+        m = op.measurements.start("sim-300-0", kind="single")
+        with pytest.raises(pmd.PmdError) as e:
+            admin.calibration.activate(other.id)
+        assert e.value.code == grpc.StatusCode.FAILED_PRECONDITION and e.value.fault == 405
+        done = op.measurements.wait(m.id, MEASURE_TIMEOUT_S)
+        assert done.calibration_id == first.calibration.id, done
+
+    with open(os.path.join(tool.state, "audit.log")) as f:
+        audit = [json.loads(line) for line in f if line.strip()]
+    changes = [(a.get("method"), a.get("role")) for a in audit]
+    assert ("Calibration.Upload", "admin") in changes and ("Calibration.Activate", "admin") in changes, audit[-5:]
+
+    # Active across a restart.
+    assert tool.stop() == 0
+    tool.start(tool.config)
+    with tool.client("viewer") as v:
+        assert v.info().active_calibration_id == first.calibration.id
+        assert listed(v)[first.calibration.id].active
