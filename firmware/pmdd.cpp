@@ -11,6 +11,7 @@
 #include <atomic>
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
 #include <thread>
 
 #include <CLI/CLI.hpp>
@@ -98,6 +99,7 @@ int main(int argc, char** argv) {
       return 2;
     }
     ac->document = doc;
+    if (!config_file.empty()) ac->config_file = std::filesystem::absolute(config_file);
     auto server = pmd::api::ApiServer::start(**controller, *ac);
     if (!server.ok()) {
       spdlog::error("{}", server.error().message());

@@ -2,6 +2,8 @@
 
 #include <sys/stat.h>
 
+#include <algorithm>
+
 #include <grpc/grpc.h>
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/security/server_credentials.h>
@@ -11,6 +13,9 @@
 #include <spdlog/spdlog.h>
 
 #include "api/services.hpp"
+#include "controller/plc_server.hpp"
+#include "hal/config.hpp"
+#include "hal/registry.hpp"
 #include "json/json_fields.hpp"
 #include "pmd/protocol/api.hpp"
 
@@ -65,6 +70,45 @@ Expected<ApiConfig> api_config_from_json(const nlohmann::json& j, const std::str
   c.tokens_file = tokens;
   c.audit_log = audit;
   return c;
+}
+
+Status check_config_document(const nlohmann::json& doc, const std::string& path, const fs::path& state_dir) {
+  if (!doc.is_object()) return invalid(path, "must be a JSON object");
+  nlohmann::json controller_part = doc;
+  for (const char* k : {"api", "plc", "log"}) controller_part.erase(k);
+  PMD_TRY_ASSIGN(const controller::ControllerConfig cc, controller::controller_config_from_json(controller_part, path));
+  if (!cc.hardware.is_null()) {
+    const std::string hw = jf::join(path, "hardware");
+    if (!cc.hardware.is_object()) return invalid(hw, "must be an object");
+    PMD_TRY(hal::check_known_fields(cc.hardware, hw, {"sim", "display", "camera", "trigger", "stage"}));
+    const std::pair<const char*, hal::DeviceKind> sections[] = {
+        {"display", hal::DeviceKind::kDisplay}, {"camera", hal::DeviceKind::kCamera},
+        {"trigger", hal::DeviceKind::kTrigger}, {"stage", hal::DeviceKind::kStage}};
+    for (const auto& [name, kind] : sections) {
+      const nlohmann::json* sec = jf::optional_member(cc.hardware, name);
+      if (sec == nullptr) continue;
+      const std::string p = jf::join(hw, name);
+      if (!sec->is_object()) return invalid(p, "must be an object");
+      PMD_TRY_ASSIGN(const std::string backend, jf::string(*sec, "backend", p));
+      const auto known = hal::backend_names(kind);
+      if (std::find(known.begin(), known.end(), backend) == known.end()) {
+        std::string list;
+        for (const auto& k : known) list += (list.empty() ? "" : ", ") + k;
+        return invalid(jf::join(p, "backend"), "unknown backend \"" + backend + "\" (known: " + list + ")");
+      }
+      if (kind == hal::DeviceKind::kCamera) PMD_TRY(hal::parse_camera_settings(*sec, p));
+    }
+  }
+  const fs::path dir = cc.state_dir.empty() ? state_dir : cc.state_dir;
+  for (const char* part : {"plc", "api"}) {
+    const nlohmann::json* v = jf::optional_member(doc, part);
+    if (v == nullptr || (v->is_boolean() && !v->get<bool>())) continue;
+    if (std::string(part) == "plc")
+      PMD_TRY(controller::plc_config_from_json(*v, jf::join(path, part)));
+    else
+      PMD_TRY(api_config_from_json(*v, jf::join(path, part), dir));
+  }
+  return Status::Ok();
 }
 
 grpc::Status Shared::check(grpc::ServerContext* context, const char* service, const char* method, Caller* caller) {
@@ -123,7 +167,7 @@ Expected<std::unique_ptr<ApiServer>> ApiServer::start(controller::Controller& co
   PMD_TRY_ASSIGN(Tokens tokens, load_or_create_tokens(config.tokens_file));
   PMD_TRY_ASSIGN(AuditLog audit, AuditLog::open(config.audit_log));
   auto impl = std::make_unique<Impl>();
-  impl->shared.reset(new Shared{controller, config, Access(std::move(tokens), config.failures), std::move(audit), {}});
+  impl->shared.reset(new Shared{controller, config, Access(std::move(tokens), config.failures), std::move(audit), {}, {}, config.document});
   impl->services.push_back(make_tool_service(*impl->shared));
   impl->services.push_back(make_recipes_service(*impl->shared));
   impl->services.push_back(make_measurements_service(*impl->shared));

@@ -30,13 +30,22 @@ struct ApiConfig {
   // Slowing down of refused calls (not in the config file: the tests
   // alone change it).
   FailurePolicy failures;
-  // The whole config file as pmdd read it, for Config.Get ({} when none).
+  // The whole config file as pmdd read it, for Config.Get ({} when none),
+  // and where it is, for Config.Set (empty: pmdd runs without one).
   nlohmann::json document = nlohmann::json::object();
+  std::filesystem::path config_file;
 };
 
 // Reads "api" (every key optional; unknown keys refused by name). The
 // defaults that depend on the state directory are filled from it.
 Expected<ApiConfig> api_config_from_json(const nlohmann::json& j, const std::string& path, const std::filesystem::path& state_dir);
+
+// The whole config document checked as pmdd reads it at start, as far as
+// that is possible without opening the devices: every key of the
+// controller, the API and the PLC, and of "hardware" each section's
+// backend name and the camera settings (a backend's own fields are read
+// when it opens). Errors name the JSON path under `path`.
+Status check_config_document(const nlohmann::json& doc, const std::string& path, const std::filesystem::path& state_dir);
 
 class ApiServer {
  public:

@@ -10,6 +10,8 @@
 #include "api/convert.hpp"
 #include "api/services.hpp"
 #include "dataset/calibration_file.hpp"
+#include "dataset/files.hpp"
+#include "json/json_fields.hpp"
 #include "pmd/protocol/api.hpp"
 #include "pmd/protocol/crc32c.hpp"
 #include "pmd/v1/calibration.grpc.pb.h"
@@ -217,18 +219,88 @@ class CalibrationService final : public v1::Calibration::Service {
   Shared& s_;
 };
 
+// Opaque revision of a stored config: the CRC32C of its canonical text.
+std::string revision(const nlohmann::json& doc) {
+  char buf[16];
+  std::snprintf(buf, sizeof buf, "%08x", protocol::crc32c(doc.dump()));
+  return buf;
+}
+
+// JSON paths whose values differ between two configs, to the second level
+// ("api.tcp", "processing"): pmdd reads its config at start only, so every
+// one of them waits for a restart.
+std::vector<std::string> changed_paths(const nlohmann::json& a, const nlohmann::json& b) {
+  std::set<std::string> keys;
+  for (const auto* d : {&a, &b})
+    if (d->is_object())
+      for (const auto& [k, v] : d->items()) keys.insert(k);
+  std::vector<std::string> out;
+  for (const auto& k : keys) {
+    const nlohmann::json* x = a.is_object() ? jf::optional_member(a, k.c_str()) : nullptr;
+    const nlohmann::json* y = b.is_object() ? jf::optional_member(b, k.c_str()) : nullptr;
+    if (x && y && *x == *y) continue;
+    if (x && y && x->is_object() && y->is_object()) {
+      for (const auto& sub : changed_paths(*x, *y)) out.push_back(k + "." + sub.substr(0, sub.find('.')));
+      out.erase(std::unique(out.begin(), out.end()), out.end());
+    } else {
+      out.push_back(k);
+    }
+  }
+  return out;
+}
+
 class ConfigService final : public v1::Config::Service {
  public:
   explicit ConfigService(Shared& s) : s_(s) {}
-  grpc::Status Set(grpc::ServerContext* ctx, const v1::SetConfigRequest*, v1::SetConfigResponse*) override {
-    return not_yet(s_, ctx, v1::Config::service_full_name(), "Set");
+
+  // Checked as pmdd reads it at start, written atomically to the file pmdd
+  // was started with, in effect at pmdd's next start.
+  grpc::Status Set(grpc::ServerContext* ctx, const v1::SetConfigRequest* req, v1::SetConfigResponse* out) override {
+    Caller caller;
+    if (auto st = s_.check(ctx, v1::Config::service_full_name(), "Set", &caller); !st.ok()) return st;
+    auto doc = jf::parse_json_text(req->json(), "config");
+    if (!doc.ok()) return api_error(grpc::StatusCode::INVALID_ARGUMENT, doc.error().field, doc.error().reason);
+    if (Status st = check_config_document(*doc, "config", s_.controller.config().state_dir); !st.ok()) {
+      if (!req->validate_only()) s_.audit_change(caller, "Config.Set", "config", "refused: " + st.error().message());
+      return api_error(grpc::StatusCode::INVALID_ARGUMENT, st.error().field, st.error().reason);
+    }
+    std::lock_guard lock(s_.config_mu);
+    if (!req->expected_revision().empty() && req->expected_revision() != revision(s_.stored_config))
+      return api_error(grpc::StatusCode::ABORTED, "expected_revision",
+                       "the config changed since revision " + req->expected_revision() + " (now " + revision(s_.stored_config) +
+                           "): Get it again");
+    for (const auto& p : changed_paths(s_.config.document, *doc)) out->add_restart_required(p);
+    if (req->validate_only()) {
+      out->set_revision(revision(s_.stored_config));
+      return grpc::Status::OK;
+    }
+    if (s_.config.config_file.empty())
+      return api_error(grpc::StatusCode::FAILED_PRECONDITION, "config",
+                       "pmdd runs without a config file (--config): there is no file to write");
+    const controller::State state = s_.controller.status().state;
+    if (state == controller::State::kLoading || state == controller::State::kCapturing || state == controller::State::kProcessing ||
+        state == controller::State::kAborting)
+      return status(controller::fault(controller::Fault::kBusy,
+                                      Error{ErrorCode::kBusy, "state", std::string("a measurement is ") + controller::to_string(state)}));
+    if (Status st = write_text_atomic(s_.config.config_file, doc->dump(2) + "\n"); !st.ok()) {
+      s_.audit_change(caller, "Config.Set", s_.config.config_file.string(), "failed: " + st.error().message());
+      return status(st.error());
+    }
+    s_.stored_config = *doc;
+    out->set_revision(revision(s_.stored_config));
+    s_.audit_change(caller, "Config.Set", s_.config.config_file.string(), "written, revision " + out->revision() + "; at the next start");
+    spdlog::info("API: config {} written by {} ({}); in effect when pmdd starts again", s_.config.config_file.string(),
+                 role_name(caller.role), caller.client);
+    return grpc::Status::OK;
   }
+
   grpc::Status Get(grpc::ServerContext* ctx, const v1::GetConfigRequest*, v1::GetConfigResponse* out) override {
     Caller caller;
     if (auto st = s_.check(ctx, v1::Config::service_full_name(), "Get", &caller); !st.ok()) return st;
-    out->set_json(s_.config.document.dump(2));
+    std::lock_guard lock(s_.config_mu);
+    out->set_json(s_.stored_config.dump(2));
     out->set_effective_json(s_.config.document.dump(2));
-    out->set_revision(std::to_string(std::hash<std::string>{}(s_.config.document.dump())));
+    out->set_revision(revision(s_.stored_config));
     return grpc::Status::OK;
   }
 

@@ -6,6 +6,7 @@
 
 #include <atomic>
 #include <memory>
+#include <mutex>
 #include <string>
 
 #include <grpcpp/impl/service_type.h>
@@ -24,6 +25,10 @@ struct Shared {
   Access access;
   AuditLog audit;
   RequestIds request_ids;  // Start and Reprocess made idempotent
+  // The config as stored (Config.Set writes it; it takes effect when pmdd
+  // starts again: config.document is the one running).
+  std::mutex config_mu;
+  nlohmann::json stored_config;
   std::atomic<bool> stopping{false};
 
   // The caller's role for `method` ("Put") of `service` ("pmd.v1.Recipes"),

@@ -4,7 +4,9 @@
 #   sdk_python          test_offline.py (no daemon: CRC32C, the error model,
 #                       tokens, maps, TIFF, the client against a fake server
 #                       that breaks streams) and test_sdk.py (a real pmdd on
-#                       simulated hardware, started by the test itself).
+#                       simulated hardware, started by the test itself),
+#                       test_admin.py (Calibration and Config, on a pmdd of
+#                       its own).
 #                       Fails, never skips, when pmdd is missing.
 #   sdk_python_package  the staged package (target pmd_sdk_python) imports
 #                       on its own, pmd.v1 inside it.

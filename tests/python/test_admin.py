@@ -1,12 +1,16 @@
-"""The Calibration service against a live pmdd on simulated hardware, with a
-daemon of its own (activating a calibration changes what every later
+"""The admin's services, Calibration and Config, against a live pmdd on
+simulated hardware, with a daemon of its own (activating a calibration changes what every later
 measurement of that daemon measures with): upload by the admin only, all
 or nothing (a damaged chunk, a file that does not validate, one for
 another camera store nothing), the same bytes again, List, Activate
 refused while a measurement is in flight, measurements recording the
 active id, and the activation surviving a restart.
 
-The file is tests/data/golden/calibration.json: the simulator's own camera
+Config.Set: checked as pmdd reads it at start (errors name the JSON path),
+the revision guarding against a concurrent change, validate_only, written
+to pmdd's config file for its next start.
+
+The calibration file is tests/data/golden/calibration.json: the simulator's own camera
 and panel (so it fits the simulated tool), with a screen sag grid.
 """
 import hashlib
@@ -128,3 +132,41 @@ def test_upload_list_activate_and_the_id_measurements_record(tool):
     with tool.client("viewer") as v:
         assert v.info().active_calibration_id == first.calibration.id
         assert listed(v)[first.calibration.id].active
+
+
+def test_config_set_checks_writes_and_guards_the_revision(tool):
+    with tool.client("engineer") as eng, pytest.raises(pmd.PmdError) as e:
+        eng.config.set({"plc": False})
+    assert e.value.code == grpc.StatusCode.PERMISSION_DENIED
+    with open(tool.config) as f:
+        on_disk = f.read()
+    with tool.client("admin") as admin:
+        got = admin.config.get()
+        assert json.loads(got.json) == json.loads(on_disk)
+        r0 = got.revision
+        for bad, field in (({"plc": False, "bogus": 1}, "config"), ({"capture": {"retries": 99}}, "config.capture.retries"),
+                           ({"hardware": {"camera": {"backend": "nope"}}}, "config.hardware.camera.backend"),
+                           ({"api": {"tcp": "10.0.0.1:50051"}}, "config.api.tcp")):
+            with pytest.raises(pmd.PmdError) as e:
+                admin.config.set(bad)
+            assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT and e.value.field.startswith(field), (bad, e.value)
+        with pytest.raises(pmd.PmdError) as e:
+            admin.config.set("{not json")
+        assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT
+        new = dict(json.loads(on_disk), processing={"threads": 1})
+        checked = admin.config.set(new, validate_only=True)
+        assert list(checked.restart_required) == ["processing"] and checked.revision == r0
+        with open(tool.config) as f:
+            assert f.read() == on_disk, "validate_only writes nothing"
+        done = admin.config.set(new, expected_revision=r0)
+        assert done.revision != r0 and list(done.restart_required) == ["processing"]
+        with open(tool.config) as f:
+            assert json.load(f) == new
+        after = admin.config.get()
+        assert json.loads(after.json) == new and json.loads(after.effective_json) == json.loads(on_disk)
+        with pytest.raises(pmd.PmdError) as e:
+            admin.config.set(json.loads(on_disk), expected_revision=r0)
+        assert e.value.code == grpc.StatusCode.ABORTED and e.value.field == "expected_revision"
+    with open(os.path.join(tool.state, "audit.log")) as f:
+        methods = [json.loads(line).get("method") for line in f if line.strip()]
+    assert "Config.Set" in methods
