@@ -1,5 +1,8 @@
 #include "controller/controller.hpp"
 
+#include <sys/resource.h>
+#include <unistd.h>
+
 #include <cctype>
 #include <cmath>
 
@@ -144,10 +147,12 @@ Expected<ControllerConfig> controller_config_from_json(const nlohmann::json& j, 
   }
   if (const auto* pr = jf::optional_member(j, "processing")) {
     const std::string p = jf::join(path, "processing");
-    PMD_TRY(hal::check_known_fields(*pr, p, {"overlap", "threads"}));
+    PMD_TRY(hal::check_known_fields(*pr, p, {"overlap", "threads", "nice"}));
     PMD_TRY_ASSIGN(c.overlap, jf::boolean_or(*pr, "overlap", p, c.overlap));
     PMD_TRY_ASSIGN(c.threads, jf::integer_or(*pr, "threads", p, c.threads));
     if (c.threads < 1 || c.threads > 256) return invalid(jf::join(p, "threads"), "must be 1 .. 256");
+    PMD_TRY_ASSIGN(c.processing_nice, jf::integer_or(*pr, "nice", p, c.processing_nice));
+    if (c.processing_nice < 0 || c.processing_nice > 19) return invalid(jf::join(p, "nice"), "must be 0 .. 19");
   }
   if (const auto* st = jf::optional_member(j, "store")) {
     const std::string p = jf::join(path, "store");
@@ -720,6 +725,11 @@ void Controller::run_capture(Job& job) {
 }
 
 void Controller::worker_loop() {
+  // Processing is the daemon's bulk work: it yields to the sequencer's
+  // timing and to the API's answers (docs/decisions.md "Thread
+  // priorities"). Raising one's own nice value needs no privilege, so
+  // this cannot fail for a value in 0 .. 19.
+  (void)::setpriority(PRIO_PROCESS, static_cast<id_t>(::gettid()), config_.processing_nice);
   IntegrationCache cache;  // one per worker, reused across wafers of one mask and grid
   for (;;) {
     std::unique_ptr<Job> job;

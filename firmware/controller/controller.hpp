@@ -42,6 +42,7 @@ struct ControllerConfig {
   bool overlap = true;
   std::uint64_t quota_bytes = 0;
   int threads = 2;                                // for decode and reconstruction
+  int processing_nice = 5;                        // the worker's nice value: below the sequencer and the API (0 .. 19)
 };
 
 // The config file's "controller" part (docs/config.md); errors name the field.
