@@ -68,6 +68,13 @@ CaptureResult capture(hal::Devices& d, const CapturePlan& plan, const std::atomi
   out.images.reserve(plan.frames.size());
   std::uint64_t last_id = 0;
   bool have_last = false;
+  // One panel buffer for the whole sequence, filled pattern by pattern.
+  std::vector<std::uint8_t> pattern;
+  try {
+    pattern.resize(static_cast<std::size_t>(mode.width) * static_cast<std::size_t>(mode.height));
+  } catch (const std::bad_alloc&) {
+    return fault(Fault::kOutOfMemory, Error{ErrorCode::kInternal, "pattern", "out of memory"});
+  }
   for (std::size_t k = 0; k < plan.frames.size(); ++k) {
     if (cancel) return fault(Fault::kAbortedByOperator, Error{ErrorCode::kInvalidArgument, "capture", "aborted at pattern " + std::to_string(k + 1)});
     if (d.stage)
@@ -76,15 +83,13 @@ CaptureResult capture(hal::Devices& d, const CapturePlan& plan, const std::atomi
         if (e.fault != Fault::kStageIoFailed) e.fault = Fault::kInterlockOpenedMidRun;
         return e;
       }
-    std::vector<std::uint8_t> pattern;
-    try {
-      pattern = pattern_image(plan.frames[k], mode.width, mode.height, plan.precomp_gamma);
-    } catch (const std::bad_alloc&) {
-      return fault(Fault::kOutOfMemory, Error{ErrorCode::kInternal, "pattern", "out of memory"});
-    }
+    if (k == 0) fill_pattern_image(plan.frames[k], mode.width, mode.height, plan.precomp_gamma, pattern);
     auto flip = d.display->show({pattern.data(), mode.width, mode.height, static_cast<std::size_t>(mode.width)}, 2000ms);
     if (!flip.ok()) return fault(Fault::kDisplayFailed, flip.error());
     // The settle time counts from the vblank that put the pattern up.
+    // The display has its own copy once show() returns: the next pattern
+    // is made while this one settles, off the sequence's critical path.
+    if (k + 1 < plan.frames.size()) fill_pattern_image(plan.frames[k + 1], mode.width, mode.height, plan.precomp_gamma, pattern);
     std::this_thread::sleep_until(Clock::time_point(std::chrono::duration_cast<Clock::duration>(flip->vblank + plan.settle)));
     Error last_error{ErrorCode::kTimeout, "camera", "no frame"};
     Fault last_fault = Fault::kFrameTimeout;

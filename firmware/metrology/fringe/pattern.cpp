@@ -1,6 +1,7 @@
 #include "metrology/fringe/pattern.hpp"
 
 #include <algorithm>
+#include <stdexcept>
 #include <cmath>
 #include <numbers>
 #include <sstream>
@@ -82,14 +83,25 @@ std::vector<std::uint8_t> pattern_profile(const FringeFrame& f, int extent_px, d
 }
 
 std::vector<std::uint8_t> pattern_image(const FringeFrame& f, int width_px, int height_px, double gamma) {
-  const bool along_u = f.axis == Axis::kU;
-  const auto profile = pattern_profile(f, along_u ? width_px : height_px, gamma);
   std::vector<std::uint8_t> img(static_cast<std::size_t>(width_px) * static_cast<std::size_t>(height_px));
-  for (int y = 0; y < height_px; ++y)
-    for (int x = 0; x < width_px; ++x)
-      img[static_cast<std::size_t>(y) * static_cast<std::size_t>(width_px) + static_cast<std::size_t>(x)] =
-          profile[static_cast<std::size_t>(along_u ? x : y)];
+  fill_pattern_image(f, width_px, height_px, gamma, img);
   return img;
+}
+
+void fill_pattern_image(const FringeFrame& f, int width_px, int height_px, double gamma, std::span<std::uint8_t> out) {
+  const auto w = static_cast<std::size_t>(width_px);
+  const auto h = static_cast<std::size_t>(height_px);
+  if (out.size() < w * h) throw std::invalid_argument("fill_pattern_image: buffer smaller than the panel");
+  // Constant along one axis: a u pattern is one row repeated, a v pattern
+  // one value per row (a row copy or fill runs at memory speed, where a
+  // per-pixel lookup took 32 ms for a 3840 x 2160 panel).
+  if (f.axis == Axis::kU) {
+    const auto row = pattern_profile(f, width_px, gamma);
+    for (std::size_t y = 0; y < h; ++y) std::copy_n(row.data(), w, out.data() + y * w);
+  } else {
+    const auto column = pattern_profile(f, height_px, gamma);
+    for (std::size_t y = 0; y < h; ++y) std::fill_n(out.data() + y * w, w, column[y]);
+  }
 }
 
 double parasitic_phase_error_rad(double h_mm, double period_px, double pitch_mm, double m2_over_m1) {

@@ -7,6 +7,7 @@
 
 #include <cstdint>
 #include <string>
+#include <span>
 #include <vector>
 
 #include "metrology/core/status.hpp"
@@ -62,6 +63,10 @@ std::vector<std::uint8_t> pattern_profile(const FringeFrame& f, int extent_px, d
 
 // The full panel image (row-major, height rows of width), for the display.
 std::vector<std::uint8_t> pattern_image(const FringeFrame& f, int width_px, int height_px, double gamma);
+// The same into `out` (width x height bytes, reused from pattern to
+// pattern: a capture makes 48 panels of 8 MB, and fresh memory costs its
+// page faults).
+void fill_pattern_image(const FringeFrame& f, int width_px, int height_px, double gamma, std::span<std::uint8_t> out);
 
 // Paper section 6.3, eqs. 19 and 21: the largest phase error (rad) that a
 // rear-interface reflection of relative modulation m2_over_m1 adds for a

@@ -13,6 +13,8 @@
 #include <vector>
 
 #include "controller/controller.hpp"
+#include "controller/sequencer.hpp"
+#include "metrology/fringe/pattern.hpp"
 
 namespace {
 
@@ -80,6 +82,66 @@ void BM_WafersInARow(benchmark::State& state) {
   fs::remove_all(dir);
 }
 BENCHMARK(BM_WafersInARow)->Arg(0)->Arg(1)->ArgName("overlap")->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
+
+// The sequencer's own cost (issue 10: overhead beyond frames x (frame
+// period + settle), target <= 5 %). Baseline, in the same run on the same
+// simulated devices: for each pattern of the built-in recipe, show it (the
+// flip), wait the settle time, fire and take the frame (the camera's
+// frame time), with every pattern made before its timing starts: what the
+// hardware takes. Then capture() itself, which adds the pattern's making,
+// the interlock reads, the frame checks and the conversion to counts.
+void BM_CaptureOverhead(benchmark::State& state) {
+  auto devices = pmd::hal::open_devices(default_sim_hardware());
+  if (!devices.ok()) return state.SkipWithError(devices.error().message().c_str());
+  pmd::hal::Devices& d = *devices;
+  const Recipe recipe = default_sim_recipe(300);
+  const pmd::hal::DisplayMode mode = d.display->mode();
+  pmd::FringeSequence seq = pmd::default_sequence(mode.width, mode.height);
+  seq.steps = recipe.steps;
+  CapturePlan plan;
+  plan.frames = seq.frames();
+  plan.settle = std::chrono::milliseconds(static_cast<int>(recipe.settle_ms));
+  double hardware_s = 0, capture_s = 0;
+  for (auto _ : state) {
+    // The hardware alone.
+    if (!d.trigger->arm().ok() || !d.camera->start().ok()) return state.SkipWithError("arm/start");
+    for (const auto& f : plan.frames) {
+      const std::vector<std::uint8_t> pattern = pmd::pattern_image(f, mode.width, mode.height, plan.precomp_gamma);
+      const auto t0 = std::chrono::steady_clock::now();
+      auto flip = d.display->show({pattern.data(), mode.width, mode.height, static_cast<std::size_t>(mode.width)}, 2000ms);
+      if (!flip.ok()) return state.SkipWithError(flip.error().message().c_str());
+      std::this_thread::sleep_for(plan.settle);
+      if (!d.trigger->fire().ok()) return state.SkipWithError("fire");
+      auto frame = d.camera->next_frame(10000ms);
+      if (!frame.ok()) return state.SkipWithError(frame.error().message().c_str());
+      hardware_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    }
+    (void)d.trigger->disarm();
+    (void)d.camera->stop();
+    // The sequencer.
+    std::atomic<bool> cancel{false};
+    const auto t0 = std::chrono::steady_clock::now();
+    auto r = capture(d, plan, cancel, nullptr);
+    capture_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    if (std::holds_alternative<FaultError>(r)) return state.SkipWithError(std::get<FaultError>(r).message().c_str());
+  }
+  const double n = static_cast<double>(state.iterations());
+  state.counters["frames"] = static_cast<double>(plan.frames.size());
+  state.counters["hardware_s"] = hardware_s / n;
+  state.counters["capture_s"] = capture_s / n;
+  state.counters["overhead_pct"] = 100.0 * (capture_s / hardware_s - 1.0);
+}
+// What the sequencer does per pattern beyond the hardware: make the
+// panel's pattern, convert the camera's frame to counts.
+void BM_PatternImage(benchmark::State& state) {
+  const pmd::FringeSequence seq = pmd::default_sequence(3840, 2160);
+  const auto frames = seq.frames();
+  std::size_t k = 0;
+  for (auto _ : state) benchmark::DoNotOptimize(pmd::pattern_image(frames[k++ % frames.size()], 3840, 2160, 2.2));
+}
+BENCHMARK(BM_PatternImage)->Unit(benchmark::kMillisecond);
+
+BENCHMARK(BM_CaptureOverhead)->Iterations(2)->Unit(benchmark::kSecond)->UseRealTime();
 
 }  // namespace
 
