@@ -88,7 +88,7 @@ int main(int argc, char** argv) {
     spdlog::info("PLC Modbus TCP server on {}:{}", pc->address, plc->port());
   }
   // The gRPC API (protocol/SPEC.md): <state-dir>/pmdd.sock and
-  // 127.0.0.1:50051 by default, off with "api": false.
+  // 127.0.0.1:50051 by default (TLS beyond loopback), off with "api": false.
   std::unique_ptr<pmd::api::ApiServer> api;
   const bool api_off = doc.contains("api") && doc["api"].is_boolean() && !doc["api"].get<bool>();
   if (!api_off) {
@@ -105,7 +105,8 @@ int main(int argc, char** argv) {
     }
     api = std::move(*server);
     if (!api->unix_socket().empty()) spdlog::info("API on unix:{}", api->unix_socket().string());
-    if (!ac->tcp.empty()) spdlog::info("API on {} (port {})", ac->tcp, api->tcp_port());
+    if (!ac->tcp.empty())
+      spdlog::info("API on {} (port {}{})", ac->tcp, api->tcp_port(), ac->tls.enabled ? ", TLS" : "");
   }
   spdlog::info("pmdd ready: state in {}", config->state_dir.string());
   sd_notify(0, "READY=1");

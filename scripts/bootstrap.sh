@@ -18,6 +18,9 @@ PACKAGES=(
   # controller, protocol, storage
   libsqlite3-dev libprotobuf-dev protobuf-compiler libasio-dev nlohmann-json3-dev libsystemd-dev
   libcli11-dev libspdlog-dev libzstd-dev libssl-dev libtiff-dev
+  # the openssl CLI: tests/unit/sdk checks pmdd's TLS certificate against it
+  # and makes second certificates with it
+  openssl
   # the tool's API (protocol/): gRPC 1.51 for C++ (grpc_cpp_plugin) and Python
   # (grpc_python_plugin, the runtime for the Python SDK's stubs); protoc's own
   # --python_out with python3-protobuf 3.21 matches libprotobuf 3.21

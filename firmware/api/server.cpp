@@ -22,15 +22,44 @@ namespace {
 // Hosts a TCP listener may bind without TLS: this machine only.
 bool loopback_host(const std::string& host) { return host == "127.0.0.1" || host == "localhost" || host == "[::1]"; }
 
-Status check_tcp(const std::string& address, const std::string& field) {
+// "host:port" split, or the reason it is not one.
+Status split_tcp(const std::string& address, const std::string& field, std::string* host) {
   const auto colon = address.rfind(':');
   if (colon == std::string::npos || colon == 0 || colon + 1 == address.size())
     return invalid(field, "\"" + address + "\" is not host:port");
-  const std::string host = address.substr(0, colon), port = address.substr(colon + 1);
+  const std::string port = address.substr(colon + 1);
   if (port.find_first_not_of("0123456789") != std::string::npos || port.size() > 5 || std::stoi(port) > 65535)
     return invalid(field, "port \"" + port + "\" is not 0 .. 65535");
-  if (!loopback_host(host))
-    return invalid(field, "\"" + host + "\" is beyond loopback; this pmdd serves TCP on loopback only (TLS for other addresses is not built yet: tokens would cross the network in clear)");
+  *host = address.substr(0, colon);
+  return Status::Ok();
+}
+
+// "tls": true | false | {"cert": FILE, "key": FILE}. Absent: as the
+// address needs (on beyond loopback). Defaults under <state-dir>/tls/.
+Status read_tls(const nlohmann::json* v, const std::string& path, const fs::path& state_dir, bool loopback, TlsConfig* out) {
+  const std::string field = jf::join(path, "tls");
+  out->cert_file = state_dir / "tls" / "cert.pem";
+  out->key_file = state_dir / "tls" / "key.pem";
+  out->enabled = !loopback;
+  if (v == nullptr) return Status::Ok();
+  if (v->is_boolean()) {
+    out->enabled = v->get<bool>();
+    if (!out->enabled && !loopback)
+      return invalid(field, "false is refused for a TCP address beyond loopback (api.tcp): tokens would cross the network in clear");
+    return Status::Ok();
+  }
+  if (!v->is_object()) return invalid(field, "must be true, false or {\"cert\": FILE, \"key\": FILE}");
+  for (const auto& [k, x] : v->items())
+    if (k != "cert" && k != "key") return invalid(jf::join(field, k), "unknown key (cert, key)");
+  for (const char* k : {"cert", "key"}) {
+    const nlohmann::json* f = jf::optional_member(*v, k);
+    if (f == nullptr) return invalid(jf::join(field, k), "missing: a site's own certificate needs both cert and key");
+    if (!f->is_string() || f->get<std::string>().empty()) return invalid(jf::join(field, k), "must be a file name");
+  }
+  out->enabled = true;
+  out->generate = false;
+  out->cert_file = (*v)["cert"].get<std::string>();
+  out->key_file = (*v)["key"].get<std::string>();
   return Status::Ok();
 }
 
@@ -40,8 +69,8 @@ Expected<ApiConfig> api_config_from_json(const nlohmann::json& j, const std::str
   ApiConfig c;
   if (!j.is_object()) return invalid(path, "must be an object");
   for (const auto& [k, v] : j.items())
-    if (k != "unix_socket" && k != "tcp" && k != "tokens_file" && k != "audit_log" && k != "tool_id")
-      return invalid(jf::join(path, k), "unknown key (unix_socket, tcp, tokens_file, audit_log, tool_id)");
+    if (k != "unix_socket" && k != "tcp" && k != "tls" && k != "tokens_file" && k != "audit_log" && k != "tool_id")
+      return invalid(jf::join(path, k), "unknown key (unix_socket, tcp, tls, tokens_file, audit_log, tool_id)");
   auto str = [&](const char* key, std::string* out) -> Status {
     if (const nlohmann::json* v = jf::optional_member(j, key)) {
       if (!v->is_string()) return invalid(jf::join(path, key), "must be a string");
@@ -58,7 +87,9 @@ Expected<ApiConfig> api_config_from_json(const nlohmann::json& j, const std::str
   PMD_TRY(str("tool_id", &c.tool_id));
   // sun_path holds 108 bytes with its NUL.
   if (sock.size() > 107) return invalid(jf::join(path, "unix_socket"), "a Unix socket path is at most 107 bytes, got " + std::to_string(sock.size()));
-  if (!c.tcp.empty()) PMD_TRY(check_tcp(c.tcp, jf::join(path, "tcp")));
+  std::string host = "127.0.0.1";
+  if (!c.tcp.empty()) PMD_TRY(split_tcp(c.tcp, jf::join(path, "tcp"), &host));
+  PMD_TRY(read_tls(jf::optional_member(j, "tls"), path, state_dir, loopback_host(host), &c.tls));
   if (tokens.empty()) return invalid(jf::join(path, "tokens_file"), "must not be empty");
   if (audit.empty()) return invalid(jf::join(path, "audit_log"), "must not be empty");
   c.unix_socket = sock;
@@ -95,6 +126,7 @@ struct ApiServer::Impl {
   std::unique_ptr<grpc::Server> server;
   int tcp_port = 0;
   fs::path socket;
+  std::string fingerprint;
 };
 
 ApiServer::ApiServer(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
@@ -112,6 +144,7 @@ ApiServer::~ApiServer() {
 
 int ApiServer::tcp_port() const { return impl_->tcp_port; }
 const fs::path& ApiServer::unix_socket() const { return impl_->socket; }
+const std::string& ApiServer::tls_fingerprint() const { return impl_->fingerprint; }
 
 Expected<std::unique_ptr<ApiServer>> ApiServer::start(controller::Controller& controller, const ApiConfig& config) {
   // gRPC 1.51 tears its library down when its last user goes, joining an
@@ -120,6 +153,11 @@ Expected<std::unique_ptr<ApiServer>> ApiServer::start(controller::Controller& co
   static const bool held = (grpc_init(), true);
   (void)held;
 
+  // Checked here too, for a config made in code (tests, a host program).
+  std::string host;
+  if (!config.tcp.empty()) PMD_TRY(split_tcp(config.tcp, "api.tcp", &host));
+  if (!config.tcp.empty() && !loopback_host(host) && !config.tls.enabled)
+    return invalid("api.tls", "must be on for a TCP address beyond loopback (" + config.tcp + "): tokens would cross the network in clear");
   PMD_TRY_ASSIGN(Tokens tokens, load_or_create_tokens(config.tokens_file));
   PMD_TRY_ASSIGN(AuditLog audit, AuditLog::open(config.audit_log));
   auto impl = std::make_unique<Impl>();
@@ -143,7 +181,19 @@ Expected<std::unique_ptr<ApiServer>> ApiServer::start(controller::Controller& co
     }
     b.AddListeningPort("unix:" + config.unix_socket.string(), grpc::InsecureServerCredentials());
   }
-  if (!config.tcp.empty()) b.AddListeningPort(config.tcp, grpc::InsecureServerCredentials(), &impl->tcp_port);
+  if (!config.tcp.empty()) {
+    std::shared_ptr<grpc::ServerCredentials> creds = grpc::InsecureServerCredentials();
+    if (config.tls.enabled) {
+      PMD_TRY_ASSIGN(TlsIdentity id, load_or_create_tls_identity(config.tls, config.tool_id));
+      if (id.created) spdlog::info("API TLS: made a self-signed certificate {} and its key {} (0600)", config.tls.cert_file.string(), config.tls.key_file.string());
+      spdlog::info("API TLS certificate {}: SHA256 {}", config.tls.cert_file.string(), id.fingerprint);
+      grpc::SslServerCredentialsOptions tls;
+      tls.pem_key_cert_pairs.push_back({id.key_pem, id.cert_pem});
+      creds = grpc::SslServerCredentials(tls);
+      impl->fingerprint = id.fingerprint;
+    }
+    b.AddListeningPort(config.tcp, creds, &impl->tcp_port);
+  }
   b.SetMaxReceiveMessageSize(static_cast<int>(protocol::kMaxMessageBytes));
   b.SetMaxSendMessageSize(static_cast<int>(protocol::kMaxMessageBytes));
   // SPEC.md "Transport": a ping every 30 s on an idle connection, dropped

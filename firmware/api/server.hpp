@@ -11,6 +11,7 @@
 #include <nlohmann/json.hpp>
 
 #include "api/access.hpp"
+#include "api/tls.hpp"
 #include "controller/controller.hpp"
 #include "metrology/core/status.hpp"
 
@@ -23,6 +24,11 @@ struct ApiConfig {
   // "host:port"; empty: no TCP. Default 127.0.0.1:50051. Port 0: any free
   // port (ApiServer::tcp_port says which).
   std::string tcp = "127.0.0.1:50051";
+  // TLS on the TCP listener (never on the Unix socket, whose file mode is
+  // its access control): on by default beyond loopback, where it cannot be
+  // turned off (tokens would cross the network in clear); off by default on
+  // loopback.
+  TlsConfig tls;
   // Default <state-dir>/tokens and <state-dir>/audit.log.
   std::filesystem::path tokens_file, audit_log;
   // The tool's name in GetInfo.
@@ -41,9 +47,8 @@ Expected<ApiConfig> api_config_from_json(const nlohmann::json& j, const std::str
 class ApiServer {
  public:
   // Binds and serves; returns once the listeners are up. Refused, by field:
-  // a TCP address beyond loopback (TLS is not built yet: such a listener
-  // would hand tokens over in clear), a socket path that exists and is not
-  // a socket, a port in use, a bad tokens file.
+  // a socket path that exists and is not a socket, a port in use, a bad
+  // tokens file, a bad TLS certificate or key (tls.hpp).
   static Expected<std::unique_ptr<ApiServer>> start(controller::Controller& controller, const ApiConfig& config);
   ~ApiServer();  // stops accepting, ends every stream (UNAVAILABLE), waits up to 2 s for calls in flight
   ApiServer(const ApiServer&) = delete;
@@ -51,6 +56,9 @@ class ApiServer {
 
   int tcp_port() const;
   const std::filesystem::path& unix_socket() const;
+  // The TCP listener's certificate fingerprint ("AB:CD:..", tls.hpp); empty
+  // without TLS.
+  const std::string& tls_fingerprint() const;
 
   struct Impl;
 

@@ -3,6 +3,7 @@
 
 #include <set>
 
+#include <grpc/grpc_security_constants.h>
 #include <google/protobuf/descriptor.h>
 #include <spdlog/spdlog.h>
 
@@ -25,6 +26,16 @@ namespace {
 
 using namespace std::chrono_literals;
 
+// SPEC.md's capability "tls" is the connection's: the same pmdd answers
+// without it on its Unix socket.
+bool over_tls(const grpc::ServerContext& ctx) {
+  const auto auth = ctx.auth_context();
+  if (!auth) return false;
+  for (const auto& v : auth->FindPropertyValues(GRPC_TRANSPORT_SECURITY_TYPE_PROPERTY_NAME))
+    if (std::string(v.data(), v.size()) == GRPC_SSL_TRANSPORT_SECURITY_TYPE) return true;
+  return false;
+}
+
 class ToolService final : public v1::Tool::Service {
  public:
   explicit ToolService(Shared& s) : s_(s) {}
@@ -38,6 +49,7 @@ class ToolService final : public v1::Tool::Service {
     out->set_api_major(protocol::kApiMajor);
     out->set_api_minor(protocol::kApiMinor);
     for (const auto& c : capabilities()) out->add_capabilities(c);
+    if (over_tls(*ctx)) out->add_capabilities("tls");
     protocol::default_limits(*out->mutable_limits());
     out->set_tool_id(s_.config.tool_id);
     char host[256] = {};

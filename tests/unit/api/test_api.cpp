@@ -146,6 +146,52 @@ std::vector<const google::protobuf::MethodDescriptor*> every_method() {
 
 std::string path_of(const google::protobuf::MethodDescriptor& m) { return "/" + m.service()->full_name() + "/" + m.name(); }
 
+// A config made in code is held to the file's rule: no TCP beyond
+// loopback without TLS.
+TEST_F(ApiOnSimTool, ACodeMadeConfigBeyondLoopbackWithoutTlsIsRefused) {
+  ApiConfig a;
+  a.unix_socket.clear();
+  a.tcp = "0.0.0.0:0";
+  a.tls.enabled = false;
+  a.tokens_file = dir_ / "state" / "tokens";
+  a.audit_log = dir_ / "state" / "audit.log";
+  auto s = ApiServer::start(*controller_, a);
+  ASSERT_FALSE(s.ok());
+  EXPECT_EQ(s.error().field, "api.tls") << s.error().message();
+}
+
+// tls.hpp on its own: made once (key 0600 in a 0700 directory), read back
+// with the same fingerprint, which is the certificate's.
+TEST(TlsIdentity, MadeOnceAndReadBack) {
+  char tmpl[] = "/tmp/pmd-tls-XXXXXX";
+  ASSERT_NE(mkdtemp(tmpl), nullptr);
+  const fs::path dir = tmpl;
+  TlsConfig c;
+  c.enabled = true;
+  c.cert_file = dir / "tls" / "cert.pem";
+  c.key_file = dir / "tls" / "key.pem";
+  const TlsIdentity first = must(load_or_create_tls_identity(c, "pmd-sim"), "first");
+  EXPECT_TRUE(first.created);
+  EXPECT_EQ(first.fingerprint.size(), 95u) << first.fingerprint;
+  EXPECT_EQ(must(certificate_fingerprint(first.cert_pem), "fingerprint"), first.fingerprint);
+  struct stat st{};
+  ASSERT_EQ(::stat(c.key_file.c_str(), &st), 0);
+  EXPECT_EQ(st.st_mode & 07777, 0600u);
+  ASSERT_EQ(::stat((dir / "tls").c_str(), &st), 0);
+  EXPECT_EQ(st.st_mode & 07777, 0700u);
+  const TlsIdentity again = must(load_or_create_tls_identity(c, "pmd-sim"), "again");
+  EXPECT_FALSE(again.created);
+  EXPECT_EQ(again.fingerprint, first.fingerprint);
+  EXPECT_EQ(again.cert_pem, first.cert_pem);
+
+  // A certificate without its key is not replaced (clients pinned it).
+  fs::remove(c.key_file);
+  auto lost = load_or_create_tls_identity(c, "pmd-sim");
+  ASSERT_FALSE(lost.ok());
+  EXPECT_EQ(lost.error().field, "api.tls.key") << lost.error().message();
+  fs::remove_all(dir);
+}
+
 TEST_F(ApiOnSimTool, EveryCallButGetInfoRefusesNoTokenAndAWrongOne) {
   const auto methods = every_method();
   ASSERT_EQ(methods.size(), 24u);
@@ -319,8 +365,13 @@ TEST(ApiConfigJson, BadKeysAndAddressesAreRefusedByName) {
     const char* field;
   };
   const Case cases[] = {
-      {{{"tcp", "0.0.0.0:50051"}}, "api.tcp"},
-      {{{"tcp", "10.1.2.3:50051"}}, "api.tcp"},
+      {{{"tcp", "0.0.0.0:50051"}, {"tls", false}}, "api.tls"},
+      {{{"tcp", "10.1.2.3:50051"}, {"tls", false}}, "api.tls"},
+      {{{"tls", "on"}}, "api.tls"},
+      {{{"tls", {{"cert", "c.pem"}}}}, "api.tls.key"},
+      {{{"tls", {{"key", "k.pem"}}}}, "api.tls.cert"},
+      {{{"tls", {{"cert", ""}, {"key", "k.pem"}}}}, "api.tls.cert"},
+      {{{"tls", {{"cert", "c.pem"}, {"key", "k.pem"}, {"password", "x"}}}}, "api.tls.password"},
       {{{"tcp", "127.0.0.1"}}, "api.tcp"},
       {{{"tcp", "127.0.0.1:99999"}}, "api.tcp"},
       {{{"tcp", 50051}}, "api.tcp"},
@@ -333,6 +384,21 @@ TEST(ApiConfigJson, BadKeysAndAddressesAreRefusedByName) {
     EXPECT_EQ(r.error().field, c.field) << r.error().message();
   }
   EXPECT_TRUE(api_config_from_json({{"tcp", "127.0.0.1:0"}}, "api", "/tmp").ok());
+  // TLS: on by default beyond loopback, off on loopback unless asked; the
+  // default files under <state-dir>/tls, made when absent; a site's own
+  // files never made.
+  auto wide = api_config_from_json({{"tcp", "0.0.0.0:50051"}}, "api", "/srv/pmdd");
+  ASSERT_TRUE(wide.ok()) << wide.error().message();
+  EXPECT_TRUE(wide->tls.enabled);
+  EXPECT_TRUE(wide->tls.generate);
+  EXPECT_EQ(wide->tls.cert_file, "/srv/pmdd/tls/cert.pem");
+  EXPECT_EQ(wide->tls.key_file, "/srv/pmdd/tls/key.pem");
+  EXPECT_FALSE(api_config_from_json({{"tcp", "127.0.0.1:0"}}, "api", "/tmp")->tls.enabled);
+  EXPECT_TRUE(api_config_from_json({{"tcp", "[::1]:0"}, {"tls", true}}, "api", "/tmp")->tls.enabled);
+  auto site = api_config_from_json({{"tcp", "0.0.0.0:50051"}, {"tls", {{"cert", "/etc/c.pem"}, {"key", "/etc/k.pem"}}}}, "api", "/tmp");
+  ASSERT_TRUE(site.ok()) << site.error().message();
+  EXPECT_FALSE(site->tls.generate);
+  EXPECT_EQ(site->tls.key_file, "/etc/k.pem");
   EXPECT_TRUE(api_config_from_json({{"tcp", ""}}, "api", "/tmp").ok());
 }
 
