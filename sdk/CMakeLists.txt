@@ -4,7 +4,7 @@
 # Installed with the protocol library and headers as the CMake package
 # PmdSdk (find_package(PmdSdk): PmdSdk::pmd_sdk, PmdSdk::pmd_sdk_c) and the
 # pkg-config files pmd-sdk (C++) and pmd-sdk-c (C).
-add_library(pmd_sdk STATIC src/client.cpp)
+add_library(pmd_sdk STATIC src/client.cpp src/tls_pin.cpp)
 target_include_directories(pmd_sdk PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
                                           $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(pmd_sdk PUBLIC pmd_protocol)

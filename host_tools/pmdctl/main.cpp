@@ -5,6 +5,7 @@
 // served by this pmdd, 6 cannot write the output file.
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -31,6 +32,7 @@ enum Exit : int { kOk = 0, kFailed = 1, kUsage = 2, kNoConnect = 3, kAuth = 4, k
 
 struct Globals {
   std::string socket, host, token_file, role, token;
+  std::string tls_cert, tls_fingerprint, tls_name = "pmdd";
   bool json = false;
   double timeout_s = 10;
 };
@@ -82,7 +84,13 @@ pmd::Result<std::unique_ptr<pmd::Client>> connect(const Globals& g) {
   o.token = g.token;
   o.tokens_file = g.token_file;
   o.role = g.role;
+  o.tls_cert_file = g.tls_cert;
+  o.tls_fingerprint = g.tls_fingerprint;
+  o.tls_server_name = g.tls_name;
   o.call_timeout = std::chrono::milliseconds(static_cast<long>(g.timeout_s * 1000));
+  // Connecting is a call too: a short --timeout also shortens the wait for
+  // a daemon that does not answer (or a TLS handshake that fails).
+  o.connect_timeout = std::min(o.connect_timeout, o.call_timeout);
   return pmd::Client::connect(o);
 }
 
@@ -590,7 +598,16 @@ int main(int argc, char** argv) {
     if (env != nullptr && *env != 0) g.socket = env;
   }
   auto* sock = app.add_option("--socket", g.socket, "pmdd's Unix socket (default $PMDD_SOCKET, else /var/lib/pmdd/pmdd.sock)");
-  app.add_option("--host", g.host, "pmdd over TCP, HOST:PORT (instead of the socket)")->excludes(sock);
+  auto* host = app.add_option("--host", g.host, "pmdd over TCP, HOST:PORT (instead of the socket)")->excludes(sock);
+  auto* tls_cert = app.add_option("--tls-cert", g.tls_cert,
+                                  "TLS with HOST:PORT, trusting this certificate alone (PEM: the tool's <state-dir>/tls/cert.pem copied from it)");
+  auto* tls_fp = app.add_option("--tls-fingerprint", g.tls_fingerprint,
+                                "TLS with HOST:PORT, accepting the one certificate of this SHA-256 (SHA256:AB:CD:..., as pmdd logs it)")
+                     ->excludes(tls_cert);
+  app.add_option("--tls-name", g.tls_name, "the name --tls-cert's certificate must carry (default pmdd, what pmdd's own carries)")
+      ->needs(tls_cert);
+  tls_cert->needs(host);
+  tls_fp->needs(host);
   app.add_option("--token-file", g.token_file, "tokens file, `ROLE TOKEN` per line (default <socket dir>/tokens)");
   app.add_option("--token", g.token, "the token itself (instead of the tokens file)");
   app.add_option("--role", g.role, "viewer, operator, engineer or admin (default: the highest in the tokens file)")

@@ -186,6 +186,11 @@ int pmd_last_error(pmd_error* out) {
 const char* pmd_last_error_message(void) { return g_error.message; }
 
 int pmd_connect(const char* target, const char* token, const char* tokens_file, const char* role, pmd_client** out) {
+  return pmd_connect_tls(target, token, tokens_file, role, nullptr, nullptr, nullptr, out);
+}
+
+int pmd_connect_tls(const char* target, const char* token, const char* tokens_file, const char* role, const char* tls_cert_file,
+                    const char* tls_fingerprint, const char* tls_server_name, pmd_client** out) {
   return guarded([&]() -> int {
     if (out == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "out");
     *out = nullptr;
@@ -194,6 +199,9 @@ int pmd_connect(const char* target, const char* token, const char* tokens_file, 
     o.token = str(token);
     o.tokens_file = str(tokens_file);
     o.role = str(role);
+    o.tls_cert_file = str(tls_cert_file);
+    o.tls_fingerprint = str(tls_fingerprint);
+    if (tls_server_name != nullptr) o.tls_server_name = tls_server_name;
     auto c = pmd::Client::connect(o);
     if (!c.ok()) return set_error(c.error());
     *out = new pmd_client{std::move(*c)};

@@ -13,6 +13,7 @@
 #include <thread>
 
 #include <grpcpp/grpcpp.h>
+#include <grpcpp/security/tls_credentials_options.h>
 
 #include "pmd/protocol/api.hpp"
 #include "pmd/protocol/crc32c.hpp"
@@ -20,6 +21,7 @@
 #include "pmd/v1/measurements.grpc.pb.h"
 #include "pmd/v1/recipes.grpc.pb.h"
 #include "pmd/v1/tool.grpc.pb.h"
+#include "tls_pin.hpp"
 
 #ifndef PMD_SDK_VERSION_STRING
 #define PMD_SDK_VERSION_STRING "0.0.0"
@@ -138,6 +140,58 @@ std::string enum_name(const std::string& full, const char* prefix, int number) {
   return s;
 }
 
+// Why a channel did not come up, for the message: gRPC keeps the last
+// failure (a refused connection, a TLS handshake's reason) and gives it to a
+// call that does not wait for the channel.
+std::string why_not_connected(const std::shared_ptr<grpc::Channel>& channel, bool tls) {
+  const std::string hint = tls ? "does it serve TLS, and is the certificate pinned the tool's?"
+                               : "is pmdd running, and may this user open its socket? A TLS listener needs tls_cert_file or tls_fingerprint";
+  auto stub = v1::Tool::NewStub(channel);
+  grpc::ClientContext ctx;
+  ctx.set_deadline(Clock::now() + std::chrono::milliseconds(500));
+  v1::GetInfoResponse info;
+  const grpc::Status st = stub->GetInfo(&ctx, v1::GetInfoRequest(), &info);
+  if (st.ok() || st.error_message().empty()) return hint;
+  return hint + "; " + st.error_message();
+}
+
+// The channel's credentials from the TLS options: none, the certificate
+// file as the only roots, or the fingerprint as the only check.
+Result<std::shared_ptr<grpc::ChannelCredentials>> channel_credentials(const ConnectOptions& o, grpc::ChannelArguments* args) {
+  if (!o.tls_cert_file.empty() && !o.tls_fingerprint.empty())
+    return client_error(grpc::StatusCode::INVALID_ARGUMENT, "give tls_cert_file or tls_fingerprint, not both", "tls_fingerprint");
+  if (!o.tls_fingerprint.empty()) {
+    std::string hex = detail::normalize_fingerprint(o.tls_fingerprint);
+    if (hex.empty())
+      return client_error(grpc::StatusCode::INVALID_ARGUMENT,
+                          "\"" + o.tls_fingerprint + "\" is not a SHA-256 fingerprint (SHA256:AB:CD:... of 32 bytes, as pmdd logs it)",
+                          "tls_fingerprint");
+    grpc::experimental::TlsChannelCredentialsOptions tls;
+    // No chain to check: a self-signed certificate has no issuer to trust.
+    // The hash of the certificate whose key the handshake proved the
+    // server holds is the whole check, its names included.
+    tls.set_verify_server_certs(false);
+    tls.set_check_call_host(false);
+    tls.set_certificate_verifier(detail::fingerprint_verifier(std::move(hex)));
+    return grpc::experimental::TlsCredentials(tls);
+  }
+  if (!o.tls_cert_file.empty()) {
+    std::ifstream in(o.tls_cert_file, std::ios::binary);
+    if (!in)
+      return client_error(grpc::StatusCode::INVALID_ARGUMENT, "cannot read " + o.tls_cert_file + " (" + std::strerror(errno) + ")",
+                          "tls_cert_file");
+    std::stringstream pem;
+    pem << in.rdbuf();
+    if (detail::pem_certificate_sha256(pem.str()).empty())
+      return client_error(grpc::StatusCode::INVALID_ARGUMENT, o.tls_cert_file + " holds no PEM certificate", "tls_cert_file");
+    grpc::SslCredentialsOptions ssl;
+    ssl.pem_root_certs = pem.str();
+    if (!o.tls_server_name.empty()) args->SetSslTargetNameOverride(o.tls_server_name);
+    return grpc::SslCredentials(ssl);
+  }
+  return grpc::InsecureChannelCredentials();
+}
+
 }  // namespace
 
 const char* sdk_version() { return PMD_SDK_VERSION_STRING; }
@@ -233,11 +287,15 @@ Result<std::unique_ptr<Client>> Client::connect(const ConnectOptions& options) {
     grpc::ChannelArguments args;
     args.SetMaxReceiveMessageSize(static_cast<int>(protocol::kMaxMessageBytes));
     args.SetMaxSendMessageSize(static_cast<int>(protocol::kMaxMessageBytes));
-    impl->channel = grpc::CreateCustomChannel(target, grpc::InsecureChannelCredentials(), args);
+    const bool tls = !options.tls_cert_file.empty() || !options.tls_fingerprint.empty();
+    if (tls && !sock.empty())
+      return client_error(grpc::StatusCode::INVALID_ARGUMENT, "TLS is for a TCP target; a Unix socket has none", "target");
+    auto creds = channel_credentials(options, &args);
+    if (!creds.ok()) return creds.error();
+    impl->channel = grpc::CreateCustomChannel(target, *creds, args);
     if (!impl->channel) return client_error(grpc::StatusCode::INVALID_ARGUMENT, "bad target \"" + target + "\"", "target");
     if (!impl->channel->WaitForConnected(Clock::now() + options.connect_timeout))
-      return client_error(grpc::StatusCode::UNAVAILABLE,
-                          "cannot connect to pmdd at " + target + " (is pmdd running, and may this user open its socket?)");
+      return client_error(grpc::StatusCode::UNAVAILABLE, "cannot connect to pmdd at " + target + " (" + why_not_connected(impl->channel, tls) + ")");
     // The token after the channel: with no daemon, that is what to say.
     if (options.token.empty()) {
       std::string file = options.tokens_file;

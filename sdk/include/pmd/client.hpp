@@ -130,6 +130,20 @@ struct ConnectOptions {
   // lost stream or a bad chunk before giving up.
   std::uint32_t chunk_bytes = 0;
   int fetch_retries = 5;
+  // TLS, for a TCP listener that has it (docs/api.md "TLS"; pmdd's log
+  // says "API on HOST:PORT (port N, TLS)"). Both empty: no TLS. At most one:
+  // tls_cert_file: a PEM file whose certificates alone are trusted: the
+  //   tool's <state-dir>/tls/cert.pem copied from it, or for a site's own
+  //   certificate the CA that issued it;
+  // tls_fingerprint: the SHA-256 of the tool's certificate as pmdd logs it
+  //   ("SHA256:AB:CD:...", "AB:CD:..." or 64 hex digits): that certificate
+  //   alone is accepted, whoever signed it, and its name is not checked.
+  std::string tls_cert_file;
+  std::string tls_fingerprint;
+  // With tls_cert_file, the name the certificate must carry: pmdd's own
+  // certificate carries "pmdd" (whatever address the tool has); a site's,
+  // the host it was issued for (empty: the target's host).
+  std::string tls_server_name = "pmdd";
 };
 
 // A start (SPEC.md "Measurements", StartRequest).

@@ -102,6 +102,16 @@ typedef struct pmd_client pmd_client;
  * beside the socket); role: "viewer" .. "admin" (NULL: the highest). */
 PMD_EXPORT int pmd_connect(const char* target, const char* token, const char* tokens_file, const char* role,
                            pmd_client** out);
+/* pmd_connect over TLS, to a TCP listener that has it (docs/api.md "TLS").
+ * One of: tls_cert_file, a PEM file whose certificates alone are trusted
+ * (the tool's <state-dir>/tls/cert.pem copied from it); tls_fingerprint,
+ * the SHA-256 of the tool's certificate as pmdd logs it ("SHA256:AB:CD:..."),
+ * which alone is accepted. The other NULL. tls_server_name: the name the
+ * certificate file's certificate must carry (NULL: "pmdd", what pmdd's own
+ * certificate carries). Both NULL: as pmd_connect. */
+PMD_EXPORT int pmd_connect_tls(const char* target, const char* token, const char* tokens_file, const char* role,
+                               const char* tls_cert_file, const char* tls_fingerprint, const char* tls_server_name,
+                               pmd_client** out);
 PMD_EXPORT void pmd_close(pmd_client* client);
 
 typedef struct pmd_info {

@@ -11,11 +11,19 @@ target_compile_definitions(test_sdk PRIVATE PMD_PMDD="$<TARGET_FILE:pmdd>")
 pmd_add_test(test_sdk_c test_c_api.cpp)
 target_link_libraries(test_sdk_c PRIVATE pmd_sdk_c pmd_dataset)
 target_compile_definitions(test_sdk_c PRIVATE PMD_PMDD="$<TARGET_FILE:pmdd>")
+# TLS on the TCP listener (docs/api.md "TLS"): pmdd on 127.0.0.1 port 0,
+# second certificates from the openssl CLI.
+pmd_add_test(test_sdk_tls test_tls.cpp)
+target_link_libraries(test_sdk_tls PRIVATE pmd_sdk)
+target_compile_definitions(test_sdk_tls PRIVATE PMD_PMDD="$<TARGET_FILE:pmdd>")
 
 set(PMD_SYSTEM_PYTHON /usr/bin/python3 CACHE FILEPATH "the python3 that has Debian's python3-* test packages")
 add_test(NAME sdk_pmdctl
          COMMAND ${PMD_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_pmdctl.py $<TARGET_FILE:pmdctl> $<TARGET_FILE:pmdd>)
 set_tests_properties(sdk_pmdctl PROPERTIES TIMEOUT 300 ENVIRONMENT "PYTHONDONTWRITEBYTECODE=1")
+add_test(NAME sdk_pmdctl_tls
+         COMMAND ${PMD_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_pmdctl_tls.py $<TARGET_FILE:pmdctl> $<TARGET_FILE:pmdd>)
+set_tests_properties(sdk_pmdctl_tls PROPERTIES TIMEOUT 120 ENVIRONMENT "PYTHONDONTWRITEBYTECODE=1")
 
 # `cmake --install --component sdk` into a scratch prefix, then the
 # examples configured and built out of tree with find_package(PmdSdk) (and

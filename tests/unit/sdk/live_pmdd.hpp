@@ -13,8 +13,8 @@
 #include <unistd.h>
 
 #include <chrono>
-#include <functional>
 #include <filesystem>
+#include <functional>
 #include <fstream>
 #include <string>
 #include <thread>
@@ -23,15 +23,31 @@
 
 namespace pmd::test {
 
+// How a LivePmdd starts.
+struct LiveOptions {
+  // The config file's text.
+  std::string config = R"({"plc": false, "api": {"tcp": ""}})";
+  // Where config.json, the log and state/ go; empty: a new directory under
+  // /tmp, removed at the end. A directory given is the caller's (a second
+  // pmdd on the first one's state, e.g.).
+  std::filesystem::path dir;
+};
+
 class LivePmdd {
  public:
   // `answers(target)`: true once GetInfo answers on the socket.
-  explicit LivePmdd(const std::function<bool(const std::string&)>& answers) {
-    char tmpl[] = "/tmp/pmd-sdk-XXXXXX";
-    if (::mkdtemp(tmpl) == nullptr) throw std::runtime_error("mkdtemp failed");
-    dir_ = tmpl;
+  explicit LivePmdd(const std::function<bool(const std::string&)>& answers, const LiveOptions& options = {}) {
+    if (options.dir.empty()) {
+      char tmpl[] = "/tmp/pmd-sdk-XXXXXX";
+      if (::mkdtemp(tmpl) == nullptr) throw std::runtime_error("mkdtemp failed");
+      dir_ = tmpl;
+      owned_ = true;
+    } else {
+      dir_ = options.dir;
+      std::filesystem::create_directories(dir_);
+    }
     state_ = dir_ / "state";
-    std::ofstream(dir_ / "config.json") << R"({"plc": false, "api": {"tcp": ""}})";
+    std::ofstream(dir_ / "config.json") << options.config;
     const char* other = std::getenv("PMD_SDK_TEST_PMDD");
     const std::string pmdd = other != nullptr && *other != 0 ? other : PMD_PMDD;
     const std::string log = (dir_ / "pmdd.log").string();
@@ -52,7 +68,7 @@ class LivePmdd {
   ~LivePmdd() {
     stop();
     std::error_code ec;
-    if (std::getenv("PMD_SDK_TEST_KEEP") == nullptr) std::filesystem::remove_all(dir_, ec);
+    if (owned_ && std::getenv("PMD_SDK_TEST_KEEP") == nullptr) std::filesystem::remove_all(dir_, ec);
   }
   LivePmdd(const LivePmdd&) = delete;
   LivePmdd& operator=(const LivePmdd&) = delete;
@@ -76,6 +92,7 @@ class LivePmdd {
     return ended;
   }
 
+  const std::filesystem::path& dir() const { return dir_; }
   const std::filesystem::path& state_dir() const { return state_; }
   std::filesystem::path socket_path() const { return state_ / "pmdd.sock"; }
   std::string target() const { return "unix:" + socket_path().string(); }
@@ -88,6 +105,7 @@ class LivePmdd {
   std::filesystem::path dir_, state_;
   std::unique_ptr<ChildProcess> process_;
   bool ready_ = false;
+  bool owned_ = false;
 };
 
 }  // namespace pmd::test

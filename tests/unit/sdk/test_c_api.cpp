@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstring>
 #include <fstream>
+#include <regex>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -159,6 +160,38 @@ TEST(SdkCApi, ConnectStartWaitAndFetchAMapIntoABuffer) {
   EXPECT_EQ(c, nullptr);
   EXPECT_NE(std::strstr(pmd_last_error_message(), "cannot connect"), nullptr) << pmd_last_error_message();
   EXPECT_STREQ(pmd_strerror(PMD_E_CONNECT), "cannot connect to pmdd");
+}
+
+// pmd_connect_tls to a pmdd with TLS on 127.0.0.1 (docs/api.md "TLS"):
+// pinned to the tool's certificate file it talks; without the pin it
+// cannot connect; a malformed fingerprint is refused by name.
+TEST(SdkCApi, ConnectTlsPinnedToTheToolsCertificate) {
+  pmd::test::LiveOptions options;
+  options.config = R"({"plc": false, "api": {"tcp": "127.0.0.1:0", "tls": true}})";
+  LivePmdd pmdd(answers, options);
+  ASSERT_TRUE(pmdd.ready()) << pmdd.log();
+  std::smatch m;
+  const std::string log = pmdd.log();
+  ASSERT_TRUE(std::regex_search(log, m, std::regex(R"(API on 127\.0\.0\.1:0 \(port (\d+), TLS\))"))) << log;
+  const std::string target = "127.0.0.1:" + m[1].str();
+  const std::string cert = (pmdd.state_dir() / "tls" / "cert.pem").string();
+  const std::string tokens = (pmdd.state_dir() / "tokens").string();
+
+  pmd_client* c = nullptr;
+  ASSERT_EQ(pmd_connect_tls(target.c_str(), nullptr, tokens.c_str(), "viewer", cert.c_str(), nullptr, nullptr, &c), PMD_OK)
+      << pmd_last_error_message();
+  pmd_tool_status st;
+  EXPECT_EQ(pmd_get_status(c, &st), PMD_OK) << pmd_last_error_message();
+  pmd_close(c);
+
+  c = nullptr;
+  EXPECT_EQ(pmd_connect(target.c_str(), nullptr, tokens.c_str(), "viewer", &c), PMD_E_CONNECT);
+  EXPECT_EQ(c, nullptr);
+  EXPECT_EQ(pmd_connect_tls(target.c_str(), nullptr, tokens.c_str(), "viewer", nullptr, "SHA256:12", nullptr, &c),
+            PMD_E_INVALID_ARGUMENT);
+  pmd_error e;
+  ASSERT_EQ(pmd_last_error(&e), PMD_OK);
+  EXPECT_STREQ(e.field, "tls_fingerprint") << e.message;
 }
 
 }  // namespace
