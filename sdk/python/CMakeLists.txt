@@ -7,7 +7,7 @@
 # takes as it is (sdk/python/README.md).
 set(PMD_SDK_PYTHON_DIR ${CMAKE_BINARY_DIR}/sdk/python CACHE INTERNAL "the staged, installable pmd Python package")
 
-set(sdk_sources __init__.py client.py crc32c.py errors.py maps.py tiff.py tokens.py)
+set(sdk_sources __init__.py client.py crc32c.py errors.py maps.py tiff.py tls.py tokens.py)
 set(sdk_inputs)
 set(sdk_outputs)
 foreach(f ${sdk_sources})

@@ -6,13 +6,15 @@
 #                       that breaks streams) and test_sdk.py (a real pmdd on
 #                       simulated hardware, started by the test itself).
 #                       Fails, never skips, when pmdd is missing.
+#   sdk_python_tls      test_tls.py: the client over TLS (pinned by the
+#                       certificate file and by its fingerprint).
 #   sdk_python_package  the staged package (target pmd_sdk_python) imports
 #                       on its own, pmd.v1 inside it.
 set(PMD_SYSTEM_PYTHON /usr/bin/python3 CACHE FILEPATH "the python3 that has Debian's python3-* test packages")
 
 add_test(NAME sdk_python
          COMMAND ${PMD_SYSTEM_PYTHON} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}
-                 --ignore=${CMAKE_CURRENT_SOURCE_DIR}/test_crash.py)
+                 --ignore=${CMAKE_CURRENT_SOURCE_DIR}/test_crash.py --ignore=${CMAKE_CURRENT_SOURCE_DIR}/test_tls.py)
 # The source tree's package and the generated modules: what a developer uses.
 set_tests_properties(sdk_python PROPERTIES
   ENVIRONMENT "PMD_PMDD=$<TARGET_FILE:pmdd>;PYTHONPATH=${PROJECT_SOURCE_DIR}/sdk/python:${PMD_PROTOCOL_PYTHON_DIR};PYTHONDONTWRITEBYTECODE=1"
@@ -27,6 +29,14 @@ add_test(NAME pmdd_kill9
 set_tests_properties(pmdd_kill9 PROPERTIES
   ENVIRONMENT "PMD_PMDD=$<TARGET_FILE:pmdd>;PYTHONPATH=${PROJECT_SOURCE_DIR}/sdk/python:${PMD_PROTOCOL_PYTHON_DIR};PYTHONDONTWRITEBYTECODE=1"
   TIMEOUT 1200 COST 500)  # started early, beside the rest (tests/fuzz: COST)
+
+# TLS on pmdd's TCP listener (docs/api.md "TLS"), on its own: seconds, not
+# the minutes of sdk_python's measurements.
+add_test(NAME sdk_python_tls
+         COMMAND ${PMD_SYSTEM_PYTHON} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/test_tls.py)
+set_tests_properties(sdk_python_tls PROPERTIES
+  ENVIRONMENT "PMD_PMDD=$<TARGET_FILE:pmdd>;PYTHONPATH=${PROJECT_SOURCE_DIR}/sdk/python:${PMD_PROTOCOL_PYTHON_DIR};PYTHONDONTWRITEBYTECODE=1"
+  TIMEOUT 120)
 
 add_test(NAME sdk_python_package
          COMMAND ${PMD_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_package.py ${PMD_SDK_PYTHON_DIR})

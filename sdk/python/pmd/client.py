@@ -17,6 +17,7 @@ import grpc
 
 from pmd.crc32c import crc32c, crc32c_combine
 from pmd.errors import PmdError
+from pmd import tls
 from pmd.maps import Grid, Map
 from pmd.tokens import read_token_file, role_name
 from pmd.v1 import (calibration_pb2, calibration_pb2_grpc, common_pb2, config_pb2, config_pb2_grpc,
@@ -222,7 +223,14 @@ class Client:
                 `role` is used, or the highest role's when role is None
     role        "viewer", "operator", "engineer" or "admin"
     timeout     the deadline of unary calls, seconds (SPEC.md: 10 s)
-    credentials grpc.ssl_channel_credentials(...) for a TLS listener
+    tls_cert    TLS (docs/api.md "TLS"): a PEM file whose certificate alone
+                is trusted, the tool's <state-dir>/tls/cert.pem copied from it
+    tls_fingerprint  or instead the SHA-256 of the tool's certificate as
+                pmdd logs it ("SHA256:AB:CD:..."), checked before the channel
+                is made (pmd/tls.py)
+    tls_server_name  the name the certificate must carry: "pmdd", what
+                pmdd's own certificate carries; a site's, its host name
+    credentials grpc.ChannelCredentials of the caller's own for a TLS listener
     options     extra grpc channel options
     channel     an existing grpc.Channel instead of target (tests, proxies)
 
@@ -233,7 +241,8 @@ class Client:
     """
 
     def __init__(self, target=DEFAULT_TARGET, token=None, token_file=None, role=None, timeout=DEFAULT_TIMEOUT,
-                 *, credentials=None, options=None, channel=None):
+                 *, tls_cert=None, tls_fingerprint=None, tls_server_name=tls.DEFAULT_SERVER_NAME, credentials=None,
+                 options=None, channel=None):
         if token is not None:
             self.token = token
             self.role = role_name(role) if role is not None else None
@@ -246,6 +255,9 @@ class Client:
         self._own_channel = channel is None
         if channel is None:
             opts = list(options or [])
+            if tls_cert is not None or tls_fingerprint is not None:
+                credentials, tls_opts = tls.channel_credentials(target, tls_cert, tls_fingerprint, tls_server_name)
+                opts += tls_opts
             channel = (grpc.secure_channel(target, credentials, opts) if credentials is not None
                        else grpc.insecure_channel(target, opts))
         self.channel = channel
