@@ -63,6 +63,21 @@ Status read_tls(const nlohmann::json* v, const std::string& path, const fs::path
   return Status::Ok();
 }
 
+// The TCP listener's credentials: TLS with the identity of tls.hpp (its
+// fingerprint logged at every start, for clients to pin), or none.
+Expected<std::shared_ptr<grpc::ServerCredentials>> tcp_credentials(const ApiConfig& config, std::string* fingerprint) {
+  if (!config.tls.enabled) return grpc::InsecureServerCredentials();
+  PMD_TRY_ASSIGN(TlsIdentity id, load_or_create_tls_identity(config.tls, config.tool_id));
+  if (id.created)
+    spdlog::info("API TLS: made a self-signed certificate {} and its key {} (0600)", config.tls.cert_file.string(),
+                 config.tls.key_file.string());
+  spdlog::info("API TLS certificate {}: SHA256 {}", config.tls.cert_file.string(), id.fingerprint);
+  grpc::SslServerCredentialsOptions tls;
+  tls.pem_key_cert_pairs.push_back({id.key_pem, id.cert_pem});
+  *fingerprint = id.fingerprint;
+  return grpc::SslServerCredentials(tls);
+}
+
 }  // namespace
 
 Expected<ApiConfig> api_config_from_json(const nlohmann::json& j, const std::string& path, const fs::path& state_dir) {
@@ -182,16 +197,7 @@ Expected<std::unique_ptr<ApiServer>> ApiServer::start(controller::Controller& co
     b.AddListeningPort("unix:" + config.unix_socket.string(), grpc::InsecureServerCredentials());
   }
   if (!config.tcp.empty()) {
-    std::shared_ptr<grpc::ServerCredentials> creds = grpc::InsecureServerCredentials();
-    if (config.tls.enabled) {
-      PMD_TRY_ASSIGN(TlsIdentity id, load_or_create_tls_identity(config.tls, config.tool_id));
-      if (id.created) spdlog::info("API TLS: made a self-signed certificate {} and its key {} (0600)", config.tls.cert_file.string(), config.tls.key_file.string());
-      spdlog::info("API TLS certificate {}: SHA256 {}", config.tls.cert_file.string(), id.fingerprint);
-      grpc::SslServerCredentialsOptions tls;
-      tls.pem_key_cert_pairs.push_back({id.key_pem, id.cert_pem});
-      creds = grpc::SslServerCredentials(tls);
-      impl->fingerprint = id.fingerprint;
-    }
+    PMD_TRY_ASSIGN(auto creds, tcp_credentials(config, &impl->fingerprint));
     b.AddListeningPort(config.tcp, creds, &impl->tcp_port);
   }
   b.SetMaxReceiveMessageSize(static_cast<int>(protocol::kMaxMessageBytes));

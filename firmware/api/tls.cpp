@@ -205,8 +205,10 @@ Status create_identity(const TlsConfig& config, const std::string& tool_id) {
 
 Status check_key_mode(const fs::path& path) {
   struct stat st{};
-  if (::stat(path.c_str(), &st) != 0)
-    return file_error(kKeyField, path, errno == ENOENT ? "does not exist" : std::strerror(errno), errno == ENOENT ? ErrorCode::kNotFound : ErrorCode::kIo);
+  if (::stat(path.c_str(), &st) != 0) {
+    const bool absent = errno == ENOENT;
+    return file_error(kKeyField, path, absent ? "does not exist" : std::strerror(errno), absent ? ErrorCode::kNotFound : ErrorCode::kIo);
+  }
   if (!S_ISREG(st.st_mode)) return file_error(kKeyField, path, "the private key must be a regular file");
   if ((st.st_mode & 077) != 0)
     return file_error(kKeyField, path,

@@ -143,9 +143,10 @@ std::string enum_name(const std::string& full, const char* prefix, int number) {
 // Why a channel did not come up, for the message: gRPC keeps the last
 // failure (a refused connection, a TLS handshake's reason) and gives it to a
 // call that does not wait for the channel.
-std::string why_not_connected(const std::shared_ptr<grpc::Channel>& channel, bool tls) {
-  const std::string hint = tls ? "does it serve TLS, and is the certificate pinned the tool's?"
-                               : "is pmdd running, and may this user open its socket? A TLS listener needs tls_cert_file or tls_fingerprint";
+std::string why_not_connected(const std::shared_ptr<grpc::Channel>& channel, bool tls, bool tcp) {
+  std::string hint = tls ? "does it serve TLS, and is the certificate pinned the tool's?"
+                         : "is pmdd running, and may this user open its socket?";
+  if (tcp && !tls) hint += " A TLS listener needs tls_cert_file or tls_fingerprint";
   auto stub = v1::Tool::NewStub(channel);
   grpc::ClientContext ctx;
   ctx.set_deadline(Clock::now() + std::chrono::milliseconds(500));
@@ -295,7 +296,8 @@ Result<std::unique_ptr<Client>> Client::connect(const ConnectOptions& options) {
     impl->channel = grpc::CreateCustomChannel(target, *creds, args);
     if (!impl->channel) return client_error(grpc::StatusCode::INVALID_ARGUMENT, "bad target \"" + target + "\"", "target");
     if (!impl->channel->WaitForConnected(Clock::now() + options.connect_timeout))
-      return client_error(grpc::StatusCode::UNAVAILABLE, "cannot connect to pmdd at " + target + " (" + why_not_connected(impl->channel, tls) + ")");
+      return client_error(grpc::StatusCode::UNAVAILABLE,
+                          "cannot connect to pmdd at " + target + " (" + why_not_connected(impl->channel, tls, sock.empty()) + ")");
     // The token after the channel: with no daemon, that is what to say.
     if (options.token.empty()) {
       std::string file = options.tokens_file;
