@@ -146,7 +146,7 @@ def test_config_set_checks_writes_and_guards_the_revision(tool):
         r0 = got.revision
         for bad, field in (({"plc": False, "bogus": 1}, "config"), ({"capture": {"retries": 99}}, "config.capture.retries"),
                            ({"hardware": {"camera": {"backend": "nope"}}}, "config.hardware.camera.backend"),
-                           ({"api": {"tcp": "10.0.0.1:50051"}}, "config.api.tcp")):
+                           ({"api": {"tcp": "10.0.0.1:50051", "tls": False}}, "config.api.tls")):
             with pytest.raises(pmd.PmdError) as e:
                 admin.config.set(bad)
             assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT and e.value.field.startswith(field), (bad, e.value)

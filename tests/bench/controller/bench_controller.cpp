@@ -87,7 +87,7 @@ BENCHMARK(BM_WafersInARow)->Arg(0)->Arg(1)->ArgName("overlap")->Iterations(1)->U
 // period + settle), target <= 5 %). Baseline, in the same run on the same
 // simulated devices: for each pattern of the built-in recipe, show it (the
 // flip), wait the settle time, fire and take the frame (the camera's
-// frame time), with every pattern made before its timing starts: what the
+// frame time), timed as one run with the patterns made before it: what the
 // hardware takes. Then capture() itself, which adds the pattern's making,
 // the interlock reads, the frame checks and the conversion to counts.
 void BM_CaptureOverhead(benchmark::State& state) {
@@ -103,19 +103,25 @@ void BM_CaptureOverhead(benchmark::State& state) {
   plan.settle = std::chrono::milliseconds(static_cast<int>(recipe.settle_ms));
   double hardware_s = 0, capture_s = 0;
   for (auto _ : state) {
-    // The hardware alone.
+    // The hardware alone, timed as one run (so the flips fall on the
+    // panel's vblanks as they do in a capture): two patterns made before
+    // it, shown in turn (the simulated camera's render does not depend on
+    // what the panel shows).
+    const std::vector<std::uint8_t> patterns[2] = {pmd::pattern_image(plan.frames.front(), mode.width, mode.height, plan.precomp_gamma),
+                                                   pmd::pattern_image(plan.frames.back(), mode.width, mode.height, plan.precomp_gamma)};
     if (!d.trigger->arm().ok() || !d.camera->start().ok()) return state.SkipWithError("arm/start");
-    for (const auto& f : plan.frames) {
-      const std::vector<std::uint8_t> pattern = pmd::pattern_image(f, mode.width, mode.height, plan.precomp_gamma);
-      const auto t0 = std::chrono::steady_clock::now();
+    const auto h0 = std::chrono::steady_clock::now();
+    for (std::size_t k = 0; k < plan.frames.size(); ++k) {
+      const auto& pattern = patterns[k % 2];
       auto flip = d.display->show({pattern.data(), mode.width, mode.height, static_cast<std::size_t>(mode.width)}, 2000ms);
       if (!flip.ok()) return state.SkipWithError(flip.error().message().c_str());
-      std::this_thread::sleep_for(plan.settle);
+      std::this_thread::sleep_until(std::chrono::steady_clock::time_point(
+          std::chrono::duration_cast<std::chrono::steady_clock::duration>(flip->vblank + plan.settle)));
       if (!d.trigger->fire().ok()) return state.SkipWithError("fire");
       auto frame = d.camera->next_frame(10000ms);
       if (!frame.ok()) return state.SkipWithError(frame.error().message().c_str());
-      hardware_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     }
+    hardware_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - h0).count();
     (void)d.trigger->disarm();
     (void)d.camera->stop();
     // The sequencer.
@@ -140,6 +146,13 @@ void BM_PatternImage(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(pmd::pattern_image(frames[k++ % frames.size()], 3840, 2160, 2.2));
 }
 BENCHMARK(BM_PatternImage)->Unit(benchmark::kMillisecond);
+
+void BM_InterlockRead(benchmark::State& state) {
+  auto devices = pmd::hal::open_devices(default_sim_hardware());
+  if (!devices.ok()) return state.SkipWithError(devices.error().message().c_str());
+  for (auto _ : state) benchmark::DoNotOptimize(check_interlocks(*devices->stage, {"door_closed", "wafer_present"}));
+}
+BENCHMARK(BM_InterlockRead)->Unit(benchmark::kMillisecond);
 
 BENCHMARK(BM_CaptureOverhead)->Iterations(2)->Unit(benchmark::kSecond)->UseRealTime();
 
