@@ -129,22 +129,14 @@ class MeasurementsService final : public v1::Measurements::Service {
     if (req->has_recipe_version()) r.recipe_version = static_cast<int>(req->recipe_version());
     const std::string params = r.wafer_id + '\n' + r.lot + '\n' + std::to_string(r.slot) + '\n' + std::to_string(req->kind()) + '\n' +
                                r.recipe + '\n' + (r.recipe_version ? std::to_string(*r.recipe_version) : "latest");
-    grpc::Status refused;
-    auto o = s_.request_ids.once("Start", req->request_id(), params, [&]() -> std::optional<std::int64_t> {
-      const controller::StartOutcome started = s_.controller.start(r);
-      if (!started.ok()) {
-        refused = status(*started.error);
-        return std::nullopt;
-      }
-      return started.id;
-    });
-    if (!o.ok()) return status(o.error());
-    if (o->failed) return refused;
-    if (o->repeated)
-      spdlog::info("API: Start request {} again from {}: measurement {}", req->request_id(), caller.client, o->id);
+    std::int64_t id = 0;
+    bool repeated = false;
+    if (auto st = once("Start", req->request_id(), params, [&] { return s_.controller.start(r); }, &id, &repeated); !st.ok()) return st;
+    if (repeated)
+      spdlog::info("API: Start request {} again from {}: measurement {}", req->request_id(), caller.client, id);
     else
-      spdlog::info("API: measurement {} of {} started by {} ({})", o->id, r.wafer_id, role_name(caller.role), caller.client);
-    return record(o->id, out->mutable_measurement());
+      spdlog::info("API: measurement {} of {} started by {} ({})", id, r.wafer_id, role_name(caller.role), caller.client);
+    return record(id, out->mutable_measurement());
   }
 
   grpc::Status Watch(grpc::ServerContext* ctx, const v1::WatchMeasurementRequest* req,
@@ -359,21 +351,14 @@ class MeasurementsService final : public v1::Measurements::Service {
       r.recipe_version = static_cast<int>(req->recipe_version());
     }
     const std::string params = std::to_string(r.id) + '\n' + r.recipe + '\n' + (r.recipe_version ? std::to_string(*r.recipe_version) : "latest");
-    grpc::Status refused;
-    auto o = s_.request_ids.once("Reprocess", req->request_id(), params, [&]() -> std::optional<std::int64_t> {
-      const controller::StartOutcome started = s_.controller.reprocess(r);
-      if (!started.ok()) {
-        refused = status(*started.error);
-        return std::nullopt;
-      }
-      return started.id;
-    });
-    if (!o.ok()) return status(o.error());
-    if (o->failed) return refused;
-    if (!o->repeated)
-      spdlog::info("API: measurement {} reprocesses {} with {} ({} by {})", o->id, r.id, r.recipe.empty() ? "its recipe" : r.recipe,
+    std::int64_t id = 0;
+    bool repeated = false;
+    if (auto st = once("Reprocess", req->request_id(), params, [&] { return s_.controller.reprocess(r); }, &id, &repeated); !st.ok())
+      return st;
+    if (!repeated)
+      spdlog::info("API: measurement {} reprocesses {} with {} ({} by {})", id, r.id, r.recipe.empty() ? "its recipe" : r.recipe,
                    role_name(caller.role), caller.client);
-    return record(o->id, out->mutable_measurement());
+    return record(id, out->mutable_measurement());
   }
 
   grpc::Status FetchFrames(grpc::ServerContext* ctx, const v1::FetchFramesRequest* req,
@@ -411,6 +396,28 @@ class MeasurementsService final : public v1::Measurements::Service {
   }
 
  private:
+  // A Start or Reprocess done once per request id (api/request_ids.hpp):
+  // `begin` is the controller's call; its refusal is the status. Sets the
+  // measurement and whether an earlier request with the id made it.
+  template <class Begin>
+  grpc::Status once(const char* method, const std::string& request_id, const std::string& params, Begin begin, std::int64_t* id,
+                    bool* repeated) {
+    grpc::Status refused;
+    auto o = s_.request_ids.once(method, request_id, params, [&]() -> std::optional<std::int64_t> {
+      const controller::StartOutcome started = begin();
+      if (!started.ok()) {
+        refused = status(*started.error);
+        return std::nullopt;
+      }
+      return started.id;
+    });
+    if (!o.ok()) return status(o.error());
+    if (o->failed) return refused;
+    *id = o->id;
+    *repeated = o->repeated;
+    return grpc::Status::OK;
+  }
+
   static void set_grid(const Grid& g, v1::Grid* out) {
     out->set_x0_mm(g.x0_mm);
     out->set_y0_mm(g.y0_mm);

@@ -214,10 +214,10 @@ std::string file_bytes(const fs::path& p) { return must(pmd::read_text(p), p.str
 // Reprocessing (issue 10 item 5): a post whose recipe kept its raw frames,
 // processed again with the same recipe version, gives the very same files;
 // with another version, the same maps judged by its limits and its edge
-// exclusion, and a grid its pre does not share refused as that
-// measurement's failure. The frames are the source's (hard links), stored as a dataset
-// that pmd-lab can read. The bad requests are refused with their codes, and
-// a reprocessing that fails is its measurement's failure, not the tool's.
+// exclusion; a grid its pre does not share fails that measurement. The
+// frames are the source's (hard links), stored as a dataset that pmd-lab
+// can read. Bad requests are refused with their codes, and a reprocessing
+// that fails is its measurement's failure, not the tool's.
 TEST_F(SimToolController, ReprocessingStoredFramesGivesTheSameMapsOrThoseOfAnotherRecipe) {
   Recipe keep = default_sim_recipe(200);
   keep.name = "keep-200";
