@@ -398,6 +398,17 @@ ToolStatus Controller::status() const {
   return status_;
 }
 
+std::optional<FaultError> Controller::refusal_locked(bool processing_full) const {
+  if (stopping_) return fault(Fault::kAbortedByShutdown, Error{ErrorCode::kInvalidArgument, "pmdd", "is shutting down"});
+  if (status_.state == State::kError)
+    return fault(Fault::kStartWhileNotReady, Error{ErrorCode::kInvalidArgument, "state", "the tool is in error (" + status_.last_message + "): reset it first"});
+  const bool capturing = !capture_queue_.empty() || status_.state == State::kLoading || status_.state == State::kCapturing ||
+                         status_.state == State::kAborting;
+  if (capturing || processing_full)
+    return fault(Fault::kBusy, Error{ErrorCode::kBusy, "state", std::string("a measurement is ") + to_string(status_.state)});
+  return std::nullopt;
+}
+
 StartOutcome Controller::start(const StartRequest& req) {
   StartOutcome out;
   auto refuse = [&](Fault f, Error e) {
@@ -432,14 +443,10 @@ StartOutcome Controller::start(const StartRequest& req) {
   }
   {
     std::lock_guard lock(mu_);
-    if (stopping_) return refuse(Fault::kAbortedByShutdown, Error{ErrorCode::kInvalidArgument, "pmdd", "is shutting down"});
-    if (status_.state == State::kError)
-      return refuse(Fault::kStartWhileNotReady, Error{ErrorCode::kInvalidArgument, "state", "the tool is in error (" + status_.last_message + "): reset it first"});
-    const bool capturing = !capture_queue_.empty() || status_.state == State::kLoading || status_.state == State::kCapturing ||
-                           status_.state == State::kAborting;
-    const bool processing_full = !process_queue_.empty() || (processing_busy_ && !config_.overlap);
-    if (capturing || processing_full)
-      return refuse(Fault::kBusy, Error{ErrorCode::kBusy, "state", std::string("a measurement is ") + to_string(status_.state)});
+    if (auto why = refusal_locked(!process_queue_.empty() || (processing_busy_ && !config_.overlap))) {
+      out.error = std::move(why);
+      return out;
+    }
     job->camera = camera_model_;  // the active calibration, as of this start
     job->screen = screen_model_;
     job->calibration_id = calibration_id_;
@@ -514,15 +521,12 @@ StartOutcome Controller::reprocess(const ReprocessRequest& req) {
   }
   {
     std::lock_guard lock(mu_);
-    if (stopping_) return refuse(Fault::kAbortedByShutdown, Error{ErrorCode::kInvalidArgument, "pmdd", "is shutting down"});
-    if (status_.state == State::kError)
-      return refuse(Fault::kStartWhileNotReady, Error{ErrorCode::kInvalidArgument, "state", "the tool is in error (" + status_.last_message + "): reset it first"});
     // It takes the worker's one queue place, so it is refused while a wafer
     // is being captured (that wafer would wait for it) or queued.
-    const bool capturing = !capture_queue_.empty() || status_.state == State::kLoading || status_.state == State::kCapturing ||
-                           status_.state == State::kAborting;
-    if (capturing || !process_queue_.empty())
-      return refuse(Fault::kBusy, Error{ErrorCode::kBusy, "state", std::string("a measurement is ") + to_string(status_.state)});
+    if (auto why = refusal_locked(!process_queue_.empty())) {
+      out.error = std::move(why);
+      return out;
+    }
     MeasurementRecord rec;
     rec.wafer_id = src->wafer_id;
     rec.lot = src->lot;

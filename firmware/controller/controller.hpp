@@ -152,6 +152,9 @@ class Controller {
   // (304 invalid or stale, 305 another camera or screen).
   std::optional<FaultError> check_fits(const CalibrationFile& cal, const std::string& what) const;
   std::optional<FaultError> load_calibration(const std::filesystem::path& file, const std::string& what);
+  // Why no new measurement is taken now (mu_ held): pmdd stopping, the
+  // tool in error, a wafer being captured, or `processing_full`.
+  std::optional<FaultError> refusal_locked(bool processing_full) const;
 
   ControllerConfig config_;
   hal::Devices devices_;
