@@ -36,6 +36,7 @@ int main(int argc, char** argv) {
   app.add_option("--config", config_file, "config file (JSON, docs/config.md); none: the simulated tool");
   app.add_option("--state-dir", state_dir, "where results, recipes and the index live (overrides the config)");
   CLI11_PARSE(app, argc, argv);
+  pmd::controller::configure_allocator();
 
   // SIGTERM and SIGINT are taken in order by the main thread (sigwait), not
   // in a handler: shutting down runs the controller's normal safe path.

@@ -1,11 +1,13 @@
 #include "controller/controller.hpp"
 
+#include <malloc.h>
 #include <sys/resource.h>
 #include <unistd.h>
 
 #include <cctype>
 #include <cmath>
 
+#include "controller/decode_feed.hpp"
 #include "controller/sequencer.hpp"
 #include "controller/sim_wafer.hpp"
 #include "dataset/calibration_file.hpp"
@@ -78,6 +80,34 @@ Dataset raw_frames_dataset(const CameraModel& camera, const ScreenModel& screen,
   return ds;
 }
 
+// The stored frames of a reprocessing, read and decoded a group of phase
+// steps at a time: a frame file's problem is the store's (503), a problem
+// of the frames themselves the decode's.
+std::variant<DecodeResult, FaultError> decode_stored_frames(const fs::path& dir, const Dataset& ds, const DecodeOptions& o) {
+  std::vector<FringeFrame> plan;
+  for (const DatasetFrame& f : ds.frames) plan.push_back(f.shown);
+  auto d = SequenceDecoder::create(plan, ds.bit_depth, ds.screen.width_px, ds.screen.height_px, o);
+  if (!d.ok()) return fault(Fault::kDecodeFailed, d.error());
+  for (std::size_t i = 0; i < ds.frames.size(); ++i) {
+    auto img = load_frame(dir, ds, i);
+    if (!img.ok()) return fault(Fault::kStoreCorrupt, img.error());
+    if (Status s = d->add(i, std::move(*img)); !s.ok()) return fault(Fault::kDecodeFailed, s.error());
+  }
+  auto r = require_decoded_pixels(d->finish());
+  if (!r.ok()) return fault(Fault::kDecodeFailed, r.error());
+  return std::move(*r);
+}
+
+// How a recipe's wafers are processed (the decode options as well: the
+// capture decodes with them while it runs).
+ProcessOptions process_options(const Recipe& r) {
+  ProcessOptions o;
+  o.diameter_mm = r.wafer_diameter_mm;
+  o.grid_mm = r.grid_mm;
+  o.edge_exclusion_mm = r.edge_exclusion_mm;
+  return o;
+}
+
 // A hard link when source and target share a file system (the frames of a
 // reprocessing are those of its source, byte for byte), else a copy.
 Status link_or_copy(const fs::path& from, const fs::path& to) {
@@ -110,8 +140,15 @@ struct Controller::Job {
   std::optional<Dataset> frames_dataset;
   fs::path frames_dir;
   Capture capture;
+  // The frames' decode during the capture, when they are not kept.
+  std::unique_ptr<DecodeFeed> decode;
   IntegrationCache* cache = nullptr;
 };
+
+void configure_allocator() {
+  // Fixing the threshold also turns off its dynamic adjustment.
+  (void)::mallopt(M_MMAP_THRESHOLD, 1 << 20);
+}
 
 nlohmann::json default_sim_hardware() {
   return nlohmann::json{{"sim", {{"vblank_hz", 60}}},
@@ -648,7 +685,7 @@ void Controller::sequencer_loop() {
       capture_queue_.pop_front();
     }
     run_capture(*job);
-    if (job->capture.images.empty()) continue;  // failed: fail() said why
+    if (job->capture.shown.empty()) continue;  // failed: fail() said why
     {
       // Hand over; the queue holds one job, so capture waits for a worker
       // that is two wafers behind (bounded memory).
@@ -710,6 +747,16 @@ void Controller::run_capture(Job& job) {
   plan.settle = std::chrono::milliseconds(static_cast<int>(job.recipe.settle_ms));
   plan.retries = config_.frame_retries;
   plan.frame_timeout = config_.frame_timeout;
+  // Frames that are not kept are decoded as they come: a group of steps
+  // is folded and let go once complete, so the capture never holds all
+  // 48 (221 MB at 1920 x 1200). Kept frames are decoded after it.
+  if (!job.recipe.keep_raw_frames) {
+    job.decode = std::make_unique<DecodeFeed>(plan.frames, job.screen.width_px, job.screen.height_px,
+                                              process_options(job.recipe).decode, config_.processing_nice);
+    plan.on_frame = [feed = job.decode.get()](std::size_t k, Image<std::uint16_t>&& image, int bit_depth) {
+      feed->push(k, std::move(image), bit_depth);
+    };
+  }
   auto result = capture(devices_, plan, cancel_, [&](std::size_t done, std::size_t total) {
     publish_progress(job.id, 80.0 * static_cast<double>(done) / static_cast<double>(total),
                      "capture " + std::to_string(done) + "/" + std::to_string(total));
@@ -766,27 +813,44 @@ void Controller::run_processing(Job& job) {
   if (cancel_) return fail(job, fault(Fault::kAbortedByOperator, Error{ErrorCode::kInvalidArgument, "processing", "aborted before processing"}));
   publish_progress(job.id, 80, "decode and reconstruct");
   const Recipe& r = job.recipe;
-  ProcessOptions o;
-  o.diameter_mm = r.wafer_diameter_mm;
-  o.grid_mm = r.grid_mm;
-  o.edge_exclusion_mm = r.edge_exclusion_mm;
+  const ProcessOptions o = process_options(r);
   if (Status s = validate(o); !s.ok()) return fail(job, fault(Fault::kRecipeInvalid, s.error()));
   if (job.frames_dataset) {
-    publish_progress(job.id, 5, "load frames");
-    auto images = load_frames(job.frames_dir, *job.frames_dataset);
-    if (!images.ok()) return fail(job, fault(Fault::kStoreCorrupt, images.error()));
-    job.capture.images = std::move(*images);
+    // What the new result's dataset.json says of its (linked) frames.
     job.capture.bit_depth = job.frames_dataset->bit_depth;
     job.capture.shown.clear();
     for (const DatasetFrame& f : job.frames_dataset->frames) job.capture.shown.push_back(f.shown);
-    publish_progress(job.id, 80, "decode and reconstruct");
   }
-  std::vector<CapturedFrame> frames;
-  for (std::size_t k = 0; k < job.capture.images.size(); ++k) frames.push_back({job.capture.shown[k], &job.capture.images[k]});
-  auto decoded = decode_frames(frames, job.capture.bit_depth, job.screen, o.decode);
-  if (!decoded.ok()) return fail(job, fault(Fault::kDecodeFailed, decoded.error()));
-  auto m = process_decoded(*decoded, job.camera, job.screen, o, job.cache);
-  if (!m.ok()) return fail(job, fault(Fault::kReconstructionFailed, m.error()));
+  // Decode, then reconstruct; the decoded screen coordinates (46 MB at
+  // 1920 x 1200) live only inside.
+  auto computed = [&]() -> std::variant<MeasurementResult, FaultError> {
+    std::optional<DecodeResult> decoded;
+    if (job.frames_dataset) {
+      publish_progress(job.id, 5, "load and decode frames");
+      auto d = decode_stored_frames(job.frames_dir, *job.frames_dataset, o.decode);
+      if (std::holds_alternative<FaultError>(d)) return std::get<FaultError>(d);
+      decoded = std::move(std::get<DecodeResult>(d));
+      publish_progress(job.id, 80, "reconstruct");
+    } else if (job.decode) {
+      // Decoded while the capture ran.
+      auto d = require_decoded_pixels(job.decode->finish());
+      job.decode.reset();
+      if (!d.ok()) return fault(Fault::kDecodeFailed, d.error());
+      decoded = std::move(*d);
+    } else {
+      // Kept frames, decoded now (they are written with the result).
+      std::vector<CapturedFrame> frames;
+      for (std::size_t k = 0; k < job.capture.images.size(); ++k) frames.push_back({job.capture.shown[k], &job.capture.images[k]});
+      auto d = decode_frames(frames, job.capture.bit_depth, job.screen, o.decode);
+      if (!d.ok()) return fault(Fault::kDecodeFailed, d.error());
+      decoded = std::move(*d);
+    }
+    auto m = process_decoded(*decoded, job.camera, job.screen, o, job.cache);
+    if (!m.ok()) return fault(Fault::kReconstructionFailed, m.error());
+    return std::move(*m);
+  }();
+  if (std::holds_alternative<FaultError>(computed)) return fail(job, std::get<FaultError>(computed));
+  auto m = &std::get<MeasurementResult>(computed);
   for (const auto& w : m->warnings) {
     Event ev;
     ev.type = Event::Type::kWarning;
@@ -851,7 +915,7 @@ void Controller::run_processing(Job& job) {
     if (r.keep_raw_frames) {
       fs::create_directories(dir / "frames");
       std::vector<std::string> files;
-      for (std::size_t k = 0; k < job.capture.images.size(); ++k) {
+      for (std::size_t k = 0; k < job.capture.shown.size(); ++k) {
         char name[32];
         std::snprintf(name, sizeof name, "frame_%03zu.png", k);
         files.push_back(std::string("frames/") + name);

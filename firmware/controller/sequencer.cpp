@@ -65,7 +65,7 @@ CaptureResult capture(hal::Devices& d, const CapturePlan& plan, const std::atomi
   const hal::DisplayMode mode = d.display->mode();
   Capture out;
   out.shown.reserve(plan.frames.size());
-  out.images.reserve(plan.frames.size());
+  if (!plan.on_frame) out.images.reserve(plan.frames.size());
   std::uint64_t last_id = 0;
   bool have_last = false;
   // One panel buffer for the whole sequence, filled pattern by pattern.
@@ -128,7 +128,10 @@ CaptureResult capture(hal::Devices& d, const CapturePlan& plan, const std::atomi
       last_id = fi.frame_id;
       have_last = true;
       out.shown.push_back(plan.frames[k]);
-      out.images.push_back(std::move(img));
+      if (plan.on_frame)
+        plan.on_frame(k, std::move(img), out.bit_depth);
+      else
+        out.images.push_back(std::move(img));
       ok = true;
     }
     if (!ok) return fault(last_fault, last_error);

@@ -29,11 +29,15 @@ struct CapturePlan {
   // Interlock inputs that must be active before and during the run (those
   // the stage has; a stage without the input skips it).
   std::vector<std::string> interlocks{"door_closed", "wafer_present"};
+  // Where each accepted frame goes, with the camera's bit depth: when set,
+  // frame k is handed to it (it must return at once) and Capture::images
+  // stays empty; when not, the frames are kept in Capture::images.
+  std::function<void(std::size_t k, Image<std::uint16_t>&& image, int bit_depth)> on_frame;
 };
 
 struct Capture {
   std::vector<FringeFrame> shown;
-  std::vector<Image<std::uint16_t>> images;
+  std::vector<Image<std::uint16_t>> images;  // empty when the plan has on_frame
   int bit_depth = 0;
   int retries_used = 0;
   std::chrono::nanoseconds capture_time{0};

@@ -133,25 +133,50 @@ Expected<Dataset> read_dataset_unguarded(const fs::path& dir, DatasetKind kind) 
   return ds;
 }
 
+Expected<Image<std::uint16_t>> load_frame_unguarded(const fs::path& dir, const Dataset& ds, std::size_t i) {
+  if (i >= ds.frames.size()) return invalid(jf::index("frames", i), "the dataset has " + std::to_string(ds.frames.size()) + " frames");
+  const DatasetFrame& f = ds.frames[i];
+  // A Dataset built in code has not been through parse(): check again.
+  PMD_TRY(check_inside_directory(f.file, jf::index("frames", i) + ".file", "dataset"));
+  const fs::path path = dir / f.file;
+  // The PNG header is compared with the camera size before decoding, so
+  // a frame cannot make us allocate more than the dataset declared.
+  PMD_TRY_ASSIGN(Image<std::uint16_t> img, read_frame_png(path, ImageSize{ds.camera.width, ds.camera.height}));
+  const int max_count = (1 << ds.bit_depth) - 1;
+  const auto peak = *std::max_element(img.data.begin(), img.data.end());
+  if (peak > max_count)
+    return Error{ErrorCode::kFormat, path.string(),
+                 "holds count " + std::to_string(peak) + ", above camera.bit_depth " + std::to_string(ds.bit_depth)};
+  return img;
+}
+
 Expected<std::vector<Image<std::uint16_t>>> load_frames_unguarded(const fs::path& dir, const Dataset& ds) {
   std::vector<Image<std::uint16_t>> out;
   out.reserve(ds.frames.size());
-  const int max_count = (1 << ds.bit_depth) - 1;
   for (std::size_t i = 0; i < ds.frames.size(); ++i) {
-    const DatasetFrame& f = ds.frames[i];
-    // A Dataset built in code has not been through parse(): check again.
-    PMD_TRY(check_inside_directory(f.file, jf::index("frames", i) + ".file", "dataset"));
-    const fs::path path = dir / f.file;
-    // The PNG header is compared with the camera size before decoding, so
-    // a frame cannot make us allocate more than the dataset declared.
-    PMD_TRY_ASSIGN(Image<std::uint16_t> img, read_frame_png(path, ImageSize{ds.camera.width, ds.camera.height}));
-    const auto peak = *std::max_element(img.data.begin(), img.data.end());
-    if (peak > max_count)
-      return Error{ErrorCode::kFormat, path.string(),
-                   "holds count " + std::to_string(peak) + ", above camera.bit_depth " + std::to_string(ds.bit_depth)};
+    PMD_TRY_ASSIGN(Image<std::uint16_t> img, load_frame_unguarded(dir, ds, i));
     out.push_back(std::move(img));
   }
   return out;
+}
+
+Expected<DecodeResult> decode_dataset_frames_unguarded(const fs::path& dir, const Dataset& ds, const DecodeOptions& options) {
+  auto in_dataset_json = [&](Error e) {
+    e.field = (dir / "dataset.json").string() + ": " + e.field;
+    return e;
+  };
+  std::vector<FringeFrame> plan;
+  plan.reserve(ds.frames.size());
+  for (const DatasetFrame& f : ds.frames) plan.push_back(f.shown);
+  auto d = SequenceDecoder::create(plan, ds.bit_depth, ds.screen.width_px, ds.screen.height_px, options);
+  if (!d.ok()) return in_dataset_json(d.error());
+  for (std::size_t i = 0; i < ds.frames.size(); ++i) {
+    PMD_TRY_ASSIGN(Image<std::uint16_t> img, load_frame_unguarded(dir, ds, i));
+    if (Status s = d->add(i, std::move(img)); !s.ok()) return in_dataset_json(s.error());
+  }
+  auto r = d->finish();
+  if (!r.ok()) return in_dataset_json(r.error());
+  return r;
 }
 
 }  // namespace
@@ -169,6 +194,14 @@ Expected<Dataset> read_dataset(const fs::path& dir, DatasetKind kind) {
 
 Expected<std::vector<Image<std::uint16_t>>> load_frames(const fs::path& dir, const Dataset& ds) {
   return catch_bad_alloc(dir, [&] { return load_frames_unguarded(dir, ds); });
+}
+
+Expected<Image<std::uint16_t>> load_frame(const fs::path& dir, const Dataset& ds, std::size_t i) {
+  return catch_bad_alloc(dir, [&] { return load_frame_unguarded(dir, ds, i); });
+}
+
+Expected<DecodeResult> decode_dataset_frames(const fs::path& dir, const Dataset& ds, const DecodeOptions& options) {
+  return catch_bad_alloc(dir, [&] { return decode_dataset_frames_unguarded(dir, ds, options); });
 }
 
 std::vector<CapturedFrame> captured_frames(const Dataset& ds, const std::vector<Image<std::uint16_t>>& images) {

@@ -57,6 +57,17 @@ Expected<Dataset> dataset_from_json(const nlohmann::json& j, DatasetKind kind = 
 // fits the bit depth. Errors name the frame file.
 Expected<std::vector<Image<std::uint16_t>>> load_frames(const std::filesystem::path& dir, const Dataset& ds);
 
+// Frame i alone, with load_frames()'s checks.
+Expected<Image<std::uint16_t>> load_frame(const std::filesystem::path& dir, const Dataset& ds, std::size_t i);
+
+// Decodes the frames as they are read, each group of phase steps let go
+// once folded (SequenceDecoder): for frames listed in the order of
+// FringeSequence::frames(), 8 of 48 frames in memory instead of all. The
+// same bits as decode() of load_frames(). A frame file's problem names the
+// file; a problem of what dataset.json says of the frames names the field,
+// after "<dir>/dataset.json: ".
+Expected<DecodeResult> decode_dataset_frames(const std::filesystem::path& dir, const Dataset& ds, const DecodeOptions& options);
+
 // Frames paired with what was shown, for decode().
 std::vector<CapturedFrame> captured_frames(const Dataset& ds, const std::vector<Image<std::uint16_t>>& images);
 

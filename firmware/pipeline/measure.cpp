@@ -136,9 +136,12 @@ Expected<MeasurementResult> process_decoded(const DecodeResult& decoded, const C
 
 Expected<DecodeResult> decode_frames(std::span<const CapturedFrame> frames, int bit_depth, const ScreenModel& screen,
                                      const DecodeOptions& options) {
-  PMD_TRY_ASSIGN(DecodeResult d, decode(frames, bit_depth, screen.width_px, screen.height_px, options));
-  if (d.stats.valid == 0) return Error{ErrorCode::kDegenerate, "frames", "no pixel decoded (no fringes seen)"};
-  return d;
+  return require_decoded_pixels(decode(frames, bit_depth, screen.width_px, screen.height_px, options));
+}
+
+Expected<DecodeResult> require_decoded_pixels(Expected<DecodeResult> decoded) {
+  if (decoded.ok() && decoded->stats.valid == 0) return Error{ErrorCode::kDegenerate, "frames", "no pixel decoded (no fringes seen)"};
+  return decoded;
 }
 
 Expected<MeasurementResult> process_frames(std::span<const CapturedFrame> frames, int bit_depth,

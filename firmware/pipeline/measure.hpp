@@ -69,6 +69,10 @@ Expected<MeasurementResult> process_decoded(const DecodeResult& decoded, const C
 Expected<DecodeResult> decode_frames(std::span<const CapturedFrame> frames, int bit_depth, const ScreenModel& screen,
                                      const DecodeOptions& options);
 
+// The refusal of decode_frames() for a decode made otherwise (a
+// SequenceDecoder fed during a capture): frames in which no pixel decoded.
+Expected<DecodeResult> require_decoded_pixels(Expected<DecodeResult> decoded);
+
 // From the captured frames: decode_frames(), then process_decoded().
 Expected<MeasurementResult> process_frames(std::span<const CapturedFrame> frames, int bit_depth,
                                            const CameraModel& camera, const ScreenModel& screen,

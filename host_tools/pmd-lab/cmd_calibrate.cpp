@@ -168,16 +168,9 @@ Expected<std::vector<Fiducial>> read_fiducials(const std::string& file) {
 Expected<Decoded> decode_dataset(const std::string& dir, double min_modulation) {
   Decoded out;
   PMD_TRY_ASSIGN(out.ds, read_dataset(dir, DatasetKind::kCalibration));
-  PMD_TRY_ASSIGN(std::vector<Image<std::uint16_t>> images, load_frames(dir, out.ds));
   DecodeOptions o;
   o.min_modulation_fs = min_modulation;
-  auto d = decode(captured_frames(out.ds, images), out.ds.bit_depth, out.ds.screen.width_px, out.ds.screen.height_px, o);
-  if (!d.ok()) {
-    Error e = d.error();
-    e.field = (fs::path(dir) / "dataset.json").string() + ": " + e.field;
-    return e;
-  }
-  out.d = std::move(*d);
+  PMD_TRY_ASSIGN(out.d, decode_dataset_frames(dir, out.ds, o));
   return out;
 }
 

@@ -43,18 +43,10 @@ Status write_pictures(const fs::path& dir, const DecodeResult& r) {
 
 Status run(const DecodeArgs& a) {
   PMD_TRY_ASSIGN(Dataset ds, read_dataset(a.dataset));
-  PMD_TRY_ASSIGN(std::vector<Image<std::uint16_t>> images, load_frames(a.dataset, ds));
-  const auto captured = captured_frames(ds, images);
   DecodeOptions opt;
   opt.min_modulation_fs = a.min_modulation;
   opt.erode_px = a.erode_px;
-  auto decoded = decode(captured, ds.bit_depth, ds.screen.width_px, ds.screen.height_px, opt);
-  if (!decoded.ok()) {
-    Error e = decoded.error();
-    e.field = (fs::path(a.dataset) / "dataset.json").string() + ": " + e.field;
-    return e;
-  }
-  const DecodeResult& r = *decoded;
+  PMD_TRY_ASSIGN(const DecodeResult r, decode_dataset_frames(a.dataset, ds, opt));
   for (const std::string& w : r.warnings) std::fprintf(stderr, "pmd-lab: warning: %s\n", w.c_str());
   if (r.stats.valid == 0)
     return Error{ErrorCode::kDegenerate, a.dataset, "no pixel decoded (no fringes seen: check exposure and geometry)"};

@@ -48,19 +48,13 @@ Expected<ProcessedDataset> process_dataset(const ProcessArgs& a) {
   o.seed_z_mm = ds.wafer->nominal_z_mm;
   o.curvature.window = a.curvature_window;
   PMD_TRY(validate(o));  // before reading the frames, the slow part
-  PMD_TRY_ASSIGN(std::vector<Image<std::uint16_t>> images, load_frames(a.dataset, ds));
-  const auto frames = captured_frames(ds, images);
-  // A decode error is about what dataset.json says of the frames: named in
-  // that file. The step says where an error came from, not its text.
+  // The frames are read and decoded together, a group of phase steps at a
+  // time; a decode error is about what dataset.json says of the frames:
+  // named in that file.
   const auto t0 = std::chrono::steady_clock::now();
-  auto decoded = decode_frames(frames, ds.bit_depth, ds.screen, o.decode);
-  if (!decoded.ok()) {
-    Error e = decoded.error();
-    e.field = (fs::path(a.dataset) / "dataset.json").string() + ": " + e.field;
-    return e;
-  }
+  PMD_TRY_ASSIGN(DecodeResult decoded, require_decoded_pixels(decode_dataset_frames(a.dataset, ds, o.decode)));
   const double decode_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  PMD_TRY_ASSIGN(p.result, process_decoded(*decoded, ds.camera, ds.screen, o));
+  PMD_TRY_ASSIGN(p.result, process_decoded(decoded, ds.camera, ds.screen, o));
   p.result.decode_s = decode_s;
   for (const std::string& w : p.result.warnings) std::fprintf(stderr, "pmd-lab: warning: %s\n", w.c_str());
   p.provenance = nlohmann::json{

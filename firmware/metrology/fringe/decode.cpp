@@ -237,13 +237,6 @@ PhaseMap decode_phase(std::span<const Image<std::uint16_t>* const> steps, int ma
 
 namespace {
 
-struct Group {
-  Axis axis;
-  double period;
-  int steps;
-  std::vector<const Image<std::uint16_t>*> frames;  // index = step
-};
-
 // Rounds to the nearest integer without SSE4.1's roundps, so the loops
 // below vectorise on the x86-64 baseline: adding and subtracting 1.5*2^23
 // leaves the integer part for |x| < 2^22 (screen coordinates are far less).
@@ -252,15 +245,7 @@ inline float round_fast(float x) {
   return (x + kMagic) - kMagic;
 }
 
-struct UnwrapScratch {
-  std::vector<float> prev, sum_w, sum_wu, sum_w2s2;
-  std::vector<std::uint32_t> bad;  // lane width of float, so the loops vectorise
-  explicit UnwrapScratch(int W)
-      : prev(static_cast<std::size_t>(W)), sum_w(prev.size()), sum_wu(prev.size()), sum_w2s2(prev.size()),
-        bad(prev.size()) {}
-};
-
-// One period's step of the unwrapping for a row (see unwrap_row). A free
+// One period's step of the unwrapping for a row (see SequenceDecoder::State::fold). A free
 // function with restrict pointers: inlined into its caller GCC 12 does not
 // vectorise it.
 __attribute__((noinline)) PMD_HOT_LOOP void unwrap_period(const float* __restrict ph, const float* __restrict md,
@@ -287,45 +272,18 @@ __attribute__((noinline)) PMD_HOT_LOOP void unwrap_period(const float* __restric
   }
 }
 
-// Temporal unwrapping of one row of one axis: groups coarsest first. The
-// coarsest period is absolute; its representative nearest the screen centre
-// is taken, so the wrap falls off the panel. Each finer period takes the
-// order nearest the previous estimate and flags the pixel when that choice
-// is ambiguous. The estimates are fused with inverse-variance weights
-// (sigma_k is proportional to T_k / B_k).
-void unwrap_row(const std::vector<RowDecoder>& rows, const std::vector<Group*>& groups, float extent, float max_resid,
-                float min_mod, int W, UnwrapScratch& sc, float* __restrict mod_row, std::uint8_t* __restrict rej_row,
-                float* __restrict coord, float* __restrict sigma) {
-  float* __restrict prev = sc.prev.data();
-  float* __restrict sw = sc.sum_w.data();
-  float* __restrict swu = sc.sum_wu.data();
-  float* __restrict sw2s2 = sc.sum_w2s2.data();
-  std::uint32_t* __restrict bad = sc.bad.data();
-  std::fill(sc.sum_w.begin(), sc.sum_w.end(), 0.0f);
-  std::fill(sc.sum_wu.begin(), sc.sum_wu.end(), 0.0f);
-  std::fill(sc.sum_w2s2.begin(), sc.sum_w2s2.end(), 0.0f);
-  std::fill(sc.bad.begin(), sc.bad.end(), 0u);
-  for (std::size_t k = 0; k < rows.size(); ++k) {
-    const RowDecoder& r = rows[k];
-    const float* __restrict ph = r.phase.data();
-    const float* __restrict md = r.modulation.data();
-    const float* __restrict ns = r.noise.data();
-    const std::uint32_t* __restrict cl = r.clipped.data();
-    const float T = static_cast<float>(groups[k]->period);
-    const float noise_gain = T / kTwoPi * std::sqrt(2.0f / static_cast<float>(r.N));
-    // The coarsest period takes the order nearest the screen centre and is
-    // never ambiguous.
-    const bool first = k == 0;
-    if (first) std::fill(sc.prev.begin(), sc.prev.end(), 0.5f * extent);
-    const float resid_k = first ? std::numeric_limits<float>::infinity() : max_resid;
-    unwrap_period(ph, md, ns, cl, T, noise_gain, resid_k, W, mod_row, prev, sw, swu, sw2s2, bad);
-  }
+// The end of one axis's unwrapping for a row, once all its periods are
+// folded (unwrap_period): the reject reasons, the fused coordinate and its
+// uncertainty. Low modulation (no wafer, stage, dust) makes the other
+// tests meaningless (a dark pixel sits at 0 counts): it is reported alone.
+// Written with masks rather than a select so the loop vectorises.
+PMD_HOT_LOOP void finish_axis_row(const float* __restrict mod_row, const float* __restrict sw,
+                                  const float* __restrict swu, const float* __restrict sw2s2,
+                                  const std::uint32_t* __restrict bad, float min_mod, int W,
+                                  std::uint8_t* __restrict rej_row, float* __restrict coord, float* __restrict sigma) {
+  static_assert(kRejectLowModulation == 1 && kRejectClipped == 2 && kRejectOrder == 4);
   for (int x = 0; x < W; ++x) {
-    // Low modulation (no wafer, stage, dust) makes the other tests
-    // meaningless (a dark pixel sits at 0 counts): report it alone.
-    // Written with masks rather than a select so the loop vectorises.
     const std::uint32_t low = mod_row[x] < min_mod ? 1u : 0u;
-    static_assert(kRejectLowModulation == 1 && kRejectClipped == 2 && kRejectOrder == 4);
     const std::uint32_t b = low | (bad[x] & (low - 1u));
     rej_row[x] = static_cast<std::uint8_t>(rej_row[x] | b);
     coord[x] = swu[x] / sw[x];
@@ -389,6 +347,303 @@ Status check_frame_sizes(std::span<const CapturedFrame> frames) {
 
 }  // namespace
 
+// ---------------------------------------------------------------------------
+// SequenceDecoder
+
+struct SequenceDecoder::State {
+  struct Group {
+    Axis axis;
+    double period;
+    int steps;
+    std::vector<const Image<std::uint16_t>*> frames;  // index = step; null until added
+    std::vector<Image<std::uint16_t>> owned;          // index = step; empty when borrowed
+    int added = 0;
+  };
+  std::vector<Group> groups;  // the fold order: u coarsest..finest, then v coarsest..finest
+  std::vector<std::pair<std::size_t, std::size_t>> slot;  // plan index -> (group, step)
+  std::vector<std::uint8_t> added;                        // plan index -> added
+  std::size_t next = 0;                                   // the next group to fold
+  int bit_depth = 0, screen_w = 0, screen_h = 0;
+  DecodeOptions options;
+  std::vector<std::string> warnings;
+  int W = 0, H = 0;  // set by the first frame
+  std::size_t held = 0, peak_held = 0;
+  bool finished = false;
+  // The running estimate of an axis: per row while the groups being folded
+  // start and end it (a decode after the capture: rows stay in cache),
+  // full size while it spans folds. `bad` has the lane width of float, so
+  // the loops vectorise.
+  struct AxisState {
+    std::vector<float> prev, sum_w, sum_wu, sum_w2s2;
+    std::vector<std::uint32_t> bad;
+    bool full = false;
+  };
+  AxisState axis[2];
+  std::size_t first_group[2] = {0, 0}, last_group[2] = {0, 0};  // per axis, in `groups`
+  DecodeResult res;  // modulation and reject from the first frame; u, v and sigmas as each axis ends
+
+  // The groups of `plan` in fold order, every frame checked.
+  static Expected<State> plan_groups(std::span<const FringeFrame> plan, int screen_width_px, int screen_height_px);
+  void fold_ready();
+};
+
+SequenceDecoder::SequenceDecoder(std::unique_ptr<State> s) : s_(std::move(s)) {}
+SequenceDecoder::SequenceDecoder(SequenceDecoder&&) noexcept = default;
+SequenceDecoder& SequenceDecoder::operator=(SequenceDecoder&&) noexcept = default;
+SequenceDecoder::~SequenceDecoder() = default;
+
+Expected<SequenceDecoder::State> SequenceDecoder::State::plan_groups(std::span<const FringeFrame> plan, int screen_width_px,
+                                                                    int screen_height_px) {
+  if (plan.empty()) return invalid("frames", "no frames given");
+  if (plan.size() > limits::kMaxFrames)
+    return invalid("frames", std::to_string(plan.size()) + " frames is above the limit of " + std::to_string(limits::kMaxFrames));
+  std::map<std::pair<char, double>, Group> groups;
+  std::map<std::pair<char, double>, std::vector<std::uint8_t>> planned;  // per group, per step: in the plan
+  std::vector<std::pair<std::pair<char, double>, std::size_t>> where(plan.size());
+  for (std::size_t i = 0; i < plan.size(); ++i) {
+    const FringeFrame& f = plan[i];
+    const std::string field = "frames[" + std::to_string(i) + "]";
+    if (f.axis != Axis::kU && f.axis != Axis::kV) return invalid(field + ".axis", "must be \"u\" or \"v\"");
+    if (!(f.period_px >= limits::kMinPeriodPx && f.period_px <= limits::kMaxPeriodPx))
+      return invalid(field + ".period_px", period_problem(f.period_px));
+    if (f.steps < 3) return invalid(field + ".steps", "phase shifting needs at least 3 steps, got " + std::to_string(f.steps));
+    // Each group allocates one slot per step: bound it before that.
+    if (f.steps > limits::kMaxSteps)
+      return invalid(field + ".steps",
+                     std::to_string(f.steps) + " steps is above the limit of " + std::to_string(limits::kMaxSteps));
+    if (f.step < 0 || f.step >= f.steps) return invalid(field + ".step", "must be in 0.." + std::to_string(f.steps - 1));
+    const std::pair<char, double> key{to_char(f.axis), f.period_px};
+    Group& g = groups[key];
+    if (g.frames.empty()) {
+      g.axis = f.axis;
+      g.period = f.period_px;
+      g.steps = f.steps;
+      g.frames.assign(static_cast<std::size_t>(f.steps), nullptr);
+      g.owned.resize(static_cast<std::size_t>(f.steps));
+    }
+    if (f.steps != g.steps) return invalid(field + ".steps", "differs from other frames of the same period");
+    std::vector<std::uint8_t>& steps = planned[key];
+    steps.resize(static_cast<std::size_t>(g.steps), 0);
+    if (steps[static_cast<std::size_t>(f.step)]) return invalid(field + ".step", "step " + std::to_string(f.step) + " appears twice");
+    steps[static_cast<std::size_t>(f.step)] = 1;
+    where[i] = {key, static_cast<std::size_t>(f.step)};
+  }
+
+  // Per axis, the groups from coarsest to finest.
+  std::vector<std::pair<char, double>> order[2];
+  FringeSequence seq;
+  for (auto& [key, g] : groups) {
+    const std::vector<std::uint8_t>& steps = planned[key];
+    for (std::size_t n = 0; n < steps.size(); ++n)
+      if (!steps[n])
+        return invalid("steps", std::string("axis ") + key.first + " period " + std::to_string(g.period) + ": step " +
+                                    std::to_string(n) + " is missing");
+    order[g.axis == Axis::kU ? 0 : 1].push_back(key);
+    (g.axis == Axis::kU ? seq.periods_u_px : seq.periods_v_px).push_back(g.period);
+  }
+  SequenceDecoder::State st;
+  std::map<std::pair<char, double>, std::size_t> index;
+  for (int a = 0; a < 2; ++a) {
+    const char name = a == 0 ? 'u' : 'v';
+    if (order[a].empty()) return invalid("axis", std::string("no frames for axis ") + name);
+    std::sort(order[a].begin(), order[a].end(), [](const auto& l, const auto& r) { return l.second > r.second; });
+    const double extent = a == 0 ? screen_width_px : screen_height_px;
+    const double coarsest = order[a].front().second;
+    if (coarsest < extent)
+      return invalid("period_px", std::string("coarsest ") + name + " period " + std::to_string(coarsest) +
+                                      " px is shorter than the screen (" + std::to_string(static_cast<int>(extent)) +
+                                      " px), so its phase is not absolute");
+    st.first_group[a] = st.groups.size();
+    for (const auto& key : order[a]) {
+      index[key] = st.groups.size();
+      st.groups.push_back(std::move(groups[key]));
+    }
+    st.last_group[a] = st.groups.size() - 1;
+  }
+  st.slot.resize(plan.size());
+  for (std::size_t i = 0; i < plan.size(); ++i) st.slot[i] = {index[where[i].first], where[i].second};
+  st.added.assign(plan.size(), 0);
+  st.warnings = period_rule_warnings(seq);
+  return st;
+}
+
+Expected<SequenceDecoder> SequenceDecoder::create(std::span<const FringeFrame> plan, int bit_depth, int screen_width_px,
+                                                  int screen_height_px, const DecodeOptions& options) {
+  return catch_bad_alloc("frames", [&]() -> Expected<SequenceDecoder> {
+    if (bit_depth < 1 || bit_depth > 16) return invalid("bit_depth", "must be 1..16");
+    PMD_TRY(validate(options));
+    PMD_TRY_ASSIGN(State st, State::plan_groups(plan, screen_width_px, screen_height_px));
+    st.bit_depth = bit_depth;
+    st.screen_w = screen_width_px;
+    st.screen_h = screen_height_px;
+    st.options = options;
+    return SequenceDecoder(std::make_unique<State>(std::move(st)));
+  });
+}
+
+Status SequenceDecoder::add(std::size_t k, Image<std::uint16_t>&& image) {
+  return catch_bad_alloc("frames", [&] { return add_checked(k, &image, &image); });
+}
+
+Status SequenceDecoder::add(std::size_t k, const Image<std::uint16_t>* image) {
+  return catch_bad_alloc("frames", [&] { return add_checked(k, image, nullptr); });
+}
+
+Status SequenceDecoder::add_checked(std::size_t k, const Image<std::uint16_t>* image, Image<std::uint16_t>* owned) {
+  State& st = *s_;
+  const std::string field = "frames[" + std::to_string(k) + "]";
+  if (st.finished) return invalid(field, "the decode is finished");
+  if (k >= st.added.size()) return invalid(field, "the plan has " + std::to_string(st.added.size()) + " frames");
+  if (st.added[k]) return invalid(field, "added twice");
+  if (!image || image->size() == 0) return invalid(field, "empty image");
+  if (st.W == 0) {
+    if (const std::string why = limits::image_size_problem(image->width, image->height); !why.empty())
+      return invalid(field + ".file", why);
+    st.W = image->width;
+    st.H = image->height;
+    st.res.modulation = Image<float>(st.W, st.H, std::numeric_limits<float>::infinity());
+    st.res.reject = Image<std::uint8_t>(st.W, st.H, 0);
+  }
+  if (image->width != st.W || image->height != st.H)
+    return invalid(field + ".file", "image size differs from the first frame's (" + std::to_string(st.W) + "x" +
+                                        std::to_string(st.H) + ")");
+  const std::size_t samples = static_cast<std::size_t>(st.W) * static_cast<std::size_t>(st.H);
+  if (image->data.size() != samples)
+    return invalid(field + ".file", "holds " + std::to_string(image->data.size()) + " samples, not width x height = " +
+                                        std::to_string(samples));
+  const auto [g, n] = st.slot[k];
+  State::Group& group = st.groups[g];
+  if (owned) {
+    group.owned[n] = std::move(*owned);
+    group.frames[n] = &group.owned[n];
+  } else {
+    group.frames[n] = image;
+  }
+  st.added[k] = 1;
+  ++group.added;
+  st.peak_held = std::max(st.peak_held, ++st.held);
+  st.fold_ready();
+  return Status::Ok();
+}
+
+// Folds every group whose turn it is and whose steps are all in, row by
+// row: for each row, each group's phase (RowDecoder), its step of the
+// temporal unwrapping (unwrap_period) and, after an axis's finest period,
+// that axis's coordinate (finish_axis_row). The coarsest period is
+// absolute; its representative nearest the screen centre is taken, so the
+// wrap falls off the panel. Each finer period takes the order nearest the
+// previous estimate and flags the pixel when that choice is ambiguous. The
+// estimates are fused with inverse-variance weights (sigma_k is
+// proportional to T_k / B_k). Each pixel sees the same operations in the
+// same order whatever the rows and groups of a fold, so a decode during
+// the capture and one after it give the same bits.
+void SequenceDecoder::State::fold_ready() {
+  std::size_t end = next;
+  while (end < groups.size() && groups[end].added == groups[end].steps) ++end;
+  if (end == next) return;
+  const auto w = static_cast<std::size_t>(W);
+  const std::size_t n = w * static_cast<std::size_t>(H);
+  auto in_run = [&](std::size_t g) { return g >= next && g < end; };
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  for (int a = 0; a < 2; ++a) {
+    AxisState& st = axis[a];
+    if (in_run(first_group[a])) {
+      st.full = !in_run(last_group[a]);
+      const std::size_t size = st.full ? n : w;
+      for (auto* v : {&st.prev, &st.sum_w, &st.sum_wu, &st.sum_w2s2}) v->resize(size);
+      st.bad.resize(size);
+    }
+    if (in_run(last_group[a])) {
+      (a == 0 ? res.u : res.v) = Image<float>(W, H, nan);
+      (a == 0 ? res.sigma_u : res.sigma_v) = Image<float>(W, H, nan);
+    }
+  }
+  const auto max_count = static_cast<std::uint16_t>((1 << bit_depth) - 1);
+  const float min_mod = static_cast<float>(options.min_modulation_fs) * static_cast<float>(max_count);
+  std::vector<RowDecoder> rows;
+  for (std::size_t g = next; g < end; ++g) rows.emplace_back(groups[g].frames.size(), W);
+  for (int y = 0; y < H; ++y) {
+    const std::size_t off = static_cast<std::size_t>(y) * w;
+    float* mod_row = res.modulation.data.data() + off;
+    for (std::size_t g = next; g < end; ++g) {
+      const Group& grp = groups[g];
+      const int a = grp.axis == Axis::kU ? 0 : 1;
+      AxisState& st = axis[a];
+      const std::size_t so = st.full ? off : 0;
+      float* prev = st.prev.data() + so;
+      float* sw = st.sum_w.data() + so;
+      float* swu = st.sum_wu.data() + so;
+      float* sw2s2 = st.sum_w2s2.data() + so;
+      std::uint32_t* bad = st.bad.data() + so;
+      const bool first = g == first_group[a];
+      if (first) {
+        const float extent = static_cast<float>(a == 0 ? screen_w : screen_h);
+        std::fill(prev, prev + w, 0.5f * extent);
+        std::fill(sw, sw + w, 0.0f);
+        std::fill(swu, swu + w, 0.0f);
+        std::fill(sw2s2, sw2s2 + w, 0.0f);
+        std::fill(bad, bad + w, 0u);
+      }
+      RowDecoder& row = rows[g - next];
+      row.run(grp.frames.data(), y, max_count);
+      const float T = static_cast<float>(grp.period);
+      const float noise_gain = T / kTwoPi * std::sqrt(2.0f / static_cast<float>(row.N));
+      // The coarsest period is never ambiguous.
+      const float resid_k = first ? std::numeric_limits<float>::infinity() : static_cast<float>(options.max_order_residual);
+      unwrap_period(row.phase.data(), row.modulation.data(), row.noise.data(), row.clipped.data(), T, noise_gain, resid_k, W,
+                    mod_row, prev, sw, swu, sw2s2, bad);
+      if (g == last_group[a])
+        finish_axis_row(mod_row, sw, swu, sw2s2, bad, min_mod, W, res.reject.data.data() + off,
+                        (a == 0 ? res.u : res.v).data.data() + off, (a == 0 ? res.sigma_u : res.sigma_v).data.data() + off);
+    }
+  }
+  for (std::size_t g = next; g < end; ++g) {
+    held -= static_cast<std::size_t>(groups[g].steps);
+    groups[g].frames.assign(groups[g].frames.size(), nullptr);
+    std::vector<Image<std::uint16_t>>().swap(groups[g].owned);
+  }
+  for (int a = 0; a < 2; ++a)
+    if (in_run(last_group[a])) axis[a] = AxisState{};
+  next = end;
+}
+
+Expected<DecodeResult> SequenceDecoder::finish() {
+  return catch_bad_alloc("frames", [&]() -> Expected<DecodeResult> {
+    State& st = *s_;
+    if (st.finished) return invalid("frames", "the decode is finished");
+    for (std::size_t k = 0; k < st.added.size(); ++k)
+      if (!st.added[k]) return invalid("frames[" + std::to_string(k) + "]", "not received");
+    st.finished = true;
+    DecodeResult res = std::move(st.res);
+    res.warnings = std::move(st.warnings);
+    const float nan = std::numeric_limits<float>::quiet_NaN();
+    const float max_count = static_cast<float>((1 << st.bit_depth) - 1);
+    // Statistics before erosion: each reason once per pixel.
+    res.stats.pixels = res.reject.size();
+    for (std::uint8_t r : res.reject.data) {
+      if (r & kRejectLowModulation) ++res.stats.low_modulation;
+      if (r & kRejectClipped) ++res.stats.clipped;
+      if (r & kRejectOrder) ++res.stats.order_errors;
+    }
+    erode_valid(res.reject, st.options.erode_px, res.stats);
+    for (std::size_t p = 0; p < res.reject.size(); ++p) {
+      if (res.reject.data[p]) {
+        res.u.data[p] = res.v.data[p] = res.sigma_u.data[p] = res.sigma_v.data[p] = nan;
+      } else {
+        ++res.stats.valid;
+      }
+      res.modulation.data[p] /= max_count;
+    }
+    return res;
+  });
+}
+
+std::size_t SequenceDecoder::frames_held() const { return s_ ? s_->held : 0; }
+std::size_t SequenceDecoder::peak_frames_held() const { return s_ ? s_->peak_held : 0; }
+
+// ---------------------------------------------------------------------------
+// decode(): the same decoder, every frame at once.
+
 namespace {
 
 Expected<DecodeResult> decode_unguarded(std::span<const CapturedFrame> frames, int bit_depth, int screen_width_px,
@@ -397,107 +652,12 @@ Expected<DecodeResult> decode_unguarded(std::span<const CapturedFrame> frames, i
   if (bit_depth < 1 || bit_depth > 16) return invalid("bit_depth", "must be 1..16");
   PMD_TRY(validate(options));
   PMD_TRY(check_frame_sizes(frames));
-  const Image<std::uint16_t>* first = frames[0].image;
-  const int W = first->width, H = first->height;
-
-  std::map<std::pair<char, double>, Group> groups;
-  for (std::size_t i = 0; i < frames.size(); ++i) {
-    const CapturedFrame& f = frames[i];
-    const std::string field = "frames[" + std::to_string(i) + "]";
-    if (f.shown.axis != Axis::kU && f.shown.axis != Axis::kV) return invalid(field + ".axis", "must be \"u\" or \"v\"");
-    if (!(f.shown.period_px >= limits::kMinPeriodPx && f.shown.period_px <= limits::kMaxPeriodPx))
-      return invalid(field + ".period_px", period_problem(f.shown.period_px));
-    if (f.shown.steps < 3)
-      return invalid(field + ".steps", "phase shifting needs at least 3 steps, got " + std::to_string(f.shown.steps));
-    // Each group allocates one slot per step: bound it before that.
-    if (f.shown.steps > limits::kMaxSteps)
-      return invalid(field + ".steps", std::to_string(f.shown.steps) + " steps is above the limit of " +
-                                           std::to_string(limits::kMaxSteps));
-    if (f.shown.step < 0 || f.shown.step >= f.shown.steps)
-      return invalid(field + ".step", "must be in 0.." + std::to_string(f.shown.steps - 1));
-    Group& g = groups[{to_char(f.shown.axis), f.shown.period_px}];
-    if (g.frames.empty()) {
-      g = Group{f.shown.axis, f.shown.period_px, f.shown.steps,
-                std::vector<const Image<std::uint16_t>*>(static_cast<std::size_t>(f.shown.steps), nullptr)};
-    }
-    if (f.shown.steps != g.steps) return invalid(field + ".steps", "differs from other frames of the same period");
-    auto& slot = g.frames[static_cast<std::size_t>(f.shown.step)];
-    if (slot) return invalid(field + ".step", "step " + std::to_string(f.shown.step) + " appears twice");
-    slot = f.image;
-  }
-
-  // Per axis, the groups from coarsest to finest.
-  std::vector<Group*> axes[2];
-  FringeSequence seq;
-  for (auto& [key, g] : groups) {
-    for (std::size_t n = 0; n < g.frames.size(); ++n)
-      if (!g.frames[n])
-        return invalid("steps", std::string("axis ") + key.first + " period " + std::to_string(g.period) +
-                                    ": step " + std::to_string(n) + " is missing");
-    axes[g.axis == Axis::kU ? 0 : 1].push_back(&g);
-    (g.axis == Axis::kU ? seq.periods_u_px : seq.periods_v_px).push_back(g.period);
-  }
-  for (int a = 0; a < 2; ++a) {
-    const char name = a == 0 ? 'u' : 'v';
-    if (axes[a].empty()) return invalid("axis", std::string("no frames for axis ") + name);
-    std::sort(axes[a].begin(), axes[a].end(), [](const Group* l, const Group* r) { return l->period > r->period; });
-    const double extent = a == 0 ? screen_width_px : screen_height_px;
-    if (axes[a].front()->period < extent)
-      return invalid("period_px", std::string("coarsest ") + name + " period " + std::to_string(axes[a].front()->period) +
-                                      " px is shorter than the screen (" + std::to_string(static_cast<int>(extent)) +
-                                      " px), so its phase is not absolute");
-  }
-
-  DecodeResult res;
-  res.warnings = period_rule_warnings(seq);
-  const float nan = std::numeric_limits<float>::quiet_NaN();
-  res.u = Image<float>(W, H, nan);
-  res.v = Image<float>(W, H, nan);
-  res.sigma_u = Image<float>(W, H, nan);
-  res.sigma_v = Image<float>(W, H, nan);
-  res.modulation = Image<float>(W, H, std::numeric_limits<float>::infinity());
-  res.reject = Image<std::uint8_t>(W, H, 0);
-  const float max_count = static_cast<float>((1 << bit_depth) - 1);
-  const float min_mod = static_cast<float>(options.min_modulation_fs) * max_count;
-  const float max_resid = static_cast<float>(options.max_order_residual);
-
-  std::vector<RowDecoder> rows[2];
-  for (int a = 0; a < 2; ++a)
-    for (const Group* g : axes[a]) rows[a].emplace_back(g->frames.size(), W);
-  const auto maxc = static_cast<std::uint16_t>(max_count);
-  UnwrapScratch scratch(W);
-
-  for (int y = 0; y < H; ++y) {
-    const std::size_t off = static_cast<std::size_t>(y) * static_cast<std::size_t>(W);
-    float* mod_row = res.modulation.data.data() + off;
-    std::uint8_t* rej_row = res.reject.data.data() + off;
-    for (int a = 0; a < 2; ++a) {
-      const std::size_t K = axes[a].size();
-      for (std::size_t k = 0; k < K; ++k) rows[a][k].run(axes[a][k]->frames.data(), y, maxc);
-      const float extent = static_cast<float>(a == 0 ? screen_width_px : screen_height_px);
-      float* coord = (a == 0 ? res.u : res.v).data.data() + off;
-      float* sigma = (a == 0 ? res.sigma_u : res.sigma_v).data.data() + off;
-      unwrap_row(rows[a], axes[a], extent, max_resid, min_mod, W, scratch, mod_row, rej_row, coord, sigma);
-    }
-  }
-
-  // Statistics before erosion: each reason once per pixel.
-  res.stats.pixels = res.reject.size();
-  for (std::uint8_t r : res.reject.data) {
-    if (r & kRejectLowModulation) ++res.stats.low_modulation;
-    if (r & kRejectClipped) ++res.stats.clipped;
-    if (r & kRejectOrder) ++res.stats.order_errors;
-  }
-  erode_valid(res.reject, options.erode_px, res.stats);
-  for (std::size_t p = 0; p < res.reject.size(); ++p) {
-    if (res.reject.data[p]) {
-      res.u.data[p] = res.v.data[p] = res.sigma_u.data[p] = res.sigma_v.data[p] = nan;
-    } else {
-      ++res.stats.valid;
-    }
-    res.modulation.data[p] /= max_count;
-  }
-  return res;
+  std::vector<FringeFrame> plan;
+  plan.reserve(frames.size());
+  for (const CapturedFrame& f : frames) plan.push_back(f.shown);
+  PMD_TRY_ASSIGN(SequenceDecoder d, SequenceDecoder::create(plan, bit_depth, screen_width_px, screen_height_px, options));
+  for (std::size_t k = 0; k < frames.size(); ++k) PMD_TRY(d.add(k, frames[k].image));
+  return d.finish();
 }
 
 }  // namespace

@@ -13,6 +13,7 @@
 #pragma once
 
 #include <cstdint>
+#include <memory>
 #include <span>
 #include <string>
 #include <vector>
@@ -83,6 +84,47 @@ struct DecodeResult {
 struct CapturedFrame {
   FringeFrame shown;
   const Image<std::uint16_t>* image = nullptr;
+};
+
+// Decodes a sequence as its frames arrive. Groups are folded into their
+// axis's estimate in one fixed order, u coarsest to finest, then v
+// coarsest to finest, each as soon as its N steps are in and the groups
+// before it are folded, and its frames are let go then. Frames that arrive
+// in that order (FringeSequence::frames()) are therefore held one group at
+// a time: 8 of 48 frames for the default sequence, against all 48 for a
+// decode after the capture. decode() is this decoder fed every frame at
+// once, so both give the same bits whatever the order of arrival.
+class SequenceDecoder {
+ public:
+  // The frames to come (what will be shown for each), checked as decode()
+  // checks them: fields "frames[i].axis", ".period_px", ".steps", ".step",
+  // "steps" (a step missing), "axis", "period_px" (coarsest too short),
+  // "bit_depth", and the options.
+  static Expected<SequenceDecoder> create(std::span<const FringeFrame> plan, int bit_depth, int screen_width_px,
+                                          int screen_height_px, const DecodeOptions& options = {});
+  SequenceDecoder(SequenceDecoder&&) noexcept;
+  SequenceDecoder& operator=(SequenceDecoder&&) noexcept;
+  ~SequenceDecoder();
+
+  // Frame k of the plan. The first frame sets the image size (bounded by
+  // limits::image_size_problem); every later one must have it. The owned
+  // form keeps the image until its group is folded; the borrowed one
+  // needs it alive until then (at the latest until finish()). Errors name
+  // "frames[k]" or "frames[k].file"; on bad_alloc, "frames".
+  Status add(std::size_t k, Image<std::uint16_t>&& image);
+  Status add(std::size_t k, const Image<std::uint16_t>* image);
+  // Every frame added: the unwrapped coordinates, the erosion, statistics.
+  // Once only.
+  Expected<DecodeResult> finish();
+
+  std::size_t frames_held() const;       // added and not yet folded
+  std::size_t peak_frames_held() const;  // the most at any time
+
+ private:
+  struct State;
+  explicit SequenceDecoder(std::unique_ptr<State> s);
+  Status add_checked(std::size_t k, const Image<std::uint16_t>* image, Image<std::uint16_t>* owned);
+  std::unique_ptr<State> s_;
 };
 
 // Groups frames by (axis, period), checks that each group is a complete set

@@ -31,6 +31,7 @@ double peak_rss_mb() {
 }
 
 void BM_WafersInARow(benchmark::State& state) {
+  configure_allocator();  // as pmdd does
   const bool overlap = state.range(0) == 1;
   const fs::path dir = fs::temp_directory_path() / ("pmd_bench_ctl_" + std::to_string(::getpid()) + (overlap ? "_on" : "_off"));
   fs::remove_all(dir);

@@ -1,6 +1,7 @@
 #include "metrology/fringe/decode.hpp"
 
 #include <cmath>
+#include <cstring>
 #include <numbers>
 #include <random>
 
@@ -183,6 +184,112 @@ TEST(Decode, BadInputNamesTheField) {
     u_only.periods_v_px.clear();
     EXPECT_EQ(decode_error(make_sequence(u_only, 12, 0)).field, "axis");
   }
+}
+
+// The decoder fed during a capture gives decode()'s bits, whatever the
+// order in which the frames come, and holds one group of steps at a time
+// when they come in the sequence's order.
+void expect_same_bits(const Image<float>& a, const Image<float>& b, const char* what) {
+  ASSERT_EQ(a.data.size(), b.data.size()) << what;
+  EXPECT_EQ(std::memcmp(a.data.data(), b.data.data(), a.data.size() * sizeof(float)), 0) << what;
+}
+
+void expect_same_decode(const DecodeResult& a, const DecodeResult& b) {
+  expect_same_bits(a.u, b.u, "u");
+  expect_same_bits(a.v, b.v, "v");
+  expect_same_bits(a.sigma_u, b.sigma_u, "sigma_u");
+  expect_same_bits(a.sigma_v, b.sigma_v, "sigma_v");
+  expect_same_bits(a.modulation, b.modulation, "modulation");
+  EXPECT_EQ(a.reject.data, b.reject.data);
+  EXPECT_EQ(a.stats.valid, b.stats.valid);
+  EXPECT_EQ(a.stats.eroded, b.stats.eroded);
+  EXPECT_EQ(a.warnings, b.warnings);
+}
+
+// 12-bit frames with noise and a dark, a clipped and an order-error pixel,
+// so that every reject reason and the erosion take part.
+Sequence rich_sequence() {
+  Sequence s = make_sequence(default_sequence(kScreenW, kScreenH), 12, 6.0, 7);
+  const FringeSequence seq = default_sequence(kScreenW, kScreenH);
+  for (std::size_t i = 0; i < s.shown.size(); ++i) {
+    s.images[i](5, 5) = 100;
+    s.images[i](30, 20) = static_cast<std::uint16_t>(std::min(2 * s.images[i](30, 20), 4095));
+    const FringeFrame& f = s.shown[i];
+    if (f.axis == Axis::kV && f.period_px == seq.periods_v_px[0])
+      s.images[i](40, 30) = static_cast<std::uint16_t>(std::round(0.9 * 4095 * f.value(true_v(40, 30) + seq.periods_v_px[1] / 3.0)));
+  }
+  return s;
+}
+
+TEST(SequenceDecoder, FramesInSequenceOrderGiveDecodesBitsHoldingOneGroup) {
+  const Sequence s = rich_sequence();
+  const DecodeOptions o{.erode_px = 1};
+  auto batch = decode(s.captured(), 12, kScreenW, kScreenH, o);
+  ASSERT_TRUE(batch.ok()) << batch.error().message();
+  ASSERT_GT(batch->stats.order_errors + batch->stats.clipped + batch->stats.low_modulation + batch->stats.eroded, 3u);
+
+  auto d = SequenceDecoder::create(s.shown, 12, kScreenW, kScreenH, o);
+  ASSERT_TRUE(d.ok()) << d.error().message();
+  for (std::size_t k = 0; k < s.images.size(); ++k) {
+    Image<std::uint16_t> copy = s.images[k];
+    ASSERT_TRUE(d->add(k, std::move(copy)).ok());
+    // Each group of 8 steps is folded and let go when its last step comes.
+    EXPECT_EQ(d->frames_held(), (k + 1) % 8) << k;
+  }
+  EXPECT_EQ(d->peak_frames_held(), 8u);
+  auto streamed = d->finish();
+  ASSERT_TRUE(streamed.ok()) << streamed.error().message();
+  expect_same_decode(*batch, *streamed);
+}
+
+TEST(SequenceDecoder, FramesInAnyOrderGiveTheSameBits) {
+  const Sequence s = rich_sequence();
+  auto batch = decode(s.captured(), 12, kScreenW, kScreenH);
+  ASSERT_TRUE(batch.ok());
+  // v before u, finest period first, steps backwards: every group waits
+  // for the one before it in the fold order.
+  auto d = SequenceDecoder::create(s.shown, 12, kScreenW, kScreenH);
+  ASSERT_TRUE(d.ok());
+  for (std::size_t k = s.images.size(); k-- > 0;) ASSERT_TRUE(d->add(k, &s.images[k]).ok());
+  EXPECT_EQ(d->peak_frames_held(), s.images.size());
+  auto streamed = d->finish();
+  ASSERT_TRUE(streamed.ok());
+  expect_same_decode(*batch, *streamed);
+}
+
+TEST(SequenceDecoder, BadFramesNameTheFieldAndMissingOnesAreRefused) {
+  const Sequence s = make_sequence(default_sequence(kScreenW, kScreenH), 12, 0);
+  auto d = SequenceDecoder::create(s.shown, 12, kScreenW, kScreenH);
+  ASSERT_TRUE(d.ok());
+  Status st = d->add(48, &s.images[0]);
+  ASSERT_FALSE(st.ok());
+  EXPECT_EQ(st.error().field, "frames[48]");
+  ASSERT_TRUE(d->add(0, &s.images[0]).ok());
+  st = d->add(0, &s.images[0]);
+  ASSERT_FALSE(st.ok());
+  EXPECT_EQ(st.error().field, "frames[0]");
+  const Image<std::uint16_t> wider(kW + 1, kH);
+  st = d->add(1, &wider);
+  ASSERT_FALSE(st.ok());
+  EXPECT_EQ(st.error().field, "frames[1].file");
+  Image<std::uint16_t> short_data(kW, kH);
+  short_data.data.pop_back();
+  st = d->add(1, &short_data);
+  ASSERT_FALSE(st.ok());
+  EXPECT_EQ(st.error().field, "frames[1].file");
+  auto r = d->finish();
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.error().field, "frames[1]");
+  EXPECT_NE(r.error().message().find("not received"), std::string::npos);
+
+  FringeSequence two = default_sequence(kScreenW, kScreenH);
+  two.steps = 2;
+  auto bad = SequenceDecoder::create(two.frames(), 12, kScreenW, kScreenH);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_EQ(bad.error().field, "frames[0].steps");
+  auto depth = SequenceDecoder::create(s.shown, 17, kScreenW, kScreenH);
+  ASSERT_FALSE(depth.ok());
+  EXPECT_EQ(depth.error().field, "bit_depth");
 }
 
 }  // namespace
