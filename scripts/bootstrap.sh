@@ -17,7 +17,10 @@ PACKAGES=(
   libaravis-dev aravis-tools libusb-1.0-0-dev libgpiod-dev libmodbus-dev libdrm-dev
   # controller, protocol, storage
   libsqlite3-dev libprotobuf-dev protobuf-compiler libasio-dev nlohmann-json3-dev libsystemd-dev
-  libcli11-dev libspdlog-dev libzstd-dev libssl-dev libtiff-dev
+  libcli11-dev libspdlog-dev libzstd-dev libssl-dev
+  # the tool's image files (firmware/dataset/codecs.cpp): frames as PNG,
+  # maps as float32 TIFF
+  libpng-dev libtiff-dev
   # the openssl CLI: tests/unit/sdk checks pmdd's TLS certificate against it
   # and makes second certificates with it
   openssl

@@ -3,6 +3,7 @@
 // fetch of one object returns the same bytes and resumes by offset.
 #include <limits>
 #include <algorithm>
+#include <bit>
 #include <cstring>
 #include <limits>
 
@@ -62,15 +63,20 @@ std::vector<fs::path> result_frames(const fs::path& dir) {
   return out;
 }
 
-// The map's values as float32 little-endian, row j = 0 first.
+// The map's values as float32 little-endian, row j = 0 first: the stored
+// float32 samples as they are (the TIFF's header is checked against the
+// grid before decoding).
 Expected<std::string> raw_f32le(const MapFile& m) {
-  PMD_TRY_ASSIGN(Map map, read_map_tiff(m.path, m.grid));
-  std::string out(map.v.size() * 4, '\0');
-  for (std::size_t k = 0; k < map.v.size(); ++k) {
-    const float f = static_cast<float>(map.v[k]);
-    std::uint32_t u;
-    std::memcpy(&u, &f, 4);
-    for (int b = 0; b < 4; ++b) out[4 * k + static_cast<std::size_t>(b)] = static_cast<char>((u >> (8 * b)) & 0xFF);
+  PMD_TRY_ASSIGN(const Image<float> img, read_tiff(m.path, ImageSize{m.grid.nx, m.grid.ny}, "the grid"));
+  std::string out(img.data.size() * 4, '\0');
+  if constexpr (std::endian::native == std::endian::little) {
+    std::memcpy(out.data(), img.data.data(), out.size());
+  } else {
+    for (std::size_t k = 0; k < img.data.size(); ++k) {
+      std::uint32_t u;
+      std::memcpy(&u, &img.data[k], 4);
+      for (int b = 0; b < 4; ++b) out[4 * k + static_cast<std::size_t>(b)] = static_cast<char>((u >> (8 * b)) & 0xFF);
+    }
   }
   return out;
 }

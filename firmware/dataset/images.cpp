@@ -6,9 +6,7 @@
 #include <fstream>
 #include <iterator>
 
-#include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
-
+#include "dataset/codecs.hpp"
 #include "dataset/files.hpp"
 #include "json/json_fields.hpp"
 #include "dataset/result.hpp"
@@ -19,18 +17,6 @@ namespace pmd {
 namespace fs = std::filesystem;
 
 namespace {
-
-Status encode_and_write(const fs::path& path, const cv::Mat& m, const char* ext, const std::vector<int>& params = {}) {
-  std::vector<unsigned char> buf;
-  bool ok = false;
-  try {
-    ok = cv::imencode(ext, m, buf, params);
-  } catch (const cv::Exception& e) {
-    return Error{ErrorCode::kIo, path.string(), std::string("cannot encode: ") + e.what()};
-  }
-  if (!ok) return Error{ErrorCode::kIo, path.string(), "cannot encode image"};
-  return write_file_atomic(path, buf);
-}
 
 // The whole file, refused above limits::kMaxImageFileBytes before reading.
 Expected<std::vector<unsigned char>> read_bytes(const fs::path& path) {
@@ -61,26 +47,6 @@ Status check_size(const ImageSize& got, const std::optional<ImageSize>& expected
   return Status::Ok();
 }
 
-// Decodes with OpenCV once the header has been checked; the decoded size
-// must be the header's (a decoder that disagreed would be a bug to report,
-// not a size to trust).
-Expected<cv::Mat> decode_any(std::span<const unsigned char> bytes, const ImageSize& header, const std::string& name) {
-  cv::Mat m;
-  try {
-    // imdecode takes a non-const Mat header over the caller's bytes; it only reads them.
-    const cv::Mat buf(1, static_cast<int>(bytes.size()), CV_8UC1, const_cast<unsigned char*>(bytes.data()));
-    m = cv::imdecode(buf, cv::IMREAD_UNCHANGED);
-  } catch (const cv::Exception&) {
-    m = cv::Mat();
-  }
-  if (m.empty()) return Error{ErrorCode::kFormat, name, "not a readable image"};
-  if (m.cols != header.width || m.rows != header.height)
-    return Error{ErrorCode::kFormat, name,
-                 "decodes to " + std::to_string(m.cols) + "x" + std::to_string(m.rows) + " but its header says " +
-                     std::to_string(header.width) + "x" + std::to_string(header.height)};
-  return m;
-}
-
 std::uint32_t be32(const unsigned char* p) {
   return (std::uint32_t{p[0]} << 24) | (std::uint32_t{p[1]} << 16) | (std::uint32_t{p[2]} << 8) | std::uint32_t{p[3]};
 }
@@ -104,14 +70,8 @@ struct TiffReader {
 Status write_frame_png(const fs::path& path, const Image<std::uint16_t>& img, int bit_depth) {
   // Compression level 1: frames are noisy, higher levels cost much time
   // and save little.
-  const std::vector<int> params{cv::IMWRITE_PNG_COMPRESSION, 1};
-  cv::Mat m16(img.height, img.width, CV_16UC1, const_cast<std::uint16_t*>(img.data.data()));
-  if (bit_depth <= 8) {
-    cv::Mat m8;
-    m16.convertTo(m8, CV_8UC1);
-    return encode_and_write(path, m8, ".png", params);
-  }
-  return encode_and_write(path, m16, ".png", params);
+  PMD_TRY_ASSIGN(const std::vector<unsigned char> bytes, codec::encode_gray_png(img, bit_depth, 1, path.string()));
+  return write_file_atomic(path, bytes);
 }
 
 Expected<ImageSize> png_header_size(std::span<const unsigned char> b, const std::string& name) {
@@ -153,7 +113,7 @@ Expected<ImageSize> tiff_header_size(std::span<const unsigned char> b, const std
   // The tags that size the decoder's buffers. Each must appear at most once
   // as a single SHORT or LONG (LONG8 in BigTIFF): libtiff keeps the first of
   // repeated tags, so a file repeating ImageWidth showed us one size and
-  // the decoder another (fuzz_tiff: 514 px here, 65539 px to OpenCV, a
+  // the decoder another (fuzz_tiff: 514 px here, 65539 px to the decoder, a
   // 2.5 GB allocation).
   struct Sized {
     std::uint64_t tag, value, seen;
@@ -198,16 +158,7 @@ Expected<Image<std::uint16_t>> decode_frame_png(std::span<const unsigned char> b
   return catch_bad_alloc(name, [&]() -> Expected<Image<std::uint16_t>> {
     PMD_TRY_ASSIGN(const ImageSize header, png_header_size(bytes, name));
     PMD_TRY(check_size(header, expected, expected_name, name));
-    PMD_TRY_ASSIGN(cv::Mat m, decode_any(bytes, header, name));
-    if (m.channels() != 1) return Error{ErrorCode::kFormat, name, "frame must be single-channel grayscale"};
-    if (m.depth() == CV_8U) m.convertTo(m, CV_16U);
-    if (m.depth() != CV_16U) return Error{ErrorCode::kFormat, name, "frame must be 8- or 16-bit"};
-    Image<std::uint16_t> out(m.cols, m.rows);
-    for (int y = 0; y < m.rows; ++y) {
-      const auto* row = m.ptr<std::uint16_t>(y);
-      std::copy(row, row + m.cols, &out(0, y));
-    }
-    return out;
+    return codec::decode_gray_png(bytes, header.width, header.height, name);
   });
 }
 
@@ -220,8 +171,8 @@ Expected<Image<std::uint16_t>> read_frame_png(const fs::path& path, std::optiona
 }
 
 Status write_tiff(const fs::path& path, const Image<float>& img) {
-  cv::Mat m(img.height, img.width, CV_32FC1, const_cast<float*>(img.data.data()));
-  return encode_and_write(path, m, ".tiff");
+  PMD_TRY_ASSIGN(const std::vector<unsigned char> bytes, codec::encode_float_tiff(img, path.string()));
+  return write_file_atomic(path, bytes);
 }
 
 Expected<Image<float>> decode_tiff(std::span<const unsigned char> bytes, const std::string& name,
@@ -229,14 +180,7 @@ Expected<Image<float>> decode_tiff(std::span<const unsigned char> bytes, const s
   return catch_bad_alloc(name, [&]() -> Expected<Image<float>> {
     PMD_TRY_ASSIGN(const ImageSize header, tiff_header_size(bytes, name));
     PMD_TRY(check_size(header, expected, expected_name, name));
-    PMD_TRY_ASSIGN(cv::Mat m, decode_any(bytes, header, name));
-    if (m.type() != CV_32FC1) return Error{ErrorCode::kFormat, name, "must be a single-channel float32 TIFF"};
-    Image<float> out(m.cols, m.rows);
-    for (int y = 0; y < m.rows; ++y) {
-      const auto* row = m.ptr<float>(y);
-      std::copy(row, row + m.cols, &out(0, y));
-    }
-    return out;
+    return codec::decode_float_tiff(bytes, header.width, header.height, name);
   });
 }
 

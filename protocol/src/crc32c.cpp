@@ -1,6 +1,7 @@
 #include "pmd/protocol/crc32c.hpp"
 
 #include <array>
+#include <cstring>
 
 namespace pmd::protocol {
 namespace {
@@ -46,13 +47,48 @@ std::uint32_t update(std::uint32_t reg, const unsigned char* p, std::size_t n) {
   return reg;
 }
 
+#if defined(__x86_64__) && defined(__GNUC__)
+// SSE 4.2's crc32 instruction computes this very CRC (Castagnoli), eight
+// bytes an instruction: about ten times the tables' rate on the map and
+// frame transfers. Chosen at run time: the baseline x86-64 build must run
+// on a CPU without it.
+__attribute__((target("sse4.2"))) std::uint32_t update_sse42(std::uint32_t reg, const unsigned char* p, std::size_t n) {
+  std::uint64_t r = reg;
+  while (n >= 8) {
+    std::uint64_t v;
+    std::memcpy(&v, p, 8);  // x86 is little-endian: the bytes in stream order
+    r = __builtin_ia32_crc32di(r, v);
+    p += 8;
+    n -= 8;
+  }
+  auto r32 = static_cast<std::uint32_t>(r);
+  while (n-- > 0) r32 = __builtin_ia32_crc32qi(r32, *p++);
+  return r32;
+}
+
+bool have_sse42() {
+  static const bool yes = __builtin_cpu_supports("sse4.2");
+  return yes;
+}
+
+std::uint32_t update_best(std::uint32_t reg, const unsigned char* p, std::size_t n) {
+  return have_sse42() ? update_sse42(reg, p, n) : update(reg, p, n);
+}
+#else
+std::uint32_t update_best(std::uint32_t reg, const unsigned char* p, std::size_t n) { return update(reg, p, n); }
+#endif
+
 }  // namespace
 
 std::uint32_t crc32c_extend(std::uint32_t crc, std::span<const std::byte> data) {
-  return ~update(~crc, reinterpret_cast<const unsigned char*>(data.data()), data.size());
+  return ~update_best(~crc, reinterpret_cast<const unsigned char*>(data.data()), data.size());
 }
 
 std::uint32_t crc32c_extend(std::uint32_t crc, std::string_view data) {
+  return ~update_best(~crc, reinterpret_cast<const unsigned char*>(data.data()), data.size());
+}
+
+std::uint32_t crc32c_extend_portable(std::uint32_t crc, std::string_view data) {
   return ~update(~crc, reinterpret_cast<const unsigned char*>(data.data()), data.size());
 }
 

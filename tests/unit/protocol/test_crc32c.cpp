@@ -55,7 +55,7 @@ TEST(Crc32c, CheckValueAndEmpty) {
   EXPECT_EQ(crc32c(std::string_view()), 0u) << "no data: the inversions cancel";
 }
 
-TEST(Crc32c, TablesMatchTheBitwiseDefinition) {
+TEST(Crc32c, InstructionAndTablesMatchTheBitwiseDefinition) {
   // Every length through several 8-byte blocks plus a tail, at every start
   // alignment: the slicing loop and the byte loop both, and their seam.
   std::mt19937 rng(20261217);
@@ -65,7 +65,11 @@ TEST(Crc32c, TablesMatchTheBitwiseDefinition) {
     for (std::size_t n = 0; n <= 300; ++n) {
       const std::vector<unsigned char> data(buffer.begin() + static_cast<std::ptrdiff_t>(start),
                                             buffer.begin() + static_cast<std::ptrdiff_t>(start + n));
+      // crc32c() takes SSE 4.2's instruction where the CPU has it; the
+      // tables are what any other CPU runs: both against the definition.
       ASSERT_EQ(crc32c(bytes(data)), crc32c_bitwise(data)) << "start " << start << ", length " << n;
+      const std::string_view text(reinterpret_cast<const char*>(data.data()), data.size());
+      ASSERT_EQ(pmd::protocol::crc32c_extend_portable(0, text), crc32c_bitwise(data)) << "tables, start " << start << ", length " << n;
     }
 }
 

@@ -23,4 +23,8 @@ std::uint32_t crc32c(std::string_view data);
 std::uint32_t crc32c_extend(std::uint32_t crc, std::span<const std::byte> data);
 std::uint32_t crc32c_extend(std::uint32_t crc, std::string_view data);
 
+// The same by tables alone, whatever the CPU (the hardware path is checked
+// against it).
+std::uint32_t crc32c_extend_portable(std::uint32_t crc, std::string_view data);
+
 }  // namespace pmd::protocol
