@@ -47,6 +47,20 @@ Status check_size(const ImageSize& got, const std::optional<ImageSize>& expected
   return Status::Ok();
 }
 
+// A compressed image is no smaller than its samples over the format's
+// largest compression ratio, so a short file that declares a large image
+// is refused before its buffer is allocated and filled (fuzz_png: a
+// 33-byte PNG declaring 8965 x 26884 px, 482 MB; fuzz_tiff: 154 bytes
+// declaring 14850 x 16451 float32, 977 MB). Deflate's ratio is at most
+// 1032:1 (PNG; TIFF Deflate), LZW's at most 4096 bytes a 9-bit code.
+Status check_plausible_size(std::size_t file_bytes, std::uint64_t sample_bytes, std::uint64_t max_ratio, const std::string& name) {
+  if (sample_bytes / max_ratio > file_bytes)
+    return Error{ErrorCode::kFormat, name,
+                 std::to_string(file_bytes) + " bytes cannot hold the " + std::to_string(sample_bytes) +
+                     " bytes of samples its header declares (truncated, or a decompression bomb)"};
+  return Status::Ok();
+}
+
 std::uint32_t be32(const unsigned char* p) {
   return (std::uint32_t{p[0]} << 24) | (std::uint32_t{p[1]} << 16) | (std::uint32_t{p[2]} << 8) | std::uint32_t{p[3]};
 }
@@ -158,6 +172,9 @@ Expected<Image<std::uint16_t>> decode_frame_png(std::span<const unsigned char> b
   return catch_bad_alloc(name, [&]() -> Expected<Image<std::uint16_t>> {
     PMD_TRY_ASSIGN(const ImageSize header, png_header_size(bytes, name));
     PMD_TRY(check_size(header, expected, expected_name, name));
+    // Each row is a filter byte and the samples, at least a byte each.
+    PMD_TRY(check_plausible_size(bytes.size(),
+                                 static_cast<std::uint64_t>(header.height) * (1 + static_cast<std::uint64_t>(header.width)), 1032, name));
     return codec::decode_gray_png(bytes, header.width, header.height, name);
   });
 }
@@ -180,6 +197,8 @@ Expected<Image<float>> decode_tiff(std::span<const unsigned char> bytes, const s
   return catch_bad_alloc(name, [&]() -> Expected<Image<float>> {
     PMD_TRY_ASSIGN(const ImageSize header, tiff_header_size(bytes, name));
     PMD_TRY(check_size(header, expected, expected_name, name));
+    PMD_TRY(check_plausible_size(bytes.size(), static_cast<std::uint64_t>(header.width) * static_cast<std::uint64_t>(header.height) * 4,
+                                 4096 * 8 / 9, name));
     return codec::decode_float_tiff(bytes, header.width, header.height, name);
   });
 }

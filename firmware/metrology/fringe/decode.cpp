@@ -482,14 +482,18 @@ Expected<SequenceDecoder> SequenceDecoder::create(std::span<const FringeFrame> p
 }
 
 Status SequenceDecoder::add(std::size_t k, Image<std::uint16_t>&& image) {
-  return catch_bad_alloc("frames", [&] { return add_checked(k, &image, &image); });
+  return catch_bad_alloc("frames", [&] { return add_checked(k, &image, &image, true); });
 }
 
 Status SequenceDecoder::add(std::size_t k, const Image<std::uint16_t>* image) {
-  return catch_bad_alloc("frames", [&] { return add_checked(k, image, nullptr); });
+  return catch_bad_alloc("frames", [&] { return add_checked(k, image, nullptr, true); });
 }
 
-Status SequenceDecoder::add_checked(std::size_t k, const Image<std::uint16_t>* image, Image<std::uint16_t>* owned) {
+Status SequenceDecoder::add_deferred(std::size_t k, const Image<std::uint16_t>* image) {
+  return catch_bad_alloc("frames", [&] { return add_checked(k, image, nullptr, false); });
+}
+
+Status SequenceDecoder::add_checked(std::size_t k, const Image<std::uint16_t>* image, Image<std::uint16_t>* owned, bool fold) {
   State& st = *s_;
   const std::string field = "frames[" + std::to_string(k) + "]";
   if (st.finished) return invalid(field, "the decode is finished");
@@ -522,7 +526,7 @@ Status SequenceDecoder::add_checked(std::size_t k, const Image<std::uint16_t>* i
   st.added[k] = 1;
   ++group.added;
   st.peak_held = std::max(st.peak_held, ++st.held);
-  st.fold_ready();
+  if (fold) st.fold_ready();
   return Status::Ok();
 }
 
@@ -613,6 +617,7 @@ Expected<DecodeResult> SequenceDecoder::finish() {
     if (st.finished) return invalid("frames", "the decode is finished");
     for (std::size_t k = 0; k < st.added.size(); ++k)
       if (!st.added[k]) return invalid("frames[" + std::to_string(k) + "]", "not received");
+    st.fold_ready();  // what add_deferred() left
     st.finished = true;
     DecodeResult res = std::move(st.res);
     res.warnings = std::move(st.warnings);
@@ -656,7 +661,7 @@ Expected<DecodeResult> decode_unguarded(std::span<const CapturedFrame> frames, i
   plan.reserve(frames.size());
   for (const CapturedFrame& f : frames) plan.push_back(f.shown);
   PMD_TRY_ASSIGN(SequenceDecoder d, SequenceDecoder::create(plan, bit_depth, screen_width_px, screen_height_px, options));
-  for (std::size_t k = 0; k < frames.size(); ++k) PMD_TRY(d.add(k, frames[k].image));
+  for (std::size_t k = 0; k < frames.size(); ++k) PMD_TRY(d.add_deferred(k, frames[k].image));
   return d.finish();
 }
 

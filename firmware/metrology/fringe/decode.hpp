@@ -113,6 +113,11 @@ class SequenceDecoder {
   // "frames[k]" or "frames[k].file"; on bad_alloc, "frames".
   Status add(std::size_t k, Image<std::uint16_t>&& image);
   Status add(std::size_t k, const Image<std::uint16_t>* image);
+  // A borrowed frame that waits for finish() even when its group could be
+  // folded: with every frame in memory already (decode()), one fold over
+  // all groups keeps each row's running estimate in cache instead of
+  // writing it full size between groups.
+  Status add_deferred(std::size_t k, const Image<std::uint16_t>* image);
   // Every frame added: the unwrapped coordinates, the erosion, statistics.
   // Once only.
   Expected<DecodeResult> finish();
@@ -123,7 +128,7 @@ class SequenceDecoder {
  private:
   struct State;
   explicit SequenceDecoder(std::unique_ptr<State> s);
-  Status add_checked(std::size_t k, const Image<std::uint16_t>* image, Image<std::uint16_t>* owned);
+  Status add_checked(std::size_t k, const Image<std::uint16_t>* image, Image<std::uint16_t>* owned, bool fold);
   std::unique_ptr<State> s_;
 };
 

@@ -255,6 +255,15 @@ TEST(SequenceDecoder, FramesInAnyOrderGiveTheSameBits) {
   auto streamed = d->finish();
   ASSERT_TRUE(streamed.ok());
   expect_same_decode(*batch, *streamed);
+  // Every fold at the end (decode()'s way) and folds as groups complete
+  // (the capture's) in one decoder: half the frames deferred.
+  auto mixed = SequenceDecoder::create(s.shown, 12, kScreenW, kScreenH);
+  ASSERT_TRUE(mixed.ok());
+  for (std::size_t k = 0; k < s.images.size(); ++k)
+    ASSERT_TRUE((k % 2 ? mixed->add(k, &s.images[k]) : mixed->add_deferred(k, &s.images[k])).ok());
+  auto m = mixed->finish();
+  ASSERT_TRUE(m.ok());
+  expect_same_decode(*batch, *m);
 }
 
 TEST(SequenceDecoder, BadFramesNameTheFieldAndMissingOnesAreRefused) {
