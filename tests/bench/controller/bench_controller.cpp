@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "controller/controller.hpp"
+#include "controller/decode_feed.hpp"
 #include "controller/sequencer.hpp"
 #include "metrology/fringe/pattern.hpp"
 
@@ -125,18 +126,30 @@ void BM_CaptureOverhead(benchmark::State& state) {
     hardware_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - h0).count();
     (void)d.trigger->disarm();
     (void)d.camera->stop();
-    // The sequencer.
+    // The sequencer; with decode:1, as pmdd runs it for a recipe that does
+    // not keep its frames: each frame goes to a DecodeFeed, whose thread
+    // folds the groups while the capture goes on.
     std::atomic<bool> cancel{false};
+    std::unique_ptr<DecodeFeed> feed;
+    if (state.range(0) == 1) {
+      feed = std::make_unique<DecodeFeed>(plan.frames, mode.width, mode.height, pmd::DecodeOptions{}, 5);
+      plan.on_frame = [f = feed.get()](std::size_t k, pmd::Image<std::uint16_t>&& image, int bit_depth) {
+        f->push(k, std::move(image), bit_depth);
+      };
+    }
     const auto t0 = std::chrono::steady_clock::now();
     auto r = capture(d, plan, cancel, nullptr);
     capture_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     if (std::holds_alternative<FaultError>(r)) return state.SkipWithError(std::get<FaultError>(r).message().c_str());
+    if (feed && !feed->finish().ok()) return state.SkipWithError("decode during the capture failed");
+    plan.on_frame = nullptr;
   }
   const double n = static_cast<double>(state.iterations());
   state.counters["frames"] = static_cast<double>(plan.frames.size());
   state.counters["hardware_s"] = hardware_s / n;
   state.counters["capture_s"] = capture_s / n;
   state.counters["overhead_pct"] = 100.0 * (capture_s / hardware_s - 1.0);
+  state.SetLabel(state.range(0) == 1 ? "frames decoded during the capture (pmdd)" : "frames kept");
 }
 // What the sequencer does per pattern beyond the hardware: make the
 // panel's pattern, convert the camera's frame to counts.
@@ -155,7 +168,7 @@ void BM_InterlockRead(benchmark::State& state) {
 }
 BENCHMARK(BM_InterlockRead)->Unit(benchmark::kMillisecond);
 
-BENCHMARK(BM_CaptureOverhead)->Iterations(2)->Unit(benchmark::kSecond)->UseRealTime();
+BENCHMARK(BM_CaptureOverhead)->Arg(0)->Arg(1)->ArgName("decode")->Iterations(2)->Unit(benchmark::kSecond)->UseRealTime();
 
 }  // namespace
 
