@@ -40,7 +40,9 @@ class DecodeFeed {
   // the result. Once only.
   Expected<DecodeResult> finish();
 
-  std::size_t peak_frames_held() const;  // in the decoder, not counting the queue
+  // The most frames the decoder held at once (not counting the queue);
+  // read after finish(), when the thread is joined.
+  std::size_t peak_frames_held() const;
 
  private:
   struct Item {

@@ -142,6 +142,7 @@ void BM_CaptureOverhead(benchmark::State& state) {
     capture_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     if (std::holds_alternative<FaultError>(r)) return state.SkipWithError(std::get<FaultError>(r).message().c_str());
     if (feed && !feed->finish().ok()) return state.SkipWithError("decode during the capture failed");
+    if (feed) state.counters["frames_held_peak"] = static_cast<double>(feed->peak_frames_held());
     plan.on_frame = nullptr;
   }
   const double n = static_cast<double>(state.iterations());
