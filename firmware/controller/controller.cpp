@@ -80,24 +80,6 @@ Dataset raw_frames_dataset(const CameraModel& camera, const ScreenModel& screen,
   return ds;
 }
 
-// The stored frames of a reprocessing, read and decoded a group of phase
-// steps at a time: a frame file's problem is the store's (503), a problem
-// of the frames themselves the decode's.
-std::variant<DecodeResult, FaultError> decode_stored_frames(const fs::path& dir, const Dataset& ds, const DecodeOptions& o) {
-  std::vector<FringeFrame> plan;
-  for (const DatasetFrame& f : ds.frames) plan.push_back(f.shown);
-  auto d = SequenceDecoder::create(plan, ds.bit_depth, ds.screen.width_px, ds.screen.height_px, o);
-  if (!d.ok()) return fault(Fault::kDecodeFailed, d.error());
-  for (std::size_t i = 0; i < ds.frames.size(); ++i) {
-    auto img = load_frame(dir, ds, i);
-    if (!img.ok()) return fault(Fault::kStoreCorrupt, img.error());
-    if (Status s = d->add(i, std::move(*img)); !s.ok()) return fault(Fault::kDecodeFailed, s.error());
-  }
-  auto r = require_decoded_pixels(d->finish());
-  if (!r.ok()) return fault(Fault::kDecodeFailed, r.error());
-  return std::move(*r);
-}
-
 // How a recipe's wafers are processed (the decode options as well: the
 // capture decodes with them while it runs).
 ProcessOptions process_options(const Recipe& r) {
@@ -827,9 +809,12 @@ void Controller::run_processing(Job& job) {
     std::optional<DecodeResult> decoded;
     if (job.frames_dataset) {
       publish_progress(job.id, 5, "load and decode frames");
-      auto d = decode_stored_frames(job.frames_dir, *job.frames_dataset, o.decode);
-      if (std::holds_alternative<FaultError>(d)) return std::get<FaultError>(d);
-      decoded = std::move(std::get<DecodeResult>(d));
+      // A frame file's problem is the store's (503), one of the frames
+      // themselves the decode's.
+      DatasetDecodeStep failed = DatasetDecodeStep::kFrames;
+      auto d = require_decoded_pixels(decode_dataset_frames(job.frames_dir, *job.frames_dataset, o.decode, failed));
+      if (!d.ok()) return fault(failed == DatasetDecodeStep::kFrameFile ? Fault::kStoreCorrupt : Fault::kDecodeFailed, d.error());
+      decoded = std::move(*d);
       publish_progress(job.id, 80, "reconstruct");
     } else if (job.decode) {
       // Decoded while the capture ran.

@@ -160,23 +160,24 @@ Expected<std::vector<Image<std::uint16_t>>> load_frames_unguarded(const fs::path
   return out;
 }
 
-Expected<DecodeResult> decode_dataset_frames_unguarded(const fs::path& dir, const Dataset& ds, const DecodeOptions& options) {
-  auto in_dataset_json = [&](Error e) {
-    e.field = (dir / "dataset.json").string() + ": " + e.field;
-    return e;
-  };
+// The frames read one at a time into a SequenceDecoder; `failed` says
+// whether a frame file or the frames themselves stopped it.
+Expected<DecodeResult> decode_dataset_frames_unguarded(const fs::path& dir, const Dataset& ds, const DecodeOptions& options,
+                                                       DatasetDecodeStep& failed) {
+  failed = DatasetDecodeStep::kFrames;
   std::vector<FringeFrame> plan;
   plan.reserve(ds.frames.size());
   for (const DatasetFrame& f : ds.frames) plan.push_back(f.shown);
-  auto d = SequenceDecoder::create(plan, ds.bit_depth, ds.screen.width_px, ds.screen.height_px, options);
-  if (!d.ok()) return in_dataset_json(d.error());
+  PMD_TRY_ASSIGN(SequenceDecoder d, SequenceDecoder::create(plan, ds.bit_depth, ds.screen.width_px, ds.screen.height_px, options));
   for (std::size_t i = 0; i < ds.frames.size(); ++i) {
-    PMD_TRY_ASSIGN(Image<std::uint16_t> img, load_frame_unguarded(dir, ds, i));
-    if (Status s = d->add(i, std::move(img)); !s.ok()) return in_dataset_json(s.error());
+    auto img = load_frame(dir, ds, i);
+    if (!img.ok()) {
+      failed = DatasetDecodeStep::kFrameFile;
+      return img.error();
+    }
+    PMD_TRY(d.add(i, std::move(*img)));
   }
-  auto r = d->finish();
-  if (!r.ok()) return in_dataset_json(r.error());
-  return r;
+  return d.finish();
 }
 
 }  // namespace
@@ -200,8 +201,20 @@ Expected<Image<std::uint16_t>> load_frame(const fs::path& dir, const Dataset& ds
   return catch_bad_alloc(dir, [&] { return load_frame_unguarded(dir, ds, i); });
 }
 
+Expected<DecodeResult> decode_dataset_frames(const fs::path& dir, const Dataset& ds, const DecodeOptions& options,
+                                             DatasetDecodeStep& failed) {
+  return catch_bad_alloc(dir, [&] { return decode_dataset_frames_unguarded(dir, ds, options, failed); });
+}
+
 Expected<DecodeResult> decode_dataset_frames(const fs::path& dir, const Dataset& ds, const DecodeOptions& options) {
-  return catch_bad_alloc(dir, [&] { return decode_dataset_frames_unguarded(dir, ds, options); });
+  DatasetDecodeStep failed = DatasetDecodeStep::kFrames;
+  auto r = decode_dataset_frames(dir, ds, options, failed);
+  if (!r.ok() && failed == DatasetDecodeStep::kFrames) {
+    Error e = r.error();
+    e.field = (dir / "dataset.json").string() + ": " + e.field;
+    return e;
+  }
+  return r;
 }
 
 std::vector<CapturedFrame> captured_frames(const Dataset& ds, const std::vector<Image<std::uint16_t>>& images) {

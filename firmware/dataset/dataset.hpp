@@ -68,6 +68,12 @@ Expected<Image<std::uint16_t>> load_frame(const std::filesystem::path& dir, cons
 // after "<dir>/dataset.json: ".
 Expected<DecodeResult> decode_dataset_frames(const std::filesystem::path& dir, const Dataset& ds, const DecodeOptions& options);
 
+// The same without the "<dir>/dataset.json: " prefix, and saying which part
+// failed: a frame file (pmdd: the store's problem, 503) or the frames.
+enum class DatasetDecodeStep { kFrameFile, kFrames };
+Expected<DecodeResult> decode_dataset_frames(const std::filesystem::path& dir, const Dataset& ds, const DecodeOptions& options,
+                                             DatasetDecodeStep& failed);
+
 // Frames paired with what was shown, for decode().
 std::vector<CapturedFrame> captured_frames(const Dataset& ds, const std::vector<Image<std::uint16_t>>& images);
 

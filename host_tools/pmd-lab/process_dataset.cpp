@@ -52,9 +52,15 @@ Expected<ProcessedDataset> process_dataset(const ProcessArgs& a) {
   // time; a decode error is about what dataset.json says of the frames:
   // named in that file.
   const auto t0 = std::chrono::steady_clock::now();
-  PMD_TRY_ASSIGN(DecodeResult decoded, require_decoded_pixels(decode_dataset_frames(a.dataset, ds, o.decode)));
+  DatasetDecodeStep failed = DatasetDecodeStep::kFrames;
+  auto decoded = require_decoded_pixels(decode_dataset_frames(a.dataset, ds, o.decode, failed));
+  if (!decoded.ok()) {
+    Error e = decoded.error();
+    if (failed == DatasetDecodeStep::kFrames) e.field = (fs::path(a.dataset) / "dataset.json").string() + ": " + e.field;
+    return e;
+  }
   const double decode_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  PMD_TRY_ASSIGN(p.result, process_decoded(decoded, ds.camera, ds.screen, o));
+  PMD_TRY_ASSIGN(p.result, process_decoded(*decoded, ds.camera, ds.screen, o));
   p.result.decode_s = decode_s;
   for (const std::string& w : p.result.warnings) std::fprintf(stderr, "pmd-lab: warning: %s\n", w.c_str());
   p.provenance = nlohmann::json{

@@ -245,9 +245,9 @@ inline float round_fast(float x) {
   return (x + kMagic) - kMagic;
 }
 
-// One period's step of the unwrapping for a row (see SequenceDecoder::State::fold). A free
-// function with restrict pointers: inlined into its caller GCC 12 does not
-// vectorise it.
+// One period's step of the unwrapping for a row (see
+// SequenceDecoder::State::fold_ready). A free function with restrict
+// pointers: inlined into its caller GCC 12 does not vectorise it.
 __attribute__((noinline)) PMD_HOT_LOOP void unwrap_period(const float* __restrict ph, const float* __restrict md,
                                              const float* __restrict ns, const std::uint32_t* __restrict cl, float T,
                                              float noise_gain, float resid_k, int W, float* __restrict mod_row,
