@@ -43,7 +43,36 @@ nlohmann::json sag_json(const ScreenCalibrationOptions& so, const ScreenCalibrat
           {"max_std_mm", cal.bundle.uncertainty.sag_max_std_mm}};
 }
 
+nlohmann::json joint_json(const JointCalibration& j) {
+  return {{"board_sigma_px", j.board_sigma_px},
+          {"screen_sigma_mm", j.screen_sigma_mm},
+          {"sigma0", j.uncertainty.sigma0},
+          {"board_rms_px", j.board_rms_px},
+          {"board_views", j.board_poses.size()},
+          {"iterations", j.summary.iterations},
+          {"converged", j.summary.converged},
+          {"residuals", j.summary.residuals},
+          {"time_s", j.summary.time_s}};
+}
+
 }  // namespace
+
+Expected<CameraCalibration> camera_calibration_from_file(const CameraFile& camera, const std::string& file) {
+  if (camera.views.empty())
+    return Error{ErrorCode::kInvalidArgument, file + ": views",
+                 "has no board views (a camera.json written by hand or by an older pmd-lab): run calibrate camera "
+                 "again to refine jointly"};
+  if (!(camera.rms_px > 0))
+    return Error{ErrorCode::kInvalidArgument, file + ": rms_px", "must be > 0: it is the board corners' noise level"};
+  CameraCalibration out;
+  out.camera = camera.camera;
+  out.rms_px = camera.rms_px;
+  for (const BoardViewRecord& v : camera.views) {
+    out.corners.push_back({v.image, v.board_mm, v.pixel});
+    out.board_poses.push_back({v.R, v.t_mm});
+  }
+  return out;
+}
 
 Expected<CalibrationFile> assemble_calibration(const CalibrationRun& run, const ScreenCalibration& cal,
                                                const std::optional<StageCalibration>& stage) {
@@ -80,6 +109,11 @@ Expected<CalibrationFile> assemble_calibration(const CalibrationRun& run, const 
                           u.mirror_normal_deg[k], u.mirror_distance_mm[k], record(cal.bundle.residuals[k])});
   cf.camera_rms_px = run.camera.rms_px;
   cf.camera_std = run.camera.std;
+  if (run.joint) {
+    const std::array<double, 9>& s = run.joint->uncertainty.intrinsics;  // fx fy cx cy k1 k2 p1 p2 k3
+    cf.camera_rms_px = run.joint->board_rms_px;
+    cf.camera_std = {s[0], s[1], s[2], s[3], {s[4], s[5], s[6], s[7], s[8]}};
+  }
   cf.screen_rotation_std_deg = u.screen_rotation_deg;
   cf.screen_translation_std_mm = u.screen_translation_mm;
   cf.sigma0_mm = u.sigma0;
@@ -113,6 +147,7 @@ Expected<CalibrationFile> assemble_calibration(const CalibrationRun& run, const 
                {"sag", sag_json(so, cal)},
                {"initial", so.initial_screen ? "given" : "closed form (Takahashi, Nobuhara, Matsuyama 2012)"},
                {"rounds", cal.rounds.size()},
+               {"joint", run.joint ? joint_json(*run.joint) : nlohmann::json(nullptr)},
                {"time_s", cal.time_s}};
   cf.warnings = cal.warnings;
   if (stage)

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "dataset/calibration_file.hpp"
+#include "metrology/calibration/joint.hpp"
 #include "metrology/calibration/screen_calibration.hpp"
 #include "metrology/calibration/stage.hpp"
 #include "metrology/core/status.hpp"
@@ -26,8 +27,17 @@ struct CalibrationRun {
   ScreenCalibrationOptions options;     // as run, recorded under "method"
   int stride_px = 1;
   std::string software;                 // e.g. "pmd-lab 0.1.0"
+  // The joint refinement of board and mirror data, when it ran (then `cal`
+  // has adopted it, adopt_joint): the intrinsics' 1-sigma and the board
+  // RMS come from it instead of camera.json, and "method" records it.
+  std::optional<JointCalibration> joint;
   std::chrono::system_clock::time_point created = std::chrono::system_clock::now();
 };
+
+// The start of a joint refinement from camera.json: its intrinsics, RMS,
+// and the detected views' corners and board poses. Errors name `file` and
+// "views" when the file has none (written by hand or by an older pmd-lab).
+Expected<CameraCalibration> camera_calibration_from_file(const CameraFile& camera, const std::string& file);
 
 // Errors: "pose_paths" (count differs from the calibrated mirrors), the
 // source files' (hashing: not found, unreadable).

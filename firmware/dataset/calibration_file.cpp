@@ -8,6 +8,7 @@
 #include <iomanip>
 #include <sstream>
 
+#include <Eigen/LU>
 #include <openssl/evp.h>
 
 #include "dataset/dataset.hpp"
@@ -185,6 +186,49 @@ Expected<IntrinsicsStdRecord> std_from(const json& j, const std::string& key, co
   return r;
 }
 
+// "views": [{"image", "board_mm": [x y z ...], "pixel": [u v ...], "R", "t_mm"}]
+// Flat lists keep a 25-view file small and readable by any JSON tool.
+json views_json(const std::vector<BoardViewRecord>& v) {
+  json a = json::array();
+  for (const BoardViewRecord& r : v) {
+    json board = json::array(), pixel = json::array();
+    for (const Eigen::Vector3d& b : r.board_mm) board.insert(board.end(), {b.x(), b.y(), b.z()});
+    for (const Eigen::Vector2d& q : r.pixel) pixel.insert(pixel.end(), {q.x(), q.y()});
+    a.push_back({{"image", r.image}, {"board_mm", board}, {"pixel", pixel}, {"R", jf::to_json(r.R)},
+                 {"t_mm", jf::to_json(r.t_mm)}});
+  }
+  return a;
+}
+
+Expected<std::vector<BoardViewRecord>> views_from(const json& j) {
+  std::vector<BoardViewRecord> out;
+  PMD_TRY_ASSIGN(const json* a, jf::member(j, "views", ""));
+  if (!a->is_array()) return Error{ErrorCode::kFormat, "views", "must be an array"};
+  for (std::size_t i = 0; i < a->size(); ++i) {
+    const std::string q = jf::index("views", i);
+    const json& e = (*a)[i];
+    BoardViewRecord r;
+    PMD_TRY_ASSIGN(r.image, jf::string(e, "image", q));
+    PMD_TRY_ASSIGN(const std::vector<double> board, jf::number_list(e, "board_mm", q));
+    PMD_TRY_ASSIGN(const std::vector<double> pixel, jf::number_list(e, "pixel", q));
+    if (board.size() % 3 != 0) return Error{ErrorCode::kFormat, q + ".board_mm", "must hold x y z per corner"};
+    if (pixel.size() % 2 != 0) return Error{ErrorCode::kFormat, q + ".pixel", "must hold u v per corner"};
+    if (board.size() / 3 != pixel.size() / 2)
+      return Error{ErrorCode::kFormat, q + ".pixel",
+                   std::to_string(pixel.size() / 2) + " corners for " + std::to_string(board.size() / 3) + " in board_mm"};
+    for (std::size_t k = 0; k < board.size(); k += 3) r.board_mm.emplace_back(board[k], board[k + 1], board[k + 2]);
+    for (std::size_t k = 0; k < pixel.size(); k += 2) r.pixel.emplace_back(pixel[k], pixel[k + 1]);
+    PMD_TRY_ASSIGN(r.R, jf::matrix3(e, "R", q));
+    // A joint refinement starts from this pose: a matrix that is not a
+    // rotation would start it from nonsense.
+    if ((r.R.transpose() * r.R - Eigen::Matrix3d::Identity()).norm() > 1e-6 || r.R.determinant() < 0)
+      return Error{ErrorCode::kFormat, q + ".R", "must be a rotation matrix (orthonormal, determinant +1)"};
+    PMD_TRY_ASSIGN(r.t_mm, jf::vector3(e, "t_mm", q));
+    out.push_back(std::move(r));
+  }
+  return out;
+}
+
 json residual_json(const ResidualRecord& r) {
   return {{"count", r.count}, {"rms_mm", r.rms_mm}, {"rms_px", r.rms_px}, {"median_mm", r.median_mm},
           {"p95_mm", r.p95_mm}, {"max_mm", r.max_mm}};
@@ -240,6 +284,7 @@ json camera_file_to_json(const CameraFile& c) {
               {"std", std_json(c.std)},
               {"board", {{"cols", c.board_cols}, {"rows", c.board_rows}, {"square_mm", c.square_mm}}},
               {"images", images},
+              {"views", views_json(c.views)},
               {"sources", sources_json(c.sources)},
               {"warnings", c.warnings}};
   // "created" is optional in camera.json; an empty one would not read back
@@ -271,6 +316,9 @@ Expected<CameraFile> camera_file_from_json(const json& j, const std::string& fil
         PMD_TRY_ASSIGN(r.rms_px, jf::number_or((*im)[i], "rms_px", q, 0.0));
         c.images.push_back(r);
       }
+    if (jf::optional_member(j, "views")) {
+      PMD_TRY_ASSIGN(c.views, views_from(j));
+    }
     if (jf::optional_member(j, "sources")) {
       PMD_TRY_ASSIGN(c.sources, sources_from(j, ""));
     }

@@ -62,6 +62,19 @@ struct BoardImageRecord {
   double rms_px = 0;  // detected only
 };
 
+// One detected board view as the camera fit saw it: the corners' board
+// coordinates and pixels, and the board's fitted pose in the camera frame
+// (X_c = R X_b + t). Kept in camera.json so that `calibrate screen --joint`
+// can refine the board and the mirror data together (joint.hpp) without
+// detecting the boards again.
+struct BoardViewRecord {
+  std::string image;
+  std::vector<Eigen::Vector3d> board_mm;
+  std::vector<Eigen::Vector2d> pixel;
+  Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
+  Eigen::Vector3d t_mm = Eigen::Vector3d::Zero();
+};
+
 struct CameraFile {
   CameraModel camera;  // intrinsics; the pose is not part of camera.json
   double rms_px = 0;
@@ -69,6 +82,9 @@ struct CameraFile {
   int board_cols = 0, board_rows = 0;  // inner corners
   double square_mm = 0;
   std::vector<BoardImageRecord> images;  // every image given, detected or not
+  // The detected views, in input order; empty in a camera.json written by
+  // hand or before this field existed (then --joint is refused).
+  std::vector<BoardViewRecord> views;
   std::vector<SourceRecord> sources;
   std::string created;
   std::vector<std::string> warnings;

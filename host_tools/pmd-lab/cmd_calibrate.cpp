@@ -3,6 +3,7 @@
 //   pmd-lab calibrate camera --board COLSxROWS --square-mm S --out camera.json IMAGE...
 //   pmd-lab calibrate screen --camera camera.json --pose DATASET --pose DATASET [--pose ...]
 //                            --out calibration.json [--stage DATASET --flat-thickness-mm T [--fiducials F]]
+//                            [--joint]
 //
 // `screen` decodes every mirror-pose dataset, runs the section 3 calibration
 // (closed form, inverse ray-trace adjustment, screen sag), optionally the
@@ -24,6 +25,7 @@
 #include "dataset/images.hpp"
 #include "json/json_fields.hpp"
 #include "metrology/calibration/camera_intrinsics.hpp"
+#include "metrology/calibration/joint.hpp"
 #include "metrology/calibration/screen_calibration.hpp"
 #include "metrology/calibration/stage.hpp"
 #include "pmd-lab/commands.hpp"
@@ -88,6 +90,9 @@ Status run_camera(const CameraArgs& a) {
   cf.board_rows = board.rows;
   cf.square_mm = board.square_mm;
   for (const BoardView& v : cal.views) cf.images.push_back({v.name, v.detected, v.rms_px});
+  for (std::size_t k = 0; k < cal.corners.size(); ++k)  // for calibrate screen --joint
+    cf.views.push_back({cal.corners[k].name, cal.corners[k].board_mm, cal.corners[k].pixel, cal.board_poses[k].R,
+                        cal.board_poses[k].t});
   for (const std::string& f : a.images) {
     PMD_TRY_ASSIGN(std::string h, sha256_file(f));
     cf.sources.push_back({"board_image", f, h});
@@ -113,7 +118,7 @@ struct ScreenArgs {
   std::string camera, out, pictures, stage, fiducials, method = "inverse-ray";
   std::vector<std::string> poses;
   double flat_thickness_mm = 0, flat_diameter_mm = 300;
-  bool flat_no_notch = false, no_sag = false;
+  bool flat_no_notch = false, no_sag = false, joint = false;
   int stride = 8, sag_degree = 6, threads = 1;
   double min_modulation = 0.02;
 };
@@ -250,6 +255,11 @@ Status run_screen(const ScreenArgs& a) {
   }
   PMD_TRY_ASSIGN(CameraFile camfile, read_camera_file(a.camera));
   const CameraModel& cam = camfile.camera;
+  std::optional<CameraCalibration> board;  // --joint: checked before the slow part
+  if (a.joint) {
+    if (a.method != "inverse-ray") return invalid("--joint", "refines the inverse-ray adjustment; not with --method " + a.method);
+    PMD_TRY_ASSIGN(board, camera_calibration_from_file(camfile, a.camera));
+  }
 
   // Decode every pose; check that they belong together.
   std::vector<PoseObservations> poses;
@@ -277,7 +287,28 @@ Status run_screen(const ScreenArgs& a) {
     so.bundle.cost = BundleCost::kReprojection2D;
     so.fit_sag = false;
   }
-  PMD_TRY_ASSIGN(ScreenCalibration cal, calibrate_screen(cam, panel, poses, so));
+  std::optional<JointCalibration> joint;
+  ScreenCalibration cal;
+  if (board) {
+    // The board corners and the mirror data in one adjustment
+    // (docs/calibration.md "Joint refinement"); parameters the camera fit
+    // held (their 1-sigma is 0) stay held.
+    JointOptions jo;
+    jo.fix_k3 = camfile.std.dist[4] == 0 && cam.dist[4] == 0;
+    jo.fix_tangential = camfile.std.dist[2] == 0 && camfile.std.dist[3] == 0 && cam.dist[2] == 0 && cam.dist[3] == 0;
+    jo.num_threads = a.threads;
+    JointCalibration j;
+    PMD_TRY_ASSIGN(cal, calibrate_screen_jointly(*board, panel, poses, so, jo, &j));
+    const auto& K0 = cam.K;
+    const auto& K1 = j.camera.K;
+    std::printf("joint refinement of %zu board views and %zu poses: fx %+.3f, fy %+.3f, cx %+.3f, cy %+.3f px; board RMS "
+                "%.4f px; sigma0 %.3f; %d iterations\n",
+                j.board_poses.size(), poses.size(), K1(0, 0) - K0(0, 0), K1(1, 1) - K0(1, 1), K1(0, 2) - K0(0, 2),
+                K1(1, 2) - K0(1, 2), j.board_rms_px, j.uncertainty.sigma0, j.summary.iterations);
+    joint = std::move(j);
+  } else {
+    PMD_TRY_ASSIGN(cal, calibrate_screen(cam, panel, poses, so));
+  }
 
   std::optional<StageCalibration> stage;
   if (!a.stage.empty()) {
@@ -304,6 +335,7 @@ Status run_screen(const ScreenArgs& a) {
   run.options = so;
   run.stride_px = a.stride;
   run.software = std::string("pmd-lab ") + PMD_VERSION_STRING;
+  run.joint = joint;
   PMD_TRY_ASSIGN(const CalibrationFile cf, assemble_calibration(run, cal, stage));
   for (const std::string& w : cf.warnings) std::fprintf(stderr, "pmd-lab: warning: %s\n", w.c_str());
 
@@ -363,6 +395,8 @@ void add_calibrate(CLI::App& app, Command* run_out) {
   scr->add_option("--fiducials", sa->fiducials,
                   "JSON of stage marks (name, world_xy_mm, pixel): centre and orientation from them, needs --stage");
   scr->add_flag("--no-sag", sa->no_sag, "do not fit the screen sag (eq. 6)");
+  scr->add_flag("--joint", sa->joint,
+                "then refine the camera intrinsics, board poses, screen and mirrors together (needs camera.json's views)");
   scr->add_option("--sag-degree", sa->sag_degree, "polynomial degree of the sag surface")->check(CLI::Range(2, 10));
   scr->add_option("--stride", sa->stride, "use every N-th camera pixel along x and y")->check(CLI::Range(1, 64));
   scr->add_option("--method", sa->method, "inverse-ray (default, the paper) or reprojection-2d (comparison only)");

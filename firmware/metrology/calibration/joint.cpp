@@ -374,4 +374,63 @@ Expected<JointCalibration> refine_jointly(const CameraCalibration& cam, const Sc
   return out;
 }
 
+void adopt_joint(ScreenCalibration& cal, const JointCalibration& joint, std::span<const PoseObservations> poses) {
+  cal.camera = joint.camera;
+  cal.screen = joint.screen;
+  cal.mirrors = joint.mirrors;
+  BundleResult& b = cal.bundle;
+  b.camera = joint.camera;
+  b.screen = joint.screen;
+  b.mirrors = joint.mirrors;
+  b.residuals = joint.residuals;
+  b.residual_mm = inverse_ray_residuals(joint.camera, joint.screen, joint.mirrors, poses);
+  const JointUncertainty& u = joint.uncertainty;
+  b.uncertainty.screen_rotation_deg = u.screen_rotation_deg;
+  b.uncertainty.screen_translation_mm = u.screen_translation_mm;
+  b.uncertainty.mirror_normal_deg = u.mirror_normal_deg;
+  b.uncertainty.mirror_distance_mm = u.mirror_distance_mm;
+  b.summary = joint.summary;
+  cal.rounds.push_back(joint.summary);
+  cal.time_s += joint.summary.time_s;
+}
+
+Expected<ScreenCalibration> calibrate_screen_jointly(const CameraCalibration& board, const ScreenModel& panel,
+                                                     std::span<const PoseObservations> poses,
+                                                     const ScreenCalibrationOptions& options,
+                                                     const JointOptions& joint_options, JointCalibration* joint_out) {
+  ScreenCalibrationOptions flat = options;
+  flat.fit_sag = false;
+  PMD_TRY_ASSIGN(ScreenCalibration cal, calibrate_screen(board.camera, panel, poses, flat));
+  PMD_TRY_ASSIGN(JointCalibration joint,
+                 refine_jointly(board, cal.screen, cal.mirrors, cal.bundle.uncertainty.sigma0, poses, joint_options));
+  adopt_joint(cal, joint, poses);
+  if (options.fit_sag) {
+    ScreenCalibrationOptions sag = options;
+    sag.initial_screen = joint.screen;
+    sag.initial_mirrors = joint.mirrors;
+    PMD_TRY_ASSIGN(ScreenCalibration s, calibrate_screen(joint.camera, panel, poses, sag));
+    BundleUncertainty& u = s.bundle.uncertainty;
+    const JointUncertainty& ju = joint.uncertainty;
+    u.screen_rotation_deg = u.screen_rotation_deg.cwiseMax(ju.screen_rotation_deg);
+    u.screen_translation_mm = u.screen_translation_mm.cwiseMax(ju.screen_translation_mm);
+    for (std::size_t k = 0; k < u.mirror_normal_deg.size() && k < ju.mirror_normal_deg.size(); ++k) {
+      u.mirror_normal_deg[k] = std::max(u.mirror_normal_deg[k], ju.mirror_normal_deg[k]);
+      u.mirror_distance_mm[k] = std::max(u.mirror_distance_mm[k], ju.mirror_distance_mm[k]);
+    }
+    // The record of the first adjustment (without a sag, through the board
+    // intrinsics) and every round, in order.
+    s.residuals_flat = cal.residuals_flat;
+    s.screen_flat = cal.screen_flat;
+    s.mirrors_flat = cal.mirrors_flat;
+    s.virtual_screens = cal.virtual_screens;
+    s.closed_form = cal.closed_form;
+    s.rounds.insert(s.rounds.begin(), cal.rounds.begin(), cal.rounds.end());
+    s.time_s += cal.time_s;
+    s.warnings.insert(s.warnings.begin(), cal.warnings.begin(), cal.warnings.end());
+    cal = std::move(s);
+  }
+  if (joint_out) *joint_out = std::move(joint);
+  return cal;
+}
+
 }  // namespace pmd

@@ -33,6 +33,7 @@
 #include "metrology/calibration/camera_intrinsics.hpp"
 #include "metrology/calibration/mirror.hpp"
 #include "metrology/calibration/observations.hpp"
+#include "metrology/calibration/screen_calibration.hpp"
 #include "metrology/core/status.hpp"
 #include "metrology/geometry/camera.hpp"
 #include "metrology/geometry/screen.hpp"
@@ -84,5 +85,27 @@ struct JointCalibration {
 Expected<JointCalibration> refine_jointly(const CameraCalibration& camera, const ScreenModel& screen,
                                           std::span<const MirrorPlane> mirrors, double screen_sigma0_mm,
                                           std::span<const PoseObservations> poses, const JointOptions& options = {});
+
+// Makes a screen calibration carry the joint refinement's result, so that
+// what follows it (the stage frame, the residual pictures, the file) uses
+// the refined camera, screen and mirrors: their residuals (recomputed per
+// observation with the refined model) and their 1-sigma. The first
+// adjustment's record (residuals_flat, screen_flat) stays as it was.
+void adopt_joint(ScreenCalibration& cal, const JointCalibration& joint, std::span<const PoseObservations> poses);
+
+// Steps 2-3 with the intrinsics refined: the screen adjusted without a sag
+// through the board intrinsics, then refine_jointly, then (with
+// options.fit_sag) the sag fitted with the refined camera held, started
+// from the joint poses. Why this order: a sag fitted first soaks up the
+// board intrinsics' error (0.35 mm PV on a flat panel in Cli.Joint*), and a
+// joint refinement holding that sag makes the screen worse, not better.
+// The result has adopted the joint refinement (adopt_joint); where the sag
+// adjustment ran after it, each 1-sigma of the screen and mirrors is the
+// larger of the two (the sag adjustment holds the intrinsics and so does
+// not see their uncertainty). `joint_out` receives the refinement.
+Expected<ScreenCalibration> calibrate_screen_jointly(const CameraCalibration& board, const ScreenModel& panel,
+                                                     std::span<const PoseObservations> poses,
+                                                     const ScreenCalibrationOptions& options,
+                                                     const JointOptions& joint_options, JointCalibration* joint_out);
 
 }  // namespace pmd

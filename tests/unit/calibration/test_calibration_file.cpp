@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <fstream>
 
+#include <Eigen/Geometry>
 #include <gtest/gtest.h>
 
 #include "dataset/calibration_assembly.hpp"
@@ -183,6 +184,13 @@ TEST(CalibrationFile, CameraFileRoundTrip) {
   c.board_rows = 6;
   c.square_mm = 25;
   c.images = {{"a.png", true, 0.25}, {"lens_cap.png", false, 0}};
+  BoardViewRecord v;
+  v.image = "a.png";
+  v.board_mm = {{0, 0, 0}, {25, 0, 0}, {0, 25, 0}};
+  v.pixel = {{100.25, 200.5}, {130.125, 201}, {99.5, 231.75}};
+  v.R = Eigen::AngleAxisd(0.3, Eigen::Vector3d(1, 2, 3).normalized()).toRotationMatrix();
+  v.t_mm = {-40, 12.5, 600};
+  c.views = {v};
   c.created = iso8601_utc(std::chrono::system_clock::now());
   ASSERT_TRUE(write_camera_file(d / "camera.json", c).ok());
   auto r = read_camera_file(d / "camera.json");
@@ -191,6 +199,31 @@ TEST(CalibrationFile, CameraFileRoundTrip) {
   EXPECT_EQ(r->images.size(), 2u);
   EXPECT_FALSE(r->images[1].detected);
   EXPECT_NEAR(r->std.cx, 2.0, 1e-15);
+  // The views, for calibrate screen --joint: exact (JSON keeps doubles).
+  ASSERT_EQ(r->views.size(), 1u);
+  EXPECT_EQ(r->views[0].image, "a.png");
+  EXPECT_EQ(r->views[0].board_mm, v.board_mm);
+  EXPECT_EQ(r->views[0].pixel, v.pixel);
+  EXPECT_EQ(r->views[0].R, v.R);
+  EXPECT_EQ(r->views[0].t_mm, v.t_mm);
+  {
+    // Views that do not hold together are refused naming the entry.
+    const nlohmann::json good = nlohmann::json::parse(std::ifstream(d / "camera.json"));
+    auto refused = [&](const char* key, nlohmann::json value) {
+      nlohmann::json j = good;
+      j["views"][0][key] = value;
+      auto e = camera_file_from_json(j, "camera.json");
+      return e.ok() ? std::string("accepted") : e.error().field + ": " + e.error().reason;
+    };
+    EXPECT_EQ(refused("pixel", {1, 2, 3}), "camera.json: views[0].pixel: must hold u v per corner");
+    EXPECT_EQ(refused("pixel", {1, 2}), "camera.json: views[0].pixel: 1 corners for 3 in board_mm");
+    EXPECT_EQ(refused("board_mm", {1, 2}), "camera.json: views[0].board_mm: must hold x y z per corner");
+    EXPECT_EQ(refused("R", {2, 0, 0, 0, 1, 0, 0, 0, 1}),
+              "camera.json: views[0].R: must be a rotation matrix (orthonormal, determinant +1)");
+    EXPECT_EQ(refused("R", {-1, 0, 0, 0, 1, 0, 0, 0, 1}),
+              "camera.json: views[0].R: must be a rotation matrix (orthonormal, determinant +1)");
+    EXPECT_EQ(refused("t_mm", {1, 2}).rfind("camera.json: views[0].t_mm", 0), 0u);
+  }
   {
     std::ofstream(d / "bad.json") << R"({"format": "pmd-camera/1", "width": 1920, "height": 1200, "K": [1,0,0, 0,1,0, 0,0,1], "dist": [0,0,0,0], "rms_px": 0.1, "std": {}})";
   }

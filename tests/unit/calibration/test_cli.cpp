@@ -201,6 +201,74 @@ TEST_F(Cli, CameraThenScreenWithStage) {
   EXPECT_LT(t2, 5 * ct->screen_translation_std_mm.norm() + 0.01);
 }
 
+// calibrate screen --joint: the board corners kept in camera.json and the
+// mirror data refined together (docs/calibration.md "Joint refinement").
+// Compared in the truth's camera frame after the best rotation of the ray
+// bundles (the gauge of the whole chain's accuracy test): the joint
+// screen must be nearer the truth than the one through the board
+// intrinsics alone, and within 4 of its own reported sigma.
+TEST_F(Cli, JointRefinementThroughCameraJsonViews) {
+  const fs::path d = root_ / "run_joint";
+  fs::create_directories(d);
+  LabRun r = pmd_lab("calibrate camera --board 9x6 --square-mm 25 --out " + (d / "camera.json").string() + boards(), d);
+  ASSERT_EQ(r.code, 0) << r.err;
+  auto cam = read_camera_file(d / "camera.json");
+  ASSERT_TRUE(cam.ok()) << cam.error().message();
+  ASSERT_EQ(cam->views.size(), 10u);  // the detected boards (lens_cap.png is not)
+  EXPECT_EQ(cam->views.front().pixel.size(), 54u);
+  EXPECT_EQ(cam->views.front().board_mm.size(), 54u);
+  const std::string poses = " --pose " + p("pose0") + " --pose " + p("pose1") + " --pose " + p("pose2") + " --pose " +
+                            p("pose3") + " --stride 2 --camera " + (d / "camera.json").string();
+  r = pmd_lab("calibrate screen" + poses + " --out " + (d / "board.json").string(), d);
+  ASSERT_EQ(r.code, 0) << r.err;
+  r = pmd_lab("calibrate screen" + poses + " --joint --out " + (d / "joint.json").string(), d);
+  ASSERT_EQ(r.code, 0) << r.err;
+  std::printf("%s", r.out.c_str());
+  EXPECT_NE(r.out.find("joint refinement of 10 board views and 4 poses"), std::string::npos) << r.out;
+  auto b = read_calibration_file(d / "board.json");
+  auto j = read_calibration_file(d / "joint.json");
+  ASSERT_TRUE(b.ok() && j.ok());
+  EXPECT_TRUE(b->method.at("joint").is_null());
+  const nlohmann::json& jm = j->method.at("joint");
+  ASSERT_TRUE(jm.is_object()) << j->method.dump();
+  EXPECT_TRUE(jm.at("converged").get<bool>());
+  EXPECT_EQ(jm.at("board_views").get<int>(), 10);
+  // The file carries the refined intrinsics and their own 1-sigma.
+  EXPECT_NE(j->camera.K(0, 2), cam->camera.K(0, 2));
+  EXPECT_NE(j->camera_std.cx, cam->std.cx);
+  EXPECT_GT(j->camera_std.cx, 0);
+
+  const sim::Scene rig = small_rig();
+  const RayAlignment ab = align_rays(b->camera, rig.camera), aj = align_rays(j->camera, rig.camera);
+  const double tb = (ab.R * b->screen.t_sc - rig.screen.t_sc).norm();
+  const double tj = (aj.R * j->screen.t_sc - rig.screen.t_sc).norm();
+  std::printf("480x300, 10 boards, 4 poses: screen t %.4f mm off through the board intrinsics, %.4f mm after the joint "
+              "refinement (1-sigma %.4f mm); rays %.4f -> %.4f px RMS\n",
+              tb, tj, j->screen_translation_std_mm.norm(), ab.rms_px, aj.rms_px);
+  EXPECT_LT(tj, tb);
+  EXPECT_LT(aj.rms_px, ab.rms_px);
+  EXPECT_LE(tj, 4 * j->screen_translation_std_mm.norm());
+
+  // A camera.json without views (written by hand) and --joint with the 2D
+  // comparison cost are refused before any decoding, and nothing is written.
+  CameraFile hand;
+  hand.camera = rig.camera;
+  hand.rms_px = 0.03;
+  hand.created = iso8601_utc(std::chrono::system_clock::now());
+  ASSERT_TRUE(write_camera_file(d / "hand.json", hand).ok());
+  const std::string out = (d / "refused.json").string();
+  r = pmd_lab("calibrate screen --camera " + (d / "hand.json").string() + " --pose " + p("pose0") + " --pose " +
+                  p("pose1") + " --pose " + p("pose2") + " --joint --out " + out,
+              d);
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("hand.json: views: has no board views"), std::string::npos) << r.err;
+  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+  r = pmd_lab("calibrate screen" + poses + " --joint --method reprojection-2d --out " + out, d);
+  EXPECT_EQ(r.code, 2);
+  EXPECT_NE(r.err.find("--joint"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(out));
+}
+
 TEST_F(Cli, BadInputIsRefusedWithOneLineAndNoFile) {
   const fs::path d = root_ / "run_bad";
   fs::create_directories(d);
