@@ -2,6 +2,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cmath>
 #include <set>
 
 #include <grpc/grpc_security_constants.h>
@@ -206,8 +207,71 @@ class CalibrationService final : public v1::Calibration::Service {
     return grpc::Status::OK;
   }
 
-  grpc::Status Verify(grpc::ServerContext* ctx, const v1::VerifyCalibrationRequest*, v1::VerifyCalibrationResponse*) override {
-    return not_yet(s_, ctx, v1::Calibration::service_full_name(), "Verify");
+  // Runs a verification measurement and answers when it has ended. A
+  // caller that cancels (or whose deadline passes) aborts it.
+  grpc::Status Verify(grpc::ServerContext* ctx, const v1::VerifyCalibrationRequest* req, v1::VerifyCalibrationResponse* out) override {
+    Caller caller;
+    if (auto st = s_.check(ctx, v1::Calibration::service_full_name(), "Verify", &caller); !st.ok()) return st;
+    controller::VerifyRequest r;
+    r.calibration_id = req->calibration_id();
+    r.radius_mm = req->radius_mm();
+    r.aperture_mm = req->aperture_mm();
+    r.nominal_z_mm = req->nominal_z_mm();
+    r.grid_mm = req->grid_mm();
+    r.edge_exclusion_mm = req->edge_exclusion_mm();
+    if (req->has_max_radius_error_pct()) r.tolerance.max_radius_error_pct = req->max_radius_error_pct();
+    if (req->has_max_pv_um()) r.tolerance.max_pv_um = req->max_pv_um();
+    if (req->has_max_rms_um()) r.tolerance.max_rms_um = req->max_rms_um();
+    r.recipe = req->recipe();
+    const controller::StartOutcome started = s_.controller.verify(r);
+    if (!started.ok()) return status(*started.error);
+    const std::int64_t id = started.id;
+    spdlog::info("API: verification {} of calibration {} started by {} ({})", id,
+                 r.calibration_id.empty() ? s_.controller.calibration_id() : r.calibration_id, role_name(caller.role), caller.client);
+    for (;;) {
+      if (ctx->IsCancelled()) {
+        if (s_.controller.status().current_id == id) (void)s_.controller.abort();
+        return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled: verification measurement " + std::to_string(id) + " aborted");
+      }
+      if (s_.stopping) return grpc::Status(grpc::StatusCode::UNAVAILABLE, "pmdd is stopping");
+      if (s_.controller.wait(id, 200ms).ok()) break;
+    }
+    auto rec = s_.controller.store().get(id);
+    if (!rec.ok()) return status(rec.error());
+    const std::string what = "measurement " + std::to_string(id);
+    if (rec->state != "done")
+      return status(controller::FaultError{static_cast<controller::Fault>(rec->error_code), Error{ErrorCode::kInternal, what, rec->error_message}});
+    const auto file = s_.controller.store().result_dir(id) / "verification.json";
+    auto text = read_text(file);
+    if (!text.ok()) return status(text.error());
+    auto v = jf::parse_json_text(*text, file.string());
+    if (!v.ok()) return status(v.error());
+    const nlohmann::json& doc = *v;
+    try {
+      const nlohmann::json& m = doc.at("measured");
+      const nlohmann::json& tol = doc.at("tolerance");
+      out->set_calibration_id(doc.at("calibration").at("sha256").get<std::string>());
+      out->set_passed(doc.at("passed").get<bool>());
+      out->set_nominal_radius_mm(doc.at("reference").at("radius_mm").get<double>());
+      out->set_measured_radius_mm(m.at("radius_mm").get<double>());
+      out->set_radius_error_pct(m.at("radius_error_pct").get<double>());
+      out->set_residual_pv_um(m.at("residual_pv_um").get<double>());
+      out->set_residual_rms_um(m.at("residual_rms_um").get<double>());
+      out->set_nodes(m.at("samples").get<std::uint64_t>());
+      // The same tests as verify_reference_sphere's, by name.
+      if (!(out->measured_radius_mm() * out->nominal_radius_mm() > 0) ||
+          !(std::abs(out->radius_error_pct()) <= tol.at("max_radius_error_pct").get<double>()))
+        out->add_exceeded("max_radius_error_pct");
+      if (!(out->residual_pv_um() <= tol.at("max_pv_um").get<double>())) out->add_exceeded("max_pv_um");
+      if (!(out->residual_rms_um() <= tol.at("max_rms_um").get<double>())) out->add_exceeded("max_rms_um");
+    } catch (const nlohmann::json::exception& e) {
+      return status(Error{ErrorCode::kFormat, file.string(), e.what()});
+    }
+    out->set_measurement_id(id);
+    out->set_verification_json(*text);
+    out->set_time_unix_ms(rec->finished_unix_ms);
+    spdlog::info("API: verification {}: {}", id, out->passed() ? "passed" : "not passed");
+    return grpc::Status::OK;
   }
 
   grpc::Status List(grpc::ServerContext* ctx, const v1::ListCalibrationsRequest*, v1::ListCalibrationsResponse* out) override {
@@ -326,6 +390,6 @@ std::unique_ptr<grpc::Service> make_tool_service(Shared& s) { return std::make_u
 std::unique_ptr<grpc::Service> make_calibration_service(Shared& s) { return std::make_unique<CalibrationService>(s); }
 std::unique_ptr<grpc::Service> make_config_service(Shared& s) { return std::make_unique<ConfigService>(s); }
 
-std::vector<std::string> capabilities() { return {"measurements.fetch_map", "measurements.fetch_frames", "measurements.reprocess", "measurements.start_request_id", "calibration.upload", "calibration.activate"}; }
+std::vector<std::string> capabilities() { return {"measurements.fetch_map", "measurements.fetch_frames", "measurements.reprocess", "measurements.start_request_id", "calibration.upload", "calibration.activate", "calibration.verify"}; }
 
 }  // namespace pmd::api

@@ -18,6 +18,8 @@
 #include "hal/sim/backend.hpp"
 #include "hal/sim/world.hpp"
 #include "json/json_fields.hpp"
+#include "metrology/analysis/maps.hpp"
+#include "metrology/core/limits.hpp"
 #include "pipeline/measure.hpp"
 #include "pipeline/result_io.hpp"
 #include "pipeline/stress.hpp"
@@ -110,6 +112,11 @@ struct Controller::Job {
   Recipe recipe;
   int recipe_version = 0;
   std::optional<SimWafer> sim_wafer;
+  // A verification (Controller::verify): the sphere and its tolerances, and
+  // the calibration file judged ("" for the simulator's own geometry).
+  std::optional<SimSphere> sphere;
+  SphereTolerance tolerance;
+  std::string calibration_file;
   std::optional<std::int64_t> pre_id;
   // The geometry the frames are processed with: the controller's for a
   // capture, the stored frames' own for a reprocessing.
@@ -460,15 +467,24 @@ StartOutcome Controller::start(const StartRequest& req) {
     if (!*pre) return refuse(Fault::kNoPreMeasurement, invalid("wafer_id", "no pre measurement of \"" + req.wafer_id + "\" is stored"));
     job->pre_id = (*pre)->id;
   }
+  return enqueue_capture(std::move(job), true);
+}
+
+StartOutcome Controller::enqueue_capture(std::unique_ptr<Job> job, bool active_geometry) {
+  StartOutcome out;
+  const StartRequest& req = job->request;
   {
     std::lock_guard lock(mu_);
     if (auto why = refusal_locked(!process_queue_.empty() || (processing_busy_ && !config_.overlap))) {
       out.error = std::move(why);
       return out;
     }
-    job->camera = camera_model_;  // the active calibration, as of this start
-    job->screen = screen_model_;
-    job->calibration_id = calibration_id_;
+    if (active_geometry) {
+      job->camera = camera_model_;  // the active calibration, as of this start
+      job->screen = screen_model_;
+      job->calibration_id = calibration_id_;
+      if (calibration_file_) job->calibration_file = calibration_file_->string();
+    }
     MeasurementRecord rec;
     rec.wafer_id = req.wafer_id;
     rec.lot = req.lot;
@@ -476,7 +492,7 @@ StartOutcome Controller::start(const StartRequest& req) {
     rec.kind = to_string(job->kind);
     rec.recipe_name = job->recipe.name;
     rec.recipe_version = job->recipe_version;
-    rec.calibration_id = calibration_id_;
+    rec.calibration_id = job->calibration_id;
     rec.started_unix_ms = unix_ms();
     rec.pre_id = job->pre_id;
     auto id = store_->begin_measurement(rec);
@@ -494,6 +510,68 @@ StartOutcome Controller::start(const StartRequest& req) {
   }
   cv_.notify_all();
   return out;
+}
+
+StartOutcome Controller::verify(const VerifyRequest& req) {
+  StartOutcome out;
+  auto refuse = [&](Fault f, Error e) {
+    out.error = fault(f, std::move(e));
+    return out;
+  };
+  // The request first: nothing is touched for a sphere out of range.
+  if (Status s = validate_sphere_reference(req.radius_mm, req.tolerance); !s) {
+    Error e = s.error();
+    if (e.field == "nominal_radius_mm") e.field = "radius_mm";
+    return refuse(Fault::kReferenceInvalid, e);
+  }
+  if (!std::isfinite(req.aperture_mm) || req.aperture_mm < 25 || req.aperture_mm > limits::kMaxDiameterMm)
+    return refuse(Fault::kReferenceInvalid, invalid("aperture_mm", "must be 25 .. " + std::to_string(static_cast<int>(limits::kMaxDiameterMm)) + " mm"));
+  if (std::abs(req.radius_mm) <= req.aperture_mm / 2)
+    return refuse(Fault::kReferenceInvalid, invalid("radius_mm", "|radius| must exceed half the aperture (a sphere of that aperture)"));
+  if (!std::isfinite(req.nominal_z_mm) || std::abs(req.nominal_z_mm) > 100)
+    return refuse(Fault::kReferenceInvalid, invalid("nominal_z_mm", "must be within 100 mm of the support plane"));
+  if (!std::isfinite(req.grid_mm) || req.grid_mm < 0)
+    return refuse(Fault::kReferenceInvalid, invalid("grid_mm", "must be >= 0 (0: the recipe's)"));
+  if (!std::isfinite(req.edge_exclusion_mm) || req.edge_exclusion_mm < 0 || req.edge_exclusion_mm > req.aperture_mm / 4)
+    return refuse(Fault::kReferenceInvalid, invalid("edge_exclusion_mm", "must be 0 .. a quarter of the aperture (0: the recipe's)"));
+  auto job = std::make_unique<Job>();
+  job->request.wafer_id = kReferenceSphereWaferId;
+  job->sphere = SimSphere{req.radius_mm, req.aperture_mm, req.nominal_z_mm};
+  job->tolerance = req.tolerance;
+  job->kind = MeasurementKind::kSingle;
+  auto loaded = load_recipe(*store_, req.recipe.empty() ? default_sim_recipe(300).name : req.recipe, std::nullopt);
+  if (auto* e = std::get_if<FaultError>(&loaded)) {
+    out.error = std::move(*e);
+    return out;
+  }
+  // The recipe's fringes and camera settings, the sphere's geometry; no
+  // wafer limits (the verdict is the judgement) and no stress.
+  job->recipe = std::move(std::get<LoadedRecipe>(loaded).recipe);
+  job->recipe_version = std::get<LoadedRecipe>(loaded).version;
+  Recipe& r = job->recipe;
+  r.wafer_diameter_mm = req.aperture_mm;
+  if (req.grid_mm > 0) r.grid_mm = req.grid_mm;
+  if (req.edge_exclusion_mm > 0) r.edge_exclusion_mm = req.edge_exclusion_mm;
+  r.edge_exclusion_mm = std::min(r.edge_exclusion_mm, r.wafer_diameter_mm / 4);
+  r.kind = MeasurementKind::kSingle;
+  r.stress_mpa = r.bow_um = r.warp_um = Limit{};
+  if (Status s = validate(r, "reference"); !s) return refuse(Fault::kReferenceInvalid, s.error());
+  if (req.calibration_id.empty()) return enqueue_capture(std::move(job), true);
+  // Another stored calibration than the active one: its geometry, checked
+  // as an activation would check it.
+  auto stored = calibrations_.get(req.calibration_id);
+  if (!stored.ok()) return refuse(Fault::kCalibrationInvalid, stored.error());
+  auto cal = read_calibration_file(stored->file);
+  if (!cal.ok()) return refuse(Fault::kCalibrationInvalid, cal.error());
+  if (auto e = check_fits(*cal, "calibration " + req.calibration_id)) {
+    out.error = std::move(e);
+    return out;
+  }
+  job->camera = cal->camera;
+  job->screen = cal->screen;
+  job->calibration_id = req.calibration_id;
+  job->calibration_file = stored->file.string();
+  return enqueue_capture(std::move(job), false);
 }
 
 StartOutcome Controller::reprocess(const ReprocessRequest& req) {
@@ -690,7 +768,11 @@ void Controller::run_capture(Job& job) {
   set_state(State::kLoading, job.id);
   publish_progress(job.id, 0, "loading");
   auto world = hal::sim::world_of(devices_);
-  if (world && job.sim_wafer) {
+  if (world && job.sphere) {
+    auto scene = sim_sphere_scene(*job.sphere, world->scene());
+    if (!scene.ok()) return fail_capture(job, fault(Fault::kInternal, scene.error()));
+    if (Status s = world->place_wafer(*scene); !s.ok()) return fail_capture(job, fault(Fault::kInternal, s.error()));
+  } else if (world && job.sim_wafer) {
     auto scene = sim_wafer_scene(*job.sim_wafer, job.kind, world->scene());
     if (!scene.ok()) return fail_capture(job, fault(Fault::kInternal, scene.error()));
     if (Status s = world->place_wafer(*scene); !s.ok()) return fail_capture(job, fault(Fault::kInternal, s.error()));
@@ -894,9 +976,35 @@ void Controller::run_processing(Job& job) {
   judge(r.bow_um, fin.bow_um);
   judge(r.warp_um, fin.warp_um);
   fin.judgement = judged ? (pass ? "pass" : "fail") : "none";
+  // A verification: the sphere judged over the recipe's edge exclusion;
+  // the verdict is the judgement.
+  std::optional<SphereVerification> verdict;
+  VerificationInputs vin;
+  if (job.sphere) {
+    auto v = verify_reference_sphere(apply_edge_exclusion(m->height, o.diameter_mm, o.edge_exclusion_mm), job.sphere->radius_mm,
+                                     job.tolerance);
+    if (!v.ok()) return fail(job, fault(Fault::kReconstructionFailed, v.error()));
+    verdict = std::move(*v);
+    fin.judgement = verdict->passed() ? "pass" : "fail";
+    vin.calibration_file = job.calibration_file;
+    vin.calibration_sha256 = job.calibration_id;
+    vin.screen_sag_compensation = job.screen.sag.has_value();
+    vin.radius_mm = job.sphere->radius_mm;
+    vin.diameter_mm = o.diameter_mm;
+    vin.edge_exclusion_mm = o.edge_exclusion_mm;
+    vin.tolerance = job.tolerance;
+    vin.date = iso8601_utc(std::chrono::system_clock::now());
+  }
   fin.finished_unix_ms = unix_ms();
   const auto stored = store_->finish_measurement(job.id, [&](const fs::path& dir) -> Status {
-    PMD_TRY(write_measurement_files(dir, *m, extra));
+    if (verdict) {
+      nlohmann::json with = extra;
+      with["verification"] = verification_to_json(vin, *verdict);
+      PMD_TRY(write_measurement_files(dir, *m, with));
+      PMD_TRY(write_verification_files(dir, vin, *verdict));
+    } else {
+      PMD_TRY(write_measurement_files(dir, *m, extra));
+    }
     if (r.keep_raw_frames) {
       fs::create_directories(dir / "frames");
       std::vector<std::string> files;

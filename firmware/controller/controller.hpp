@@ -27,6 +27,7 @@
 #include "controller/store.hpp"
 #include "dataset/calibration_file.hpp"
 #include "hal/registry.hpp"
+#include "metrology/analysis/verification.hpp"
 #include "metrology/geometry/camera.hpp"
 #include "metrology/geometry/screen.hpp"
 
@@ -76,6 +77,24 @@ struct ReprocessRequest {
   std::optional<int> recipe_version;  // unset: the latest of that name
 };
 
+// Calibration step 5 on the tool (the API's Calibration.Verify,
+// docs/calibration.md): the reference sphere on the support pins measured
+// with a calibration and judged against its nominal radius. A measurement
+// like any other (wafer id "reference-sphere", kind single), stored with
+// verification.json and sphere_residual.tif beside its maps; its judgement
+// is the verdict. On the simulated tool the call places the sphere.
+struct VerifyRequest {
+  std::string calibration_id;    // empty: the active one
+  double radius_mm = 0;          // nominal; > 0 concave (DESIGN.md's curvature sign)
+  double aperture_mm = 0;        // the reflecting diameter that is reconstructed
+  double nominal_z_mm = 0;       // its apex over the support plane
+  double grid_mm = 0;            // 0: the recipe's
+  double edge_exclusion_mm = 0;  // 0: the recipe's
+  SphereTolerance tolerance;
+  std::string recipe;            // fringes, exposure, settle; empty: the built-in "sim-300"
+};
+inline constexpr const char* kReferenceSphereWaferId = "reference-sphere";
+
 // What an upload or activation of a calibration did.
 struct CalibrationOutcome {
   std::optional<FaultError> error;  // 304 invalid or stale, 305 for another camera or screen, 405 busy
@@ -114,6 +133,11 @@ class Controller {
   // captured or waits for the worker, while the tool is in error, or when
   // the measurement is not done or kept no frames (kNoRawFrames).
   StartOutcome reprocess(const ReprocessRequest& request);
+  // Starts a verification; refused as start() is (busy, error), with 410
+  // naming the field for a sphere or tolerance out of range and 304 / 305
+  // for a calibration that is unknown, stale or another tool's. The result
+  // directory's verification.json has the verdict once it is done.
+  StartOutcome verify(const VerifyRequest& request);
   Status abort();        // the running capture (and the queued processing stops at its next checkpoint)
   Status reset_error();  // error -> ready
   ToolStatus status() const;
@@ -164,6 +188,10 @@ class Controller {
   // Why no new measurement is taken now (mu_ held): pmdd stopping, the
   // tool in error, a wafer being captured, or `processing_full`.
   std::optional<FaultError> refusal_locked(bool processing_full) const;
+  // Takes the sequencer's queue place for a new capture and records the
+  // measurement (start, verify); `active_geometry` takes the camera,
+  // screen and calibration id of the active calibration under the lock.
+  StartOutcome enqueue_capture(std::unique_ptr<Job> job, bool active_geometry);
 
   ControllerConfig config_;
   hal::Devices devices_;

@@ -5,7 +5,7 @@
 namespace pmd::controller {
 namespace {
 
-constexpr std::array<FaultInfo, 36> kTable{{
+constexpr std::array<FaultInfo, 37> kTable{{
     {Fault::kNone, "none", "no error", ""},
     {Fault::kDoorOpen, "door_open", "the door interlock was open at the start", "close the door, then start again"},
     {Fault::kNoWafer, "no_wafer", "no wafer on the chuck at the start", "load a wafer, then start again"},
@@ -35,6 +35,8 @@ constexpr std::array<FaultInfo, 36> kTable{{
     {Fault::kMeasurementNotFound, "measurement_not_found", "no stored measurement with that id", "list the measurements"},
     {Fault::kKindInvalid, "kind_invalid", "the measurement kind is not single (0), pre (1) or post (2)", "send 0, 1 or 2"},
     {Fault::kNoRawFrames, "no_raw_frames", "the measurement to reprocess is not done or kept no raw frames", "reprocess a done measurement whose recipe had keep_raw_frames"},
+    {Fault::kReferenceInvalid, "reference_invalid", "the reference sphere of a verification (radius, aperture, height) or a tolerance is out of range",
+     "fix the field the message names"},
     {Fault::kStoreWriteFailed, "store_write_failed", "the result could not be written; nothing stored was changed", "see the message: it names the path"},
     {Fault::kDiskFull, "disk_full", "the state directory's disk is full; nothing stored was changed", "free space or lower the quota so that old results are retired"},
     {Fault::kStoreCorrupt, "store_corrupt", "the measurement index could not be read", "restore the state directory from a backup"},

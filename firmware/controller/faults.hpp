@@ -45,6 +45,7 @@ enum class Fault : std::uint16_t {
   kMeasurementNotFound = 407,
   kKindInvalid = 408,
   kNoRawFrames = 409,
+  kReferenceInvalid = 410,
   // 5xx storage
   kStoreWriteFailed = 501,
   kDiskFull = 502,

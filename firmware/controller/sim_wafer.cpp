@@ -65,4 +65,17 @@ Expected<pmd::sim::Scene> sim_wafer_scene(const SimWafer& w, MeasurementKind kin
   return s;
 }
 
+Expected<pmd::sim::Scene> sim_sphere_scene(const SimSphere& sphere, const pmd::sim::Scene& rig) {
+  using namespace pmd::sim;
+  Scene s = rig;
+  s.wafer.diameter_mm = sphere.aperture_mm;
+  s.wafer.notch = false;
+  s.scattering.clear();
+  s.rear.reset();
+  s.surface = std::make_shared<Sphere>(sphere.radius_mm, sphere.apex_z_mm);
+  s.render.seed = rig.render.seed * 3 + 7;
+  PMD_TRY(validate(s));
+  return s;
+}
+
 }  // namespace pmd::controller

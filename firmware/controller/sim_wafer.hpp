@@ -26,11 +26,21 @@ struct SimWafer {
   bool patterned = false;
 };
 
+// A reference sphere on the support pins (calibration step 5): its
+// nominal radius (> 0 concave), reflecting diameter and apex height.
+struct SimSphere {
+  double radius_mm = 500;
+  double aperture_mm = 150;
+  double apex_z_mm = 0;
+};
+
 // Nothing when the id is not of that form (then it is not a sim wafer).
 std::optional<SimWafer> parse_sim_wafer_id(const std::string& wafer_id);
 
 // The scene of that wafer on `rig` (its camera, panel and render settings
 // are kept), as measured with `kind`; the noise seed differs per kind.
 Expected<pmd::sim::Scene> sim_wafer_scene(const SimWafer& w, MeasurementKind kind, const pmd::sim::Scene& rig);
+// The reference sphere on `rig`, as Calibration.Verify places it.
+Expected<pmd::sim::Scene> sim_sphere_scene(const SimSphere& sphere, const pmd::sim::Scene& rig);
 
 }  // namespace pmd::controller

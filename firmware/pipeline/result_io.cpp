@@ -207,4 +207,44 @@ Status write_stress_files(const fs::path& dir, const Grid& grid, const StressMap
   return write_text_atomic(dir / "summary.json", summary.dump(2) + "\n");
 }
 
+json verification_to_json(const VerificationInputs& in, const SphereVerification& v) {
+  return {{"format", "pmd-verification"},
+          {"version", 1},
+          {"date", in.date},
+          {"calibration", {{"file", in.calibration_file}, {"sha256", in.calibration_sha256}}},
+          {"screen_sag_compensation", in.screen_sag_compensation},
+          {"reference", {{"radius_mm", in.radius_mm}, {"diameter_mm", in.diameter_mm}}},
+          {"edge_exclusion_mm", in.edge_exclusion_mm},
+          {"tolerance",
+           {{"max_radius_error_pct", in.tolerance.max_radius_error_pct},
+            {"max_pv_um", in.tolerance.max_pv_um},
+            {"max_rms_um", in.tolerance.max_rms_um}}},
+          {"measured",
+           {{"radius_mm", v.fit.radius_mm},
+            {"radius_error_mm", v.radius_error_mm},
+            {"radius_error_pct", v.radius_error_pct},
+            {"residual_pv_um", v.pv_um},
+            {"residual_rms_um", v.rms_um},
+            {"samples", v.fit.samples}}},
+          {"residual_map", {{"file", "sphere_residual.tif"}, {"unit", "um"}, {"picture", in.picture ? json("sphere_residual.png") : json(nullptr)}}},
+          {"passed", v.passed()},
+          {"failures", v.failures}};
+}
+
+Status write_verification_files(const fs::path& dir, const VerificationInputs& in, const SphereVerification& v) {
+  PMD_TRY(write_text_atomic(dir / "verification.json", verification_to_json(in, v).dump(2) + "\n"));
+  Map residual_um = v.residual_mm;  // a result directory's maps are in um (summary.json)
+  for (double& z : residual_um.v) z *= 1000.0;
+  PMD_TRY(write_map_tiff(dir / "sphere_residual.tif", residual_um));
+  // Listed with the measurement's maps, so that whatever reads a result
+  // (pmd-lab, the API's FetchMap) finds it as it finds the height.
+  const fs::path summary = dir / "summary.json";
+  std::error_code ec;
+  if (!fs::exists(summary, ec)) return Status::Ok();
+  PMD_TRY_ASSIGN(json s, jf::read_json_file(summary));
+  if (!s.contains("maps") || !s["maps"].is_object()) return Error{ErrorCode::kFormat, summary.string() + ": maps", "must be an object"};
+  s["maps"]["sphere_residual"] = {{"file", "sphere_residual.tif"}, {"unit", "um"}};
+  return write_text_atomic(summary, s.dump(2) + "\n");
+}
+
 }  // namespace pmd

@@ -9,6 +9,7 @@
 
 #include "metrology/analysis/curvature.hpp"
 #include "metrology/analysis/stoney.hpp"
+#include "metrology/analysis/verification.hpp"
 #include "metrology/core/grid.hpp"
 #include "metrology/core/status.hpp"
 #include "pipeline/measure.hpp"
@@ -40,5 +41,26 @@ Expected<StoredMeasurement> read_measurement(const std::filesystem::path& dir);
 Status write_stress_files(const std::filesystem::path& dir, const Grid& grid, const StressMaps& stress,
                           const Map& height_change_mm, const Map& mean_curvature_change, const StressSummary& summary,
                           const nlohmann::json& extra);
+
+// A reference-sphere verification (docs/calibration.md step 5;
+// docs/dataset-format.md "Verification directory"): what was judged and
+// with what, for verification.json. pmd-lab calibrate verify and pmdd's
+// Calibration.Verify write the same file.
+struct VerificationInputs {
+  std::string calibration_file;    // the file as the writer knows it (a path)
+  std::string calibration_sha256;  // what measurements record as the calibration id
+  bool screen_sag_compensation = true;
+  double radius_mm = 0;            // nominal, signed as SphereFit
+  double diameter_mm = 0;          // the aperture reconstructed
+  double edge_exclusion_mm = 0;
+  SphereTolerance tolerance;
+  std::string date;                // ISO 8601 UTC
+  bool picture = false;            // the writer adds sphere_residual.png (pmd-lab's heatmap)
+};
+
+nlohmann::json verification_to_json(const VerificationInputs& in, const SphereVerification& v);
+// verification.json and sphere_residual.tif (um, float32) into `dir`.
+Status write_verification_files(const std::filesystem::path& dir, const VerificationInputs& in,
+                                const SphereVerification& v);
 
 }  // namespace pmd

@@ -8,8 +8,8 @@
 // residual map to the fitted sphere; prints the verdict. Exit 0 when every
 // tolerance is met, 3 when the measurement is valid but out of tolerance
 // (the result directory is written either way), 2 / 1 as for every command.
+#include <chrono>
 #include <cstdio>
-#include <ctime>
 #include <memory>
 
 #include "common/plot.hpp"
@@ -17,7 +17,7 @@
 #include "dataset/files.hpp"
 #include "dataset/images.hpp"
 #include "pipeline/result_io.hpp"
-#include "metrology/calibration/verification.hpp"
+#include "metrology/analysis/verification.hpp"
 #include "pmd-lab/commands.hpp"
 #include "pmd-lab/process_dataset.hpp"
 
@@ -34,39 +34,6 @@ struct VerifyArgs {
   SphereTolerance tolerance;
 };
 
-std::string utc_now() {
-  const std::time_t t = std::time(nullptr);
-  std::tm tm{};
-  gmtime_r(&t, &tm);
-  char buf[32];
-  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
-  return buf;
-}
-
-nlohmann::json verification_json(const VerifyArgs& a, const SphereVerification& v, const std::string& cal_sha) {
-  return {{"format", "pmd-verification"},
-          {"version", 1},
-          {"date", utc_now()},
-          {"calibration", {{"file", fs::absolute(a.process.calibration).string()}, {"sha256", cal_sha}}},
-          {"screen_sag_compensation", !a.process.drop_sag},
-          {"reference", {{"radius_mm", a.radius_mm}, {"diameter_mm", a.process.diameter_mm}}},
-          {"edge_exclusion_mm", a.process.edge_exclusion_mm},
-          {"tolerance",
-           {{"max_radius_error_pct", a.tolerance.max_radius_error_pct},
-            {"max_pv_um", a.tolerance.max_pv_um},
-            {"max_rms_um", a.tolerance.max_rms_um}}},
-          {"measured",
-           {{"radius_mm", v.fit.radius_mm},
-            {"radius_error_mm", v.radius_error_mm},
-            {"radius_error_pct", v.radius_error_pct},
-            {"residual_pv_um", v.pv_um},
-            {"residual_rms_um", v.rms_um},
-            {"samples", v.fit.samples}}},
-          {"residual_map", {{"file", "sphere_residual.tif"}, {"unit", "um"}, {"picture", "sphere_residual.png"}}},
-          {"passed", v.passed()},
-          {"failures", v.failures}};
-}
-
 Status run(VerifyArgs a) {
   // The tolerances and the radius are checked before the slow part.
   if (Status s = validate_sphere_reference(a.radius_mm, a.tolerance); !s) {
@@ -82,16 +49,22 @@ Status run(VerifyArgs a) {
   PMD_TRY_ASSIGN(SphereVerification v,
                  verify_reference_sphere(apply_edge_exclusion(m.height, p.options.diameter_mm, p.options.edge_exclusion_mm),
                                          a.radius_mm, a.tolerance));
-  const nlohmann::json vj = verification_json(a, v, cal_sha);
+  VerificationInputs in;
+  in.calibration_file = fs::absolute(a.process.calibration).string();
+  in.calibration_sha256 = cal_sha;
+  in.screen_sag_compensation = !a.process.drop_sag;
+  in.radius_mm = a.radius_mm;
+  in.diameter_mm = a.process.diameter_mm;
+  in.edge_exclusion_mm = a.process.edge_exclusion_mm;
+  in.tolerance = a.tolerance;
+  in.date = iso8601_utc(std::chrono::system_clock::now());
+  in.picture = true;
   PMD_TRY(write_directory_atomic(a.out, [&](const fs::path& tmp) -> Status {
     nlohmann::json extra = p.provenance;
-    extra["verification"] = vj;
+    extra["verification"] = verification_to_json(in, v);
     PMD_TRY(write_measurement_files(tmp, m, extra));
     PMD_TRY(write_process_pictures(tmp, m, p.options.diameter_mm));
-    PMD_TRY(write_text_atomic(tmp / "verification.json", vj.dump(2) + "\n"));
-    Map residual_um = v.residual_mm;  // the result directory's maps are in um (summary.json)
-    for (double& z : residual_um.v) z *= 1000.0;
-    PMD_TRY(write_map_tiff(tmp / "sphere_residual.tif", residual_um));
+    PMD_TRY(write_verification_files(tmp, in, v));
     HeatmapOptions o;
     o.wafer_diameter_mm = p.options.diameter_mm;
     char title[160];

@@ -6,6 +6,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <optional>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -28,7 +29,7 @@ namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
-enum Exit : int { kOk = 0, kFailed = 1, kUsage = 2, kNoConnect = 3, kAuth = 4, kUnimplemented = 5, kOutput = 6 };
+enum Exit : int { kOk = 0, kFailed = 1, kUsage = 2, kNoConnect = 3, kAuth = 4, kUnimplemented = 5, kOutput = 6, kNotPassed = 7 };
 
 struct Globals {
   std::string socket, host, token_file, role, token;
@@ -659,6 +660,64 @@ int cmd_calibration_activate(const Globals& g, const std::string& id) {
   return kOk;
 }
 
+int cmd_not_yet(const Globals& g, const char* what, const char* capability);
+
+struct VerifyArgs {
+  std::string calibration_id, recipe;
+  double radius_mm = 0, aperture_mm = 0, nominal_z_mm = 0, grid_mm = 0, edge_exclusion_mm = 0;
+  std::optional<double> max_radius_error_pct, max_pv_um, max_rms_um;
+  int timeout_s = 900;
+};
+
+int cmd_calibration_verify(const Globals& g, const VerifyArgs& a) {
+  auto c = connect(g);
+  if (!c) return report(g, c.error());
+  const auto& caps = (*c)->cached_info().capabilities();
+  if (std::find(caps.begin(), caps.end(), "calibration.verify") == caps.end())
+    return cmd_not_yet(g, "Calibration.Verify", "calibration.verify");
+  pmd::v1::VerifyCalibrationRequest req;
+  req.set_calibration_id(a.calibration_id);
+  req.set_radius_mm(a.radius_mm);
+  req.set_aperture_mm(a.aperture_mm);
+  req.set_nominal_z_mm(a.nominal_z_mm);
+  req.set_grid_mm(a.grid_mm);
+  req.set_edge_exclusion_mm(a.edge_exclusion_mm);
+  if (a.max_radius_error_pct) req.set_max_radius_error_pct(*a.max_radius_error_pct);
+  if (a.max_pv_um) req.set_max_pv_um(*a.max_pv_um);
+  if (a.max_rms_um) req.set_max_rms_um(*a.max_rms_um);
+  req.set_recipe(a.recipe);
+  if (!g.json) std::cerr << "measuring the reference sphere (R " << a.radius_mm << " mm, " << a.aperture_mm << " mm) ...\n";
+  auto r = (*c)->verify_calibration(req, std::chrono::seconds(a.timeout_s));
+  if (!r) return report(g, r.error(), "verify");
+  if (g.json) {
+    json exceeded = json::array();
+    for (const auto& e : r->exceeded()) exceeded.push_back(e);
+    std::cout << json{{"ok", true}, {"passed", r->passed()}, {"calibration_id", r->calibration_id()},
+                      {"measurement_id", r->measurement_id()}, {"nominal_radius_mm", r->nominal_radius_mm()},
+                      {"measured_radius_mm", r->measured_radius_mm()}, {"radius_error_pct", r->radius_error_pct()},
+                      {"residual_pv_um", r->residual_pv_um()}, {"residual_rms_um", r->residual_rms_um()}, {"nodes", r->nodes()},
+                      {"exceeded", exceeded}, {"verification", json::parse(r->verification_json(), nullptr, false)}}
+                     .dump(2)
+              << "\n";
+  } else {
+    char line[256];
+    std::snprintf(line, sizeof line, "reference sphere: radius %.3f mm for %.3f mm (%+.4f %%), residual PV %.4f um, RMS %.4f um over %llu nodes",
+                  r->measured_radius_mm(), r->nominal_radius_mm(), r->radius_error_pct(), r->residual_pv_um(), r->residual_rms_um(),
+                  static_cast<unsigned long long>(r->nodes()));
+    std::cout << line << "\n"
+              << "calibration " << r->calibration_id() << "; measurement " << r->measurement_id()
+              << " (its maps: results show " << r->measurement_id() << ")\n";
+    if (r->passed()) {
+      std::cout << "PASS\n";
+    } else {
+      std::cout << "NOT PASSED:";
+      for (const auto& e : r->exceeded()) std::cout << " " << e;
+      std::cout << "\n";
+    }
+  }
+  return r->passed() ? kOk : kNotPassed;
+}
+
 // Commands whose RPCs this pmdd may not serve: asked by capability
 // (SPEC.md "Compatibility": clients test for a name).
 int cmd_not_yet(const Globals& g, const char* what, const char* capability) {
@@ -787,9 +846,21 @@ int main(int argc, char** argv) {
   auto* cactivate = calibrate->add_subcommand("activate", "make a stored calibration the one measurements use (admin)");
   cactivate->add_option("ID", cal_id, "its id (calibrate list)")->required();
   cactivate->callback([&] { code = cmd_calibration_activate(g, cal_id); });
-  auto* cverify = calibrate->add_subcommand("verify", "measure the reference sphere with a calibration (not served yet)");
-  cverify->allow_extras();
-  cverify->callback([&] { code = cmd_not_yet(g, "Calibration.Verify", "calibration.verify"); });
+  VerifyArgs va;
+  auto* cverify = calibrate->add_subcommand("verify", "measure the reference sphere on the pins and judge the calibration (engineer; step 5)");
+  cverify->add_option("--radius-mm", va.radius_mm, "the sphere's nominal radius; > 0 concave (centre above), < 0 convex")->required();
+  cverify->add_option("--aperture-mm", va.aperture_mm, "its reflecting diameter to reconstruct")->required();
+  cverify->add_option("--nominal-z-mm", va.nominal_z_mm, "its apex height over the support plane (default 0)");
+  cverify->add_option("--calibration", va.calibration_id, "a stored calibration's id (default: the active one)");
+  cverify->add_option("--recipe", va.recipe, "the recipe whose fringes and exposure are used (default sim-300)");
+  cverify->add_option("--grid-mm", va.grid_mm, "node spacing (default: the recipe's)");
+  cverify->add_option("--edge-exclusion-mm", va.edge_exclusion_mm, "band at the sphere's edge left out (default: the recipe's)");
+  cverify->add_option("--max-radius-error-pct", va.max_radius_error_pct, "tolerance on |R - nominal| / |nominal| (default 0.1)");
+  cverify->add_option("--max-pv-um", va.max_pv_um, "tolerance on the residual peak-to-valley (default 0.48)");
+  cverify->add_option("--max-rms-um", va.max_rms_um, "tolerance on the residual RMS (default 0.045)");
+  cverify->add_option("--timeout", va.timeout_s, "seconds to wait for the measurement (default 900); pmdd aborts it after")
+      ->check(CLI::Range(1, 86400));
+  cverify->callback([&] { code = cmd_calibration_verify(g, va); });
 
   pmdctl::PlcViewArgs pa;
   auto* plcv = app.add_subcommand("plc", "the PLC's live registers, read over Modbus TCP as a PLC reads them (writes nothing)");

@@ -477,6 +477,18 @@ Result<v1::CalibrationInfo> Client::activate_calibration(const std::string& id) 
   return r->calibration();
 }
 
+Result<v1::VerifyCalibrationResponse> Client::verify_calibration(const v1::VerifyCalibrationRequest& request,
+                                                                 std::chrono::milliseconds timeout) {
+  return guarded([&]() -> Result<v1::VerifyCalibrationResponse> {
+    grpc::ClientContext ctx;
+    impl_->prepare(ctx, timeout);
+    v1::VerifyCalibrationResponse resp;
+    const grpc::Status st = impl_->calibration->Verify(&ctx, request, &resp);
+    if (!st.ok()) return impl_->error(st);
+    return resp;
+  });
+}
+
 Result<v1::Measurement> Client::reprocess(std::int64_t id, const std::string& recipe, std::optional<std::uint32_t> version) {
   v1::ReprocessRequest req;
   req.set_id(id);

@@ -18,10 +18,11 @@ import json
 import os
 
 import grpc
+import numpy
 import pytest
 
 import pmd
-from pmd.v1 import calibration_pb2, common_pb2
+from pmd.v1 import calibration_pb2, common_pb2, measurements_pb2
 from test_sdk import Daemon, MEASURE_TIMEOUT_S
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -132,6 +133,91 @@ def test_upload_list_activate_and_the_id_measurements_record(tool):
     with tool.client("viewer") as v:
         assert v.info().active_calibration_id == first.calibration.id
         assert listed(v)[first.calibration.id].active
+
+
+def test_verify_measures_the_reference_sphere_and_changes_no_calibration(tool):
+    """Calibration.Verify (docs/calibration.md step 5) on the simulated tool: the
+    call places a sphere of the nominal radius on the pins, measures it with a
+    calibration and judges it. The golden file without its screen sag is the
+    simulator's own geometry, so the radius must come back within the default
+    0.1 % and the residual within 0.48 um PV / 0.045 um RMS (issue 4's targets).
+    The golden file itself (active since the previous test) carries a 0.4 mm
+    sag that the simulated panel does not have: the verification must catch it
+    (an answer, passed false with the tolerance named, not an error). Bad
+    spheres are refused naming the field; a caller that gives up aborts the
+    measurement; no verification changes which calibration is active."""
+    for role in ("viewer", "operator"):
+        with tool.client(role) as c, pytest.raises(pmd.PmdError) as e:
+            c.calibration.verify(radius_mm=500, aperture_mm=150)
+        assert e.value.code == grpc.StatusCode.PERMISSION_DENIED, role
+    golden_id = hashlib.sha256(GOLDEN).hexdigest()
+    doc = json.loads(GOLDEN)
+    flat = variant(screen=dict(doc["screen"], sag=None), software="pmd test flat")
+    with tool.client("admin") as admin:
+        flat_id = admin.calibration.upload(flat, label="golden without sag").calibration.id
+    with tool.client("engineer") as eng:
+        assert eng.info().active_calibration_id == golden_id  # the previous test activated it
+        v = eng.calibration.verify(calibration_id=flat_id, radius_mm=500, aperture_mm=150, timeout=MEASURE_TIMEOUT_S)
+        measured = json.loads(v.verification_json)["measured"]
+        assert v.passed and list(v.exceeded) == [], measured
+        assert v.calibration_id == flat_id and v.nominal_radius_mm == 500
+        assert abs(v.radius_error_pct) <= 0.1 and v.residual_pv_um <= 0.48 and v.residual_rms_um <= 0.045, measured
+        assert v.nodes > 10000, v.nodes
+        print(f"verify, the simulator's geometry: R {v.measured_radius_mm:.4f} mm ({v.radius_error_pct:+.5f} %), "
+              f"PV {v.residual_pv_um:.4f} um, RMS {v.residual_rms_um:.4f} um, {v.nodes} nodes")
+        vj = json.loads(v.verification_json)
+        assert vj["format"] == "pmd-verification" and vj["passed"] and vj["calibration"]["sha256"] == flat_id
+        assert vj["calibration"]["file"].endswith(flat_id + ".json") and not vj["screen_sag_compensation"]
+        # A stored measurement like any other: its record, its summary and the residual map.
+        m = eng.measurements.get(v.measurement_id)
+        assert m.wafer_id == "reference-sphere" and m.calibration_id == flat_id, m
+        assert m.judgement == measurements_pb2.JUDGEMENT_PASS, m
+        s = eng.measurements.summary(v.measurement_id)
+        assert s["summary"]["verification"]["measured"]["radius_mm"] == v.measured_radius_mm
+        residual = eng.measurements.fetch_map(v.measurement_id, "sphere_residual")
+        assert residual.unit == "um"
+        pv = float(numpy.nanmax(residual.values) - numpy.nanmin(residual.values))
+        assert abs(pv - v.residual_pv_um) <= 1e-3 * max(v.residual_pv_um, 1e-3), (pv, v.residual_pv_um)
+        # A convex sphere (radius < 0, DESIGN.md's sign) of another size.
+        x = eng.calibration.verify(calibration_id=flat_id, radius_mm=-800, aperture_mm=120, timeout=MEASURE_TIMEOUT_S)
+        assert x.passed and x.measured_radius_mm < 0, json.loads(x.verification_json)["measured"]
+
+        # The active calibration (empty id): its sag that the panel lacks shows.
+        g = eng.calibration.verify(radius_mm=500, aperture_mm=150, timeout=MEASURE_TIMEOUT_S)
+        assert g.calibration_id == golden_id
+        print(f"verify, the golden file's 0.4 mm sag: R {g.measured_radius_mm:.4f} mm ({g.radius_error_pct:+.5f} %), "
+              f"PV {g.residual_pv_um:.4f} um, RMS {g.residual_rms_um:.4f} um, exceeded {list(g.exceeded)}")
+        assert not g.passed and len(g.exceeded) > 0, json.loads(g.verification_json)["measured"]
+        assert g.residual_rms_um > 3 * v.residual_rms_um, (g.residual_rms_um, v.residual_rms_um)
+        assert eng.measurements.get(g.measurement_id).judgement == measurements_pb2.JUDGEMENT_FAIL
+        assert eng.info().active_calibration_id == golden_id
+
+        # Refused before anything moves, naming the field.
+        before = len(eng.measurements.list(wafer_id="reference-sphere"))
+        for fields, field in ((dict(radius_mm=0, aperture_mm=150), "radius_mm"),
+                              (dict(radius_mm=500, aperture_mm=0), "aperture_mm"),
+                              (dict(radius_mm=60, aperture_mm=150), "radius_mm"),
+                              (dict(radius_mm=500, aperture_mm=150, max_rms_um=-1), "max_rms_um"),
+                              (dict(radius_mm=500, aperture_mm=150, grid_mm=-0.5), "grid_mm"),
+                              (dict(radius_mm=500, aperture_mm=150, nominal_z_mm=float("nan")), "nominal_z_mm")):
+            with pytest.raises(pmd.PmdError) as e:
+                eng.calibration.verify(**fields)
+            assert e.value.code == grpc.StatusCode.INVALID_ARGUMENT and e.value.fault == 410, (fields, e.value)
+            assert e.value.field == field, (fields, e.value)
+        with pytest.raises(pmd.PmdError) as e:
+            eng.calibration.verify(calibration_id="0" * 64, radius_mm=500, aperture_mm=150)
+        assert e.value.fault == 304, e.value
+        assert len(eng.measurements.list(wafer_id="reference-sphere")) == before
+
+        # A caller whose deadline passes: the measurement is aborted, the tool ready again.
+        with pytest.raises(pmd.PmdError) as e:
+            eng.calibration.verify(calibration_id=flat_id, radius_mm=500, aperture_mm=150, timeout=1.0)
+        assert e.value.code == grpc.StatusCode.DEADLINE_EXCEEDED, e.value
+        latest = eng.measurements.list(wafer_id="reference-sphere", limit=1)[0]
+        ended = eng.measurements.wait(latest.id, MEASURE_TIMEOUT_S)
+        assert ended.state == measurements_pb2.MEASUREMENT_STATE_ABORTED, ended
+        again = eng.calibration.verify(calibration_id=flat_id, radius_mm=500, aperture_mm=150, timeout=MEASURE_TIMEOUT_S)
+        assert again.passed
 
 
 def test_config_set_checks_writes_and_guards_the_revision(tool):

@@ -6,6 +6,6 @@
 find_package(Ceres REQUIRED)
 pmd_metrology_module(pmd_calibration
   mirror.cpp observations.cpp camera_intrinsics.cpp closed_form.cpp bundle.cpp sag.cpp stage.cpp
-  screen_calibration.cpp verification.cpp joint.cpp)
+  screen_calibration.cpp joint.cpp)
 target_link_libraries(pmd_calibration PUBLIC pmd_core pmd_fringe pmd_analysis
                       PRIVATE Ceres::ceres opencv_calib3d opencv_imgproc)

@@ -232,6 +232,13 @@ class Client {
   Result<v1::UploadCalibrationResponse> upload_calibration(const std::string& bytes, const std::string& label = {},
                                                            bool activate = false);
   Result<v1::CalibrationInfo> activate_calibration(const std::string& id);
+  // Measures the reference sphere on the pins with a calibration (empty
+  // calibration_id: the active one) and judges it (SPEC.md "Verify"): a
+  // whole measurement, so the call waits up to `timeout`; when it gives
+  // up, pmdd aborts the measurement. passed = false is an answer, not an
+  // error.
+  Result<v1::VerifyCalibrationResponse> verify_calibration(const v1::VerifyCalibrationRequest& request,
+                                                           std::chrono::milliseconds timeout = std::chrono::minutes(15));
 
   // Measurements
   // The accepted (running) record.

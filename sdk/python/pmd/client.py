@@ -666,7 +666,8 @@ class Calibration:
     def verify(self, calibration_id="", timeout=900.0, **fields):
         """Measures the reference sphere (minutes): VerifyCalibrationResponse.
         fields: radius_mm, aperture_mm, nominal_z_mm, grid_mm, edge_exclusion_mm,
-        max_radius_error_pct, max_pv_um, max_rms_um."""
+        max_radius_error_pct, max_pv_um, max_rms_um, recipe. When the call gives
+        up (timeout), pmdd aborts the measurement."""
         request = calibration_pb2.VerifyCalibrationRequest(calibration_id=calibration_id, **fields)
         return self._c._unary(self._stub.Verify, request, timeout)
 

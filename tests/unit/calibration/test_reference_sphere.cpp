@@ -20,7 +20,7 @@
 #include "metrology/analysis/maps.hpp"
 #include "metrology/calibration/screen_calibration.hpp"
 #include "metrology/calibration/stage.hpp"
-#include "metrology/calibration/verification.hpp"
+#include "metrology/analysis/verification.hpp"
 #include "pipeline/measure.hpp"
 #include "sim/render.hpp"
 

@@ -2,8 +2,8 @@
 """pmdctl against a live pmdd (docs/pmdctl.md): status --json, recipe put,
 measure --wait, results list --json, fetch to .tif/.png/.csv, and the
 exit codes of bad input: an unknown map (1, naming the map), a wrong token
-(4), no daemon (3), bad usage (2), calibrate verify (5), calibrate upload and
-list; reprocess of a result with
+(4), no daemon (3), bad usage (2), calibrate verify (0 PASS, 7 out of
+tolerance, 1 a bad sphere), calibrate upload and list; reprocess of a result with
 frames (--wait, the same height.tif) and without (1, 409).
 
     check_pmdctl.py PMDCTL PMDD      (PMD_SDK_TEST_PMDD overrides PMDD)
@@ -172,8 +172,21 @@ try:
     check(p.returncode == 1 and "402" in p.stderr, "reprocess with a version that is not there: exit 1 with 402: " + p.stderr)
     p = run("reprocess", str(fid), *base, "--role", "viewer")
     check(p.returncode == 4, "reprocess as viewer: exit 4, got %d" % p.returncode)
-    p = run("calibrate", "verify", *base)
-    check(p.returncode == 5 and "not served" in p.stderr, "calibrate verify: exit 5")
+    # calibrate verify on the simulator's own geometry (sim-truth): PASS;
+    # a tolerance no measurement meets: exit 7 naming it; a bad sphere: 1
+    # with the fault and the field; no --aperture-mm: usage; a viewer: 4.
+    sphere = ("calibrate", "verify", "--radius-mm", "500", "--aperture-mm", "150")
+    p = run(*sphere, *base)
+    check(p.returncode == 0 and "PASS" in p.stdout and "calibration sim-truth" in p.stdout, "calibrate verify: " + p.stdout + p.stderr)
+    p = run(*sphere, "--max-pv-um", "0.000001", "--json", *base)
+    check(p.returncode == 7 and not json.loads(p.stdout)["passed"] and json.loads(p.stdout)["exceeded"] == ["max_pv_um"],
+          "calibrate verify out of tolerance: exit 7, got %d: %s" % (p.returncode, p.stdout))
+    p = run("calibrate", "verify", "--radius-mm", "0", "--aperture-mm", "150", *base)
+    check(p.returncode == 1 and "410 reference_invalid: radius_mm" in p.stderr, "calibrate verify of radius 0: " + p.stderr)
+    p = run("calibrate", "verify", "--radius-mm", "500", *base)
+    check(p.returncode == 2, "calibrate verify without --aperture-mm: usage, got %d" % p.returncode)
+    p = run(*sphere, *base, "--role", "viewer")
+    check(p.returncode == 4, "calibrate verify as viewer: exit 4, got %d" % p.returncode)
     golden = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "data", "golden",
                           "calibration.json")
     p = run("calibrate", "upload", golden, *base, "--role", "operator")

@@ -1,4 +1,4 @@
-#include "metrology/calibration/verification.hpp"
+#include "metrology/analysis/verification.hpp"
 
 #include <cmath>
 #include <cstdio>
