@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <map>
 #include <set>
 
 #include <grpc/grpc_security_constants.h>
@@ -143,6 +144,51 @@ void to_proto(const controller::StoredCalibration& c, bool active, v1::Calibrati
   out->set_panel(std::to_string(cal->screen.width_px) + " x " + std::to_string(cal->screen.height_px) + " px");
 }
 
+// A stored verification's answer, from its result's verification.json
+// (Verify's response, List's last_verification).
+Status verification_from_result(controller::Store& store, const controller::MeasurementRecord& rec, v1::VerifyCalibrationResponse* out) {
+  const auto file = store.result_dir(rec.id) / "verification.json";
+  PMD_TRY_ASSIGN(std::string text, read_text(file));
+  PMD_TRY_ASSIGN(const nlohmann::json doc, jf::parse_json_text(text, file.string()));
+  try {
+    const nlohmann::json& m = doc.at("measured");
+    const nlohmann::json& tol = doc.at("tolerance");
+    out->set_calibration_id(doc.at("calibration").at("sha256").get<std::string>());
+    out->set_passed(doc.at("passed").get<bool>());
+    out->set_nominal_radius_mm(doc.at("reference").at("radius_mm").get<double>());
+    out->set_measured_radius_mm(m.at("radius_mm").get<double>());
+    out->set_radius_error_pct(m.at("radius_error_pct").get<double>());
+    out->set_residual_pv_um(m.at("residual_pv_um").get<double>());
+    out->set_residual_rms_um(m.at("residual_rms_um").get<double>());
+    out->set_nodes(m.at("samples").get<std::uint64_t>());
+    // The same tests as verify_reference_sphere's, by name.
+    if (!(out->measured_radius_mm() * out->nominal_radius_mm() > 0) ||
+        !(std::abs(out->radius_error_pct()) <= tol.at("max_radius_error_pct").get<double>()))
+      out->add_exceeded("max_radius_error_pct");
+    if (!(out->residual_pv_um() <= tol.at("max_pv_um").get<double>())) out->add_exceeded("max_pv_um");
+    if (!(out->residual_rms_um() <= tol.at("max_rms_um").get<double>())) out->add_exceeded("max_rms_um");
+  } catch (const nlohmann::json::exception& e) {
+    return Error{ErrorCode::kFormat, file.string(), e.what()};
+  }
+  out->set_measurement_id(rec.id);
+  out->set_verification_json(std::move(text));
+  out->set_time_unix_ms(rec.finished_unix_ms);
+  return Status::Ok();
+}
+
+// The newest done verification of each calibration id, among the last 1000.
+std::map<std::string, controller::MeasurementRecord> last_verifications(controller::Store& store) {
+  std::map<std::string, controller::MeasurementRecord> out;
+  controller::MeasurementQuery q;
+  q.wafer_id = controller::kReferenceSphereWaferId;
+  q.state = "done";
+  q.limit = 1000;
+  auto found = store.query(q);
+  if (!found.ok()) return out;
+  for (const auto& r : *found) out.emplace(r.calibration_id, r);  // newest first: the first one stays
+  return out;
+}
+
 class CalibrationService final : public v1::Calibration::Service {
  public:
   explicit CalibrationService(Shared& s) : s_(s) {}
@@ -238,38 +284,10 @@ class CalibrationService final : public v1::Calibration::Service {
     }
     auto rec = s_.controller.store().get(id);
     if (!rec.ok()) return status(rec.error());
-    const std::string what = "measurement " + std::to_string(id);
     if (rec->state != "done")
-      return status(controller::FaultError{static_cast<controller::Fault>(rec->error_code), Error{ErrorCode::kInternal, what, rec->error_message}});
-    const auto file = s_.controller.store().result_dir(id) / "verification.json";
-    auto text = read_text(file);
-    if (!text.ok()) return status(text.error());
-    auto v = jf::parse_json_text(*text, file.string());
-    if (!v.ok()) return status(v.error());
-    const nlohmann::json& doc = *v;
-    try {
-      const nlohmann::json& m = doc.at("measured");
-      const nlohmann::json& tol = doc.at("tolerance");
-      out->set_calibration_id(doc.at("calibration").at("sha256").get<std::string>());
-      out->set_passed(doc.at("passed").get<bool>());
-      out->set_nominal_radius_mm(doc.at("reference").at("radius_mm").get<double>());
-      out->set_measured_radius_mm(m.at("radius_mm").get<double>());
-      out->set_radius_error_pct(m.at("radius_error_pct").get<double>());
-      out->set_residual_pv_um(m.at("residual_pv_um").get<double>());
-      out->set_residual_rms_um(m.at("residual_rms_um").get<double>());
-      out->set_nodes(m.at("samples").get<std::uint64_t>());
-      // The same tests as verify_reference_sphere's, by name.
-      if (!(out->measured_radius_mm() * out->nominal_radius_mm() > 0) ||
-          !(std::abs(out->radius_error_pct()) <= tol.at("max_radius_error_pct").get<double>()))
-        out->add_exceeded("max_radius_error_pct");
-      if (!(out->residual_pv_um() <= tol.at("max_pv_um").get<double>())) out->add_exceeded("max_pv_um");
-      if (!(out->residual_rms_um() <= tol.at("max_rms_um").get<double>())) out->add_exceeded("max_rms_um");
-    } catch (const nlohmann::json::exception& e) {
-      return status(Error{ErrorCode::kFormat, file.string(), e.what()});
-    }
-    out->set_measurement_id(id);
-    out->set_verification_json(*text);
-    out->set_time_unix_ms(rec->finished_unix_ms);
+      return status(controller::FaultError{static_cast<controller::Fault>(rec->error_code),
+                                           Error{ErrorCode::kInternal, "measurement " + std::to_string(id), rec->error_message}});
+    if (Status st = verification_from_result(s_.controller.store(), *rec, out); !st) return status(st.error());
     spdlog::info("API: verification {}: {}", id, out->passed() ? "passed" : "not passed");
     return grpc::Status::OK;
   }
@@ -288,6 +306,10 @@ class CalibrationService final : public v1::Calibration::Service {
       c->set_label("the simulator's own geometry");
     }
     for (const auto& c : *all) to_proto(c, c.id == active, out->add_calibrations());
+    const auto last = last_verifications(s_.controller.store());
+    for (auto& c : *out->mutable_calibrations())
+      if (auto it = last.find(c.id()); it != last.end())
+        (void)verification_from_result(s_.controller.store(), it->second, c.mutable_last_verification());
     return grpc::Status::OK;
   }
 

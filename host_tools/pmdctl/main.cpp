@@ -606,8 +606,16 @@ int cmd_fetch(const Globals& g, std::int64_t id, const std::string& map, const s
 }
 
 json to_json(const pmd::v1::CalibrationInfo& c) {
-  return {{"id", c.id()}, {"label", c.label()}, {"active", c.active()}, {"created_unix_ms", c.created_unix_ms()},
-          {"uploaded_unix_ms", c.uploaded_unix_ms()}, {"camera", c.camera()}, {"panel", c.panel()}, {"bytes", c.bytes()}};
+  json out{{"id", c.id()}, {"label", c.label()}, {"active", c.active()}, {"created_unix_ms", c.created_unix_ms()},
+           {"uploaded_unix_ms", c.uploaded_unix_ms()}, {"camera", c.camera()}, {"panel", c.panel()}, {"bytes", c.bytes()},
+           {"last_verification", nullptr}};
+  if (c.has_last_verification()) {
+    const auto& v = c.last_verification();
+    out["last_verification"] = {{"passed", v.passed()}, {"measurement_id", v.measurement_id()}, {"time_unix_ms", v.time_unix_ms()},
+                                {"radius_error_pct", v.radius_error_pct()}, {"residual_pv_um", v.residual_pv_um()},
+                                {"residual_rms_um", v.residual_rms_um()}};
+  }
+  return out;
 }
 
 void print_calibration(const pmd::v1::CalibrationInfo& c) {
@@ -615,6 +623,14 @@ void print_calibration(const pmd::v1::CalibrationInfo& c) {
   if (!c.camera().empty())
     std::cout << "    camera " << c.camera() << "  panel " << c.panel() << "  created " << time_text(c.created_unix_ms()) << "  uploaded "
               << time_text(c.uploaded_unix_ms()) << "  " << c.bytes() << " bytes\n";
+  if (c.has_last_verification()) {
+    const auto& v = c.last_verification();
+    char line[200];
+    std::snprintf(line, sizeof line, "    verified %s: %s (radius %+.4f %%, PV %.4f um, RMS %.4f um; measurement %lld)\n",
+                  time_text(v.time_unix_ms()).c_str(), v.passed() ? "PASS" : "NOT PASSED", v.radius_error_pct(), v.residual_pv_um(),
+                  v.residual_rms_um(), static_cast<long long>(v.measurement_id()));
+    std::cout << line;
+  }
 }
 
 int cmd_calibration_list(const Globals& g) {

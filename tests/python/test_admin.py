@@ -218,6 +218,13 @@ def test_verify_measures_the_reference_sphere_and_changes_no_calibration(tool):
         assert ended.state == measurements_pb2.MEASUREMENT_STATE_ABORTED, ended
         again = eng.calibration.verify(calibration_id=flat_id, radius_mm=500, aperture_mm=150, timeout=MEASURE_TIMEOUT_S)
         assert again.passed
+        # List tells each calibration's last verification (the aborted one is not one).
+        cals = listed(eng)
+        assert cals[flat_id].last_verification.measurement_id == again.measurement_id
+        assert cals[flat_id].last_verification.passed
+        assert cals[golden_id].last_verification.measurement_id == g.measurement_id
+        assert not cals[golden_id].last_verification.passed
+        assert list(cals[golden_id].last_verification.exceeded) == list(g.exceeded)
 
 
 def test_config_set_checks_writes_and_guards_the_revision(tool):

@@ -196,6 +196,7 @@ try:
     cal_id = json.loads(p.stdout)["calibration"]["id"] if p.returncode == 0 else ""
     p = run("calibrate", "list", *base)
     check(p.returncode == 0 and cal_id in p.stdout and "* sim-truth" in p.stdout, "calibrate list: " + p.stdout)
+    check("verified" in p.stdout and ": NOT PASSED (" in p.stdout, "calibrate list shows sim-truth's last verification, the out-of-tolerance one: " + p.stdout)
     p = run("calibrate", "activate", "f" * 64, *base)
     check(p.returncode == 1 and "NOT_FOUND" in p.stderr + p.stdout or "no calibration" in p.stderr, "activate unknown: " + p.stderr)
     p = run("calibrate", "upload", os.path.join(work, "none.json"), *base)
