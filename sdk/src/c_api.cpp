@@ -401,4 +401,42 @@ int pmd_recipe_put(pmd_client* c, const char* json, uint32_t* version_out) {
   });
 }
 
+int pmd_calibration_verify(pmd_client* c, const char* calibration_id, const pmd_sphere* sphere, int32_t timeout_ms,
+                           pmd_verification* out) {
+  return guarded([&]() -> int {
+    if (no_client(c) || sphere == nullptr || out == nullptr)
+      return set_error(PMD_E_INVALID_ARGUMENT, "client, sphere and out must not be NULL");
+    pmd::v1::VerifyCalibrationRequest req;
+    req.set_calibration_id(str(calibration_id));
+    req.set_radius_mm(sphere->radius_mm);
+    req.set_aperture_mm(sphere->aperture_mm);
+    req.set_nominal_z_mm(sphere->nominal_z_mm);
+    req.set_grid_mm(sphere->grid_mm);
+    req.set_edge_exclusion_mm(sphere->edge_exclusion_mm);
+    // 0: pmdd's default, as the struct's comment says (a tolerance of 0
+    // could never pass, so nothing is lost).
+    if (sphere->max_radius_error_pct != 0) req.set_max_radius_error_pct(sphere->max_radius_error_pct);
+    if (sphere->max_pv_um != 0) req.set_max_pv_um(sphere->max_pv_um);
+    if (sphere->max_rms_um != 0) req.set_max_rms_um(sphere->max_rms_um);
+    const auto timeout = timeout_ms > 0 ? std::chrono::milliseconds(timeout_ms) : std::chrono::milliseconds(900000);
+    auto r = c->client->verify_calibration(req, timeout);
+    if (!r.ok()) return set_error(r.error());
+    *out = pmd_verification{};
+    out->passed = r->passed() ? 1 : 0;
+    copy(out->calibration_id, r->calibration_id());
+    out->measurement_id = r->measurement_id();
+    out->nominal_radius_mm = r->nominal_radius_mm();
+    out->measured_radius_mm = r->measured_radius_mm();
+    out->radius_error_pct = r->radius_error_pct();
+    out->residual_pv_um = r->residual_pv_um();
+    out->residual_rms_um = r->residual_rms_um();
+    out->nodes = r->nodes();
+    std::string names;
+    for (const auto& e : r->exceeded()) names += (names.empty() ? "" : ",") + e;
+    copy(out->exceeded, names);
+    out->time_unix_ms = r->time_unix_ms();
+    return set_ok();
+  });
+}
+
 }  // extern "C"

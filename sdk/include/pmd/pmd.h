@@ -217,6 +217,37 @@ PMD_EXPORT int pmd_fetch_map_tiff(pmd_client* client, int64_t id, const char* na
  * unchanged. */
 PMD_EXPORT int pmd_recipe_put(pmd_client* client, const char* json, uint32_t* version_out);
 
+/* The reference sphere of a verification (docs/calibration.md step 5) and
+ * its tolerances. Zero-initialise it, then set radius_mm (> 0 concave,
+ * < 0 convex) and aperture_mm; every other 0 takes pmdd's default
+ * (tolerances 0.1 %, 0.48 um, 0.045 um; the recipe's grid and edge
+ * exclusion). */
+typedef struct pmd_sphere {
+  double radius_mm, aperture_mm, nominal_z_mm;
+  double grid_mm, edge_exclusion_mm;
+  double max_radius_error_pct, max_pv_um, max_rms_um;
+} pmd_sphere;
+
+typedef struct pmd_verification {
+  int passed;
+  char calibration_id[80];
+  int64_t measurement_id;  /* the stored measurement: its maps, sphere_residual among them */
+  double nominal_radius_mm, measured_radius_mm, radius_error_pct;
+  double residual_pv_um, residual_rms_um;
+  uint64_t nodes;
+  char exceeded[96];       /* the exceeded tolerances' names, comma-separated ("max_pv_um"); "" when passed */
+  int64_t time_unix_ms;
+} pmd_verification;
+
+/* Measures the reference sphere on the pins with a calibration
+ * (calibration_id NULL or "": the active one) and judges it (engineer).
+ * A whole measurement: waits up to timeout_ms (<= 0: 15 min), after which
+ * pmdd aborts it. PMD_OK whenever the measurement worked, also when the
+ * calibration did not pass (out->passed 0); a sphere out of range is
+ * PMD_E_INVALID_ARGUMENT with fault 410 naming the field. */
+PMD_EXPORT int pmd_calibration_verify(pmd_client* client, const char* calibration_id, const pmd_sphere* sphere,
+                                      int32_t timeout_ms, pmd_verification* out);
+
 #ifdef __cplusplus
 }
 #endif

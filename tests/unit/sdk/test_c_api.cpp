@@ -1,7 +1,8 @@
 // The C API (pmd.h) against a live pmdd: connect, info, status, start,
 // wait, the map's size asked first and then the map fetched into the
 // caller's buffer (equal to the C++ client's values), a TIFF into a buffer,
-// a recipe put, and the numbered errors with the thread's last error.
+// a recipe put, a calibration verification, and the numbered errors with
+// the thread's last error.
 // The C library only (no pmd::Client in this process): values are checked
 // against the result directory's files.
 #include <cmath>
@@ -141,6 +142,38 @@ TEST(SdkCApi, ConnectStartWaitAndFetchAMapIntoABuffer) {
   EXPECT_EQ(e.fault_code, 407u);
   EXPECT_EQ(pmd_abort(c, 0), PMD_OK);
   EXPECT_EQ(pmd_reset_error(c), PMD_OK);
+
+  // A verification on the simulator's own geometry: the issue 4 targets
+  // (0.1 %, 0.48 um PV, 0.045 um RMS) are pmdd's defaults and must hold;
+  // a tolerance no measurement meets is an answer with its name; a bad
+  // sphere is refused with fault 410 naming the field.
+  pmd_sphere sphere{};
+  sphere.radius_mm = 500;
+  sphere.aperture_mm = 150;
+  pmd_verification v{};
+  ASSERT_EQ(pmd_calibration_verify(c, nullptr, &sphere, 0, &v), PMD_OK) << pmd_last_error_message();
+  EXPECT_EQ(v.passed, 1) << v.exceeded;
+  EXPECT_STREQ(v.calibration_id, "sim-truth");
+  EXPECT_LE(std::abs(v.radius_error_pct), 0.1);
+  EXPECT_LE(v.residual_pv_um, 0.48);
+  EXPECT_LE(v.residual_rms_um, 0.045);
+  EXPECT_STREQ(v.exceeded, "");
+  EXPECT_GT(v.measurement_id, id);
+  ASSERT_EQ(pmd_get_measurement(c, v.measurement_id, &m), PMD_OK);
+  EXPECT_STREQ(m.wafer_id, "reference-sphere");
+  EXPECT_EQ(m.judgement, 2);
+  sphere.max_pv_um = 1e-6;
+  ASSERT_EQ(pmd_calibration_verify(c, "", &sphere, 0, &v), PMD_OK) << pmd_last_error_message();
+  EXPECT_EQ(v.passed, 0);
+  EXPECT_STREQ(v.exceeded, "max_pv_um");
+  sphere.max_pv_um = 0;
+  sphere.aperture_mm = 5000;
+  EXPECT_EQ(pmd_calibration_verify(c, nullptr, &sphere, 0, &v), PMD_E_INVALID_ARGUMENT);
+  ASSERT_EQ(pmd_last_error(&e), PMD_OK);
+  EXPECT_EQ(e.fault_code, 410u);
+  EXPECT_STREQ(e.field, "aperture_mm");
+  EXPECT_EQ(pmd_calibration_verify(c, nullptr, nullptr, 0, &v), PMD_E_INVALID_ARGUMENT);
+
   pmd_close(c);
   pmd_close(nullptr);
 
