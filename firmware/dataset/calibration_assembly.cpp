@@ -50,6 +50,7 @@ nlohmann::json joint_json(const JointCalibration& j) {
           {"board_rms_px", j.board_rms_px},
           {"board_views", j.board_poses.size()},
           {"iterations", j.summary.iterations},
+          {"sag_rounds", j.sag_rounds},
           {"converged", j.summary.converged},
           {"residuals", j.summary.residuals},
           {"time_s", j.summary.time_s}};

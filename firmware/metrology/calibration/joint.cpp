@@ -374,6 +374,24 @@ Expected<JointCalibration> refine_jointly(const CameraCalibration& cam, const Sc
   return out;
 }
 
+namespace {
+
+// How far apart two screen models put the panel's pixels (camera frame,
+// pose and sag together), RMS over a 17 x 11 grid of the panel.
+double screen_points_rms_mm(const ScreenModel& a, const ScreenModel& b) {
+  double ss = 0;
+  int n = 0;
+  for (int j = 0; j <= 10; ++j)
+    for (int i = 0; i <= 16; ++i) {
+      const double u = (a.width_px - 1.0) * i / 16.0, v = (a.height_px - 1.0) * j / 10.0;
+      ss += (screen_point_camera(a, u, v) - screen_point_camera(b, u, v)).squaredNorm();
+      ++n;
+    }
+  return std::sqrt(ss / n);
+}
+
+}  // namespace
+
 void adopt_joint(ScreenCalibration& cal, const JointCalibration& joint, std::span<const PoseObservations> poses) {
   cal.camera = joint.camera;
   cal.screen = joint.screen;
@@ -409,6 +427,26 @@ Expected<ScreenCalibration> calibrate_screen_jointly(const CameraCalibration& bo
     sag.initial_screen = joint.screen;
     sag.initial_mirrors = joint.mirrors;
     PMD_TRY_ASSIGN(ScreenCalibration s, calibrate_screen(joint.camera, panel, poses, sag));
+    int rounds = 1;
+    // A sag soaks up what the intrinsics lack and the intrinsics what the
+    // sag lacks: alternate (the joint refinement holding the sag, the sag
+    // fit holding the camera) until the screen's points stop moving.
+    joint.sag_rounds = 1;
+    // Later rounds refit the sag model the first one selected (BIC), not
+    // every candidate again.
+    sag.select_sag_degree = false;
+    sag.sag.degree = std::max(s.sag_degree, 2);
+    sag.sag_rounds = 1;
+    while (s.screen.sag && rounds < joint_options.max_sag_rounds) {
+      const ScreenModel before = s.screen;
+      PMD_TRY_ASSIGN(joint, refine_jointly(board, s.screen, s.mirrors, s.bundle.uncertainty.sigma0, poses, joint_options));
+      sag.initial_screen = joint.screen;
+      sag.initial_mirrors = joint.mirrors;
+      PMD_TRY_ASSIGN(s, calibrate_screen(joint.camera, panel, poses, sag));
+      ++rounds;
+      joint.sag_rounds = rounds;
+      if (screen_points_rms_mm(before, s.screen) < joint_options.sag_rounds_tolerance_mm) break;
+    }
     BundleUncertainty& u = s.bundle.uncertainty;
     const JointUncertainty& ju = joint.uncertainty;
     u.screen_rotation_deg = u.screen_rotation_deg.cwiseMax(ju.screen_rotation_deg);

@@ -52,6 +52,11 @@ struct JointOptions {
   bool fix_tangential = false;
   int max_iterations = 100;
   int num_threads = 1;
+  // calibrate_screen_jointly with a sag: rounds of (sag fit, joint
+  // refinement holding it) until the panel's points move less than this
+  // between rounds, at most max_sag_rounds sag fits.
+  int max_sag_rounds = 20;
+  double sag_rounds_tolerance_mm = 0.002;
   double rank_tolerance = 1e-12;
 };
 
@@ -74,6 +79,7 @@ struct JointCalibration {
   std::vector<PoseResiduals> residuals;            // per mirror pose, mm on the screen
   JointUncertainty uncertainty;
   BundleSummary summary;
+  int sag_rounds = 0;  // calibrate_screen_jointly: sag fits made (0: none, the panel is flat or --no-sag)
 };
 
 // Starts from a camera calibration (its intrinsics, corners and board
@@ -96,9 +102,12 @@ void adopt_joint(ScreenCalibration& cal, const JointCalibration& joint, std::spa
 // Steps 2-3 with the intrinsics refined: the screen adjusted without a sag
 // through the board intrinsics, then refine_jointly, then (with
 // options.fit_sag) the sag fitted with the refined camera held, started
-// from the joint poses. Why this order: a sag fitted first soaks up the
-// board intrinsics' error (0.35 mm PV on a flat panel in Cli.Joint*), and a
-// joint refinement holding that sag makes the screen worse, not better.
+// from the joint poses; while a sag is selected, rounds of the joint
+// refinement holding it and the sag fit holding the camera (JointOptions).
+// Why this order: a sag fitted first soaks up the board intrinsics' error
+// (0.35 mm PV on a flat panel in Cli.Joint*), and a joint refinement
+// holding that sag makes the screen worse, not better; one round on a
+// sagging panel leaves the intrinsics holding part of the sag.
 // The result has adopted the joint refinement (adopt_joint); where the sag
 // adjustment ran after it, each 1-sigma of the screen and mirrors is the
 // larger of the two (the sag adjustment holds the intrinsics and so does

@@ -4,7 +4,9 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <cmath>
 #include <cstdio>
+#include <limits>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -92,6 +94,14 @@ class Cli : public ::testing::Test {
       sim::Scene s = mirror_scene(rig, specs[static_cast<std::size_t>(k)]);
       s.render.seed = 20 + static_cast<std::uint64_t>(k);
       ASSERT_TRUE(write_scene_dataset(s, root_ / ("pose" + std::to_string(k))).ok());
+    }
+    // The same four poses in front of a panel that sags 0.5 mm PV (Fig. 19's shape).
+    sim::Scene sagging = rig;
+    sagging.screen.sag = injected_sag(rig.screen, 0.5);
+    for (int k = 0; k < 4; ++k) {
+      sim::Scene s = mirror_scene(sagging, specs[static_cast<std::size_t>(k)]);
+      s.render.seed = 40 + static_cast<std::uint64_t>(k);
+      ASSERT_TRUE(write_scene_dataset(s, root_ / ("sag" + std::to_string(k))).ok());
     }
     sim::Scene flat = rig;
     flat.surface = std::make_shared<sim::Plane>(10.0, 0.0, 0.0);
@@ -267,6 +277,80 @@ TEST_F(Cli, JointRefinementThroughCameraJsonViews) {
   EXPECT_EQ(r.code, 2);
   EXPECT_NE(r.err.find("--joint"), std::string::npos) << r.err;
   EXPECT_FALSE(fs::exists(out));
+}
+
+// --joint in front of a panel that sags (0.5 mm PV): the joint step runs
+// without a sag, then rounds of the sag fit holding the refined camera and
+// the joint refinement holding the sag. Measured against the screen
+// through the board intrinsics (with its own sag fit).
+TEST_F(Cli, JointRefinementOnASaggingPanel) {
+  const fs::path d = root_ / "run_joint_sag";
+  fs::create_directories(d);
+  LabRun r = pmd_lab("calibrate camera --board 9x6 --square-mm 25 --out " + (d / "camera.json").string() + boards(), d);
+  ASSERT_EQ(r.code, 0) << r.err;
+  const std::string poses = " --pose " + p("sag0") + " --pose " + p("sag1") + " --pose " + p("sag2") + " --pose " +
+                            p("sag3") + " --stride 4 --camera " + (d / "camera.json").string();
+  r = pmd_lab("calibrate screen" + poses + " --out " + (d / "board.json").string(), d);
+  ASSERT_EQ(r.code, 0) << r.err;
+  r = pmd_lab("calibrate screen" + poses + " --joint --out " + (d / "joint.json").string(), d);
+  ASSERT_EQ(r.code, 0) << r.err;
+  std::printf("%s", r.out.c_str());
+  auto b = read_calibration_file(d / "board.json");
+  auto j = read_calibration_file(d / "joint.json");
+  ASSERT_TRUE(b.ok() && j.ok());
+  const sim::Scene rig = small_rig();
+  const RayAlignment ab = align_rays(b->camera, rig.camera), aj = align_rays(j->camera, rig.camera);
+  const double tb = (ab.R * b->screen.t_sc - rig.screen.t_sc).norm();
+  const double tj = (aj.R * j->screen.t_sc - rig.screen.t_sc).norm();
+  const SagGrid truth = injected_sag(rig.screen, 0.5);
+  // The fitted sag against the truth at the truth's nodes, over the middle
+  // of the panel (the poses see its centre; the rim is extrapolated).
+  auto sag_rms = [&](const CalibrationFile& c) {
+    if (!c.screen.sag) return std::numeric_limits<double>::infinity();
+    double ss = 0, mean = 0;
+    std::vector<double> dz;
+    for (int jj = truth.ny / 4; jj <= 3 * truth.ny / 4; ++jj)
+      for (int ii = truth.nx / 4; ii <= 3 * truth.nx / 4; ++ii) {
+        const double u = truth.u0 + ii * truth.du, v = truth.v0 + jj * truth.dv;
+        dz.push_back(c.screen.sag->at(u, v) - truth.z_mm[static_cast<std::size_t>(jj * truth.nx + ii)]);
+      }
+    for (double z : dz) mean += z / static_cast<double>(dz.size());
+    for (double z : dz) ss += (z - mean) * (z - mean);  // a constant offset is the screen's distance, not its shape
+    return std::sqrt(ss / static_cast<double>(dz.size()));
+  };
+  const double sb = sag_rms(*b), sj = sag_rms(*j);
+  // What a measurement uses: where each screen pixel is in the camera frame
+  // (pose and sag together, so a tilt the sag fit leaves to the pose does
+  // not count twice), compared in the truth's frame over the middle of the panel.
+  sim::Scene sagging = rig;
+  sagging.screen.sag = truth;
+  auto point_rms = [&](const CalibrationFile& c, const RayAlignment& a) {
+    double ss = 0;
+    int n = 0;
+    for (int jj = truth.ny / 4; jj <= 3 * truth.ny / 4; ++jj)
+      for (int ii = truth.nx / 4; ii <= 3 * truth.nx / 4; ++ii) {
+        const double u = truth.u0 + ii * truth.du, v = truth.v0 + jj * truth.dv;
+        ss += (a.R * screen_point_camera(c.screen, u, v) - screen_point_camera(sagging.screen, u, v)).squaredNorm();
+        ++n;
+      }
+    return std::sqrt(ss / n);
+  };
+  const double pb = point_rms(*b, ab), pj = point_rms(*j, aj);
+  std::printf("screen points %.4f mm RMS from the truth through the board intrinsics, %.4f mm after the joint refinement "
+              "(%d sag rounds)\n",
+              pb, pj, j->method.at("joint").at("sag_rounds").get<int>());
+  std::printf("480x300, 10 boards, 4 poses, panel sag 0.5 mm PV: screen t %.4f mm off through the board intrinsics "
+              "(sag %.4f mm RMS from the truth), %.4f mm after the joint refinement (1-sigma %.4f mm; sag %.4f mm RMS); "
+              "rays %.4f -> %.4f px RMS\n",
+              tb, sb, tj, j->screen_translation_std_mm.norm(), sj, ab.rms_px, aj.rms_px);
+  // The screen translation alone is no measure here: the sag fit leaves
+  // its plane part to the pose (t differs by that gauge, not by an error).
+  // The panel's points are what a measurement uses; the 0.05 mm
+  // target for the screen translation applies to them.
+  EXPECT_LT(pj, pb);
+  EXPECT_LT(pj, 0.05);
+  EXPECT_LT(aj.rms_px, ab.rms_px);
+  EXPECT_LT(sj, sb);
 }
 
 TEST_F(Cli, BadInputIsRefusedWithOneLineAndNoFile) {
