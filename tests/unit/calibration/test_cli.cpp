@@ -288,8 +288,15 @@ TEST_F(Cli, JointRefinementOnASaggingPanel) {
   fs::create_directories(d);
   LabRun r = pmd_lab("calibrate camera --board 9x6 --square-mm 25 --out " + (d / "camera.json").string() + boards(), d);
   ASSERT_EQ(r.code, 0) << r.err;
+#ifdef __SANITIZE_ADDRESS__
+  // Sixteen rounds of two adjustments take many minutes under ASan: there
+  // every 8th pixel, the same code path on a quarter of the data.
+  const std::string stride = " --stride 8";
+#else
+  const std::string stride = " --stride 4";
+#endif
   const std::string poses = " --pose " + p("sag0") + " --pose " + p("sag1") + " --pose " + p("sag2") + " --pose " +
-                            p("sag3") + " --stride 4 --camera " + (d / "camera.json").string();
+                            p("sag3") + stride + " --camera " + (d / "camera.json").string();
   r = pmd_lab("calibrate screen" + poses + " --out " + (d / "board.json").string(), d);
   ASSERT_EQ(r.code, 0) << r.err;
   r = pmd_lab("calibrate screen" + poses + " --joint --out " + (d / "joint.json").string(), d);
