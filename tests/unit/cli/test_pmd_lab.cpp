@@ -132,6 +132,21 @@ TEST_F(PmdLab, SimulatedDatasetDecodes) {
   EXPECT_EQ(summary["stats"]["order_errors"], 0);
 }
 
+// A measurement dataset in which nothing reflects (the wafer is missing):
+// process refuses it in one line that names the dataset's dataset.json and
+// the field, and writes nothing.
+TEST_F(PmdLab, ProcessOfADatasetWithNothingDecodedNamesItsDatasetJson) {
+  std::ofstream(dir_ / "scene.json") << R"({"wafer": {"diameter_mm": 200.0}, "reflectance": 0.0,
+    "surface": {"type": "sphere", "radius_mm": 100000.0}})";
+  const Outcome s = run("simulate " + (dir_ / "scene.json").string() + " --out " + (dir_ / "dark").string());
+  ASSERT_EQ(s.status, 0) << s.err;
+  const Outcome r = run("process " + (dir_ / "dark").string() + " --out " + (dir_ / "out").string());
+  EXPECT_EQ(r.status, 2) << r.err;
+  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+  EXPECT_NE(r.err.find((dir_ / "dark" / "dataset.json").string() + ": frames: no pixel decoded"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(dir_ / "out"));
+}
+
 TEST_F(PmdLab, MissingDataset) {
   fs::remove_all(dir_ / "ds");
   expect_bad_input((dir_ / "ds").string());
