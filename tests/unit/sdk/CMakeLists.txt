@@ -8,6 +8,10 @@
 pmd_add_test(test_sdk test_sdk.cpp)
 target_link_libraries(test_sdk PRIVATE pmd_sdk pmd_dataset)
 target_compile_definitions(test_sdk PRIVATE PMD_PMDD="$<TARGET_FILE:pmdd>")
+# The C++ client's fetch retries against a fake server that loses streams,
+# corrupts chunks and changes the object (no pmdd).
+pmd_add_test(test_sdk_faults test_sdk_faults.cpp)
+target_link_libraries(test_sdk_faults PRIVATE pmd_sdk)
 pmd_add_test(test_sdk_c test_c_api.cpp)
 target_link_libraries(test_sdk_c PRIVATE pmd_sdk_c pmd_dataset)
 target_compile_definitions(test_sdk_c PRIVATE PMD_PMDD="$<TARGET_FILE:pmdd>")
