@@ -11,37 +11,19 @@ frames (--wait, the same height.tif) and without (1, 409).
 import json
 import os
 import shutil
-import signal
-import subprocess
 import sys
-import tempfile
 import time
 
-PMDCTL = sys.argv[1]
-PMDD = os.environ.get("PMD_SDK_TEST_PMDD") or sys.argv[2]
-failures = []
+from pmdctl_checks import Checks, Pmdd
 
+CHECKS = Checks(sys.argv)
+check, run = CHECKS.check, CHECKS.run
+failures = CHECKS.failures
 
-def check(cond, what):
-    if not cond:
-        failures.append(what)
-        print("FAIL:", what, flush=True)
-
-
-def run(*args, env=None):
-    p = subprocess.run([PMDCTL, *args], capture_output=True, text=True, timeout=240, env=env)
-    print("$ pmdctl", " ".join(args), "->", p.returncode, flush=True)
-    return p
-
-
-work = tempfile.mkdtemp(prefix="pmdctl-", dir="/tmp")
-state = os.path.join(work, "state")
+daemon = Pmdd(CHECKS, '{"plc": false, "api": {"tcp": ""}}', "pmdctl-")
+work, state = daemon.work, daemon.state
 sock = os.path.join(state, "pmdd.sock")
-config = os.path.join(work, "config.json")
-with open(config, "w") as f:
-    f.write('{"plc": false, "api": {"tcp": ""}}')
-log = open(os.path.join(work, "pmdd.log"), "w")
-pmdd = subprocess.Popen([PMDD, "--config", config, "--state-dir", state], stdout=log, stderr=subprocess.STDOUT)
+pmdd = daemon.proc
 try:
     base = ["--socket", sock]
     deadline = time.time() + 30
@@ -208,14 +190,7 @@ try:
     p = run("--help")
     check(p.returncode == 0 and "measure" in p.stdout, "--help")
 finally:
-    pmdd.send_signal(signal.SIGTERM)
-    try:
-        rc = pmdd.wait(timeout=15)
-        check(rc == 0, "pmdd ended on SIGTERM with 0, got %s" % rc)
-    except subprocess.TimeoutExpired:
-        pmdd.kill()
-        check(False, "pmdd ended on SIGTERM")
-    log.close()
+    daemon.stop()
 
 p = run("status", "--socket", sock)
 check(p.returncode == 3 and "cannot connect" in p.stderr, "no daemon: exit 3: " + p.stderr)
@@ -224,7 +199,7 @@ check(p.returncode == 3, "no daemon on TCP: exit 3, got %d" % p.returncode)
 
 if failures:
     print("\n%d failed; pmdd's log:" % len(failures))
-    print(open(os.path.join(work, "pmdd.log")).read()[-4000:])
+    print(daemon.log_tail())
     sys.exit(1)
 shutil.rmtree(work, ignore_errors=True)
 print("all pmdctl checks passed")

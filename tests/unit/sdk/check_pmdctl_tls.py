@@ -13,34 +13,22 @@ import re
 import shutil
 import subprocess
 import sys
-import tempfile
 import time
 
-PMDCTL = sys.argv[1]
-PMDD = os.environ.get("PMD_SDK_TEST_PMDD") or sys.argv[2]
-failures = []
+from pmdctl_checks import Checks, Pmdd
 
-
-def check(cond, what):
-    if not cond:
-        failures.append(what)
-        print("FAIL:", what, flush=True)
+CHECKS = Checks(sys.argv)
+check = CHECKS.check
+failures = CHECKS.failures
 
 
 def run(*args):
-    p = subprocess.run([PMDCTL, *args], capture_output=True, text=True, timeout=60)
-    print("$ pmdctl", " ".join(args), "->", p.returncode, flush=True)
-    return p
+    return CHECKS.run(*args, timeout=60)
 
 
-work = tempfile.mkdtemp(prefix="pmdctl-tls-", dir="/tmp")
-state = os.path.join(work, "state")
-config = os.path.join(work, "config.json")
-with open(config, "w") as f:
-    f.write('{"plc": false, "api": {"tcp": "127.0.0.1:0", "tls": true}}')
-log_path = os.path.join(work, "pmdd.log")
-log = open(log_path, "w")
-pmdd = subprocess.Popen([PMDD, "--config", config, "--state-dir", state], stdout=log, stderr=subprocess.STDOUT)
+daemon = Pmdd(CHECKS, '{"plc": false, "api": {"tcp": "127.0.0.1:0", "tls": true}}', "pmdctl-tls-")
+work, state, log_path = daemon.work, daemon.state, daemon.log_path
+pmdd = daemon.proc
 try:
     port, fingerprint = None, None
     deadline = time.time() + 30
@@ -79,12 +67,7 @@ try:
     p = run("status", "--tls-cert", cert, "--socket", os.path.join(state, "pmdd.sock"))
     check(p.returncode == 2, "--tls-cert without --host: usage (2), got %d" % p.returncode)
 finally:
-    pmdd.terminate()
-    try:
-        pmdd.wait(timeout=15)
-    except subprocess.TimeoutExpired:
-        pmdd.kill()
-    log.close()
+    daemon.stop(expect_clean=False)
     if failures:
         print(open(log_path).read())
     shutil.rmtree(work, ignore_errors=True)
