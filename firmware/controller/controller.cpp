@@ -877,7 +877,10 @@ void Controller::run_processing(Job& job) {
   if (cancel_) return fail(job, fault(Fault::kAbortedByOperator, Error{ErrorCode::kInvalidArgument, "processing", "aborted before processing"}));
   publish_progress(job.id, 80, "decode and reconstruct");
   const Recipe& r = job.recipe;
-  const ProcessOptions o = process_options(r);
+  ProcessOptions o = process_options(r);
+  // A reference sphere's apex is where the integration is anchored: its
+  // height over the support plane is known, as a wafer's support is.
+  if (job.sphere) o.seed_z_mm = job.sphere->apex_z_mm;
   if (Status s = validate(o); !s.ok()) return fail(job, fault(Fault::kRecipeInvalid, s.error()));
   if (job.frames_dataset) {
     // What the new result's dataset.json says of its (linked) frames.

@@ -178,9 +178,12 @@ def test_verify_measures_the_reference_sphere_and_changes_no_calibration(tool):
         assert residual.unit == "um"
         pv = float(numpy.nanmax(residual.values) - numpy.nanmin(residual.values))
         assert abs(pv - v.residual_pv_um) <= 1e-3 * max(v.residual_pv_um, 1e-3), (pv, v.residual_pv_um)
-        # A convex sphere (radius < 0, DESIGN.md's sign) of another size.
-        x = eng.calibration.verify(calibration_id=flat_id, radius_mm=-800, aperture_mm=120, timeout=MEASURE_TIMEOUT_S)
+        # A convex sphere (radius < 0, DESIGN.md's sign) of another size, its
+        # apex 4 mm above the support plane (where the reconstruction is anchored).
+        x = eng.calibration.verify(calibration_id=flat_id, radius_mm=-800, aperture_mm=120, nominal_z_mm=4.0,
+                                   timeout=MEASURE_TIMEOUT_S)
         assert x.passed and x.measured_radius_mm < 0, json.loads(x.verification_json)["measured"]
+        assert json.loads(eng.measurements.summary(x.measurement_id)["summary_json"])["options"]["seed_mm"][2] == 4.0
 
         # The active calibration (empty id): its sag that the panel lacks shows.
         g = eng.calibration.verify(radius_mm=500, aperture_mm=150, timeout=MEASURE_TIMEOUT_S)
