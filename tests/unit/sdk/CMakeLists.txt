@@ -33,7 +33,11 @@ set_tests_properties(sdk_pmdctl_tls PROPERTIES TIMEOUT 120 ENVIRONMENT "PYTHONDO
 # examples configured and built out of tree with find_package(PmdSdk) (and
 # the C one with pkg-config), run against a pmdd the script starts: what
 # an equipment vendor does (as tests/install does for the pmd package).
+# A sanitized build's SDK is sanitized too: the examples are built with the
+# same -fsanitize flags, as an application linking it would be.
+string(REGEX MATCHALL "-fsanitize=[^ ]+" PMD_SDK_SANITIZE "${CMAKE_CXX_FLAGS}")
+list(JOIN PMD_SDK_SANITIZE " " PMD_SDK_SANITIZE)
 add_test(NAME sdk_install_examples
          COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/check_sdk_install.sh ${PROJECT_BINARY_DIR} ${CMAKE_CURRENT_BINARY_DIR}/install-work
-                 ${CMAKE_C_COMPILER} ${CMAKE_CXX_COMPILER} $<TARGET_FILE:pmdd>)
+                 ${CMAKE_C_COMPILER} ${CMAKE_CXX_COMPILER} $<TARGET_FILE:pmdd> "${PMD_SDK_SANITIZE}")
 set_tests_properties(sdk_install_examples PROPERTIES TIMEOUT 600 COST 300)  # started early (tests/fuzz: COST)

@@ -1,12 +1,14 @@
 #!/usr/bin/env bash
-# check_sdk_install.sh BUILD_DIR WORK_DIR CC CXX PMDD
+# check_sdk_install.sh BUILD_DIR WORK_DIR CC CXX PMDD [SANITIZE_FLAGS]
 # The SDK as an equipment vendor gets it: `cmake --install --component sdk`
 # into a scratch prefix; the installed examples configured and built out of
 # tree with find_package(PmdSdk), the C example once more with pkg-config
 # (pmd-sdk-c); then both run against a pmdd started here (state under
 # /tmp, no TCP, stopped with SIGTERM). PMD_SDK_TEST_PMDD overrides PMDD.
+# SANITIZE_FLAGS: the build's -fsanitize flags (the asan preset), which an
+# application linking a sanitized SDK needs as well.
 set -euo pipefail
-build=$1 work=$2 cc=$3 cxx=$4 pmdd=${PMD_SDK_TEST_PMDD:-$5}
+build=$1 work=$2 cc=$3 cxx=$4 pmdd=${PMD_SDK_TEST_PMDD:-$5} san=${6:-}
 rm -rf "$work"
 prefix=$work/prefix
 cmake --install "$build" --component sdk --prefix "$prefix" >/dev/null
@@ -20,13 +22,14 @@ examples=$(find "$prefix" -type d -name sdk-examples | head -1)
 test -f "$examples/CMakeLists.txt" || { echo "examples not installed" >&2; exit 1; }
 
 cmake -S "$examples" -B "$work/examples" -G Ninja -DCMAKE_BUILD_TYPE=Release \
-      -DCMAKE_C_COMPILER="$cc" -DCMAKE_CXX_COMPILER="$cxx" -DCMAKE_PREFIX_PATH="$prefix" >"$work/configure.log" 2>&1 ||
+      -DCMAKE_C_COMPILER="$cc" -DCMAKE_CXX_COMPILER="$cxx" -DCMAKE_PREFIX_PATH="$prefix" \
+      -DCMAKE_C_FLAGS="$san" -DCMAKE_CXX_FLAGS="$san" -DCMAKE_EXE_LINKER_FLAGS="$san" >"$work/configure.log" 2>&1 ||
   { cat "$work/configure.log" >&2; exit 1; }
 cmake --build "$work/examples" -j2 >"$work/build.log" 2>&1 || { cat "$work/build.log" >&2; exit 1; }
 
 # pkg-config: the C example with pmd-sdk-c; pmd-sdk resolves its requirements.
 export PKG_CONFIG_PATH=$libdir/pkgconfig
-"$cc" -std=c99 -o "$work/pmd_example_c_pc" "$examples/c/measure.c" $(pkg-config --cflags --libs pmd-sdk-c) -lm \
+"$cc" -std=c99 $san -o "$work/pmd_example_c_pc" "$examples/c/measure.c" $(pkg-config --cflags --libs pmd-sdk-c) -lm \
       -Wl,-rpath,"$libdir"
 pkg-config --cflags --libs pmd-sdk >/dev/null
 case "$(pkg-config --variable=includedir pmd-sdk)" in
