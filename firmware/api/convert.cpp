@@ -157,6 +157,7 @@ grpc::Status status(const Error& e) {
     case ErrorCode::kNoSpace: c = grpc::StatusCode::RESOURCE_EXHAUSTED; break;
     case ErrorCode::kTimeout: c = grpc::StatusCode::DEADLINE_EXCEEDED; break;
     case ErrorCode::kBusy: c = grpc::StatusCode::FAILED_PRECONDITION; break;
+    case ErrorCode::kCancelled: c = grpc::StatusCode::CANCELLED; break;
     case ErrorCode::kDeviceLost: c = grpc::StatusCode::UNAVAILABLE; break;
     case ErrorCode::kFormat: c = grpc::StatusCode::DATA_LOSS; break;
     default: break;

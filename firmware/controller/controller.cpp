@@ -882,6 +882,12 @@ void Controller::run_processing(Job& job) {
   // height over the support plane is known, as a wafer's support is.
   if (job.sphere) o.seed_z_mm = job.sphere->apex_z_mm;
   if (Status s = validate(o); !s.ok()) return fail(job, fault(Fault::kRecipeInvalid, s.error()));
+  // Each RC round is a checkpoint: its progress, and an abort stops the
+  // reconstruction there rather than after the last round.
+  o.on_round = [this, id = job.id, n = o.iterations](const RcRound& round) {
+    publish_progress(id, 80.0 + 15.0 * round.round / n, "reconstruct, round " + std::to_string(round.round) + "/" + std::to_string(n));
+    return !cancel_;
+  };
   if (job.frames_dataset) {
     // What the new result's dataset.json says of its (linked) frames.
     job.capture.bit_depth = job.frames_dataset->bit_depth;
@@ -916,6 +922,10 @@ void Controller::run_processing(Job& job) {
       decoded = std::move(*d);
     }
     auto m = process_decoded(*decoded, job.camera, job.screen, o, job.cache);
+    if (!m.ok() && m.error().code == ErrorCode::kCancelled) {
+      std::lock_guard lock(mu_);
+      return fault(stopping_ ? Fault::kAbortedByShutdown : Fault::kAbortedByOperator, m.error());
+    }
     if (!m.ok()) return fault(Fault::kReconstructionFailed, m.error());
     return std::move(*m);
   }();

@@ -65,6 +65,7 @@ Expected<MeasurementResult> process_decoded_unguarded(const DecodeResult& decode
   rc.seed_x_mm = o.seed_x_mm;
   rc.seed_y_mm = o.seed_y_mm;
   rc.seed_z_mm = o.seed_z_mm;
+  rc.on_round = o.on_round;
   PMD_TRY_ASSIGN(RcResult r, reconstruct_rc({&decoded.u, &decoded.v}, camera, screen, rc, cache));
   m.reconstruct_s = seconds_since(t0);
   m.grid = rc.grid;

@@ -3,6 +3,7 @@
 // the metrology modules, shared by pmd-lab and pmdd; no file I/O.
 #pragma once
 
+#include <functional>
 #include <span>
 #include <string>
 #include <vector>
@@ -35,6 +36,9 @@ struct ProcessOptions {
   // Bow/warp reference rules (search along the circle, centre fit); the
   // diameter and edge exclusion come from the fields above.
   BowWarpOptions bow_warp;
+  // Called after each RC round (RcOptions::on_round): false stops
+  // process_decoded with kCancelled.
+  std::function<bool(const RcRound&)> on_round;
 };
 
 // Bounds every size first: diameter <= limits::kMaxDiameterMm, grid_mm

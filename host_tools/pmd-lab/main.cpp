@@ -15,6 +15,7 @@ int exit_code(const Error& e) {
     case ErrorCode::kTimeout:
     case ErrorCode::kDeviceLost:
     case ErrorCode::kBusy:
+    case ErrorCode::kCancelled:
     case ErrorCode::kInternal:
       return 1;
     case ErrorCode::kOutOfTolerance:

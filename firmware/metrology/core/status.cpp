@@ -15,6 +15,7 @@ const char* to_string(ErrorCode code) {
     case ErrorCode::kTimeout: return "timeout";
     case ErrorCode::kDeviceLost: return "device lost";
     case ErrorCode::kBusy: return "busy";
+    case ErrorCode::kCancelled: return "cancelled";
     case ErrorCode::kInternal: return "internal error";
   }
   return "unknown";

@@ -23,6 +23,7 @@ enum class ErrorCode {
   kTimeout,          // a device or peer did not answer in the time allowed
   kDeviceLost,       // a device that was open went away (unplugged, link down, process gone)
   kBusy,             // a device is held by someone else (DRM master, an exclusive camera)
+  kCancelled,        // the caller asked the work to stop (an operator's abort) and it did
   kInternal,
 };
 

@@ -145,6 +145,8 @@ Expected<RcResult> reconstruct_rc(const ScreenCoordinates& uv, const CameraModel
     r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     res.rounds.push_back(r);
     res.integration = rep;
+    if (o.on_round && !o.on_round(r))
+      return Error{ErrorCode::kCancelled, "rounds", "stopped on request after round " + std::to_string(round)};
     if (max_change < o.tolerance_mm) {
       res.converged = true;
       break;

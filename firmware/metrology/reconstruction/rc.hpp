@@ -12,6 +12,7 @@
 // factorization is reused (IntegrationCache).
 #pragma once
 
+#include <functional>
 #include <vector>
 
 #include "metrology/core/grid.hpp"
@@ -28,6 +29,8 @@ struct ScreenCoordinates {
   const Image<float>* v = nullptr;
 };
 
+struct RcRound;
+
 struct RcOptions {
   Grid grid;                   // where heights are reconstructed (world frame, mm)
   double aperture_mm = 300.0;  // diameter of the disc (centred at the origin) to reconstruct
@@ -41,6 +44,10 @@ struct RcOptions {
   // later rounds keep the same mask. 0.5 px covers the move from the seed
   // plane to a 200 um bow at 0.25 mm per pixel (docs/decisions.md).
   double mask_margin_px = 0.5;
+  // After each round (its number, change and time): a daemon's progress
+  // and its abort. Returning false stops the reconstruction with
+  // kCancelled, naming the round (field "rounds").
+  std::function<bool(const RcRound&)> on_round;
 
   static RcOptions for_wafer(double diameter_mm, double spacing_mm) {
     RcOptions o;

@@ -209,6 +209,33 @@ TEST_F(SimToolController, AbortLeavesTheToolReady) {
   EXPECT_FALSE(*world()->output("vacuum"));
 }
 
+// An abort while the wafer is being reconstructed stops it at the next RC
+// round (issue 10 item 3: cancellation at the natural checkpoints), not
+// after the last: the measurement is aborted (601) with the round named,
+// nothing of it is stored, and the tool measures again.
+TEST_F(SimToolController, AbortDuringTheReconstructionStopsAtTheNextRound) {
+  auto events = controller_->subscribe(4096);
+  StartRequest r;
+  r.wafer_id = "sim-300-80";
+  const StartOutcome s = controller_->start(r);
+  ASSERT_TRUE(s.ok());
+  bool seen = false;
+  for (int i = 0; i < 3000 && !seen; ++i) {
+    auto e = events->next(100ms);
+    seen = e && e->type == Event::Type::kProgress && e->step.rfind("reconstruct, round 1/", 0) == 0;
+  }
+  ASSERT_TRUE(seen) << "no progress event of the first RC round";
+  must(controller_->abort(), "abort");
+  const MeasurementRecord m = must(controller_->wait(s.id, 120000ms), "wait");
+  EXPECT_EQ(m.state, "aborted");
+  EXPECT_EQ(m.error_code, code(Fault::kAbortedByOperator));
+  EXPECT_NE(m.error_message.find("stopped on request after round"), std::string::npos) << m.error_message;
+  EXPECT_FALSE(fs::exists(controller_->store().result_dir(s.id) / "summary.json"));
+  EXPECT_EQ(controller_->status().state, State::kReady);
+  const MeasurementRecord again = measure("sim-300-80", MeasurementKind::kSingle);
+  EXPECT_EQ(again.state, "done") << again.error_message;
+}
+
 std::string file_bytes(const fs::path& p) { return must(pmd::read_text(p), p.string()); }
 
 // Reprocessing (issue 10 item 5): a post whose recipe kept its raw frames,
