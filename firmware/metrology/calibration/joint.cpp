@@ -1,6 +1,7 @@
 #include "metrology/calibration/joint.hpp"
 
 #include <algorithm>
+#include <cstdio>
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -437,7 +438,9 @@ Expected<ScreenCalibration> calibrate_screen_jointly(const CameraCalibration& bo
     sag.select_sag_degree = false;
     sag.sag.degree = std::max(s.sag_degree, 2);
     sag.sag_rounds = 1;
-    while (s.screen.sag && rounds < joint_options.max_sag_rounds) {
+    double moved_mm = 0;
+    bool settled = !s.screen.sag;
+    while (!settled && rounds < joint_options.max_sag_rounds) {
       const ScreenModel before = s.screen;
       PMD_TRY_ASSIGN(joint, refine_jointly(board, s.screen, s.mirrors, s.bundle.uncertainty.sigma0, poses, joint_options));
       sag.initial_screen = joint.screen;
@@ -445,7 +448,16 @@ Expected<ScreenCalibration> calibrate_screen_jointly(const CameraCalibration& bo
       PMD_TRY_ASSIGN(s, calibrate_screen(joint.camera, panel, poses, sag));
       ++rounds;
       joint.sag_rounds = rounds;
-      if (screen_points_rms_mm(before, s.screen) < joint_options.sag_rounds_tolerance_mm) break;
+      moved_mm = screen_points_rms_mm(before, s.screen);
+      settled = !s.screen.sag || moved_mm < joint_options.sag_rounds_tolerance_mm;
+    }
+    if (!settled) {
+      char w[200];
+      std::snprintf(w, sizeof w,
+                    "joint refinement: the panel's points still moved %.4f mm RMS in the last of %d sag rounds "
+                    "(tolerance %.4f mm): the sag and the intrinsics are not settled",
+                    moved_mm, rounds, joint_options.sag_rounds_tolerance_mm);
+      s.warnings.push_back(w);
     }
     BundleUncertainty& u = s.bundle.uncertainty;
     const JointUncertainty& ju = joint.uncertainty;
