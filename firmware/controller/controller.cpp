@@ -1010,14 +1010,10 @@ void Controller::run_processing(Job& job) {
   }
   fin.finished_unix_ms = unix_ms();
   const auto stored = store_->finish_measurement(job.id, [&](const fs::path& dir) -> Status {
-    if (verdict) {
-      nlohmann::json with = extra;
-      with["verification"] = verification_to_json(vin, *verdict);
-      PMD_TRY(write_measurement_files(dir, *m, with));
-      PMD_TRY(write_verification_files(dir, vin, *verdict));
-    } else {
+    if (verdict)
+      PMD_TRY(write_verification_result(dir, *m, extra, vin, *verdict));
+    else
       PMD_TRY(write_measurement_files(dir, *m, extra));
-    }
     if (r.keep_raw_frames) {
       fs::create_directories(dir / "frames");
       std::vector<std::string> files;

@@ -52,7 +52,11 @@ json profile_json(const Profile& p) {
 
 }  // namespace
 
-Status write_measurement_files(const fs::path& dir, const MeasurementResult& m, const json& extra) {
+namespace {
+
+// The measurement's maps written into `dir`, and the summary.json that
+// lists them (without the caller's extra keys, not yet written).
+Expected<json> write_maps(const fs::path& dir, const MeasurementResult& m) {
   struct Out {
     const char* name;
     const Map* map;
@@ -120,8 +124,19 @@ Status write_measurement_files(const fs::path& dir, const MeasurementResult& m, 
         {"order_errors", m.decode.order_errors}}},
       {"warnings", m.warnings},
       {"timing_s", {{"decode", m.decode_s}, {"reconstruct", m.reconstruct_s}, {"analyse", m.analyse_s}}}};
+  return summary;
+}
+
+Status write_summary(const fs::path& dir, json summary, const json& extra) {
   for (auto it = extra.begin(); it != extra.end(); ++it) summary[it.key()] = it.value();
   return write_text_atomic(dir / "summary.json", summary.dump(2) + "\n");
+}
+
+}  // namespace
+
+Status write_measurement_files(const fs::path& dir, const MeasurementResult& m, const json& extra) {
+  PMD_TRY_ASSIGN(json summary, write_maps(dir, m));
+  return write_summary(dir, std::move(summary), extra);
 }
 
 namespace {
@@ -207,6 +222,8 @@ Status write_stress_files(const fs::path& dir, const Grid& grid, const StressMap
   return write_text_atomic(dir / "summary.json", summary.dump(2) + "\n");
 }
 
+namespace {
+
 json verification_to_json(const VerificationInputs& in, const SphereVerification& v) {
   return {{"format", "pmd-verification"},
           {"version", 1},
@@ -228,23 +245,25 @@ json verification_to_json(const VerificationInputs& in, const SphereVerification
             {"samples", v.fit.samples}}},
           {"residual_map", {{"file", "sphere_residual.tif"}, {"unit", "um"}, {"picture", in.picture ? json("sphere_residual.png") : json(nullptr)}}},
           {"passed", v.passed()},
-          {"failures", v.failures}};
+          {"failures", v.failures},
+          {"exceeded", v.exceeded}};
 }
 
-Status write_verification_files(const fs::path& dir, const VerificationInputs& in, const SphereVerification& v) {
-  PMD_TRY(write_text_atomic(dir / "verification.json", verification_to_json(in, v).dump(2) + "\n"));
+}  // namespace
+
+Status write_verification_result(const fs::path& dir, const MeasurementResult& m, const json& extra, const VerificationInputs& in,
+                                 const SphereVerification& v) {
+  PMD_TRY_ASSIGN(json summary, write_maps(dir, m));
+  const json vj = verification_to_json(in, v);
+  PMD_TRY(write_text_atomic(dir / "verification.json", vj.dump(2) + "\n"));
   Map residual_um = v.residual_mm;  // a result directory's maps are in um (summary.json)
   for (double& z : residual_um.v) z *= 1000.0;
   PMD_TRY(write_map_tiff(dir / "sphere_residual.tif", residual_um));
   // Listed with the measurement's maps, so that whatever reads a result
   // (pmd-lab, the API's FetchMap) finds it as it finds the height.
-  const fs::path summary = dir / "summary.json";
-  std::error_code ec;
-  if (!fs::exists(summary, ec)) return Status::Ok();
-  PMD_TRY_ASSIGN(json s, jf::read_json_file(summary));
-  if (!s.contains("maps") || !s["maps"].is_object()) return Error{ErrorCode::kFormat, summary.string() + ": maps", "must be an object"};
-  s["maps"]["sphere_residual"] = {{"file", "sphere_residual.tif"}, {"unit", "um"}};
-  return write_text_atomic(summary, s.dump(2) + "\n");
+  summary["maps"]["sphere_residual"] = {{"file", "sphere_residual.tif"}, {"unit", "um"}};
+  summary["verification"] = vj;
+  return write_summary(dir, std::move(summary), extra);
 }
 
 }  // namespace pmd

@@ -58,9 +58,10 @@ struct VerificationInputs {
   bool picture = false;            // the writer adds sphere_residual.png (pmd-lab's heatmap)
 };
 
-nlohmann::json verification_to_json(const VerificationInputs& in, const SphereVerification& v);
-// verification.json and sphere_residual.tif (um, float32) into `dir`.
-Status write_verification_files(const std::filesystem::path& dir, const VerificationInputs& in,
-                                const SphereVerification& v);
+// A verification's result directory: what write_measurement_files writes,
+// plus verification.json and sphere_residual.tif (um, float32); summary.json
+// carries the verification block and lists sphere_residual among its maps.
+Status write_verification_result(const std::filesystem::path& dir, const MeasurementResult& m, const nlohmann::json& extra,
+                                 const VerificationInputs& in, const SphereVerification& v);
 
 }  // namespace pmd

@@ -60,11 +60,8 @@ Status run(VerifyArgs a) {
   in.date = iso8601_utc(std::chrono::system_clock::now());
   in.picture = true;
   PMD_TRY(write_directory_atomic(a.out, [&](const fs::path& tmp) -> Status {
-    nlohmann::json extra = p.provenance;
-    extra["verification"] = verification_to_json(in, v);
-    PMD_TRY(write_measurement_files(tmp, m, extra));
+    PMD_TRY(write_verification_result(tmp, m, p.provenance, in, v));
     PMD_TRY(write_process_pictures(tmp, m, p.options.diameter_mm));
-    PMD_TRY(write_verification_files(tmp, in, v));
     HeatmapOptions o;
     o.wafer_diameter_mm = p.options.diameter_mm;
     char title[160];
