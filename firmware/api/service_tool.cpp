@@ -2,7 +2,6 @@
 #include <unistd.h>
 
 #include <algorithm>
-#include <cmath>
 #include <map>
 #include <set>
 
@@ -152,7 +151,6 @@ Status verification_from_result(controller::Store& store, const controller::Meas
   PMD_TRY_ASSIGN(const nlohmann::json doc, jf::parse_json_text(text, file.string()));
   try {
     const nlohmann::json& m = doc.at("measured");
-    const nlohmann::json& tol = doc.at("tolerance");
     out->set_calibration_id(doc.at("calibration").at("sha256").get<std::string>());
     out->set_passed(doc.at("passed").get<bool>());
     out->set_nominal_radius_mm(doc.at("reference").at("radius_mm").get<double>());
@@ -161,12 +159,7 @@ Status verification_from_result(controller::Store& store, const controller::Meas
     out->set_residual_pv_um(m.at("residual_pv_um").get<double>());
     out->set_residual_rms_um(m.at("residual_rms_um").get<double>());
     out->set_nodes(m.at("samples").get<std::uint64_t>());
-    // The same tests as verify_reference_sphere's, by name.
-    if (!(out->measured_radius_mm() * out->nominal_radius_mm() > 0) ||
-        !(std::abs(out->radius_error_pct()) <= tol.at("max_radius_error_pct").get<double>()))
-      out->add_exceeded("max_radius_error_pct");
-    if (!(out->residual_pv_um() <= tol.at("max_pv_um").get<double>())) out->add_exceeded("max_pv_um");
-    if (!(out->residual_rms_um() <= tol.at("max_rms_um").get<double>())) out->add_exceeded("max_rms_um");
+    for (const auto& name : doc.at("exceeded")) out->add_exceeded(name.get<std::string>());
   } catch (const nlohmann::json::exception& e) {
     return Error{ErrorCode::kFormat, file.string(), e.what()};
   }

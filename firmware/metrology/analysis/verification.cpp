@@ -35,15 +35,19 @@ Expected<SphereVerification> verify_reference_sphere(const Map& height, double n
   v.pv_um = v.fit.residual_pv_mm * 1e3;
   v.rms_um = v.fit.residual_rms_mm * 1e3;
   // A sphere of the wrong sign is not "a large radius error": say so.
+  auto exceeds = [&v](const char* tolerance, std::string line) {
+    v.exceeded.push_back(tolerance);
+    v.failures.push_back(std::move(line));
+  };
   if (!(v.fit.radius_mm * nominal_radius_mm > 0))
-    v.failures.push_back(format("radius %.3f mm has the other sign than the nominal %.3f mm (concave > 0)",
-                                v.fit.radius_mm, nominal_radius_mm));
+    exceeds("max_radius_error_pct", format("radius %.3f mm has the other sign than the nominal %.3f mm (concave > 0)",
+                                           v.fit.radius_mm, nominal_radius_mm));
   else if (!(std::abs(v.radius_error_pct) <= tol.max_radius_error_pct))
-    v.failures.push_back(format("radius error %+.4f %% exceeds %.4f %%", v.radius_error_pct, tol.max_radius_error_pct));
+    exceeds("max_radius_error_pct", format("radius error %+.4f %% exceeds %.4f %%", v.radius_error_pct, tol.max_radius_error_pct));
   if (!(v.pv_um <= tol.max_pv_um))
-    v.failures.push_back(format("residual PV %.4f um exceeds %.4f um", v.pv_um, tol.max_pv_um));
+    exceeds("max_pv_um", format("residual PV %.4f um exceeds %.4f um", v.pv_um, tol.max_pv_um));
   if (!(v.rms_um <= tol.max_rms_um))
-    v.failures.push_back(format("residual RMS %.4f um exceeds %.4f um", v.rms_um, tol.max_rms_um));
+    exceeds("max_rms_um", format("residual RMS %.4f um exceeds %.4f um", v.rms_um, tol.max_rms_um));
   return v;
 }
 

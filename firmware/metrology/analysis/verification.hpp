@@ -31,6 +31,7 @@ struct SphereVerification {
   double pv_um = 0, rms_um = 0;   // fit residual
   Map residual_mm;                // signed distance to the fitted sphere, +z side positive
   std::vector<std::string> failures;  // one line per exceeded tolerance; empty = passed
+  std::vector<std::string> exceeded;  // the same tolerances by name: "max_radius_error_pct", "max_pv_um", "max_rms_um"
   bool passed() const { return failures.empty(); }
 };
 

@@ -183,6 +183,8 @@ TEST(ReferenceSphere, BadToleranceOrRadiusNamesTheField) {
   ASSERT_TRUE(v.ok());
   ASSERT_FALSE(v->passed());
   EXPECT_NE(v->failures.front().find("other sign"), std::string::npos);
+  ASSERT_EQ(v->exceeded.size(), v->failures.size());  // one name per failure line
+  EXPECT_EQ(v->exceeded.front(), "max_radius_error_pct");
   EXPECT_FALSE(verify_reference_sphere(Map(Grid{-5, -5, 1, 1, 10, 10}), 500.0).ok());  // no valid node
 }
 
