@@ -676,7 +676,20 @@ int cmd_calibration_activate(const Globals& g, const std::string& id) {
   return kOk;
 }
 
-int cmd_not_yet(const Globals& g, const char* what, const char* capability);
+// A command whose RPC an older pmdd may not serve: asked by capability
+// (SPEC.md "Compatibility": clients test for a name, not a version).
+bool serves(const pmd::Client& c, const char* capability) {
+  const auto& caps = c.cached_info().capabilities();
+  return std::find(caps.begin(), caps.end(), capability) != caps.end();
+}
+
+int not_served(const Globals& g, const pmd::Client& c, const char* what, const char* capability) {
+  const std::string msg = std::string(what) + " is not served by pmdd " + c.cached_info().daemon_version() + " at " + c.target() +
+                          " (UNIMPLEMENTED; GetInfo lists no capability " + capability + ")";
+  std::cerr << "pmdctl: " << msg << "\n";
+  if (g.json) std::cout << json{{"ok", false}, {"exit_code", kUnimplemented}, {"grpc_code", "UNIMPLEMENTED"}, {"message", msg}}.dump() << "\n";
+  return kUnimplemented;
+}
 
 struct VerifyArgs {
   std::string calibration_id, recipe;
@@ -688,9 +701,7 @@ struct VerifyArgs {
 int cmd_calibration_verify(const Globals& g, const VerifyArgs& a) {
   auto c = connect(g);
   if (!c) return report(g, c.error());
-  const auto& caps = (*c)->cached_info().capabilities();
-  if (std::find(caps.begin(), caps.end(), "calibration.verify") == caps.end())
-    return cmd_not_yet(g, "Calibration.Verify", "calibration.verify");
+  if (!serves(**c, "calibration.verify")) return not_served(g, **c, "Calibration.Verify", "calibration.verify");
   pmd::v1::VerifyCalibrationRequest req;
   req.set_calibration_id(a.calibration_id);
   req.set_radius_mm(a.radius_mm);
@@ -732,23 +743,6 @@ int cmd_calibration_verify(const Globals& g, const VerifyArgs& a) {
     }
   }
   return r->passed() ? kOk : kNotPassed;
-}
-
-// Commands whose RPCs this pmdd may not serve: asked by capability
-// (SPEC.md "Compatibility": clients test for a name).
-int cmd_not_yet(const Globals& g, const char* what, const char* capability) {
-  auto c = connect(g);
-  if (!c) return report(g, c.error());
-  for (const auto& cap : (*c)->cached_info().capabilities())
-    if (cap == capability) {
-      std::cerr << "pmdctl: pmdd serves " << capability << ", but this pmdctl does not drive it yet\n";
-      return kUnimplemented;
-    }
-  const std::string msg = std::string(what) + " is not served by pmdd " + (*c)->cached_info().daemon_version() + " at " + (*c)->target() +
-                          " yet (UNIMPLEMENTED; GetInfo lists no capability " + capability + ")";
-  std::cerr << "pmdctl: " << msg << "\n";
-  if (g.json) std::cout << json{{"ok", false}, {"exit_code", kUnimplemented}, {"grpc_code", "UNIMPLEMENTED"}, {"message", msg}}.dump() << "\n";
-  return kUnimplemented;
 }
 
 }  // namespace
