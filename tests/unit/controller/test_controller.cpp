@@ -33,11 +33,18 @@ namespace fs = std::filesystem;
 
 // Returns once a measurement reports more than `percent` progress (or
 // after 200 s without it: the test's own assertions then fail).
-void wait_for_progress(Subscription& events, double percent) {
+// Waits (at most 200 s) for a progress event `accept` takes; false if none came.
+template <class Accept>
+bool wait_for_progress_event(Subscription& events, Accept accept) {
   for (int i = 0; i < 2000; ++i) {
     auto e = events.next(100ms);
-    if (e && e->type == Event::Type::kProgress && e->progress_percent > percent) return;
+    if (e && e->type == Event::Type::kProgress && accept(*e)) return true;
   }
+  return false;
+}
+
+void wait_for_progress(Subscription& events, double percent) {
+  (void)wait_for_progress_event(events, [&](const Event& e) { return e.progress_percent > percent; });
 }
 
 class SimToolController : public ::testing::Test {
@@ -219,12 +226,8 @@ TEST_F(SimToolController, AbortDuringTheReconstructionStopsAtTheNextRound) {
   r.wafer_id = "sim-300-80";
   const StartOutcome s = controller_->start(r);
   ASSERT_TRUE(s.ok());
-  bool seen = false;
-  for (int i = 0; i < 3000 && !seen; ++i) {
-    auto e = events->next(100ms);
-    seen = e && e->type == Event::Type::kProgress && e->step.rfind("reconstruct, round 1/", 0) == 0;
-  }
-  ASSERT_TRUE(seen) << "no progress event of the first RC round";
+  ASSERT_TRUE(wait_for_progress_event(*events, [](const Event& e) { return e.step.rfind("reconstruct, round 1/", 0) == 0; }))
+      << "no progress event of the first RC round";
   must(controller_->abort(), "abort");
   const MeasurementRecord m = must(controller_->wait(s.id, 120000ms), "wait");
   EXPECT_EQ(m.state, "aborted");
