@@ -264,6 +264,32 @@ Error prefixed(Error e, const std::string& file) {
   return e;
 }
 
+json board_json(const BoardRecord& b) {
+  if (b.type == "charuco")
+    return {{"type", b.type},           {"squares_x", b.squares_x}, {"squares_y", b.squares_y},
+            {"square_mm", b.square_mm}, {"marker_mm", b.marker_mm}, {"dictionary", b.dictionary}};
+  return {{"type", b.type}, {"cols", b.cols}, {"rows", b.rows}, {"square_mm", b.square_mm}};
+}
+
+// "type" is absent in a camera.json from before ChArUco boards: a checkerboard.
+Expected<BoardRecord> board_from(const json& b) {
+  BoardRecord r;
+  PMD_TRY_ASSIGN(r.type, jf::string_or(b, "type", "board", std::string("checkerboard")));
+  PMD_TRY_ASSIGN(r.square_mm, jf::number(b, "square_mm", "board"));
+  if (r.type == "checkerboard") {
+    PMD_TRY_ASSIGN(r.cols, jf::integer(b, "cols", "board"));
+    PMD_TRY_ASSIGN(r.rows, jf::integer(b, "rows", "board"));
+  } else if (r.type == "charuco") {
+    PMD_TRY_ASSIGN(r.squares_x, jf::integer(b, "squares_x", "board"));
+    PMD_TRY_ASSIGN(r.squares_y, jf::integer(b, "squares_y", "board"));
+    PMD_TRY_ASSIGN(r.marker_mm, jf::number(b, "marker_mm", "board"));
+    PMD_TRY_ASSIGN(r.dictionary, jf::string(b, "dictionary", "board"));
+  } else {
+    return Error{ErrorCode::kFormat, "board.type", "is \"" + r.type + "\", expected \"checkerboard\" or \"charuco\""};
+  }
+  return r;
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------- camera.json
@@ -282,11 +308,15 @@ json camera_file_to_json(const CameraFile& c) {
               {"dist", json::array({c.camera.dist[0], c.camera.dist[1], c.camera.dist[2], c.camera.dist[3], c.camera.dist[4]})},
               {"rms_px", c.rms_px},
               {"std", std_json(c.std)},
-              {"board", {{"cols", c.board_cols}, {"rows", c.board_rows}, {"square_mm", c.square_mm}}},
+              {"board", board_json(c.board)},
               {"images", images},
               {"views", views_json(c.views)},
               {"sources", sources_json(c.sources)},
               {"warnings", c.warnings}};
+  if (c.fit)
+    out["fit"] = {{"square_pixels", c.fit->square_pixels},
+                  {"fix_k3", c.fit->fix_k3},
+                  {"fix_tangential", c.fit->fix_tangential}};
   // "created" is optional in camera.json; an empty one would not read back
   // (found by fuzz_camera_json).
   if (!c.created.empty()) out["created"] = c.created;
@@ -303,9 +333,14 @@ Expected<CameraFile> camera_file_from_json(const json& j, const std::string& fil
     PMD_TRY_ASSIGN(c.rms_px, non_negative(j, "rms_px", ""));
     PMD_TRY_ASSIGN(c.std, std_from(j, "std", ""));
     if (const json* b = jf::optional_member(j, "board")) {
-      PMD_TRY_ASSIGN(c.board_cols, jf::integer(*b, "cols", "board"));
-      PMD_TRY_ASSIGN(c.board_rows, jf::integer(*b, "rows", "board"));
-      PMD_TRY_ASSIGN(c.square_mm, jf::number(*b, "square_mm", "board"));
+      PMD_TRY_ASSIGN(c.board, board_from(*b));
+    }
+    if (const json* f = jf::optional_member(j, "fit")) {
+      CameraFitRecord r;
+      PMD_TRY_ASSIGN(r.square_pixels, jf::boolean_or(*f, "square_pixels", "fit", false));
+      PMD_TRY_ASSIGN(r.fix_k3, jf::boolean_or(*f, "fix_k3", "fit", false));
+      PMD_TRY_ASSIGN(r.fix_tangential, jf::boolean_or(*f, "fix_tangential", "fit", false));
+      c.fit = r;
     }
     if (const json* im = jf::optional_member(j, "images"); im && im->is_array())
       for (std::size_t i = 0; i < im->size(); ++i) {

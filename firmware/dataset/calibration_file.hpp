@@ -75,12 +75,33 @@ struct BoardViewRecord {
   Eigen::Vector3d t_mm = Eigen::Vector3d::Zero();
 };
 
+// The board the intrinsics were calibrated with, as camera.json's "board"
+// records it. A checkerboard counts its inner corners (OpenCV's cols x
+// rows); a ChArUco board its squares, its marker size and its dictionary
+// (dataset/charuco.hpp's CharucoSpec).
+struct BoardRecord {
+  std::string type = "checkerboard";  // or "charuco"
+  int cols = 0, rows = 0;             // checkerboard: inner corners
+  int squares_x = 0, squares_y = 0;   // charuco: squares
+  double square_mm = 0;
+  double marker_mm = 0;               // charuco
+  std::string dictionary;             // charuco: "4x4_50" ... "7x7_1000"
+};
+
+// What the camera fit held (camera.json "fit"), so that a later refinement
+// (calibrate screen --joint) holds the same: fx = fy, k3 = 0, p1 = p2 = 0.
+struct CameraFitRecord {
+  bool square_pixels = false, fix_k3 = false, fix_tangential = false;
+};
+
 struct CameraFile {
   CameraModel camera;  // intrinsics; the pose is not part of camera.json
   double rms_px = 0;
   IntrinsicsStdRecord std;
-  int board_cols = 0, board_rows = 0;  // inner corners
-  double square_mm = 0;
+  BoardRecord board;
+  // Unset in a camera.json written by hand or before the field existed:
+  // --joint then holds what the 1-sigma of 0 says was held (k3, p1 p2).
+  std::optional<CameraFitRecord> fit;
   std::vector<BoardImageRecord> images;  // every image given, detected or not
   // The detected views, in input order; empty in a camera.json written by
   // hand or before this field existed (then --joint is refused).

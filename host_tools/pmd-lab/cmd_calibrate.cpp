@@ -1,6 +1,7 @@
 // pmd-lab calibrate camera | screen (issue 4; docs/calibration.md).
 //
 //   pmd-lab calibrate camera --board COLSxROWS --square-mm S --out camera.json IMAGE...
+//   pmd-lab calibrate camera --charuco COLSxROWS --square-mm S --marker-mm M [--dictionary D] --out camera.json IMAGE...
 //   pmd-lab calibrate screen --camera camera.json --pose DATASET --pose DATASET [--pose ...]
 //                            --out calibration.json [--stage DATASET --flat-thickness-mm T [--fiducials F]]
 //                            [--joint]
@@ -20,6 +21,7 @@
 #include "common/plot.hpp"
 #include "dataset/calibration_assembly.hpp"
 #include "dataset/calibration_file.hpp"
+#include "dataset/charuco.hpp"
 #include "dataset/dataset.hpp"
 #include "dataset/files.hpp"
 #include "dataset/images.hpp"
@@ -52,26 +54,76 @@ std::string fmt(double v, int prec = 4) {
 // ---------------------------------------------------------------- camera
 
 struct CameraArgs {
-  std::string board, out;
-  double square_mm = 0;
+  std::string board, charuco, dictionary = "5x5_100", out;
+  double square_mm = 0, marker_mm = 0;
   std::vector<std::string> images;
   bool fix_k3 = false, square_pixels = false;
   int min_images = 4;
 };
 
-Expected<CheckerboardSpec> parse_board(const std::string& s, double square_mm) {
-  CheckerboardSpec b;
+// "COLSxROWS" into two counts; `what` says what they count in the message.
+Status parse_pair(const std::string& s, const std::string& option, const char* what, int& a, int& b) {
   char x = 0;
   std::istringstream is(s);
-  if (!(is >> b.cols >> x >> b.rows) || (x != 'x' && x != 'X') || !is.eof())
-    return invalid("--board", "must be COLSxROWS (inner corners), e.g. 9x6");
+  if (!(is >> a >> x >> b) || (x != 'x' && x != 'X') || !is.eof())
+    return invalid(option, std::string("must be COLSxROWS (") + what + ")");
+  return Status::Ok();
+}
+
+Expected<CheckerboardSpec> parse_board(const std::string& s, double square_mm) {
+  CheckerboardSpec b;
+  PMD_TRY(parse_pair(s, "--board", "inner corners, e.g. 9x6", b.cols, b.rows));
   b.square_mm = square_mm;
   PMD_TRY(validate(b));
   return b;
 }
 
+Expected<CharucoSpec> parse_charuco(const CameraArgs& a) {
+  CharucoSpec b;
+  PMD_TRY(parse_pair(a.charuco, "--charuco", "squares, e.g. 12x9", b.squares_x, b.squares_y));
+  b.square_mm = a.square_mm;
+  b.marker_mm = a.marker_mm;
+  b.dictionary = a.dictionary;
+  if (Status st = validate(b); !st.ok()) {
+    // validate() names CharucoSpec's fields; the user typed options.
+    Error e = st.error();
+    for (const auto& [field, option] : {std::pair<std::string, std::string>{"marker_mm", "--marker-mm"},
+                                        {"square_mm", "--square-mm"},
+                                        {"dictionary", "--dictionary"},
+                                        {"squares_x", "--charuco"},
+                                        {"squares_y", "--charuco"}})
+      if (e.field == field) e.field = option;
+    return e;
+  }
+  return b;
+}
+
+// A ChArUco board's corners in every image (partial views count), then
+// the same fit as the checkerboard's from the corners found.
+Expected<CameraCalibration> calibrate_charuco(std::span<const BoardImage> images, const CharucoSpec& board,
+                                              const CameraCalibrationOptions& o) {
+  std::vector<BoardCorners> views;
+  for (const BoardImage& b : images) {
+    if (b.image.width != images.front().image.width || b.image.height != images.front().image.height)
+      return invalid(b.name, "image is " + std::to_string(b.image.width) + "x" + std::to_string(b.image.height) +
+                                 ", " + images.front().name + " is " + std::to_string(images.front().image.width) +
+                                 "x" + std::to_string(images.front().image.height) + ": images of different cameras");
+    PMD_TRY_ASSIGN(BoardCorners c, detect_charuco(b, board));
+    views.push_back(std::move(c));
+  }
+  return calibrate_camera_from_corners(views, images.front().image.width, images.front().image.height, o);
+}
+
 Status run_camera(const CameraArgs& a) {
-  PMD_TRY_ASSIGN(CheckerboardSpec board, parse_board(a.board, a.square_mm));
+  if (a.board.empty() == a.charuco.empty()) return invalid("--board", "give one of --board (a checkerboard) and --charuco");
+  if (!a.board.empty() && a.marker_mm != 0) return invalid("--marker-mm", "is for a ChArUco board (--charuco), not --board");
+  std::optional<CheckerboardSpec> checker;
+  std::optional<CharucoSpec> charuco;
+  if (!a.board.empty()) {
+    PMD_TRY_ASSIGN(checker, parse_board(a.board, a.square_mm));
+  } else {
+    PMD_TRY_ASSIGN(charuco, parse_charuco(a));
+  }
   std::vector<BoardImage> images;
   for (const std::string& f : a.images) {
     PMD_TRY_ASSIGN(Image<std::uint16_t> img, read_frame_png(f));
@@ -81,14 +133,22 @@ Status run_camera(const CameraArgs& a) {
   o.fix_k3 = a.fix_k3;
   o.square_pixels = a.square_pixels;
   o.min_images = a.min_images;
-  PMD_TRY_ASSIGN(CameraCalibration cal, calibrate_camera(images, board, o));
+  CameraCalibration cal;
   CameraFile cf;
+  if (checker) {
+    PMD_TRY_ASSIGN(cal, calibrate_camera(images, *checker, o));
+    cf.board.cols = checker->cols;
+    cf.board.rows = checker->rows;
+    cf.board.square_mm = checker->square_mm;
+  } else {
+    PMD_TRY_ASSIGN(cal, calibrate_charuco(images, *charuco, o));
+    cf.board = {"charuco", 0, 0, charuco->squares_x, charuco->squares_y, charuco->square_mm, charuco->marker_mm,
+                charuco->dictionary};
+  }
   cf.camera = cal.camera;
   cf.rms_px = cal.rms_px;
   cf.std = {cal.std.fx, cal.std.fy, cal.std.cx, cal.std.cy, cal.std.dist};
-  cf.board_cols = board.cols;
-  cf.board_rows = board.rows;
-  cf.square_mm = board.square_mm;
+  cf.fit = CameraFitRecord{o.square_pixels, o.fix_k3, o.fix_tangential};
   for (const BoardView& v : cal.views) cf.images.push_back({v.name, v.detected, v.rms_px});
   for (std::size_t k = 0; k < cal.corners.size(); ++k)  // for calibrate screen --joint
     cf.views.push_back({cal.corners[k].name, cal.corners[k].board_mm, cal.corners[k].pixel, cal.board_poses[k].R,
@@ -294,8 +354,14 @@ Status run_screen(const ScreenArgs& a) {
     // (docs/calibration.md "Joint refinement"); parameters the camera fit
     // held (their 1-sigma is 0) stay held.
     JointOptions jo;
-    jo.fix_k3 = camfile.std.dist[4] == 0 && cam.dist[4] == 0;
-    jo.fix_tangential = camfile.std.dist[2] == 0 && camfile.std.dist[3] == 0 && cam.dist[2] == 0 && cam.dist[3] == 0;
+    if (camfile.fit) {
+      jo.fix_k3 = camfile.fit->fix_k3;
+      jo.fix_tangential = camfile.fit->fix_tangential;
+      jo.square_pixels = camfile.fit->square_pixels;
+    } else {  // a camera.json without "fit": what its zero 1-sigma says was held
+      jo.fix_k3 = camfile.std.dist[4] == 0 && cam.dist[4] == 0;
+      jo.fix_tangential = camfile.std.dist[2] == 0 && camfile.std.dist[3] == 0 && cam.dist[2] == 0 && cam.dist[3] == 0;
+    }
     jo.num_threads = a.threads;
     JointCalibration j;
     PMD_TRY_ASSIGN(cal, calibrate_screen_jointly(*board, panel, poses, so, jo, &j));
@@ -372,9 +438,16 @@ void add_calibrate(CLI::App& app, Command* run_out) {
   sub->require_subcommand(1);
 
   auto ca = std::make_shared<CameraArgs>();
-  CLI::App* cam = sub->add_subcommand("camera", "camera intrinsics from checkerboard images (section 3, step 1)");
-  cam->add_option("--board", ca->board, "inner corners COLSxROWS, e.g. 9x6 for a board of 10x7 squares")->required();
-  cam->add_option("--square-mm", ca->square_mm, "checker square size, mm")->required()->check(CLI::PositiveNumber);
+  CLI::App* cam =
+      sub->add_subcommand("camera", "camera intrinsics from checkerboard or ChArUco images (section 3, step 1)");
+  CLI::Option* checker =
+      cam->add_option("--board", ca->board, "a checkerboard of COLSxROWS inner corners, e.g. 9x6 for 10x7 squares");
+  CLI::Option* charuco = cam->add_option(
+      "--charuco", ca->charuco, "a ChArUco board of COLSxROWS squares, e.g. 12x9 (partial views count)");
+  checker->excludes(charuco);
+  cam->add_option("--square-mm", ca->square_mm, "square size, mm")->required()->check(CLI::PositiveNumber);
+  cam->add_option("--marker-mm", ca->marker_mm, "ChArUco marker size, mm")->check(CLI::PositiveNumber);
+  cam->add_option("--dictionary", ca->dictionary, "ChArUco dictionary, OpenCV's predefined: 4x4_50 ... 7x7_1000 (default 5x5_100)");
   cam->add_option("--out", ca->out, "camera.json to write")->required();
   cam->add_option("IMAGE", ca->images, "grayscale board images (PNG)")->required();
   cam->add_flag("--fix-k3", ca->fix_k3, "hold k3 at 0 (few views of a narrow lens)");

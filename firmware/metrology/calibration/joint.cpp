@@ -1,6 +1,7 @@
 #include "metrology/calibration/joint.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cstdio>
 #include <chrono>
 #include <cmath>
@@ -25,6 +26,68 @@ using detail::trace_residual;
 
 constexpr double kRad2Deg = 180.0 / std::numbers::pi;
 constexpr int kIntr = 9;  // fx fy cx cy k1 k2 p1 p2 k3
+constexpr std::array<const char*, kIntr> kIntrNames{"fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"};
+
+// Which of the nine intrinsics move, and together with which: `of[i]` is
+// the tangent coordinate of intrinsic i, -1 where it is held. Square
+// pixels give fx and fy one coordinate (fx = fy stays so).
+struct IntrinsicsTangent {
+  std::array<int, kIntr> of{};
+  int size() const { return 1 + *std::max_element(of.begin(), of.end()); }
+  // Whether intrinsic i is the first one of its coordinate (the one named
+  // in the covariance and read back by Minus).
+  bool first_of(int i) const {
+    const int t = of[static_cast<std::size_t>(i)];
+    return t >= 0 && std::find(of.begin(), of.end(), t) == of.begin() + i;
+  }
+};
+
+IntrinsicsTangent intrinsics_tangent(const JointOptions& o) {
+  IntrinsicsTangent t;
+  int next = 0;
+  for (int i = 0; i < kIntr; ++i) {
+    const bool held = (o.fix_tangential && (i == 6 || i == 7)) || (o.fix_k3 && i == 8);
+    t.of[static_cast<std::size_t>(i)] = held ? -1 : (o.square_pixels && i == 1) ? t.of[0] : next++;
+  }
+  return t;
+}
+
+// The intrinsics block moved along IntrinsicsTangent's coordinates: a
+// linear map, x + B delta, with B's columns the 0/1 patterns of `of`.
+class IntrinsicsManifold final : public ceres::Manifold {
+ public:
+  explicit IntrinsicsManifold(const IntrinsicsTangent& t) : t_(t), n_(t.size()) {}
+  int AmbientSize() const override { return kIntr; }
+  int TangentSize() const override { return n_; }
+  bool Plus(const double* x, const double* delta, double* x_plus_delta) const override {
+    for (int i = 0; i < kIntr; ++i) {
+      const int k = t_.of[static_cast<std::size_t>(i)];
+      x_plus_delta[i] = x[i] + (k >= 0 ? delta[k] : 0.0);
+    }
+    return true;
+  }
+  bool PlusJacobian(const double*, double* jacobian) const override {  // kIntr x n_, row-major
+    std::fill(jacobian, jacobian + kIntr * n_, 0.0);
+    for (int i = 0; i < kIntr; ++i)
+      if (const int k = t_.of[static_cast<std::size_t>(i)]; k >= 0) jacobian[i * n_ + k] = 1.0;
+    return true;
+  }
+  bool Minus(const double* y, const double* x, double* y_minus_x) const override {
+    for (int i = 0; i < kIntr; ++i)
+      if (t_.first_of(i)) y_minus_x[t_.of[static_cast<std::size_t>(i)]] = y[i] - x[i];
+    return true;
+  }
+  bool MinusJacobian(const double*, double* jacobian) const override {  // n_ x kIntr, row-major
+    std::fill(jacobian, jacobian + n_ * kIntr, 0.0);
+    for (int i = 0; i < kIntr; ++i)
+      if (t_.first_of(i)) jacobian[t_.of[static_cast<std::size_t>(i)] * kIntr + i] = 1.0;
+    return true;
+  }
+
+ private:
+  IntrinsicsTangent t_;
+  int n_;
+};
 
 // OpenCV's distortion (camera.hpp's distort()) of normalised coordinates,
 // for any scalar type; K = [fx fy cx cy k1 k2 p1 p2 k3].
@@ -183,6 +246,7 @@ Expected<JointCalibration> refine_jointly(const CameraCalibration& cam, const Sc
   const CameraModel& c0 = cam.camera;
   std::array<double, kIntr> intr = {c0.K(0, 0), c0.K(1, 1), c0.K(0, 2), c0.K(1, 2), c0.dist[0],
                                     c0.dist[1], c0.dist[2],   c0.dist[3],   c0.dist[4]};
+  if (o.square_pixels) intr[0] = intr[1] = 0.5 * (intr[0] + intr[1]);
   const double skew = c0.K(0, 1);
   std::vector<std::array<double, 3>> board_aa, board_t;
   for (const BoardPose& bp : cam.board_poses) {
@@ -228,10 +292,8 @@ Expected<JointCalibration> refine_jointly(const CameraCalibration& cam, const Sc
     }
   }
   if (mirror_rows == 0) return invalid("poses", "no correspondences");
-  std::vector<int> fixed;
-  if (o.fix_tangential) fixed.insert(fixed.end(), {6, 7});
-  if (o.fix_k3) fixed.push_back(8);
-  if (!fixed.empty()) problem.SetManifold(intr.data(), new ceres::SubsetManifold(kIntr, fixed));
+  const IntrinsicsTangent tangent = intrinsics_tangent(o);
+  if (tangent.size() < kIntr) problem.SetManifold(intr.data(), new IntrinsicsManifold(tangent));
 
   ceres::Solver::Options so;
   so.trust_region_strategy_type = ceres::LEVENBERG_MARQUARDT;
@@ -284,8 +346,8 @@ Expected<JointCalibration> refine_jointly(const CameraCalibration& cam, const Sc
   std::vector<double*> blocks{intr.data(), w, t};
   std::vector<std::string> names;
   for (int i = 0; i < kIntr; ++i)
-    if (std::find(fixed.begin(), fixed.end(), i) == fixed.end())
-      names.push_back(std::string("camera.") + std::array<const char*, kIntr>{"fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"}[static_cast<std::size_t>(i)]);
+    if (tangent.first_of(i))
+      names.push_back(std::string("camera.") + (o.square_pixels && i == 0 ? "f" : kIntrNames[static_cast<std::size_t>(i)]));
   for (const char* s : {"screen.rot_x", "screen.rot_y", "screen.rot_z", "screen.t_x", "screen.t_y", "screen.t_z"})
     names.push_back(s);
   for (std::size_t k = 0; k < poses.size(); ++k) {
@@ -346,10 +408,11 @@ Expected<JointCalibration> refine_jointly(const CameraCalibration& cam, const Sc
       es.eigenvectors() * es.eigenvalues().cwiseInverse().asDiagonal() * es.eigenvectors().transpose();
   const Eigen::MatrixXd C = U.sigma0 * U.sigma0 * (dinv.asDiagonal() * Ainv * dinv.asDiagonal());
   auto sd = [&](int i) { return std::sqrt(std::max(0.0, C(i, i))); };
-  int col = 0;
-  for (int i = 0; i < kIntr; ++i)
-    U.intrinsics[static_cast<std::size_t>(i)] =
-        std::find(fixed.begin(), fixed.end(), i) == fixed.end() ? sd(col++) : 0.0;
+  for (int i = 0; i < kIntr; ++i) {
+    const int tc = tangent.of[static_cast<std::size_t>(i)];
+    U.intrinsics[static_cast<std::size_t>(i)] = tc >= 0 ? sd(tc) : 0.0;
+  }
+  int col = tangent.size();
   for (int i = 0; i < 3; ++i) U.screen_rotation_deg(i) = sd(col++) * kRad2Deg;
   for (int i = 0; i < 3; ++i) U.screen_translation_mm(i) = sd(col++);
   for (std::size_t k = 0; k < poses.size(); ++k) {

@@ -50,6 +50,9 @@ struct JointOptions {
   double loss_scale_sigma = 10.0;
   bool fix_k3 = false;
   bool fix_tangential = false;
+  // fx = fy throughout (a camera fit with square pixels); a start with
+  // fx != fy begins from their mean.
+  bool square_pixels = false;
   int max_iterations = 100;
   int num_threads = 1;
   // calibrate_screen_jointly with a sag: rounds of (sag fit, joint

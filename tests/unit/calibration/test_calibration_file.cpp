@@ -180,9 +180,10 @@ TEST(CalibrationFile, CameraFileRoundTrip) {
   c.camera = sim::default_scene().camera;
   c.rms_px = 0.3;
   c.std = {1.5, 1.4, 2.0, 2.1, {0.004, 0.05, 1e-4, 1e-4, 0.3}};
-  c.board_cols = 9;
-  c.board_rows = 6;
-  c.square_mm = 25;
+  c.board.cols = 9;
+  c.board.rows = 6;
+  c.board.square_mm = 25;
+  c.fit = CameraFitRecord{true, false, true};
   c.images = {{"a.png", true, 0.25}, {"lens_cap.png", false, 0}};
   BoardViewRecord v;
   v.image = "a.png";
@@ -199,6 +200,14 @@ TEST(CalibrationFile, CameraFileRoundTrip) {
   EXPECT_EQ(r->images.size(), 2u);
   EXPECT_FALSE(r->images[1].detected);
   EXPECT_NEAR(r->std.cx, 2.0, 1e-15);
+  EXPECT_EQ(r->board.type, "checkerboard");
+  EXPECT_EQ(r->board.cols, 9);
+  EXPECT_EQ(r->board.rows, 6);
+  EXPECT_EQ(r->board.square_mm, 25.0);
+  ASSERT_TRUE(r->fit.has_value());
+  EXPECT_TRUE(r->fit->square_pixels);
+  EXPECT_FALSE(r->fit->fix_k3);
+  EXPECT_TRUE(r->fit->fix_tangential);
   // The views, for calibrate screen --joint: exact (JSON keeps doubles).
   ASSERT_EQ(r->views.size(), 1u);
   EXPECT_EQ(r->views[0].image, "a.png");
@@ -236,6 +245,44 @@ TEST(CalibrationFile, CameraFileRoundTrip) {
   auto bc = camera_file_from_json(j, "camera.json");
   ASSERT_FALSE(bc.ok());
   EXPECT_EQ(bc.error().field, "camera.json: created");
+  // A ChArUco board reads back as one; a board of another type is refused
+  // naming board.type; a camera.json from before "type" is a checkerboard.
+  CameraFile ch = c;
+  ch.board = {"charuco", 0, 0, 12, 9, 30.0, 22.0, "5x5_100"};
+  ch.fit.reset();
+  const nlohmann::json cj = camera_file_to_json(ch);
+  EXPECT_FALSE(cj.contains("fit"));
+  auto chr = camera_file_from_json(cj, "camera.json");
+  ASSERT_TRUE(chr.ok()) << chr.error().message();
+  EXPECT_EQ(chr->board.type, "charuco");
+  EXPECT_EQ(chr->board.squares_x, 12);
+  EXPECT_EQ(chr->board.squares_y, 9);
+  EXPECT_EQ(chr->board.marker_mm, 22.0);
+  EXPECT_EQ(chr->board.dictionary, "5x5_100");
+  EXPECT_FALSE(chr->fit.has_value());
+  nlohmann::json other = cj;
+  other["board"]["type"] = "circles";
+  auto oe = camera_file_from_json(other, "camera.json");
+  ASSERT_FALSE(oe.ok());
+  EXPECT_EQ(oe.error().field, "camera.json: board.type");
+  nlohmann::json no_marker = cj;
+  no_marker["board"].erase("marker_mm");
+  auto nm = camera_file_from_json(no_marker, "camera.json");
+  ASSERT_FALSE(nm.ok());
+  EXPECT_NE(nm.error().field.find("marker_mm"), std::string::npos) << nm.error().message();
+  nlohmann::json old = j;
+  old["created"] = c.created;
+  old["board"].erase("type");
+  old.erase("fit");
+  auto oldr = camera_file_from_json(old, "camera.json");
+  ASSERT_TRUE(oldr.ok()) << oldr.error().message();
+  EXPECT_EQ(oldr->board.type, "checkerboard");
+  EXPECT_EQ(oldr->board.cols, 9);
+  nlohmann::json bad_fit = old;
+  bad_fit["fit"] = {{"square_pixels", "yes"}};
+  auto bf = camera_file_from_json(bad_fit, "camera.json");
+  ASSERT_FALSE(bf.ok());
+  EXPECT_EQ(bf.error().field, "camera.json: fit.square_pixels");
   fs::remove_all(d);
 }
 

@@ -17,6 +17,7 @@
 
 #include "board_sim.hpp"
 #include "calib_sim.hpp"
+#include "charuco_sim.hpp"
 #include "dataset/calibration_file.hpp"
 #include "dataset/dataset.hpp"
 #include "dataset/images.hpp"
@@ -358,6 +359,100 @@ TEST_F(Cli, JointRefinementOnASaggingPanel) {
   EXPECT_LT(pj, 0.05);
   EXPECT_LT(aj.rms_px, ab.rms_px);
   EXPECT_LT(sj, sb);
+}
+
+// calibrate camera --charuco: views that show part of a ChArUco board,
+// square pixels (the simulated sensor's are), recorded in camera.json and
+// held by calibrate screen --joint.
+TEST_F(Cli, CharucoPartialViewsWithSquarePixelsThroughTheJointRefinement) {
+  const fs::path d = root_ / "run_charuco";
+  fs::create_directories(d / "charuco");
+  const sim::Scene rig = small_rig();
+  // 9 x 6 squares of 40 mm with 24 mm markers of 4x4 cells: at 0.8 mm per
+  // pixel of the binned camera a marker cell is ~5 px, and the 8 mm margin
+  // around a marker keeps it out of the corner refinement's 11 x 11 px
+  // window (with 30 mm markers it was not: corners 0.56 px RMS off, k3 3.0).
+  const CharucoSpec spec{9, 6, 40.0, 24.0, "4x4_50"};
+  const CharucoTarget T = charuco_target(spec);
+  const RayMap map(rig.camera);
+  std::string images;
+  const auto poses = charuco_poses_partial(rig.camera, spec);
+  for (std::size_t i = 0; i < poses.size(); ++i) {
+    const BoardImage b = render_charuco(map, T, poses[i].first, poses[i].second, 300 + i, "");
+    const fs::path f = d / "charuco" / board_name(i + 1);
+    ASSERT_TRUE(write_frame_png(f, b.image, 8).ok());
+    images.append(" ").append(f.string());
+  }
+  images.append(" ").append(p("boards/lens_cap.png"));
+  const std::string board = " --charuco 9x6 --square-mm 40 --marker-mm 24 --dictionary 4x4_50";
+  LabRun r = pmd_lab("calibrate camera" + board + " --square-pixels --out " + (d / "camera.json").string() + images, d);
+  ASSERT_EQ(r.code, 0) << r.err;
+  std::printf("%s", r.out.c_str());
+  EXPECT_NE(r.err.find("lens_cap.png"), std::string::npos) << "undetected image must be reported: " << r.err;
+  auto cam = read_camera_file(d / "camera.json");
+  ASSERT_TRUE(cam.ok()) << cam.error().message();
+  EXPECT_EQ(cam->board.type, "charuco");
+  EXPECT_EQ(cam->board.squares_x, 9);
+  EXPECT_EQ(cam->board.squares_y, 6);
+  EXPECT_EQ(cam->board.marker_mm, 24.0);
+  EXPECT_EQ(cam->board.dictionary, "4x4_50");
+  ASSERT_TRUE(cam->fit.has_value());
+  EXPECT_TRUE(cam->fit->square_pixels);
+  EXPECT_FALSE(cam->fit->fix_k3);
+  EXPECT_EQ(cam->images.size(), poses.size() + 1);
+  // Partial views are kept as views: the board has 8 x 5 inner corners.
+  const auto partial = std::count_if(cam->views.begin(), cam->views.end(), [](const BoardViewRecord& v) {
+    return v.pixel.size() >= kMinBoardCorners && v.pixel.size() < 40;
+  });
+  std::printf("ChArUco: %zu of %zu views detected, %td of them partial\n", cam->views.size(), poses.size(), partial);
+  EXPECT_GE(partial, 10);
+  // Square pixels: one focal length. The estimate within 4 of its own
+  // 1-sigma of the truth (the sensor's pixels are square: fx = fy there too).
+  const Eigen::Matrix3d& K = cam->camera.K;
+  const Eigen::Matrix3d& Kt = rig.camera.K;
+  EXPECT_EQ(K(0, 0), K(1, 1));
+  std::printf("charuco camera.json: f %.3f (truth %.3f) +- %.3f, cx %.3f (%.3f) +- %.3f, cy %.3f (%.3f) +- %.3f\n",
+              K(0, 0), Kt(0, 0), cam->std.fx, K(0, 2), Kt(0, 2), cam->std.cx, K(1, 2), Kt(1, 2), cam->std.cy);
+  EXPECT_LE(std::abs(K(0, 0) - Kt(0, 0)), 4 * cam->std.fx);
+  EXPECT_LE(std::abs(K(0, 2) - Kt(0, 2)), 4 * cam->std.cx);
+  EXPECT_LE(std::abs(K(1, 2) - Kt(1, 2)), 4 * cam->std.cy);
+
+  // --joint holds fx = fy as camera.json says the fit did.
+  r = pmd_lab("calibrate screen --pose " + p("pose0") + " --pose " + p("pose1") + " --pose " + p("pose2") +
+                  " --pose " + p("pose3") + " --stride 4 --joint --camera " + (d / "camera.json").string() +
+                  " --out " + (d / "joint.json").string(),
+              d);
+  ASSERT_EQ(r.code, 0) << r.err;
+  auto j = read_calibration_file(d / "joint.json");
+  ASSERT_TRUE(j.ok()) << j.error().message();
+  EXPECT_TRUE(j->method.at("joint").at("converged").get<bool>());
+  EXPECT_EQ(j->camera.K(0, 0), j->camera.K(1, 1));
+  EXPECT_NE(j->camera.K(0, 0), K(0, 0));  // refined, not copied
+  EXPECT_EQ(j->camera_std.fx, j->camera_std.fy);
+  const RayAlignment aj = align_rays(j->camera, rig.camera);
+  const double tj = (aj.R * j->screen.t_sc - rig.screen.t_sc).norm();
+  std::printf("ChArUco intrinsics, joint refinement with square pixels: screen t %.4f mm from the truth (1-sigma %.4f mm)\n",
+              tj, j->screen_translation_std_mm.norm());
+  EXPECT_LE(tj, 4 * j->screen_translation_std_mm.norm());
+
+  // Bad boards: one line naming the option, no camera.json.
+  const std::string out = (d / "refused.json").string();
+  auto refused = [&](const std::string& args, const std::string& needle) {
+    const LabRun rr = pmd_lab("calibrate camera" + args + " --out " + out + images, d);
+    std::printf("exit %d: %s", rr.code, rr.err.c_str());
+    EXPECT_EQ(rr.code, 2) << rr.err;
+    EXPECT_NE(rr.err.find(needle), std::string::npos) << rr.err;
+    EXPECT_EQ(std::count(rr.err.begin(), rr.err.end(), '\n'), 1) << rr.err;
+    EXPECT_FALSE(fs::exists(out));
+  };
+  refused(" --charuco 9x6 --square-mm 40", "--marker-mm");
+  refused(" --charuco 9x6 --square-mm 40 --marker-mm 45", "--marker-mm");
+  refused(" --charuco 9x6 --square-mm 40 --marker-mm 30 --dictionary 4x4_5", "--dictionary");
+  refused(" --charuco 9by6 --square-mm 40 --marker-mm 30", "--charuco");
+  refused(" --charuco 2x6 --square-mm 40 --marker-mm 30", "--charuco");
+  refused(" --square-mm 40", "--board");
+  refused(" --board 8x5 --charuco 9x6 --square-mm 40", "--board");
+  refused(" --board 8x5 --square-mm 40 --marker-mm 30", "--marker-mm");
 }
 
 TEST_F(Cli, BadInputIsRefusedWithOneLineAndNoFile) {
