@@ -129,10 +129,34 @@ struct Controller::Job {
   std::optional<Dataset> frames_dataset;
   fs::path frames_dir;
   Capture capture;
-  // The frames' decode during the capture, when they are not kept.
+  // The frames' decode during the capture.
   std::unique_ptr<DecodeFeed> decode;
+  // Kept raw frames, written there as they come (Store::spool_dir) and
+  // linked into the result; removed with the job, whatever its end.
+  struct Spool {
+    fs::path dir;
+    // Before the record is final (a waiter then finds no spool); the
+    // destructor is the backstop.
+    void remove() {
+      std::error_code ec;
+      if (!dir.empty()) fs::remove_all(dir, ec);
+      dir.clear();
+    }
+    ~Spool() { remove(); }
+  } spool;
   IntegrationCache* cache = nullptr;
 };
+
+namespace {
+
+// A kept frame's file name in the spool and under the result's frames/.
+std::string kept_frame_name(std::size_t k) {
+  char name[32];
+  std::snprintf(name, sizeof name, "frame_%03zu.png", k);
+  return name;
+}
+
+}  // namespace
 
 void configure_allocator() {
   // Fixing the threshold also turns off its dynamic adjustment.
@@ -692,6 +716,7 @@ void Controller::fail_capture(Job& job, FaultError e) {
 }
 
 void Controller::fail(Job& job, FaultError e) {
+  job.spool.remove();
   const bool aborted = e.fault == Fault::kAbortedByOperator || e.fault == Fault::kAbortedByShutdown;
   (void)store_->fail_measurement(job.id, aborted ? "aborted" : "failed", code(e.fault), e.error.message());
   // A reprocessing touched no hardware and no PLC waits for it: its failure
@@ -811,16 +836,26 @@ void Controller::run_capture(Job& job) {
   plan.settle = std::chrono::milliseconds(static_cast<int>(job.recipe.settle_ms));
   plan.retries = config_.frame_retries;
   plan.frame_timeout = config_.frame_timeout;
-  // Frames that are not kept are decoded as they come: a group of steps
-  // is folded and let go once complete, so the capture never holds all
-  // 48 (221 MB at 1920 x 1200). Kept frames are decoded after it.
-  if (!job.recipe.keep_raw_frames) {
-    job.decode = std::make_unique<DecodeFeed>(plan.frames, job.screen.width_px, job.screen.height_px,
-                                              process_options(job.recipe).decode, config_.processing_nice);
-    plan.on_frame = [feed = job.decode.get()](std::size_t k, Image<std::uint16_t>&& image, int bit_depth) {
-      feed->push(k, std::move(image), bit_depth);
+  // Frames are decoded as they come: a group of steps is folded and let
+  // go once complete, so the capture never holds all 48 (221 MB at
+  // 1920 x 1200). Frames the recipe keeps are written to the spool first,
+  // by the same thread, one at a time.
+  DecodeFeed::Keep keep;
+  if (job.recipe.keep_raw_frames) {
+    job.spool.dir = store_->spool_dir(job.id);
+    std::error_code ec;
+    fs::remove_all(job.spool.dir, ec);
+    fs::create_directories(job.spool.dir, ec);
+    if (ec) return fail_capture(job, fault(Fault::kStoreWriteFailed, Error{ErrorCode::kIo, job.spool.dir.string(), ec.message()}));
+    keep = [dir = job.spool.dir](std::size_t k, const Image<std::uint16_t>& image, int bit_depth) {
+      return write_frame_png(dir / kept_frame_name(k), image, bit_depth);
     };
   }
+  job.decode = std::make_unique<DecodeFeed>(plan.frames, job.screen.width_px, job.screen.height_px,
+                                            process_options(job.recipe).decode, config_.processing_nice, std::move(keep));
+  plan.on_frame = [feed = job.decode.get()](std::size_t k, Image<std::uint16_t>&& image, int bit_depth) {
+    feed->push(k, std::move(image), bit_depth);
+  };
   auto result = capture(devices_, plan, cancel_, [&](std::size_t done, std::size_t total) {
     publish_progress(job.id, 80.0 * static_cast<double>(done) / static_cast<double>(total),
                      "capture " + std::to_string(done) + "/" + std::to_string(total));
@@ -907,17 +942,13 @@ void Controller::run_processing(Job& job) {
       if (!d.ok()) return fault(failed == DatasetDecodeStep::kFrameFile ? Fault::kStoreCorrupt : Fault::kDecodeFailed, d.error());
       decoded = std::move(*d);
       publish_progress(job.id, 80, "reconstruct");
-    } else if (job.decode) {
-      // Decoded while the capture ran.
-      auto d = require_decoded_pixels(job.decode->finish());
-      job.decode.reset();
-      if (!d.ok()) return fault(Fault::kDecodeFailed, d.error());
-      decoded = std::move(*d);
     } else {
-      // Kept frames, decoded now (they are written with the result).
-      std::vector<CapturedFrame> frames;
-      for (std::size_t k = 0; k < job.capture.images.size(); ++k) frames.push_back({job.capture.shown[k], &job.capture.images[k]});
-      auto d = decode_frames(frames, job.capture.bit_depth, job.screen, o.decode);
+      // Decoded while the capture ran (and the kept frames written).
+      auto d = require_decoded_pixels(job.decode->finish());
+      const Status kept = job.decode->kept();
+      job.decode.reset();
+      if (!kept.ok())
+        return fault(kept.error().code == ErrorCode::kNoSpace ? Fault::kDiskFull : Fault::kStoreWriteFailed, kept.error());
       if (!d.ok()) return fault(Fault::kDecodeFailed, d.error());
       decoded = std::move(*d);
     }
@@ -1018,13 +1049,10 @@ void Controller::run_processing(Job& job) {
       fs::create_directories(dir / "frames");
       std::vector<std::string> files;
       for (std::size_t k = 0; k < job.capture.shown.size(); ++k) {
-        char name[32];
-        std::snprintf(name, sizeof name, "frame_%03zu.png", k);
-        files.push_back(std::string("frames/") + name);
-        if (job.frames_dataset)
-          PMD_TRY(link_or_copy(job.frames_dir / job.frames_dataset->frames[k].file, dir / files.back()));
-        else
-          PMD_TRY(write_frame_png(dir / files.back(), job.capture.images[k], job.capture.bit_depth));
+        files.push_back("frames/" + kept_frame_name(k));
+        PMD_TRY(link_or_copy(job.frames_dataset ? job.frames_dir / job.frames_dataset->frames[k].file
+                                                : job.spool.dir / kept_frame_name(k),
+                             dir / files.back()));
       }
       PMD_TRY(write_text_atomic(dir / "dataset.json", dataset_to_json(raw_frames_dataset(job.camera, job.screen, o, job.capture, files)).dump(2) + "\n"));
     }
@@ -1035,6 +1063,7 @@ void Controller::run_processing(Job& job) {
     }
     return Status::Ok();
   }, fin);
+  job.spool.remove();  // linked into the result, or of no use after a failed write
   if (!stored.ok()) {
     return fail(job, fault(stored.error().code == ErrorCode::kNoSpace ? Fault::kDiskFull : Fault::kStoreWriteFailed, stored.error()));
   }

@@ -3,11 +3,14 @@
 #include <sys/resource.h>
 #include <unistd.h>
 
+#include <algorithm>
+
 namespace pmd::controller {
 
-DecodeFeed::DecodeFeed(std::vector<FringeFrame> plan, int screen_width_px, int screen_height_px, DecodeOptions options, int nice)
+DecodeFeed::DecodeFeed(std::vector<FringeFrame> plan, int screen_width_px, int screen_height_px, DecodeOptions options, int nice,
+                       Keep keep)
     : plan_(std::move(plan)), screen_w_(screen_width_px), screen_h_(screen_height_px), options_(options),
-      thread_([this, nice] { run(nice); }) {}
+      keep_(std::move(keep)), thread_([this, nice] { run(nice); }) {}
 
 DecodeFeed::~DecodeFeed() {
   {
@@ -23,6 +26,7 @@ void DecodeFeed::push(std::size_t k, Image<std::uint16_t>&& image, int bit_depth
   {
     std::lock_guard lock(mu_);
     queue_.push_back(Item{k, std::move(image), bit_depth});
+    peak_queued_ = std::max(peak_queued_, queue_.size());
   }
   cv_.notify_one();
 }
@@ -40,6 +44,13 @@ void DecodeFeed::run(int nice) {
       queue_.pop_front();
     }
     if (!status_.ok()) continue;  // the first error stands; the rest is dropped
+    if (keep_) {
+      keep_status_ = keep_(item.k, item.image, item.bit_depth);
+      if (!keep_status_.ok()) {
+        status_ = keep_status_;
+        continue;
+      }
+    }
     if (!decoder_) {
       auto d = SequenceDecoder::create(plan_, item.bit_depth, screen_w_, screen_h_, options_);
       if (!d.ok()) {
@@ -62,6 +73,11 @@ Expected<DecodeResult> DecodeFeed::finish() {
   if (!status_.ok()) return status_.error();
   if (!decoder_) return invalid("frames", "no frames given");
   return decoder_->finish();
+}
+
+std::size_t DecodeFeed::peak_queued() const {
+  std::lock_guard lock(mu_);
+  return peak_queued_;
 }
 
 std::size_t DecodeFeed::peak_frames_held() const { return decoder_ ? decoder_->peak_frames_held() : 0; }

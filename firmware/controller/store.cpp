@@ -950,4 +950,6 @@ Expected<std::uint64_t> Store::used_bytes() {
 
 fs::path Store::result_dir(std::int64_t id) const { return state_dir_ / "results" / std::to_string(id); }
 
+fs::path Store::spool_dir(std::int64_t id) const { return state_dir_ / "results" / (".frames-" + std::to_string(id)); }
+
 }  // namespace pmd::controller

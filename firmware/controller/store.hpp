@@ -5,6 +5,7 @@
 //   <state>/index.sqlite            the index (WAL mode, synchronous=FULL)
 //   <state>/lock                    flock()ed while a Store is open
 //   <state>/results/<id>/           one directory per finished measurement
+//   <state>/results/.frames-<id>/   a running measurement's kept raw frames
 //   <state>/recipes/<name>/<v>.json each recipe version, immutable
 //
 // The guarantees, in one place:
@@ -167,6 +168,11 @@ class Store {
 
   // Where a measurement's files are; meaningful only while its row is "done".
   std::filesystem::path result_dir(std::int64_t id) const;
+  // Where a running measurement may put files before its result directory
+  // is filled (pmdd writes kept raw frames there as they are captured, and
+  // links them into the result): results/.frames-<id>, on the results' file
+  // system. Its owner removes it; open() removes any that a crash left.
+  std::filesystem::path spool_dir(std::int64_t id) const;
   const std::filesystem::path& state_dir() const { return state_dir_; }
   const RecoveryReport& recovery() const { return recovery_; }
   // Bytes of all done results, as the quota counts them.

@@ -15,6 +15,7 @@
 #include "controller/controller.hpp"
 #include "controller/decode_feed.hpp"
 #include "controller/sequencer.hpp"
+#include "dataset/images.hpp"
 #include "metrology/fringe/pattern.hpp"
 
 namespace {
@@ -129,10 +130,20 @@ void BM_CaptureOverhead(benchmark::State& state) {
     // The sequencer; with decode:1, as pmdd runs it for a recipe that does
     // not keep its frames: each frame goes to a DecodeFeed, whose thread
     // folds the groups while the capture goes on.
+    // With decode:2, as pmdd runs it for a recipe that keeps its frames:
+    // the feed's thread also writes each frame as a PNG before it folds it.
     std::atomic<bool> cancel{false};
     std::unique_ptr<DecodeFeed> feed;
-    if (state.range(0) == 1) {
-      feed = std::make_unique<DecodeFeed>(plan.frames, mode.width, mode.height, pmd::DecodeOptions{}, 5);
+    const fs::path spool = fs::temp_directory_path() / ("pmd_bench_spool_" + std::to_string(::getpid()));
+    if (state.range(0) >= 1) {
+      DecodeFeed::Keep keep;
+      if (state.range(0) == 2) {
+        fs::create_directories(spool);
+        keep = [&spool](std::size_t k, const pmd::Image<std::uint16_t>& image, int bit_depth) {
+          return pmd::write_frame_png(spool / ("frame_" + std::to_string(k) + ".png"), image, bit_depth);
+        };
+      }
+      feed = std::make_unique<DecodeFeed>(plan.frames, mode.width, mode.height, pmd::DecodeOptions{}, 5, std::move(keep));
       plan.on_frame = [f = feed.get()](std::size_t k, pmd::Image<std::uint16_t>&& image, int bit_depth) {
         f->push(k, std::move(image), bit_depth);
       };
@@ -142,7 +153,12 @@ void BM_CaptureOverhead(benchmark::State& state) {
     capture_s += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     if (std::holds_alternative<FaultError>(r)) return state.SkipWithError(std::get<FaultError>(r).message().c_str());
     if (feed && !feed->finish().ok()) return state.SkipWithError("decode during the capture failed");
-    if (feed) state.counters["frames_held_peak"] = static_cast<double>(feed->peak_frames_held());
+    if (feed) {
+      state.counters["frames_held_peak"] = static_cast<double>(feed->peak_frames_held());
+      state.counters["frames_queued_peak"] = static_cast<double>(feed->peak_queued());
+    }
+    feed.reset();
+    fs::remove_all(spool);
     plan.on_frame = nullptr;
   }
   const double n = static_cast<double>(state.iterations());
@@ -150,7 +166,9 @@ void BM_CaptureOverhead(benchmark::State& state) {
   state.counters["hardware_s"] = hardware_s / n;
   state.counters["capture_s"] = capture_s / n;
   state.counters["overhead_pct"] = 100.0 * (capture_s / hardware_s - 1.0);
-  state.SetLabel(state.range(0) == 1 ? "frames decoded during the capture (pmdd)" : "frames kept");
+  state.SetLabel(state.range(0) == 2   ? "frames decoded and written during the capture (pmdd, keep_raw_frames)"
+                 : state.range(0) == 1 ? "frames decoded during the capture (pmdd)"
+                                       : "frames held by the capture");
 }
 // What the sequencer does per pattern beyond the hardware: make the
 // panel's pattern, convert the camera's frame to counts.
@@ -169,7 +187,7 @@ void BM_InterlockRead(benchmark::State& state) {
 }
 BENCHMARK(BM_InterlockRead)->Unit(benchmark::kMillisecond);
 
-BENCHMARK(BM_CaptureOverhead)->Arg(0)->Arg(1)->ArgName("decode")->Iterations(2)->Unit(benchmark::kSecond)->UseRealTime();
+BENCHMARK(BM_CaptureOverhead)->Arg(0)->Arg(1)->Arg(2)->ArgName("decode")->Iterations(2)->Unit(benchmark::kSecond)->UseRealTime();
 
 }  // namespace
 

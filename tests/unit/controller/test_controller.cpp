@@ -18,6 +18,7 @@
 #include "calibration_sample.hpp"
 #include "controller/controller.hpp"
 #include "dataset/calibration_file.hpp"
+#include "dataset/dataset.hpp"
 #include "hal/sim/backend.hpp"
 #include "hal/sim/world.hpp"
 #include "json/json_fields.hpp"
@@ -240,6 +241,55 @@ TEST_F(SimToolController, AbortDuringTheReconstructionStopsAtTheNextRound) {
 }
 
 std::string file_bytes(const fs::path& p) { return must(pmd::read_text(p), p.string()); }
+
+std::size_t files_in(const fs::path& dir) {
+  std::error_code ec;
+  std::size_t n = 0;
+  for (const auto& e : fs::directory_iterator(dir, ec)) n += e.is_regular_file(ec) ? 1 : 0;
+  return n;
+}
+
+// Kept raw frames (issue 10 item 3: the capture never holds a wafer's
+// frames): each is written to the measurement's spool as it comes, by the
+// decoding thread, and linked into the result; the spool goes with the
+// measurement, whether it is aborted or done.
+TEST_F(SimToolController, KeptFramesAreWrittenAsTheyComeAndTheSpoolGoesWithTheMeasurement) {
+  Recipe keep = default_sim_recipe(200);
+  keep.name = "keep-200";
+  keep.keep_raw_frames = true;
+  must(controller_->store().put_recipe(keep.name, recipe_to_json(keep).dump()), "put");
+  auto events = controller_->subscribe(4096);
+  StartRequest r;
+  r.wafer_id = "sim-200-100";
+  r.recipe = keep.name;
+  const StartOutcome s = controller_->start(r);
+  ASSERT_TRUE(s.ok());
+  const fs::path spool = controller_->store().spool_dir(s.id);
+  // Half the patterns shown (capture progress is 0..80 %).
+  ASSERT_TRUE(wait_for_progress_event(*events, [&](const Event& e) { return e.measurement_id == s.id && e.progress_percent >= 40; }));
+  const std::size_t spooled = files_in(spool);
+  std::printf("at half the capture: %zu of 48 frames in the spool\n", spooled);
+  EXPECT_GE(spooled, 1u) << "frames are written while the capture runs";
+  EXPECT_LT(spooled, 48u);
+  must(controller_->abort(), "abort");
+  const MeasurementRecord aborted = must(controller_->wait(s.id, 120000ms), "wait");
+  EXPECT_EQ(aborted.state, "aborted");
+  EXPECT_FALSE(fs::exists(spool)) << "an aborted measurement leaves no spool";
+
+  const MeasurementRecord done = measure("sim-200-100", MeasurementKind::kSingle, keep.name);
+  ASSERT_EQ(done.state, "done") << done.error_message;
+  EXPECT_FALSE(fs::exists(controller_->store().spool_dir(done.id)));
+  const fs::path dir = controller_->store().result_dir(done.id);
+  EXPECT_EQ(files_in(dir / "frames"), 48u);
+  const Dataset ds = must(read_dataset(dir), "dataset.json");
+  ASSERT_EQ(ds.frames.size(), 48u);
+  // The stored frames decode to what the measurement decoded: the same
+  // valid pixel count as its summary.
+  const json summary = must(jf::read_json_file(dir / "summary.json"), "summary");
+  // (A recipe sets no decode options: pmdd decodes with the defaults.)
+  const DecodeResult d = must(decode_dataset_frames(dir, ds, DecodeOptions{}), "decode");
+  EXPECT_EQ(static_cast<std::int64_t>(d.stats.valid), summary["decode"]["valid"].get<std::int64_t>());
+}
 
 // Reprocessing (issue 10 item 5): a post whose recipe kept its raw frames,
 // processed again with the same recipe version, gives the very same files;
