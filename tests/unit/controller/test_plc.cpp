@@ -359,21 +359,26 @@ TEST_F(Plc, AnUnknownRecipeNumberOrANonAsciiWaferIdIsAnErrorWithItsCode) {
 }
 
 TEST_F(Plc, TwoPlcsWritingAtOnceNeverMixTheirFrames) {
-  // Each writes its whole wafer id in one request, 300 times, at once; a
-  // request is applied whole, so the registers always hold one id or the
-  // other, never a mix, and both are answered every time.
-  auto writer = [&](char letter, int* answered) {
+  // Each writes its whole wafer id in one request, at least 300 times and
+  // until a third client has read the registers 100 times meanwhile (on a
+  // loaded machine 300 writes can pass before it reads twice); a request
+  // is applied whole, so the registers always hold one id or the other,
+  // never a mix, and every request is answered.
+  std::atomic<int> reads{0};
+  auto writer = [&](char letter, int* sent, int* answered) {
     modbus_t* c = modbus_new_tcp("127.0.0.1", plc_->port());
     if (modbus_connect(c) != 0) return;
     modbus_set_slave(c, 1);
     std::uint16_t id[16];
     for (auto& r : id) r = static_cast<std::uint16_t>((letter << 8) | letter);
-    for (int i = 0; i < 300; ++i)
+    for (int i = 0; (i < 300 || reads < 100) && i < 100000; ++i) {
+      ++*sent;
       if (modbus_write_registers(c, 2, 16, id) == 16) ++*answered;
+    }
     modbus_close(c);
     modbus_free(c);
   };
-  int a = 0, b = 0, mixed = 0, reads = 0;
+  int a = 0, b = 0, sent_a = 0, sent_b = 0, mixed = 0;
   std::atomic<bool> done{false};
   std::thread reader([&] {
     modbus_t* c = modbus_new_tcp("127.0.0.1", plc_->port());
@@ -392,14 +397,16 @@ TEST_F(Plc, TwoPlcsWritingAtOnceNeverMixTheirFrames) {
     modbus_close(c);
     modbus_free(c);
   });
-  std::thread ta(writer, 'A', &a), tb(writer, 'B', &b);
+  std::thread ta(writer, 'A', &sent_a, &a), tb(writer, 'B', &sent_b, &b);
   ta.join();
   tb.join();
   done = true;
   reader.join();
-  EXPECT_EQ(a, 300);
-  EXPECT_EQ(b, 300);
-  EXPECT_GT(reads, 10);
+  EXPECT_GE(sent_a, 300);
+  EXPECT_GE(sent_b, 300);
+  EXPECT_EQ(a, sent_a);
+  EXPECT_EQ(b, sent_b);
+  EXPECT_GE(reads, 100);
   EXPECT_EQ(mixed, 0);
 }
 
