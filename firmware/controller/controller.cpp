@@ -815,6 +815,7 @@ void Controller::run_capture(Job& job) {
     }
   }
   // The recipe's exposure and gain over the config's camera settings.
+  int camera_buffers = hal::CameraSettings{}.buffers;
   if (devices_.camera) {
     const nlohmann::json* cam = jf::optional_member(config_.hardware, "camera");
     auto settings = hal::parse_camera_settings(cam != nullptr ? *cam : nlohmann::json::object(), "hardware.camera");
@@ -822,6 +823,7 @@ void Controller::run_capture(Job& job) {
     settings->exposure_us = job.recipe.exposure_us;
     if (job.recipe.gain_db) settings->gain_db = job.recipe.gain_db;
     if (Status s = devices_.camera->configure(*settings); !s.ok()) return fail_capture(job, fault(Fault::kHardwareUnavailable, s.error()));
+    camera_buffers = settings->buffers;
   }
   set_state(State::kCapturing, job.id);
   CapturePlan plan;
@@ -847,14 +849,17 @@ void Controller::run_capture(Job& job) {
     fs::remove_all(job.spool.dir, ec);
     fs::create_directories(job.spool.dir, ec);
     if (ec) return fail_capture(job, fault(Fault::kStoreWriteFailed, Error{ErrorCode::kIo, job.spool.dir.string(), ec.message()}));
-    keep = [dir = job.spool.dir](std::size_t k, const Image<std::uint16_t>& image, int bit_depth) {
+    keep = [dir = job.spool.dir](std::size_t k, ImageView<std::uint16_t> image, int bit_depth) {
       return write_frame_png(dir / kept_frame_name(k), image, bit_depth);
     };
   }
+  // The frames are decoded in the camera's buffers where they can be
+  // (DecodeFeed), so the feed is told the size of the camera's pool.
   job.decode = std::make_unique<DecodeFeed>(plan.frames, job.screen.width_px, job.screen.height_px,
-                                            process_options(job.recipe).decode, config_.processing_nice, std::move(keep));
-  plan.on_frame = [feed = job.decode.get()](std::size_t k, Image<std::uint16_t>&& image, int bit_depth) {
-    feed->push(k, std::move(image), bit_depth);
+                                            process_options(job.recipe).decode, config_.processing_nice, camera_buffers,
+                                            std::move(keep));
+  plan.on_frame = [feed = job.decode.get()](std::size_t k, hal::Frame&& frame, int bit_depth) {
+    return feed->push(k, std::move(frame), bit_depth);
   };
   auto result = capture(devices_, plan, cancel_, [&](std::size_t done, std::size_t total) {
     publish_progress(job.id, 80.0 * static_cast<double>(done) / static_cast<double>(total),
@@ -936,9 +941,19 @@ void Controller::run_processing(Job& job) {
     if (job.frames_dataset) {
       publish_progress(job.id, 5, "load and decode frames");
       // A frame file's problem is the store's (503), one of the frames
-      // themselves the decode's.
+      // themselves the decode's. Each frame is a checkpoint: its progress,
+      // and an abort stops the decode there.
       DatasetDecodeStep failed = DatasetDecodeStep::kFrames;
-      auto d = require_decoded_pixels(decode_dataset_frames(job.frames_dir, *job.frames_dataset, o.decode, failed));
+      auto d = require_decoded_pixels(decode_dataset_frames(
+          job.frames_dir, *job.frames_dataset, o.decode, failed, [&](std::size_t done, std::size_t total) {
+            publish_progress(job.id, 5.0 + 75.0 * static_cast<double>(done) / static_cast<double>(total),
+                             "load and decode frames " + std::to_string(done) + "/" + std::to_string(total));
+            return !cancel_;
+          }));
+      if (!d.ok() && d.error().code == ErrorCode::kCancelled) {
+        std::lock_guard lock(mu_);
+        return fault(stopping_ ? Fault::kAbortedByShutdown : Fault::kAbortedByOperator, d.error());
+      }
       if (!d.ok()) return fault(failed == DatasetDecodeStep::kFrameFile ? Fault::kStoreCorrupt : Fault::kDecodeFailed, d.error());
       decoded = std::move(*d);
       publish_progress(job.id, 80, "reconstruct");

@@ -8,9 +8,9 @@
 namespace pmd::controller {
 
 DecodeFeed::DecodeFeed(std::vector<FringeFrame> plan, int screen_width_px, int screen_height_px, DecodeOptions options, int nice,
-                       Keep keep)
+                       int camera_buffers, Keep keep)
     : plan_(std::move(plan)), screen_w_(screen_width_px), screen_h_(screen_height_px), options_(options),
-      keep_(std::move(keep)), thread_([this, nice] { run(nice); }) {}
+      max_in_place_(std::max(0, camera_buffers - 2)), keep_(std::move(keep)), thread_([this, nice] { run(nice); }) {}
 
 DecodeFeed::~DecodeFeed() {
   {
@@ -22,13 +22,35 @@ DecodeFeed::~DecodeFeed() {
   if (thread_.joinable()) thread_.join();
 }
 
-void DecodeFeed::push(std::size_t k, Image<std::uint16_t>&& image, int bit_depth) {
+Status DecodeFeed::push(std::size_t k, hal::Frame&& frame, int bit_depth) {
+  Item item;
+  item.k = k;
+  item.bit_depth = bit_depth;
+  const std::optional<ImageView<std::uint16_t>> in_place = hal::counts_view(frame);
+  int held = in_place_now_->load();
+  if (in_place && held < max_in_place_) {
+    // The camera's buffer goes back when the decoder lets the owner go.
+    // Only this (the capture) thread adds, so the count cannot pass the
+    // bound between the test and the add.
+    held = in_place_now_->fetch_add(1) + 1;
+    item.view = *in_place;
+    item.owner = std::shared_ptr<const hal::Frame>(new hal::Frame(std::move(frame)), [count = in_place_now_](const hal::Frame* f) {
+      delete f;
+      count->fetch_sub(1);
+    });
+  } else {
+    PMD_TRY(hal::to_counts(frame.info(), frame.bytes(), item.image));
+    frame.reset();
+  }
   {
     std::lock_guard lock(mu_);
-    queue_.push_back(Item{k, std::move(image), bit_depth});
+    ++(item.owner ? in_place_ : copied_);
+    if (item.owner) peak_in_place_ = std::max(peak_in_place_, static_cast<std::size_t>(held));
+    queue_.push_back(std::move(item));
     peak_queued_ = std::max(peak_queued_, queue_.size());
   }
   cv_.notify_one();
+  return Status::Ok();
 }
 
 void DecodeFeed::run(int nice) {
@@ -45,7 +67,7 @@ void DecodeFeed::run(int nice) {
     }
     if (!status_.ok()) continue;  // the first error stands; the rest is dropped
     if (keep_) {
-      keep_status_ = keep_(item.k, item.image, item.bit_depth);
+      keep_status_ = keep_(item.k, item.owner ? item.view : view(item.image), item.bit_depth);
       if (!keep_status_.ok()) {
         status_ = keep_status_;
         continue;
@@ -59,7 +81,7 @@ void DecodeFeed::run(int nice) {
       }
       decoder_.emplace(std::move(*d));
     }
-    status_ = decoder_->add(item.k, std::move(item.image));
+    status_ = item.owner ? decoder_->add(item.k, item.view, std::move(item.owner)) : decoder_->add(item.k, std::move(item.image));
   }
 }
 
@@ -78,6 +100,21 @@ Expected<DecodeResult> DecodeFeed::finish() {
 std::size_t DecodeFeed::peak_queued() const {
   std::lock_guard lock(mu_);
   return peak_queued_;
+}
+
+std::size_t DecodeFeed::frames_in_place() const {
+  std::lock_guard lock(mu_);
+  return in_place_;
+}
+
+std::size_t DecodeFeed::peak_in_place() const {
+  std::lock_guard lock(mu_);
+  return peak_in_place_;
+}
+
+std::size_t DecodeFeed::frames_copied() const {
+  std::lock_guard lock(mu_);
+  return copied_;
 }
 
 std::size_t DecodeFeed::peak_frames_held() const { return decoder_ ? decoder_->peak_frames_held() : 0; }

@@ -117,21 +117,23 @@ CaptureResult capture(hal::Devices& d, const CapturePlan& plan, const std::atomi
         last_fault = Fault::kFrameMismatch;
         continue;
       }
+      const int depth = hal::bit_depth(fi.format);
+      const std::uint64_t id = fi.frame_id;
       Image<std::uint16_t> img;
-      if (Status s = hal::to_counts(f->info(), f->bytes(), img); !s.ok()) {
-        last_error = s.error();
-        last_fault = s.error().code == ErrorCode::kInternal ? Fault::kOutOfMemory : Fault::kFrameIncomplete;
+      Status taken = hal::check_frame_bytes(fi, f->bytes());
+      if (taken.ok()) taken = plan.on_frame ? plan.on_frame(k, std::move(*f), out.bit_depth == 0 ? depth : out.bit_depth)
+                                            : hal::to_counts(fi, f->bytes(), img);
+      if (!taken.ok()) {
+        last_error = taken.error();
+        last_fault = taken.error().code == ErrorCode::kInternal ? Fault::kOutOfMemory : Fault::kFrameIncomplete;
         if (last_fault == Fault::kOutOfMemory) return fault(last_fault, last_error);
         continue;
       }
-      if (out.bit_depth == 0) out.bit_depth = hal::bit_depth(fi.format);
-      last_id = fi.frame_id;
+      if (out.bit_depth == 0) out.bit_depth = depth;
+      last_id = id;
       have_last = true;
       out.shown.push_back(plan.frames[k]);
-      if (plan.on_frame)
-        plan.on_frame(k, std::move(img), out.bit_depth);
-      else
-        out.images.push_back(std::move(img));
+      if (!plan.on_frame) out.images.push_back(std::move(img));
       ok = true;
     }
     if (!ok) return fault(last_fault, last_error);

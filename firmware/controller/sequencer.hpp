@@ -29,10 +29,14 @@ struct CapturePlan {
   // Interlock inputs that must be active before and during the run (those
   // the stage has; a stage without the input skips it).
   std::vector<std::string> interlocks{"door_closed", "wafer_present"};
-  // Where each accepted frame goes, with the camera's bit depth: when set,
-  // frame k is handed to it (it must return at once) and Capture::images
-  // stays empty; when not, the frames are kept in Capture::images.
-  std::function<void(std::size_t k, Image<std::uint16_t>&& image, int bit_depth)> on_frame;
+  // Where each accepted frame goes, as the camera delivered it (its bytes
+  // checked to hold the image), with the camera's bit depth: when set,
+  // frame k is handed to it (it must return at once; the buffer is the
+  // camera's until the Frame is destroyed) and Capture::images stays empty;
+  // when not, the frames are converted to counts and kept in
+  // Capture::images. An error it returns is the frame's: kInternal (out of
+  // memory) ends the run, any other is retried as an incomplete frame.
+  std::function<Status(std::size_t k, hal::Frame&& frame, int bit_depth)> on_frame;
 };
 
 struct Capture {

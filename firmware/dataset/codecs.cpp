@@ -243,29 +243,32 @@ Expected<Image<std::uint16_t>> decode_gray_png(std::span<const unsigned char> by
   return out;
 }
 
-Expected<std::vector<unsigned char>> encode_gray_png(const Image<std::uint16_t>& img, int bit_depth, int level,
+Expected<std::vector<unsigned char>> encode_gray_png(ImageView<std::uint16_t> img, int bit_depth, int level,
                                                      const std::string& name) {
-  if (img.width <= 0 || img.height <= 0 || img.data.size() != img.size())
-    return Error{ErrorCode::kInvalidArgument, name, "empty image"};
+  if (img.empty() || img.stride < static_cast<std::size_t>(img.width)) return Error{ErrorCode::kInvalidArgument, name, "empty image"};
   const int depth = bit_depth <= 8 ? 8 : 16;
+  const auto w = static_cast<std::size_t>(img.width);
   std::vector<unsigned char> narrow;
   std::vector<png_bytep> rows(static_cast<std::size_t>(img.height));
   if (depth == 8) {
-    narrow.resize(img.data.size());
-    for (std::size_t i = 0; i < img.data.size(); ++i) {
-      if (img.data[i] > 255)
-        return Error{ErrorCode::kInvalidArgument, name,
-                     "count " + std::to_string(img.data[i]) + " does not fit an 8-bit frame (bit depth " + std::to_string(bit_depth) + ")"};
-      narrow[i] = static_cast<unsigned char>(img.data[i]);
+    narrow.resize(w * static_cast<std::size_t>(img.height));
+    for (int y = 0; y < img.height; ++y) {
+      const std::uint16_t* src = img.row(y);
+      unsigned char* dst = narrow.data() + static_cast<std::size_t>(y) * w;
+      for (std::size_t x = 0; x < w; ++x) {
+        if (src[x] > 255)
+          return Error{ErrorCode::kInvalidArgument, name,
+                       "count " + std::to_string(src[x]) + " does not fit an 8-bit frame (bit depth " + std::to_string(bit_depth) + ")"};
+        dst[x] = static_cast<unsigned char>(src[x]);
+      }
+      rows[static_cast<std::size_t>(y)] = dst;
     }
-    for (int y = 0; y < img.height; ++y)
-      rows[static_cast<std::size_t>(y)] = narrow.data() + static_cast<std::size_t>(y) * static_cast<std::size_t>(img.width);
   } else {
     // libpng only reads the rows (png_write_image takes them non-const).
-    for (int y = 0; y < img.height; ++y) rows[static_cast<std::size_t>(y)] = reinterpret_cast<png_bytep>(const_cast<std::uint16_t*>(&img(0, y)));
+    for (int y = 0; y < img.height; ++y) rows[static_cast<std::size_t>(y)] = reinterpret_cast<png_bytep>(const_cast<std::uint16_t*>(img.row(y)));
   }
   std::vector<unsigned char> out;
-  out.reserve(img.data.size());
+  out.reserve(w * static_cast<std::size_t>(img.height));
   PngIo io;
   io.out = &out;
   if (!png_write_from(io, static_cast<png_uint_32>(img.width), static_cast<png_uint_32>(img.height), depth, level, rows.data())) {

@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "metrology/core/grid.hpp"
+#include "metrology/core/image_view.hpp"
 #include "metrology/core/status.hpp"
 
 namespace pmd::codec {
@@ -27,7 +28,7 @@ Expected<Image<std::uint16_t>> decode_gray_png(std::span<const unsigned char> by
 // A grayscale PNG, 8-bit when bit_depth <= 8 (counts above 255 refused),
 // 16-bit otherwise; zlib level `level` (1: frames are noisy, higher levels
 // cost much time and save little).
-Expected<std::vector<unsigned char>> encode_gray_png(const Image<std::uint16_t>& img, int bit_depth, int level,
+Expected<std::vector<unsigned char>> encode_gray_png(ImageView<std::uint16_t> img, int bit_depth, int level,
                                                      const std::string& name);
 
 // A single-channel float32 TIFF of width x height, strips or tiles, any

@@ -163,7 +163,7 @@ Expected<std::vector<Image<std::uint16_t>>> load_frames_unguarded(const fs::path
 // The frames read one at a time into a SequenceDecoder; `failed` says
 // whether a frame file or the frames themselves stopped it.
 Expected<DecodeResult> decode_dataset_frames_unguarded(const fs::path& dir, const Dataset& ds, const DecodeOptions& options,
-                                                       DatasetDecodeStep& failed) {
+                                                       DatasetDecodeStep& failed, const DatasetDecodeProgress& on_frame) {
   failed = DatasetDecodeStep::kFrames;
   std::vector<FringeFrame> plan;
   plan.reserve(ds.frames.size());
@@ -176,6 +176,9 @@ Expected<DecodeResult> decode_dataset_frames_unguarded(const fs::path& dir, cons
       return img.error();
     }
     PMD_TRY(d.add(i, std::move(*img)));
+    if (on_frame && !on_frame(i + 1, ds.frames.size()))
+      return Error{ErrorCode::kCancelled, "frames", "stopped on request after frame " + std::to_string(i + 1) + " of " +
+                                                        std::to_string(ds.frames.size())};
   }
   return d.finish();
 }
@@ -202,8 +205,8 @@ Expected<Image<std::uint16_t>> load_frame(const fs::path& dir, const Dataset& ds
 }
 
 Expected<DecodeResult> decode_dataset_frames(const fs::path& dir, const Dataset& ds, const DecodeOptions& options,
-                                             DatasetDecodeStep& failed) {
-  return catch_bad_alloc(dir, [&] { return decode_dataset_frames_unguarded(dir, ds, options, failed); });
+                                             DatasetDecodeStep& failed, const DatasetDecodeProgress& on_frame) {
+  return catch_bad_alloc(dir, [&] { return decode_dataset_frames_unguarded(dir, ds, options, failed, on_frame); });
 }
 
 Expected<DecodeResult> decode_dataset_frames(const fs::path& dir, const Dataset& ds, const DecodeOptions& options) {

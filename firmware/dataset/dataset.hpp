@@ -3,6 +3,7 @@
 #pragma once
 
 #include <filesystem>
+#include <functional>
 #include <optional>
 #include <string>
 #include <vector>
@@ -70,9 +71,13 @@ Expected<DecodeResult> decode_dataset_frames(const std::filesystem::path& dir, c
 
 // The same without the "<dir>/dataset.json: " prefix, and saying which part
 // failed: a frame file (pmdd: the store's problem, 503) or the frames.
+// `on_frame`, when set, is called after each frame is read and added (the
+// natural checkpoint: progress, and false to stop there, which is
+// kCancelled naming "frames").
 enum class DatasetDecodeStep { kFrameFile, kFrames };
+using DatasetDecodeProgress = std::function<bool(std::size_t done, std::size_t total)>;
 Expected<DecodeResult> decode_dataset_frames(const std::filesystem::path& dir, const Dataset& ds, const DecodeOptions& options,
-                                             DatasetDecodeStep& failed);
+                                             DatasetDecodeStep& failed, const DatasetDecodeProgress& on_frame = {});
 
 // Frames paired with what was shown, for decode().
 std::vector<CapturedFrame> captured_frames(const Dataset& ds, const std::vector<Image<std::uint16_t>>& images);

@@ -81,11 +81,17 @@ struct TiffReader {
 
 }  // namespace
 
-Status write_frame_png(const fs::path& path, const Image<std::uint16_t>& img, int bit_depth) {
+Status write_frame_png(const fs::path& path, ImageView<std::uint16_t> img, int bit_depth) {
   // Compression level 1: frames are noisy, higher levels cost much time
   // and save little.
   PMD_TRY_ASSIGN(const std::vector<unsigned char> bytes, codec::encode_gray_png(img, bit_depth, 1, path.string()));
   return write_file_atomic(path, bytes);
+}
+
+Status write_frame_png(const fs::path& path, const Image<std::uint16_t>& img, int bit_depth) {
+  if (img.data.size() != img.size() || img.size() == 0)
+    return Error{ErrorCode::kInvalidArgument, path.string(), "empty image"};
+  return write_frame_png(path, view(img), bit_depth);
 }
 
 Expected<ImageSize> png_header_size(std::span<const unsigned char> b, const std::string& name) {

@@ -9,6 +9,7 @@
 #include <string>
 
 #include "metrology/core/grid.hpp"
+#include "metrology/core/image_view.hpp"
 #include "metrology/core/status.hpp"
 
 namespace pmd {
@@ -24,6 +25,8 @@ Expected<ImageSize> tiff_header_size(std::span<const unsigned char> bytes, const
 
 // 8-bit PNG when every count fits in 8 bits and bit_depth <= 8, else 16-bit.
 Status write_frame_png(const std::filesystem::path& path, const Image<std::uint16_t>& img, int bit_depth);
+// The same from rows that live elsewhere (a camera buffer, any stride).
+Status write_frame_png(const std::filesystem::path& path, ImageView<std::uint16_t> img, int bit_depth);
 // Reads a grayscale 8- or 16-bit PNG frame. The header is checked before
 // decoding: against the limits, and against `expected` (the dataset's
 // camera.width x height) when given, so a frame can never make the reader

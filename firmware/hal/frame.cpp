@@ -1,6 +1,8 @@
 #include "hal/frame.hpp"
 
 #include <array>
+#include <bit>
+#include <cstdint>
 #include <cstring>
 
 namespace pmd::hal {
@@ -130,7 +132,7 @@ void Frame::reset() {
   }
 }
 
-Status to_counts(const FrameInfo& info, std::span<const std::byte> bytes, Image<std::uint16_t>& out) {
+Status check_frame_bytes(const FrameInfo& info, std::span<const std::byte> bytes) {
   if (info.width <= 0 || info.height <= 0)
     return Error{ErrorCode::kFormat, "frame", "has no pixels (" + std::to_string(info.width) + " x " + std::to_string(info.height) + ")"};
   const std::size_t rb = row_bytes(info.format, info.width);
@@ -142,6 +144,28 @@ Status to_counts(const FrameInfo& info, std::span<const std::byte> bytes, Image<
     return Error{ErrorCode::kFormat, "frame " + std::to_string(info.frame_id),
                  std::to_string(bytes.size()) + " bytes, " + std::to_string(info.width) + " x " + std::to_string(info.height) + " " +
                      std::string(to_string(info.format)) + " needs " + std::to_string(need)};
+  return Status::Ok();
+}
+
+std::optional<ImageView<std::uint16_t>> counts_view(const Frame& frame) {
+  const FrameInfo& info = frame.info();
+  if constexpr (std::endian::native != std::endian::little) return std::nullopt;
+  if (info.format != PixelFormat::kMono10 && info.format != PixelFormat::kMono12 && info.format != PixelFormat::kMono16)
+    return std::nullopt;
+  if (!check_frame_bytes(info, frame.bytes()).ok()) return std::nullopt;
+  const std::size_t stride = info.stride == 0 ? row_bytes(info.format, info.width) : info.stride;
+  const void* data = frame.bytes().data();
+  if (stride % sizeof(std::uint16_t) != 0 || reinterpret_cast<std::uintptr_t>(data) % alignof(std::uint16_t) != 0)
+    return std::nullopt;
+  // The buffer holds the camera's little-endian 16-bit words, which is what
+  // to_counts would copy them into.
+  return ImageView<std::uint16_t>{static_cast<const std::uint16_t*>(data), info.width, info.height,
+                                  stride / sizeof(std::uint16_t)};
+}
+
+Status to_counts(const FrameInfo& info, std::span<const std::byte> bytes, Image<std::uint16_t>& out) {
+  PMD_TRY(check_frame_bytes(info, bytes));
+  const std::size_t stride = info.stride == 0 ? row_bytes(info.format, info.width) : info.stride;
   return catch_bad_alloc("frame", [&]() -> Status {
     if (out.width != info.width || out.height != info.height) out = Image<std::uint16_t>(info.width, info.height);
     for (int y = 0; y < info.height; ++y)

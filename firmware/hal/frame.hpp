@@ -9,11 +9,13 @@
 #include <cstddef>
 #include <cstdint>
 #include <functional>
+#include <optional>
 #include <span>
 #include <string>
 #include <string_view>
 
 #include "metrology/core/grid.hpp"
+#include "metrology/core/image_view.hpp"
 #include "metrology/core/status.hpp"
 
 namespace pmd::hal {
@@ -71,6 +73,18 @@ class Frame {
   std::span<const std::byte> bytes_;
   std::function<void()> release_;
 };
+
+// Whether `bytes` hold the frame: height rows of the format's row bytes at
+// its stride (stride 0: rows back to back). Errors (kFormat) name the frame.
+Status check_frame_bytes(const FrameInfo& info, std::span<const std::byte> bytes);
+
+// The frame's pixels in place, without a copy, where they already are
+// 16-bit counts: Mono10, Mono12 and Mono16 (little-endian words) at an
+// even stride and address, on a little-endian host. std::nullopt for the
+// other formats (Mono8, the packed ones), for a layout that is not so, and
+// for bytes that check_frame_bytes refuses: those go through to_counts.
+// The view is valid while the frame holds its buffer.
+std::optional<ImageView<std::uint16_t>> counts_view(const Frame& frame);
 
 // The frame's pixels as 16-bit counts (the camera's bit depth, not
 // rescaled), whatever the packing. Errors (kFormat): the buffer is shorter

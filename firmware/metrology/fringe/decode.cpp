@@ -197,11 +197,10 @@ struct RowDecoder {
     clipped.resize(w);
   }
 
-  void run(const Image<std::uint16_t>* const* steps, int y, std::uint16_t max_count) {
-    const int W = steps[0]->width;
-    const std::size_t off = static_cast<std::size_t>(y) * static_cast<std::size_t>(W);
+  void run(const ImageView<std::uint16_t>* steps, int y, std::uint16_t max_count) {
+    const int W = steps[0].width;
     rows.resize(N);
-    for (std::size_t n = 0; n < N; ++n) rows[n] = steps[n]->data.data() + off;
+    for (std::size_t n = 0; n < N; ++n) rows[n] = steps[n].row(y);
     accumulate_row(rows.data(), N, cosd.data(), sind.data(), W, C.data(), S.data(), A.data(), Q.data(), lo.data(),
                    hi.data());
     const std::uint16_t* r0 = rows[0];
@@ -223,8 +222,10 @@ PhaseMap decode_phase(std::span<const Image<std::uint16_t>* const> steps, int ma
   PhaseMap out{Image<float>(W, H), Image<float>(W, H), Image<float>(W, H), Image<float>(W, H),
                Image<std::uint8_t>(W, H)};
   RowDecoder row(steps.size(), W);
+  std::vector<ImageView<std::uint16_t>> views;
+  for (const Image<std::uint16_t>* s : steps) views.push_back(view(*s));
   for (int y = 0; y < H; ++y) {
-    row.run(steps.data(), y, static_cast<std::uint16_t>(max_count));
+    row.run(views.data(), y, static_cast<std::uint16_t>(max_count));
     const std::size_t off = static_cast<std::size_t>(y) * static_cast<std::size_t>(W);
     std::copy(row.phase.begin(), row.phase.end(), out.phase.data.begin() + static_cast<std::ptrdiff_t>(off));
     std::copy(row.modulation.begin(), row.modulation.end(), out.modulation.data.begin() + static_cast<std::ptrdiff_t>(off));
@@ -355,8 +356,8 @@ struct SequenceDecoder::State {
     Axis axis;
     double period;
     int steps;
-    std::vector<const Image<std::uint16_t>*> frames;  // index = step; null until added
-    std::vector<Image<std::uint16_t>> owned;          // index = step; empty when borrowed
+    std::vector<ImageView<std::uint16_t>> frames;    // index = step; empty until added
+    std::vector<std::shared_ptr<const void>> owners;  // index = step; null when the caller keeps the frame
     int added = 0;
   };
   std::vector<Group> groups;  // the fold order: u coarsest..finest, then v coarsest..finest
@@ -418,8 +419,8 @@ Expected<SequenceDecoder::State> SequenceDecoder::State::plan_groups(std::span<c
       g.axis = f.axis;
       g.period = f.period_px;
       g.steps = f.steps;
-      g.frames.assign(static_cast<std::size_t>(f.steps), nullptr);
-      g.owned.resize(static_cast<std::size_t>(f.steps));
+      g.frames.assign(static_cast<std::size_t>(f.steps), {});
+      g.owners.resize(static_cast<std::size_t>(f.steps));
     }
     if (f.steps != g.steps) return invalid(field + ".steps", "differs from other frames of the same period");
     std::vector<std::uint8_t>& steps = planned[key];
@@ -481,48 +482,63 @@ Expected<SequenceDecoder> SequenceDecoder::create(std::span<const FringeFrame> p
   });
 }
 
+namespace {
+
+ImageView<std::uint16_t> view_or_empty(const Image<std::uint16_t>* image) {
+  return image && image->size() != 0 ? view(*image) : ImageView<std::uint16_t>{};
+}
+
+}  // namespace
+
 Status SequenceDecoder::add(std::size_t k, Image<std::uint16_t>&& image) {
-  return catch_bad_alloc("frames", [&] { return add_checked(k, &image, &image, true); });
+  return catch_bad_alloc("frames", [&] {
+    const std::size_t samples = image.data.size();
+    auto owned = std::make_shared<const Image<std::uint16_t>>(std::move(image));
+    return add_checked(k, view_or_empty(owned.get()), samples, owned, true);
+  });
 }
 
 Status SequenceDecoder::add(std::size_t k, const Image<std::uint16_t>* image) {
-  return catch_bad_alloc("frames", [&] { return add_checked(k, image, nullptr, true); });
+  return catch_bad_alloc("frames", [&] { return add_checked(k, view_or_empty(image), image ? image->data.size() : 0, nullptr, true); });
+}
+
+Status SequenceDecoder::add(std::size_t k, ImageView<std::uint16_t> frame, std::shared_ptr<const void> owner) {
+  return catch_bad_alloc("frames", [&] { return add_checked(k, frame, std::nullopt, std::move(owner), true); });
 }
 
 Status SequenceDecoder::add_deferred(std::size_t k, const Image<std::uint16_t>* image) {
-  return catch_bad_alloc("frames", [&] { return add_checked(k, image, nullptr, false); });
+  return catch_bad_alloc("frames", [&] { return add_checked(k, view_or_empty(image), image ? image->data.size() : 0, nullptr, false); });
 }
 
-Status SequenceDecoder::add_checked(std::size_t k, const Image<std::uint16_t>* image, Image<std::uint16_t>* owned, bool fold) {
+Status SequenceDecoder::add_checked(std::size_t k, ImageView<std::uint16_t> image, std::optional<std::size_t> samples_held,
+                                    std::shared_ptr<const void> owner, bool fold) {
   State& st = *s_;
   const std::string field = "frames[" + std::to_string(k) + "]";
   if (st.finished) return invalid(field, "the decode is finished");
   if (k >= st.added.size()) return invalid(field, "the plan has " + std::to_string(st.added.size()) + " frames");
   if (st.added[k]) return invalid(field, "added twice");
-  if (!image || image->size() == 0) return invalid(field, "empty image");
+  if (image.empty()) return invalid(field, "empty image");
+  if (image.stride < static_cast<std::size_t>(image.width))
+    return invalid(field, "row stride " + std::to_string(image.stride) + " is less than the width " + std::to_string(image.width));
   if (st.W == 0) {
-    if (const std::string why = limits::image_size_problem(image->width, image->height); !why.empty())
+    if (const std::string why = limits::image_size_problem(image.width, image.height); !why.empty())
       return invalid(field + ".file", why);
-    st.W = image->width;
-    st.H = image->height;
+    st.W = image.width;
+    st.H = image.height;
     st.res.modulation = Image<float>(st.W, st.H, std::numeric_limits<float>::infinity());
     st.res.reject = Image<std::uint8_t>(st.W, st.H, 0);
   }
-  if (image->width != st.W || image->height != st.H)
+  if (image.width != st.W || image.height != st.H)
     return invalid(field + ".file", "image size differs from the first frame's (" + std::to_string(st.W) + "x" +
                                         std::to_string(st.H) + ")");
   const std::size_t samples = static_cast<std::size_t>(st.W) * static_cast<std::size_t>(st.H);
-  if (image->data.size() != samples)
-    return invalid(field + ".file", "holds " + std::to_string(image->data.size()) + " samples, not width x height = " +
+  if (samples_held && *samples_held != samples)
+    return invalid(field + ".file", "holds " + std::to_string(*samples_held) + " samples, not width x height = " +
                                         std::to_string(samples));
   const auto [g, n] = st.slot[k];
   State::Group& group = st.groups[g];
-  if (owned) {
-    group.owned[n] = std::move(*owned);
-    group.frames[n] = &group.owned[n];
-  } else {
-    group.frames[n] = image;
-  }
+  group.frames[n] = image;
+  group.owners[n] = std::move(owner);
   st.added[k] = 1;
   ++group.added;
   st.peak_held = std::max(st.peak_held, ++st.held);
@@ -603,8 +619,8 @@ void SequenceDecoder::State::fold_ready() {
   }
   for (std::size_t g = next; g < end; ++g) {
     held -= static_cast<std::size_t>(groups[g].steps);
-    groups[g].frames.assign(groups[g].frames.size(), nullptr);
-    std::vector<Image<std::uint16_t>>().swap(groups[g].owned);
+    groups[g].frames.assign(groups[g].frames.size(), {});
+    groups[g].owners.assign(groups[g].owners.size(), nullptr);  // owned frames and camera buffers go here
   }
   for (int a = 0; a < 2; ++a)
     if (in_run(last_group[a])) axis[a] = AxisState{};

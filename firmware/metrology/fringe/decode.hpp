@@ -14,11 +14,13 @@
 
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <span>
 #include <string>
 #include <vector>
 
 #include "metrology/core/grid.hpp"
+#include "metrology/core/image_view.hpp"
 #include "metrology/core/status.hpp"
 #include "metrology/fringe/pattern.hpp"
 
@@ -113,6 +115,11 @@ class SequenceDecoder {
   // "frames[k]" or "frames[k].file"; on bad_alloc, "frames".
   Status add(std::size_t k, Image<std::uint16_t>&& image);
   Status add(std::size_t k, const Image<std::uint16_t>* image);
+  // A frame read in place (a camera's buffer: no copy). `owner` keeps its
+  // samples alive; the decoder lets it go once the frame's group is folded
+  // (or the frame is refused, or the decoder is destroyed), which is when
+  // a camera buffer goes back to its pool. The stride may exceed the width.
+  Status add(std::size_t k, ImageView<std::uint16_t> frame, std::shared_ptr<const void> owner);
   // A borrowed frame that waits for finish() even when its group could be
   // folded: with every frame in memory already (decode()), one fold over
   // all groups keeps each row's running estimate in cache instead of
@@ -128,7 +135,10 @@ class SequenceDecoder {
  private:
   struct State;
   explicit SequenceDecoder(std::unique_ptr<State> s);
-  Status add_checked(std::size_t k, const Image<std::uint16_t>* image, Image<std::uint16_t>* owned, bool fold);
+  // `samples`: what an Image holds (checked against width x height), or
+  // std::nullopt for a view.
+  Status add_checked(std::size_t k, ImageView<std::uint16_t> frame, std::optional<std::size_t> samples,
+                     std::shared_ptr<const void> owner, bool fold);
   std::unique_ptr<State> s_;
 };
 

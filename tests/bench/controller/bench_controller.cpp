@@ -139,13 +139,14 @@ void BM_CaptureOverhead(benchmark::State& state) {
       DecodeFeed::Keep keep;
       if (state.range(0) == 2) {
         fs::create_directories(spool);
-        keep = [&spool](std::size_t k, const pmd::Image<std::uint16_t>& image, int bit_depth) {
+        keep = [&spool](std::size_t k, pmd::ImageView<std::uint16_t> image, int bit_depth) {
           return pmd::write_frame_png(spool / ("frame_" + std::to_string(k) + ".png"), image, bit_depth);
         };
       }
-      feed = std::make_unique<DecodeFeed>(plan.frames, mode.width, mode.height, pmd::DecodeOptions{}, 5, std::move(keep));
-      plan.on_frame = [f = feed.get()](std::size_t k, pmd::Image<std::uint16_t>&& image, int bit_depth) {
-        f->push(k, std::move(image), bit_depth);
+      feed = std::make_unique<DecodeFeed>(plan.frames, mode.width, mode.height, pmd::DecodeOptions{}, 5,
+                                          pmd::hal::CameraSettings{}.buffers, std::move(keep));
+      plan.on_frame = [f = feed.get()](std::size_t k, pmd::hal::Frame&& frame, int bit_depth) {
+        return f->push(k, std::move(frame), bit_depth);
       };
     }
     const auto t0 = std::chrono::steady_clock::now();
@@ -156,6 +157,7 @@ void BM_CaptureOverhead(benchmark::State& state) {
     if (feed) {
       state.counters["frames_held_peak"] = static_cast<double>(feed->peak_frames_held());
       state.counters["frames_queued_peak"] = static_cast<double>(feed->peak_queued());
+      state.counters["frames_in_place"] = static_cast<double>(feed->frames_in_place());
     }
     feed.reset();
     fs::remove_all(spool);

@@ -289,6 +289,24 @@ TEST_F(SimToolController, KeptFramesAreWrittenAsTheyComeAndTheSpoolGoesWithTheMe
   // (A recipe sets no decode options: pmdd decodes with the defaults.)
   const DecodeResult d = must(decode_dataset_frames(dir, ds, DecodeOptions{}), "decode");
   EXPECT_EQ(static_cast<std::int64_t>(d.stats.valid), summary["decode"]["valid"].get<std::int64_t>());
+
+  // Reprocessing it reads the frames one at a time, each a checkpoint: an
+  // abort at the first stops the decode there (aborted, 601, the frame
+  // named), and nothing of it is stored.
+  ReprocessRequest again;
+  again.id = done.id;
+  const StartOutcome rs = controller_->reprocess(again);
+  ASSERT_TRUE(rs.ok());
+  ASSERT_TRUE(wait_for_progress_event(*events, [&](const Event& e) {
+    return e.measurement_id == rs.id && e.step.rfind("load and decode frames 1/", 0) == 0;
+  }));
+  must(controller_->abort(), "abort");
+  const MeasurementRecord stopped = must(controller_->wait(rs.id, 120000ms), "wait");
+  EXPECT_EQ(stopped.state, "aborted");
+  EXPECT_EQ(stopped.error_code, code(Fault::kAbortedByOperator));
+  EXPECT_NE(stopped.error_message.find("stopped on request after frame"), std::string::npos) << stopped.error_message;
+  EXPECT_FALSE(fs::exists(controller_->store().result_dir(rs.id) / "summary.json"));
+  EXPECT_EQ(controller_->status().state, State::kReady);
 }
 
 // Reprocessing (issue 10 item 5): a post whose recipe kept its raw frames,

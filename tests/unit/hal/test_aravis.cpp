@@ -51,7 +51,14 @@ TEST(AravisFake, FreeRunningFramesInTheFormatsItOffers) {
       }
       last_id = fr.info().frame_id;
       last_ts = fr.info().device_timestamp_ns;
-      EXPECT_TRUE(to_counts(fr).ok());
+      const Image<std::uint16_t> counts = must(to_counts(fr), "to_counts");
+      // Aravis's own buffers: a Mono16 frame reads in place, as its copy.
+      const auto in_place = counts_view(fr);
+      EXPECT_EQ(in_place.has_value(), std::string(format) == "Mono16");
+      if (in_place) {
+        for (int y = 0; y < counts.height; ++y)
+          for (int x = 0; x < counts.width; ++x) ASSERT_EQ((*in_place)(x, y), counts(x, y));
+      }
     }
     must(cam.stop(), "stop");
   }

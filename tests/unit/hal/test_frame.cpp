@@ -82,6 +82,47 @@ TEST(Frame, EveryFormatUnpacksToItsCounts) {
   }
 }
 
+// counts_view: the 16-bit formats read in place (padded rows too), the
+// same counts as to_counts copies; every other layout is left to to_counts.
+TEST(Frame, SixteenBitFramesReadInPlaceAsTheirCounts) {
+  const int width = 7, height = 3;
+  for (PixelFormat f : {PixelFormat::kMono10, PixelFormat::kMono12, PixelFormat::kMono16}) {
+    SCOPED_TRACE(std::string(to_string(f)));
+    const std::size_t stride = row_bytes(f, width) + 4;  // padded by two samples
+    std::vector<std::uint16_t> words(stride / 2 * height);
+    for (std::size_t i = 0; i < words.size(); ++i) words[i] = static_cast<std::uint16_t>((i * 2654435761u) % (1u << bit_depth(f)));
+    const std::span<const std::byte> bytes(reinterpret_cast<const std::byte*>(words.data()), stride * (height - 1) + row_bytes(f, width));
+    FrameInfo info;
+    info.width = width;
+    info.height = height;
+    info.format = f;
+    info.stride = stride;
+    const Frame frame(info, bytes, nullptr);
+    const auto v = counts_view(frame);
+    ASSERT_TRUE(v.has_value());
+    EXPECT_EQ(static_cast<const void*>(v->data), static_cast<const void*>(words.data())) << "in place, not a copy";
+    EXPECT_EQ(v->stride, stride / 2);
+    Image<std::uint16_t> copy;
+    ASSERT_TRUE(to_counts(info, bytes, copy).ok());
+    for (int y = 0; y < height; ++y)
+      for (int x = 0; x < width; ++x) ASSERT_EQ((*v)(x, y), copy(x, y)) << x << " " << y;
+    // An odd stride, a short buffer: not in place (to_counts says why).
+    FrameInfo odd = info;
+    odd.stride = stride - 1;
+    EXPECT_FALSE(counts_view(Frame(odd, bytes, nullptr)).has_value());
+    EXPECT_FALSE(counts_view(Frame(info, bytes.first(bytes.size() - 1), nullptr)).has_value());
+  }
+  // 8-bit and packed frames are converted.
+  for (PixelFormat f : {PixelFormat::kMono8, PixelFormat::kMono12Packed, PixelFormat::kMono12p}) {
+    std::vector<std::byte> bytes(row_bytes(f, width) * height);
+    FrameInfo info;
+    info.width = width;
+    info.height = height;
+    info.format = f;
+    EXPECT_FALSE(counts_view(Frame(info, bytes, nullptr)).has_value()) << to_string(f);
+  }
+}
+
 TEST(Frame, ShortBufferIsRefusedWithItsSize) {
   FrameInfo info;
   info.frame_id = 17;
