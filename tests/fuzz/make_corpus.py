@@ -115,6 +115,19 @@ def cameras():
         "created": "2025-11-20T14:03:07Z", "warnings": []}))
     put("camera_json", "bare.json", dump({"format": "pmd-camera/1", "width": 1920, "height": 1200, "K": K,
                                           "dist": DIST, "rms_px": 0.1, "std": STD}))
+    # The detected views (calibrate screen --joint), and a ChArUco board
+    # with what the fit held.
+    view = {"image": "b1.png", "board_mm": [0, 0, 0, 25, 0, 0, 0, 25, 0],
+            "pixel": [100.25, 200.5, 130.125, 201, 99.5, 231.75], "R": [1, 0, 0, 0, 1, 0, 0, 0, 1],
+            "t_mm": [-40, 12.5, 600]}
+    with_views = json.loads(open(os.path.join(OUT, "camera_json", "camera.json")).read())
+    with_views["views"] = [view]
+    put("camera_json", "views.json", dump(with_views))
+    charuco = dict(with_views)
+    charuco["board"] = {"type": "charuco", "squares_x": 12, "squares_y": 9, "square_mm": 30.0, "marker_mm": 22.0,
+                        "dictionary": "5x5_100"}
+    charuco["fit"] = {"square_pixels": True, "fix_k3": False, "fix_tangential": False}
+    put("camera_json", "charuco.json", dump(charuco))
 
 
 def scenes():
