@@ -716,6 +716,9 @@ void Controller::fail_capture(Job& job, FaultError e) {
 }
 
 void Controller::fail(Job& job, FaultError e) {
+  // The decoding thread first (it may still be writing kept frames), then
+  // what it wrote.
+  job.decode.reset();
   job.spool.remove();
   const bool aborted = e.fault == Fault::kAbortedByOperator || e.fault == Fault::kAbortedByShutdown;
   (void)store_->fail_measurement(job.id, aborted ? "aborted" : "failed", code(e.fault), e.error.message());
