@@ -147,7 +147,10 @@ TEST(TiffHeader, OversizeAndMultiChannelAreRefusedBeforeDecoding) {
 TEST(TiffHeader, TilesLargerThanTheImageAreRefused) {
   // A 20 x 10 image may have 32 x 16 tiles (multiples of 16), not 4096 x 4096.
   Bytes b = tiff_header(true, 20, 10, 1);
-  b.resize(b.size() - 4);  // drop the next-directory offset, add two entries
+  // Drop the next-directory offset, add two entries. (erase, not
+  // resize(size() - 4): GCC 12 at -O1 with ASan cannot see that size() >= 4
+  // and stops on -Wstringop-overflow.)
+  b.erase(b.end() - 4, b.end());
   b[8] = 7;
   for (std::uint32_t tag : {322u, 323u}) {
     const std::uint32_t v = 4096;
