@@ -68,7 +68,7 @@ TEST(Frame, EveryFormatUnpacksToItsCounts) {
         bytes.insert(bytes.end(), row.begin(), row.end());
         rows.push_back(px);
       }
-      bytes.resize(bytes.size() - 3);  // the last row needs no padding
+      bytes.erase(bytes.end() - 3, bytes.end());  // the last row needs no padding
       FrameInfo info;
       info.width = width;
       info.height = height;

@@ -13,6 +13,12 @@
 
 #include <cstdio>
 #include <fstream>
+// GCC 12's libstdc++ <regex>, inlined at -O1 under -fsanitize=address
+// (the asan preset), trips -Wmaybe-uninitialized inside std::function's
+// move (GCC bug 105616): a false positive in the library, not in this
+// file. Off for the whole file: the warning is reported where the library
+// code is inlined, after the include.
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 #include <regex>
 #include <vector>
 
