@@ -102,6 +102,7 @@ Expected<CharucoSpec> parse_charuco(const CameraArgs& a) {
 // the same fit as the checkerboard's from the corners found.
 Expected<CameraCalibration> calibrate_charuco(std::span<const BoardImage> images, const CharucoSpec& board,
                                               const CameraCalibrationOptions& o) {
+  if (images.empty()) return invalid("IMAGE", "no board images given");
   std::vector<BoardCorners> views;
   for (const BoardImage& b : images) {
     if (b.image.width != images.front().image.width || b.image.height != images.front().image.height)
@@ -352,7 +353,7 @@ Status run_screen(const ScreenArgs& a) {
   if (board) {
     // The board corners and the mirror data in one adjustment
     // (docs/calibration.md "Joint refinement"); parameters the camera fit
-    // held (their 1-sigma is 0) stay held.
+    // held (camera.json "fit") stay held.
     JointOptions jo;
     if (camfile.fit) {
       jo.fix_k3 = camfile.fit->fix_k3;
