@@ -289,13 +289,11 @@ TEST_F(Cli, JointRefinementOnASaggingPanel) {
   fs::create_directories(d);
   LabRun r = pmd_lab("calibrate camera --board 9x6 --square-mm 25 --out " + (d / "camera.json").string() + boards(), d);
   ASSERT_EQ(r.code, 0) << r.err;
-#ifdef __SANITIZE_ADDRESS__
-  // Sixteen rounds of two adjustments take many minutes under ASan: there
-  // every 8th pixel, the same code path on a quarter of the data.
-  const std::string stride = " --stride 8";
-#else
+  // Every 4th pixel in every build: at every 8th (tried under ASan, to
+  // save its 4 minutes) the panel's points came 0.092 mm from the truth,
+  // within their own 1-sigma of 0.093 mm but not the 0.05 mm asserted:
+  // fewer correspondences, not another code path.
   const std::string stride = " --stride 4";
-#endif
   const std::string poses = " --pose " + p("sag0") + " --pose " + p("sag1") + " --pose " + p("sag2") + " --pose " +
                             p("sag3") + stride + " --camera " + (d / "camera.json").string();
   r = pmd_lab("calibrate screen" + poses + " --out " + (d / "board.json").string(), d);
