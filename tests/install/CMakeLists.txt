@@ -1,7 +1,11 @@
 # `cmake --install` of this build into a scratch prefix, then a separate
 # project that finds it with find_package(pmd) and links the exported
-# targets, as a packager or an integrator would.
+# targets, as a packager or an integrator would. A sanitized build's
+# libraries are instrumented: the consumer gets the same -fsanitize flags.
+string(REGEX MATCHALL "-fsanitize=[^ ]+" PMD_INSTALL_SANITIZE "${CMAKE_CXX_FLAGS}")
+list(JOIN PMD_INSTALL_SANITIZE " " PMD_INSTALL_SANITIZE)
 add_test(NAME install_consumer
          COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/check_install.sh ${PROJECT_BINARY_DIR}
-                 ${CMAKE_CURRENT_BINARY_DIR}/work ${CMAKE_CURRENT_SOURCE_DIR}/consumer ${CMAKE_CXX_COMPILER})
+                 ${CMAKE_CURRENT_BINARY_DIR}/work ${CMAKE_CURRENT_SOURCE_DIR}/consumer ${CMAKE_CXX_COMPILER}
+                 "${PMD_INSTALL_SANITIZE}")
 set_tests_properties(install_consumer PROPERTIES TIMEOUT 600)
