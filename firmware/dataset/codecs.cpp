@@ -333,8 +333,9 @@ Expected<Image<float>> decode_float_tiff(std::span<const unsigned char> bytes, i
 }
 
 Expected<std::vector<unsigned char>> encode_float_tiff(const Image<float>& img, const std::string& name, int zip_level) {
-  if (img.width <= 0 || img.height <= 0 || img.data.size() != img.size())
-    return Error{ErrorCode::kInvalidArgument, name, "empty image"};
+  if (img.width <= 0 || img.height <= 0 ||
+      img.data.size() != static_cast<std::size_t>(img.width) * static_cast<std::size_t>(img.height))
+    return Error{ErrorCode::kInvalidArgument, name, "empty image, or not width x height samples"};
   if (zip_level < 0 || zip_level > 9) return Error{ErrorCode::kInvalidArgument, "zip_level", "must be 0..9"};
   std::vector<unsigned char> out;
   TiffMem m;

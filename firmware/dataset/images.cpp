@@ -89,8 +89,9 @@ Status write_frame_png(const fs::path& path, ImageView<std::uint16_t> img, int b
 }
 
 Status write_frame_png(const fs::path& path, const Image<std::uint16_t>& img, int bit_depth) {
-  if (img.data.size() != img.size() || img.size() == 0)
-    return Error{ErrorCode::kInvalidArgument, path.string(), "empty image"};
+  if (img.width <= 0 || img.height <= 0 ||
+      img.data.size() != static_cast<std::size_t>(img.width) * static_cast<std::size_t>(img.height))
+    return Error{ErrorCode::kInvalidArgument, path.string(), "empty image, or not width x height samples"};
   return write_frame_png(path, view(img), bit_depth);
 }
 

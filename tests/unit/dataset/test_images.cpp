@@ -1,6 +1,8 @@
 // PNG and TIFF sizes are read from the header and checked before decoding.
 #include "dataset/images.hpp"
 
+#include <unistd.h>
+
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -186,6 +188,26 @@ TEST(TiffHeader, MapMustMatchItsGridBeforeDecoding) {
   ASSERT_FALSE(r.ok());
   EXPECT_EQ(r.error().field, p.string());
   EXPECT_EQ(r.error().reason, "is 9x4, the grid is 4x9");
+}
+
+// An image whose samples are not width x height (built by hand) is
+// refused by the writers before they read a row, and nothing is written.
+TEST(ImageWriters, ImagesWithoutWidthTimesHeightSamplesAreRefused) {
+  const fs::path d = fs::temp_directory_path() / ("pmd_writers_" + std::to_string(::getpid()));
+  fs::create_directories(d);
+  Image<std::uint16_t> frame(8, 4);
+  frame.height = 5;  // 40 samples for 8 x 5
+  const Status png = write_frame_png(d / "f.png", frame, 12);
+  ASSERT_FALSE(png.ok());
+  EXPECT_EQ(png.error().reason, "empty image, or not width x height samples");
+  EXPECT_FALSE(fs::exists(d / "f.png"));
+  Image<float> map(8, 4);
+  map.width = 9;
+  const Status tif = write_tiff(d / "m.tif", map);
+  ASSERT_FALSE(tif.ok());
+  EXPECT_EQ(tif.error().reason, "empty image, or not width x height samples");
+  EXPECT_FALSE(fs::exists(d / "m.tif"));
+  fs::remove_all(d);
 }
 
 TEST(GridFromJson, NodeCountIsBounded) {
