@@ -120,9 +120,9 @@ CaptureResult capture(hal::Devices& d, const CapturePlan& plan, const std::atomi
       const int depth = hal::bit_depth(fi.format);
       const std::uint64_t id = fi.frame_id;
       Image<std::uint16_t> img;
-      Status taken = hal::check_frame_bytes(fi, f->bytes());
-      if (taken.ok()) taken = plan.on_frame ? plan.on_frame(k, std::move(*f), out.bit_depth == 0 ? depth : out.bit_depth)
-                                            : hal::to_counts(fi, f->bytes(), img);
+      // A frame handed on is checked here; to_counts checks its own.
+      Status taken = plan.on_frame ? hal::check_frame_bytes(fi, f->bytes()) : hal::to_counts(fi, f->bytes(), img);
+      if (taken.ok() && plan.on_frame) taken = plan.on_frame(k, std::move(*f), out.bit_depth == 0 ? depth : out.bit_depth);
       if (!taken.ok()) {
         last_error = taken.error();
         last_fault = taken.error().code == ErrorCode::kInternal ? Fault::kOutOfMemory : Fault::kFrameIncomplete;

@@ -26,6 +26,9 @@ constexpr std::array<FormatName, 8> kFormats{{
 
 std::uint16_t byte_at(const std::byte* p, std::size_t i) { return std::to_integer<std::uint16_t>(p[i]); }
 
+// Bytes from one row to the next: the frame's, or rows back to back (0).
+std::size_t stride_of(const FrameInfo& info) { return info.stride == 0 ? row_bytes(info.format, info.width) : info.stride; }
+
 // One row of `width` pixels from `src` into `dst`.
 void unpack_row(PixelFormat f, const std::byte* src, int width, std::uint16_t* dst) {
   const auto w = static_cast<std::size_t>(width);
@@ -136,7 +139,7 @@ Status check_frame_bytes(const FrameInfo& info, std::span<const std::byte> bytes
   if (info.width <= 0 || info.height <= 0)
     return Error{ErrorCode::kFormat, "frame", "has no pixels (" + std::to_string(info.width) + " x " + std::to_string(info.height) + ")"};
   const std::size_t rb = row_bytes(info.format, info.width);
-  const std::size_t stride = info.stride == 0 ? rb : info.stride;
+  const std::size_t stride = stride_of(info);
   if (stride < rb)
     return Error{ErrorCode::kFormat, "frame.stride", std::to_string(stride) + " bytes is less than one row of " + std::string(to_string(info.format)) + " (" + std::to_string(rb) + ")"};
   const std::size_t need = stride * static_cast<std::size_t>(info.height - 1) + rb;
@@ -153,7 +156,7 @@ std::optional<ImageView<std::uint16_t>> counts_view(const Frame& frame) {
   if (info.format != PixelFormat::kMono10 && info.format != PixelFormat::kMono12 && info.format != PixelFormat::kMono16)
     return std::nullopt;
   if (!check_frame_bytes(info, frame.bytes()).ok()) return std::nullopt;
-  const std::size_t stride = info.stride == 0 ? row_bytes(info.format, info.width) : info.stride;
+  const std::size_t stride = stride_of(info);
   const void* data = frame.bytes().data();
   if (stride % sizeof(std::uint16_t) != 0 || reinterpret_cast<std::uintptr_t>(data) % alignof(std::uint16_t) != 0)
     return std::nullopt;
@@ -165,7 +168,7 @@ std::optional<ImageView<std::uint16_t>> counts_view(const Frame& frame) {
 
 Status to_counts(const FrameInfo& info, std::span<const std::byte> bytes, Image<std::uint16_t>& out) {
   PMD_TRY(check_frame_bytes(info, bytes));
-  const std::size_t stride = info.stride == 0 ? row_bytes(info.format, info.width) : info.stride;
+  const std::size_t stride = stride_of(info);
   return catch_bad_alloc("frame", [&]() -> Status {
     if (out.width != info.width || out.height != info.height) out = Image<std::uint16_t>(info.width, info.height);
     for (int y = 0; y < info.height; ++y)
