@@ -1,8 +1,6 @@
 #include "controller/controller.hpp"
 
 #include <malloc.h>
-#include <sys/resource.h>
-#include <unistd.h>
 
 #include <cctype>
 #include <cmath>
@@ -197,12 +195,17 @@ Expected<ControllerConfig> controller_config_from_json(const nlohmann::json& j, 
   }
   if (const auto* pr = jf::optional_member(j, "processing")) {
     const std::string p = jf::join(path, "processing");
-    PMD_TRY(hal::check_known_fields(*pr, p, {"overlap", "threads", "nice"}));
+    PMD_TRY(hal::check_known_fields(*pr, p, {"overlap", "threads", "nice", "scheduling"}));
     PMD_TRY_ASSIGN(c.overlap, jf::boolean_or(*pr, "overlap", p, c.overlap));
     PMD_TRY_ASSIGN(c.threads, jf::integer_or(*pr, "threads", p, c.threads));
     if (c.threads < 1 || c.threads > 256) return invalid(jf::join(p, "threads"), "must be 1 .. 256");
-    PMD_TRY_ASSIGN(c.processing_nice, jf::integer_or(*pr, "nice", p, c.processing_nice));
-    if (c.processing_nice < 0 || c.processing_nice > 19) return invalid(jf::join(p, "nice"), "must be 0 .. 19");
+    PMD_TRY_ASSIGN(c.processing_priority.nice, jf::integer_or(*pr, "nice", p, c.processing_priority.nice));
+    if (c.processing_priority.nice < 0 || c.processing_priority.nice > 19) return invalid(jf::join(p, "nice"), "must be 0 .. 19");
+    PMD_TRY_ASSIGN(const std::string scheduling,
+                   jf::string_or(*pr, "scheduling", p, hal::to_string(c.processing_priority.scheduling)));
+    const auto parsed = hal::parse_bulk_scheduling(scheduling);
+    if (!parsed) return invalid(jf::join(p, "scheduling"), "must be \"idle\" or \"nice\", not \"" + scheduling + "\"");
+    c.processing_priority.scheduling = *parsed;
   }
   if (const auto* st = jf::optional_member(j, "store")) {
     const std::string p = jf::join(path, "store");
@@ -859,7 +862,7 @@ void Controller::run_capture(Job& job) {
   // The frames are decoded in the camera's buffers where they can be
   // (DecodeFeed), so the feed is told the size of the camera's pool.
   job.decode = std::make_unique<DecodeFeed>(plan.frames, job.screen.width_px, job.screen.height_px,
-                                            process_options(job.recipe).decode, config_.processing_nice, camera_buffers,
+                                            process_options(job.recipe).decode, config_.processing_priority, camera_buffers,
                                             std::move(keep));
   plan.on_frame = [feed = job.decode.get()](std::size_t k, hal::Frame&& frame, int bit_depth) {
     return feed->push(k, std::move(frame), bit_depth);
@@ -885,9 +888,8 @@ void Controller::run_capture(Job& job) {
 void Controller::worker_loop() {
   // Processing is the daemon's bulk work: it yields to the sequencer's
   // timing and to the API's answers (docs/decisions.md "Thread
-  // priorities"). Raising one's own nice value needs no privilege, so
-  // this cannot fail for a value in 0 .. 19.
-  (void)::setpriority(PRIO_PROCESS, static_cast<id_t>(::gettid()), config_.processing_nice);
+  // priorities"), as the config's processing.scheduling and .nice say.
+  hal::make_bulk_thread(config_.processing_priority);
   IntegrationCache cache;  // one per worker, reused across wafers of one mask and grid
   for (;;) {
     std::unique_ptr<Job> job;

@@ -27,6 +27,7 @@
 #include "controller/store.hpp"
 #include "dataset/calibration_file.hpp"
 #include "hal/registry.hpp"
+#include "hal/thread_priority.hpp"
 #include "metrology/analysis/verification.hpp"
 #include "metrology/geometry/camera.hpp"
 #include "metrology/geometry/screen.hpp"
@@ -43,7 +44,7 @@ struct ControllerConfig {
   bool overlap = true;
   std::uint64_t quota_bytes = 0;
   int threads = 2;                                // for decode and reconstruction
-  int processing_nice = 5;                        // the worker's nice value: below the sequencer and the API (0 .. 19)
+  hal::BulkPriority processing_priority;          // the worker's and the decode feed's: below the sequencer and the API
 };
 
 // The config file's "controller" part (docs/config.md); errors name the field.

@@ -1,16 +1,13 @@
 #include "controller/decode_feed.hpp"
 
-#include <sys/resource.h>
-#include <unistd.h>
-
 #include <algorithm>
 
 namespace pmd::controller {
 
-DecodeFeed::DecodeFeed(std::vector<FringeFrame> plan, int screen_width_px, int screen_height_px, DecodeOptions options, int nice,
+DecodeFeed::DecodeFeed(std::vector<FringeFrame> plan, int screen_width_px, int screen_height_px, DecodeOptions options, hal::BulkPriority priority,
                        int camera_buffers, Keep keep)
     : plan_(std::move(plan)), screen_w_(screen_width_px), screen_h_(screen_height_px), options_(options),
-      max_in_place_(std::max(0, camera_buffers - 2)), keep_(std::move(keep)), thread_([this, nice] { run(nice); }) {}
+      max_in_place_(std::max(0, camera_buffers - 2)), keep_(std::move(keep)), thread_([this, priority] { run(priority); }) {}
 
 DecodeFeed::~DecodeFeed() {
   {
@@ -53,9 +50,8 @@ Status DecodeFeed::push(std::size_t k, hal::Frame&& frame, int bit_depth) {
   return Status::Ok();
 }
 
-void DecodeFeed::run(int nice) {
-  // Raising one's own nice value needs no privilege.
-  (void)::setpriority(PRIO_PROCESS, static_cast<id_t>(::gettid()), nice);
+void DecodeFeed::run(hal::BulkPriority priority) {
+  hal::make_bulk_thread(priority);
   for (;;) {
     Item item;
     {

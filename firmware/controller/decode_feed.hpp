@@ -27,6 +27,7 @@
 #include <vector>
 
 #include "hal/frame.hpp"
+#include "hal/thread_priority.hpp"
 #include "metrology/core/grid.hpp"
 #include "metrology/core/image_view.hpp"
 #include "metrology/core/status.hpp"
@@ -43,10 +44,10 @@ class DecodeFeed {
   using Keep = std::function<Status(std::size_t k, ImageView<std::uint16_t> image, int bit_depth)>;
 
   // The plan's frames, to be decoded for a screen of the given size. The
-  // thread runs at `nice` (the processing worker's: bulk work that yields
-  // to the sequencer's timing). `camera_buffers`: the camera's pool (its
-  // CameraSettings::buffers).
-  DecodeFeed(std::vector<FringeFrame> plan, int screen_width_px, int screen_height_px, DecodeOptions options, int nice,
+  // thread runs at `priority` (the processing worker's: bulk work that
+  // yields to the sequencer's timing and the API). `camera_buffers`: the
+  // camera's pool (its CameraSettings::buffers).
+  DecodeFeed(std::vector<FringeFrame> plan, int screen_width_px, int screen_height_px, DecodeOptions options, hal::BulkPriority priority,
              int camera_buffers, Keep keep = {});
   ~DecodeFeed();  // stops the thread; frames not yet decoded are dropped
   DecodeFeed(const DecodeFeed&) = delete;
@@ -85,7 +86,7 @@ class DecodeFeed {
     std::shared_ptr<const void> owner;    // which this holds
     int bit_depth = 0;
   };
-  void run(int nice);
+  void run(hal::BulkPriority priority);
 
   std::vector<FringeFrame> plan_;
   int screen_w_, screen_h_;

@@ -6,6 +6,7 @@
 #include <nlohmann/json.hpp>
 
 #include "hal/config.hpp"
+#include "hal/thread_priority.hpp"
 #include "json/json_fields.hpp"
 #include "sim/scene.hpp"
 
@@ -99,7 +100,11 @@ Status World::place_wafer(const pmd::sim::Scene& scene) {
         scene.camera.width != now.camera.width || scene.camera.height != now.camera.height)
       return invalid("scene", "is another rig (camera or panel size differs from the simulated tool's)");
   }
-  PMD_TRY_ASSIGN(pmd::sim::Renderer r, pmd::sim::Renderer::create(scene, options_.threads));
+  // Tracing the scene stands for the robot and the optics, not for pmdd's
+  // work: it runs on bulk threads, as the simulated camera renders
+  // (docs/decisions.md "Thread priorities"), or it would hold both cores
+  // against the API for the second it takes.
+  PMD_TRY_ASSIGN(pmd::sim::Renderer r, run_as_bulk(BulkPriority{BulkScheduling::kIdle, 5}, [&] { return pmd::sim::Renderer::create(scene, options_.threads); }));
   auto next = std::make_shared<const pmd::sim::Renderer>(std::move(r));
   std::lock_guard lock(mu_);
   renderer_ = std::move(next);

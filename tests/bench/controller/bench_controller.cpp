@@ -143,7 +143,7 @@ void BM_CaptureOverhead(benchmark::State& state) {
           return pmd::write_frame_png(spool / ("frame_" + std::to_string(k) + ".png"), image, bit_depth);
         };
       }
-      feed = std::make_unique<DecodeFeed>(plan.frames, mode.width, mode.height, pmd::DecodeOptions{}, 5,
+      feed = std::make_unique<DecodeFeed>(plan.frames, mode.width, mode.height, pmd::DecodeOptions{}, pmd::hal::BulkPriority{},
                                           pmd::hal::CameraSettings{}.buffers, std::move(keep));
       plan.on_frame = [f = feed.get()](std::size_t k, pmd::hal::Frame&& frame, int bit_depth) {
         return f->push(k, std::move(frame), bit_depth);

@@ -483,3 +483,30 @@ TEST(ControllerCalibration, AGoodOneIsUsedAndAStaleForeignOrCorruptOneIsRefusedB
 
 }  // namespace
 }  // namespace pmd::controller
+
+namespace pmd::controller {
+namespace {
+
+// processing.scheduling and .nice (docs/config.md): the default is the idle
+// class at nice 5; a bad value names its field.
+TEST(ControllerConfigFile, ProcessingSchedulingIsIdleOrNice) {
+  const auto parse = [](const char* text) { return controller_config_from_json(nlohmann::json::parse(text), ""); };
+  const auto defaults = must(parse(R"({})"), "no processing section");
+  EXPECT_EQ(defaults.processing_priority.scheduling, hal::BulkScheduling::kIdle);
+  EXPECT_EQ(defaults.processing_priority.nice, 5);
+  const auto nice = must(parse(R"({"processing": {"scheduling": "nice", "nice": 12}})"), "nice 12");
+  EXPECT_EQ(nice.processing_priority.scheduling, hal::BulkScheduling::kNice);
+  EXPECT_EQ(nice.processing_priority.nice, 12);
+  for (const auto& [text, field] : {std::pair{R"({"processing": {"scheduling": "realtime"}})", "processing.scheduling"},
+                                    std::pair{R"({"processing": {"scheduling": 1}})", "processing.scheduling"},
+                                    std::pair{R"({"processing": {"nice": 20}})", "processing.nice"},
+                                    std::pair{R"({"processing": {"priority": 3}})", "processing.priority"}}) {
+    const auto r = parse(text);
+    ASSERT_FALSE(r.ok()) << text;
+    EXPECT_EQ(r.error().field, field) << text << " -> " << r.error().message();
+  }
+  EXPECT_EQ(parse(R"({"processing": {"scheduling": "realtime"}})").error().reason, "must be \"idle\" or \"nice\", not \"realtime\"");
+}
+
+}  // namespace
+}  // namespace pmd::controller

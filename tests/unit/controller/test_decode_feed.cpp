@@ -41,7 +41,7 @@ FeedRun capture_and_decode(int camera_buffers) {
   const hal::DisplayMode mode = d.display->mode();
   CapturePlan plan;
   plan.frames = default_sequence(mode.width, mode.height).frames();
-  DecodeFeed feed(plan.frames, mode.width, mode.height, DecodeOptions{}, 0, camera_buffers);
+  DecodeFeed feed(plan.frames, mode.width, mode.height, DecodeOptions{}, hal::BulkPriority{hal::BulkScheduling::kNice, 0}, camera_buffers);
   std::vector<Image<std::uint16_t>> copies(plan.frames.size());
   plan.on_frame = [&](std::size_t k, hal::Frame&& frame, int bit_depth) {
     copies[k] = must(hal::to_counts(frame), "copy");

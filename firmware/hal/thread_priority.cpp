@@ -1,0 +1,31 @@
+#include "hal/thread_priority.hpp"
+
+#include <pthread.h>
+#include <sched.h>
+#include <sys/resource.h>
+#include <unistd.h>
+
+namespace pmd::hal {
+
+void make_bulk_thread(BulkPriority priority) {
+  (void)::setpriority(PRIO_PROCESS, static_cast<id_t>(::gettid()), priority.nice);
+  if (priority.scheduling != BulkScheduling::kIdle) return;
+  // The fair scheduler preempts a SCHED_IDLE thread as soon as a normal
+  // one wakes on its core. A nice value only shrinks a thread's share: a
+  // status call's thread that wakes behind one at nice 5 or 19 can wait
+  // out that thread's slice, up to a scheduler tick (4 ms at HZ=250),
+  // which is what the API's p99 showed (docs/performance.md "API").
+  sched_param none{};
+  none.sched_priority = 0;
+  (void)::pthread_setschedparam(::pthread_self(), SCHED_IDLE, &none);
+}
+
+const char* to_string(BulkScheduling scheduling) { return scheduling == BulkScheduling::kIdle ? "idle" : "nice"; }
+
+std::optional<BulkScheduling> parse_bulk_scheduling(const std::string& text) {
+  if (text == "idle") return BulkScheduling::kIdle;
+  if (text == "nice") return BulkScheduling::kNice;
+  return std::nullopt;
+}
+
+}  // namespace pmd::hal
