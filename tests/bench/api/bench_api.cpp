@@ -4,16 +4,27 @@
 //    loopback TCP, against a memcpy of its 1.4 MB;
 //  - bulk transfer of the raw frames (FetchFrames), MB/s;
 //  - GetStatus round trips: alone, and with 64 clients connected, each
-//    holding an event stream, during a measurement (p50, p99);
+//    holding an event stream, during a measurement (p50, p99); the 64 run
+//    in this process at normal priority, or in a process of their own in
+//    the idle class (`apart:1`), which stands for clients on other hosts:
+//    the tool then pays only its own side of their streams;
 //  - the measurement's capture time with and without those 64 clients.
 // One simulated tool for the whole run; two measurements are made first.
 #include <benchmark/benchmark.h>
+#include <sched.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
+#include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
+#include <iostream>
+#include <string_view>
 #include <thread>
 
 #include <grpc/grpc.h>
@@ -90,12 +101,14 @@ struct Tool {
     return s.id;
   }
 
-  std::shared_ptr<grpc::Channel> channel(bool tcp) const {
+  std::string target(bool tcp) const {
+    return tcp ? "127.0.0.1:" + std::to_string(server->tcp_port()) : "unix:" + server->unix_socket().string();
+  }
+  std::shared_ptr<grpc::Channel> channel(bool tcp) const { return connect(target(tcp)); }
+  static std::shared_ptr<grpc::Channel> connect(const std::string& target) {
     grpc::ChannelArguments args;
     args.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);  // a connection of its own
     args.SetMaxReceiveMessageSize(4 << 20);
-    const std::string target =
-        tcp ? "127.0.0.1:" + std::to_string(server->tcp_port()) : "unix:" + server->unix_socket().string();
     return grpc::CreateCustomChannel(target, grpc::InsecureChannelCredentials(), args);
   }
   void auth(grpc::ClientContext& c) const {
@@ -172,6 +185,104 @@ double percentile(std::vector<double> v, double p) {
   return v[std::min(v.size() - 1, static_cast<std::size_t>(p * static_cast<double>(v.size())))];
 }
 
+// `count` clients, each on a connection of its own (alternately `unix` and
+// `tcp`), each holding an event stream that it reads until `stop`.
+// `connected` counts those whose stream gave its first event.
+std::vector<std::thread> start_watchers(int count, const std::string& unix, const std::string& tcp, const std::string& token,
+                                        std::vector<std::unique_ptr<grpc::ClientContext>>& contexts, std::atomic<int>& connected,
+                                        const std::atomic<bool>& stop) {
+  contexts.resize(static_cast<std::size_t>(count));
+  for (auto& c : contexts) c = std::make_unique<grpc::ClientContext>();
+  std::vector<std::thread> watchers;
+  for (int k = 0; k < count; ++k) {
+    watchers.emplace_back([&contexts, &connected, &stop, k, unix, tcp, token] {
+      auto stub = v1::Tool::NewStub(Tool::connect(k % 2 == 1 ? tcp : unix));
+      auto& c = *contexts[static_cast<std::size_t>(k)];
+      c.AddMetadata("authorization", "Bearer " + token);
+      auto reader = stub->WatchEvents(&c, v1::WatchEventsRequest());
+      v1::Event e;
+      if (reader->Read(&e)) ++connected;
+      while (!stop && reader->Read(&e)) {
+      }
+      c.TryCancel();
+      (void)reader->Finish();
+    });
+  }
+  return watchers;
+}
+
+// The watchers in a process of their own: `bench_api --event-watchers N
+// UNIX TCP TOKEN` (main() below). It puts itself in the idle class before
+// gRPC starts a thread, so every thread of it is idle-class: its CPU is
+// what clients on other hosts would not take from the tool. It prints
+// "connected" once all N streams are open and ends when its stdin closes.
+int run_event_watchers(int count, const std::string& unix, const std::string& tcp, const std::string& token) {
+  sched_param none{};
+  if (::sched_setscheduler(0, SCHED_IDLE, &none) != 0) std::perror("sched_setscheduler(SCHED_IDLE)");
+  grpc_init();
+  std::atomic<bool> stop{false};
+  std::atomic<int> connected{0};
+  std::vector<std::unique_ptr<grpc::ClientContext>> contexts;
+  auto watchers = start_watchers(count, unix, tcp, token, contexts, connected, stop);
+  while (connected < count) std::this_thread::sleep_for(10ms);
+  std::cout << "connected" << std::endl;
+  char c;
+  while (::read(0, &c, 1) > 0) {
+  }
+  stop = true;
+  for (auto& ctx : contexts) ctx->TryCancel();
+  for (auto& w : watchers) w.join();
+  return 0;
+}
+
+// The parent's side: starts /proc/self/exe --event-watchers and waits for
+// its "connected"; the destructor closes its stdin and waits for it.
+class WatcherProcess {
+ public:
+  WatcherProcess(int count, const Tool& t) {
+    int in[2], out[2];
+    if (::pipe(in) != 0 || ::pipe(out) != 0) return;
+    posix_spawn_file_actions_t fa;
+    posix_spawn_file_actions_init(&fa);
+    posix_spawn_file_actions_adddup2(&fa, in[0], 0);
+    posix_spawn_file_actions_adddup2(&fa, out[1], 1);
+    posix_spawn_file_actions_addclose(&fa, in[1]);
+    posix_spawn_file_actions_addclose(&fa, out[0]);
+    const std::string n = std::to_string(count), unix = t.target(false), tcp = t.target(true), token = t.tokens.of(v1::ROLE_VIEWER);
+    std::string self = fs::read_symlink("/proc/self/exe").string();
+    std::vector<char*> argv{self.data(), const_cast<char*>("--event-watchers"), const_cast<char*>(n.c_str()),
+                            const_cast<char*>(unix.c_str()), const_cast<char*>(tcp.c_str()), const_cast<char*>(token.c_str()), nullptr};
+    const int rc = ::posix_spawn(&pid_, self.c_str(), &fa, nullptr, argv.data(), environ);
+    posix_spawn_file_actions_destroy(&fa);
+    ::close(in[0]);
+    ::close(out[1]);
+    stdin_ = in[1];
+    if (rc != 0) {
+      pid_ = -1;
+      ::close(out[0]);
+      return;
+    }
+    std::string line;
+    char c;
+    while (::read(out[0], &c, 1) == 1 && c != '\n') line += c;
+    ::close(out[0]);
+    ready_ = line == "connected";
+  }
+  ~WatcherProcess() {
+    if (stdin_ >= 0) ::close(stdin_);
+    if (pid_ > 0) {
+      int status = 0;
+      ::waitpid(pid_, &status, 0);
+    }
+  }
+  bool ready() const { return ready_; }
+
+ private:
+  pid_t pid_ = -1;
+  int stdin_ = -1;
+  bool ready_ = false;
+};
+
 // GetStatus round trips while `clients` other connections each hold an
 // event stream they read, during a measurement (range 1) or with the tool
 // idle (range 0). One iteration is one measurement's worth of round trips
@@ -182,26 +293,19 @@ void BM_StatusRoundTrip(benchmark::State& state) {
   if (!t.error.empty()) return state.SkipWithError(t.error.c_str());
   const int clients = static_cast<int>(state.range(0));
   const bool measuring = state.range(1) == 1;
+  const bool apart = state.range(2) == 1;
   std::atomic<bool> stop{false};
-  std::vector<std::thread> watchers;
-  std::vector<std::unique_ptr<grpc::ClientContext>> contexts(static_cast<std::size_t>(clients));
   std::atomic<int> connected{0};
-  for (int k = 0; k < clients; ++k) {
-    watchers.emplace_back([&, k] {
-      auto stub = v1::Tool::NewStub(t.channel(k % 2 == 1));
-      auto& c = contexts[static_cast<std::size_t>(k)];
-      c = std::make_unique<grpc::ClientContext>();
-      c->AddMetadata("authorization", "Bearer " + t.tokens.of(v1::ROLE_VIEWER));
-      auto reader = stub->WatchEvents(c.get(), v1::WatchEventsRequest());
-      v1::Event e;
-      if (reader->Read(&e)) ++connected;
-      while (!stop && reader->Read(&e)) {
-      }
-      c->TryCancel();
-      (void)reader->Finish();
-    });
+  std::vector<std::unique_ptr<grpc::ClientContext>> contexts;
+  std::vector<std::thread> watchers;
+  std::unique_ptr<WatcherProcess> process;
+  if (apart) {
+    process = std::make_unique<WatcherProcess>(clients, t);
+    if (!process->ready()) return state.SkipWithError("the watchers' process did not connect");
+  } else {
+    watchers = start_watchers(clients, t.target(false), t.target(true), t.tokens.of(v1::ROLE_VIEWER), contexts, connected, stop);
+    while (connected < clients) std::this_thread::sleep_for(10ms);
   }
-  while (connected < clients) std::this_thread::sleep_for(10ms);
   auto stub = v1::Tool::NewStub(t.channel(false));
   std::vector<double> ms;
   double capture_s = 0;
@@ -242,20 +346,30 @@ void BM_StatusRoundTrip(benchmark::State& state) {
   for (auto& c : contexts)
     if (c) c->TryCancel();
   for (auto& w : watchers) w.join();
+  process.reset();
   state.counters["p50_ms"] = percentile(ms, 0.50);
   state.counters["p99_ms"] = percentile(ms, 0.99);
   state.counters["round_trips"] = static_cast<double>(ms.size());
   if (measuring) state.counters["capture_s"] = capture_s / static_cast<double>(state.iterations());
 }
 BENCHMARK(BM_StatusRoundTrip)
-    ->Args({0, 0})
-    ->Args({0, 1})
-    ->Args({64, 1})
-    ->ArgNames({"clients", "measuring"})
+    ->Args({0, 0, 0})
+    ->Args({0, 1, 0})
+    ->Args({64, 1, 0})
+    ->Args({64, 1, 1})
+    ->ArgNames({"clients", "measuring", "apart"})
     ->Iterations(1)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 
 }  // namespace
 
-BENCHMARK_MAIN();
+int main(int argc, char** argv) {
+  if (argc == 6 && std::string_view(argv[1]) == "--event-watchers")
+    return run_event_watchers(std::atoi(argv[2]), argv[3], argv[4], argv[5]);
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}
