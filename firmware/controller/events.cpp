@@ -60,20 +60,20 @@ std::shared_ptr<Subscription> EventBus::subscribe(std::size_t capacity) {
 }
 
 void EventBus::publish(Event e) {
-  std::vector<std::shared_ptr<Subscription>> live;
-  {
-    std::lock_guard lock(mu_);
-    e.sequence = ++sequence_;
-    if (e.time.time_since_epoch().count() == 0) e.time = std::chrono::system_clock::now();
-    std::erase_if(subscribers_, [&](const std::weak_ptr<Subscription>& w) {
-      auto s = w.lock();
-      if (!s) return true;  // the subscriber is gone
-      live.push_back(std::move(s));
-      return false;
-    });
-  }
-  // Each push takes only that subscriber's lock, for a deque operation.
-  for (auto& s : live) s->push(e);
+  // Numbered and queued under one lock, so that events published at once
+  // from two threads (the sequencer's and the worker's) reach every
+  // subscriber in the order of their numbers. Each push is a deque
+  // operation under that subscriber's lock, which no reader holds long:
+  // publishing still never waits for a subscriber.
+  std::lock_guard lock(mu_);
+  e.sequence = ++sequence_;
+  if (e.time.time_since_epoch().count() == 0) e.time = std::chrono::system_clock::now();
+  std::erase_if(subscribers_, [&](const std::weak_ptr<Subscription>& w) {
+    auto s = w.lock();
+    if (!s) return true;  // the subscriber is gone
+    s->push(e);
+    return false;
+  });
 }
 
 }  // namespace pmd::controller

@@ -8,7 +8,11 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
+#include <atomic>
 #include <chrono>
+#include <condition_variable>
+#include <mutex>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -319,6 +323,178 @@ TEST_F(ApiOnSimTool, TenWrongTokensInARowAreSlowedDownAndAGoodOneIsNot) {
   EXPECT_TRUE(tool->GetStatus(as(v1::ROLE_VIEWER).get(), v1::GetStatusRequest(), &r).ok());
   const double good_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   EXPECT_LT(good_ms, 300.0);
+}
+
+// 64 clients, each on a connection of its own holding an event stream,
+// read by one client thread (gRPC's async API): each stream sees the whole
+// measurement, event by event in the bus's order with none lost; a stop
+// of the API ends each UNAVAILABLE.
+TEST_F(ApiOnSimTool, SixtyFourEventStreamsEachSeeTheWholeMeasurementAndEndAtAStop) {
+  constexpr int kStreams = 64;
+  auto tool = v1::Tool::NewStub(channel_);
+  {  // the channel connected and the server's pools started
+    v1::GetStatusResponse r;
+    ASSERT_TRUE(tool->GetStatus(as(v1::ROLE_VIEWER).get(), v1::GetStatusRequest(), &r).ok());
+  }
+  struct Watcher {
+    grpc::ClientContext ctx;
+    v1::Event event;
+    std::unique_ptr<grpc::ClientAsyncReader<v1::Event>> reader;
+    std::vector<v1::Event> got;
+    grpc::Status status;
+    bool first = false, finished = false;
+  };
+  std::vector<std::unique_ptr<Watcher>> ws;
+  grpc::CompletionQueue cq;
+  enum Op : std::uintptr_t { kStart, kRead, kFinish };
+  auto tag = [](std::size_t i, Op op) { return reinterpret_cast<void*>(i * 4 + op); };
+  // 64 clients: a connection each (pmdd serves at most 32 streams on one).
+  std::vector<std::unique_ptr<v1::Tool::Stub>> stubs;
+  for (std::size_t i = 0; i < kStreams; ++i) {
+    grpc::ChannelArguments args;
+    args.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);
+    stubs.push_back(v1::Tool::NewStub(
+        grpc::CreateCustomChannel("unix:" + server_->unix_socket().string(), grpc::InsecureChannelCredentials(), args)));
+    auto w = std::make_unique<Watcher>();
+    w->ctx.AddMetadata("authorization", "Bearer " + tokens_.of(v1::ROLE_VIEWER));
+    deadline(w->ctx, 120s);
+    w->reader = stubs.back()->AsyncWatchEvents(&w->ctx, v1::WatchEventsRequest(), &cq, tag(i, kStart));
+    ws.push_back(std::move(w));
+  }
+  std::mutex mu;
+  std::condition_variable cv;
+  std::thread pump([&] {
+    void* t = nullptr;
+    bool ok = false;
+    while (cq.Next(&t, &ok)) {
+      const auto v = reinterpret_cast<std::uintptr_t>(t);
+      Watcher& w = *ws[v / 4];
+      std::lock_guard lock(mu);
+      switch (static_cast<Op>(v % 4)) {
+        case kStart:
+          if (ok) {
+            w.reader->Read(&w.event, tag(v / 4, kRead));
+          } else {
+            w.reader->Finish(&w.status, tag(v / 4, kFinish));
+          }
+          break;
+        case kRead:
+          if (ok) {
+            w.first = true;
+            w.got.push_back(w.event);
+            w.reader->Read(&w.event, tag(v / 4, kRead));
+          } else {
+            w.reader->Finish(&w.status, tag(v / 4, kFinish));
+          }
+          break;
+        case kFinish: w.finished = true; break;
+      }
+      cv.notify_all();
+    }
+  });
+  auto all = [&](auto pred) {
+    std::unique_lock lock(mu);
+    return cv.wait_for(lock, 60s, [&] { return std::all_of(ws.begin(), ws.end(), [&](const auto& w) { return pred(*w); }); });
+  };
+  const bool opened = all([](const Watcher& w) { return w.first || w.finished; });
+  std::size_t first = 0, finished = 0;
+  {
+    std::lock_guard lock(mu);
+    for (const auto& w : ws) {
+      first += w->first ? 1 : 0;
+      finished += w->finished ? 1 : 0;
+      if (w->finished && !w->first) ADD_FAILURE() << "a stream ended before its first event: " << w->status.error_message();
+    }
+  }
+  EXPECT_TRUE(opened) << first << " of " << kStreams << " streams gave their first event, " << finished << " ended";
+  if (!opened || first < kStreams) {
+    for (auto& w : ws) w->ctx.TryCancel();
+    all([](const Watcher& w) { return w.finished; });
+    cq.Shutdown();
+    pump.join();
+    return;
+  }
+
+  controller::StartRequest r;
+  r.wafer_id = "sim-300-200";
+  const auto started = controller_->start(r);
+  ASSERT_TRUE(started.ok());
+  ASSERT_EQ(must(controller_->wait(started.id, 300s), "measurement").state, "done");
+  const auto saw_done = [&](const Watcher& w) {
+    return std::any_of(w.got.begin(), w.got.end(), [&](const v1::Event& e) {
+      return e.type() == v1::EVENT_TYPE_RESULT && e.measurement_id() == started.id;
+    });
+  };
+  ASSERT_TRUE(all(saw_done));
+  {
+    std::lock_guard lock(mu);
+    // Each stream's events after its first (the state when it opened) up
+    // to the measurement's result; later ones may be on their way.
+    const auto until_result = [&](const std::vector<v1::Event>& got) {
+      std::vector<v1::Event> out;
+      for (std::size_t k = 1; k < got.size(); ++k) {
+        out.push_back(got[k]);
+        if (got[k].type() == v1::EVENT_TYPE_RESULT && got[k].measurement_id() == started.id) break;
+      }
+      return out;
+    };
+    const auto reference = until_result(ws.front()->got);
+    EXPECT_GT(reference.size(), 48u) << "the capture's progress events at least";
+    for (const auto& w : ws) {
+      // The same events in the same order, none lost: each stream's queue
+      // holds 256 and this client reads them all.
+      const auto got = until_result(w->got);
+      ASSERT_EQ(got.size(), reference.size());
+      for (std::size_t k = 0; k < got.size(); ++k) {
+        EXPECT_NE(got[k].type(), v1::EVENT_TYPE_LOST);
+        EXPECT_EQ(got[k].type(), reference[k].type()) << k;
+        EXPECT_EQ(got[k].step(), reference[k].step()) << k;
+        EXPECT_EQ(got[k].state(), reference[k].state()) << k;
+      }
+    }
+  }
+  // Stopping pmdd's API ends every stream UNAVAILABLE (SPEC.md: retry
+  // when it is back): "pmdd is stopping" from the handler, or, for a
+  // stream whose answer races the connection's close under load, the
+  // transport's own words ("Broken pipe" seen here), as SPEC.md allows a
+  // closed stream for transport errors.
+  server_.reset();
+  ASSERT_TRUE(all([](const Watcher& w) { return w.finished; }));
+  cq.Shutdown();
+  pump.join();
+  for (const auto& w : ws) EXPECT_EQ(w->status.error_code(), grpc::StatusCode::UNAVAILABLE) << w->status.error_message();
+}
+
+// A refused WatchEvents is slowed down like any refused call, and a good
+// caller is answered meanwhile.
+TEST_F(ApiOnSimTool, ARefusedEventStreamIsSlowedDownAndOthersAreAnsweredMeanwhile) {
+  TearDown();
+  start(FailurePolicy{0, 1500ms, 1500ms});
+  auto tool = v1::Tool::NewStub(channel_);
+  std::atomic<double> refused_ms{0};
+  grpc::Status refused;
+  std::thread bad([&] {
+    grpc::ClientContext c;
+    deadline(c, 20s);
+    c.AddMetadata("authorization", "Bearer not-a-token");
+    const auto t0 = std::chrono::steady_clock::now();
+    auto reader = tool->WatchEvents(&c, v1::WatchEventsRequest());
+    v1::Event e;
+    EXPECT_FALSE(reader->Read(&e));
+    refused = reader->Finish();
+    refused_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  });
+  std::this_thread::sleep_for(200ms);  // the refusal is waiting now
+  for (int i = 0; i < 5; ++i) {
+    const auto t0 = std::chrono::steady_clock::now();
+    v1::GetStatusResponse r;
+    EXPECT_TRUE(tool->GetStatus(as(v1::ROLE_VIEWER).get(), v1::GetStatusRequest(), &r).ok());
+    const double good_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    EXPECT_LT(good_ms, 300.0);
+  }
+  bad.join();
+  EXPECT_EQ(refused.error_code(), grpc::StatusCode::UNAUTHENTICATED) << refused.error_message();
+  EXPECT_GE(refused_ms.load(), 1500.0);
 }
 
 TEST(ApiTokens, AFileOthersCanReadOrAMalformedOneIsRefusedByName) {

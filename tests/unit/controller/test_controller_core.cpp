@@ -116,6 +116,33 @@ TEST(Events, PublishNeverWaitsForASubscriber) {
   EXPECT_EQ(stalled->lost(), 100000u - 8u);
 }
 
+// The sequencer and the worker publish from their own threads: every
+// subscriber still gets the events in the bus's numbering, the same order
+// for all (a client must not see "decode" before the state "processing"
+// that came first).
+TEST(Events, ConcurrentPublishersGiveEverySubscriberTheBusOrder) {
+  constexpr int kEach = 20000;
+  EventBus bus;
+  auto a = bus.subscribe(4 * kEach), b = bus.subscribe(4 * kEach);
+  auto publish = [&] {
+    for (int k = 0; k < kEach; ++k) bus.publish(Event{});
+  };
+  std::thread one(publish), two(publish);
+  one.join();
+  two.join();
+  for (auto* s : {a.get(), b.get()}) {
+    std::uint64_t last = 0;
+    int out_of_order = 0;
+    for (int k = 0; k < 2 * kEach; ++k) {
+      const auto e = s->next(100ms);
+      ASSERT_TRUE(e);
+      if (e->sequence != last + 1) ++out_of_order;
+      last = e->sequence;
+    }
+    EXPECT_EQ(out_of_order, 0);
+  }
+}
+
 TEST(SimWafer, Ids) {
   auto w = parse_sim_wafer_id("sim-300-200");
   ASSERT_TRUE(w);
