@@ -201,7 +201,12 @@ std::vector<std::thread> start_watchers(int count, const std::string& unix, cons
       c.AddMetadata("authorization", "Bearer " + token);
       auto reader = stub->WatchEvents(&c, v1::WatchEventsRequest());
       v1::Event e;
-      if (reader->Read(&e)) ++connected;
+      if (!reader->Read(&e)) {
+        const grpc::Status st = reader->Finish();
+        std::cerr << "bench_api: a watcher's stream ended before its first event: " << st.error_code() << " " << st.error_message() << "\n";
+        return;
+      }
+      ++connected;
       while (!stop && reader->Read(&e)) {
       }
       c.TryCancel();
@@ -224,7 +229,14 @@ int run_event_watchers(int count, const std::string& unix, const std::string& tc
   std::atomic<int> connected{0};
   std::vector<std::unique_ptr<grpc::ClientContext>> contexts;
   auto watchers = start_watchers(count, unix, tcp, token, contexts, connected, stop);
-  while (connected < count) std::this_thread::sleep_for(10ms);
+  for (int i = 0; connected < count && i < 3000; ++i) std::this_thread::sleep_for(10ms);
+  if (connected < count) {
+    std::cout << "only " << connected << " of " << count << " connected" << std::endl;
+    stop = true;
+    for (auto& ctx : contexts) ctx->TryCancel();
+    for (auto& w : watchers) w.join();
+    return 1;
+  }
   std::cout << "connected" << std::endl;
   char c;
   while (::read(0, &c, 1) > 0) {
@@ -304,7 +316,13 @@ void BM_StatusRoundTrip(benchmark::State& state) {
     if (!process->ready()) return state.SkipWithError("the watchers' process did not connect");
   } else {
     watchers = start_watchers(clients, t.target(false), t.target(true), t.tokens.of(v1::ROLE_VIEWER), contexts, connected, stop);
-    while (connected < clients) std::this_thread::sleep_for(10ms);
+    for (int i = 0; connected < clients && i < 3000; ++i) std::this_thread::sleep_for(10ms);
+    if (connected < clients) {
+      stop = true;
+      for (auto& c : contexts) c->TryCancel();
+      for (auto& w : watchers) w.join();
+      return state.SkipWithError("not every watcher's stream opened within 30 s (see the message above)");
+    }
   }
   auto stub = v1::Tool::NewStub(t.channel(false));
   std::vector<double> ms;
