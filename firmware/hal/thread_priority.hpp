@@ -32,31 +32,22 @@ void make_bulk_thread(BulkPriority priority);
 // newly placed wafer. What f throws is rethrown here.
 template <class F>
 auto run_as_bulk(BulkPriority priority, F&& f) {
-  using R = decltype(f());
+  using R = std::invoke_result_t<F&>;
+  std::conditional_t<std::is_void_v<R>, bool, std::optional<R>> out{};
   std::exception_ptr error;
-  if constexpr (std::is_void_v<R>) {
-    std::thread([&] {
-      make_bulk_thread(priority);
-      try {
+  std::thread([&] {
+    make_bulk_thread(priority);
+    try {
+      if constexpr (std::is_void_v<R>)
         f();
-      } catch (...) {
-        error = std::current_exception();
-      }
-    }).join();
-    if (error) std::rethrow_exception(error);
-  } else {
-    std::optional<R> out;
-    std::thread([&] {
-      make_bulk_thread(priority);
-      try {
+      else
         out.emplace(f());
-      } catch (...) {
-        error = std::current_exception();
-      }
-    }).join();
-    if (error) std::rethrow_exception(error);
-    return std::move(*out);
-  }
+    } catch (...) {
+      error = std::current_exception();
+    }
+  }).join();
+  if (error) std::rethrow_exception(error);
+  if constexpr (!std::is_void_v<R>) return std::move(*out);
 }
 
 // "idle" or "nice", as the config spells them; parse_bulk_scheduling is

@@ -12,7 +12,6 @@
 #include "hal/config.hpp"
 #include "hal/sim/backend.hpp"
 #include "hal/sim/world.hpp"
-#include "hal/thread_priority.hpp"
 #include "json/json_fields.hpp"
 
 namespace pmd::hal::sim {
@@ -230,7 +229,7 @@ class SimCamera final : public Camera {
     // The simulated camera stands for hardware that is not on this host:
     // its rendering yields to pmdd's own threads (the sequencer, the API),
     // as the processing worker does (docs/decisions.md "Thread priorities").
-    make_bulk_thread(BulkPriority{BulkScheduling::kIdle, 5});
+    make_bulk_thread(kSimulatedHardwarePriority);
     const bool free_run = !settings_.trigger.enabled;
     const auto period = std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(1.0 / world_->options().free_run_fps));
     auto next_tick = Clock::now() + period;

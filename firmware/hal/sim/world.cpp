@@ -6,7 +6,6 @@
 #include <nlohmann/json.hpp>
 
 #include "hal/config.hpp"
-#include "hal/thread_priority.hpp"
 #include "json/json_fields.hpp"
 #include "sim/scene.hpp"
 
@@ -104,7 +103,7 @@ Status World::place_wafer(const pmd::sim::Scene& scene) {
   // work: it runs on bulk threads, as the simulated camera renders
   // (docs/decisions.md "Thread priorities"), or it would hold both cores
   // against the API for the second it takes.
-  PMD_TRY_ASSIGN(pmd::sim::Renderer r, run_as_bulk(BulkPriority{BulkScheduling::kIdle, 5}, [&] { return pmd::sim::Renderer::create(scene, options_.threads); }));
+  PMD_TRY_ASSIGN(pmd::sim::Renderer r, run_as_bulk(kSimulatedHardwarePriority, [&] { return pmd::sim::Renderer::create(scene, options_.threads); }));
   auto next = std::make_shared<const pmd::sim::Renderer>(std::move(r));
   std::lock_guard lock(mu_);
   renderer_ = std::move(next);

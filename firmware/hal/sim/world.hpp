@@ -19,12 +19,18 @@
 
 #include <nlohmann/json_fwd.hpp>
 
+#include "hal/thread_priority.hpp"
 #include "metrology/core/grid.hpp"
 #include "metrology/core/status.hpp"
 #include "metrology/fringe/pattern.hpp"
 #include "sim/render.hpp"
 
 namespace pmd::hal::sim {
+
+// The simulated hardware's own work (the camera's rendering, the tracing of
+// a placed wafer) stands for devices that use none of the controller's
+// CPU: it runs in the idle class (docs/decisions.md "Thread priorities").
+inline constexpr BulkPriority kSimulatedHardwarePriority{BulkScheduling::kIdle, 5};
 
 struct WorldOptions {
   double vblank_hz = 60;        // the panel's refresh: a flip completes at the next vblank

@@ -481,12 +481,6 @@ TEST(ControllerCalibration, AGoodOneIsUsedAndAStaleForeignOrCorruptOneIsRefusedB
   fs::remove_all(dir);
 }
 
-}  // namespace
-}  // namespace pmd::controller
-
-namespace pmd::controller {
-namespace {
-
 // processing.scheduling and .nice (docs/config.md): the default is the idle
 // class at nice 5; a bad value names its field.
 TEST(ControllerConfigFile, ProcessingSchedulingIsIdleOrNice) {
