@@ -74,6 +74,7 @@ Status add_uncertainty(const DecodeResult& decoded, const CameraModel& camera, c
   io.method = rc.integrator;
   io.seed_x_mm = rc.seed_x_mm;
   io.seed_y_mm = rc.seed_y_mm;
+  io.islands = rc.islands;
   PMD_TRY_ASSIGN(m.height_sigma, height_sigma(s.sx, s.sy, io, cache, o.uncertainty_samples, o.uncertainty_coarsen));
   if (!o.screen_pose_sigma.empty()) {
     PMD_TRY_ASSIGN(m.calibration_terms, calibration_terms({&decoded.u, &decoded.v}, camera, screen, m.height, o.screen_pose_sigma, io,
@@ -122,6 +123,11 @@ Expected<MeasurementResult> process_decoded_unguarded(const DecodeResult& decode
                   o.seed_x_mm, o.seed_y_mm, m.grid.x(m.integration.seed_i), m.grid.y(m.integration.seed_j));
     m.warnings.push_back(buf);
   }
+  if (m.integration.islands_bridged > 0)
+    m.warnings.push_back(std::to_string(m.integration.samples_bridged) + " grid nodes in " +
+                         std::to_string(m.integration.islands_bridged) +
+                         " island(s) not connected to the seed have heights bridged from the surrounding surface "
+                         "(their piston is not measured; slopes and curvature are)");
   if (m.integration.samples_dropped > 0)
     m.warnings.push_back(std::to_string(m.integration.samples_dropped) + " grid nodes in " +
                          std::to_string(m.integration.islands - 1) +

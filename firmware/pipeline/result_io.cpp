@@ -151,6 +151,8 @@ Expected<json> write_maps(const fs::path& dir, const MeasurementResult& m) {
        {{"method_islands", m.integration.islands},
         {"nodes", m.integration.samples_used},
         {"dropped_nodes", m.integration.samples_dropped},
+        {"bridged_islands", m.integration.islands_bridged},
+        {"bridged_nodes", m.integration.samples_bridged},
         {"residual_rms_rad", m.integration.residual_rms},
         {"seed_moved", m.integration.seed_moved},
         {"seed_mm", m.integration.seed_i >= 0
@@ -165,7 +167,9 @@ Expected<json> write_maps(const fs::path& dir, const MeasurementResult& m) {
         {"valid", m.decode.valid},
         {"low_modulation", m.decode.low_modulation},
         {"clipped", m.decode.clipped},
-        {"order_errors", m.decode.order_errors}}},
+        {"order_errors", m.decode.order_errors},
+        {"eroded", m.decode.eroded},
+        {"extended", m.decode.extended}}},
       {"warnings", m.warnings},
       {"timing_s", {{"decode", m.decode_s}, {"reconstruct", m.reconstruct_s}, {"analyse", m.analyse_s}}}};
   return summary;

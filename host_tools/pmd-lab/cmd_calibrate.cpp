@@ -236,6 +236,9 @@ Expected<Decoded> decode_dataset(const std::string& dir, double min_modulation) 
   PMD_TRY_ASSIGN(out.ds, read_dataset(dir, DatasetKind::kCalibration));
   DecodeOptions o;
   o.min_modulation_fs = min_modulation;
+  // The calibration reads the eroded mask itself (its own edge margin, the
+  // stage's rim): no fitted coordinates enter it.
+  o.extend_px = 0;
   PMD_TRY_ASSIGN(out.d, decode_dataset_frames(dir, out.ds, o));
   return out;
 }

@@ -22,11 +22,13 @@ struct DecodeArgs {
   std::string dataset, out;
   double min_modulation = 0.02;
   int erode_px = pmd::DecodeOptions{}.erode_px;
+  int extend_px = pmd::DecodeOptions{}.extend_px;
 };
 
 nlohmann::json stats_json(const DecodeStats& s) {
   return {{"pixels", s.pixels},         {"valid", s.valid},           {"low_modulation", s.low_modulation},
-          {"clipped", s.clipped},       {"order_errors", s.order_errors}, {"eroded", s.eroded}};
+          {"clipped", s.clipped},       {"order_errors", s.order_errors}, {"eroded", s.eroded},
+          {"extended", s.extended}};
 }
 
 Status write_pictures(const fs::path& dir, const DecodeResult& r) {
@@ -46,6 +48,7 @@ Status run(const DecodeArgs& a) {
   DecodeOptions opt;
   opt.min_modulation_fs = a.min_modulation;
   opt.erode_px = a.erode_px;
+  opt.extend_px = a.extend_px;
   PMD_TRY_ASSIGN(const DecodeResult r, decode_dataset_frames(a.dataset, ds, opt));
   for (const std::string& w : r.warnings) std::fprintf(stderr, "pmd-lab: warning: %s\n", w.c_str());
   if (r.stats.valid == 0)
@@ -76,7 +79,7 @@ Status run(const DecodeArgs& a) {
         {"stats", stats_json(r.stats)},
         {"valid_fraction", static_cast<double>(r.stats.valid) / static_cast<double>(r.stats.pixels)},
         {"warnings", r.warnings},
-        {"options", {{"min_modulation_fs", opt.min_modulation_fs}, {"erode_px", opt.erode_px},
+        {"options", {{"min_modulation_fs", opt.min_modulation_fs}, {"erode_px", opt.erode_px}, {"extend_px", opt.extend_px},
                      {"max_order_residual", opt.max_order_residual}}}};
     return write_text_atomic(tmp / "summary.json", summary.dump(2) + "\n");
   }));
@@ -95,6 +98,9 @@ void add_decode(CLI::App& app, Command* run_out) {
   sub->add_option("--min-modulation", args->min_modulation, "minimum fringe modulation, fraction of full scale")
       ->check(CLI::Range(0.0, 1.0));
   sub->add_option("--erode-px", args->erode_px, "erode the valid mask by this many pixels")->check(CLI::Range(0, 50));
+  sub->add_option("--extend-px", args->extend_px,
+                  "give the inner eroded rings (at most erode-px - 1) coordinates fitted from the kept pixels; 0 = off")
+      ->check(CLI::Range(0, 50));
   sub->callback([args, run_out] { *run_out = [args] { return run(*args); }; });
 }
 

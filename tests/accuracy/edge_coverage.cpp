@@ -34,6 +34,7 @@
 #include <gtest/gtest.h>
 
 #include "metrology/analysis/curvature.hpp"
+#include "metrology/geometry/rotation.hpp"
 #include "metrology/core/mask.hpp"
 #include "metrology/analysis/sphere.hpp"
 #include "pipeline/measure.hpp"
@@ -101,7 +102,40 @@ double footprint_at_centre(const sim::Scene& s) {
   return std::sqrt((at(1, 0) - o).head<2>().norm() * (at(0, 1) - o).head<2>().norm());
 }
 
-sim::Scene make_scene(double mm_per_px, bool patterned) {
+// The rig the data come from. kDefault: the simulator's own rig, its
+// camera rescaled and cropped. kOther: a camera the product was not tuned
+// on (the independent data: 960 x 600 px at 0.5 mm per pixel):
+// 28 deg from the z axis instead of 25, 640 mm away instead of 700, rolled
+// 2 deg about its axis (the image rows are not the wafer's), another
+// principal point and distortion, a wider blur (1.0 px) and photon noise;
+// the dies are 18 mm squares on a 20 mm pitch, 30 % of them dark, chosen
+// at random, the edge dies too.
+enum class Rig { kDefault, kOther };
+
+CameraModel other_camera(const sim::Scene& s, double mm_per_px) {
+  CameraModel c;
+  c.width = 960;
+  c.height = 600;
+  const double alpha = deg2rad(28.0), dist = 640.0;
+  const Eigen::Vector3d eye(dist * std::sin(alpha), 0.0, dist * std::cos(alpha)), target(12.0, 0.0, 0.0);
+  const Eigen::Vector3d right = Eigen::AngleAxisd(deg2rad(2.0), (target - eye).normalized()) * Eigen::Vector3d::UnitY();
+  c.R_wc = look_at_R(eye, target, right);
+  c.t_wc = -c.R_wc * eye;
+  c.dist = {-0.12, 0.03, 0.0, 0.0, 0.0};
+  // The focal length that gives mm_per_px at the wafer centre (the
+  // footprint is proportional to 1/f; two rounds settle the distortion).
+  double f = 2000.0;
+  for (int k = 0; k < 3; ++k) {
+    c.K << f, 0, 0.5 * (c.width - 1) + 7.0, 0, f, 0.5 * (c.height - 1) - 5.0, 0, 0, 1;
+    sim::Scene t = s;
+    t.camera = c;
+    f *= footprint_at_centre(t) / mm_per_px;
+  }
+  c.K << f, 0, 0.5 * (c.width - 1) + 7.0, 0, f, 0.5 * (c.height - 1) - 5.0, 0, 0, 1;
+  return c;
+}
+
+sim::Scene make_scene(double mm_per_px, bool patterned, Rig rig = Rig::kDefault) {
   sim::Scene s = sim::default_scene(kDiameter);
   auto bow = std::make_shared<sim::Biconic>();
   bow->radius_x_mm = 60000.0;
@@ -109,8 +143,30 @@ sim::Scene make_scene(double mm_per_px, bool patterned) {
   s.surface = bow;
   s.render.read_noise_fs = 0.003;
   s.render.seed = patterned ? 82 : 81;
-  s.camera = crop_to_wafer(s, scaled_camera(s.camera, footprint_at_centre(s) / mm_per_px));
-  if (patterned) {
+  if (rig == Rig::kOther) {
+    s.camera = other_camera(s, mm_per_px);
+    s.render.blur_sigma_px = 1.0;
+    s.render.read_noise_fs = 0.0005;
+    s.render.full_well_e = 10000.0;
+    s.render.seed += 100;
+  } else {
+    s.camera = crop_to_wafer(s, scaled_camera(s.camera, footprint_at_centre(s) / mm_per_px));
+  }
+  if (patterned && rig == Rig::kOther) {
+    const double pitch = 20.0, half = 9.0, R = 0.5 * kDiameter;
+    std::uint64_t state = 12345;
+    auto uniform = [&state] {
+      state = state * 6364136223846793005ull + 1442695040888963407ull;
+      return static_cast<double>(state >> 11) / 9007199254740992.0;
+    };
+    for (int a = -8; a <= 8; ++a)
+      for (int b = -8; b <= 8; ++b) {
+        const double cx = pitch * (a + 0.5), cy = pitch * (b + 0.5);
+        const bool dark = uniform() < 0.3;
+        if (!dark || std::hypot(cx, cy) > R) continue;
+        s.scattering.push_back({cx - half, cy - half, cx + half, cy + half});
+      }
+  } else if (patterned) {
     // 6 x 6 mm dies centred on a 15 mm pitch offset by half a pitch, so the
     // wafer centre (the seed) lies in a street; only dies well inside the
     // wafer, so the edge and the holes stay apart.
@@ -138,6 +194,19 @@ Physical physical_distance(const sim::Scene& s, double x, double y) {
     p.hole = std::min(p.hole, std::hypot(dx, dy));
   }
   return p;
+}
+
+// World footprint of camera pixel (x, y) (1 <= x < W - 1, likewise y):
+// the distance to its farthest 4-neighbour on the wafer, from the truth.
+double pixel_footprint(const sim::TruthMaps& t, int x, int y) {
+  double fp = 0;
+  if (!std::isfinite(t.x(x, y))) return fp;
+  const int nb[4][2] = {{1, 0}, {-1, 0}, {0, 1}, {0, -1}};
+  for (const auto& n : nb) {
+    const double xx = t.x(x + n[0], y + n[1]), yy = t.y(x + n[0], y + n[1]);
+    if (std::isfinite(xx)) fp = std::max(fp, std::hypot(xx - t.x(x, y), yy - t.y(x, y)));
+  }
+  return fp;
 }
 
 // Boundary pixels of the decoded data: valid, with an invalid 4-neighbour.
@@ -207,14 +276,20 @@ struct Band {
 };
 
 struct Coverage {
+  // Nodes at >= 1 mm + one camera pixel from the physical rim or die edge.
   std::size_t required = 0, missing_height = 0, missing_slope = 0, missing_curv = 0;
+  // Nodes at >= 1 mm + one pixel from the last decoded pixel (the decoder's
+  // own boundary, eroded and extended).
+  std::size_t required_d = 0, missing_d = 0;
+  std::size_t off_image = 0;  // wafer nodes the camera does not see
+  std::size_t off_mirror = 0;  // valid decoded pixels that do not see the mirror
   double near_h_rms_nm = 0, near_s_rms_urad = 0, near_c_rms_per_m = 0;
   double far_s_rms_urad = 0, far_c_rms_per_m = 0;
   double median_footprint = 0;
 };
 
-Coverage measure(const char* name, double mm_per_px, bool patterned) {
-  const sim::Scene s = make_scene(mm_per_px, patterned);
+Coverage measure(const char* name, double mm_per_px, bool patterned, Rig rig = Rig::kDefault) {
+  const sim::Scene s = make_scene(mm_per_px, patterned, rig);
   auto r = sim::render(s);
   EXPECT_TRUE(r.ok());
   Coverage cov;
@@ -232,6 +307,8 @@ Coverage measure(const char* name, double mm_per_px, bool patterned) {
   EXPECT_TRUE(m.ok()) << (m.ok() ? "" : m.error().message());
   if (!m.ok()) return cov;
   const sim::TruthMaps t = sim::trace_all(s);
+  for (std::size_t p = 0; p < d->u.size(); ++p)
+    if (d->reject.data[p] == 0 && !std::isfinite(t.u.data[p])) ++cov.off_mirror;
   const std::vector<BoundaryPoint> pts = boundary_of(*d, t);
   std::vector<double> fps;
   for (const BoundaryPoint& p : pts) fps.push_back(p.footprint);
@@ -283,6 +360,16 @@ Coverage measure(const char* name, double mm_per_px, bool patterned) {
       if (!near_notch) {
         const bool to_hole = ph.hole < ph.edge;
         const double dp = to_hole ? ph.hole : ph.edge;
+        const Eigen::Vector2d at = project_world(s.camera, Eigen::Vector3d(x, y, s.surface->height(x, y)));
+        const int qx = static_cast<int>(std::lround(at.x())), qy = static_cast<int>(std::lround(at.y()));
+        if (qx < 1 || qy < 1 || qx + 1 >= d->u.width || qy + 1 >= d->u.height) {
+          ++cov.off_image;
+        } else if (dp >= kTargetMm + pixel_footprint(t, qx, qy)) {
+          ++cov.required;
+          if (!has_h) ++cov.missing_height;
+          if (!(m->slope_x.valid(i, j) && m->slope_y.valid(i, j))) ++cov.missing_slope;
+          if (!m->curvature.mean.valid(i, j)) ++cov.missing_curv;
+        }
         if (dp < 0.25 * kPhys) {
           Band& q = phys[to_hole ? 1 : 0][static_cast<int>(dp / 0.25)];
           ++q.nodes;
@@ -330,10 +417,8 @@ Coverage measure(const char* name, double mm_per_px, bool patterned) {
         }
       }
       if (!far && !(n.d >= kTargetMm + n.p->footprint)) continue;
-      ++cov.required;
-      if (!hv) ++cov.missing_height;
-      if (!sv) ++cov.missing_slope;
-      if (!cv) ++cov.missing_curv;
+      ++cov.required_d;
+      if (!hv || !sv || !cv) ++cov.missing_d;
     }
   auto rms = [](double ss, std::size_t n) { return n ? std::sqrt(ss / static_cast<double>(n)) : 0.0; };
   auto pct = [](std::size_t a, std::size_t b) { return b ? 100.0 * static_cast<double>(a) / static_cast<double>(b) : 0.0; };
@@ -377,8 +462,12 @@ Coverage measure(const char* name, double mm_per_px, bool patterned) {
   cov.near_c_rms_per_m = 1e3 * rms(near_all.ss_c, near_all.n_c);
   cov.far_s_rms_urad = 1e6 * rms(far_all.ss_s, far_all.n_s);
   cov.far_c_rms_per_m = 1e3 * rms(far_all.ss_c, far_all.n_c);
-  std::printf("  nodes at d >= 1 mm + 1 px: %zu, without height %zu, slopes %zu, curvature %zu\n", cov.required,
-              cov.missing_height, cov.missing_slope, cov.missing_curv);
+  std::printf("  nodes at >= 1 mm + 1 px from the physical rim or a die: %zu, without height %zu, slopes %zu, "
+              "curvature %zu (%zu wafer nodes off the image)\n",
+              cov.required, cov.missing_height, cov.missing_slope, cov.missing_curv, cov.off_image);
+  std::printf("  nodes at d >= 1 mm + 1 px from the last decoded pixel: %zu, without a map %zu\n", cov.required_d,
+              cov.missing_d);
+  std::printf("  decoded pixels: %zu extended, %zu valid without the mirror in view\n", d->stats.extended, cov.off_mirror);
   std::printf("  d < %.0f mm: height RMS %.1f nm, slope RMS %.2f urad, H RMS %.2e 1/m; interior (d >= %.0f mm): "
               "slope %.2f urad, H %.2e 1/m\n",
               kNearMm, cov.near_h_rms_nm, cov.near_s_rms_urad, cov.near_c_rms_per_m, kMaxD, cov.far_s_rms_urad,
@@ -392,6 +481,10 @@ void check(const Coverage& c) {
   EXPECT_EQ(c.missing_height, 0u);
   EXPECT_EQ(c.missing_slope, 0u);
   EXPECT_EQ(c.missing_curv, 0u);
+  EXPECT_GT(c.required_d, 0u);
+  EXPECT_EQ(c.missing_d, 0u);
+  EXPECT_EQ(c.off_image, 0u);
+  EXPECT_EQ(c.off_mirror, 0u);
   EXPECT_LE(c.near_h_rms_nm, kHeightRmsNm);
   EXPECT_LE(c.near_s_rms_urad, kOneSidedGain * c.far_s_rms_urad);
   EXPECT_LE(c.near_c_rms_per_m, kOneSidedGain * c.far_c_rms_per_m);
@@ -401,6 +494,10 @@ TEST(EdgeCoverage, Bare05mmPerPixel) { check(measure("bare, 0.5 mm/px", 0.5, fal
 TEST(EdgeCoverage, Patterned05mmPerPixel) { check(measure("patterned, 0.5 mm/px", 0.5, true)); }
 TEST(EdgeCoverage, Bare025mmPerPixel) { check(measure("bare, 0.25 mm/px", 0.25, false)); }
 TEST(EdgeCoverage, Patterned025mmPerPixel) { check(measure("patterned, 0.25 mm/px", 0.25, true)); }
+TEST(EdgeCoverage, OtherCameraBare05mmPerPixel) { check(measure("other camera, bare, 0.5 mm/px", 0.5, false, Rig::kOther)); }
+TEST(EdgeCoverage, OtherCameraPatterned05mmPerPixel) {
+  check(measure("other camera, 30 % of 18 mm dies dark, 0.5 mm/px", 0.5, true, Rig::kOther));
+}
 
 // Why the decoder erodes its mask: decoded without erosion, the pixels of
 // the first rings inside the data boundary are biased by the lens blur
@@ -448,10 +545,47 @@ void rim_rings(double mm_per_px) {
     std::printf("  %-6s %9zu %10zu %10.4f %10.4f\n", (std::to_string(k + 1) + (k + 1 == kRings ? "+" : "")).c_str(),
                 n[k], off_wafer[k], rms[k], worst[k]);
   }
+  // The same frames decoded with the defaults: which raw rings the edge
+  // extension gives back, and how accurate its fitted coordinates are.
+  auto e = decode(frames, s.render.bit_depth, s.screen.width_px, s.screen.height_px, DecodeOptions{});
+  ASSERT_TRUE(e.ok());
+  double ess[kRings] = {}, eworst[kRings] = {};
+  std::size_t en[kRings] = {}, eoff[kRings] = {}, ekept[kRings] = {};
+  for (std::size_t p = 0; p < valid.size(); ++p) {
+    if (!valid.data[p]) continue;
+    int k = 0;
+    while (k + 1 < kRings && eroded[static_cast<std::size_t>(k + 1)].data[p]) ++k;
+    if (e->reject.data[p] != 0) continue;
+    ++ekept[k];
+    if (!std::isfinite(t.u.data[p])) {
+      ++eoff[k];
+      continue;
+    }
+    const double eu = e->u.data[p] - t.u.data[p], ev = e->v.data[p] - t.v.data[p];
+    ess[k] += 0.5 * (eu * eu + ev * ev);
+    eworst[k] = std::max(eworst[k], std::max(std::abs(eu), std::abs(ev)));
+    ++en[k];
+  }
+  std::printf("  decoded with the defaults (erosion %d, extension %d): %zu pixels extended\n  %-6s %9s %10s %10s %10s\n",
+              DecodeOptions{}.erode_px, DecodeOptions{}.extend_px, e->stats.extended, "ring", "kept", "no mirror",
+              "RMS err", "max err");
+  for (int k = 0; k < kRings; ++k)
+    std::printf("  %-6s %9zu %10zu %10.4f %10.4f\n", (std::to_string(k + 1) + (k + 1 == kRings ? "+" : "")).c_str(),
+                ekept[k], eoff[k], en[k] ? std::sqrt(ess[k] / static_cast<double>(en[k])) : 0.0, eworst[k]);
   const int first_kept = DecodeOptions{}.erode_px;  // ring erode_px + 1, index erode_px
   ASSERT_LT(first_kept, kRings - 1);
   for (int k = first_kept; k < kRings; ++k) EXPECT_EQ(off_wafer[k], 0u) << "ring " << k + 1;
   EXPECT_LE(rms[first_kept], std::sqrt(2.0) * rms[kRings - 1]);
+  // The extension gives back the inner eroded rings (2 and 3), all but a
+  // few of ring 2's pixels on the mirror, with fitted coordinates no worse
+  // than a kept pixel's; it never extends onto the stage (ring 1).
+  EXPECT_EQ(ekept[0], 0u);
+  for (int k = first_kept - DecodeOptions{}.extend_px; k < first_kept; ++k) {
+    EXPECT_GE(static_cast<double>(ekept[k]), 0.95 * static_cast<double>(n[k])) << "ring " << k + 1;
+    EXPECT_EQ(eoff[k], 0u) << "ring " << k + 1;
+    const double erms = en[k] ? std::sqrt(ess[k] / static_cast<double>(en[k])) : INFINITY;
+    EXPECT_LE(erms, std::sqrt(2.0) * rms[kRings - 1]) << "ring " << k + 1;
+  }
 }
 
 TEST(EdgeCoverage, DecodedRimRingsAndErosion05mmPerPixel) { rim_rings(0.5); }

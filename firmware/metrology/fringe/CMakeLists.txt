@@ -1,4 +1,4 @@
-pmd_metrology_module(pmd_fringe pattern.cpp decode.cpp)
+pmd_metrology_module(pmd_fringe pattern.cpp decode.cpp edge_extension.cpp)
 target_link_libraries(pmd_fringe PUBLIC pmd_core)
 # The decode loops are the hot path of every measurement; -O3 lets GCC
 # vectorise them (RelWithDebInfo is -O2). No errno and no FP traps let the

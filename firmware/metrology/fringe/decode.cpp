@@ -1,4 +1,5 @@
 #include "metrology/fringe/decode.hpp"
+#include "metrology/fringe/edge_extension.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -416,6 +417,8 @@ Status validate(const DecodeOptions& o) {
   if (o.erode_px < 0 || o.erode_px > limits::kMaxErodePx)
     return invalid("erode_px", std::to_string(o.erode_px) + " is outside 0.." + std::to_string(limits::kMaxErodePx) +
                                    " px (the rim blur is a few px)");
+  if (o.extend_px < 0 || o.extend_px > limits::kMaxErodePx)
+    return invalid("extend_px", std::to_string(o.extend_px) + " is outside 0.." + std::to_string(limits::kMaxErodePx) + " px");
   return Status::Ok();
 }
 
@@ -767,6 +770,10 @@ Expected<DecodeResult> SequenceDecoder::finish() {
         const State::Group& g = st.groups[st.last_group[a]];
         (void)correct_periodic_error(a == 0 ? res.u : res.v, g.period, g.steps);
       }
+    // After the periodic correction: the fits read corrected coordinates.
+    EdgeExtensionOptions ext;
+    ext.rings = std::min(st.options.extend_px, st.options.erode_px - 1);
+    (void)extend_to_edges(res, ext);
     return res;
   });
 }

@@ -41,6 +41,12 @@ struct DecodeOptions {
   // raw boundary is still 3.8x noisier than the interior, the 4th is not
   // (docs/decisions.md).
   int erode_px = 3;
+  // Of the eroded rings, the inner ones still look at the wafer; up to
+  // min(extend_px, erode_px - 1) of them get their coordinate from a local
+  // quadratic fit of the kept pixels (edge_extension.hpp), so the data
+  // reach the boundary without the blur's bias. 0 = none (calibration
+  // keeps the eroded mask: its rim detection reads it).
+  int extend_px = 2;
   // false: the coordinate is the finest period's estimate, the coarser
   // periods only choose its fringe order. true: all periods' estimates are
   // fused with weights (B/T)^2 (the behaviour until the stripe fix), which
@@ -54,7 +60,7 @@ struct DecodeOptions {
 };
 
 // min_modulation_fs inside 0..1, max_order_residual inside (0, 0.5],
-// erode_px inside 0..limits::kMaxErodePx.
+// erode_px and extend_px inside 0..limits::kMaxErodePx.
 Status validate(const DecodeOptions& options);
 
 // Decoded phase of one (axis, period) group, on the camera grid.
@@ -81,6 +87,7 @@ enum RejectReason : std::uint8_t {
 
 struct DecodeStats {
   std::size_t pixels = 0, valid = 0, low_modulation = 0, clipped = 0, order_errors = 0, eroded = 0;
+  std::size_t extended = 0;  // eroded pixels given a fitted coordinate (counted in valid and eroded too)
 };
 
 struct DecodeResult {

@@ -2,12 +2,15 @@
 
 #include <cholmod.h>
 
+#include <Eigen/Dense>
+
 #include <algorithm>
 #include <random>
 #include <chrono>
 #include <climits>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <new>
 #include <string>
 #include <vector>
@@ -40,13 +43,15 @@ const char* to_string(Integrator method) {
 Expected<IslandPolicy> parse_island_policy(std::string_view name) {
   if (name == "seed") return IslandPolicy::kSeedIsland;
   if (name == "reject") return IslandPolicy::kReject;
-  return invalid("islands", "unknown island policy '" + std::string(name) + "' (expected seed or reject)");
+  if (name == "bridge") return IslandPolicy::kBridge;
+  return invalid("islands", "unknown island policy '" + std::string(name) + "' (expected seed, reject or bridge)");
 }
 
 const char* to_string(IslandPolicy policy) {
   switch (policy) {
     case IslandPolicy::kSeedIsland: return "seed";
     case IslandPolicy::kReject: return "reject";
+    case IslandPolicy::kBridge: return "bridge";
   }
   return "unknown";
 }
@@ -450,6 +455,75 @@ void height_differences(const Map& sx, const Map& sy, const std::vector<std::uin
   }
 }
 
+// IslandPolicy::kBridge: the piston of every island other than the seed's,
+// from the seed island's surface around it. A local quadratic is fitted to
+// the seed island's heights within kBridgeReachMm of the island's bounding
+// box (twice that, then four times, when too few nodes lie there), and the
+// island is shifted so that its mean height is the fit's mean over its
+// nodes. Its shape stays its own; only the constant comes from outside, and
+// over a gap of a street or two a wafer's surface is a quadratic to well
+// under the height noise (docs/integration.md "Islands").
+constexpr double kBridgeReachMm = 10.0;
+constexpr std::size_t kBridgeMinNodes = 24;
+
+void bridge_islands(const Grid& g, const std::vector<int>& label, int seed_island, const std::vector<double>& zraw,
+                    std::vector<double>& offset, IntegrationReport& rep) {
+  struct Box {
+    int i0 = std::numeric_limits<int>::max(), j0 = std::numeric_limits<int>::max(), i1 = -1, j1 = -1;
+    std::size_t n = 0;
+  };
+  std::vector<Box> box(offset.size());
+  for (int j = 0; j < g.ny; ++j)
+    for (int i = 0; i < g.nx; ++i) {
+      const int l = label[g.index(i, j)];
+      if (l < 0 || l == seed_island) continue;
+      Box& b = box[static_cast<std::size_t>(l)];
+      b.i0 = std::min(b.i0, i), b.j0 = std::min(b.j0, j), b.i1 = std::max(b.i1, i), b.j1 = std::max(b.j1, j);
+      ++b.n;
+    }
+  const double z0 = offset[static_cast<std::size_t>(seed_island)];
+  for (std::size_t l = 0; l < box.size(); ++l) {
+    const Box& b = box[l];
+    if (b.n == 0) continue;
+    const double cx = 0.5 * (g.x(b.i0) + g.x(b.i1)), cy = 0.5 * (g.y(b.j0) + g.y(b.j1));
+    for (double reach = kBridgeReachMm; reach <= 4 * kBridgeReachMm && !std::isfinite(offset[l]); reach *= 2) {
+      const int ri = static_cast<int>(std::ceil(reach / g.dx_mm)), rj = static_cast<int>(std::ceil(reach / g.dy_mm));
+      const double scale = 1.0 / (reach + 0.5 * std::max(g.x(b.i1) - g.x(b.i0), g.y(b.j1) - g.y(b.j0)));
+      Eigen::Matrix<double, 6, 6> M = Eigen::Matrix<double, 6, 6>::Zero();
+      Eigen::Matrix<double, 6, 1> r = Eigen::Matrix<double, 6, 1>::Zero();
+      std::size_t n = 0;
+      auto basis = [&](int i, int j) {
+        const double x = (g.x(i) - cx) * scale, y = (g.y(j) - cy) * scale;
+        return Eigen::Matrix<double, 6, 1>(1, x, y, x * x, x * y, y * y);
+      };
+      for (int j = std::max(0, b.j0 - rj); j <= std::min(g.ny - 1, b.j1 + rj); ++j)
+        for (int i = std::max(0, b.i0 - ri); i <= std::min(g.nx - 1, b.i1 + ri); ++i) {
+          const std::size_t p = g.index(i, j);
+          if (label[p] != seed_island) continue;
+          const Eigen::Matrix<double, 6, 1> a = basis(i, j);
+          M.selfadjointView<Eigen::Lower>().rankUpdate(a);
+          r += a * (zraw[p] + z0);
+          ++n;
+        }
+      if (n < kBridgeMinNodes) continue;
+      const Eigen::Matrix<double, 6, 6> Ms = M.selfadjointView<Eigen::Lower>();
+      const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt(Ms);
+      if (ldlt.info() != Eigen::Success || !ldlt.isPositive()) continue;
+      const Eigen::Matrix<double, 6, 1> c = ldlt.solve(r);
+      if (!c.allFinite()) continue;
+      double sum = 0;
+      for (int j = b.j0; j <= b.j1; ++j)
+        for (int i = b.i0; i <= b.i1; ++i) {
+          const std::size_t p = g.index(i, j);
+          if (label[p] == static_cast<int>(l)) sum += c.dot(basis(i, j)) - zraw[p];
+        }
+      offset[l] = sum / static_cast<double>(b.n);
+      ++rep.islands_bridged;
+      rep.samples_bridged += b.n;
+    }
+  }
+}
+
 Expected<Map> integrate_impl(const Map& sx, const Map& sy, const IntegrationOptions& o, IntegrationCache::Impl& cache,
                              IntegrationReport& rep) {
   const Grid& g = sx.grid;
@@ -472,7 +546,7 @@ Expected<Map> integrate_impl(const Map& sx, const Map& sy, const IntegrationOpti
     case Integrator::kSlih: break;
     default: return invalid("method", "unknown integrator value " + std::to_string(static_cast<int>(o.method)));
   }
-  if (o.islands != IslandPolicy::kSeedIsland && o.islands != IslandPolicy::kReject)
+  if (o.islands != IslandPolicy::kSeedIsland && o.islands != IslandPolicy::kReject && o.islands != IslandPolicy::kBridge)
     return invalid("islands", "unknown island policy value " + std::to_string(static_cast<int>(o.islands)));
   if (!std::isfinite(o.seed_z)) return invalid("seed_z", "seed height must be finite");
 
@@ -562,20 +636,23 @@ Expected<Map> integrate_impl(const Map& sx, const Map& sy, const IntegrationOpti
       if (e->col[p] >= 0) zraw[p] = x[e->col[p]];
   }
 
-  // --- anchor the seed island, drop the others
+  // --- anchor the seed island; bridge the others (kBridge) or drop them
   if (seed.pending) {
     seed = nearest_in_largest_island(g, e->label, e->island_size, seed);
     rep.seed_moved = true;
   }
   const int island = e->label[seed.node];
-  const double offset = o.seed_z - zraw[seed.node];
+  std::vector<double> offset(e->island_size.size(), kNaN);
+  offset[static_cast<std::size_t>(island)] = o.seed_z - zraw[seed.node];
+  if (o.islands == IslandPolicy::kBridge && offset.size() > 1) bridge_islands(g, e->label, island, zraw, offset, rep);
   Map out(g);
   double rss = 0.0;
   std::size_t used = 0, eqs = 0;
   for (std::size_t p = 0; p < g.size(); ++p) {
-    if (e->label[p] != island) continue;
+    const int l = e->label[p];
+    if (l < 0 || !std::isfinite(offset[static_cast<std::size_t>(l)])) continue;
     ++used;
-    out.v[p] = zraw[p] + offset;
+    out.v[p] = zraw[p] + offset[static_cast<std::size_t>(l)];
     if (std::isfinite(gx[p])) {
       const double r = (zraw[p + 1] - zraw[p] - gx[p]) / g.dx_mm;
       rss += r * r;

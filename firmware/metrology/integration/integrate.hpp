@@ -43,8 +43,10 @@ const char* to_string(Integrator method);
 enum class IslandPolicy {
   kSeedIsland,  // integrate the seed's island; other islands NaN, counted
   kReject,      // more than one island is an error (field "mask")
+  kBridge,      // the other islands too, each with its piston from the seed
+                // island's surface around it (a local quadratic), counted
 };
-Expected<IslandPolicy> parse_island_policy(std::string_view name);  // "seed" | "reject"
+Expected<IslandPolicy> parse_island_policy(std::string_view name);  // "seed" | "reject" | "bridge"
 const char* to_string(IslandPolicy policy);
 
 struct IntegrationOptions {
@@ -66,8 +68,10 @@ struct IntegrationOptions {
 struct IntegrationReport {
   bool cache_hit = false;              // the factorization came from the cache
   int islands = 0;                     // 4-connected components of valid samples
-  std::size_t samples_used = 0;        // heights returned (the seed's island)
+  std::size_t samples_used = 0;        // heights returned (the seed's island and bridged ones)
   std::size_t samples_dropped = 0;     // valid samples of other islands (left NaN)
+  int islands_bridged = 0;             // islands given a piston (IslandPolicy::kBridge)
+  std::size_t samples_bridged = 0;     // their samples (counted in samples_used)
   std::size_t samples_partial = 0;     // only one of sx, sy finite (treated as no data)
   std::size_t equations = 0;           // height-difference equations in the seed island
   int seed_i = -1, seed_j = -1;        // node that carries the seed height

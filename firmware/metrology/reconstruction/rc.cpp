@@ -110,6 +110,7 @@ Expected<RcResult> reconstruct_rc(const ScreenCoordinates& uv, const CameraModel
   io.seed_x_mm = o.seed_x_mm;
   io.seed_y_mm = o.seed_y_mm;
   io.seed_z = o.seed_z_mm;
+  io.islands = o.islands;
   Map sx, sy;
   for (int round = 1; round <= o.max_rounds; ++round) {
     const auto t0 = std::chrono::steady_clock::now();

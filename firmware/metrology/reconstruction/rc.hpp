@@ -44,6 +44,10 @@ struct RcOptions {
   // later rounds keep the same mask. 0.5 px covers the move from the seed
   // plane to a 200 um bow at 0.25 mm per pixel (docs/decisions.md).
   double mask_margin_px = 0.5;
+  // Islands of data not connected to the seed (a reflective patch cut off
+  // by dark dies and the rim): bridged, so their slopes, curvatures and
+  // heights are measured too (IslandPolicy::kBridge).
+  IslandPolicy islands = IslandPolicy::kBridge;
   // After each round (its number, change and time): a daemon's progress
   // and its abort. Returning false stops the reconstruction with
   // kCancelled, naming the round (field "rounds").

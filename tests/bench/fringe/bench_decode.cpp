@@ -1,5 +1,7 @@
 // Decode + unwrap of a 1920x1200 sequence, 2 axes x 3 periods x 8 steps
 // (48 frames), against a memcpy of the same frame bytes in the same run.
+#include <algorithm>
+#include <cmath>
 #include <cstring>
 #include <numbers>
 #include <random>
@@ -66,6 +68,51 @@ void BM_DecodeUnwrap(benchmark::State& state) {
   state.SetBytesProcessed(static_cast<std::int64_t>(state.iterations()) * 48 * kW * kH * 2);
 }
 BENCHMARK(BM_DecodeUnwrap)->Unit(benchmark::kMillisecond)->MinTime(2.0);
+
+// The same frames with a wafer's boundaries in them: dark outside a disc
+// of 560 px radius and on 60 px dies at a 150 px pitch, 30 % of them (a
+// patterned wafer at about 0.5 mm per pixel). Argument: extend_px (0 =
+// the eroded mask only, 2 = the default edge extension), so the pair
+// gives the extension's cost on a realistic boundary length.
+const Data& wafer_data() {
+  static const Data d = [] {
+    Data out = data();
+    std::mt19937 rng(11);
+    std::uniform_real_distribution<double> u01(0.0, 1.0);
+    Image<std::uint8_t> dark(kW, kH, 0);
+    for (int y = 0; y < kH; ++y)
+      for (int x = 0; x < kW; ++x)
+        if (std::hypot(x - 0.5 * kW, y - 0.5 * kH) > 560.0) dark(x, y) = 1;
+    for (int by = 0; by < kH / 150; ++by)
+      for (int bx = 0; bx < kW / 150; ++bx) {
+        if (u01(rng) >= 0.3) continue;
+        for (int y = by * 150 + 45; y < by * 150 + 105; ++y)
+          for (int x = bx * 150 + 45; x < bx * 150 + 105; ++x) dark(x, y) = 1;
+      }
+    for (Image<std::uint16_t>& img : out.images)
+      for (std::size_t p = 0; p < img.size(); ++p)
+        if (dark.data[p]) img.data[p] = 40;
+    out.captured.clear();
+    for (std::size_t i = 0; i < out.shown.size(); ++i) out.captured.push_back({out.shown[i], &out.images[i]});
+    return out;
+  }();
+  return d;
+}
+
+void BM_DecodeUnwrapWafer(benchmark::State& state) {
+  const Data& d = wafer_data();
+  DecodeOptions o;
+  o.extend_px = static_cast<int>(state.range(0));
+  std::size_t extended = 0;
+  for (auto _ : state) {
+    auto r = decode(d.captured, 12, 3840, 2160, o);
+    extended = r->stats.extended;
+    benchmark::DoNotOptimize(r);
+  }
+  state.counters["extended_px"] = static_cast<double>(extended);
+  state.SetBytesProcessed(static_cast<std::int64_t>(state.iterations()) * 48 * kW * kH * 2);
+}
+BENCHMARK(BM_DecodeUnwrapWafer)->Arg(0)->Arg(2)->Unit(benchmark::kMillisecond)->MinTime(2.0);
 
 }  // namespace
 

@@ -125,7 +125,10 @@ inline DecodeResult render_and_decode(const sim::Scene& s) {
   const sim::RenderedSequence seq = test::must(sim::render(s), "render");
   std::vector<CapturedFrame> frames;
   for (std::size_t i = 0; i < seq.frames.size(); ++i) frames.push_back({seq.frames[i], &seq.images[i]});
-  return test::must(decode(frames, s.render.bit_depth, s.screen.width_px, s.screen.height_px), "decode");
+  // As pmd-lab calibrate decodes: the eroded mask, no edge extension.
+  DecodeOptions o;
+  o.extend_px = 0;
+  return test::must(decode(frames, s.render.bit_depth, s.screen.width_px, s.screen.height_px, o), "decode");
 }
 
 }  // namespace pmd::calibtest

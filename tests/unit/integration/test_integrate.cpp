@@ -229,6 +229,73 @@ TEST(IntegrationIslands, OnlyTheSeedIslandIsReturnedOthersCounted) {
   EXPECT_LT(max_rel_error(*z, s.z), 1e-9);
 }
 
+// A reflective die cut off by a street of missing nodes (dark dies around
+// it): kBridge gives it the piston of the seed island's surface around it.
+// On a quadratic wafer the local quadratic is exact, so the bridged heights
+// are the truth; the die's shape is its own slopes' either way.
+test::Sampled framed_die(std::size_t* die_nodes) {
+  test::Sampled s = paraboloid();
+  const Grid& g = s.z.grid;
+  *die_nodes = 0;
+  for (int j = 0; j < g.ny; ++j)
+    for (int i = 0; i < g.nx; ++i) {
+      const double x = g.x(i), y = g.y(j);
+      const bool in_frame = x > 18.4 && x < 31.6 && y > -6.6 && y < 6.6;
+      const bool in_die = x >= 20 && x <= 30 && y >= -5 && y <= 5;
+      if (in_frame && !in_die) test::drop(s, i, j);
+      if (in_die && s.z.valid(i, j)) ++*die_nodes;
+    }
+  return s;
+}
+
+TEST(IntegrationIslands, BridgePolicyGivesACutOffDieTheSurroundingSurface) {
+  std::size_t die = 0;
+  const test::Sampled s = framed_die(&die);
+  ASSERT_GT(die, 300u);
+  for (Integrator m : kAll) {
+    IntegrationOptions o = seeded(s, m);
+    o.islands = IslandPolicy::kBridge;
+    IntegrationReport rep;
+    auto z = integrate(s.sx, s.sy, o, nullptr, &rep);
+    ASSERT_TRUE(z.ok()) << z.error().message();
+    EXPECT_EQ(rep.islands, 2);
+    EXPECT_EQ(rep.islands_bridged, 1);
+    EXPECT_EQ(rep.samples_bridged, die);
+    EXPECT_EQ(rep.samples_dropped, 0u);
+    EXPECT_EQ(test::count_finite(*z), test::count_finite(s.sx));
+    EXPECT_LT(max_rel_error(*z, s.z), 1e-9) << to_string(m);
+    // The same data under the seed policy: the die is dropped.
+    o.islands = IslandPolicy::kSeedIsland;
+    auto d = integrate(s.sx, s.sy, o, nullptr, &rep);
+    ASSERT_TRUE(d.ok());
+    EXPECT_EQ(rep.samples_dropped, die);
+    EXPECT_EQ(rep.islands_bridged, 0);
+  }
+}
+
+TEST(IntegrationIslands, BridgePolicyLeavesAnIslandWithNoSurfaceAroundIt) {
+  // A 5 x 5 patch 50 mm from the 5 x 5 seed island: beyond the bridge's
+  // longest reach (40 mm), so no surface is known around it; dropped.
+  const Grid g{0, 0, 1, 1, 60, 60};
+  Map sx(g), sy(g);
+  for (int j = 0; j < 60; ++j)
+    for (int i = 0; i < 60; ++i)
+      if ((i < 5 && j < 5) || (i >= 55 && j >= 55)) sx(i, j) = sy(i, j) = 0.01;
+  IntegrationOptions o;
+  o.seed_x_mm = 1;
+  o.seed_y_mm = 1;
+  o.islands = IslandPolicy::kBridge;
+  IntegrationReport rep;
+  auto z = integrate(sx, sy, o, nullptr, &rep);
+  ASSERT_TRUE(z.ok()) << z.error().message();
+  EXPECT_EQ(rep.islands, 2);
+  EXPECT_EQ(rep.islands_bridged, 0);
+  EXPECT_EQ(rep.samples_dropped, 25u);
+  EXPECT_FALSE(z->valid(57, 57));
+  EXPECT_EQ(parse_island_policy("bridge").value(), IslandPolicy::kBridge);
+  EXPECT_STREQ(to_string(IslandPolicy::kBridge), "bridge");
+}
+
 TEST(IntegrationIslands, RejectPolicyFailsWithTheIslandSizes) {
   std::size_t left = 0, right = 0;
   const test::Sampled s = split_plane(&left, &right);
