@@ -2,7 +2,8 @@
 # pmd_add_test(name sources... [RESOURCE_LOCK lock]): RESOURCE_LOCK for
 # tests that hold something only one process can (a fixed port).
 function(pmd_add_test name)
-  cmake_parse_arguments(PARSE_ARGV 1 arg "" "RESOURCE_LOCK" "")
+  # RUN_SERIAL: nothing else runs beside it (a test that loads the machine).
+  cmake_parse_arguments(PARSE_ARGV 1 arg "RUN_SERIAL" "RESOURCE_LOCK" "")
   add_executable(${name} ${arg_UNPARSED_ARGUMENTS})
   target_link_libraries(${name} PRIVATE GTest::gtest_main GTest::gmock)
   target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR}/tests/common)
@@ -10,6 +11,9 @@ function(pmd_add_test name)
   set(lock)
   if(arg_RESOURCE_LOCK)
     set(lock RESOURCE_LOCK ${arg_RESOURCE_LOCK})
+  endif()
+  if(arg_RUN_SERIAL)
+    list(APPEND lock RUN_SERIAL TRUE)
   endif()
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 ${lock})
 endfunction()

@@ -17,6 +17,8 @@ target_compile_definitions(test_store PRIVATE PMD_STORE_CRASH_HELPER="$<TARGET_F
 # clients (mbpoll, pymodbus).
 pmd_add_test(test_controller test_controller.cpp test_decode_feed.cpp)
 target_link_libraries(test_controller PRIVATE pmd_controller)
+pmd_add_test(test_controller_load test_controller_load.cpp RUN_SERIAL)
+target_link_libraries(test_controller_load PRIVATE pmd_controller)
 pmd_add_test(test_plc test_plc.cpp)
 target_link_libraries(test_plc PRIVATE pmd_controller PkgConfig::PLC_MODBUS)
 target_compile_definitions(test_plc PRIVATE PMD_SYSTEM_PYTHON="${PMD_SYSTEM_PYTHON}" PMD_PLC_CLIENT="${CMAKE_CURRENT_SOURCE_DIR}/plc_client.py"
