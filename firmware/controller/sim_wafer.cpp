@@ -2,21 +2,124 @@
 
 #include <cmath>
 #include <cstdlib>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <tuple>
 
 #include "metrology/analysis/stoney.hpp"
+#include "sim/plate.hpp"
 #include "sim/rng.hpp"
 #include "sim/surface.hpp"
 
 namespace pmd::controller {
 
+namespace {
+
+bool strip_suffix(std::string& s, const std::string& suffix) {
+  if (s.size() <= suffix.size() || s.compare(s.size() - suffix.size(), suffix.size(), suffix) != 0) return false;
+  s.resize(s.size() - suffix.size());
+  return true;
+}
+
+// Heights everywhere on the plate's grid (a HeightMap needs them): the
+// nodes outside the disc, ring by ring, by linear extrapolation from their
+// neighbours inside (the mean over the axes that have two), so the surface
+// and its slope run on smoothly past the rim, where the wafer's image
+// blurs into the stage anyway.
+Map filled(Map m) {
+  const Grid& g = m.grid;
+  for (bool missing = true; missing;) {
+    missing = false;
+    Map next = m;
+    bool progress = false;
+    for (int j = 0; j < g.ny; ++j)
+      for (int i = 0; i < g.nx; ++i) {
+        if (std::isfinite(m(i, j))) continue;
+        double sum = 0, near = 0;
+        int n = 0, nn = 0;
+        const int dirs[4][2] = {{1, 0}, {-1, 0}, {0, 1}, {0, -1}};
+        for (const auto& d : dirs) {
+          const int i1 = i + d[0], j1 = j + d[1], i2 = i + 2 * d[0], j2 = j + 2 * d[1];
+          if (i1 < 0 || j1 < 0 || i1 >= g.nx || j1 >= g.ny || !std::isfinite(m(i1, j1))) continue;
+          near += m(i1, j1);
+          ++nn;
+          if (i2 < 0 || j2 < 0 || i2 >= g.nx || j2 >= g.ny || !std::isfinite(m(i2, j2))) continue;
+          sum += 2 * m(i1, j1) - m(i2, j2);
+          ++n;
+        }
+        if (n > 0) {
+          next(i, j) = sum / n;
+        } else if (nn > 0) {
+          next(i, j) = near / nn;
+        } else {
+          missing = true;
+          continue;
+        }
+        progress = true;
+      }
+    m = std::move(next);
+    if (!progress) break;
+  }
+  return m;
+}
+
+// The plate solver's post shape of a non-uniform film, on a 1 mm grid,
+// once per (wafer, substrate, film): a post of the same id is the same
+// wafer, and the solve takes seconds.
+Expected<std::shared_ptr<const pmd::sim::HeightMap>> film_shape(const SimWafer& w, double youngs_pa, double poisson,
+                                                                double ts_mm, double tf_mm) {
+  using Key = std::tuple<double, double, int, double, double, double, double>;
+  static std::mutex mu;
+  static std::map<Key, std::shared_ptr<const pmd::sim::HeightMap>> cache;
+  const Key key{w.diameter_mm, w.stress_mpa, static_cast<int>(w.film), youngs_pa, poisson, ts_mm, tf_mm};
+  std::lock_guard lock(mu);
+  if (auto it = cache.find(key); it != cache.end()) return it->second;
+  pmd::sim::FilmPlate p;
+  p.diameter_mm = w.diameter_mm;
+  p.grid_mm = 1.0;
+  p.youngs_pa = youngs_pa;
+  p.poisson = poisson;
+  p.substrate_thickness_mm = ts_mm;
+  p.film_force = [&](double x, double y) { return sim_film_stress_mpa(w, x, y) * tf_mm; };  // MPa mm = N/mm
+  PMD_TRY_ASSIGN(Map z, pmd::sim::solve_film_plate(p));
+  // The solver's w has zero mean; the wafer rests on the support at its
+  // centre (the reconstruction's seed: its height is known), so w(0, 0) = 0.
+  z = filled(std::move(z));
+  const double w0 = pmd::sim::HeightMap(z).eval(0.0, 0.0).z;
+  for (double& v : z.v) v -= w0;
+  auto shape = std::make_shared<const pmd::sim::HeightMap>(std::move(z));
+  cache.emplace(key, shape);
+  return shape;
+}
+
+}  // namespace
+
+double sim_film_stress_mpa(const SimWafer& w, double x, double y) {
+  const double D = w.diameter_mm, R = 0.5 * D;
+  switch (w.film) {
+    case SimFilm::kUniform: return w.stress_mpa;
+    case SimFilm::kRadial: return w.stress_mpa * (1 + 0.5 * (x * x + y * y) / (R * R));
+    case SimFilm::kGradient: return w.stress_mpa * (1 + 0.3 * x / R);
+    case SimFilm::kHotSpot: {
+      const double dx = x - 0.13 * D, dy = y + 0.1 * D, s = 0.067 * D;
+      return w.stress_mpa * (1 + 0.5 * std::exp(-(dx * dx + dy * dy) / (2 * s * s)));
+    }
+  }
+  return w.stress_mpa;
+}
+
 std::optional<SimWafer> parse_sim_wafer_id(const std::string& id) {
   if (id.rfind("sim-", 0) != 0) return std::nullopt;
   std::string rest = id.substr(4);
   SimWafer w;
-  const std::string suffix = "-patterned";
-  if (rest.size() > suffix.size() && rest.compare(rest.size() - suffix.size(), suffix.size(), suffix) == 0) {
-    w.patterned = true;
-    rest.resize(rest.size() - suffix.size());
+  w.patterned = strip_suffix(rest, "-patterned");
+  if (strip_suffix(rest, "-radial")) {
+    w.film = SimFilm::kRadial;
+  } else if (strip_suffix(rest, "-gradient")) {
+    w.film = SimFilm::kGradient;
+  } else if (strip_suffix(rest, "-hotspot")) {
+    w.film = SimFilm::kHotSpot;
   }
   const auto dash = rest.find('-');
   if (dash == std::string::npos || dash == 0) return std::nullopt;
@@ -44,7 +147,14 @@ Expected<pmd::sim::Scene> sim_wafer_scene(const SimWafer& w, MeasurementKind kin
   bow.radius_y_mm = -400000.0;
   std::vector<SurfacePtr> terms{std::make_shared<Biconic>(bow),
                                 std::make_shared<Gaussian>(0.002, 3.0, Eigen::Vector2d(w.diameter_mm * 0.13, -w.diameter_mm * 0.08))};
-  if (kind != MeasurementKind::kPre && w.stress_mpa != 0) {
+  if (kind != MeasurementKind::kPre && w.stress_mpa != 0 && w.film != SimFilm::kUniform) {
+    const Recipe r = default_sim_recipe(w.diameter_mm);
+    PMD_TRY_ASSIGN(const double M, r.biaxial_modulus_pa());
+    PMD_TRY_ASSIGN(const double nu, r.poisson_ratio());
+    const double ts_mm = r.substrate_thickness_um * 1e-3, tf_mm = r.film_thickness_nm * 1e-6;
+    PMD_TRY_ASSIGN(auto plate, film_shape(w, M * (1 - nu), nu, ts_mm, tf_mm));
+    terms.push_back(std::move(plate));
+  } else if (kind != MeasurementKind::kPre && w.stress_mpa != 0) {
     const Recipe r = default_sim_recipe(w.diameter_mm);
     PMD_TRY_ASSIGN(const double M, r.biaxial_modulus_pa());
     const double ts_mm = r.substrate_thickness_um * 1e-3, tf_mm = r.film_thickness_nm * 1e-6;

@@ -1,14 +1,20 @@
 // The simulated tool's wafers, chosen by wafer id (docs/config.md):
 //
-//   sim-<diameter mm>-<film stress MPa>[-patterned]
+//   sim-<diameter mm>-<film stress MPa>[-radial|-gradient|-hotspot][-patterned]
 //
-// e.g. sim-300-200, sim-200--150-patterned. Measured as pre the wafer is
-// bare (a little bow and a bump, as real wafers have); as post or single
-// it carries a 500 nm film at that stress, i.e. the pre surface plus the
-// Stoney sphere R = M t_s^2 / (6 t_f sigma) of the built-in recipe's
-// substrate (Si(100), 775 um at 300 mm, 725 um at 200 mm). "patterned"
-// adds scattering dies that give no data. So a pre/post pair has a known
-// truth: the film stress in the id.
+// e.g. sim-300-200, sim-200--150-patterned, sim-300-200-radial. Measured as
+// pre the wafer is bare (a little bow and a bump, as real wafers have); as
+// post or single it carries a 500 nm film at that stress, i.e. the pre
+// surface plus the Stoney sphere R = M t_s^2 / (6 t_f sigma) of the
+// built-in recipe's substrate (Si(100), 775 um at 300 mm, 725 um at
+// 200 mm). "patterned" adds scattering dies that give no data. So a
+// pre/post pair has a known truth: the film stress in the id.
+//
+// A film suffix makes the stress non-uniform (sim_film_stress_mpa: the
+// id's stress at the centre) and the post's shape the simulator's plate
+// solver's (sim/plate.hpp: a free Kirchhoff disc loaded by the film),
+// independent of any stress formula: the truth of the non-local model
+// (analysis.stress_model "nonlocal"), which Stoney's local formula misses.
 #pragma once
 
 #include <cstdint>
@@ -21,11 +27,22 @@
 
 namespace pmd::controller {
 
+enum class SimFilm {
+  kUniform,   // the id's stress everywhere
+  kRadial,    // sigma (1 + 0.5 r^2 / R^2)
+  kGradient,  // sigma (1 + 0.3 x / R)
+  kHotSpot,   // sigma (1 + 0.5 exp(-d^2 / 2 w^2)), w = 0.067 D, at (0.13 D, -0.1 D)
+};
+
 struct SimWafer {
   double diameter_mm = 300;
   double stress_mpa = 0;
   bool patterned = false;
+  SimFilm film = SimFilm::kUniform;
 };
+
+// The film stress of a post (or single) of `w` at (x, y) mm, MPa: the truth.
+double sim_film_stress_mpa(const SimWafer& w, double x_mm, double y_mm);
 
 // A reference sphere on the support pins (calibration step 5): its
 // nominal radius (> 0 concave), reflecting diameter and apex height.

@@ -22,6 +22,7 @@
 #include "metrology/analysis/maps.hpp"
 #include "calibration_sample.hpp"
 #include "controller/controller.hpp"
+#include "controller/sim_wafer.hpp"
 #include "dataset/calibration_file.hpp"
 #include "dataset/dataset.hpp"
 #include "dataset/images.hpp"
@@ -260,6 +261,77 @@ TEST_F(SimToolController, TheNonlocalModelOfAUniformFilmIsItsStoneyStress) {
   // (docs/analysis.md "Non-uniform films"); the rim values may add at most
   // a tenth to that.
   EXPECT_LE(rms, 1.1 * 2.0 / (1.0 + 0.28) * rms_stoney);
+}
+
+// Non-uniform films on the simulated tool (issue 21, item 5): the post's
+// shape is the simulator's plate solver's (sim-300-200-radial: 200 MPa at
+// the centre, 300 at the rim; -hotspot: +50 % over a 20 mm spot), rendered
+// and measured end to end with analysis.stress_model "nonlocal". Against
+// the film's stress over r <= R - 10 mm: the per-node RMS meets the stress
+// maps' noise target (1 MPa, as for a uniform film), and no 10 mm ring of
+// radius carries a mean error above 0.5 MPa (0.25 %: no structured bias),
+// where Stoney's local formula on the same data is wrong by more than 2 %.
+// (2 % at every node is the model's test against the plate's exact
+// curvature, test_accuracy_nonlocal; here a node's own noise decides its
+// largest error.)
+struct FilmErrors {
+  double rms = 0, worst_rel = 0, worst_ring_mean = 0, rms_stoney = 0, worst_rel_stoney = 0;
+};
+
+FilmErrors film_errors(Controller& c, const std::string& wafer_id, const std::string& recipe,
+                       const std::function<MeasurementRecord(const std::string&, MeasurementKind, const std::string&)>& measure) {
+  FilmErrors out;
+  const MeasurementRecord pre = measure(wafer_id, MeasurementKind::kPre, recipe);
+  EXPECT_EQ(pre.state, "done") << pre.error_message;
+  const MeasurementRecord post = measure(wafer_id, MeasurementKind::kPost, recipe);
+  EXPECT_EQ(post.state, "done") << post.error_message;
+  if (post.state != "done") return out;
+  const fs::path dir = c.store().result_dir(post.id) / "stress";
+  const json summary = must(jf::read_json_file(dir / "summary.json"), "stress summary");
+  const Grid grid = must(grid_from_json(summary["grid"], "grid"), "grid");
+  const Map s = must(read_map_tiff(dir / "stress_nonlocal.tif", grid), "stress_nonlocal");
+  const Map st = must(read_map_tiff(dir / "stress_mean.tif", grid), "stress_mean");
+  const SimWafer w = *parse_sim_wafer_id(wafer_id);
+  const double r_max = 0.5 * w.diameter_mm - 10;
+  constexpr int kRings = 15;  // 10 mm each
+  double ss = 0, ss_stoney = 0, ring_sum[kRings] = {};
+  std::size_t n = 0, ring_n[kRings] = {};
+  for (int j = 0; j < grid.ny; ++j)
+    for (int i = 0; i < grid.nx; ++i) {
+      const double x = grid.x(i), y = grid.y(j), r = std::hypot(x, y);
+      if (r > r_max || !std::isfinite(s(i, j)) || !std::isfinite(st(i, j))) continue;
+      const double truth = sim_film_stress_mpa(w, x, y), e = s(i, j) - truth, es = st(i, j) - truth;
+      ss += e * e;
+      ss_stoney += es * es;
+      out.worst_rel = std::max(out.worst_rel, std::abs(e) / std::abs(truth));
+      out.worst_rel_stoney = std::max(out.worst_rel_stoney, std::abs(es) / std::abs(truth));
+      const int k = std::min(kRings - 1, static_cast<int>(r / 10));
+      ring_sum[k] += e;
+      ++ring_n[k];
+      ++n;
+    }
+  for (int k = 0; k < kRings; ++k)
+    if (ring_n[k]) out.worst_ring_mean = std::max(out.worst_ring_mean, std::abs(ring_sum[k] / static_cast<double>(ring_n[k])));
+  out.rms = std::sqrt(ss / static_cast<double>(n));
+  out.rms_stoney = std::sqrt(ss_stoney / static_cast<double>(n));
+  std::printf("%s: non-local RMS %.3f MPa, largest ring mean %.3f MPa, largest node %.2f %%; Stoney RMS %.3f MPa, "
+              "largest node %.2f %% (%zu nodes)\n",
+              wafer_id.c_str(), out.rms, out.worst_ring_mean, 100 * out.worst_rel, out.rms_stoney, 100 * out.worst_rel_stoney, n);
+  return out;
+}
+
+TEST_F(SimToolController, NonUniformFilmsRenderedFromThePlateSolverAreMeasuredByTheNonlocalModel) {
+  Recipe r = default_sim_recipe(300);
+  r.name = "nonlocal-300";
+  r.stress_model = "nonlocal";
+  must(controller_->store().put_recipe(r.name, recipe_to_json(r).dump()), "put");
+  auto m = [&](const std::string& id, MeasurementKind k, const std::string& recipe) { return measure(id, k, recipe); };
+  for (const char* id : {"sim-300-200-radial", "sim-300-200-hotspot"}) {
+    const FilmErrors e = film_errors(*controller_, id, r.name, m);
+    EXPECT_LE(e.rms, 1.0) << id;
+    EXPECT_LE(e.worst_ring_mean, 0.5) << id;
+    EXPECT_GT(e.worst_rel_stoney, 0.02) << id;
+  }
 }
 
 // Dies (issue 21, item 7): on a patterned wafer with a uniform 200 MPa

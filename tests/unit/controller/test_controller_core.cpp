@@ -330,7 +330,25 @@ TEST(SimWafer, Ids) {
   EXPECT_EQ(w->diameter_mm, 200);
   EXPECT_EQ(w->stress_mpa, -150);
   EXPECT_TRUE(w->patterned);
-  for (const char* no : {"W123", "sim-250-10", "sim-300-", "sim-300-abc", "sim--200", "sim-300-200-shiny"}) EXPECT_FALSE(parse_sim_wafer_id(no)) << no;
+  EXPECT_EQ(w->film, SimFilm::kUniform);
+  w = parse_sim_wafer_id("sim-300-200-radial");
+  ASSERT_TRUE(w);
+  EXPECT_EQ(w->stress_mpa, 200);
+  EXPECT_EQ(w->film, SimFilm::kRadial);
+  w = parse_sim_wafer_id("sim-200--150-hotspot-patterned");
+  ASSERT_TRUE(w);
+  EXPECT_EQ(w->stress_mpa, -150);
+  EXPECT_EQ(w->film, SimFilm::kHotSpot);
+  EXPECT_TRUE(w->patterned);
+  EXPECT_EQ(parse_sim_wafer_id("sim-300-100-gradient")->film, SimFilm::kGradient);
+  // The truth: the id's stress at the centre, the profile's elsewhere.
+  EXPECT_DOUBLE_EQ(sim_film_stress_mpa(*parse_sim_wafer_id("sim-300-200-radial"), 0, 0), 200.0);
+  EXPECT_DOUBLE_EQ(sim_film_stress_mpa(*parse_sim_wafer_id("sim-300-200-radial"), 150, 0), 300.0);
+  EXPECT_DOUBLE_EQ(sim_film_stress_mpa(*parse_sim_wafer_id("sim-300-100-gradient"), -150, 0), 70.0);
+  EXPECT_DOUBLE_EQ(sim_film_stress_mpa(*parse_sim_wafer_id("sim-300-200"), 90, 40), 200.0);
+  for (const char* no : {"W123", "sim-250-10", "sim-300-", "sim-300-abc", "sim--200", "sim-300-200-shiny",
+                         "sim-300-200-patterned-radial", "sim-300-radial", "sim-300-200-radial-hotspot"})
+    EXPECT_FALSE(parse_sim_wafer_id(no)) << no;
 }
 
 }  // namespace
