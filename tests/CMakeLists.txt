@@ -29,6 +29,7 @@ if("python" IN_LIST PMD_TEST_PARTS)
   add_subdirectory(python)  # the Python SDK against a real pmdd
 endif()
 add_subdirectory(bench)
+add_subdirectory(repo)  # checks on the repository's own shape
 add_subdirectory(install)
 add_subdirectory(fuzz)  # libFuzzer targets (PMD_FUZZ) or their bounded CTest run
 add_subdirectory(target)  # a VM with real kernel drivers (DRM/KMS, GPIO)

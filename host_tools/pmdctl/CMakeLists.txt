@@ -1,5 +1,6 @@
 # pmdctl (docs/pmdctl.md): the daemon from a shell, on the SDK.
-add_executable(pmdctl main.cpp plc_view.cpp)
+add_executable(pmdctl main.cpp common.cpp cmd_status.cpp cmd_recipe.cpp cmd_measure.cpp cmd_results.cpp cmd_calibrate.cpp cmd_plc.cpp
+                      plc_view.cpp)
 target_include_directories(pmdctl PRIVATE ${PROJECT_SOURCE_DIR}/host_tools)
 # plc_view.cpp: libmodbus, and the register map's one header (controller/plc_registers.hpp).
 target_include_directories(pmdctl PRIVATE ${PROJECT_SOURCE_DIR}/firmware)

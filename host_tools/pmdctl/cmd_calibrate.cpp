@@ -1,0 +1,190 @@
+#include "pmdctl/common.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <ctime>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <optional>
+#include <span>
+#include <sstream>
+#include <string>
+
+
+namespace pmdctl {
+
+namespace fs = std::filesystem;
+
+// Beside the other to_json overloads (a declaration in the anonymous
+// namespace would hide them).
+json to_json(const pmd::v1::CalibrationInfo& c) {
+  json out{{"id", c.id()}, {"label", c.label()}, {"active", c.active()}, {"created_unix_ms", c.created_unix_ms()},
+           {"uploaded_unix_ms", c.uploaded_unix_ms()}, {"camera", c.camera()}, {"panel", c.panel()}, {"bytes", c.bytes()},
+           {"last_verification", nullptr}};
+  if (c.has_last_verification()) {
+    const auto& v = c.last_verification();
+    out["last_verification"] = {{"passed", v.passed()}, {"measurement_id", v.measurement_id()}, {"time_unix_ms", v.time_unix_ms()},
+                                {"radius_error_pct", v.radius_error_pct()}, {"residual_pv_um", v.residual_pv_um()},
+                                {"residual_rms_um", v.residual_rms_um()}};
+  }
+  return out;
+}
+
+namespace {
+
+
+void print_calibration(const pmd::v1::CalibrationInfo& c) {
+  std::cout << (c.active() ? "* " : "  ") << c.id() << "  " << (c.label().empty() ? "-" : c.label()) << "\n";
+  if (!c.camera().empty())
+    std::cout << "    camera " << c.camera() << "  panel " << c.panel() << "  created " << time_text(c.created_unix_ms()) << "  uploaded "
+              << time_text(c.uploaded_unix_ms()) << "  " << c.bytes() << " bytes\n";
+  if (c.has_last_verification()) {
+    const auto& v = c.last_verification();
+    char line[200];
+    std::snprintf(line, sizeof line, "    verified %s: %s (radius %+.4f %%, PV %.4f um, RMS %.4f um; measurement %lld)\n",
+                  time_text(v.time_unix_ms()).c_str(), v.passed() ? "PASS" : "NOT PASSED", v.radius_error_pct(), v.residual_pv_um(),
+                  v.residual_rms_um(), static_cast<long long>(v.measurement_id()));
+    std::cout << line;
+  }
+}
+
+int cmd_calibration_list(const Globals& g) {
+  auto c = connect(g);
+  if (!c) return report(g, c.error());
+  auto l = (*c)->list_calibrations();
+  if (!l) return report(g, l.error());
+  if (g.json) {
+    json arr = json::array();
+    for (const auto& x : *l) arr.push_back(to_json(x));
+    std::cout << json{{"ok", true}, {"calibrations", arr}}.dump(2) << "\n";
+  } else {
+    for (const auto& x : *l) print_calibration(x);
+  }
+  return kOk;
+}
+
+int cmd_calibration_upload(const Globals& g, const std::string& file, const std::string& label, bool activate) {
+  auto bytes = read_file(file);
+  if (!bytes) return usage_error(g, bytes.error().message);
+  auto c = connect(g);
+  if (!c) return report(g, c.error());
+  auto r = (*c)->upload_calibration(*bytes, label.empty() ? std::filesystem::path(file).filename().string() : label, activate);
+  if (!r) return report(g, r.error(), "upload " + file);
+  if (g.json) {
+    std::cout << json{{"ok", true}, {"created", r->created()}, {"calibration", to_json(r->calibration())}}.dump(2) << "\n";
+  } else {
+    std::cout << "calibration " << r->calibration().id() << (r->created() ? " stored" : " was already stored")
+              << (r->calibration().active() ? ", active" : "") << "\n";
+  }
+  return kOk;
+}
+
+int cmd_calibration_activate(const Globals& g, const std::string& id) {
+  auto c = connect(g);
+  if (!c) return report(g, c.error());
+  auto r = (*c)->activate_calibration(id);
+  if (!r) return report(g, r.error(), "activate " + id);
+  if (g.json)
+    std::cout << json{{"ok", true}, {"calibration", to_json(*r)}}.dump(2) << "\n";
+  else
+    std::cout << "calibration " << r->id() << " active: measurements started from now on use it\n";
+  return kOk;
+}
+
+struct VerifyArgs {
+  std::string calibration_id, recipe;
+  double radius_mm = 0, aperture_mm = 0, nominal_z_mm = 0, grid_mm = 0, edge_exclusion_mm = 0;
+  std::optional<double> max_radius_error_pct, max_pv_um, max_rms_um;
+  int timeout_s = 900;
+};
+
+int cmd_calibration_verify(const Globals& g, const VerifyArgs& a) {
+  auto c = connect(g);
+  if (!c) return report(g, c.error());
+  if (!serves(**c, "calibration.verify")) return not_served(g, **c, "Calibration.Verify", "calibration.verify");
+  pmd::v1::VerifyCalibrationRequest req;
+  req.set_calibration_id(a.calibration_id);
+  req.set_radius_mm(a.radius_mm);
+  req.set_aperture_mm(a.aperture_mm);
+  req.set_nominal_z_mm(a.nominal_z_mm);
+  req.set_grid_mm(a.grid_mm);
+  req.set_edge_exclusion_mm(a.edge_exclusion_mm);
+  if (a.max_radius_error_pct) req.set_max_radius_error_pct(*a.max_radius_error_pct);
+  if (a.max_pv_um) req.set_max_pv_um(*a.max_pv_um);
+  if (a.max_rms_um) req.set_max_rms_um(*a.max_rms_um);
+  req.set_recipe(a.recipe);
+  if (!g.json) std::cerr << "measuring the reference sphere (R " << a.radius_mm << " mm, " << a.aperture_mm << " mm) ...\n";
+  auto r = (*c)->verify_calibration(req, std::chrono::seconds(a.timeout_s));
+  if (!r) return report(g, r.error(), "verify");
+  if (g.json) {
+    json exceeded = json::array();
+    for (const auto& e : r->exceeded()) exceeded.push_back(e);
+    std::cout << json{{"ok", true}, {"passed", r->passed()}, {"calibration_id", r->calibration_id()},
+                      {"measurement_id", r->measurement_id()}, {"nominal_radius_mm", r->nominal_radius_mm()},
+                      {"measured_radius_mm", r->measured_radius_mm()}, {"radius_error_pct", r->radius_error_pct()},
+                      {"residual_pv_um", r->residual_pv_um()}, {"residual_rms_um", r->residual_rms_um()}, {"nodes", r->nodes()},
+                      {"exceeded", exceeded}, {"verification", json::parse(r->verification_json(), nullptr, false)}}
+                     .dump(2)
+              << "\n";
+  } else {
+    char line[256];
+    std::snprintf(line, sizeof line, "reference sphere: radius %.3f mm for %.3f mm (%+.4f %%), residual PV %.4f um, RMS %.4f um over %llu nodes",
+                  r->measured_radius_mm(), r->nominal_radius_mm(), r->radius_error_pct(), r->residual_pv_um(), r->residual_rms_um(),
+                  static_cast<unsigned long long>(r->nodes()));
+    std::cout << line << "\n"
+              << "calibration " << r->calibration_id() << "; measurement " << r->measurement_id()
+              << " (its maps: results show " << r->measurement_id() << ")\n";
+    if (r->passed()) {
+      std::cout << "PASS\n";
+    } else {
+      std::cout << "NOT PASSED:";
+      for (const auto& e : r->exceeded()) std::cout << " " << e;
+      std::cout << "\n";
+    }
+  }
+  return r->passed() ? kOk : kNotPassed;
+}
+
+
+}  // namespace
+
+void add_calibrate_commands(CLI::App& app, const Globals& g, int* code) {
+  auto* calibrate = app.add_subcommand("calibrate", "the tool's calibration files (docs/calibration.md makes them)");
+  calibrate->require_subcommand(1);
+  calibrate->add_subcommand("list", "stored calibrations, newest first; * marks the active one")->callback([&g, code] {
+    *code = cmd_calibration_list(g);
+  });
+  struct Args {
+    std::string file, label, id;
+    bool activate = false;
+  };
+  auto a = std::make_shared<Args>();
+  auto* cupload = calibrate->add_subcommand("upload", "store a calibration.json on the tool (admin)");
+  cupload->add_option("FILE", a->file, "calibration.json from pmd-lab calibrate")->required();
+  cupload->add_option("--label", a->label, "for people (default: the file's name)");
+  cupload->add_flag("--activate", a->activate, "make it the active one once stored");
+  cupload->callback([&g, code, a] { *code = cmd_calibration_upload(g, a->file, a->label, a->activate); });
+  auto* cactivate = calibrate->add_subcommand("activate", "make a stored calibration the one measurements use (admin)");
+  cactivate->add_option("ID", a->id, "its id (calibrate list)")->required();
+  cactivate->callback([&g, code, a] { *code = cmd_calibration_activate(g, a->id); });
+  auto va = std::make_shared<VerifyArgs>();
+  auto* cverify = calibrate->add_subcommand("verify", "measure the reference sphere on the pins and judge the calibration (engineer; step 5)");
+  cverify->add_option("--radius-mm", va->radius_mm, "the sphere's nominal radius; > 0 concave (centre above), < 0 convex")->required();
+  cverify->add_option("--aperture-mm", va->aperture_mm, "its reflecting diameter to reconstruct")->required();
+  cverify->add_option("--nominal-z-mm", va->nominal_z_mm, "its apex height over the support plane (default 0)");
+  cverify->add_option("--calibration", va->calibration_id, "a stored calibration's id (default: the active one)");
+  cverify->add_option("--recipe", va->recipe, "the recipe whose fringes and exposure are used (default sim-300)");
+  cverify->add_option("--grid-mm", va->grid_mm, "node spacing (default: the recipe's)");
+  cverify->add_option("--edge-exclusion-mm", va->edge_exclusion_mm, "band at the sphere's edge left out (default: the recipe's)");
+  cverify->add_option("--max-radius-error-pct", va->max_radius_error_pct, "tolerance on |R - nominal| / |nominal| (default 0.1)");
+  cverify->add_option("--max-pv-um", va->max_pv_um, "tolerance on the residual peak-to-valley (default 0.48)");
+  cverify->add_option("--max-rms-um", va->max_rms_um, "tolerance on the residual RMS (default 0.045)");
+  cverify->add_option("--timeout", va->timeout_s, "seconds to wait for the measurement (default 900); pmdd aborts it after")
+      ->check(CLI::Range(1, 86400));
+  cverify->callback([&g, code, va] { *code = cmd_calibration_verify(g, *va); });
+}
+
+}  // namespace pmdctl
