@@ -3,3 +3,8 @@
 set(PMD_SYSTEM_PYTHON /usr/bin/python3 CACHE FILEPATH "the python3 that has Debian's python3-* test packages")
 add_test(NAME repo_long_functions_script
          COMMAND ${PMD_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/test_long_functions.py ${PROJECT_SOURCE_DIR}/scripts/long-functions.py)
+# docs/architecture.md's arrows, on the repository and on a planted tree.
+add_test(NAME repo_architecture COMMAND ${PMD_SYSTEM_PYTHON} ${PROJECT_SOURCE_DIR}/scripts/check-architecture.py --root ${PROJECT_SOURCE_DIR})
+add_test(NAME repo_architecture_check_fails
+         COMMAND ${PMD_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/test_architecture_check.py ${PROJECT_SOURCE_DIR}/scripts/check-architecture.py)
+add_test(NAME repo_standalone COMMAND ${PMD_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/test_standalone.py ${PROJECT_SOURCE_DIR})
