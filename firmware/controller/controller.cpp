@@ -8,6 +8,7 @@
 #include <spdlog/spdlog.h>
 
 #include "controller/decode_feed.hpp"
+#include "controller/processing.hpp"
 #include "controller/sequencer.hpp"
 #include "controller/sim_wafer.hpp"
 #include "dataset/calibration_file.hpp"
@@ -52,8 +53,6 @@ bool printable(const std::string& s) {
   return true;
 }
 
-// A metric within a limit (an unset bound always passes).
-bool within(const Limit& l, double v) { return (!l.min || v >= *l.min) && (!l.max || v <= *l.max); }
 
 struct LoadedRecipe {
   Recipe recipe;
@@ -83,44 +82,6 @@ Dataset raw_frames_dataset(const CameraModel& camera, const ScreenModel& screen,
   ds.wafer = WaferInfo{o.diameter_mm, o.seed_z_mm, o.seed_x_mm, o.seed_y_mm};
   for (std::size_t k = 0; k < c.shown.size(); ++k) ds.frames.push_back({c.shown[k], files[k]});
   return ds;
-}
-
-// How a recipe's wafers are processed (the decode options as well: the
-// capture decodes with them while it runs).
-ProcessOptions process_options(const Recipe& r) {
-  ProcessOptions o;
-  o.diameter_mm = r.wafer_diameter_mm;
-  o.grid_mm = r.grid_mm;
-  o.edge_exclusion_mm = r.edge_exclusion_mm;
-  // validate(recipe) checked it; a recipe read otherwise fails validate(o).
-  const auto window = curvature_window_for(r.resolution_mm, r.grid_mm, r.wafer_diameter_mm / 2, "recipe.analysis.resolution_mm");
-  o.curvature.window = window.ok() ? *window : 0;
-  return o;
-}
-
-// A post forms its stress only with a pre that passes the post recipe's
-// quality limits, as stored in the pre's summary (a pre older than a
-// figure is judged on the figures it has).
-// And its curvature has the post's resolution: a stress is a difference
-// of two curvatures, both of one estimator.
-std::optional<FaultError> pre_pairing_refusal(const nlohmann::json& pre_summary, std::int64_t pre_id, const Recipe& post) {
-  const QualityReport q = judge_quality(quality_figures_from_summary(pre_summary), post.quality, true);
-  if (!q.passed())
-    return fault(Fault::kPreQualityFailed, Error{ErrorCode::kInvalidArgument, "pre " + std::to_string(pre_id) + " quality", q.failures()});
-  // On another grid the stress step refuses the pair by its grid, the
-  // first difference.
-  const nlohmann::json* options = jf::optional_member(pre_summary, "options");
-  const nlohmann::json* window = options != nullptr ? jf::optional_member(*options, "curvature_window") : nullptr;
-  const nlohmann::json* grid = options != nullptr ? jf::optional_member(*options, "grid_mm") : nullptr;
-  const bool same_grid = grid != nullptr && grid->is_number() && grid->get<double>() == post.grid_mm;
-  const int want = process_options(post).curvature.window;
-  if (same_grid && window != nullptr && window->is_number_integer() && window->get<int>() != want) {
-    char buf[240];
-    std::snprintf(buf, sizeof buf, "the post's %g mm (%d nodes) differs from its pre %lld's (%d nodes): measure the pre with the same resolution",
-                  curvature_support_mm(want, post.grid_mm), want, static_cast<long long>(pre_id), window->get<int>());
-    return fault(Fault::kRecipeInvalid, invalid("recipe.analysis.resolution_mm", buf));
-  }
-  return std::nullopt;
 }
 
 // A hard link when source and target share a file system (the frames of a
@@ -1035,6 +996,144 @@ Status Controller::write_study(const Job& job, const MeasurementRecord& fin, con
   return write_text_atomic(dir / "summary.json", summary.dump(2) + "\n");
 }
 
+// Decode (the capture's own decode, or a stored dataset's frames), then
+// reconstruct; the decoded screen coordinates (46 MB at 1920 x 1200) live
+// only inside.
+std::variant<MeasurementResult, FaultError> Controller::compute_maps(Job& job, const ProcessOptions& o) {
+  std::optional<DecodeResult> decoded;
+  if (job.frames_dataset) {
+    publish_progress(job.id, 5, "load and decode frames");
+    // A frame file's problem is the store's (503), one of the frames
+    // themselves the decode's. Each frame is a checkpoint: its progress,
+    // and an abort stops the decode there.
+    DatasetDecodeStep failed = DatasetDecodeStep::kFrames;
+    auto d = require_decoded_pixels(decode_dataset_frames(
+        job.frames_dir, *job.frames_dataset, o.decode, failed, [&](std::size_t done, std::size_t total) {
+          publish_progress(job.id, 5.0 + 75.0 * static_cast<double>(done) / static_cast<double>(total),
+                           "load and decode frames " + std::to_string(done) + "/" + std::to_string(total));
+          return !cancel_;
+        }));
+    if (!d.ok() && d.error().code == ErrorCode::kCancelled) {
+      std::lock_guard lock(mu_);
+      return fault(stopping_ ? Fault::kAbortedByShutdown : Fault::kAbortedByOperator, d.error());
+    }
+    if (!d.ok()) return fault(failed == DatasetDecodeStep::kFrameFile ? Fault::kStoreCorrupt : Fault::kDecodeFailed, d.error());
+    decoded = std::move(*d);
+    publish_progress(job.id, 80, "reconstruct");
+  } else {
+    // Decoded while the capture ran (and the kept frames written).
+    auto d = require_decoded_pixels(job.decode->finish());
+    const Status kept = job.decode->kept();
+    job.decode.reset();
+    if (!kept.ok())
+      return fault(kept.error().code == ErrorCode::kNoSpace ? Fault::kDiskFull : Fault::kStoreWriteFailed, kept.error());
+    if (!d.ok()) return fault(Fault::kDecodeFailed, d.error());
+    decoded = std::move(*d);
+  }
+  auto m = process_decoded(*decoded, job.camera, job.screen, o, job.cache);
+  if (!m.ok() && m.error().code == ErrorCode::kCancelled) {
+    std::lock_guard lock(mu_);
+    return fault(stopping_ ? Fault::kAbortedByShutdown : Fault::kAbortedByOperator, m.error());
+  }
+  if (!m.ok()) return fault(Fault::kReconstructionFailed, m.error());
+  return std::move(*m);
+}
+
+// summary.json's blocks beside the maps: the measurement's identity, the
+// processing options, its recipe, the quality verdict, the capture's
+// retries and time.
+nlohmann::json Controller::summary_extra(const Job& job, const ProcessOptions& o, const QualityReport& quality) const {
+  const Recipe& r = job.recipe;
+  return nlohmann::json{
+      {"measurement",
+       {{"id", job.id}, {"wafer_id", job.request.wafer_id}, {"lot", job.request.lot}, {"slot", job.request.slot},
+        {"kind", to_string(job.kind)}, {"recipe", r.name}, {"recipe_version", job.recipe_version}, {"calibration", job.calibration_id},
+        {"pre_id", job.pre_id ? nlohmann::json(*job.pre_id) : nlohmann::json(nullptr)},
+        {"reprocessed_from", job.reprocessed_from ? nlohmann::json(*job.reprocessed_from) : nlohmann::json(nullptr)}}},
+      {"options", processing_options_json(o, job.screen.sag.has_value())},
+      {"recipe", recipe_to_json(r)},
+      {"quality", quality_report_to_json(quality)},
+      {"capture",
+       {{"retries", job.capture.retries_used},
+        {"resyncs", job.capture.resyncs},
+        {"seconds", std::chrono::duration<double>(job.capture.capture_time).count()}}}};
+}
+
+// The reference sphere's verdict and what verification.json records of it.
+std::optional<FaultError> Controller::verify_sphere(const Job& job, const ProcessOptions& o, const MeasurementResult& m,
+                                                    ResultToStore& out) const {
+  auto v = verify_reference_sphere(apply_edge_exclusion(m.height, o.diameter_mm, o.edge_exclusion_mm), job.sphere->radius_mm,
+                                   job.tolerance);
+  if (!v.ok()) return fault(Fault::kReconstructionFailed, v.error());
+  out.verdict = std::move(*v);
+  VerificationInputs& vin = out.verification;
+  vin.calibration_file = job.calibration_file;
+  vin.calibration_sha256 = job.calibration_id;
+  vin.screen_sag_compensation = job.screen.sag.has_value();
+  vin.radius_mm = job.sphere->radius_mm;
+  vin.diameter_mm = o.diameter_mm;
+  vin.edge_exclusion_mm = o.edge_exclusion_mm;
+  vin.tolerance = job.tolerance;
+  vin.date = iso8601_utc(std::chrono::system_clock::now());
+  return std::nullopt;
+}
+
+// The result directory's files (finish_measurement writes them into a
+// temporary that becomes the result whole): the maps or the verification,
+// the kept raw frames as a dataset, a post's stress and dies, a study.
+Status Controller::write_result(const Job& job, const ProcessOptions& o, const MeasurementResult& m, const ResultToStore& out,
+                                const MeasurementRecord& fin, const fs::path& dir) {
+  if (out.verdict)
+    PMD_TRY(write_verification_result(dir, m, out.extra, out.verification, *out.verdict));
+  else
+    PMD_TRY(write_measurement_files(dir, m, out.extra));
+  if (job.recipe.keep_raw_frames) {
+    fs::create_directories(dir / "frames");
+    std::vector<std::string> files;
+    for (std::size_t k = 0; k < job.capture.shown.size(); ++k) {
+      files.push_back("frames/" + kept_frame_name(k));
+      PMD_TRY(link_or_copy(job.frames_dataset ? job.frames_dir / job.frames_dataset->frames[k].file
+                                              : job.spool.dir / kept_frame_name(k),
+                           dir / files.back()));
+    }
+    PMD_TRY(write_text_atomic(dir / "dataset.json", dataset_to_json(raw_frames_dataset(job.camera, job.screen, o, job.capture, files)).dump(2) + "\n"));
+  }
+  if (out.stress) {
+    const StressStep& st = out.stress->step;
+    const Judgement& j = out.judgement;
+    fs::create_directories(dir / "stress");
+    if (!j.dies.empty()) PMD_TRY(write_text_atomic(dir / "stress" / "dies.csv", die_table_csv(j.dies, j.verdicts)));
+    std::vector<NamedMap> more = stress_step_maps(st);
+    if (!j.dies.empty()) more.push_back({"die_stress", "MPa", die_stress_map(st.grid, j.dies)});
+    PMD_TRY(write_stress_files(dir / "stress", st.grid, st.stress, st.height_change_mm, st.mean_curvature_change, st.summary,
+                               out.stress->extra, more));
+  }
+  if (!job.study_of.empty()) PMD_TRY(write_study(job, fin, dir));
+  return Status::Ok();
+}
+
+// A result stored: counted, announced, and the tool done when nothing
+// else waits.
+void Controller::publish_result(Job& job) {
+  {
+    std::lock_guard lock(mu_);
+    ++status_.results;
+    status_.last_result_id = static_cast<std::uint64_t>(job.id);
+  }
+  Event ev;
+  ev.type = Event::Type::kResult;
+  ev.measurement_id = job.id;
+  ev.progress_percent = 100;
+  bus_.publish(ev);
+  bool idle;
+  {
+    std::lock_guard lock(mu_);
+    idle = capture_queue_.empty() && (status_.state == State::kProcessing);
+  }
+  if (idle) set_state(State::kDone, job.id);
+  settled(job);
+}
+
 void Controller::run_processing(Job& job) {
   if (cancel_) return fail(job, fault(Fault::kAbortedByOperator, Error{ErrorCode::kInvalidArgument, "processing", "aborted before processing"}));
   publish_progress(job.id, 80, "decode and reconstruct");
@@ -1057,47 +1156,7 @@ void Controller::run_processing(Job& job) {
     job.capture.shown.clear();
     for (const DatasetFrame& f : job.frames_dataset->frames) job.capture.shown.push_back(f.shown);
   }
-  // Decode, then reconstruct; the decoded screen coordinates (46 MB at
-  // 1920 x 1200) live only inside.
-  auto computed = [&]() -> std::variant<MeasurementResult, FaultError> {
-    std::optional<DecodeResult> decoded;
-    if (job.frames_dataset) {
-      publish_progress(job.id, 5, "load and decode frames");
-      // A frame file's problem is the store's (503), one of the frames
-      // themselves the decode's. Each frame is a checkpoint: its progress,
-      // and an abort stops the decode there.
-      DatasetDecodeStep failed = DatasetDecodeStep::kFrames;
-      auto d = require_decoded_pixels(decode_dataset_frames(
-          job.frames_dir, *job.frames_dataset, o.decode, failed, [&](std::size_t done, std::size_t total) {
-            publish_progress(job.id, 5.0 + 75.0 * static_cast<double>(done) / static_cast<double>(total),
-                             "load and decode frames " + std::to_string(done) + "/" + std::to_string(total));
-            return !cancel_;
-          }));
-      if (!d.ok() && d.error().code == ErrorCode::kCancelled) {
-        std::lock_guard lock(mu_);
-        return fault(stopping_ ? Fault::kAbortedByShutdown : Fault::kAbortedByOperator, d.error());
-      }
-      if (!d.ok()) return fault(failed == DatasetDecodeStep::kFrameFile ? Fault::kStoreCorrupt : Fault::kDecodeFailed, d.error());
-      decoded = std::move(*d);
-      publish_progress(job.id, 80, "reconstruct");
-    } else {
-      // Decoded while the capture ran (and the kept frames written).
-      auto d = require_decoded_pixels(job.decode->finish());
-      const Status kept = job.decode->kept();
-      job.decode.reset();
-      if (!kept.ok())
-        return fault(kept.error().code == ErrorCode::kNoSpace ? Fault::kDiskFull : Fault::kStoreWriteFailed, kept.error());
-      if (!d.ok()) return fault(Fault::kDecodeFailed, d.error());
-      decoded = std::move(*d);
-    }
-    auto m = process_decoded(*decoded, job.camera, job.screen, o, job.cache);
-    if (!m.ok() && m.error().code == ErrorCode::kCancelled) {
-      std::lock_guard lock(mu_);
-      return fault(stopping_ ? Fault::kAbortedByShutdown : Fault::kAbortedByOperator, m.error());
-    }
-    if (!m.ok()) return fault(Fault::kReconstructionFailed, m.error());
-    return std::move(*m);
-  }();
+  auto computed = compute_maps(job, o);
   if (std::holds_alternative<FaultError>(computed)) return fail(job, std::get<FaultError>(computed));
   auto m = &std::get<MeasurementResult>(computed);
   // The gates before anything is stored: a result outside them is not a
@@ -1115,183 +1174,40 @@ void Controller::run_processing(Job& job) {
   fin.bow_um = finite(m->shape.bow_um);
   fin.warp_um = finite(m->shape.warp_um);
   fin.radius_m = finite(m->shape.radius_m);
-  nlohmann::json extra{
-      {"measurement",
-       {{"id", job.id}, {"wafer_id", job.request.wafer_id}, {"lot", job.request.lot}, {"slot", job.request.slot},
-        {"kind", to_string(job.kind)}, {"recipe", r.name}, {"recipe_version", job.recipe_version}, {"calibration", job.calibration_id},
-        {"pre_id", job.pre_id ? nlohmann::json(*job.pre_id) : nlohmann::json(nullptr)},
-        {"reprocessed_from", job.reprocessed_from ? nlohmann::json(*job.reprocessed_from) : nlohmann::json(nullptr)}}},
-      {"options",
-       {{"grid_mm", o.grid_mm}, {"diameter_mm", o.diameter_mm}, {"edge_exclusion_mm", o.edge_exclusion_mm},
-        {"integrator", to_string(o.integrator)}, {"iterations", o.iterations}, {"curvature_window", o.curvature.window},
-        {"resolution_mm", curvature_support_mm(o.curvature.window, o.grid_mm)}, {"screen_sag", job.screen.sag.has_value()}, {"seed_mm", {o.seed_x_mm, o.seed_y_mm, o.seed_z_mm}}}},
-      {"recipe", recipe_to_json(r)},
-      {"quality", quality_report_to_json(quality)},
-      {"capture",
-       {{"retries", job.capture.retries_used},
-        {"resyncs", job.capture.resyncs},
-        {"seconds", std::chrono::duration<double>(job.capture.capture_time).count()}}}};
-  // A post's stress, before anything is written: the pre as stored, this
-  // measurement as computed (the same maps its files will hold).
-  std::optional<StressStep> stress;
-  nlohmann::json stress_extra;
+  ResultToStore out;
+  out.extra = summary_extra(job, o, quality);
+  // A post's stress, before anything is written.
   if (job.kind == MeasurementKind::kPost && job.pre_id) {
-    auto pre = read_measurement(store_->result_dir(*job.pre_id));
-    if (!pre.ok()) return fail(job, fault(Fault::kNoPreMeasurement, pre.error()));
-    if (auto e = pre_pairing_refusal(pre->summary, *job.pre_id, r)) return fail(job, std::move(*e));
-    // The post's own calibration term, as its summary.json will hold it.
-    nlohmann::json post_summary = nlohmann::json::object();
-    if (!m->calibration_terms.empty()) post_summary["uncertainty"] = {{"calibration", calibration_uncertainty_json(m->calibration_terms)}};
-    StoredMeasurement post{m->grid, m->height, m->curvature, post_summary};
-    auto M = r.biaxial_modulus_pa();
-    if (!M.ok()) return fail(job, fault(Fault::kRecipeInvalid, M.error()));
-    const StoneyInputs in{*M, r.substrate_thickness_um * 1e-3, r.film_thickness_nm * 1e-6};
-    const double radius = StressSummaryOptions{}.center_radius_mm;
-    std::optional<NonlocalOptions> nonlocal;
-    if (r.stress_model == "nonlocal") {
-      auto nu = r.poisson_ratio();
-      if (!nu.ok()) return fail(job, fault(Fault::kRecipeInvalid, invalid("recipe.analysis.stress_model", nu.error().reason)));
-      nonlocal = NonlocalOptions{};
-      nonlocal->poisson = *nu;
-      nonlocal->wafer_radius_mm = 0.5 * r.wafer_diameter_mm;
-    }
-    auto st = stress_step(std::move(*pre), std::move(post), in, 0.0, radius, "measurement " + std::to_string(job.id), nonlocal);
-    if (!st.ok()) return fail(job, fault(Fault::kReconstructionFailed, st.error()));
-    stress = std::move(*st);
-    stress_extra = stress_step_json(*stress);
-    stress_extra["pre_id"] = *job.pre_id;
-    stress_extra["post_id"] = job.id;
-    stress_extra["inputs"] = {{"biaxial_modulus_gpa", *M * 1e-9}, {"substrate_thickness_um", r.substrate_thickness_um},
-                              {"film_thickness_nm", r.film_thickness_nm}, {"center_radius_mm", radius}, {"smoothing_mm", 0.0},
-                              {"resolution_mm", curvature_support_mm(o.curvature.window, o.grid_mm)}};
-    publish_warnings(job.id, stress->warnings);
-    fin.stress_mean_mpa = finite(stress->summary.stress_mean_mpa);
-    fin.stress_x_center_mpa = finite(stress->summary.stress_x_center_mpa);
-    fin.stress_y_center_mpa = finite(stress->summary.stress_y_center_mpa);
-    if (stress->nonlocal) {
-      // The recipe's model is what the record reports and judges; the
-      // non-local film stress is equibiaxial, so both centre values are its.
-      fin.stress_mean_mpa = finite(stress->nonlocal_mean_mpa);
-      fin.stress_x_center_mpa = fin.stress_y_center_mpa = finite(stress->nonlocal_center_mpa);
-    }
+    auto st = post_stress(store_->result_dir(*job.pre_id), *job.pre_id, job.id, r, o, *m);
+    if (std::holds_alternative<FaultError>(st)) return fail(job, std::get<FaultError>(std::move(st)));
+    out.stress = std::get<PostStress>(std::move(st));
+    publish_warnings(job.id, out.stress->step.warnings);
+    fin.stress_mean_mpa = out.stress->mean_mpa;
+    fin.stress_x_center_mpa = out.stress->x_center_mpa;
+    fin.stress_y_center_mpa = out.stress->y_center_mpa;
   }
-  bool judged = false, pass = true;
-  auto judge = [&](const Limit& l, const std::optional<double>& v) {
-    if (l.empty() || !v) return;
-    judged = true;
-    pass = pass && within(l, *v);
-  };
-  judge(r.stress_mpa, fin.stress_mean_mpa);
-  judge(r.bow_um, fin.bow_um);
-  judge(r.warp_um, fin.warp_um);
-  // Dies of a post: each judged by the die limits; a die with too little
-  // data is "no_data", neither passed nor guessed (docs/recipes.md "Dies").
-  std::vector<DieResult> dies;
-  std::vector<std::string> verdicts;
-  if (stress && r.dies) {
-    auto d = die_results(*r.dies, r.wafer_diameter_mm, stress->nonlocal ? stress->nonlocal->sigma : stress->stress.sigma_mean,
-                         stress->mean_curvature_change, stress->height_change_mm);
-    if (!d.ok()) return fail(job, fault(Fault::kRecipeInvalid, d.error()));
-    dies = std::move(*d);
-    const bool die_limits = !r.die_stress_mpa.empty() || !r.die_curvature_range_per_m.empty() || !r.die_warp_um.empty();
-    std::size_t passed = 0, failed = 0, no_data = 0;
-    for (const DieResult& die : dies) {
-      std::string v = "none";
-      if (!die.enough_data) {
-        v = "no_data";
-        ++no_data;
-      } else if (die_limits) {
-        bool ok = true;
-        auto check = [&](const Limit& l, double value) {
-          if (!l.empty()) ok = ok && std::isfinite(value) && within(l, value);
-        };
-        check(r.die_stress_mpa, die.stress_mean_mpa);
-        check(r.die_curvature_range_per_m, die.curvature_range_per_m);
-        check(r.die_warp_um, die.warp_um);
-        v = ok ? "pass" : "fail";
-        ++(ok ? passed : failed);
-      }
-      verdicts.push_back(v);
-    }
-    if (die_limits) {
-      judged = true;
-      pass = pass && failed == 0;
-    }
-    extra["dies"] = {{"count", dies.size()}, {"passed", passed}, {"failed", failed}, {"no_data", no_data},
-                     {"table", die_table_json(dies, verdicts)}, {"file", "stress/dies.csv"}};
-  }
+  auto judged = judge_measurement(r, fin, out.stress ? &*out.stress : nullptr);
+  if (std::holds_alternative<FaultError>(judged)) return fail(job, std::get<FaultError>(std::move(judged)));
+  out.judgement = std::get<Judgement>(std::move(judged));
+  if (!out.judgement.dies_json.is_null()) out.extra["dies"] = out.judgement.dies_json;
   // The stress maps' uncertainty beside the measurement's own, so that
   // GetSummary (which returns this summary) has it.
-  if (stress && !stress->stress.u.empty()) extra["stress_uncertainty"] = stress_uncertainty_json(stress->stress);
-  fin.judgement = judged ? (pass ? "pass" : "fail") : "none";
+  if (out.stress && !out.stress->step.stress.u.empty()) out.extra["stress_uncertainty"] = stress_uncertainty_json(out.stress->step.stress);
+  fin.judgement = out.judgement.judgement;
   // A verification: the sphere judged over the recipe's edge exclusion;
   // the verdict is the judgement.
-  std::optional<SphereVerification> verdict;
-  VerificationInputs vin;
   if (job.sphere) {
-    auto v = verify_reference_sphere(apply_edge_exclusion(m->height, o.diameter_mm, o.edge_exclusion_mm), job.sphere->radius_mm,
-                                     job.tolerance);
-    if (!v.ok()) return fail(job, fault(Fault::kReconstructionFailed, v.error()));
-    verdict = std::move(*v);
-    fin.judgement = verdict->passed() ? "pass" : "fail";
-    vin.calibration_file = job.calibration_file;
-    vin.calibration_sha256 = job.calibration_id;
-    vin.screen_sag_compensation = job.screen.sag.has_value();
-    vin.radius_mm = job.sphere->radius_mm;
-    vin.diameter_mm = o.diameter_mm;
-    vin.edge_exclusion_mm = o.edge_exclusion_mm;
-    vin.tolerance = job.tolerance;
-    vin.date = iso8601_utc(std::chrono::system_clock::now());
+    if (auto e = verify_sphere(job, o, *m, out)) return fail(job, std::move(*e));
+    fin.judgement = out.verdict->passed() ? "pass" : "fail";
   }
   fin.finished_unix_ms = unix_ms();
-  const auto stored = store_->finish_measurement(job.id, [&](const fs::path& dir) -> Status {
-    if (verdict)
-      PMD_TRY(write_verification_result(dir, *m, extra, vin, *verdict));
-    else
-      PMD_TRY(write_measurement_files(dir, *m, extra));
-    if (r.keep_raw_frames) {
-      fs::create_directories(dir / "frames");
-      std::vector<std::string> files;
-      for (std::size_t k = 0; k < job.capture.shown.size(); ++k) {
-        files.push_back("frames/" + kept_frame_name(k));
-        PMD_TRY(link_or_copy(job.frames_dataset ? job.frames_dir / job.frames_dataset->frames[k].file
-                                                : job.spool.dir / kept_frame_name(k),
-                             dir / files.back()));
-      }
-      PMD_TRY(write_text_atomic(dir / "dataset.json", dataset_to_json(raw_frames_dataset(job.camera, job.screen, o, job.capture, files)).dump(2) + "\n"));
-    }
-    if (stress) {
-      fs::create_directories(dir / "stress");
-      if (!dies.empty()) PMD_TRY(write_text_atomic(dir / "stress" / "dies.csv", die_table_csv(dies, verdicts)));
-      std::vector<NamedMap> more = stress_step_maps(*stress);
-      if (!dies.empty()) more.push_back({"die_stress", "MPa", die_stress_map(stress->grid, dies)});
-      PMD_TRY(write_stress_files(dir / "stress", stress->grid, stress->stress, stress->height_change_mm, stress->mean_curvature_change,
-                                 stress->summary, stress_extra, more));
-    }
-    if (!job.study_of.empty()) PMD_TRY(write_study(job, fin, dir));
-    return Status::Ok();
-  }, fin);
+  const auto stored = store_->finish_measurement(
+      job.id, [&](const fs::path& dir) { return write_result(job, o, *m, out, fin, dir); }, fin);
   job.spool.remove();  // linked into the result, or of no use after a failed write
   if (!stored.ok()) {
     return fail(job, fault(stored.error().code == ErrorCode::kNoSpace ? Fault::kDiskFull : Fault::kStoreWriteFailed, stored.error()));
   }
-  {
-    std::lock_guard lock(mu_);
-    ++status_.results;
-    status_.last_result_id = static_cast<std::uint64_t>(job.id);
-  }
-  Event ev;
-  ev.type = Event::Type::kResult;
-  ev.measurement_id = job.id;
-  ev.progress_percent = 100;
-  bus_.publish(ev);
-  bool idle;
-  {
-    std::lock_guard lock(mu_);
-    idle = capture_queue_.empty() && (status_.state == State::kProcessing);
-  }
-  if (idle) set_state(State::kDone, job.id);
-  settled(job);
+  publish_result(job);
 }
 
 }  // namespace pmd::controller

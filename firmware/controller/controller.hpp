@@ -15,6 +15,7 @@
 #include <mutex>
 #include <optional>
 #include <set>
+#include <variant>
 #include <vector>
 #include <string>
 #include <thread>
@@ -34,7 +35,15 @@
 #include "metrology/geometry/screen.hpp"
 #include "metrology/reconstruction/uncertainty.hpp"
 
+namespace pmd {
+struct ProcessOptions;
+struct MeasurementResult;
+struct QualityReport;
+}  // namespace pmd
+
 namespace pmd::controller {
+
+struct ResultToStore;  // controller/processing.hpp
 
 struct ControllerConfig {
   nlohmann::json hardware;                        // hal::open_devices; empty: the simulated tool
@@ -183,6 +192,15 @@ class Controller {
   void worker_loop();
   void run_capture(Job& job);
   void run_processing(Job& job);
+  // The steps of run_processing (docs/architecture.md, "The walk of one
+  // measurement"): the maps, the summary's blocks, a sphere's verdict, the
+  // result's files, the result announced.
+  std::variant<MeasurementResult, FaultError> compute_maps(Job& job, const ProcessOptions& o);
+  nlohmann::json summary_extra(const Job& job, const ProcessOptions& o, const QualityReport& quality) const;
+  std::optional<FaultError> verify_sphere(const Job& job, const ProcessOptions& o, const MeasurementResult& m, ResultToStore& out) const;
+  Status write_result(const Job& job, const ProcessOptions& o, const MeasurementResult& m, const ResultToStore& out,
+                      const MeasurementRecord& fin, const std::filesystem::path& dir);
+  void publish_result(Job& job);
   void fail(Job& job, FaultError error);          // a processing failure: the hardware is not touched
   void fail_capture(Job& job, FaultError error);  // the hardware made safe first
   void settled(const Job& job);

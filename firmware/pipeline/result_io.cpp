@@ -54,6 +54,18 @@ json profile_json(const Profile& p) {
 
 }  // namespace
 
+json processing_options_json(const ProcessOptions& o, bool screen_sag) {
+  return {{"grid_mm", o.grid_mm},
+          {"diameter_mm", o.diameter_mm},
+          {"edge_exclusion_mm", o.edge_exclusion_mm},
+          {"integrator", to_string(o.integrator)},
+          {"iterations", o.iterations},
+          {"curvature_window", o.curvature.window},
+          {"resolution_mm", curvature_support_mm(o.curvature.window, o.grid_mm)},
+          {"screen_sag", screen_sag},
+          {"seed_mm", {o.seed_x_mm, o.seed_y_mm, o.seed_z_mm}}};
+}
+
 json calibration_uncertainty_json(const std::vector<CalibrationTerm>& terms) {
   json list = json::array();
   double kx2 = 0, ky2 = 0, h2 = 0;

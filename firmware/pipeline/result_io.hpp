@@ -29,6 +29,11 @@ Status write_measurement_files(const std::filesystem::path& dir, const Measureme
 // summary.json's uncertainty.calibration: per screen-pose parameter at +1
 // sigma, the mean-curvature change (1/m), and their root sum of squares;
 // what the stress step reads back from a pre and a post.
+// summary.json's "options" block: how the maps were made (grid, aperture,
+// integrator, rounds, curvature window and its resolution, the screen's
+// sag compensation, the integration seed). pmdd and pmd-lab write the same.
+nlohmann::json processing_options_json(const ProcessOptions& o, bool screen_sag);
+
 nlohmann::json calibration_uncertainty_json(const std::vector<CalibrationTerm>& terms);
 
 // What a stress computation needs back from a result directory, in the

@@ -5,6 +5,7 @@
 
 #include "common/plot.hpp"
 #include "dataset/calibration_file.hpp"
+#include "pipeline/result_io.hpp"
 
 namespace pmd::lab {
 
@@ -73,12 +74,7 @@ Expected<ProcessedDataset> process_dataset(const ProcessArgs& a) {
   p.provenance = nlohmann::json{
       {"dataset", fs::absolute(a.dataset).string()},
       {"calibration", a.calibration.empty() ? nlohmann::json(nullptr) : nlohmann::json(fs::absolute(a.calibration).string())},
-      {"options",
-       {{"grid_mm", o.grid_mm}, {"diameter_mm", o.diameter_mm}, {"edge_exclusion_mm", o.edge_exclusion_mm},
-        {"integrator", to_string(o.integrator)}, {"iterations", o.iterations},
-        {"curvature_window", o.curvature.window}, {"resolution_mm", curvature_support_mm(o.curvature.window, o.grid_mm)},
-        {"screen_sag", ds.screen.sag.has_value()},
-        {"seed_mm", {o.seed_x_mm, o.seed_y_mm, o.seed_z_mm}}}}};
+      {"options", processing_options_json(o, ds.screen.sag.has_value())}};
   return p;
 }
 
