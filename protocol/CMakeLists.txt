@@ -8,6 +8,12 @@
 # Debian 12: protobuf 3.21 (libprotobuf-dev, protobuf-compiler), gRPC 1.51
 # (libgrpc++-dev, protobuf-compiler-grpc); scripts/bootstrap.sh installs them.
 
+# The PLC register map (docs/plc-register-map.md) is a wire contract too:
+# a header of its own (pmd/protocol/plc_registers.hpp), so that the
+# daemon's PLC server and `pmdctl plc` share it without protobuf.
+add_library(pmd_plc_map INTERFACE)
+target_include_directories(pmd_plc_map INTERFACE $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
+
 find_package(Protobuf 3.21 REQUIRED)
 find_package(PkgConfig REQUIRED)
 # Debian's gRPC ships a CMake package too, but grpc++.pc is the interface

@@ -18,7 +18,7 @@
 #include <nlohmann/json_fwd.hpp>
 
 #include "controller/controller.hpp"
-#include "controller/plc_registers.hpp"
+#include "pmd/protocol/plc_registers.hpp"
 
 namespace pmd::controller {
 

@@ -12,12 +12,12 @@
 
 #include <nlohmann/json.hpp>
 
-#include "controller/plc_registers.hpp"
+#include "pmd/protocol/plc_registers.hpp"
 
 namespace pmdctl {
 namespace {
 
-namespace plc = pmd::controller::plc;
+namespace plc = pmd::plc;
 using nlohmann::json;
 
 struct Registers {

@@ -8,3 +8,5 @@ add_test(NAME repo_architecture COMMAND ${PMD_SYSTEM_PYTHON} ${PROJECT_SOURCE_DI
 add_test(NAME repo_architecture_check_fails
          COMMAND ${PMD_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/test_architecture_check.py ${PROJECT_SOURCE_DIR}/scripts/check-architecture.py)
 add_test(NAME repo_standalone COMMAND ${PMD_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/test_standalone.py ${PROJECT_SOURCE_DIR})
+# The PLC register map's page against its header (a wire contract).
+add_test(NAME repo_plc_register_map COMMAND ${PMD_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/test_plc_register_map.py ${PROJECT_SOURCE_DIR})

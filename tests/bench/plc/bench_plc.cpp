@@ -22,6 +22,7 @@ namespace {
 namespace fs = std::filesystem;
 using namespace std::chrono_literals;
 using namespace pmd::controller;
+namespace plc = pmd::plc;
 
 struct Rig {
   fs::path dir = fs::temp_directory_path() / ("pmd_bench_plc_" + std::to_string(::getpid()));

@@ -1,9 +1,11 @@
 // The PLC's Modbus register map (0-based addresses), docs/plc-register-map.md:
-// the one definition the server (plc_server.cpp) and the live view
-// (`pmdctl plc`) share. Only additions, never a move.
+// a wire contract beside the .proto files, the one definition the server
+// (firmware/controller/plc_server.cpp) and the live view (`pmdctl plc`)
+// share; the test repo_plc_register_map checks the document against it.
+// Only additions, never a move. Header only: it needs nothing.
 #pragma once
 
-namespace pmd::controller::plc {
+namespace pmd::plc {
 
 inline constexpr int kCoilStart = 0, kCoilAbort = 1, kCoilResetError = 2, kCoils = 3;
 inline constexpr int kDiReady = 0, kDiBusy = 1, kDiDone = 2, kDiError = 3, kDiWaferPresent = 4, kDiCalibrationValid = 5, kDis = 6;
@@ -16,4 +18,4 @@ inline constexpr int kWaferIdRegisters = 16, kLotRegisters = 8;
 // Input register 0, the state.
 inline constexpr const char* kStateNames[] = {"ready", "loading", "capturing", "processing", "done", "error", "aborting"};
 
-}  // namespace pmd::controller::plc
+}  // namespace pmd::plc
