@@ -47,13 +47,6 @@ Event state_event(State s, std::int64_t id = 0) {
   return e;
 }
 
-bool printable(const std::string& s) {
-  for (unsigned char c : s)
-    if (c < 0x20 || c > 0x7e) return false;
-  return true;
-}
-
-
 struct LoadedRecipe {
   Recipe recipe;
   int version = 0;
@@ -478,10 +471,9 @@ StartOutcome Controller::start(const StartRequest& req) {
     out.error = fault(f, std::move(e));
     return out;
   };
-  if (req.wafer_id.empty() || req.wafer_id.size() > 32 || !printable(req.wafer_id))
-    return refuse(Fault::kWaferIdInvalid, invalid("wafer_id", "must be 1 .. 32 printable ASCII characters"));
-  if (req.lot.size() > 16 || !printable(req.lot)) return refuse(Fault::kLotOrSlotInvalid, invalid("lot", "must be 0 .. 16 printable ASCII characters"));
-  if (req.slot < 0 || req.slot > 255) return refuse(Fault::kLotOrSlotInvalid, invalid("slot", "must be 0 .. 255"));
+  if (Status st = validate_wafer_id(req.wafer_id); !st.ok()) return refuse(Fault::kWaferIdInvalid, st.error());
+  if (Status st = validate_lot(req.lot); !st.ok()) return refuse(Fault::kLotOrSlotInvalid, st.error());
+  if (Status st = validate_slot(req.slot); !st.ok()) return refuse(Fault::kLotOrSlotInvalid, st.error());
   auto job = std::make_unique<Job>();
   job->request = req;
   job->sim_wafer = parse_sim_wafer_id(req.wafer_id);

@@ -311,6 +311,13 @@ Status validate_wafer_id(const std::string& wafer_id, const std::string& field) 
   return check_printable(wafer_id, field, 1, 32);
 }
 
+Status validate_lot(const std::string& lot, const std::string& field) { return check_printable(lot, field, 0, 16); }
+
+Status validate_slot(long long slot, const std::string& field) {
+  if (slot < 0 || slot > 255) return invalid(field, std::to_string(slot) + " is outside 0..255");
+  return Status::Ok();
+}
+
 Status validate_recipe_name(const std::string& name, const std::string& field) {
   if (name.empty() || name.size() > 64)
     return invalid(field, name.empty() ? "must not be empty" : "longer than 64 characters");
@@ -668,8 +675,8 @@ Status Store::delete_recipe(const std::string& name) {
 
 Expected<std::int64_t> Store::begin_measurement(MeasurementRecord d) {
   PMD_TRY(validate_wafer_id(d.wafer_id));
-  PMD_TRY(check_printable(d.lot, "lot", 0, 16));
-  if (d.slot < 0 || d.slot > 255) return invalid("slot", std::to_string(d.slot) + " is outside 0..255");
+  PMD_TRY(validate_lot(d.lot));
+  PMD_TRY(validate_slot(d.slot));
   if (d.kind != "single" && d.kind != "pre" && d.kind != "post")
     return invalid("kind", "'" + (printable_ascii(d.kind) ? d.kind : std::string("?")) + "' is not single, pre or post");
   PMD_TRY(validate_recipe_name(d.recipe_name));
@@ -889,7 +896,7 @@ Expected<MeasurementRecord> Store::get(std::int64_t id) {
 
 Expected<std::vector<MeasurementRecord>> Store::query(const MeasurementQuery& q) {
   if (q.wafer_id) PMD_TRY(validate_wafer_id(*q.wafer_id));
-  if (q.lot) PMD_TRY(check_printable(*q.lot, "lot", 0, 16));
+  if (q.lot) PMD_TRY(validate_lot(*q.lot));
   if (q.state && !known_state(*q.state))
     return invalid("state", "'" + (printable_ascii(*q.state) ? *q.state : std::string("?")) + "' is not a state");
   if (q.from_unix_ms && q.to_unix_ms && *q.to_unix_ms < *q.from_unix_ms)

@@ -198,8 +198,12 @@ class Store {
 };
 
 // Input checks, exposed for the controller's own early validation (recipes,
-// the gRPC service): each returns an error naming `field`.
+// the gRPC service): each returns an error naming `field`. The one rule
+// for each identifier a measurement carries (docs/api.md): a wafer id is
+// 1 .. 32 printable ASCII characters, a lot 0 .. 16, a slot 0 .. 255.
 Status validate_wafer_id(const std::string& wafer_id, const std::string& field = "wafer_id");
+Status validate_lot(const std::string& lot, const std::string& field = "lot");
+Status validate_slot(long long slot, const std::string& field = "slot");
 Status validate_recipe_name(const std::string& name, const std::string& field = "recipe_name");
 
 }  // namespace pmd::controller
