@@ -855,18 +855,6 @@ void Controller::run_capture(Job& job) {
     if (!scene.ok()) return fail_capture(job, fault(Fault::kInternal, scene.error()));
     if (Status s = world->place_wafer(*scene); !s.ok()) return fail_capture(job, fault(Fault::kInternal, s.error()));
   }
-  if (devices_.stage) {
-    const auto outs = devices_.stage->output_names();
-    const auto ins = devices_.stage->input_names();
-    if (auto r = check_interlocks(*devices_.stage, {"door_closed", "wafer_present"}); std::holds_alternative<FaultError>(r))
-      return fail_capture(job, std::get<FaultError>(r));
-    if (std::find(outs.begin(), outs.end(), "vacuum") != outs.end()) {
-      if (Status s = devices_.stage->set_output("vacuum", true); !s.ok()) return fail_capture(job, fault(Fault::kStageIoFailed, s.error()));
-      if (std::find(ins.begin(), ins.end(), "vacuum_ok") != ins.end())
-        if (Status s = devices_.stage->wait_input("vacuum_ok", true, 3000ms); !s.ok())
-          return fail_capture(job, fault(s.error().code == ErrorCode::kTimeout ? Fault::kVacuumNotOk : Fault::kStageIoFailed, s.error()));
-    }
-  }
   // The recipe's exposure and gain over the config's camera settings.
   int camera_buffers = hal::CameraSettings{}.buffers;
   if (devices_.camera) {
@@ -918,7 +906,6 @@ void Controller::run_capture(Job& job) {
     publish_progress(job.id, 80.0 * static_cast<double>(done) / static_cast<double>(total),
                      "capture " + std::to_string(done) + "/" + std::to_string(total));
   });
-  if (devices_.stage) (void)devices_.stage->set_output("vacuum", false);  // the wafer may leave
   if (std::holds_alternative<FaultError>(result)) {
     FaultError e = std::get<FaultError>(result);
     bool stopping;

@@ -1,6 +1,7 @@
 #include "controller/sequencer.hpp"
 
 #include <algorithm>
+#include <optional>
 #include <thread>
 
 namespace pmd::controller {
@@ -30,6 +31,93 @@ void drain(hal::Camera& camera) {
   }
 }
 
+bool has(const std::vector<std::string>& names, const char* name) {
+  return std::find(names.begin(), names.end(), name) != names.end();
+}
+
+// The vacuum on, and "vacuum_ok" active when the stage reports it.
+std::optional<FaultError> hold_wafer(hal::StageIo& stage, std::chrono::milliseconds timeout) {
+  if (!has(stage.output_names(), "vacuum")) return std::nullopt;
+  if (Status s = stage.set_output("vacuum", true); !s.ok()) return fault(Fault::kStageIoFailed, s.error());
+  if (has(stage.input_names(), "vacuum_ok"))
+    if (Status s = stage.wait_input("vacuum_ok", true, timeout); !s.ok())
+      return fault(s.error().code == ErrorCode::kTimeout ? Fault::kVacuumNotOk : Fault::kStageIoFailed, s.error());
+  return std::nullopt;
+}
+
+// What a run keeps from frame to frame: the last accepted frame's id (a
+// frame must come after it) and the capture so far.
+struct RunState {
+  Capture out;
+  std::uint64_t last_id = 0;
+  bool have_last = false;
+};
+
+// Pattern k's frame: fire, take, check that it is ours; a late, foreign or
+// incomplete frame retried up to plan.retries times (after a timeout the
+// acquisition restarted first). Nothing, or the fault that ends the run.
+std::optional<FaultError> take_frame(hal::Devices& d, const CapturePlan& plan, std::size_t k, const std::atomic<bool>& cancel,
+                                     RunState& run) {
+  Capture& out = run.out;
+  Error last_error{ErrorCode::kTimeout, "camera", "no frame"};
+  Fault last_fault = Fault::kFrameTimeout;
+  for (int attempt = 0; attempt <= plan.retries; ++attempt) {
+    if (cancel) return fault(Fault::kAbortedByOperator, Error{ErrorCode::kInvalidArgument, "capture", "aborted at pattern " + std::to_string(k + 1)});
+    if (attempt > 0) ++out.retries_used;
+    drain(*d.camera);
+    const std::uint64_t count_before = d.trigger->count();
+    const auto fired_at = monotonic_now();
+    if (Status s = d.trigger->fire(); !s.ok()) return fault(Fault::kTriggerFailed, s.error());
+    auto f = d.camera->next_frame(plan.frame_timeout);
+    if (!f.ok()) {
+      last_error = f.error();
+      last_fault = fault_of_frame_error(f.error());
+      if (last_fault == Fault::kCameraLost) return fault(last_fault, last_error);
+      if (last_fault == Fault::kFrameTimeout) {
+        // The late frame may still come, after the next pulse: it would be
+        // taken for that pulse's, and every later frame for its
+        // predecessor's pattern. Restarting the acquisition drops what is
+        // in flight, so the pulses and frames are in step again
+        // (docs/decisions.md "Late frames").
+        ++out.resyncs;
+        (void)d.camera->stop();
+        if (Status s = d.camera->start(); !s.ok())
+          return fault(s.error().code == ErrorCode::kDeviceLost ? Fault::kCameraLost : Fault::kHardwareUnavailable, s.error());
+        run.have_last = false;  // a restarted camera may number its frames afresh
+      }
+      continue;
+    }
+    // Ours: fired exactly once for it, it arrived after the pulse, and it
+    // comes after the previous frame of this run.
+    const auto& fi = f->info();
+    if (d.trigger->count() != count_before + 1 || fi.host_timestamp < fired_at || (run.have_last && fi.frame_id <= run.last_id)) {
+      last_error = Error{ErrorCode::kInvalidArgument, "camera: frame " + std::to_string(fi.frame_id),
+                         "does not belong to pattern " + std::to_string(k + 1) + " (trigger count or frame id out of step)"};
+      last_fault = Fault::kFrameMismatch;
+      continue;
+    }
+    const int depth = hal::bit_depth(fi.format);
+    const std::uint64_t id = fi.frame_id;
+    Image<std::uint16_t> img;
+    // A frame handed on is checked here; to_counts checks its own.
+    Status taken = plan.on_frame ? hal::check_frame_bytes(fi, f->bytes()) : hal::to_counts(fi, f->bytes(), img);
+    if (taken.ok() && plan.on_frame) taken = plan.on_frame(k, std::move(*f), out.bit_depth == 0 ? depth : out.bit_depth);
+    if (!taken.ok()) {
+      last_error = taken.error();
+      last_fault = taken.error().code == ErrorCode::kInternal ? Fault::kOutOfMemory : Fault::kFrameIncomplete;
+      if (last_fault == Fault::kOutOfMemory) return fault(last_fault, last_error);
+      continue;
+    }
+    if (out.bit_depth == 0) out.bit_depth = depth;
+    run.last_id = id;
+    run.have_last = true;
+    out.shown.push_back(plan.frames[k]);
+    if (!plan.on_frame) out.images.push_back(std::move(img));
+    return std::nullopt;
+  }
+  return fault(last_fault, last_error);
+}
+
 }  // namespace
 
 std::variant<std::monostate, FaultError> check_interlocks(hal::StageIo& stage, const std::vector<std::string>& names) {
@@ -49,25 +137,30 @@ std::variant<std::monostate, FaultError> check_interlocks(hal::StageIo& stage, c
 CaptureResult capture(hal::Devices& d, const CapturePlan& plan, const std::atomic<bool>& cancel, const Progress& progress) {
   if (!d.display || !d.camera || !d.trigger)
     return fault(Fault::kHardwareUnavailable, Error{ErrorCode::kNotFound, "hardware", "a capture needs a display, a camera and a trigger"});
-  struct Safe {  // every way out: dark, idle, stopped
+  struct Safe {  // every way out: dark, idle, stopped, the wafer free to leave
     hal::Devices& d;
+    bool held = false;
     ~Safe() {
       (void)d.trigger->disarm();
       (void)d.camera->stop();
       (void)d.display->dark(1000ms);
+      if (held) (void)d.stage->set_output("vacuum", false);
     }
   } safe{d};
   const auto t0 = Clock::now();
-  if (d.stage)
+  if (d.stage) {
     if (auto r = check_interlocks(*d.stage, plan.interlocks); std::holds_alternative<FaultError>(r)) return std::get<FaultError>(r);
+    if (plan.hold_wafer) {
+      safe.held = has(d.stage->output_names(), "vacuum");
+      if (auto e = hold_wafer(*d.stage, plan.vacuum_timeout)) return *e;
+    }
+  }
   if (Status s = d.trigger->arm(); !s.ok()) return fault(Fault::kTriggerFailed, s.error());
   if (Status s = d.camera->start(); !s.ok()) return fault(s.error().code == ErrorCode::kDeviceLost ? Fault::kCameraLost : Fault::kHardwareUnavailable, s.error());
   const hal::DisplayMode mode = d.display->mode();
-  Capture out;
-  out.shown.reserve(plan.frames.size());
-  if (!plan.on_frame) out.images.reserve(plan.frames.size());
-  std::uint64_t last_id = 0;
-  bool have_last = false;
+  RunState run;
+  run.out.shown.reserve(plan.frames.size());
+  if (!plan.on_frame) run.out.images.reserve(plan.frames.size());
   // One panel buffer for the whole sequence, filled pattern by pattern.
   std::vector<std::uint8_t> pattern;
   try {
@@ -91,68 +184,11 @@ CaptureResult capture(hal::Devices& d, const CapturePlan& plan, const std::atomi
     // is made while this one settles, off the sequence's critical path.
     if (k + 1 < plan.frames.size()) fill_pattern_image(plan.frames[k + 1], mode.width, mode.height, plan.precomp_gamma, pattern);
     std::this_thread::sleep_until(Clock::time_point(std::chrono::duration_cast<Clock::duration>(flip->vblank + plan.settle)));
-    Error last_error{ErrorCode::kTimeout, "camera", "no frame"};
-    Fault last_fault = Fault::kFrameTimeout;
-    bool ok = false;
-    for (int attempt = 0; attempt <= plan.retries && !ok; ++attempt) {
-      if (cancel) return fault(Fault::kAbortedByOperator, Error{ErrorCode::kInvalidArgument, "capture", "aborted at pattern " + std::to_string(k + 1)});
-      if (attempt > 0) ++out.retries_used;
-      drain(*d.camera);
-      const std::uint64_t count_before = d.trigger->count();
-      const auto fired_at = monotonic_now();
-      if (Status s = d.trigger->fire(); !s.ok()) return fault(Fault::kTriggerFailed, s.error());
-      auto f = d.camera->next_frame(plan.frame_timeout);
-      if (!f.ok()) {
-        last_error = f.error();
-        last_fault = fault_of_frame_error(f.error());
-        if (last_fault == Fault::kCameraLost) return fault(last_fault, last_error);
-        if (last_fault == Fault::kFrameTimeout) {
-          // The late frame may still come, after the next pulse: it would be
-          // taken for that pulse's, and every later frame for its
-          // predecessor's pattern. Restarting the acquisition drops what is
-          // in flight, so the pulses and frames are in step again
-          // (docs/decisions.md "Late frames").
-          ++out.resyncs;
-          (void)d.camera->stop();
-          if (Status s = d.camera->start(); !s.ok())
-            return fault(s.error().code == ErrorCode::kDeviceLost ? Fault::kCameraLost : Fault::kHardwareUnavailable, s.error());
-          have_last = false;  // a restarted camera may number its frames afresh
-        }
-        continue;
-      }
-      // Ours: fired exactly once for it, it arrived after the pulse, and it
-      // comes after the previous frame of this run.
-      const auto& fi = f->info();
-      if (d.trigger->count() != count_before + 1 || fi.host_timestamp < fired_at || (have_last && fi.frame_id <= last_id)) {
-        last_error = Error{ErrorCode::kInvalidArgument, "camera: frame " + std::to_string(fi.frame_id),
-                           "does not belong to pattern " + std::to_string(k + 1) + " (trigger count or frame id out of step)"};
-        last_fault = Fault::kFrameMismatch;
-        continue;
-      }
-      const int depth = hal::bit_depth(fi.format);
-      const std::uint64_t id = fi.frame_id;
-      Image<std::uint16_t> img;
-      // A frame handed on is checked here; to_counts checks its own.
-      Status taken = plan.on_frame ? hal::check_frame_bytes(fi, f->bytes()) : hal::to_counts(fi, f->bytes(), img);
-      if (taken.ok() && plan.on_frame) taken = plan.on_frame(k, std::move(*f), out.bit_depth == 0 ? depth : out.bit_depth);
-      if (!taken.ok()) {
-        last_error = taken.error();
-        last_fault = taken.error().code == ErrorCode::kInternal ? Fault::kOutOfMemory : Fault::kFrameIncomplete;
-        if (last_fault == Fault::kOutOfMemory) return fault(last_fault, last_error);
-        continue;
-      }
-      if (out.bit_depth == 0) out.bit_depth = depth;
-      last_id = id;
-      have_last = true;
-      out.shown.push_back(plan.frames[k]);
-      if (!plan.on_frame) out.images.push_back(std::move(img));
-      ok = true;
-    }
-    if (!ok) return fault(last_fault, last_error);
+    if (auto e = take_frame(d, plan, k, cancel, run)) return *e;
     if (progress) progress(k + 1, plan.frames.size());
   }
-  out.capture_time = Clock::now() - t0;
-  return out;
+  run.out.capture_time = Clock::now() - t0;
+  return std::move(run.out);
 }
 
 }  // namespace pmd::controller

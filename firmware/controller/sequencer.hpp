@@ -4,9 +4,11 @@
 // pattern. A late, incomplete or foreign frame is retried a bounded number
 // of times, then the run fails with its code; after a timeout the camera's
 // acquisition is restarted first, so that the late frame cannot be taken
-// for a later pattern's. Every way out leaves the
-// hardware safe: screen dark, trigger idle, camera stopped (the vacuum by
-// the caller's policy).
+// for a later pattern's. The sequencer owns the stage's part too: the
+// interlocks before and during the run, and the vacuum that holds the
+// wafer from before the first pattern to the end. Every way out leaves
+// the hardware safe: screen dark, trigger idle, camera stopped, the
+// vacuum off (the wafer may leave).
 #pragma once
 
 #include <atomic>
@@ -31,6 +33,11 @@ struct CapturePlan {
   // Interlock inputs that must be active before and during the run (those
   // the stage has; a stage without the input skips it).
   std::vector<std::string> interlocks{"door_closed", "wafer_present"};
+  // The wafer held by the stage's "vacuum" output (a stage without it
+  // skips it) and, where the stage has the input, "vacuum_ok" active
+  // within this time (else 106 vacuum_not_ok).
+  bool hold_wafer = true;
+  std::chrono::milliseconds vacuum_timeout{3000};
   // Where each accepted frame goes, as the camera delivered it (its bytes
   // checked to hold the image), with the camera's bit depth: when set,
   // frame k is handed to it (it must return at once; the buffer is the
