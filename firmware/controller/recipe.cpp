@@ -152,6 +152,53 @@ Status validate(const Recipe& r, const std::string& path) {
   return Status::Ok();
 }
 
+namespace {
+
+// recipe_from_json's sections that have more than a few keys; each names
+// its fields under `p`.
+Status read_limits(const json& l, const std::string& p, Recipe& r) {
+  PMD_TRY(known_keys(l, p, {"stress_mpa", "bow_um", "warp_um", "die_stress_mpa", "die_curvature_range_per_m", "die_warp_um"}));
+  PMD_TRY_ASSIGN(r.stress_mpa, read_limit(l, "stress_mpa", p));
+  PMD_TRY_ASSIGN(r.bow_um, read_limit(l, "bow_um", p));
+  PMD_TRY_ASSIGN(r.warp_um, read_limit(l, "warp_um", p));
+  PMD_TRY_ASSIGN(r.die_stress_mpa, read_limit(l, "die_stress_mpa", p));
+  PMD_TRY_ASSIGN(r.die_curvature_range_per_m, read_limit(l, "die_curvature_range_per_m", p));
+  PMD_TRY_ASSIGN(r.die_warp_um, read_limit(l, "die_warp_um", p));
+  return Status::Ok();
+}
+
+// The die grid's edge exclusion defaults to the wafer's (read before).
+Status read_dies(const json& d, const std::string& p, Recipe& r) {
+  PMD_TRY(known_keys(d, p, {"pitch_x_mm", "pitch_y_mm", "size_x_mm", "size_y_mm", "offset_x_mm", "offset_y_mm", "edge_exclusion_mm",
+                             "min_valid_fraction"}));
+  DieGrid g;
+  g.edge_exclusion_mm = r.edge_exclusion_mm;
+  PMD_TRY_ASSIGN(g.pitch_x_mm, jf::number(d, "pitch_x_mm", p));
+  PMD_TRY_ASSIGN(g.pitch_y_mm, jf::number_or(d, "pitch_y_mm", p, g.pitch_x_mm));
+  PMD_TRY_ASSIGN(g.size_x_mm, jf::number_or(d, "size_x_mm", p, 0.0));
+  PMD_TRY_ASSIGN(g.size_y_mm, jf::number_or(d, "size_y_mm", p, 0.0));
+  PMD_TRY_ASSIGN(g.offset_x_mm, jf::number_or(d, "offset_x_mm", p, 0.0));
+  PMD_TRY_ASSIGN(g.offset_y_mm, jf::number_or(d, "offset_y_mm", p, 0.0));
+  PMD_TRY_ASSIGN(g.edge_exclusion_mm, jf::number_or(d, "edge_exclusion_mm", p, g.edge_exclusion_mm));
+  PMD_TRY_ASSIGN(g.min_valid_fraction, jf::number_or(d, "min_valid_fraction", p, g.min_valid_fraction));
+  r.dies = g;
+  return Status::Ok();
+}
+
+Status read_quality(const json& q, const std::string& p, QualityLimits& g) {
+  PMD_TRY(known_keys(q, p, {"min_valid_fraction", "max_order_error_fraction", "min_modulation", "max_screen_sigma_px",
+                             "max_integration_residual_rad", "max_rc_change_um"}));
+  PMD_TRY_ASSIGN(g.min_valid_fraction, jf::number_or(q, "min_valid_fraction", p, g.min_valid_fraction));
+  PMD_TRY_ASSIGN(g.max_order_error_fraction, jf::number_or(q, "max_order_error_fraction", p, g.max_order_error_fraction));
+  PMD_TRY_ASSIGN(g.min_modulation, jf::number_or(q, "min_modulation", p, g.min_modulation));
+  PMD_TRY_ASSIGN(g.max_screen_sigma_px, jf::number_or(q, "max_screen_sigma_px", p, g.max_screen_sigma_px));
+  PMD_TRY_ASSIGN(g.max_integration_residual_rad, jf::number_or(q, "max_integration_residual_rad", p, g.max_integration_residual_rad));
+  PMD_TRY_ASSIGN(g.max_rc_change_um, jf::number_or(q, "max_rc_change_um", p, g.max_rc_change_um));
+  return Status::Ok();
+}
+
+}  // namespace
+
 Expected<Recipe> recipe_from_json(const json& j, const std::string& path) {
   PMD_TRY(known_keys(j, path, {"name", "description", "wafer", "grid_mm", "analysis", "fringes", "camera", "substrate", "film", "kind", "limits", "quality",
                                "dies", "keep_raw_frames"}));
@@ -207,44 +254,9 @@ Expected<Recipe> recipe_from_json(const json& j, const std::string& path) {
   }
   PMD_TRY_ASSIGN(const std::string kind, jf::string_or(j, "kind", path, "single"));
   PMD_TRY_ASSIGN(r.kind, parse_kind(kind, jf::join(path, "kind")));
-  if (const json* l = jf::optional_member(j, "limits")) {
-    const std::string p = jf::join(path, "limits");
-    PMD_TRY(known_keys(*l, p, {"stress_mpa", "bow_um", "warp_um", "die_stress_mpa", "die_curvature_range_per_m", "die_warp_um"}));
-    PMD_TRY_ASSIGN(r.stress_mpa, read_limit(*l, "stress_mpa", p));
-    PMD_TRY_ASSIGN(r.bow_um, read_limit(*l, "bow_um", p));
-    PMD_TRY_ASSIGN(r.warp_um, read_limit(*l, "warp_um", p));
-    PMD_TRY_ASSIGN(r.die_stress_mpa, read_limit(*l, "die_stress_mpa", p));
-    PMD_TRY_ASSIGN(r.die_curvature_range_per_m, read_limit(*l, "die_curvature_range_per_m", p));
-    PMD_TRY_ASSIGN(r.die_warp_um, read_limit(*l, "die_warp_um", p));
-  }
-  if (const json* d = jf::optional_member(j, "dies")) {
-    const std::string p = jf::join(path, "dies");
-    PMD_TRY(known_keys(*d, p, {"pitch_x_mm", "pitch_y_mm", "size_x_mm", "size_y_mm", "offset_x_mm", "offset_y_mm", "edge_exclusion_mm",
-                               "min_valid_fraction"}));
-    DieGrid g;
-    g.edge_exclusion_mm = r.edge_exclusion_mm;
-    PMD_TRY_ASSIGN(g.pitch_x_mm, jf::number(*d, "pitch_x_mm", p));
-    PMD_TRY_ASSIGN(g.pitch_y_mm, jf::number_or(*d, "pitch_y_mm", p, g.pitch_x_mm));
-    PMD_TRY_ASSIGN(g.size_x_mm, jf::number_or(*d, "size_x_mm", p, 0.0));
-    PMD_TRY_ASSIGN(g.size_y_mm, jf::number_or(*d, "size_y_mm", p, 0.0));
-    PMD_TRY_ASSIGN(g.offset_x_mm, jf::number_or(*d, "offset_x_mm", p, 0.0));
-    PMD_TRY_ASSIGN(g.offset_y_mm, jf::number_or(*d, "offset_y_mm", p, 0.0));
-    PMD_TRY_ASSIGN(g.edge_exclusion_mm, jf::number_or(*d, "edge_exclusion_mm", p, g.edge_exclusion_mm));
-    PMD_TRY_ASSIGN(g.min_valid_fraction, jf::number_or(*d, "min_valid_fraction", p, g.min_valid_fraction));
-    r.dies = g;
-  }
-  if (const json* q = jf::optional_member(j, "quality")) {
-    const std::string p = jf::join(path, "quality");
-    PMD_TRY(known_keys(*q, p, {"min_valid_fraction", "max_order_error_fraction", "min_modulation", "max_screen_sigma_px",
-                               "max_integration_residual_rad", "max_rc_change_um"}));
-    QualityLimits& g = r.quality;
-    PMD_TRY_ASSIGN(g.min_valid_fraction, jf::number_or(*q, "min_valid_fraction", p, g.min_valid_fraction));
-    PMD_TRY_ASSIGN(g.max_order_error_fraction, jf::number_or(*q, "max_order_error_fraction", p, g.max_order_error_fraction));
-    PMD_TRY_ASSIGN(g.min_modulation, jf::number_or(*q, "min_modulation", p, g.min_modulation));
-    PMD_TRY_ASSIGN(g.max_screen_sigma_px, jf::number_or(*q, "max_screen_sigma_px", p, g.max_screen_sigma_px));
-    PMD_TRY_ASSIGN(g.max_integration_residual_rad, jf::number_or(*q, "max_integration_residual_rad", p, g.max_integration_residual_rad));
-    PMD_TRY_ASSIGN(g.max_rc_change_um, jf::number_or(*q, "max_rc_change_um", p, g.max_rc_change_um));
-  }
+  if (const json* l = jf::optional_member(j, "limits")) PMD_TRY(read_limits(*l, jf::join(path, "limits"), r));
+  if (const json* d = jf::optional_member(j, "dies")) PMD_TRY(read_dies(*d, jf::join(path, "dies"), r));
+  if (const json* q = jf::optional_member(j, "quality")) PMD_TRY(read_quality(*q, jf::join(path, "quality"), r.quality));
   PMD_TRY_ASSIGN(r.keep_raw_frames, jf::boolean_or(j, "keep_raw_frames", path, false));
   PMD_TRY(validate(r, path));
   return r;

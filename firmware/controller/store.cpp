@@ -367,7 +367,21 @@ Status Store::refuse_new_index_over_stored_files(const std::string& how) const {
 Status Store::init() {
   std::error_code ec;
   PMD_TRY(make_dir_durable(state_dir_));
+  PMD_TRY(lock_state_dir());
+  const fs::path results = state_dir_ / "results";
+  if (!fs::exists(index_path_, ec)) PMD_TRY(refuse_new_index_over_stored_files("missing"));
+  PMD_TRY(make_dir_durable(results));
+  PMD_TRY(make_dir_durable(state_dir_ / "recipes"));
+  PMD_TRY(open_index());
+  PMD_TRY(migrate_schema());
+  PMD_TRY(recover());
+  FinishOutcome quota;
+  PMD_TRY(enforce_quota(-1, &quota));
+  recovery_.purged = std::move(quota.purged);
+  return Status::Ok();
+}
 
+Status Store::lock_state_dir() {
   // Two daemons on one state directory would each "recover" the other's
   // running measurement; the kernel drops the lock when a process dies.
   const fs::path lock_path = state_dir_ / "lock";
@@ -379,12 +393,12 @@ Status Store::init() {
       return Error{ErrorCode::kBusy, state_dir_.string(), "state directory is in use by another store (pmdd running?)"};
     return io_error(lock_path, "cannot lock", err);
   }
+  return Status::Ok();
+}
 
-  const fs::path results = state_dir_ / "results";
-  if (!fs::exists(index_path_, ec)) PMD_TRY(refuse_new_index_over_stored_files("missing"));
-  PMD_TRY(make_dir_durable(results));
-  PMD_TRY(make_dir_durable(state_dir_ / "recipes"));
-
+// The index opened in WAL mode with full sync, and checked: a file that is
+// not a database, or whose pages are damaged, is refused here.
+Status Store::open_index() {
   int rc = sqlite3_open_v2(index_path_.c_str(), &db_, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_NOMUTEX,
                            nullptr);
   if (rc != SQLITE_OK) return db_error(db_, index_path_, rc, "cannot open");
@@ -416,6 +430,13 @@ Status Store::init() {
                    "starts no new index over stored results"};
     }
   }
+  return Status::Ok();
+}
+
+// The schema created, or upgraded in place from an older version; a newer
+// one is refused.
+Status Store::migrate_schema() {
+  int rc = SQLITE_OK;
   int version = 0;
   {
     Stmt s(db_, "PRAGMA user_version");
@@ -444,16 +465,19 @@ Status Store::init() {
     if (rc != SQLITE_OK) return db_error(db_, index_path_, rc, "set schema version");
     PMD_TRY(t.commit());
   }
-  PMD_TRY(recover());
-  FinishOutcome quota;
-  PMD_TRY(enforce_quota(-1, &quota));
-  recovery_.purged = std::move(quota.purged);
   return Status::Ok();
 }
 
 Status Store::recover() {
-  const std::int64_t now = now_unix_ms();
   std::set<std::int64_t> done;
+  PMD_TRY(recover_rows(done));
+  PMD_TRY(recover_results(done));
+  return recover_recipes();
+}
+
+// Rows left running are aborted (interrupted); the done ones are listed.
+Status Store::recover_rows(std::set<std::int64_t>& done) {
+  const std::int64_t now = now_unix_ms();
   {
     Txn t(db_, index_path_);
     PMD_TRY(t.begin());
@@ -480,7 +504,10 @@ Status Store::recover() {
     }
     PMD_TRY(t.commit());
   }
+  return Status::Ok();
+}
 
+Status Store::recover_results(const std::set<std::int64_t>& done) {
   // results/ is the store's alone: anything but a done row's directory is a
   // temporary, a rename whose row never committed, or a cut-short removal.
   const fs::path results = state_dir_ / "results";
@@ -518,7 +545,11 @@ Status Store::recover() {
     }
     PMD_TRY(t.commit());
   }
+  return Status::Ok();
+}
 
+Status Store::recover_recipes() {
+  std::error_code ec;
   // recipes/: a version file whose row never committed, and temporaries.
   // Other files are left alone.
   std::set<std::pair<std::string, int>> versions;
@@ -731,9 +762,10 @@ Expected<std::int64_t> Store::begin_measurement(MeasurementRecord d) {
   return static_cast<std::int64_t>(sqlite3_last_insert_rowid(db_));
 }
 
-Expected<FinishOutcome> Store::finish_measurement(std::int64_t id,
-                                                  const std::function<Status(const fs::path& dir)>& fill,
-                                                  const MeasurementRecord& f) {
+namespace {
+
+// What a finished measurement's row may hold: a judgement, finite metrics.
+Status check_finished_record(const MeasurementRecord& f) {
   if (f.judgement != "none" && f.judgement != "pass" && f.judgement != "fail")
     return invalid("judgement", "'" + (printable_ascii(f.judgement) ? f.judgement : std::string("?")) +
                                     "' is not none, pass or fail");
@@ -744,6 +776,15 @@ Expected<FinishOutcome> Store::finish_measurement(std::int64_t id,
   for (const auto& [field, value] : metrics)
     if (*value && !std::isfinite(**value)) return invalid(field, "is not finite");
   if (f.finished_unix_ms < 0) return invalid("finished_unix_ms", "must not be negative");
+  return Status::Ok();
+}
+
+}  // namespace
+
+Expected<FinishOutcome> Store::finish_measurement(std::int64_t id,
+                                                  const std::function<Status(const fs::path& dir)>& fill,
+                                                  const MeasurementRecord& f) {
+  PMD_TRY(check_finished_record(f));
   if (!fill) return invalid("fill", "no function given");
 
   {

@@ -181,7 +181,13 @@ class Store {
  private:
   Store(std::filesystem::path state_dir, StoreOptions options);
   Status init();                                  // schema, then recover()
+  Status lock_state_dir();                        // flock on <state>/lock: one store per directory
+  Status open_index();
+  Status migrate_schema();
   Status recover();                               // the crash repair described above
+  Status recover_rows(std::set<std::int64_t>& done);
+  Status recover_results(const std::set<std::int64_t>& done);
+  Status recover_recipes();
   Status refuse_new_index_over_stored_files(const std::string& how) const;
   Status enforce_quota(std::int64_t keep_id, FinishOutcome* out);  // lock held
   Expected<MeasurementRecord> get_locked(std::int64_t id);
