@@ -57,25 +57,6 @@ Error io_error(const fs::path& path, const std::string& what, int err) {
   return Error{ErrorCode::kIo, path.string(), what + ": " + errno_text(err)};
 }
 
-// A directory entry is durable only once its parent is fsynced.
-Status fsync_dir(const fs::path& dir) {
-  const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-  if (fd < 0) return io_error(dir, "cannot open for fsync", errno);
-  const int rc = ::fsync(fd);
-  const int err = errno;
-  ::close(fd);
-  if (rc != 0) return io_error(dir, "fsync failed", err);
-  return Status::Ok();
-}
-
-Status make_dir_durable(const fs::path& dir) {
-  std::error_code ec;
-  if (fs::is_directory(dir, ec)) return Status::Ok();
-  if (!fs::create_directories(dir, ec) && !fs::is_directory(dir))
-    return Error{ErrorCode::kIo, dir.string(), "cannot create directory: " + ec.message()};
-  return fsync_dir(dir.has_parent_path() ? dir.parent_path() : fs::path("."));
-}
-
 // fill() may write with plain streams: every file and directory it made is
 // fsynced here, so "done" always means durable whatever fill used. Also sums
 // the bytes the quota counts.
@@ -88,12 +69,7 @@ Status sync_tree(const fs::path& root, std::uint64_t* bytes) {
     const auto st = it->symlink_status(ec);
     if (ec) break;
     if (fs::is_regular_file(st)) {
-      const int fd = ::open(p.c_str(), O_RDONLY | O_CLOEXEC);
-      if (fd < 0) return io_error(p, "cannot open for fsync", errno);
-      const int rc = ::fsync(fd);
-      const int err = errno;
-      ::close(fd);
-      if (rc != 0) return io_error(p, "fsync failed", err);
+      PMD_TRY(fsync_file(p));
       *bytes += static_cast<std::uint64_t>(fs::file_size(p, ec));
       if (ec) break;
     } else if (fs::is_directory(st)) {

@@ -101,6 +101,18 @@ Status write_file_atomic(const fs::path& path, std::span<const unsigned char> by
   return fsync_path(parent, O_RDONLY | O_DIRECTORY);
 }
 
+Status fsync_file(const fs::path& path) { return fsync_path(path, O_RDONLY); }
+
+Status fsync_dir(const fs::path& dir) { return fsync_path(dir, O_RDONLY | O_DIRECTORY); }
+
+Status make_dir_durable(const fs::path& dir) {
+  std::error_code ec;
+  if (fs::is_directory(dir, ec)) return Status::Ok();
+  if (!fs::create_directories(dir, ec) && !fs::is_directory(dir))
+    return Error{ErrorCode::kIo, dir.string(), "cannot create directory: " + ec.message()};
+  return fsync_dir(dir.has_parent_path() ? dir.parent_path() : fs::path("."));
+}
+
 Status write_text_atomic(const fs::path& path, const std::string& text) {
   return write_file_atomic(path, {reinterpret_cast<const unsigned char*>(text.data()), text.size()});
 }

@@ -24,6 +24,15 @@ Status write_text_atomic(const std::filesystem::path& path, const std::string& t
 Status write_directory_atomic(const std::filesystem::path& dir,
                               const std::function<Status(const std::filesystem::path& tmp)>& fill);
 
+// fsync of one regular file, or of a directory (a directory entry is
+// durable only once its parent is fsynced). Errors kIo naming the path.
+Status fsync_file(const std::filesystem::path& path);
+Status fsync_dir(const std::filesystem::path& dir);
+
+// `dir` and any missing parents created, and its entry durable (its parent
+// fsynced); an existing directory is left as it is.
+Status make_dir_durable(const std::filesystem::path& dir);
+
 // Reading a whole file: read_text() in json/json_fields.hpp.
 
 // The text of an errno value, thread-safe (strerror_r, not strerror).
