@@ -126,7 +126,7 @@ Status check_config_document(const nlohmann::json& doc, const std::string& path,
   if (!cc.hardware.is_null()) {
     const std::string hw = jf::join(path, "hardware");
     if (!cc.hardware.is_object()) return invalid(hw, "must be an object");
-    PMD_TRY(hal::check_known_fields(cc.hardware, hw, {"sim", "display", "camera", "trigger", "stage"}));
+    PMD_TRY(jf::check_known_fields(cc.hardware, hw, {"sim", "display", "camera", "trigger", "stage"}));
     const std::pair<const char*, hal::DeviceKind> sections[] = {
         {"display", hal::DeviceKind::kDisplay}, {"camera", hal::DeviceKind::kCamera},
         {"trigger", hal::DeviceKind::kTrigger}, {"stage", hal::DeviceKind::kStage}};

@@ -160,7 +160,7 @@ nlohmann::json default_sim_hardware() {
 }
 
 Expected<ControllerConfig> controller_config_from_json(const nlohmann::json& j, const std::string& path) {
-  PMD_TRY(hal::check_known_fields(j, path, {"hardware", "state_dir", "calibration", "calibration_max_age_days", "capture", "processing", "store"}));
+  PMD_TRY(jf::check_known_fields(j, path, {"hardware", "state_dir", "calibration", "calibration_max_age_days", "capture", "processing", "store"}));
   ControllerConfig c;
   if (const auto* hw = jf::optional_member(j, "hardware")) c.hardware = *hw;
   PMD_TRY_ASSIGN(const std::string dir, jf::string_or(j, "state_dir", path, ""));
@@ -176,7 +176,7 @@ Expected<ControllerConfig> controller_config_from_json(const nlohmann::json& j, 
   }
   if (const auto* cap = jf::optional_member(j, "capture")) {
     const std::string p = jf::join(path, "capture");
-    PMD_TRY(hal::check_known_fields(*cap, p, {"retries", "frame_timeout_ms"}));
+    PMD_TRY(jf::check_known_fields(*cap, p, {"retries", "frame_timeout_ms"}));
     PMD_TRY_ASSIGN(c.frame_retries, jf::integer_or(*cap, "retries", p, c.frame_retries));
     if (c.frame_retries < 0 || c.frame_retries > 10) return invalid(jf::join(p, "retries"), "must be 0 .. 10");
     PMD_TRY_ASSIGN(const int ms, jf::integer_or(*cap, "frame_timeout_ms", p, static_cast<int>(c.frame_timeout.count())));
@@ -185,7 +185,7 @@ Expected<ControllerConfig> controller_config_from_json(const nlohmann::json& j, 
   }
   if (const auto* pr = jf::optional_member(j, "processing")) {
     const std::string p = jf::join(path, "processing");
-    PMD_TRY(hal::check_known_fields(*pr, p, {"overlap", "threads", "nice", "scheduling"}));
+    PMD_TRY(jf::check_known_fields(*pr, p, {"overlap", "threads", "nice", "scheduling"}));
     PMD_TRY_ASSIGN(c.overlap, jf::boolean_or(*pr, "overlap", p, c.overlap));
     PMD_TRY_ASSIGN(c.threads, jf::integer_or(*pr, "threads", p, c.threads));
     if (c.threads < 1 || c.threads > 256) return invalid(jf::join(p, "threads"), "must be 1 .. 256");
@@ -199,7 +199,7 @@ Expected<ControllerConfig> controller_config_from_json(const nlohmann::json& j, 
   }
   if (const auto* st = jf::optional_member(j, "store")) {
     const std::string p = jf::join(path, "store");
-    PMD_TRY(hal::check_known_fields(*st, p, {"quota_mb"}));
+    PMD_TRY(jf::check_known_fields(*st, p, {"quota_mb"}));
     PMD_TRY_ASSIGN(const double mb, jf::number_or(*st, "quota_mb", p, 0));
     if (mb < 0 || mb > 1e9) return invalid(jf::join(p, "quota_mb"), "must be 0 (none) .. 1e9");
     c.quota_bytes = static_cast<std::uint64_t>(mb * 1024 * 1024);

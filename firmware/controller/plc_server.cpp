@@ -79,7 +79,7 @@ std::string text_of(const std::vector<std::uint16_t>& hr, int first, int count) 
 }  // namespace
 
 Expected<PlcConfig> plc_config_from_json(const nlohmann::json& j, const std::string& path) {
-  PMD_TRY(hal::check_known_fields(j, path, {"address", "port", "unit_id", "word_order", "recipes", "allowlist", "indication_timeout_ms",
+  PMD_TRY(jf::check_known_fields(j, path, {"address", "port", "unit_id", "word_order", "recipes", "allowlist", "indication_timeout_ms",
                                             "done_timeout_ms", "max_connections"}));
   PlcConfig c;
   PMD_TRY_ASSIGN(c.address, jf::string_or(j, "address", path, c.address));

@@ -18,15 +18,6 @@ namespace {
 
 using nlohmann::json;
 
-Status known_keys(const json& obj, const std::string& path, std::initializer_list<const char*> keys) {
-  if (!obj.is_object()) return invalid(path, "must be an object");
-  for (const auto& item : obj.items()) {
-    bool found = false;
-    for (const char* k : keys) found = found || item.key() == k;
-    if (!found) return invalid(jf::join(path, item.key()), "unknown key");
-  }
-  return Status::Ok();
-}
 
 Status range(double v, double lo, double hi, const std::string& field, const char* unit) {
   if (!(v >= lo && v <= hi)) {
@@ -49,7 +40,7 @@ Expected<Limit> read_limit(const json& limits, const char* key, const std::strin
   const json* o = jf::optional_member(limits, key);
   if (o == nullptr) return l;
   const std::string p = jf::join(path, key);
-  PMD_TRY(known_keys(*o, p, {"min", "max"}));
+  PMD_TRY(jf::check_known_fields(*o, p, {"min", "max"}));
   PMD_TRY_ASSIGN(l.min, optional_number(*o, "min", p));
   PMD_TRY_ASSIGN(l.max, optional_number(*o, "max", p));
   if (l.min && l.max && *l.min > *l.max) return invalid(jf::join(p, "min"), "is above max");
@@ -157,7 +148,7 @@ namespace {
 // recipe_from_json's sections that have more than a few keys; each names
 // its fields under `p`.
 Status read_limits(const json& l, const std::string& p, Recipe& r) {
-  PMD_TRY(known_keys(l, p, {"stress_mpa", "bow_um", "warp_um", "die_stress_mpa", "die_curvature_range_per_m", "die_warp_um"}));
+  PMD_TRY(jf::check_known_fields(l, p, {"stress_mpa", "bow_um", "warp_um", "die_stress_mpa", "die_curvature_range_per_m", "die_warp_um"}));
   PMD_TRY_ASSIGN(r.stress_mpa, read_limit(l, "stress_mpa", p));
   PMD_TRY_ASSIGN(r.bow_um, read_limit(l, "bow_um", p));
   PMD_TRY_ASSIGN(r.warp_um, read_limit(l, "warp_um", p));
@@ -169,7 +160,7 @@ Status read_limits(const json& l, const std::string& p, Recipe& r) {
 
 // The die grid's edge exclusion defaults to the wafer's (read before).
 Status read_dies(const json& d, const std::string& p, Recipe& r) {
-  PMD_TRY(known_keys(d, p, {"pitch_x_mm", "pitch_y_mm", "size_x_mm", "size_y_mm", "offset_x_mm", "offset_y_mm", "edge_exclusion_mm",
+  PMD_TRY(jf::check_known_fields(d, p, {"pitch_x_mm", "pitch_y_mm", "size_x_mm", "size_y_mm", "offset_x_mm", "offset_y_mm", "edge_exclusion_mm",
                              "min_valid_fraction"}));
   DieGrid g;
   g.edge_exclusion_mm = r.edge_exclusion_mm;
@@ -186,7 +177,7 @@ Status read_dies(const json& d, const std::string& p, Recipe& r) {
 }
 
 Status read_quality(const json& q, const std::string& p, QualityLimits& g) {
-  PMD_TRY(known_keys(q, p, {"min_valid_fraction", "max_order_error_fraction", "min_modulation", "max_screen_sigma_px",
+  PMD_TRY(jf::check_known_fields(q, p, {"min_valid_fraction", "max_order_error_fraction", "min_modulation", "max_screen_sigma_px",
                              "max_integration_residual_rad", "max_rc_change_um"}));
   PMD_TRY_ASSIGN(g.min_valid_fraction, jf::number_or(q, "min_valid_fraction", p, g.min_valid_fraction));
   PMD_TRY_ASSIGN(g.max_order_error_fraction, jf::number_or(q, "max_order_error_fraction", p, g.max_order_error_fraction));
@@ -200,27 +191,27 @@ Status read_quality(const json& q, const std::string& p, QualityLimits& g) {
 }  // namespace
 
 Expected<Recipe> recipe_from_json(const json& j, const std::string& path) {
-  PMD_TRY(known_keys(j, path, {"name", "description", "wafer", "grid_mm", "analysis", "fringes", "camera", "substrate", "film", "kind", "limits", "quality",
+  PMD_TRY(jf::check_known_fields(j, path, {"name", "description", "wafer", "grid_mm", "analysis", "fringes", "camera", "substrate", "film", "kind", "limits", "quality",
                                "dies", "keep_raw_frames"}));
   Recipe r;
   PMD_TRY_ASSIGN(r.name, jf::string(j, "name", path));
   PMD_TRY_ASSIGN(r.description, jf::string_or(j, "description", path, ""));
   if (const json* w = jf::optional_member(j, "wafer")) {
     const std::string p = jf::join(path, "wafer");
-    PMD_TRY(known_keys(*w, p, {"diameter_mm", "edge_exclusion_mm"}));
+    PMD_TRY(jf::check_known_fields(*w, p, {"diameter_mm", "edge_exclusion_mm"}));
     PMD_TRY_ASSIGN(r.wafer_diameter_mm, jf::number_or(*w, "diameter_mm", p, r.wafer_diameter_mm));
     PMD_TRY_ASSIGN(r.edge_exclusion_mm, jf::number_or(*w, "edge_exclusion_mm", p, r.edge_exclusion_mm));
   }
   PMD_TRY_ASSIGN(r.grid_mm, jf::number_or(j, "grid_mm", path, r.grid_mm));
   if (const json* a = jf::optional_member(j, "analysis")) {
     const std::string p = jf::join(path, "analysis");
-    PMD_TRY(known_keys(*a, p, {"resolution_mm", "stress_model"}));
+    PMD_TRY(jf::check_known_fields(*a, p, {"resolution_mm", "stress_model"}));
     PMD_TRY_ASSIGN(r.resolution_mm, jf::number_or(*a, "resolution_mm", p, r.resolution_mm));
     PMD_TRY_ASSIGN(r.stress_model, jf::string_or(*a, "stress_model", p, r.stress_model));
   }
   if (const json* f = jf::optional_member(j, "fringes")) {
     const std::string p = jf::join(path, "fringes");
-    PMD_TRY(known_keys(*f, p, {"periods_u_px", "periods_v_px", "steps"}));
+    PMD_TRY(jf::check_known_fields(*f, p, {"periods_u_px", "periods_v_px", "steps"}));
     if (jf::optional_member(*f, "periods_u_px")) {
       PMD_TRY_ASSIGN(r.periods_u_px, jf::number_list(*f, "periods_u_px", p, 1));
     }
@@ -231,7 +222,7 @@ Expected<Recipe> recipe_from_json(const json& j, const std::string& path) {
   }
   if (const json* c = jf::optional_member(j, "camera")) {
     const std::string p = jf::join(path, "camera");
-    PMD_TRY(known_keys(*c, p, {"exposure_us", "gain_db", "settle_ms"}));
+    PMD_TRY(jf::check_known_fields(*c, p, {"exposure_us", "gain_db", "settle_ms"}));
     PMD_TRY_ASSIGN(r.exposure_us, jf::number_or(*c, "exposure_us", p, r.exposure_us));
     PMD_TRY_ASSIGN(r.gain_db, optional_number(*c, "gain_db", p));
     PMD_TRY_ASSIGN(r.settle_ms, jf::number_or(*c, "settle_ms", p, r.settle_ms));
@@ -239,7 +230,7 @@ Expected<Recipe> recipe_from_json(const json& j, const std::string& path) {
   PMD_TRY_ASSIGN(const json* sub, jf::member(j, "substrate", path));
   {
     const std::string p = jf::join(path, "substrate");
-    PMD_TRY(known_keys(*sub, p, {"material", "youngs_gpa", "poisson", "biaxial_modulus_gpa", "thickness_um"}));
+    PMD_TRY(jf::check_known_fields(*sub, p, {"material", "youngs_gpa", "poisson", "biaxial_modulus_gpa", "thickness_um"}));
     PMD_TRY_ASSIGN(r.material, jf::string_or(*sub, "material", p, ""));
     PMD_TRY_ASSIGN(r.youngs_gpa, optional_number(*sub, "youngs_gpa", p));
     PMD_TRY_ASSIGN(r.poisson, optional_number(*sub, "poisson", p));
@@ -249,7 +240,7 @@ Expected<Recipe> recipe_from_json(const json& j, const std::string& path) {
   PMD_TRY_ASSIGN(const json* film, jf::member(j, "film", path));
   {
     const std::string p = jf::join(path, "film");
-    PMD_TRY(known_keys(*film, p, {"thickness_nm"}));
+    PMD_TRY(jf::check_known_fields(*film, p, {"thickness_nm"}));
     PMD_TRY_ASSIGN(r.film_thickness_nm, jf::number(*film, "thickness_nm", p));
   }
   PMD_TRY_ASSIGN(const std::string kind, jf::string_or(j, "kind", path, "single"));

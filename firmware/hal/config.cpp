@@ -8,16 +8,6 @@
 
 namespace pmd::hal {
 
-Status check_known_fields(const nlohmann::json& obj, const std::string& path, std::initializer_list<std::string_view> known) {
-  if (!obj.is_object()) return invalid(path, "must be an object");
-  for (const auto& item : obj.items()) {
-    bool found = false;
-    for (std::string_view k : known) found = found || item.key() == k;
-    if (!found) return invalid(jf::join(path, item.key()), "unknown field");
-  }
-  return Status::Ok();
-}
-
 Expected<CameraSettings> parse_camera_settings(const nlohmann::json& camera, const std::string& path) {
   CameraSettings s;
   PMD_TRY_ASSIGN(const std::string format, jf::string_or(camera, "pixel_format", path, "Mono8"));
@@ -43,7 +33,7 @@ Expected<CameraSettings> parse_camera_settings(const nlohmann::json& camera, con
     return invalid(jf::join(path, "buffers"), "must be 2 .. " + std::to_string(kMaxCameraBuffers) + ", got " + std::to_string(s.buffers));
   if (const nlohmann::json* t = jf::optional_member(camera, "trigger")) {
     const std::string tp = jf::join(path, "trigger");
-    PMD_TRY(check_known_fields(*t, tp, {"enabled", "source", "activation"}));
+    PMD_TRY(jf::check_known_fields(*t, tp, {"enabled", "source", "activation"}));
     PMD_TRY_ASSIGN(s.trigger.enabled, jf::boolean_or(*t, "enabled", tp, true));
     PMD_TRY_ASSIGN(s.trigger.source, jf::string_or(*t, "source", tp, s.trigger.source));
     PMD_TRY_ASSIGN(s.trigger.activation, jf::string_or(*t, "activation", tp, s.trigger.activation));

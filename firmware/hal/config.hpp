@@ -22,7 +22,4 @@ Expected<CameraSettings> parse_camera_settings(const nlohmann::json& camera, con
 // "width_us", "active_low".
 Expected<PulseSettings> parse_pulse_settings(const nlohmann::json& trigger, const std::string& path);
 
-// kInvalidArgument naming the first member of `obj` that is not in `known`.
-Status check_known_fields(const nlohmann::json& obj, const std::string& path, std::initializer_list<std::string_view> known);
-
 }  // namespace pmd::hal

@@ -63,7 +63,7 @@ Status Devices::safe_state() {
 
 Expected<Devices> open_devices(const nlohmann::json& config, const std::string& path, const Backends& backends) {
   if (!config.is_object()) return invalid(path, "must be an object");
-  PMD_TRY(check_known_fields(config, path, {"display", "camera", "trigger", "stage", "sim"}));
+  PMD_TRY(jf::check_known_fields(config, path, {"display", "camera", "trigger", "stage", "sim"}));
   OpenContext ctx(config, path);
   Devices d;
   PMD_TRY_ASSIGN(d.display, open_one(config, path, "display", backends.displays, ctx));

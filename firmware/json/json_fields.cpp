@@ -89,6 +89,19 @@ Expected<json> read_json_file(const std::filesystem::path& path) {
 }
 
 std::string join(const std::string& path, const std::string& key) { return path.empty() ? key : path + "." + key; }
+
+Status check_known_fields(const json& obj, const std::string& path, std::initializer_list<std::string_view> known) {
+  if (!obj.is_object()) return invalid(path, "must be an object");
+  for (const auto& item : obj.items()) {
+    bool found = false;
+    for (std::string_view k : known) found = found || item.key() == k;
+    if (found) continue;
+    std::string list;
+    for (std::string_view k : known) list += (list.empty() ? "" : ", ") + std::string(k);
+    return invalid(join(path, item.key()), "unknown key (" + list + ")");
+  }
+  return Status::Ok();
+}
 std::string index(const std::string& path, std::size_t i) { return path + "[" + std::to_string(i) + "]"; }
 
 Expected<const json*> member(const json& obj, const std::string& key, const std::string& path) {

@@ -4,6 +4,9 @@
 // same way.
 #pragma once
 
+#include <initializer_list>
+#include <string_view>
+
 #include <array>
 #include <filesystem>
 #include <optional>
@@ -37,6 +40,11 @@ Expected<json> parse_json_text(std::string_view text, const std::string& name);
 
 // "a" + "b" -> "a.b"; "" + "b" -> "b".
 std::string join(const std::string& path, const std::string& key);
+
+// kInvalidArgument naming the first member of `obj` that is not in `known`
+// ("unknown key (a, b, ...)"), or naming `path` when `obj` is not an
+// object. The one check of every config section and recipe part.
+Status check_known_fields(const json& obj, const std::string& path, std::initializer_list<std::string_view> known);
 std::string index(const std::string& path, std::size_t i);
 
 // A required member; missing or null is an error.

@@ -412,7 +412,7 @@ class AravisCamera final : public Camera {
 
 void add_backends(Backends& b) {
   b.cameras["aravis"] = [](const nlohmann::json& section, const std::string& path, OpenContext&) -> Expected<std::unique_ptr<Camera>> {
-    PMD_TRY(check_known_fields(section, path, {"backend", "id", "interfaces", "packet_size", "packet_resend", "frame_retention_ms", "frame_rate_hz", "pixel_format", "exposure_us",
+    PMD_TRY(jf::check_known_fields(section, path, {"backend", "id", "interfaces", "packet_size", "packet_resend", "frame_retention_ms", "frame_rate_hz", "pixel_format", "exposure_us",
                                                "gain_db", "roi", "buffers", "trigger"}));
     Options o;
     PMD_TRY_ASSIGN(o.id, jf::string(section, "id", path));

@@ -4,6 +4,7 @@
 
 #include "hal/camera_software/backend.hpp"
 #include "hal/config.hpp"
+#include "json/json_fields.hpp"
 
 namespace pmd::hal::camera_software {
 namespace {
@@ -38,7 +39,7 @@ class SoftwareTrigger final : public Trigger {
 void add_backends(Backends& b) {
   b.triggers["camera-software"] = [](const nlohmann::json& section, const std::string& path,
                                      OpenContext& ctx) -> Expected<std::unique_ptr<Trigger>> {
-    PMD_TRY(check_known_fields(section, path, {"backend"}));
+    PMD_TRY(jf::check_known_fields(section, path, {"backend"}));
     if (ctx.camera() == nullptr)
       return invalid(path, "the camera-software trigger needs a camera section (it fires the camera's TriggerSoftware)");
     return std::unique_ptr<Trigger>(std::make_unique<SoftwareTrigger>(ctx.camera()));

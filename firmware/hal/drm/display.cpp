@@ -286,7 +286,7 @@ class DrmDisplay final : public Display {
 
 void add_backends(Backends& b) {
   b.displays["drm"] = [](const nlohmann::json& section, const std::string& path, OpenContext&) -> Expected<std::unique_ptr<Display>> {
-    PMD_TRY(check_known_fields(section, path, {"backend", "device", "connector", "mode"}));
+    PMD_TRY(jf::check_known_fields(section, path, {"backend", "device", "connector", "mode"}));
     Options o;
     PMD_TRY_ASSIGN(o.device, jf::string_or(section, "device", path, o.device));
     PMD_TRY_ASSIGN(o.connector, jf::string_or(section, "connector", path, ""));

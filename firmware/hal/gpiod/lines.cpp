@@ -276,7 +276,7 @@ class GpioStage final : public StageIo {
 
 void add_backends(Backends& b) {
   b.triggers["gpiod"] = [](const nlohmann::json& section, const std::string& path, OpenContext&) -> Expected<std::unique_ptr<Trigger>> {
-    PMD_TRY(check_known_fields(section, path, {"backend", "chip", "line", "width_us", "active_low"}));
+    PMD_TRY(jf::check_known_fields(section, path, {"backend", "chip", "line", "width_us", "active_low"}));
     PMD_TRY_ASSIGN(const std::string chip_name, jf::string(section, "chip", path));
     PMD_TRY_ASSIGN(const PulseSettings pulse, parse_pulse_settings(section, path));
     // The line field is read as the stage's lines are: a name or an offset.
@@ -294,7 +294,7 @@ void add_backends(Backends& b) {
     return std::unique_ptr<Trigger>(std::make_unique<GpioTrigger>(std::move(chip), std::move(spec), chip_name, pulse));
   };
   b.stages["gpiod"] = [](const nlohmann::json& section, const std::string& path, OpenContext&) -> Expected<std::unique_ptr<StageIo>> {
-    PMD_TRY(check_known_fields(section, path, {"backend", "chip", "outputs", "inputs"}));
+    PMD_TRY(jf::check_known_fields(section, path, {"backend", "chip", "outputs", "inputs"}));
     PMD_TRY_ASSIGN(const std::string chip_name, jf::string(section, "chip", path));
     PMD_TRY_ASSIGN(const IoMap map, parse_io_map(section, path, false));
     PMD_TRY_ASSIGN(ChipPtr chip, open_chip(chip_name, jf::join(path, "chip")));

@@ -178,7 +178,7 @@ class ModbusStage final : public StageIo {
 };
 
 Expected<Options> parse(const nlohmann::json& s, const std::string& path) {
-  PMD_TRY(check_known_fields(s, path, {"backend", "host", "port", "unit_id", "timeout_ms", "poll_ms", "reconnect_max_ms", "outputs", "inputs"}));
+  PMD_TRY(jf::check_known_fields(s, path, {"backend", "host", "port", "unit_id", "timeout_ms", "poll_ms", "reconnect_max_ms", "outputs", "inputs"}));
   Options o;
   PMD_TRY_ASSIGN(o.host, jf::string_or(s, "host", path, o.host));
   PMD_TRY_ASSIGN(o.port, jf::integer_or(s, "port", path, o.port));

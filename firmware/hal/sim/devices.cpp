@@ -396,12 +396,12 @@ class SimStage final : public StageIo {
 
 void add_backends(Backends& b) {
   b.displays["sim"] = [](const nlohmann::json& section, const std::string& path, OpenContext& ctx) -> Expected<std::unique_ptr<Display>> {
-    PMD_TRY(check_known_fields(section, path, {"backend"}));
+    PMD_TRY(jf::check_known_fields(section, path, {"backend"}));
     PMD_TRY_ASSIGN(auto world, world_of(ctx));
     return std::unique_ptr<Display>(std::make_unique<SimDisplay>(std::move(world)));
   };
   b.cameras["sim"] = [](const nlohmann::json& section, const std::string& path, OpenContext& ctx) -> Expected<std::unique_ptr<Camera>> {
-    PMD_TRY(check_known_fields(section, path, {"backend", "pixel_format", "exposure_us", "gain_db", "roi", "buffers", "trigger"}));
+    PMD_TRY(jf::check_known_fields(section, path, {"backend", "pixel_format", "exposure_us", "gain_db", "roi", "buffers", "trigger"}));
     PMD_TRY_ASSIGN(const CameraSettings settings, parse_camera_settings(section, path));
     PMD_TRY_ASSIGN(auto world, world_of(ctx));
     auto cam = std::make_unique<SimCamera>(std::move(world));
@@ -409,13 +409,13 @@ void add_backends(Backends& b) {
     return std::unique_ptr<Camera>(std::move(cam));
   };
   b.triggers["sim"] = [](const nlohmann::json& section, const std::string& path, OpenContext& ctx) -> Expected<std::unique_ptr<Trigger>> {
-    PMD_TRY(check_known_fields(section, path, {"backend", "width_us", "active_low"}));
+    PMD_TRY(jf::check_known_fields(section, path, {"backend", "width_us", "active_low"}));
     PMD_TRY_ASSIGN(const PulseSettings pulse, parse_pulse_settings(section, path));
     PMD_TRY_ASSIGN(auto world, world_of(ctx));
     return std::unique_ptr<Trigger>(std::make_unique<SimTrigger>(std::move(world), pulse));
   };
   b.stages["sim"] = [](const nlohmann::json& section, const std::string& path, OpenContext& ctx) -> Expected<std::unique_ptr<StageIo>> {
-    PMD_TRY(check_known_fields(section, path, {"backend"}));
+    PMD_TRY(jf::check_known_fields(section, path, {"backend"}));
     PMD_TRY_ASSIGN(auto world, world_of(ctx));
     return std::unique_ptr<StageIo>(std::make_unique<SimStage>(std::move(world)));
   };

@@ -48,7 +48,7 @@ Expected<std::shared_ptr<World>> World::from_config(const nlohmann::json* sim, c
   WorldOptions o;
   pmd::sim::Scene scene = pmd::sim::default_scene();
   if (sim != nullptr) {
-    PMD_TRY(check_known_fields(*sim, path, {"scene", "vblank_hz", "free_run_fps", "wafer_present", "door_closed", "threads"}));
+    PMD_TRY(jf::check_known_fields(*sim, path, {"scene", "vblank_hz", "free_run_fps", "wafer_present", "door_closed", "threads"}));
     if (jf::optional_member(*sim, "scene") != nullptr) {
       PMD_TRY_ASSIGN(const std::string file, jf::string(*sim, "scene", path));
       PMD_TRY_ASSIGN(scene, pmd::sim::scene_from_file(file));
