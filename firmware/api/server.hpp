@@ -1,4 +1,4 @@
-// pmdd's gRPC service (issue 11 item 2; protocol/SPEC.md): the pmd.v1
+// pmdd's gRPC service (protocol/SPEC.md): the pmd.v1
 // services on the controller's in-process API, on a Unix socket and on
 // loopback TCP, with server reflection, explicit message limits, keepalive
 // and the tokens of access.hpp.

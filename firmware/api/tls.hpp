@@ -1,5 +1,4 @@
-// The TLS identity of pmdd's TCP listener (issue 11 item 2; docs/api.md
-// "TLS"): its certificate and private key, read from the config's files or
+// The TLS identity of pmdd's TCP listener (docs/api.md "TLS"): its certificate and private key, read from the config's files or
 // made on first start, and the certificate's SHA-256 fingerprint that
 // clients pin. This is the one file that includes OpenSSL's headers
 // (tls.cpp); everything else sees PEM text and strings.

@@ -1,4 +1,4 @@
-// The engine of pmdd (issue 10), as an in-process API: the gRPC service,
+// The engine of pmdd, as an in-process API: the gRPC service,
 // the PLC server and the tests drive it. It owns the hardware (hal), the
 // store and the event bus; one sequencer thread captures, one worker
 // processes, so processing of wafer N overlaps the capture of wafer N+1

@@ -1,4 +1,4 @@
-// The durable result store of pmdd (issue 10, item 5): recipe versions and
+// The durable result store of pmdd (docs/store.md): recipe versions and
 // measurement results on disk, indexed by one SQLite file.
 //
 // Layout under the state directory (docs/store.md):

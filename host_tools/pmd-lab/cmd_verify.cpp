@@ -2,7 +2,7 @@
 //     [--max-radius-error-pct P] [--max-pv-um V] [--max-rms-um S] [--no-sag]
 //     [the reconstruction options of process]
 //
-// Step 5 of docs/calibration.md (issue 4, item 7): reconstruct a reference
+// Step 5 of docs/calibration.md: reconstruct a reference
 // sphere of known radius with the calibration and judge it. Writes the
 // whole measurement (as process does) plus verification.json and the
 // residual map to the fitted sphere; prints the verdict. Exit 0 when every

@@ -13,7 +13,8 @@ constexpr std::uint32_t kPolyReflected = 0x82F63B78u;
 // Slicing-by-8 tables: table[0] is the classic byte-at-a-time table;
 // table[k][b] is the CRC of byte b followed by k zero bytes, so eight
 // input bytes fold in with eight look-ups and no loop-carried shift per
-// byte. Chunk CRCs sit on the bulk frame path (>= 300 MB/s, issue 11),
+// byte. Chunk CRCs sit on the bulk frame path (they must keep up with
+// 300 MB/s),
 // where one byte per step would cost a core.
 using Tables = std::array<std::array<std::uint32_t, 256>, 8>;
 

@@ -1,4 +1,4 @@
-// Calibration verification (issue 4, item 7; paper section 6.1, Fig. 20):
+// Calibration verification (paper section 6.1, Fig. 20):
 // measure a reference sphere of known radius with the calibration and judge
 // the reconstruction against it. A calibration error shows up here as a
 // radius error (scale: screen distance, camera focal length) and as
@@ -15,7 +15,7 @@
 
 namespace pmd {
 
-// Default acceptance: the targets of issue 4, from the paper's result with
+// Default acceptance: the paper's result with
 // screen compensation (500.59 mm for 500 mm, PV 0.48 um, RMS 0.045 um).
 struct SphereTolerance {
   double max_radius_error_pct = 0.1;  // |R - R_nominal| / |R_nominal| (the paper reached 0.118 %)

@@ -19,7 +19,7 @@ inline constexpr std::uint32_t kApiMinor = 0;
 // Every message in either direction. 4 MiB is the receive limit every gRPC
 // implementation applies by default, so a client in any language talks to
 // pmdd without configuring it; the daemon sets it explicitly all the same
-// (issue 11: limits set, not left at defaults), for sends too.
+// (limits are set, never left to a library's defaults), for sends too.
 inline constexpr std::uint32_t kMaxMessageBytes = 4u << 20;
 // A chunk's data: half the message limit, so that a chunk and its
 // envelope (offset, sizes, CRCs, the grid) always fit in one message.
