@@ -1,6 +1,6 @@
-// Upper bounds on every size that comes from a file or an option (every
-// input is untrusted and bounded, docs/decisions.md). Each is checked
-// before anything of that size is allocated, so a corrupt or hostile dataset is refused with one message
+// Upper bounds on every size that comes from a file or an option: every
+// input is untrusted. Each is checked before anything of that size is
+// allocated, so a corrupt or hostile dataset is refused with one message
 // naming the field instead of exhausting memory. The reasons for each
 // number are in docs/decisions.md ("Bounded inputs").
 #pragma once
