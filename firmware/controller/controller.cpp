@@ -1149,10 +1149,9 @@ void Controller::run_processing(Job& job) {
   MeasurementRecord fin;
   // The same numbers as summary.json's metrics (NaN and a flat wafer's
   // infinite radius are absent).
-  auto finite = [](double v) { return std::isfinite(v) ? std::optional<double>(v) : std::nullopt; };
-  fin.bow_um = finite(m->shape.bow_um);
-  fin.warp_um = finite(m->shape.warp_um);
-  fin.radius_m = finite(m->shape.radius_m);
+  fin.bow_um = finite_or_none(m->shape.bow_um);
+  fin.warp_um = finite_or_none(m->shape.warp_um);
+  fin.radius_m = finite_or_none(m->shape.radius_m);
   ResultToStore out;
   out.extra = summary_extra(job, o, quality);
   // A post's stress, before anything is written.

@@ -12,6 +12,8 @@ namespace pmd::controller {
 
 bool within(const Limit& l, double v) { return (!l.min || v >= *l.min) && (!l.max || v <= *l.max); }
 
+std::optional<double> finite_or_none(double v) { return std::isfinite(v) ? std::optional<double>(v) : std::nullopt; }
+
 ProcessOptions process_options(const Recipe& r) {
   ProcessOptions o;
   o.diameter_mm = r.wafer_diameter_mm;
@@ -79,15 +81,14 @@ std::variant<PostStress, FaultError> post_stress(const std::filesystem::path& pr
   out.extra["inputs"] = {{"biaxial_modulus_gpa", *M * 1e-9}, {"substrate_thickness_um", r.substrate_thickness_um},
                          {"film_thickness_nm", r.film_thickness_nm}, {"center_radius_mm", radius}, {"smoothing_mm", 0.0},
                          {"resolution_mm", curvature_support_mm(o.curvature.window, o.grid_mm)}};
-  auto finite = [](double v) { return std::isfinite(v) ? std::optional<double>(v) : std::nullopt; };
-  out.mean_mpa = finite(out.step.summary.stress_mean_mpa);
-  out.x_center_mpa = finite(out.step.summary.stress_x_center_mpa);
-  out.y_center_mpa = finite(out.step.summary.stress_y_center_mpa);
+  out.mean_mpa = finite_or_none(out.step.summary.stress_mean_mpa);
+  out.x_center_mpa = finite_or_none(out.step.summary.stress_x_center_mpa);
+  out.y_center_mpa = finite_or_none(out.step.summary.stress_y_center_mpa);
   if (out.step.nonlocal) {
     // The recipe's model is what the record reports and judges; the
     // non-local film stress is equibiaxial, so both centre values are its.
-    out.mean_mpa = finite(out.step.nonlocal_mean_mpa);
-    out.x_center_mpa = out.y_center_mpa = finite(out.step.nonlocal_center_mpa);
+    out.mean_mpa = finite_or_none(out.step.nonlocal_mean_mpa);
+    out.x_center_mpa = out.y_center_mpa = finite_or_none(out.step.nonlocal_center_mpa);
   }
   return out;
 }

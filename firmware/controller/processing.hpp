@@ -31,6 +31,10 @@ ProcessOptions process_options(const Recipe& r);
 // A metric within a limit (an unset bound always passes).
 bool within(const Limit& l, double v);
 
+// A metric as a record holds it: absent when not finite (NaN, a flat
+// wafer's infinite radius).
+std::optional<double> finite_or_none(double v);
+
 // Why a post may not pair with its stored pre, or nothing: the pre fails
 // the post recipe's quality limits, or its curvature has another
 // resolution.

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <optional>
+#include <string_view>
 #include <thread>
 
 namespace pmd::controller {
@@ -31,7 +32,7 @@ void drain(hal::Camera& camera) {
   }
 }
 
-bool has(const std::vector<std::string>& names, const char* name) {
+bool has(const std::vector<std::string>& names, std::string_view name) {
   return std::find(names.begin(), names.end(), name) != names.end();
 }
 
@@ -123,7 +124,7 @@ std::optional<FaultError> take_frame(hal::Devices& d, const CapturePlan& plan, s
 std::variant<std::monostate, FaultError> check_interlocks(hal::StageIo& stage, const std::vector<std::string>& names) {
   const auto have = stage.input_names();
   for (const auto& n : names) {
-    if (std::find(have.begin(), have.end(), n) == have.end()) continue;
+    if (!has(have, n)) continue;
     auto v = stage.input(n);
     if (!v.ok()) return fault(Fault::kStageIoFailed, v.error());
     if (!*v) {
