@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <optional>
 #include <vector>
 
 #include <Eigen/Dense>
@@ -121,9 +122,13 @@ std::size_t extend_to_edges(DecodeResult& d, const EdgeExtensionOptions& o) {
     for (int tx = 0; tx < W; tx += kTile) {
       if (!tile_has[static_cast<std::size_t>(ty / kTile) * static_cast<std::size_t>(ntx) + tx / kTile]) continue;
       const int tx1 = std::min(W, tx + kTile), ty1 = std::min(H, ty + kTile);
+      bool is_candidate[kTile][kTile] = {};
       bool any = false;
-      for (int y = ty; y < ty1 && !any; ++y)
-        for (int x = tx; x < tx1 && !any; ++x) any = candidate(x, y);
+      for (int y = ty; y < ty1; ++y)
+        for (int x = tx; x < tx1; ++x) {
+          is_candidate[y - ty][x - tx] = candidate(x, y);
+          any = any || is_candidate[y - ty][x - tx];
+        }
       if (!any) continue;
       // The tile's support, relative to its centre, scaled by 1 / half;
       // coordinates relative to the first support pixel's (float's 24 bits
@@ -142,16 +147,18 @@ std::size_t extend_to_edges(DecodeResult& d, const EdgeExtensionOptions& o) {
       // A quadratic where the support allows it; in a sliver of data too
       // narrow for one (a die's side close to the rim), a plane.
       const Fit<6> quad(m);
-      const Fit<3> plane(m);
+      std::optional<Fit<3>> plane;  // made when a candidate needs it
       const bool use_quad = quad.ok && m.n >= o.min_support;
       const double mean_mod = m.mod / m.n, var_u = m.var_u / m.n, var_v = m.var_v / m.n;
       for (int y = ty; y < ty1; ++y)
         for (int x = tx; x < tx1; ++x) {
-          if (!candidate(x, y) || !(d.modulation(x, y) >= o.min_modulation_ratio * mean_mod)) continue;
+          if (!is_candidate[y - ty][x - tx] || !(d.modulation(x, y) >= o.min_modulation_ratio * mean_mod)) continue;
           const double fx = (x - cx) * scale, fy = (y - cy) * scale;
           double u = 0, v = 0, g2 = 0;
-          if (!(use_quad && quad.at(fx, fy, max_gain2, &u, &v, &g2)) && !plane.at(fx, fy, max_gain2, &u, &v, &g2))
-            continue;
+          if (!(use_quad && quad.at(fx, fy, max_gain2, &u, &v, &g2))) {
+            if (!plane) plane.emplace(m);
+            if (!plane->at(fx, fy, max_gain2, &u, &v, &g2)) continue;
+          }
           // The fitted value's sigma: the support's mean variance times
           // the gain (the support's sigma is smooth over a window).
           out.push_back({static_cast<std::size_t>(y) * static_cast<std::size_t>(W) + static_cast<std::size_t>(x),
