@@ -415,6 +415,10 @@ void Controller::set_state(State s, std::int64_t id) {
     status_.state = s;
     if (s == State::kLoading) status_.current_id = id;
   }
+  publish_state(s, id);
+}
+
+void Controller::publish_state(State s, std::int64_t id) {
   Event e;
   e.type = Event::Type::kState;
   e.state = s;
@@ -1094,22 +1098,23 @@ Status Controller::write_result(const Job& job, const ProcessOptions& o, const M
 // A result stored: counted, announced, and the tool done when nothing
 // else waits.
 void Controller::publish_result(Job& job) {
+  // The count and the state change in one step, so that a status that
+  // shows this result never still says processing (the PLC's DONE bit and
+  // its state register are read from one status).
+  bool idle;
   {
     std::lock_guard lock(mu_);
     ++status_.results;
     status_.last_result_id = static_cast<std::uint64_t>(job.id);
+    idle = capture_queue_.empty() && (status_.state == State::kProcessing);
+    if (idle) status_.state = State::kDone;
   }
   Event ev;
   ev.type = Event::Type::kResult;
   ev.measurement_id = job.id;
   ev.progress_percent = 100;
   bus_.publish(ev);
-  bool idle;
-  {
-    std::lock_guard lock(mu_);
-    idle = capture_queue_.empty() && (status_.state == State::kProcessing);
-  }
-  if (idle) set_state(State::kDone, job.id);
+  if (idle) publish_state(State::kDone, job.id);
   settled(job);
 }
 

@@ -205,6 +205,7 @@ class Controller {
   void fail_capture(Job& job, FaultError error);  // the hardware made safe first
   void settled(const Job& job);
   void set_state(State s, std::int64_t id = 0);
+  void publish_state(State s, std::int64_t id);  // the event only
   void publish_progress(std::int64_t id, double percent, const std::string& step);
   // One warning event of measurement `id` per line (the processing's own, the stress step's).
   void publish_warnings(std::int64_t id, const std::vector<std::string>& warnings);

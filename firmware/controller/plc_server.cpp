@@ -307,7 +307,6 @@ void PlcServer::latch_and_start() {
 }
 
 void PlcServer::tick() {
-  const ToolStatus st = controller_.status();
   std::optional<MeasurementRecord> finished;
   std::int64_t running = 0;
   {
@@ -318,6 +317,12 @@ void PlcServer::tick() {
     auto r = controller_.store().get(running);
     if (r.ok() && r->state != "running") finished = *r;
   }
+  // The status after the record: the store says done a moment before the
+  // controller has counted the result and left processing. Until the
+  // status shows it, the measurement stays BUSY here, so that DONE never
+  // comes with a state register that still says processing.
+  const ToolStatus st = controller_.status();
+  if (finished && finished->state == "done" && st.last_result_id < static_cast<std::uint64_t>(finished->id)) finished.reset();
   bool wafer = false;
   if (controller_.devices().stage) {
     auto w = controller_.devices().stage->input("wafer_present");

@@ -6,6 +6,7 @@
 // safe and the daemon serving.
 #include <gtest/gtest.h>
 
+#include <atomic>
 #include <filesystem>
 #include <functional>
 #include <ctime>
@@ -119,6 +120,29 @@ TEST_F(SimToolController, PreAndPostGiveTheFilmStressOfTheirIds) {
     EXPECT_EQ(shape["measurement"]["recipe_version"], post.recipe_version);
   }
   EXPECT_EQ(controller_->status().results, 4u);
+}
+
+// A status that counts a result never still says processing: the PLC
+// server reads its DONE bit and its state register from one status.
+TEST_F(SimToolController, AStatusThatCountsTheResultHasLeftProcessing) {
+  std::atomic<bool> stop{false};
+  std::atomic<int> torn{0}, seen{0};
+  std::thread poller([&] {
+    while (!stop) {
+      const ToolStatus st = controller_->status();
+      if (st.results > 0) {
+        ++seen;
+        if (st.state == State::kProcessing) ++torn;
+      }
+    }
+  });
+  const MeasurementRecord m = measure("sim-300-200", MeasurementKind::kPre);
+  std::this_thread::sleep_for(50ms);
+  stop = true;
+  poller.join();
+  ASSERT_EQ(m.state, "done") << m.error_message;
+  EXPECT_GT(seen.load(), 0);
+  EXPECT_EQ(torn.load(), 0);
 }
 
 TEST_F(SimToolController, LimitsJudgeAMeasurement) {
