@@ -306,23 +306,30 @@ void PlcServer::latch_and_start() {
   phase_ = Phase::kBusy;
 }
 
-void PlcServer::tick() {
-  std::optional<MeasurementRecord> finished;
+// The PLC's running measurement once it has ended, with the status read
+// after it: the store says done a moment before the controller has counted
+// the result and left processing. Until the status shows it, the
+// measurement stays BUSY here, so that DONE never comes with a state
+// register that still says processing.
+std::optional<MeasurementRecord> PlcServer::finished(ToolStatus* status) {
   std::int64_t running = 0;
   {
     std::lock_guard lock(mu_);
     running = phase_ == Phase::kBusy ? running_id_ : 0;
   }
+  std::optional<MeasurementRecord> ended;
   if (running != 0) {
     auto r = controller_.store().get(running);
-    if (r.ok() && r->state != "running") finished = *r;
+    if (r.ok() && r->state != "running") ended = *r;
   }
-  // The status after the record: the store says done a moment before the
-  // controller has counted the result and left processing. Until the
-  // status shows it, the measurement stays BUSY here, so that DONE never
-  // comes with a state register that still says processing.
-  const ToolStatus st = controller_.status();
-  if (finished && finished->state == "done" && st.last_result_id < static_cast<std::uint64_t>(finished->id)) finished.reset();
+  *status = controller_.status();
+  if (ended && ended->state == "done" && status->last_result_id < static_cast<std::uint64_t>(ended->id)) ended.reset();
+  return ended;
+}
+
+void PlcServer::tick() {
+  ToolStatus st;
+  const std::optional<MeasurementRecord> finished = this->finished(&st);
   bool wafer = false;
   if (controller_.devices().stage) {
     auto w = controller_.devices().stage->input("wafer_present");

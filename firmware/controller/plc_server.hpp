@@ -50,6 +50,7 @@ class PlcServer {
   void serve(int fd, std::string peer);
   void tick_loop();
   void tick();
+  std::optional<MeasurementRecord> finished(ToolStatus* status);
   void latch_and_start();
   void publish_result(const MeasurementRecord& r);
   void put_float(int reg, double v);
