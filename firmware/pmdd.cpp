@@ -23,13 +23,6 @@
 #include "controller/plc_server.hpp"
 #include "json/json_fields.hpp"
 
-namespace {
-
-// The config file's members the servers read; the rest is the controller's.
-constexpr const char* kServerKeys[] = {"api", "plc", "log"};
-
-}  // namespace
-
 int main(int argc, char** argv) {
   CLI::App app{"pmdd: phase-measuring deflectometry controller daemon"};
   std::string config_file, state_dir;
@@ -55,9 +48,7 @@ int main(int argc, char** argv) {
     }
     doc = std::move(*d);
   }
-  nlohmann::json controller_part = doc;
-  for (const char* k : kServerKeys) controller_part.erase(k);
-  auto config = pmd::controller::controller_config_from_json(controller_part, config_file.empty() ? "config" : config_file);
+  auto config = pmd::controller::controller_config_from_json(pmd::controller::controller_part(doc), config_file.empty() ? "config" : config_file);
   if (!config.ok()) {
     std::fprintf(stderr, "pmdd: %s\n", config.error().message().c_str());
     return 2;

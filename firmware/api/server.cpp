@@ -14,7 +14,6 @@
 
 #include "api/services.hpp"
 #include "controller/plc_server.hpp"
-#include "hal/config.hpp"
 #include "hal/registry.hpp"
 #include "json/json_fields.hpp"
 #include "pmd/protocol/api.hpp"
@@ -120,31 +119,8 @@ Expected<ApiConfig> api_config_from_json(const nlohmann::json& j, const std::str
 
 Status check_config_document(const nlohmann::json& doc, const std::string& path, const fs::path& state_dir) {
   if (!doc.is_object()) return invalid(path, "must be a JSON object");
-  nlohmann::json controller_part = doc;
-  for (const char* k : {"api", "plc", "log"}) controller_part.erase(k);
-  PMD_TRY_ASSIGN(const controller::ControllerConfig cc, controller::controller_config_from_json(controller_part, path));
-  if (!cc.hardware.is_null()) {
-    const std::string hw = jf::join(path, "hardware");
-    if (!cc.hardware.is_object()) return invalid(hw, "must be an object");
-    PMD_TRY(jf::check_known_fields(cc.hardware, hw, {"sim", "display", "camera", "trigger", "stage"}));
-    const std::pair<const char*, hal::DeviceKind> sections[] = {
-        {"display", hal::DeviceKind::kDisplay}, {"camera", hal::DeviceKind::kCamera},
-        {"trigger", hal::DeviceKind::kTrigger}, {"stage", hal::DeviceKind::kStage}};
-    for (const auto& [name, kind] : sections) {
-      const nlohmann::json* sec = jf::optional_member(cc.hardware, name);
-      if (sec == nullptr) continue;
-      const std::string p = jf::join(hw, name);
-      if (!sec->is_object()) return invalid(p, "must be an object");
-      PMD_TRY_ASSIGN(const std::string backend, jf::string(*sec, "backend", p));
-      const auto known = hal::backend_names(kind);
-      if (std::find(known.begin(), known.end(), backend) == known.end()) {
-        std::string list;
-        for (const auto& k : known) list += (list.empty() ? "" : ", ") + k;
-        return invalid(jf::join(p, "backend"), "unknown backend \"" + backend + "\" (known: " + list + ")");
-      }
-      if (kind == hal::DeviceKind::kCamera) PMD_TRY(hal::parse_camera_settings(*sec, p));
-    }
-  }
+  PMD_TRY_ASSIGN(const controller::ControllerConfig cc, controller::controller_config_from_json(controller::controller_part(doc), path));
+  if (!cc.hardware.is_null()) PMD_TRY(hal::check_hardware_config(cc.hardware, jf::join(path, "hardware")));
   const fs::path dir = cc.state_dir.empty() ? state_dir : cc.state_dir;
   for (const char* part : {"plc", "api"}) {
     const nlohmann::json* v = jf::optional_member(doc, part);

@@ -23,6 +23,7 @@
 #include <nlohmann/json.hpp>
 
 #include "controller/calibrations.hpp"
+#include "controller/daemon_config.hpp"
 #include "controller/events.hpp"
 #include "controller/faults.hpp"
 #include "controller/recipe.hpp"
@@ -44,33 +45,6 @@ struct QualityReport;
 namespace pmd::controller {
 
 struct ResultToStore;  // controller/processing.hpp
-
-struct ControllerConfig {
-  nlohmann::json hardware;                        // hal::open_devices; empty: the simulated tool
-  std::filesystem::path state_dir;
-  std::optional<std::filesystem::path> calibration;  // calibration.json; none: the simulator's own geometry (sim only)
-  std::optional<double> calibration_max_age_days;
-  int frame_retries = 2;
-  std::chrono::milliseconds frame_timeout{5000};
-  bool overlap = true;
-  std::uint64_t quota_bytes = 0;
-  int threads = 2;                                // for decode and reconstruction
-  hal::BulkPriority processing_priority;          // the worker's and the decode feed's: below the sequencer and the API
-};
-
-// The config file's "controller" part (docs/config.md); errors name the field.
-Expected<ControllerConfig> controller_config_from_json(const nlohmann::json& j, const std::string& path);
-// The simulated tool's hardware config (every device "sim").
-nlohmann::json default_sim_hardware();
-
-// Process-wide allocator settings for a daemon that measures wafer after
-// wafer (docs/decisions.md "Memory"): every block of 1 MiB or more (a
-// frame, a map, a factor) is mapped on its own and goes back to the system
-// when freed. glibc's default raises that threshold to the largest block
-// freed so far (up to 32 MiB), after which frames come from the heap and
-// its fragments stay resident: 717 against 544 MB peak for three 300 mm
-// wafers. pmdd calls it first thing; so do the benchmarks that measure it.
-void configure_allocator();
 
 struct StartRequest {
   std::string wafer_id, lot;

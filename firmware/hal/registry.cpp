@@ -8,21 +8,42 @@
 namespace pmd::hal {
 namespace {
 
+// The hardware config's sections: a device each, and the simulator's own.
+Status check_sections(const nlohmann::json& config, const std::string& path) {
+  if (!config.is_object()) return invalid(path, "must be an object");
+  return jf::check_known_fields(config, path, {"display", "camera", "trigger", "stage", "sim"});
+}
+
+// A device section's backend name, known to `table`, or why not.
+template <class Device>
+Expected<std::string> backend_of(const nlohmann::json& section, const std::string& field, const std::map<std::string, Factory<Device>>& table) {
+  if (!section.is_object()) return invalid(field, "must be an object with a \"backend\"");
+  PMD_TRY_ASSIGN(std::string name, jf::string(section, "backend", field));
+  if (table.count(name) == 0) {
+    std::string known;
+    for (const auto& [n, f] : table) known.append(known.empty() ? "" : ", ").append(n);
+    return invalid(jf::join(field, "backend"), "unknown backend \"" + name + "\" (known: " + known + ")");
+  }
+  return name;
+}
+
 template <class Device>
 Expected<std::unique_ptr<Device>> open_one(const nlohmann::json& config, const std::string& path, const char* key,
                                            const std::map<std::string, Factory<Device>>& table, OpenContext& ctx) {
   const nlohmann::json* section = jf::optional_member(config, key);
   if (section == nullptr) return std::unique_ptr<Device>();
   const std::string field = jf::join(path, key);
-  if (!section->is_object()) return invalid(field, "must be an object with a \"backend\"");
-  PMD_TRY_ASSIGN(const std::string name, jf::string(*section, "backend", field));
-  const auto it = table.find(name);
-  if (it == table.end()) {
-    std::string known;
-    for (const auto& [n, f] : table) known.append(known.empty() ? "" : ", ").append(n);
-    return invalid(jf::join(field, "backend"), "unknown backend \"" + name + "\" (known: " + known + ")");
-  }
-  return it->second(*section, field, ctx);
+  PMD_TRY_ASSIGN(const std::string name, backend_of(*section, field, table));
+  return table.at(name)(*section, field, ctx);
+}
+
+template <class Device>
+Status check_one(const nlohmann::json& config, const std::string& path, const char* key, const std::map<std::string, Factory<Device>>& table) {
+  const nlohmann::json* section = jf::optional_member(config, key);
+  if (section == nullptr) return Status::Ok();
+  auto name = backend_of(*section, jf::join(path, key), table);
+  if (!name.ok()) return name.error();
+  return Status::Ok();
 }
 
 }  // namespace
@@ -62,8 +83,7 @@ Status Devices::safe_state() {
 }
 
 Expected<Devices> open_devices(const nlohmann::json& config, const std::string& path, const Backends& backends) {
-  if (!config.is_object()) return invalid(path, "must be an object");
-  PMD_TRY(jf::check_known_fields(config, path, {"display", "camera", "trigger", "stage", "sim"}));
+  PMD_TRY(check_sections(config, path));
   OpenContext ctx(config, path);
   Devices d;
   PMD_TRY_ASSIGN(d.display, open_one(config, path, "display", backends.displays, ctx));
@@ -73,6 +93,16 @@ Expected<Devices> open_devices(const nlohmann::json& config, const std::string& 
   PMD_TRY_ASSIGN(d.stage, open_one(config, path, "stage", backends.stages, ctx));
   d.shared = ctx.take_shared();
   return d;
+}
+
+Status check_hardware_config(const nlohmann::json& config, const std::string& path, const Backends& backends) {
+  PMD_TRY(check_sections(config, path));
+  PMD_TRY(check_one(config, path, "display", backends.displays));
+  PMD_TRY(check_one(config, path, "camera", backends.cameras));
+  PMD_TRY(check_one(config, path, "trigger", backends.triggers));
+  PMD_TRY(check_one(config, path, "stage", backends.stages));
+  if (const nlohmann::json* camera = jf::optional_member(config, "camera")) PMD_TRY(parse_camera_settings(*camera, jf::join(path, "camera")));
+  return Status::Ok();
 }
 
 }  // namespace pmd::hal

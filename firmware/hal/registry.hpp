@@ -100,4 +100,11 @@ struct Devices {
 Expected<Devices> open_devices(const nlohmann::json& config, const std::string& path = "hardware",
                                const Backends& backends = builtin_backends());
 
+// What open_devices refuses before it touches a device: unknown sections,
+// a section that is not an object, an unknown backend, bad camera
+// settings. The API's config check (Config.Set) uses it to refuse a file
+// pmdd would not start with; a backend's own keys are checked when it opens.
+Status check_hardware_config(const nlohmann::json& config, const std::string& path = "hardware",
+                             const Backends& backends = builtin_backends());
+
 }  // namespace pmd::hal

@@ -1,0 +1,57 @@
+// pmdd's config file (docs/config.md): which part each room reads. The
+// controller's keys (hardware, state_dir, calibration, capture, processing,
+// store) are parsed here; the sections the servers own ("api", "plc",
+// "log") are each parsed by their module (api_config_from_json,
+// plc_config_from_json), and the hardware section's schema is the hal's
+// (hal::check_hardware_config, then each backend's own keys when it opens).
+// pmdd, the API's config check and Config.Set all split a file the same way.
+#pragma once
+
+#include <chrono>
+#include <cstdint>
+#include <filesystem>
+#include <optional>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "hal/thread_priority.hpp"
+#include "metrology/core/status.hpp"
+
+namespace pmd::controller {
+
+// The top-level sections that belong to the servers, not to the controller.
+inline constexpr const char* kServerSections[] = {"api", "plc", "log"};
+
+// A config document without the servers' sections: what
+// controller_config_from_json reads.
+nlohmann::json controller_part(const nlohmann::json& doc);
+
+struct ControllerConfig {
+  nlohmann::json hardware;                        // hal::open_devices; empty: the simulated tool
+  std::filesystem::path state_dir;
+  std::optional<std::filesystem::path> calibration;  // calibration.json; none: the simulator's own geometry (sim only)
+  std::optional<double> calibration_max_age_days;
+  int frame_retries = 2;
+  std::chrono::milliseconds frame_timeout{5000};
+  bool overlap = true;
+  std::uint64_t quota_bytes = 0;
+  int threads = 2;                                // for decode and reconstruction
+  hal::BulkPriority processing_priority;          // the worker's and the decode feed's: below the sequencer and the API
+};
+
+// The config file's "controller" part (docs/config.md); errors name the field.
+Expected<ControllerConfig> controller_config_from_json(const nlohmann::json& j, const std::string& path);
+// The simulated tool's hardware config (every device "sim").
+nlohmann::json default_sim_hardware();
+
+// Process-wide allocator settings for a daemon that measures wafer after
+// wafer (docs/decisions.md "Memory"): every block of 1 MiB or more (a
+// frame, a map, a factor) is mapped on its own and goes back to the system
+// when freed. glibc's default raises that threshold to the largest block
+// freed so far (up to 32 MiB), after which frames come from the heap and
+// its fragments stay resident (the peaks measured are in that section).
+// pmdd calls it first thing; so do the benchmarks that measure it.
+void configure_allocator();
+
+}  // namespace pmd::controller
