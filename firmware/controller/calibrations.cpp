@@ -102,4 +102,157 @@ Status CalibrationStore::set_active(const std::string& id) {
   return write_text_atomic(dir_ / "active", id + "\n");
 }
 
+// Calibration management.
+
+namespace {
+
+std::string size_text(int w, int h) { return std::to_string(w) + " x " + std::to_string(h); }
+
+FaultError store_fault(const Error& e) { return fault(e.code == ErrorCode::kNoSpace ? Fault::kDiskFull : Fault::kStoreWriteFailed, e); }
+
+}  // namespace
+
+Calibrations::Calibrations(fs::path state_dir, ToolOptics tool) : store_(std::move(state_dir)), tool_(std::move(tool)) {}
+
+std::optional<FaultError> Calibrations::check_fits(const CalibrationFile& cal, const std::string& what) const {
+  CalibrationPolicy policy;
+  policy.max_age_days = tool_.max_age_days;
+  if (Status s = check_calibration(cal, what, policy); !s.ok()) return fault(Fault::kCalibrationInvalid, s.error());
+  if (const auto& px = tool_.sensor_px; px && (cal.camera.width != px->first || cal.camera.height != px->second))
+    return fault(Fault::kCalibrationMismatch, invalid(what, "is for a " + size_text(cal.camera.width, cal.camera.height) +
+                                                                " camera, this one is " + size_text(px->first, px->second)));
+  // The fringes are drawn for the panel's mode and decoded in the
+  // calibration's screen pixels: they must be the same panel.
+  if (const auto& px = tool_.panel_px; px && (cal.screen.width_px != px->first || cal.screen.height_px != px->second))
+    return fault(Fault::kCalibrationMismatch, invalid(what, "is for a " + size_text(cal.screen.width_px, cal.screen.height_px) +
+                                                                " screen, the display shows " + size_text(px->first, px->second)));
+  return std::nullopt;
+}
+
+// `id` empty: the file's SHA-256.
+std::variant<MeasurementGeometry, FaultError> Calibrations::read_checked(const fs::path& file, const std::string& what,
+                                                                         std::string id) const {
+  auto cal = read_calibration_file(file);
+  if (!cal.ok()) return fault(Fault::kCalibrationInvalid, cal.error());
+  if (auto e = check_fits(*cal, what)) return std::move(*e);
+  if (id.empty()) {
+    auto sha = sha256_file(file);
+    if (!sha.ok()) return fault(Fault::kCalibrationInvalid, sha.error());
+    id = *sha;
+  }
+  return MeasurementGeometry{cal->camera, cal->screen, {cal->screen_rotation_std_deg, cal->screen_translation_std_mm}, std::move(id), file};
+}
+
+Status Calibrations::init(const std::optional<fs::path>& config_file, const std::optional<MeasurementGeometry>& simulated) {
+  std::optional<fs::path> source = config_file;
+  PMD_TRY_ASSIGN(const std::optional<std::string> active, store_.active());
+  if (active) {
+    PMD_TRY_ASSIGN(const StoredCalibration stored, store_.get(*active));
+    source = stored.file;
+  }
+  MeasurementGeometry g;
+  if (source) {
+    auto read = read_checked(*source, source->string(), "");
+    if (auto* e = std::get_if<FaultError>(&read)) return e->error;
+    g = std::get<MeasurementGeometry>(std::move(read));
+  } else if (simulated) {
+    g = *simulated;
+  } else {
+    return invalid("calibration", "a tool with real hardware needs a calibration file");
+  }
+  std::lock_guard lock(mu_);
+  active_ = std::move(g);
+  return Status::Ok();
+}
+
+MeasurementGeometry Calibrations::active() const {
+  std::lock_guard lock(mu_);
+  return active_;
+}
+
+std::string Calibrations::active_id() const {
+  std::lock_guard lock(mu_);
+  return active_.calibration_id;
+}
+
+CalibrationOutcome Calibrations::upload(const std::string& bytes, const std::string& label, bool activate, const Busy& busy) {
+  CalibrationOutcome out;
+  auto doc = jf::parse_json_text(bytes, "calibration");
+  if (!doc.ok()) {
+    out.error = fault(Fault::kCalibrationInvalid, doc.error());
+    return out;
+  }
+  auto cal = calibration_from_json(*doc, "calibration");
+  if (!cal.ok()) {
+    out.error = fault(Fault::kCalibrationInvalid, cal.error());
+    return out;
+  }
+  if (auto e = check_fits(*cal, "calibration")) {
+    out.error = std::move(e);
+    return out;
+  }
+  auto put = store_.put(bytes, label);
+  if (!put.ok()) {
+    out.error = store_fault(put.error());
+    return out;
+  }
+  out.calibration = put->calibration;
+  out.created = put->created;
+  if (activate) {
+    CalibrationOutcome a = this->activate(out.calibration.id, busy);
+    if (!a.ok()) out.error = a.error;
+  }
+  return out;
+}
+
+CalibrationOutcome Calibrations::activate(const std::string& id, const Busy& busy) {
+  CalibrationOutcome out;
+  auto stored = store_.get(id);
+  if (!stored.ok()) {
+    out.error = fault(Fault::kCalibrationInvalid, stored.error());
+    return out;
+  }
+  out.calibration = *stored;
+  if (auto why = busy()) {
+    out.error = std::move(why);
+    return out;
+  }
+  // Checked again as it is now (age, this camera and panel), then marked
+  // active before it is used, so a restart comes back with it.
+  auto read = read_checked(stored->file, "calibration " + id, id);
+  if (auto* e = std::get_if<FaultError>(&read)) {
+    out.error = std::move(*e);
+    return out;
+  }
+  if (Status s = store_.set_active(id); !s.ok()) {
+    out.error = store_fault(s.error());
+    return out;
+  }
+  std::lock_guard lock(mu_);
+  active_ = std::get<MeasurementGeometry>(std::move(read));
+  return out;
+}
+
+std::variant<MeasurementGeometry, FaultError> Calibrations::stored_geometry(const std::string& id) const {
+  auto stored = store_.get(id);
+  if (!stored.ok()) return fault(Fault::kCalibrationInvalid, stored.error());
+  return read_checked(stored->file, "calibration " + id, id);
+}
+
+Expected<std::vector<StoredCalibration>> Calibrations::list() const {
+  PMD_TRY_ASSIGN(std::vector<StoredCalibration> out, store_.list());
+  const MeasurementGeometry g = active();
+  const bool stored = std::any_of(out.begin(), out.end(), [&](const StoredCalibration& c) { return c.id == g.calibration_id; });
+  if (!stored && g.file) {
+    StoredCalibration c;
+    c.id = g.calibration_id;
+    c.label = g.file->string();
+    c.file = *g.file;
+    std::error_code ec;
+    c.bytes = fs::file_size(*g.file, ec);
+    out.insert(out.begin(), std::move(c));
+  }
+  return out;
+}
+
 }  // namespace pmd::controller

@@ -14,11 +14,19 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <functional>
+#include <mutex>
 #include <optional>
 #include <string>
+#include <variant>
 #include <vector>
 
+#include "controller/faults.hpp"
+#include "dataset/calibration_file.hpp"
 #include "metrology/core/status.hpp"
+#include "metrology/geometry/camera.hpp"
+#include "metrology/geometry/screen.hpp"
+#include "metrology/reconstruction/uncertainty.hpp"
 
 namespace pmd::controller {
 
@@ -55,5 +63,73 @@ class CalibrationStore {
 };
 
 bool is_calibration_id(const std::string& s);
+
+// The geometry a measurement is processed with and where it came from: a
+// calibration file (its SHA-256 is the id measurements record) or the
+// simulator's own ("sim-truth", no file).
+struct MeasurementGeometry {
+  CameraModel camera;
+  ScreenModel screen;
+  ScreenPoseSigma screen_sigma;  // the calibration's, for the correlated uncertainty term (zero for the simulator's)
+  std::string calibration_id;
+  std::optional<std::filesystem::path> file;
+};
+inline constexpr const char* kSimTruthCalibrationId = "sim-truth";
+
+// What a calibration must fit on this tool: the camera's sensor and the
+// panel's mode (unset: no such device), and how old it may be.
+struct ToolOptics {
+  std::optional<std::pair<int, int>> sensor_px;  // width, height
+  std::optional<std::pair<int, int>> panel_px;
+  std::optional<double> max_age_days;
+};
+
+// What an upload or activation of a calibration did.
+struct CalibrationOutcome {
+  std::optional<FaultError> error;  // 304 invalid or stale, 305 for another camera or screen, 405 busy
+  StoredCalibration calibration;
+  bool created = false;             // upload: new bytes (false: the same file was stored before)
+  bool ok() const { return !error; }
+};
+
+// Calibration management (docs/config.md "Calibration"): the stored files,
+// which one is active and its geometry. Every file is checked against the
+// tool before it is used (304, 305). Thread-safe; the active geometry is
+// read whole (a measurement keeps the one it started with).
+class Calibrations {
+ public:
+  Calibrations(std::filesystem::path state_dir, ToolOptics tool);
+
+  // At start: the one last activated (kept in the state directory), else
+  // the config's file, else `simulated` (the simulated tool's own
+  // geometry); without any, a real tool cannot measure.
+  Status init(const std::optional<std::filesystem::path>& config_file, const std::optional<MeasurementGeometry>& simulated);
+
+  MeasurementGeometry active() const;
+  std::string active_id() const;
+  // Upload: validates and stores the bytes by their SHA-256, then activates
+  // them if asked. Activate: refused with what `busy` returns (a
+  // measurement in flight); measurements started after it use it.
+  using Busy = std::function<std::optional<FaultError>()>;
+  CalibrationOutcome upload(const std::string& bytes, const std::string& label, bool activate, const Busy& busy);
+  CalibrationOutcome activate(const std::string& id, const Busy& busy);
+  // The stored files, newest first, and the config's file when it is the
+  // active one and was never uploaded.
+  Expected<std::vector<StoredCalibration>> list() const;
+  // A stored calibration's geometry, checked as an activation checks it
+  // (a verification with another calibration than the active one).
+  std::variant<MeasurementGeometry, FaultError> stored_geometry(const std::string& id) const;
+  CalibrationStore& store() { return store_; }
+
+ private:
+  // A calibration pmdd can measure with on this tool, or why not.
+  std::optional<FaultError> check_fits(const CalibrationFile& cal, const std::string& what) const;
+  std::variant<MeasurementGeometry, FaultError> read_checked(const std::filesystem::path& file, const std::string& what, std::string id) const;
+
+  CalibrationStore store_;
+  ToolOptics tool_;
+  mutable std::mutex mu_;
+  MeasurementGeometry active_;
+};
 
 }  // namespace pmd::controller

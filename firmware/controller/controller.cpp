@@ -109,6 +109,13 @@ struct Controller::Job {
   ScreenModel screen;
   ScreenPoseSigma screen_sigma;  // the calibration's, for the correlated uncertainty term
   std::string calibration_id;
+  void use(const MeasurementGeometry& g) {
+    camera = g.camera;
+    screen = g.screen;
+    screen_sigma = g.screen_sigma;
+    calibration_id = g.calibration_id;
+    if (g.file) calibration_file = g.file->string();
+  }
   // A reprocessing: the measurement whose raw frames (a pmd-dataset/1 in
   // its result directory) the worker loads instead of a capture.
   std::optional<std::int64_t> reprocessed_from;
@@ -144,7 +151,7 @@ std::string kept_frame_name(std::size_t k) {
 
 }  // namespace
 
-Controller::Controller(ControllerConfig config) : config_(std::move(config)), calibrations_(config_.state_dir) {}
+Controller::Controller(ControllerConfig config) : config_(std::move(config)) {}
 
 Expected<std::unique_ptr<Controller>> Controller::create(ControllerConfig config) {
   if (config.state_dir.empty()) return invalid("state_dir", "is required");
@@ -162,27 +169,17 @@ Status Controller::init() {
   PMD_TRY_ASSIGN(store_, Store::open(config_.state_dir, so));
   auto world = hal::sim::world_of(devices_);
   sim_ = world != nullptr;
-  // The active calibration: the one last activated through the API (kept
-  // in the state directory), else the config's file.
-  std::optional<fs::path> source = config_.calibration;
-  PMD_TRY_ASSIGN(const std::optional<std::string> active, calibrations_.active());
-  if (active) {
-    PMD_TRY_ASSIGN(const StoredCalibration stored, calibrations_.get(*active));
-    source = stored.file;
-  }
-  if (source) {
-    if (auto e = load_calibration(*source, source->string())) return e->error;
-  } else if (sim_) {
-    // The simulated tool measures with the simulator's own geometry: the
-    // calibration error is the subject of docs/calibration.md, not of pmdd.
-    const auto scene = world->scene();
-    camera_model_ = scene.camera;
-    screen_model_ = scene.screen;
-    screen_pose_sigma_ = {};
-    calibration_id_ = "sim-truth";
-  } else {
-    return invalid("calibration", "a tool with real hardware needs a calibration file");
-  }
+  ToolOptics optics;
+  optics.max_age_days = config_.calibration_max_age_days;
+  if (devices_.camera) optics.sensor_px = {devices_.camera->info().sensor.width, devices_.camera->info().sensor.height};
+  if (devices_.display) optics.panel_px = {devices_.display->mode().width, devices_.display->mode().height};
+  calibrations_ = std::make_unique<Calibrations>(config_.state_dir, optics);
+  // The simulated tool measures with the simulator's own geometry unless
+  // given a calibration: the calibration error is the subject of
+  // docs/calibration.md, not of pmdd.
+  std::optional<MeasurementGeometry> simulated;
+  if (sim_) simulated = MeasurementGeometry{world->scene().camera, world->scene().screen, {}, kSimTruthCalibrationId, std::nullopt};
+  PMD_TRY(calibrations_->init(config_.calibration, simulated));
   // The built-in recipes of the simulated wafers, stored like any other so
   // that a measurement records a name and version.
   for (double d : {200.0, 300.0}) {
@@ -196,139 +193,23 @@ Status Controller::init() {
   return Status::Ok();
 }
 
-std::optional<FaultError> Controller::check_fits(const CalibrationFile& cal, const std::string& what) const {
-  CalibrationPolicy policy;
-  policy.max_age_days = config_.calibration_max_age_days;
-  if (Status s = check_calibration(cal, what, policy); !s.ok()) return fault(Fault::kCalibrationInvalid, s.error());
-  if (devices_.camera) {
-    const auto sensor = devices_.camera->info().sensor;
-    if (cal.camera.width != sensor.width || cal.camera.height != sensor.height)
-      return fault(Fault::kCalibrationMismatch, invalid(what, "is for a " + std::to_string(cal.camera.width) + " x " + std::to_string(cal.camera.height) +
-                                                                  " camera, this one is " + std::to_string(sensor.width) + " x " +
-                                                                  std::to_string(sensor.height)));
-  }
-  if (devices_.display) {
-    // The fringes are drawn for the panel's mode and decoded in the
-    // calibration's screen pixels: they must be the same panel.
-    const hal::DisplayMode mode = devices_.display->mode();
-    if (cal.screen.width_px != mode.width || cal.screen.height_px != mode.height)
-      return fault(Fault::kCalibrationMismatch, invalid(what, "is for a " + std::to_string(cal.screen.width_px) + " x " +
-                                                                  std::to_string(cal.screen.height_px) + " screen, the display shows " +
-                                                                  std::to_string(mode.width) + " x " + std::to_string(mode.height)));
-  }
-  return std::nullopt;
-}
-
-std::optional<FaultError> Controller::load_calibration(const fs::path& file, const std::string& what) {
-  auto cal = read_calibration_file(file);
-  if (!cal.ok()) return fault(Fault::kCalibrationInvalid, cal.error());
-  if (auto e = check_fits(*cal, what)) return e;
-  auto id = sha256_file(file);
-  if (!id.ok()) return fault(Fault::kCalibrationInvalid, id.error());
-  std::lock_guard lock(mu_);
-  camera_model_ = cal->camera;
-  screen_model_ = cal->screen;
-  screen_pose_sigma_ = {cal->screen_rotation_std_deg, cal->screen_translation_std_mm};
-  calibration_id_ = *id;
-  calibration_file_ = file;
-  return std::nullopt;
-}
-
-std::string Controller::calibration_id() const {
-  std::lock_guard lock(mu_);
-  return calibration_id_;
-}
+std::string Controller::calibration_id() const { return calibrations_->active_id(); }
 
 CalibrationOutcome Controller::upload_calibration(const std::string& bytes, const std::string& label, bool activate) {
-  CalibrationOutcome out;
-  auto doc = jf::parse_json_text(bytes, "calibration");
-  if (!doc.ok()) {
-    out.error = fault(Fault::kCalibrationInvalid, doc.error());
-    return out;
-  }
-  auto cal = calibration_from_json(*doc, "calibration");
-  if (!cal.ok()) {
-    out.error = fault(Fault::kCalibrationInvalid, cal.error());
-    return out;
-  }
-  if (auto e = check_fits(*cal, "calibration")) {
-    out.error = std::move(e);
-    return out;
-  }
-  auto put = calibrations_.put(bytes, label);
-  if (!put.ok()) {
-    out.error = fault(put.error().code == ErrorCode::kNoSpace ? Fault::kDiskFull : Fault::kStoreWriteFailed, put.error());
-    return out;
-  }
-  out.calibration = put->calibration;
-  out.created = put->created;
-  if (activate) {
-    CalibrationOutcome a = activate_calibration(out.calibration.id);
-    if (!a.ok()) out.error = a.error;
-  }
-  return out;
+  return calibrations_->upload(bytes, label, activate, [this] { return activation_refusal(); });
 }
 
 CalibrationOutcome Controller::activate_calibration(const std::string& id) {
-  CalibrationOutcome out;
-  auto stored = calibrations_.get(id);
-  if (!stored.ok()) {
-    out.error = fault(Fault::kCalibrationInvalid, stored.error());
-    return out;
-  }
-  out.calibration = *stored;
-  {
-    std::lock_guard lock(mu_);
-    if (!in_flight_.empty()) {
-      out.error = fault(Fault::kBusy, Error{ErrorCode::kBusy, "state", "a measurement is in flight: activate when it has ended"});
-      return out;
-    }
-  }
-  // Checked again as it is now (age, this camera and panel), then marked
-  // active before it is used, so a restart comes back with it.
-  auto cal = read_calibration_file(stored->file);
-  if (!cal.ok()) {
-    out.error = fault(Fault::kCalibrationInvalid, cal.error());
-    return out;
-  }
-  if (auto e = check_fits(*cal, "calibration " + id)) {
-    out.error = std::move(e);
-    return out;
-  }
-  if (Status s = calibrations_.set_active(id); !s.ok()) {
-    out.error = fault(s.error().code == ErrorCode::kNoSpace ? Fault::kDiskFull : Fault::kStoreWriteFailed, s.error());
-    return out;
-  }
-  std::lock_guard lock(mu_);
-  camera_model_ = cal->camera;
-  screen_model_ = cal->screen;
-  screen_pose_sigma_ = {cal->screen_rotation_std_deg, cal->screen_translation_std_mm};
-  calibration_id_ = id;
-  calibration_file_ = stored->file;
-  return out;
+  return calibrations_->activate(id, [this] { return activation_refusal(); });
 }
 
-Expected<std::vector<StoredCalibration>> Controller::calibrations() const {
-  PMD_TRY_ASSIGN(std::vector<StoredCalibration> out, calibrations_.list());
-  std::string id;
-  std::optional<fs::path> file;
-  {
-    std::lock_guard lock(mu_);
-    id = calibration_id_;
-    file = calibration_file_;
-  }
-  const bool stored = std::any_of(out.begin(), out.end(), [&](const StoredCalibration& c) { return c.id == id; });
-  if (!stored && file) {
-    StoredCalibration c;
-    c.id = id;
-    c.label = file->string();
-    c.file = *file;
-    std::error_code ec;
-    c.bytes = fs::file_size(*file, ec);
-    out.insert(out.begin(), std::move(c));
-  }
-  return out;
+std::optional<FaultError> Controller::activation_refusal() const {
+  std::lock_guard lock(mu_);
+  if (in_flight_.empty()) return std::nullopt;
+  return fault(Fault::kBusy, Error{ErrorCode::kBusy, "state", "a measurement is in flight: activate when it has ended"});
 }
+
+Expected<std::vector<StoredCalibration>> Controller::calibrations() const { return calibrations_->list(); }
 
 Controller::~Controller() {
   shutdown();
@@ -486,13 +367,7 @@ StartOutcome Controller::enqueue_capture(std::unique_ptr<Job> job, bool active_g
       out.error = std::move(why);
       return out;
     }
-    if (active_geometry) {
-      job->camera = camera_model_;  // the active calibration, as of this start
-      job->screen = screen_model_;
-      job->screen_sigma = screen_pose_sigma_;
-      job->calibration_id = calibration_id_;
-      if (calibration_file_) job->calibration_file = calibration_file_->string();
-    }
+    if (active_geometry) job->use(calibrations_->active());  // the active calibration, as of this start
     MeasurementRecord rec;
     rec.wafer_id = req.wafer_id;
     rec.lot = req.lot;
@@ -567,19 +442,12 @@ StartOutcome Controller::verify(const VerifyRequest& req) {
   if (req.calibration_id.empty()) return enqueue_capture(std::move(job), true);
   // Another stored calibration than the active one: its geometry, checked
   // as an activation would check it.
-  auto stored = calibrations_.get(req.calibration_id);
-  if (!stored.ok()) return refuse(Fault::kCalibrationInvalid, stored.error());
-  auto cal = read_calibration_file(stored->file);
-  if (!cal.ok()) return refuse(Fault::kCalibrationInvalid, cal.error());
-  if (auto e = check_fits(*cal, "calibration " + req.calibration_id)) {
-    out.error = std::move(e);
+  auto geometry = calibrations_->stored_geometry(req.calibration_id);
+  if (auto* e = std::get_if<FaultError>(&geometry)) {
+    out.error = std::move(*e);
     return out;
   }
-  job->camera = cal->camera;
-  job->screen = cal->screen;
-  job->screen_sigma = {cal->screen_rotation_std_deg, cal->screen_translation_std_mm};
-  job->calibration_id = req.calibration_id;
-  job->calibration_file = stored->file.string();
+  job->use(std::get<MeasurementGeometry>(geometry));
   return enqueue_capture(std::move(job), false);
 }
 

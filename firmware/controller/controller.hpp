@@ -85,14 +85,6 @@ struct VerifyRequest {
 };
 inline constexpr const char* kReferenceSphereWaferId = "reference-sphere";
 
-// What an upload or activation of a calibration did.
-struct CalibrationOutcome {
-  std::optional<FaultError> error;  // 304 invalid or stale, 305 for another camera or screen, 405 busy
-  StoredCalibration calibration;
-  bool created = false;             // upload: new bytes (false: the same file was stored before)
-  bool ok() const { return !error; }
-};
-
 struct StartOutcome {
   std::int64_t id = 0;
   std::optional<FaultError> error;
@@ -151,7 +143,7 @@ class Controller {
   // The stored calibrations, newest first, and the config's file when it
   // is the active one and was never uploaded.
   Expected<std::vector<StoredCalibration>> calibrations() const;
-  CalibrationStore& calibration_store() { return calibrations_; }
+  CalibrationStore& calibration_store() { return calibrations_->store(); }
   bool simulated() const { return sim_; }
   const ControllerConfig& config() const { return config_; }
   hal::Devices& devices() { return devices_; }
@@ -183,14 +175,12 @@ class Controller {
   void publish_progress(std::int64_t id, double percent, const std::string& step);
   // One warning event of measurement `id` per line (the processing's own, the stress step's).
   void publish_warnings(std::int64_t id, const std::vector<std::string>& warnings);
-  // A calibration pmdd can measure with on these devices, or why not
-  // (304 invalid or stale, 305 another camera or screen).
-  std::optional<FaultError> check_fits(const CalibrationFile& cal, const std::string& what) const;
+  // 405 busy while a measurement is in flight (a calibration activated now would change none of them).
+  std::optional<FaultError> activation_refusal() const;
   // 411 study_invalid naming "study_of", or nothing (StartRequest::study_of).
   std::optional<FaultError> study_refusal(const std::vector<std::int64_t>& ids, const std::string& wafer_id, const std::string& kind,
                                           const std::string& recipe, int recipe_version);
   Status write_study(const Job& job, const MeasurementRecord& fin, const std::filesystem::path& dir);
-  std::optional<FaultError> load_calibration(const std::filesystem::path& file, const std::string& what);
   // Why no new measurement is taken now (mu_ held): pmdd stopping, the
   // tool in error, a wafer being captured, or `processing_full`.
   std::optional<FaultError> refusal_locked(bool processing_full) const;
@@ -203,14 +193,7 @@ class Controller {
   hal::Devices devices_;
   std::unique_ptr<Store> store_;
   EventBus bus_;
-  CalibrationStore calibrations_;
-  // The active calibration's geometry and id: written under mu_ (an
-  // activation), read under it by start().
-  CameraModel camera_model_;
-  ScreenModel screen_model_;
-  ScreenPoseSigma screen_pose_sigma_;  // the active calibration's (zero for the simulator's geometry)
-  std::string calibration_id_;
-  std::optional<std::filesystem::path> calibration_file_;
+  std::unique_ptr<Calibrations> calibrations_;  // made in init(), once the devices say what a calibration must fit
   bool sim_ = false;
 
   mutable std::mutex mu_;
