@@ -45,6 +45,7 @@ struct QualityReport;
 namespace pmd::controller {
 
 struct ResultToStore;  // controller/processing.hpp
+struct Job;            // controller/job.hpp
 
 struct StartRequest {
   std::string wafer_id, lot;
@@ -151,21 +152,12 @@ class Controller {
   void shutdown();
 
  private:
-  struct Job;
   explicit Controller(ControllerConfig config);
   Status init();
   void sequencer_loop();
   void worker_loop();
   void run_capture(Job& job);
   void run_processing(Job& job);
-  // The steps of run_processing (docs/architecture.md, "The walk of one
-  // measurement"): the maps, the summary's blocks, a sphere's verdict, the
-  // result's files, the result announced.
-  std::variant<MeasurementResult, FaultError> compute_maps(Job& job, const ProcessOptions& o);
-  nlohmann::json summary_extra(const Job& job, const ProcessOptions& o, const QualityReport& quality) const;
-  std::optional<FaultError> verify_sphere(const Job& job, const ProcessOptions& o, const MeasurementResult& m, ResultToStore& out) const;
-  Status write_result(const Job& job, const ProcessOptions& o, const MeasurementResult& m, const ResultToStore& out,
-                      const MeasurementRecord& fin, const std::filesystem::path& dir);
   void publish_result(Job& job);
   void fail(Job& job, FaultError error);          // a processing failure: the hardware is not touched
   void fail_capture(Job& job, FaultError error);  // the hardware made safe first
@@ -180,7 +172,6 @@ class Controller {
   // 411 study_invalid naming "study_of", or nothing (StartRequest::study_of).
   std::optional<FaultError> study_refusal(const std::vector<std::int64_t>& ids, const std::string& wafer_id, const std::string& kind,
                                           const std::string& recipe, int recipe_version);
-  Status write_study(const Job& job, const MeasurementRecord& fin, const std::filesystem::path& dir);
   // Why no new measurement is taken now (mu_ held): pmdd stopping, the
   // tool in error, a wafer being captured, or `processing_full`.
   std::optional<FaultError> refusal_locked(bool processing_full) const;

@@ -1,0 +1,88 @@
+// A measurement as the controller carries it from admission through the
+// capture to the processing: what was asked, the recipe, the geometry, the
+// capture and its decode, the kept frames' spool. One owner at a time: the
+// sequencer's queue, then the worker's.
+#pragma once
+
+#include <cstdint>
+#include <cstdio>
+#include <filesystem>
+#include <memory>
+#include <optional>
+#include <string>
+#include <system_error>
+#include <vector>
+
+#include "controller/calibrations.hpp"
+#include "controller/controller.hpp"
+#include "controller/decode_feed.hpp"
+#include "controller/recipe.hpp"
+#include "controller/sequencer.hpp"
+#include "controller/sim_wafer.hpp"
+#include "dataset/dataset.hpp"
+#include "metrology/analysis/verification.hpp"
+#include "pipeline/measure.hpp"
+
+namespace pmd::controller {
+
+// A kept frame's file name in the spool and under the result's frames/.
+inline std::string kept_frame_name(std::size_t k) {
+  char name[32];
+  std::snprintf(name, sizeof name, "frame_%03zu.png", k);
+  return name;
+}
+
+struct Job {
+  std::int64_t id = 0;
+  StartRequest request;
+  MeasurementKind kind = MeasurementKind::kSingle;
+  Recipe recipe;
+  int recipe_version = 0;
+  std::optional<SimWafer> sim_wafer;
+  // A verification (Controller::verify): the sphere and its tolerances, and
+  // the calibration file judged ("" for the simulator's own geometry).
+  std::optional<SimSphere> sphere;
+  SphereTolerance tolerance;
+  std::string calibration_file;
+  std::optional<std::int64_t> pre_id;
+  // A repeatability study's earlier members (StartRequest::study_of).
+  std::vector<std::int64_t> study_of;
+  // The geometry the frames are processed with: the controller's for a
+  // capture, the stored frames' own for a reprocessing.
+  CameraModel camera;
+  ScreenModel screen;
+  ScreenPoseSigma screen_sigma;  // the calibration's, for the correlated uncertainty term
+  std::string calibration_id;
+  // Takes a calibration's geometry (or the simulator's) for this job.
+  void use(const MeasurementGeometry& g) {
+    camera = g.camera;
+    screen = g.screen;
+    screen_sigma = g.screen_sigma;
+    calibration_id = g.calibration_id;
+    if (g.file) calibration_file = g.file->string();
+  }
+  // A reprocessing: the measurement whose raw frames (a pmd-dataset/1 in
+  // its result directory) the worker loads instead of a capture.
+  std::optional<std::int64_t> reprocessed_from;
+  std::optional<Dataset> frames_dataset;
+  std::filesystem::path frames_dir;
+  Capture capture;
+  // The frames' decode during the capture.
+  std::unique_ptr<DecodeFeed> decode;
+  // Kept raw frames, written there as they come (Store::spool_dir) and
+  // linked into the result; removed with the job, whatever its end.
+  struct Spool {
+    std::filesystem::path dir;
+    // Before the record is final (a waiter then finds no spool); the
+    // destructor is the backstop.
+    void remove() {
+      std::error_code ec;
+      if (!dir.empty()) std::filesystem::remove_all(dir, ec);
+      dir.clear();
+    }
+    ~Spool() { remove(); }
+  } spool;
+  IntegrationCache* cache = nullptr;
+};
+
+}  // namespace pmd::controller
