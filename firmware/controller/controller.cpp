@@ -4,6 +4,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include "controller/admission.hpp"
 #include "controller/decode_feed.hpp"
 #include "controller/job.hpp"
 #include "controller/process_job.hpp"
@@ -27,32 +28,12 @@ using Clock = std::chrono::steady_clock;
 using namespace std::chrono_literals;
 namespace fs = std::filesystem;
 
-std::int64_t unix_ms() {
-  return std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
-}
-
 Event state_event(State s, std::int64_t id = 0) {
   Event e;
   e.type = Event::Type::kState;
   e.state = s;
   e.measurement_id = id;
   return e;
-}
-
-struct LoadedRecipe {
-  Recipe recipe;
-  int version = 0;
-};
-
-// A stored recipe version (unset: the latest), parsed and validated.
-std::variant<LoadedRecipe, FaultError> load_recipe(Store& store, const std::string& name, std::optional<int> version) {
-  auto stored = store.get_recipe(name, version);
-  if (!stored.ok()) return fault(stored.error().code == ErrorCode::kNotFound ? Fault::kRecipeNotFound : Fault::kStoreCorrupt, stored.error());
-  auto doc = jf::parse_json_text(stored->json_text, "recipe " + name);
-  if (!doc.ok()) return fault(Fault::kRecipeInvalid, doc.error());
-  auto recipe = recipe_from_json(*doc);
-  if (!recipe.ok()) return fault(Fault::kRecipeInvalid, recipe.error());
-  return LoadedRecipe{std::move(*recipe), stored->version};
 }
 
 }  // namespace
@@ -194,97 +175,27 @@ std::optional<FaultError> Controller::refusal_locked(bool processing_full) const
 }
 
 StartOutcome Controller::start(const StartRequest& req) {
-  StartOutcome out;
-  auto refuse = [&](Fault f, Error e) {
-    out.error = fault(f, std::move(e));
-    return out;
-  };
-  if (Status st = validate_wafer_id(req.wafer_id); !st.ok()) return refuse(Fault::kWaferIdInvalid, st.error());
-  if (Status st = validate_lot(req.lot); !st.ok()) return refuse(Fault::kLotOrSlotInvalid, st.error());
-  if (Status st = validate_slot(req.slot); !st.ok()) return refuse(Fault::kLotOrSlotInvalid, st.error());
-  auto job = std::make_unique<Job>();
-  job->request = req;
-  job->sim_wafer = parse_sim_wafer_id(req.wafer_id);
-  std::string name = req.recipe;
-  if (name.empty()) {
-    if (!job->sim_wafer) return refuse(Fault::kRecipeNotFound, invalid("recipe", "no recipe given"));
-    name = default_sim_recipe(job->sim_wafer->diameter_mm).name;
-  }
-  auto loaded = load_recipe(*store_, name, req.recipe_version);
-  if (auto* e = std::get_if<FaultError>(&loaded)) {
-    out.error = std::move(*e);
-    return out;
-  }
-  job->recipe = std::move(std::get<LoadedRecipe>(loaded).recipe);
-  job->recipe_version = std::get<LoadedRecipe>(loaded).version;
-  job->kind = req.kind.value_or(job->recipe.kind);
-  if (job->kind == MeasurementKind::kPost) {
-    auto pre = store_->latest_pre(req.wafer_id);
-    if (!pre.ok()) return refuse(Fault::kStoreCorrupt, pre.error());
-    if (!*pre) return refuse(Fault::kNoPreMeasurement, invalid("wafer_id", "no pre measurement of \"" + req.wafer_id + "\" is stored"));
-    job->pre_id = (*pre)->id;
-    // Refused before the capture, not after it; the worker checks again
-    // with the pre as it reads it.
-    auto summary = jf::read_json_file(store_->result_dir(*job->pre_id) / "summary.json");
-    if (!summary.ok()) return refuse(Fault::kNoPreMeasurement, summary.error());
-    if (auto e = pre_pairing_refusal(*summary, *job->pre_id, job->recipe)) {
-      out.error = std::move(*e);
-      return out;
-    }
-  }
-  if (!req.study_of.empty()) {
-    if (auto e = study_refusal(req.study_of, req.wafer_id, to_string(job->kind), job->recipe.name, job->recipe_version)) {
-      out.error = std::move(*e);
-      return out;
-    }
-    job->study_of = req.study_of;
-  }
-  return enqueue_capture(std::move(job), true);
+  JobOrFault job = start_job(*store_, req);
+  if (auto* e = std::get_if<FaultError>(&job)) return StartOutcome{0, std::move(*e)};
+  return enqueue_capture(std::get<std::unique_ptr<Job>>(std::move(job)));
 }
 
-std::optional<FaultError> Controller::study_refusal(const std::vector<std::int64_t>& ids, const std::string& wafer_id,
-                                                    const std::string& kind, const std::string& recipe, int recipe_version) {
-  auto refuse = [](const std::string& reason) { return fault(Fault::kStudyInvalid, invalid("study_of", reason)); };
-  const int count = static_cast<int>(ids.size()) + 1;
-  if (count < kMinStudyCount || count > kMaxStudyCount)
-    return refuse("a study has " + std::to_string(kMinStudyCount) + " .. " + std::to_string(kMaxStudyCount) + " members, this one " +
-                  std::to_string(count));
-  std::set<std::int64_t> seen;
-  for (std::int64_t id : ids) {
-    if (!seen.insert(id).second) return refuse("measurement " + std::to_string(id) + " is named twice");
-    auto rec = store_->get(id);
-    if (!rec.ok()) return refuse("measurement " + std::to_string(id) + ": " + rec.error().message());
-    if (rec->state != "done") return refuse("measurement " + std::to_string(id) + " is " + rec->state + ", not done");
-    // One recipe version: the same grid, resolution and analysis for every member.
-    if (rec->wafer_id != wafer_id || rec->kind != kind || rec->recipe_name != recipe || rec->recipe_version != recipe_version)
-      return refuse("measurement " + std::to_string(id) + " is a " + rec->kind + " of wafer '" + rec->wafer_id + "' with recipe '" +
-                    rec->recipe_name + "' v" + std::to_string(rec->recipe_version) + ", not a " + kind + " of '" + wafer_id + "' with '" +
-                    recipe + "' v" + std::to_string(recipe_version));
-  }
-  return std::nullopt;
+StartOutcome Controller::verify(const VerifyRequest& req) {
+  JobOrFault job = verify_job(*store_, *calibrations_, req);
+  if (auto* e = std::get_if<FaultError>(&job)) return StartOutcome{0, std::move(*e)};
+  return enqueue_capture(std::get<std::unique_ptr<Job>>(std::move(job)));
 }
 
-StartOutcome Controller::enqueue_capture(std::unique_ptr<Job> job, bool active_geometry) {
+StartOutcome Controller::enqueue_capture(std::unique_ptr<Job> job) {
   StartOutcome out;
-  const StartRequest& req = job->request;
   {
     std::lock_guard lock(mu_);
     if (auto why = refusal_locked(!process_queue_.empty() || (processing_busy_ && !config_.overlap))) {
       out.error = std::move(why);
       return out;
     }
-    if (active_geometry) job->use(calibrations_->active());  // the active calibration, as of this start
-    MeasurementRecord rec;
-    rec.wafer_id = req.wafer_id;
-    rec.lot = req.lot;
-    rec.slot = req.slot;
-    rec.kind = to_string(job->kind);
-    rec.recipe_name = job->recipe.name;
-    rec.recipe_version = job->recipe_version;
-    rec.calibration_id = job->calibration_id;
-    rec.started_unix_ms = unix_ms();
-    rec.pre_id = job->pre_id;
-    auto id = store_->begin_measurement(rec);
+    if (job->calibration_id.empty()) job->use(calibrations_->active());  // the active calibration, as of this start
+    auto id = store_->begin_measurement(begin_record(*job));
     if (!id.ok()) {
       out.error = fault(Fault::kStoreWriteFailed, id.error());
       return out;
@@ -301,104 +212,11 @@ StartOutcome Controller::enqueue_capture(std::unique_ptr<Job> job, bool active_g
   return out;
 }
 
-StartOutcome Controller::verify(const VerifyRequest& req) {
-  StartOutcome out;
-  auto refuse = [&](Fault f, Error e) {
-    out.error = fault(f, std::move(e));
-    return out;
-  };
-  // The request first: nothing is touched for a sphere out of range.
-  if (Status s = validate_sphere_reference(req.radius_mm, req.tolerance); !s) {
-    Error e = s.error();
-    if (e.field == "nominal_radius_mm") e.field = "radius_mm";
-    return refuse(Fault::kReferenceInvalid, e);
-  }
-  if (!std::isfinite(req.aperture_mm) || req.aperture_mm < 25 || req.aperture_mm > limits::kMaxDiameterMm)
-    return refuse(Fault::kReferenceInvalid, invalid("aperture_mm", "must be 25 .. " + std::to_string(static_cast<int>(limits::kMaxDiameterMm)) + " mm"));
-  if (std::abs(req.radius_mm) <= req.aperture_mm / 2)
-    return refuse(Fault::kReferenceInvalid, invalid("radius_mm", "|radius| must exceed half the aperture (a sphere of that aperture)"));
-  if (!std::isfinite(req.nominal_z_mm) || std::abs(req.nominal_z_mm) > 100)
-    return refuse(Fault::kReferenceInvalid, invalid("nominal_z_mm", "must be within 100 mm of the support plane"));
-  if (!std::isfinite(req.grid_mm) || req.grid_mm < 0)
-    return refuse(Fault::kReferenceInvalid, invalid("grid_mm", "must be >= 0 (0: the recipe's)"));
-  if (!std::isfinite(req.edge_exclusion_mm) || req.edge_exclusion_mm < 0 || req.edge_exclusion_mm > req.aperture_mm / 4)
-    return refuse(Fault::kReferenceInvalid, invalid("edge_exclusion_mm", "must be 0 .. a quarter of the aperture (0: the recipe's)"));
-  auto job = std::make_unique<Job>();
-  job->request.wafer_id = kReferenceSphereWaferId;
-  job->sphere = SimSphere{req.radius_mm, req.aperture_mm, req.nominal_z_mm};
-  job->tolerance = req.tolerance;
-  job->kind = MeasurementKind::kSingle;
-  auto loaded = load_recipe(*store_, req.recipe.empty() ? default_sim_recipe(300).name : req.recipe, std::nullopt);
-  if (auto* e = std::get_if<FaultError>(&loaded)) {
-    out.error = std::move(*e);
-    return out;
-  }
-  // The recipe's fringes and camera settings, the sphere's geometry; no
-  // wafer limits (the verdict is the judgement) and no stress.
-  job->recipe = std::move(std::get<LoadedRecipe>(loaded).recipe);
-  job->recipe_version = std::get<LoadedRecipe>(loaded).version;
-  Recipe& r = job->recipe;
-  r.wafer_diameter_mm = req.aperture_mm;
-  if (req.grid_mm > 0) r.grid_mm = req.grid_mm;
-  if (req.edge_exclusion_mm > 0) r.edge_exclusion_mm = req.edge_exclusion_mm;
-  r.edge_exclusion_mm = std::min(r.edge_exclusion_mm, r.wafer_diameter_mm / 4);
-  r.kind = MeasurementKind::kSingle;
-  r.stress_mpa = r.bow_um = r.warp_um = Limit{};
-  if (Status s = validate(r, "reference"); !s) return refuse(Fault::kReferenceInvalid, s.error());
-  if (req.calibration_id.empty()) return enqueue_capture(std::move(job), true);
-  // Another stored calibration than the active one: its geometry, checked
-  // as an activation would check it.
-  auto geometry = calibrations_->stored_geometry(req.calibration_id);
-  if (auto* e = std::get_if<FaultError>(&geometry)) {
-    out.error = std::move(*e);
-    return out;
-  }
-  job->use(std::get<MeasurementGeometry>(geometry));
-  return enqueue_capture(std::move(job), false);
-}
-
 StartOutcome Controller::reprocess(const ReprocessRequest& req) {
   StartOutcome out;
-  auto refuse = [&](Fault f, Error e) {
-    out.error = fault(f, std::move(e));
-    return out;
-  };
-  const std::string what = "measurement " + std::to_string(req.id);
-  auto src = store_->get(req.id);
-  if (!src.ok()) return refuse(src.error().code == ErrorCode::kNotFound ? Fault::kMeasurementNotFound : Fault::kStoreCorrupt, src.error());
-  if (src->state != "done") return refuse(Fault::kNoRawFrames, invalid("id", what + " is " + src->state + ": only a done measurement can be reprocessed"));
-  auto job = std::make_unique<Job>();
-  job->frames_dir = store_->result_dir(req.id);
-  std::error_code ec;
-  if (!fs::exists(job->frames_dir / "dataset.json", ec))
-    return refuse(Fault::kNoRawFrames, invalid("id", what + " kept no raw frames (its recipe's keep_raw_frames was false)"));
-  auto ds = read_dataset(job->frames_dir);
-  if (!ds.ok()) return refuse(Fault::kStoreCorrupt, ds.error());
-  auto loaded = load_recipe(*store_, req.recipe.empty() ? src->recipe_name : req.recipe, req.recipe_version);
-  if (auto* e = std::get_if<FaultError>(&loaded)) {
-    out.error = std::move(*e);
-    return out;
-  }
-  auto kind = parse_kind(src->kind, "kind");
-  if (!kind.ok()) return refuse(Fault::kStoreCorrupt, kind.error());
-  job->recipe = std::move(std::get<LoadedRecipe>(loaded).recipe);
-  job->recipe_version = std::get<LoadedRecipe>(loaded).version;
-  job->kind = *kind;
-  job->request.wafer_id = src->wafer_id;
-  job->request.lot = src->lot;
-  job->request.slot = src->slot;
-  job->pre_id = src->pre_id;
-  job->camera = ds->camera;
-  job->screen = ds->screen;
-  job->calibration_id = src->calibration_id;
-  job->reprocessed_from = req.id;
-  job->frames_dataset = std::move(*ds);
-  if (job->pre_id) {
-    auto pre = store_->get(*job->pre_id);
-    if (!pre.ok() || pre->state != "done")
-      return refuse(Fault::kNoPreMeasurement, invalid("id", what + " is a post of pre " + std::to_string(*job->pre_id) + ", which is " +
-                                                                (pre.ok() ? pre->state : std::string("missing")) + ": its stress cannot be computed again"));
-  }
+  JobOrFault admitted = reprocess_job(*store_, req);
+  if (auto* e = std::get_if<FaultError>(&admitted)) return StartOutcome{0, std::move(*e)};
+  auto job = std::get<std::unique_ptr<Job>>(std::move(admitted));
   {
     std::lock_guard lock(mu_);
     // It takes the worker's one queue place, so it is refused while a wafer
@@ -407,18 +225,7 @@ StartOutcome Controller::reprocess(const ReprocessRequest& req) {
       out.error = std::move(why);
       return out;
     }
-    MeasurementRecord rec;
-    rec.wafer_id = src->wafer_id;
-    rec.lot = src->lot;
-    rec.slot = src->slot;
-    rec.kind = src->kind;
-    rec.recipe_name = job->recipe.name;
-    rec.recipe_version = job->recipe_version;
-    rec.calibration_id = src->calibration_id;
-    rec.started_unix_ms = unix_ms();
-    rec.pre_id = src->pre_id;
-    rec.reprocessed_from = req.id;
-    auto id = store_->begin_measurement(rec);
+    auto id = store_->begin_measurement(begin_record(*job));
     if (!id.ok()) {
       out.error = fault(Fault::kStoreWriteFailed, id.error());
       return out;

@@ -169,16 +169,13 @@ class Controller {
   void publish_warnings(std::int64_t id, const std::vector<std::string>& warnings);
   // 405 busy while a measurement is in flight (a calibration activated now would change none of them).
   std::optional<FaultError> activation_refusal() const;
-  // 411 study_invalid naming "study_of", or nothing (StartRequest::study_of).
-  std::optional<FaultError> study_refusal(const std::vector<std::int64_t>& ids, const std::string& wafer_id, const std::string& kind,
-                                          const std::string& recipe, int recipe_version);
   // Why no new measurement is taken now (mu_ held): pmdd stopping, the
   // tool in error, a wafer being captured, or `processing_full`.
   std::optional<FaultError> refusal_locked(bool processing_full) const;
   // Takes the sequencer's queue place for a new capture and records the
-  // measurement (start, verify); `active_geometry` takes the camera,
-  // screen and calibration id of the active calibration under the lock.
-  StartOutcome enqueue_capture(std::unique_ptr<Job> job, bool active_geometry);
+  // measurement (start, verify); a job without a geometry takes the
+  // active calibration's.
+  StartOutcome enqueue_capture(std::unique_ptr<Job> job);
 
   ControllerConfig config_;
   hal::Devices devices_;
