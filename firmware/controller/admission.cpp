@@ -6,7 +6,6 @@
 #include <system_error>
 
 #include "controller/processing.hpp"
-#include "controller/sim_wafer.hpp"
 #include "dataset/dataset.hpp"
 #include "json/json_fields.hpp"
 #include "metrology/core/limits.hpp"
@@ -35,18 +34,18 @@ std::variant<LoadedRecipe, FaultError> load_recipe(Store& store, const std::stri
 
 }  // namespace
 
-JobOrFault start_job(Store& store, const StartRequest& req) {
+JobOrFault start_job(Store& store, const hal::Simulation* simulation, const StartRequest& req) {
   auto refuse = [](Fault f, Error e) -> JobOrFault { return fault(f, std::move(e)); };
   if (Status st = validate_wafer_id(req.wafer_id); !st.ok()) return refuse(Fault::kWaferIdInvalid, st.error());
   if (Status st = validate_lot(req.lot); !st.ok()) return refuse(Fault::kLotOrSlotInvalid, st.error());
   if (Status st = validate_slot(req.slot); !st.ok()) return refuse(Fault::kLotOrSlotInvalid, st.error());
   auto job = std::make_unique<Job>();
   job->request = req;
-  job->sim_wafer = parse_sim_wafer_id(req.wafer_id);
   std::string name = req.recipe;
   if (name.empty()) {
-    if (!job->sim_wafer) return refuse(Fault::kRecipeNotFound, invalid("recipe", "no recipe given"));
-    name = default_sim_recipe(job->sim_wafer->diameter_mm).name;
+    const auto diameter = simulation != nullptr ? simulation->wafer_diameter_mm(req.wafer_id) : std::nullopt;
+    if (!diameter) return refuse(Fault::kRecipeNotFound, invalid("recipe", "no recipe given"));
+    name = default_sim_recipe(*diameter).name;
   }
   auto loaded = load_recipe(store, name, req.recipe_version);
   if (auto* e = std::get_if<FaultError>(&loaded)) {
@@ -119,7 +118,7 @@ JobOrFault verify_job(Store& store, const Calibrations& calibrations, const Veri
     return refuse(Fault::kReferenceInvalid, invalid("edge_exclusion_mm", "must be 0 .. a quarter of the aperture (0: the recipe's)"));
   auto job = std::make_unique<Job>();
   job->request.wafer_id = kReferenceSphereWaferId;
-  job->sphere = SimSphere{req.radius_mm, req.aperture_mm, req.nominal_z_mm};
+  job->sphere = hal::ReferenceSphere{req.radius_mm, req.aperture_mm, req.nominal_z_mm};
   job->tolerance = req.tolerance;
   job->kind = MeasurementKind::kSingle;
   auto loaded = load_recipe(store, req.recipe.empty() ? default_sim_recipe(300).name : req.recipe, std::nullopt);

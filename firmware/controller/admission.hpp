@@ -23,9 +23,10 @@ namespace pmd::controller {
 
 using JobOrFault = std::variant<std::unique_ptr<Job>, FaultError>;
 
-// A wafer's measurement: the recipe named (a sim wafer's built-in one when
-// none is), a post paired with the wafer's latest pre.
-JobOrFault start_job(Store& store, const StartRequest& req);
+// A wafer's measurement: the recipe named (on a simulated tool, a sim
+// wafer's built-in one when none is), a post paired with the wafer's
+// latest pre.
+JobOrFault start_job(Store& store, const hal::Simulation* simulation, const StartRequest& req);
 // A reference sphere's measurement; the geometry is set when the request
 // names another calibration than the active one (else calibration_id is
 // empty: the controller takes the active one as it queues the job).

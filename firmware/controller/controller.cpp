@@ -10,12 +10,9 @@
 #include "controller/process_job.hpp"
 #include "controller/processing.hpp"
 #include "controller/sequencer.hpp"
-#include "controller/sim_wafer.hpp"
 #include "dataset/dataset.hpp"
 #include "dataset/images.hpp"
 #include "hal/config.hpp"
-#include "hal/sim/backend.hpp"
-#include "hal/sim/world.hpp"
 #include "json/json_fields.hpp"
 #include "metrology/core/limits.hpp"
 #include "pipeline/measure.hpp"
@@ -54,8 +51,7 @@ Status Controller::init() {
   so.quota_bytes = config_.quota_bytes;
   so.interrupted_error_code = code(Fault::kInterrupted);
   PMD_TRY_ASSIGN(store_, Store::open(config_.state_dir, so));
-  auto world = hal::sim::world_of(devices_);
-  sim_ = world != nullptr;
+  sim_ = devices_.simulation != nullptr;
   ToolOptics optics;
   optics.max_age_days = config_.calibration_max_age_days;
   if (devices_.camera) optics.sensor_px = {devices_.camera->info().sensor.width, devices_.camera->info().sensor.height};
@@ -65,7 +61,7 @@ Status Controller::init() {
   // given a calibration: the calibration error is the subject of
   // docs/calibration.md, not of pmdd.
   std::optional<MeasurementGeometry> simulated;
-  if (sim_) simulated = MeasurementGeometry{world->scene().camera, world->scene().screen, {}, kSimTruthCalibrationId, std::nullopt};
+  if (sim_) simulated = MeasurementGeometry{devices_.simulation->camera(), devices_.simulation->screen(), {}, kSimTruthCalibrationId, std::nullopt};
   PMD_TRY(calibrations_->init(config_.calibration, simulated));
   // The built-in recipes of the simulated wafers, stored like any other so
   // that a measurement records a name and version.
@@ -175,7 +171,7 @@ std::optional<FaultError> Controller::refusal_locked(bool processing_full) const
 }
 
 StartOutcome Controller::start(const StartRequest& req) {
-  JobOrFault job = start_job(*store_, req);
+  JobOrFault job = start_job(*store_, devices_.simulation.get(), req);
   if (auto* e = std::get_if<FaultError>(&job)) return StartOutcome{0, std::move(*e)};
   return enqueue_capture(std::get<std::unique_ptr<Job>>(std::move(job)));
 }
@@ -367,15 +363,12 @@ void Controller::sequencer_loop() {
 void Controller::run_capture(Job& job) {
   set_state(State::kLoading, job.id);
   publish_progress(job.id, 0, "loading");
-  auto world = hal::sim::world_of(devices_);
-  if (world && job.sphere) {
-    auto scene = sim_sphere_scene(*job.sphere, world->scene());
-    if (!scene.ok()) return fail_capture(job, fault(Fault::kInternal, scene.error()));
-    if (Status s = world->place_wafer(*scene); !s.ok()) return fail_capture(job, fault(Fault::kInternal, s.error()));
-  } else if (world && job.sim_wafer) {
-    auto scene = sim_wafer_scene(*job.sim_wafer, job.kind, world->scene(), static_cast<std::uint64_t>(job.id));
-    if (!scene.ok()) return fail_capture(job, fault(Fault::kInternal, scene.error()));
-    if (Status s = world->place_wafer(*scene); !s.ok()) return fail_capture(job, fault(Fault::kInternal, s.error()));
+  if (devices_.simulation) {
+    const hal::SampleStage stage = job.kind == MeasurementKind::kPre    ? hal::SampleStage::kPre
+                                   : job.kind == MeasurementKind::kPost ? hal::SampleStage::kPost
+                                                                        : hal::SampleStage::kSingle;
+    const hal::Sample sample{job.request.wafer_id, stage, static_cast<std::uint64_t>(job.id), job.sphere};
+    if (Status s = devices_.simulation->place(sample); !s.ok()) return fail_capture(job, fault(Fault::kInternal, s.error()));
   }
   // The recipe's exposure and gain over the config's camera settings.
   int camera_buffers = hal::CameraSettings{}.buffers;

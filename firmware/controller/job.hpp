@@ -18,8 +18,8 @@
 #include "controller/decode_feed.hpp"
 #include "controller/recipe.hpp"
 #include "controller/sequencer.hpp"
-#include "controller/sim_wafer.hpp"
 #include "dataset/dataset.hpp"
+#include "hal/sample.hpp"
 #include "metrology/analysis/verification.hpp"
 #include "pipeline/measure.hpp"
 
@@ -38,10 +38,9 @@ struct Job {
   MeasurementKind kind = MeasurementKind::kSingle;
   Recipe recipe;
   int recipe_version = 0;
-  std::optional<SimWafer> sim_wafer;
   // A verification (Controller::verify): the sphere and its tolerances, and
   // the calibration file judged ("" for the simulator's own geometry).
-  std::optional<SimSphere> sphere;
+  std::optional<hal::ReferenceSphere> sphere;
   SphereTolerance tolerance;
   std::string calibration_file;
   std::optional<std::int64_t> pre_id;

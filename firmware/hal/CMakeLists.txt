@@ -6,8 +6,8 @@ target_include_directories(pmd_hal_core PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURC
 target_link_libraries(pmd_hal_core PUBLIC pmd_core pmd_json nlohmann_json::nlohmann_json Threads::Threads)
 pmd_warnings(pmd_hal_core)
 
-add_library(pmd_hal_sim STATIC sim/world.cpp sim/devices.cpp)
-target_link_libraries(pmd_hal_sim PUBLIC pmd_hal_core pmd_sim)
+add_library(pmd_hal_sim STATIC sim/world.cpp sim/devices.cpp sim/sim_wafer.cpp)
+target_link_libraries(pmd_hal_sim PUBLIC pmd_hal_core pmd_sim pmd_analysis)
 pmd_warnings(pmd_hal_sim)
 
 add_library(pmd_hal_camera_software STATIC camera_software/trigger.cpp)

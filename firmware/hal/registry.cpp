@@ -67,6 +67,7 @@ Devices::~Devices() {
   camera.reset();
   if (display) (void)display->restore();
   display.reset();
+  simulation.reset();
   shared.clear();
 }
 
@@ -91,6 +92,7 @@ Expected<Devices> open_devices(const nlohmann::json& config, const std::string& 
   ctx.set_camera(d.camera.get());
   PMD_TRY_ASSIGN(d.trigger, open_one(config, path, "trigger", backends.triggers, ctx));
   PMD_TRY_ASSIGN(d.stage, open_one(config, path, "stage", backends.stages, ctx));
+  d.simulation = ctx.simulation();
   d.shared = ctx.take_shared();
   return d;
 }

@@ -24,6 +24,7 @@
 
 #include "hal/camera.hpp"
 #include "hal/display.hpp"
+#include "hal/sample.hpp"
 #include "hal/stage_io.hpp"
 #include "hal/trigger.hpp"
 #include "metrology/core/status.hpp"
@@ -40,6 +41,9 @@ class OpenContext {
   const std::string& root_path() const { return root_path_; }
   Camera* camera() const { return camera_; }  // null until the camera is open (it opens before the trigger)
   void set_camera(Camera* camera) { camera_ = camera; }
+  // Set by the backends of a simulated tool (Devices::simulation).
+  const std::shared_ptr<Simulation>& simulation() const { return simulation_; }
+  void set_simulation(std::shared_ptr<Simulation> s) { simulation_ = std::move(s); }
 
   // State shared by one family of backends, made by `make` on first use.
   template <class T, class Make>
@@ -58,6 +62,7 @@ class OpenContext {
   const nlohmann::json& root_;
   std::string root_path_;
   Camera* camera_ = nullptr;
+  std::shared_ptr<Simulation> simulation_;
   std::map<std::string, std::shared_ptr<void>> shared_;
 };
 
@@ -79,6 +84,9 @@ std::vector<std::string> backend_names(DeviceKind kind);
 // its safe state; the shared state outlives them all.
 struct Devices {
   std::map<std::string, std::shared_ptr<void>> shared;  // by family ("sim")
+  // The simulated tool's samples and optics; null on a tool whose devices
+  // are not simulated.
+  std::shared_ptr<Simulation> simulation;
   std::unique_ptr<Display> display;
   std::unique_ptr<Camera> camera;
   std::unique_ptr<Trigger> trigger;

@@ -22,7 +22,7 @@ import pmd
 from fakes import BreakFirstStreams
 from pmd.v1 import common_pb2, measurements_pb2, tool_pb2
 
-WAFER = "sim-300-200"          # 300 mm, 200 MPa film (firmware/controller/sim_wafer.hpp)
+WAFER = "sim-300-200"          # 300 mm, 200 MPa film (firmware/hal/sim/sim_wafer.hpp)
 MEASURE_TIMEOUT_S = 600        # ~10-20 s each on an idle machine; CI machines are shared
 START_TIMEOUT_S = 60
 

@@ -11,6 +11,7 @@
 
 #include "hal/config.hpp"
 #include "hal/sim/backend.hpp"
+#include "hal/sim/sim_wafer.hpp"
 #include "hal/sim/world.hpp"
 #include "json/json_fields.hpp"
 
@@ -21,10 +22,39 @@ using Clock = std::chrono::steady_clock;
 
 std::chrono::nanoseconds monotonic_now() { return std::chrono::duration_cast<std::chrono::nanoseconds>(Clock::now().time_since_epoch()); }
 
+// The simulated tool's samples, placed in its world by their ids.
+class WorldSimulation final : public Simulation {
+ public:
+  explicit WorldSimulation(std::shared_ptr<World> world) : world_(std::move(world)) {}
+
+  Status place(const Sample& sample) override {
+    std::optional<pmd::sim::Scene> scene;
+    if (sample.sphere) {
+      PMD_TRY_ASSIGN(scene, sim_sphere_scene(*sample.sphere, world_->scene()));
+    } else if (const auto wafer = parse_sim_wafer_id(sample.wafer_id)) {
+      PMD_TRY_ASSIGN(scene, sim_wafer_scene(*wafer, sample.stage, world_->scene(), sample.measurement_id));
+    } else {
+      return Status::Ok();
+    }
+    return world_->place_wafer(*scene);
+  }
+  std::optional<double> wafer_diameter_mm(const std::string& wafer_id) const override {
+    const auto wafer = parse_sim_wafer_id(wafer_id);
+    return wafer ? std::optional<double>(wafer->diameter_mm) : std::nullopt;
+  }
+  CameraModel camera() const override { return world_->scene().camera; }
+  ScreenModel screen() const override { return world_->scene().screen; }
+
+ private:
+  std::shared_ptr<World> world_;
+};
+
 Expected<std::shared_ptr<World>> world_of(OpenContext& ctx) {
-  return ctx.shared<World>("sim", [&]() {
+  PMD_TRY_ASSIGN(auto world, ctx.shared<World>("sim", [&]() {
     return World::from_config(jf::optional_member(ctx.root(), "sim"), jf::join(ctx.root_path(), "sim"));
-  });
+  }));
+  if (!ctx.simulation()) ctx.set_simulation(std::make_shared<WorldSimulation>(world));
+  return world;
 }
 
 // ---------------------------------------------------------------- display

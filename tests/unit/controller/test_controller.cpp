@@ -23,7 +23,7 @@
 #include "metrology/analysis/maps.hpp"
 #include "calibration_sample.hpp"
 #include "controller/controller.hpp"
-#include "controller/sim_wafer.hpp"
+#include "hal/sim/sim_wafer.hpp"
 #include "dataset/calibration_file.hpp"
 #include "dataset/dataset.hpp"
 #include "dataset/images.hpp"
@@ -35,6 +35,11 @@
 
 namespace pmd::controller {
 namespace {
+
+using hal::sim::parse_sim_wafer_id;
+using hal::sim::sim_film_stress_mpa;
+using hal::sim::SimFilm;
+using hal::sim::SimWafer;
 
 using nlohmann::json;
 using namespace std::chrono_literals;
@@ -367,7 +372,7 @@ TEST_F(SimToolController, DiesOfAPatternedWaferGiveTheirStressOrAreFlaggedWithou
   r.name = "dies-20";
   r.dies = DieGrid{};
   r.dies->pitch_x_mm = r.dies->pitch_y_mm = 20;
-  r.dies->offset_x_mm = 10;  // die centres on x = 90 and y = 0: where the dark squares sit (sim_wafer.cpp)
+  r.dies->offset_x_mm = 10;  // die centres on x = 90 and y = 0: where the dark squares sit (hal/sim/sim_wafer.cpp)
   r.dies->min_valid_fraction = 0.8;
   r.die_stress_mpa = Limit{190.0, 210.0};
   must(controller_->store().put_recipe(r.name, recipe_to_json(r).dump()), "put");

@@ -15,11 +15,16 @@
 #include "controller/events.hpp"
 #include "controller/faults.hpp"
 #include "controller/recipe.hpp"
-#include "controller/sim_wafer.hpp"
+#include "hal/sim/sim_wafer.hpp"
 #include "metrology/analysis/curvature.hpp"
 
 namespace pmd::controller {
 namespace {
+
+using hal::sim::parse_sim_wafer_id;
+using hal::sim::sim_film_stress_mpa;
+using hal::sim::SimFilm;
+using hal::sim::SimWafer;
 
 using nlohmann::json;
 using namespace std::chrono_literals;

@@ -1,4 +1,4 @@
-#include "controller/sim_wafer.hpp"
+#include "hal/sim/sim_wafer.hpp"
 
 #include <cmath>
 #include <cstdlib>
@@ -12,7 +12,7 @@
 #include "sim/rng.hpp"
 #include "sim/surface.hpp"
 
-namespace pmd::controller {
+namespace pmd::hal::sim {
 
 namespace {
 
@@ -95,6 +95,12 @@ Expected<std::shared_ptr<const pmd::sim::HeightMap>> film_shape(const SimWafer& 
 
 }  // namespace
 
+SimSubstrate sim_substrate(double diameter_mm) {
+  SimSubstrate s;
+  s.thickness_um = diameter_mm <= 200 ? 725 : 775;
+  return s;
+}
+
 double sim_film_stress_mpa(const SimWafer& w, double x, double y) {
   const double D = w.diameter_mm, R = 0.5 * D;
   switch (w.film) {
@@ -133,7 +139,7 @@ std::optional<SimWafer> parse_sim_wafer_id(const std::string& id) {
   return w;
 }
 
-Expected<pmd::sim::Scene> sim_wafer_scene(const SimWafer& w, MeasurementKind kind, const pmd::sim::Scene& rig,
+Expected<pmd::sim::Scene> sim_wafer_scene(const SimWafer& w, SampleStage stage, const pmd::sim::Scene& rig,
                                           std::uint64_t capture) {
   using namespace pmd::sim;
   Scene s = rig;
@@ -147,17 +153,15 @@ Expected<pmd::sim::Scene> sim_wafer_scene(const SimWafer& w, MeasurementKind kin
   bow.radius_y_mm = -400000.0;
   std::vector<SurfacePtr> terms{std::make_shared<Biconic>(bow),
                                 std::make_shared<Gaussian>(0.002, 3.0, Eigen::Vector2d(w.diameter_mm * 0.13, -w.diameter_mm * 0.08))};
-  if (kind != MeasurementKind::kPre && w.stress_mpa != 0 && w.film != SimFilm::kUniform) {
-    const Recipe r = default_sim_recipe(w.diameter_mm);
-    PMD_TRY_ASSIGN(const double M, r.biaxial_modulus_pa());
-    PMD_TRY_ASSIGN(const double nu, r.poisson_ratio());
-    const double ts_mm = r.substrate_thickness_um * 1e-3, tf_mm = r.film_thickness_nm * 1e-6;
+  const SimSubstrate sub = sim_substrate(w.diameter_mm);
+  const double ts_mm = sub.thickness_um * 1e-3, tf_mm = sub.film_thickness_nm * 1e-6;
+  if (stage != SampleStage::kPre && w.stress_mpa != 0 && w.film != SimFilm::kUniform) {
+    PMD_TRY_ASSIGN(const double M, pmd::biaxial_modulus_pa(sub.material));
+    PMD_TRY_ASSIGN(const double nu, pmd::poisson_ratio(sub.material));
     PMD_TRY_ASSIGN(auto plate, film_shape(w, M * (1 - nu), nu, ts_mm, tf_mm));
     terms.push_back(std::move(plate));
-  } else if (kind != MeasurementKind::kPre && w.stress_mpa != 0) {
-    const Recipe r = default_sim_recipe(w.diameter_mm);
-    PMD_TRY_ASSIGN(const double M, r.biaxial_modulus_pa());
-    const double ts_mm = r.substrate_thickness_um * 1e-3, tf_mm = r.film_thickness_nm * 1e-6;
+  } else if (stage != SampleStage::kPre && w.stress_mpa != 0) {
+    PMD_TRY_ASSIGN(const double M, pmd::biaxial_modulus_pa(sub.material));
     // Stoney: sigma = M ts^2 / (6 tf R), tensile (sigma > 0) concave up (R > 0).
     const double R_mm = M * ts_mm * ts_mm / (6.0 * tf_mm * w.stress_mpa * 1e6);
     terms.push_back(std::make_shared<Sphere>(R_mm));
@@ -172,13 +176,13 @@ Expected<pmd::sim::Scene> sim_wafer_scene(const SimWafer& w, MeasurementKind kin
       s.scattering.push_back({cx - half, cy - half, cx + half, cy + half});
     }
   }
-  s.render.seed = rig.render.seed * 3 + static_cast<std::uint64_t>(kind) + 1;
+  s.render.seed = rig.render.seed * 3 + static_cast<std::uint64_t>(stage) + 1;
   if (capture != 0) s.render.seed = pmd::sim::frame_seed(s.render.seed, capture);
   PMD_TRY(validate(s));
   return s;
 }
 
-Expected<pmd::sim::Scene> sim_sphere_scene(const SimSphere& sphere, const pmd::sim::Scene& rig) {
+Expected<pmd::sim::Scene> sim_sphere_scene(const ReferenceSphere& sphere, const pmd::sim::Scene& rig) {
   using namespace pmd::sim;
   Scene s = rig;
   s.wafer.diameter_mm = sphere.aperture_mm;
@@ -191,4 +195,4 @@ Expected<pmd::sim::Scene> sim_sphere_scene(const SimSphere& sphere, const pmd::s
   return s;
 }
 
-}  // namespace pmd::controller
+}  // namespace pmd::hal::sim

@@ -21,11 +21,11 @@
 #include <optional>
 #include <string>
 
-#include "controller/recipe.hpp"
+#include "hal/sample.hpp"
 #include "metrology/core/status.hpp"
 #include "sim/scene.hpp"
 
-namespace pmd::controller {
+namespace pmd::hal::sim {
 
 enum class SimFilm {
   kUniform,   // the id's stress everywhere
@@ -44,25 +44,27 @@ struct SimWafer {
 // The film stress of a post (or single) of `w` at (x, y) mm, MPa: the truth.
 double sim_film_stress_mpa(const SimWafer& w, double x_mm, double y_mm);
 
-// A reference sphere on the support pins (calibration step 5): its
-// nominal radius (> 0 concave), reflecting diameter and apex height.
-struct SimSphere {
-  double radius_mm = 500;
-  double aperture_mm = 150;
-  double apex_z_mm = 0;
+// The simulated wafers' substrate and film: what the built-in recipes
+// (controller/recipe.cpp default_sim_recipe) describe, so that a pre/post
+// pair measured with them has the id's stress as its truth.
+struct SimSubstrate {
+  const char* material = "si100";
+  double thickness_um = 775;
+  double film_thickness_nm = 500;
 };
+SimSubstrate sim_substrate(double diameter_mm);
 
 // Nothing when the id is not of that form (then it is not a sim wafer).
 std::optional<SimWafer> parse_sim_wafer_id(const std::string& wafer_id);
 
 // The scene of that wafer on `rig` (its camera, panel and render settings
-// are kept), as measured with `kind` by measurement `capture`: the noise
-// seed differs per kind and per measurement, so that with a noisy rig
+// are kept), at `stage` of its process, measured by measurement `capture`:
+// the noise seed differs per stage and per measurement, so that with a noisy rig
 // (render.read_noise_fs, full_well_e) every capture has fresh noise, and a
 // measurement of the same id on the same rig the same noise.
-Expected<pmd::sim::Scene> sim_wafer_scene(const SimWafer& w, MeasurementKind kind, const pmd::sim::Scene& rig,
+Expected<pmd::sim::Scene> sim_wafer_scene(const SimWafer& w, SampleStage stage, const pmd::sim::Scene& rig,
                                           std::uint64_t capture = 0);
 // The reference sphere on `rig`, as Calibration.Verify places it.
-Expected<pmd::sim::Scene> sim_sphere_scene(const SimSphere& sphere, const pmd::sim::Scene& rig);
+Expected<pmd::sim::Scene> sim_sphere_scene(const ReferenceSphere& sphere, const pmd::sim::Scene& rig);
 
-}  // namespace pmd::controller
+}  // namespace pmd::hal::sim
