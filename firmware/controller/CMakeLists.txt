@@ -1,7 +1,7 @@
 # The controller (issue 10): recipes, the fault table, the event bus, the
 # simulated wafers and the capture sequencer in pmd_controller_core; the
 # Controller itself, which needs the store, in pmd_controller.
-add_library(pmd_controller_core STATIC recipe.cpp faults.cpp events.cpp sequencer.cpp decode_feed.cpp)
+add_library(pmd_controller_core STATIC recipe.cpp faults.cpp events.cpp tool_state.cpp sequencer.cpp decode_feed.cpp)
 target_include_directories(pmd_controller_core PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/firmware>)
 target_link_libraries(pmd_controller_core PUBLIC pmd_hal pmd_analysis pmd_pipeline pmd_json pmd_store)
 pmd_warnings(pmd_controller_core)

@@ -10,6 +10,7 @@
 #include "controller/process_job.hpp"
 #include "controller/processing.hpp"
 #include "controller/sequencer.hpp"
+#include "controller/tool_state.hpp"
 #include "dataset/dataset.hpp"
 #include "dataset/images.hpp"
 #include "hal/config.hpp"
@@ -52,6 +53,9 @@ Status Controller::init() {
   so.interrupted_error_code = code(Fault::kInterrupted);
   PMD_TRY_ASSIGN(store_, Store::open(config_.state_dir, so));
   sim_ = devices_.simulation != nullptr;
+  // The config's camera settings, under every recipe's exposure and gain.
+  const nlohmann::json* cam = jf::optional_member(config_.hardware, "camera");
+  PMD_TRY_ASSIGN(camera_settings_, hal::parse_camera_settings(cam != nullptr ? *cam : nlohmann::json::object(), "hardware.camera"));
   ToolOptics optics;
   optics.max_age_days = config_.calibration_max_age_days;
   if (devices_.camera) optics.sensor_px = {devices_.camera->info().sensor.width, devices_.camera->info().sensor.height};
@@ -69,7 +73,10 @@ Status Controller::init() {
     const Recipe r = default_sim_recipe(d);
     PMD_TRY(store_->put_recipe(r.name, recipe_to_json(r).dump(2)));
   }
-  status_.state = State::kReady;
+  {
+    std::lock_guard lock(mu_);
+    transition_locked(State::kReady);
+  }
   sequencer_ = std::thread([this] { sequencer_loop(); });
   worker_ = std::thread([this] { worker_loop(); });
   bus_.publish(state_event(State::kReady));
@@ -113,10 +120,23 @@ void Controller::shutdown() {
 void Controller::set_state(State s, std::int64_t id) {
   {
     std::lock_guard lock(mu_);
-    status_.state = s;
+    transition_locked(s);
     if (s == State::kLoading) status_.current_id = id;
   }
   publish_state(s, id);
+}
+
+void Controller::transition_locked(State to) {
+  if (!allowed(status_.state, to)) {
+    ++unexpected_transitions_;
+    spdlog::error("state {} -> {} is not in the state table (controller/tool_state.cpp)", to_string(status_.state), to_string(to));
+  }
+  status_.state = to;
+}
+
+std::uint64_t Controller::unexpected_transitions() const {
+  std::lock_guard lock(mu_);
+  return unexpected_transitions_;
 }
 
 void Controller::publish_state(State s, std::int64_t id) {
@@ -199,7 +219,7 @@ StartOutcome Controller::enqueue_capture(std::unique_ptr<Job> job) {
     job->id = *id;
     out.id = *id;
     cancel_ = false;
-    status_.state = State::kLoading;  // taken now, so a second start is busy
+    transition_locked(State::kLoading);  // taken now, so a second start is busy
     status_.current_id = *id;
     in_flight_.insert(*id);
     capture_queue_.push_back(std::move(job));
@@ -229,7 +249,7 @@ StartOutcome Controller::reprocess(const ReprocessRequest& req) {
     job->id = *id;
     out.id = *id;
     cancel_ = false;
-    status_.state = State::kProcessing;
+    transition_locked(State::kProcessing);
     status_.current_id = *id;
     in_flight_.insert(*id);
     process_queue_.push_back(std::move(job));
@@ -353,7 +373,7 @@ void Controller::sequencer_loop() {
         continue;
       }
       process_queue_.push_back(std::move(job));
-      status_.state = State::kProcessing;
+      transition_locked(State::kProcessing);
     }
     cv_.notify_all();
     bus_.publish(state_event(State::kProcessing));
@@ -363,37 +383,12 @@ void Controller::sequencer_loop() {
 void Controller::run_capture(Job& job) {
   set_state(State::kLoading, job.id);
   publish_progress(job.id, 0, "loading");
-  if (devices_.simulation) {
-    const hal::SampleStage stage = job.kind == MeasurementKind::kPre    ? hal::SampleStage::kPre
-                                   : job.kind == MeasurementKind::kPost ? hal::SampleStage::kPost
-                                                                        : hal::SampleStage::kSingle;
-    const hal::Sample sample{job.request.wafer_id, stage, static_cast<std::uint64_t>(job.id), job.sphere};
-    if (Status s = devices_.simulation->place(sample); !s.ok()) return fail_capture(job, fault(Fault::kInternal, s.error()));
-  }
-  // The recipe's exposure and gain over the config's camera settings.
-  int camera_buffers = hal::CameraSettings{}.buffers;
-  if (devices_.camera) {
-    const nlohmann::json* cam = jf::optional_member(config_.hardware, "camera");
-    auto settings = hal::parse_camera_settings(cam != nullptr ? *cam : nlohmann::json::object(), "hardware.camera");
-    if (!settings.ok()) return fail_capture(job, fault(Fault::kHardwareUnavailable, settings.error()));
-    settings->exposure_us = job.recipe.exposure_us;
-    if (job.recipe.gain_db) settings->gain_db = job.recipe.gain_db;
-    if (Status s = devices_.camera->configure(*settings); !s.ok()) return fail_capture(job, fault(Fault::kHardwareUnavailable, s.error()));
-    camera_buffers = settings->buffers;
-  }
+  const hal::Sample sample{job.request.wafer_id, sample_stage(job.kind), static_cast<std::uint64_t>(job.id), job.sphere};
+  if (auto e = load_sample(devices_, sample)) return fail_capture(job, std::move(*e));
+  if (auto e = configure_camera(devices_, camera_settings_, job.recipe)) return fail_capture(job, std::move(*e));
   set_state(State::kCapturing, job.id);
-  CapturePlan plan;
-  const hal::DisplayMode mode = devices_.display ? devices_.display->mode() : hal::DisplayMode{};
-  FringeSequence seq = default_sequence(mode.width, mode.height);
-  if (!job.recipe.periods_u_px.empty()) {
-    seq.periods_u_px = job.recipe.periods_u_px;
-    seq.periods_v_px = job.recipe.periods_v_px;
-  }
-  seq.steps = job.recipe.steps;
-  plan.frames = seq.frames();
-  plan.settle = std::chrono::milliseconds(static_cast<int>(job.recipe.settle_ms));
-  plan.retries = config_.frame_retries;
-  plan.frame_timeout = config_.frame_timeout;
+  CapturePlan plan = capture_plan(job.recipe, devices_.display ? devices_.display->mode() : hal::DisplayMode{}, config_.frame_retries,
+                                  config_.frame_timeout);
   // Frames are decoded as they come: a group of steps is folded and let
   // go once complete, so the capture never holds all 48 (221 MB at
   // 1920 x 1200). Frames the recipe keeps are written to the spool first,
@@ -412,7 +407,7 @@ void Controller::run_capture(Job& job) {
   // The frames are decoded in the camera's buffers where they can be
   // (DecodeFeed), so the feed is told the size of the camera's pool.
   job.decode = std::make_unique<DecodeFeed>(plan.frames, job.screen.width_px, job.screen.height_px,
-                                            process_options(job.recipe).decode, config_.processing_priority, camera_buffers,
+                                            process_options(job.recipe).decode, config_.processing_priority, camera_settings_.buffers,
                                             std::move(keep));
   plan.on_frame = [feed = job.decode.get()](std::size_t k, hal::Frame&& frame, int bit_depth) {
     return feed->push(k, std::move(frame), bit_depth);
@@ -479,7 +474,7 @@ void Controller::publish_result(Job& job) {
     ++status_.results;
     status_.last_result_id = static_cast<std::uint64_t>(job.id);
     idle = capture_queue_.empty() && (status_.state == State::kProcessing);
-    if (idle) status_.state = State::kDone;
+    if (idle) transition_locked(State::kDone);
   }
   Event ev;
   ev.type = Event::Type::kResult;

@@ -29,6 +29,7 @@
 #include "controller/recipe.hpp"
 #include "controller/store.hpp"
 #include "dataset/calibration_file.hpp"
+#include "hal/config.hpp"
 #include "hal/registry.hpp"
 #include "hal/thread_priority.hpp"
 #include "metrology/analysis/verification.hpp"
@@ -124,6 +125,9 @@ class Controller {
   Status abort();        // the running capture (and the queued processing stops at its next checkpoint)
   Status reset_error();  // error -> ready
   ToolStatus status() const;
+  // State changes made that the state table does not have (each logged as
+  // an error): 0 unless the controller has a defect.
+  std::uint64_t unexpected_transitions() const;
   std::shared_ptr<Subscription> subscribe(std::size_t capacity = 256) { return bus_.subscribe(capacity); }
   // Blocks until measurement `id` is done, failed or aborted (or the timeout)
   // and the controller has settled after it: its state already says so.
@@ -163,6 +167,9 @@ class Controller {
   void fail_capture(Job& job, FaultError error);  // the hardware made safe first
   void settled(const Job& job);
   void set_state(State s, std::int64_t id = 0);
+  // Every change of status_.state (mu_ held), checked against the state
+  // table (controller/tool_state.hpp).
+  void transition_locked(State to);
   void publish_state(State s, std::int64_t id);  // the event only
   void publish_progress(std::int64_t id, double percent, const std::string& step);
   // One warning event of measurement `id` per line (the processing's own, the stress step's).
@@ -183,6 +190,7 @@ class Controller {
   EventBus bus_;
   std::unique_ptr<Calibrations> calibrations_;  // made in init(), once the devices say what a calibration must fit
   bool sim_ = false;
+  hal::CameraSettings camera_settings_;  // the config's (hal::parse_camera_settings), parsed once in init()
 
   mutable std::mutex mu_;
   std::condition_variable cv_;
@@ -192,6 +200,7 @@ class Controller {
   bool processing_busy_ = false;
   std::set<std::int64_t> in_flight_;  // started, not yet settled (record final and state set)
   bool stopping_ = false;
+  std::uint64_t unexpected_transitions_ = 0;
   std::atomic<bool> cancel_{false};
   std::thread sequencer_, worker_;
 };

@@ -192,4 +192,43 @@ CaptureResult capture(hal::Devices& d, const CapturePlan& plan, const std::atomi
   return std::move(run.out);
 }
 
+std::optional<FaultError> load_sample(hal::Devices& devices, const hal::Sample& sample) {
+  if (!devices.simulation) return std::nullopt;
+  if (Status s = devices.simulation->place(sample); !s.ok()) return fault(Fault::kInternal, s.error());
+  return std::nullopt;
+}
+
+hal::SampleStage sample_stage(MeasurementKind kind) {
+  switch (kind) {
+    case MeasurementKind::kPre: return hal::SampleStage::kPre;
+    case MeasurementKind::kPost: return hal::SampleStage::kPost;
+    case MeasurementKind::kSingle: break;
+  }
+  return hal::SampleStage::kSingle;
+}
+
+std::optional<FaultError> configure_camera(hal::Devices& devices, const hal::CameraSettings& base, const Recipe& recipe) {
+  if (!devices.camera) return std::nullopt;
+  hal::CameraSettings settings = base;
+  settings.exposure_us = recipe.exposure_us;
+  if (recipe.gain_db) settings.gain_db = recipe.gain_db;
+  if (Status s = devices.camera->configure(settings); !s.ok()) return fault(Fault::kHardwareUnavailable, s.error());
+  return std::nullopt;
+}
+
+CapturePlan capture_plan(const Recipe& recipe, const hal::DisplayMode& mode, int retries, std::chrono::milliseconds frame_timeout) {
+  CapturePlan plan;
+  FringeSequence seq = default_sequence(mode.width, mode.height);
+  if (!recipe.periods_u_px.empty()) {
+    seq.periods_u_px = recipe.periods_u_px;
+    seq.periods_v_px = recipe.periods_v_px;
+  }
+  seq.steps = recipe.steps;
+  plan.frames = seq.frames();
+  plan.settle = std::chrono::milliseconds(static_cast<int>(recipe.settle_ms));
+  plan.retries = retries;
+  plan.frame_timeout = frame_timeout;
+  return plan;
+}
+
 }  // namespace pmd::controller

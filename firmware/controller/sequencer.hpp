@@ -18,6 +18,8 @@
 #include <vector>
 
 #include "controller/faults.hpp"
+#include "controller/recipe.hpp"
+#include "hal/config.hpp"
 #include "hal/registry.hpp"
 #include "metrology/core/grid.hpp"
 #include "metrology/fringe/pattern.hpp"
@@ -66,5 +68,23 @@ CaptureResult capture(hal::Devices& devices, const CapturePlan& plan, const std:
 
 // The interlock inputs of `plan` that the stage has, each active.
 std::variant<std::monostate, FaultError> check_interlocks(hal::StageIo& stage, const std::vector<std::string>& names);
+
+// The stage's part before the run.
+//
+// The wafer loaded: on the simulated tool the sample is placed in its
+// world (a real stage holds what the handler put there). 199 internal when
+// the simulator cannot render it.
+std::optional<FaultError> load_sample(hal::Devices& devices, const hal::Sample& sample);
+// The hal's name for where in its process a measurement of `kind` finds the wafer.
+hal::SampleStage sample_stage(MeasurementKind kind);
+
+// The camera set for a recipe: its exposure and gain over `base`, the
+// config's camera settings (parsed once, when pmdd starts). 108 hardware
+// unavailable when the camera refuses them.
+std::optional<FaultError> configure_camera(hal::Devices& devices, const hal::CameraSettings& base, const Recipe& recipe);
+
+// A recipe's fringe sequence on a panel of `mode`, with the config's
+// retries and frame timeout: the plan without its on_frame.
+CapturePlan capture_plan(const Recipe& recipe, const hal::DisplayMode& mode, int retries, std::chrono::milliseconds frame_timeout);
 
 }  // namespace pmd::controller

@@ -76,6 +76,8 @@ class SimToolController : public ::testing::Test {
     controller_ = must(Controller::create(c), "create");
   }
   void TearDown() override {
+    // Every state change the test made is one of the state table's.
+    EXPECT_EQ(controller_->unexpected_transitions(), 0u);
     controller_.reset();
     fs::remove_all(dir_);
   }

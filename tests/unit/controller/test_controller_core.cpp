@@ -2,6 +2,7 @@
 // fault table against docs/errors.md, the event bus, simulated wafer ids.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <functional>
@@ -15,6 +16,7 @@
 #include "controller/events.hpp"
 #include "controller/faults.hpp"
 #include "controller/recipe.hpp"
+#include "controller/tool_state.hpp"
 #include "hal/sim/sim_wafer.hpp"
 #include "metrology/analysis/curvature.hpp"
 
@@ -265,6 +267,39 @@ TEST(Faults, NumbersAreUniqueAndDocMatchesTable) {
   std::stringstream have;
   have << f.rdbuf();
   EXPECT_EQ(have.str(), want) << "docs/errors.md differs from the fault table: PMD_WRITE_ERRORS_DOC=1 rewrites it";
+}
+
+// Every pair of states: a change is allowed exactly when the table has it
+// (or it is no change), and docs/architecture.md lists the same table.
+TEST(StateTable, AllowsItsRowsAndNothingElseAndIsTheDocsTable) {
+  const State all[] = {State::kIdle, State::kReady, State::kLoading, State::kCapturing, State::kProcessing, State::kDone, State::kError, State::kAborting};
+  std::set<std::pair<State, State>> rows;
+  for (const Transition& t : transition_table()) {
+    EXPECT_NE(t.from, t.to) << to_string(t.from);
+    EXPECT_TRUE(rows.insert({t.from, t.to}).second) << to_string(t.from) << " -> " << to_string(t.to) << " twice";
+    EXPECT_NE(std::string(t.why), "");
+  }
+  int allowed_changes = 0;
+  for (State from : all)
+    for (State to : all) {
+      const bool want = from == to || rows.count({from, to}) > 0;
+      EXPECT_EQ(allowed(from, to), want) << to_string(from) << " -> " << to_string(to);
+      allowed_changes += from != to && allowed(from, to);
+    }
+  EXPECT_EQ(allowed_changes, static_cast<int>(rows.size()));
+  // No state the controller can enter without leaving it again, but the idle start.
+  for (State s : all) {
+    const bool enters = std::any_of(rows.begin(), rows.end(), [&](const auto& r) { return r.second == s; });
+    const bool leaves = std::any_of(rows.begin(), rows.end(), [&](const auto& r) { return r.first == s; });
+    if (enters) {
+      EXPECT_TRUE(leaves) << to_string(s) << " is a dead end";
+    }
+  }
+  std::ifstream f(std::string(PMD_SOURCE_DIR) + "/docs/architecture.md");
+  std::stringstream doc;
+  doc << f.rdbuf();
+  EXPECT_NE(doc.str().find(state_table_markdown()), std::string::npos)
+      << "docs/architecture.md \"States\" differs from controller/tool_state.cpp; the table is:\n" << state_table_markdown();
 }
 
 TEST(Events, ASlowSubscriberLosesOldEventsAndIsTold) {

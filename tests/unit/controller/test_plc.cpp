@@ -105,6 +105,9 @@ class Plc : public ::testing::Test {
   }
   void TearDown() override {
     plc_.reset();
+    if (controller_) {
+      EXPECT_EQ(controller_->unexpected_transitions(), 0u);  // every change one of the state table's
+    }
     controller_.reset();
     fs::remove_all(dir_);
   }
