@@ -188,6 +188,14 @@ JobOrFault reprocess_job(Store& store, const ReprocessRequest& req) {
   return job;
 }
 
+Status put_builtin_recipes(Store& store) {
+  for (double d : {200.0, 300.0}) {
+    const Recipe r = default_sim_recipe(d);
+    PMD_TRY(store.put_recipe(r.name, recipe_to_json(r).dump(2)));
+  }
+  return Status::Ok();
+}
+
 MeasurementRecord begin_record(const Job& job) {
   MeasurementRecord rec;
   rec.wafer_id = job.request.wafer_id;

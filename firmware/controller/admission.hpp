@@ -39,6 +39,10 @@ JobOrFault reprocess_job(Store& store, const ReprocessRequest& req);
 std::optional<FaultError> study_refusal(Store& store, const std::vector<std::int64_t>& ids, const std::string& wafer_id, const std::string& kind,
                                         const std::string& recipe, int recipe_version);
 
+// The built-in recipes of the simulated wafers, stored like any other so
+// that a measurement records a name and version.
+Status put_builtin_recipes(Store& store);
+
 // The record an admitted job begins with (Store::begin_measurement).
 MeasurementRecord begin_record(const Job& job);
 

@@ -112,6 +112,14 @@ FaultError store_fault(const Error& e) { return fault(e.code == ErrorCode::kNoSp
 
 }  // namespace
 
+ToolOptics tool_optics(const hal::Devices& devices, std::optional<double> max_age_days) {
+  ToolOptics optics;
+  optics.max_age_days = max_age_days;
+  if (devices.camera) optics.sensor_px = {devices.camera->info().sensor.width, devices.camera->info().sensor.height};
+  if (devices.display) optics.panel_px = {devices.display->mode().width, devices.display->mode().height};
+  return optics;
+}
+
 Calibrations::Calibrations(fs::path state_dir, ToolOptics tool) : store_(std::move(state_dir)), tool_(std::move(tool)) {}
 
 std::optional<FaultError> Calibrations::check_fits(const CalibrationFile& cal, const std::string& what) const {

@@ -23,6 +23,7 @@
 
 #include "controller/faults.hpp"
 #include "dataset/calibration_file.hpp"
+#include "hal/registry.hpp"
 #include "metrology/core/status.hpp"
 #include "metrology/geometry/camera.hpp"
 #include "metrology/geometry/screen.hpp"
@@ -83,6 +84,9 @@ struct ToolOptics {
   std::optional<std::pair<int, int>> panel_px;
   std::optional<double> max_age_days;
 };
+
+// What these devices ask of a calibration.
+ToolOptics tool_optics(const hal::Devices& devices, std::optional<double> max_age_days);
 
 // What an upload or activation of a calibration did.
 struct CalibrationOutcome {

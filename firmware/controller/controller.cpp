@@ -1,23 +1,15 @@
 #include "controller/controller.hpp"
 
-#include <cmath>
-
 #include <spdlog/spdlog.h>
 
 #include "controller/admission.hpp"
-#include "controller/decode_feed.hpp"
 #include "controller/job.hpp"
 #include "controller/process_job.hpp"
-#include "controller/processing.hpp"
 #include "controller/sequencer.hpp"
 #include "controller/tool_state.hpp"
-#include "dataset/dataset.hpp"
-#include "dataset/images.hpp"
 #include "hal/config.hpp"
 #include "json/json_fields.hpp"
-#include "metrology/core/limits.hpp"
 #include "pipeline/measure.hpp"
-#include "pipeline/study.hpp"
 
 namespace pmd::controller {
 namespace {
@@ -25,14 +17,6 @@ namespace {
 using Clock = std::chrono::steady_clock;
 using namespace std::chrono_literals;
 namespace fs = std::filesystem;
-
-Event state_event(State s, std::int64_t id = 0) {
-  Event e;
-  e.type = Event::Type::kState;
-  e.state = s;
-  e.measurement_id = id;
-  return e;
-}
 
 }  // namespace
 
@@ -56,23 +40,14 @@ Status Controller::init() {
   // The config's camera settings, under every recipe's exposure and gain.
   const nlohmann::json* cam = jf::optional_member(config_.hardware, "camera");
   PMD_TRY_ASSIGN(camera_settings_, hal::parse_camera_settings(cam != nullptr ? *cam : nlohmann::json::object(), "hardware.camera"));
-  ToolOptics optics;
-  optics.max_age_days = config_.calibration_max_age_days;
-  if (devices_.camera) optics.sensor_px = {devices_.camera->info().sensor.width, devices_.camera->info().sensor.height};
-  if (devices_.display) optics.panel_px = {devices_.display->mode().width, devices_.display->mode().height};
-  calibrations_ = std::make_unique<Calibrations>(config_.state_dir, optics);
+  calibrations_ = std::make_unique<Calibrations>(config_.state_dir, tool_optics(devices_, config_.calibration_max_age_days));
   // The simulated tool measures with the simulator's own geometry unless
   // given a calibration: the calibration error is the subject of
   // docs/calibration.md, not of pmdd.
   std::optional<MeasurementGeometry> simulated;
   if (sim_) simulated = MeasurementGeometry{devices_.simulation->camera(), devices_.simulation->screen(), {}, kSimTruthCalibrationId, std::nullopt};
   PMD_TRY(calibrations_->init(config_.calibration, simulated));
-  // The built-in recipes of the simulated wafers, stored like any other so
-  // that a measurement records a name and version.
-  for (double d : {200.0, 300.0}) {
-    const Recipe r = default_sim_recipe(d);
-    PMD_TRY(store_->put_recipe(r.name, recipe_to_json(r).dump(2)));
-  }
+  PMD_TRY(put_builtin_recipes(*store_));
   {
     std::lock_guard lock(mu_);
     transition_locked(State::kReady);
@@ -139,22 +114,10 @@ std::uint64_t Controller::unexpected_transitions() const {
   return unexpected_transitions_;
 }
 
-void Controller::publish_state(State s, std::int64_t id) {
-  Event e;
-  e.type = Event::Type::kState;
-  e.state = s;
-  e.measurement_id = id;
-  bus_.publish(e);
-}
+void Controller::publish_state(State s, std::int64_t id) { bus_.publish(state_event(s, id)); }
 
 void Controller::publish_warnings(std::int64_t id, const std::vector<std::string>& warnings) {
-  for (const std::string& w : warnings) {
-    Event ev;
-    ev.type = Event::Type::kWarning;
-    ev.measurement_id = id;
-    ev.text = w;
-    bus_.publish(ev);
-  }
+  for (const std::string& w : warnings) bus_.publish(warning_event(id, w));
 }
 
 void Controller::publish_progress(std::int64_t id, double percent, const std::string& step) {
@@ -165,13 +128,7 @@ void Controller::publish_progress(std::int64_t id, double percent, const std::st
     status_.step = step;
     s = status_.state;
   }
-  Event e;
-  e.type = Event::Type::kProgress;
-  e.state = s;
-  e.measurement_id = id;
-  e.progress_percent = percent;
-  e.step = step;
-  bus_.publish(e);
+  bus_.publish(progress_event(s, id, percent, step));
 }
 
 ToolStatus Controller::status() const {
@@ -190,73 +147,43 @@ std::optional<FaultError> Controller::refusal_locked(bool processing_full) const
   return std::nullopt;
 }
 
-StartOutcome Controller::start(const StartRequest& req) {
-  JobOrFault job = start_job(*store_, devices_.simulation.get(), req);
-  if (auto* e = std::get_if<FaultError>(&job)) return StartOutcome{0, std::move(*e)};
-  return enqueue_capture(std::get<std::unique_ptr<Job>>(std::move(job)));
-}
+StartOutcome Controller::start(const StartRequest& req) { return admit(start_job(*store_, devices_.simulation.get(), req)); }
 
-StartOutcome Controller::verify(const VerifyRequest& req) {
-  JobOrFault job = verify_job(*store_, *calibrations_, req);
-  if (auto* e = std::get_if<FaultError>(&job)) return StartOutcome{0, std::move(*e)};
-  return enqueue_capture(std::get<std::unique_ptr<Job>>(std::move(job)));
-}
+StartOutcome Controller::verify(const VerifyRequest& req) { return admit(verify_job(*store_, *calibrations_, req)); }
 
-StartOutcome Controller::enqueue_capture(std::unique_ptr<Job> job) {
-  StartOutcome out;
-  {
-    std::lock_guard lock(mu_);
-    if (auto why = refusal_locked(!process_queue_.empty() || (processing_busy_ && !config_.overlap))) {
-      out.error = std::move(why);
-      return out;
-    }
-    if (job->calibration_id.empty()) job->use(calibrations_->active());  // the active calibration, as of this start
-    auto id = store_->begin_measurement(begin_record(*job));
-    if (!id.ok()) {
-      out.error = fault(Fault::kStoreWriteFailed, id.error());
-      return out;
-    }
-    job->id = *id;
-    out.id = *id;
-    cancel_ = false;
-    transition_locked(State::kLoading);  // taken now, so a second start is busy
-    status_.current_id = *id;
-    in_flight_.insert(*id);
-    capture_queue_.push_back(std::move(job));
-  }
-  cv_.notify_all();
-  return out;
-}
+StartOutcome Controller::reprocess(const ReprocessRequest& req) { return admit(reprocess_job(*store_, req)); }
 
-StartOutcome Controller::reprocess(const ReprocessRequest& req) {
-  StartOutcome out;
-  JobOrFault admitted = reprocess_job(*store_, req);
+StartOutcome Controller::admit(JobOrFault admitted) {
   if (auto* e = std::get_if<FaultError>(&admitted)) return StartOutcome{0, std::move(*e)};
   auto job = std::get<std::unique_ptr<Job>>(std::move(admitted));
+  // A capture takes the sequencer's place; a reprocessing goes straight to
+  // the worker's one queue place, so it is refused while a wafer is being
+  // captured (that wafer would wait for it) or queued.
+  const bool capture = !job->reprocessed_from;
+  StartOutcome out;
   {
     std::lock_guard lock(mu_);
-    // It takes the worker's one queue place, so it is refused while a wafer
-    // is being captured (that wafer would wait for it) or queued.
-    if (auto why = refusal_locked(!process_queue_.empty())) {
-      out.error = std::move(why);
-      return out;
-    }
+    const bool processing_full = !process_queue_.empty() || (capture && processing_busy_ && !config_.overlap);
+    if (auto why = refusal_locked(processing_full)) return StartOutcome{0, std::move(why)};
+    if (capture && job->calibration_id.empty()) job->use(calibrations_->active());  // the active calibration, as of this start
     auto id = store_->begin_measurement(begin_record(*job));
-    if (!id.ok()) {
-      out.error = fault(Fault::kStoreWriteFailed, id.error());
-      return out;
-    }
+    if (!id.ok()) return StartOutcome{0, fault(Fault::kStoreWriteFailed, id.error())};
     job->id = *id;
     out.id = *id;
     cancel_ = false;
-    transition_locked(State::kProcessing);
+    transition_locked(capture ? State::kLoading : State::kProcessing);  // taken now, so a second start is busy
     status_.current_id = *id;
     in_flight_.insert(*id);
-    process_queue_.push_back(std::move(job));
+    (capture ? capture_queue_ : process_queue_).push_back(std::move(job));
   }
   cv_.notify_all();
-  bus_.publish(state_event(State::kProcessing, out.id));
+  if (!capture) bus_.publish(state_event(State::kProcessing, out.id));
   return out;
+}
+
+Fault Controller::abort_fault() const {
+  std::lock_guard lock(mu_);
+  return stopping_ ? Fault::kAbortedByShutdown : Fault::kAbortedByOperator;
 }
 
 Status Controller::abort() {
@@ -324,21 +251,9 @@ void Controller::fail(Job& job, FaultError e) {
       next = State::kReady;
     }
   }
-  Event ev;
-  ev.type = Event::Type::kWarning;
-  ev.measurement_id = job.id;
-  ev.fault = e.fault;
-  ev.text = e.message();
-  bus_.publish(ev);
+  bus_.publish(warning_event(job.id, e.message(), e.fault));
   if (next) set_state(*next, job.id);
-  // Every end is a result event, as a success is: watchers learn the
-  // record is final without polling.
-  Event end;
-  end.type = Event::Type::kResult;
-  end.measurement_id = job.id;
-  end.fault = e.fault;
-  end.text = e.message();
-  bus_.publish(end);
+  bus_.publish(result_event(job.id, e.fault, e.message()));
   settled(job);
 }
 
@@ -389,26 +304,9 @@ void Controller::run_capture(Job& job) {
   set_state(State::kCapturing, job.id);
   CapturePlan plan = capture_plan(job.recipe, devices_.display ? devices_.display->mode() : hal::DisplayMode{}, config_.frame_retries,
                                   config_.frame_timeout);
-  // Frames are decoded as they come: a group of steps is folded and let
-  // go once complete, so the capture never holds all 48 (221 MB at
-  // 1920 x 1200). Frames the recipe keeps are written to the spool first,
-  // by the same thread, one at a time.
-  DecodeFeed::Keep keep;
-  if (job.recipe.keep_raw_frames) {
-    job.spool.dir = store_->spool_dir(job.id);
-    std::error_code ec;
-    fs::remove_all(job.spool.dir, ec);
-    fs::create_directories(job.spool.dir, ec);
-    if (ec) return fail_capture(job, fault(Fault::kStoreWriteFailed, Error{ErrorCode::kIo, job.spool.dir.string(), ec.message()}));
-    keep = [dir = job.spool.dir](std::size_t k, ImageView<std::uint16_t> image, int bit_depth) {
-      return write_frame_png(dir / kept_frame_name(k), image, bit_depth);
-    };
-  }
-  // The frames are decoded in the camera's buffers where they can be
-  // (DecodeFeed), so the feed is told the size of the camera's pool.
-  job.decode = std::make_unique<DecodeFeed>(plan.frames, job.screen.width_px, job.screen.height_px,
-                                            process_options(job.recipe).decode, config_.processing_priority, camera_settings_.buffers,
-                                            std::move(keep));
+  if (auto e = start_decode(job, plan.frames, job.recipe.keep_raw_frames ? std::optional(store_->spool_dir(job.id)) : std::nullopt,
+                            config_.processing_priority, camera_settings_.buffers))
+    return fail_capture(job, std::move(*e));
   plan.on_frame = [feed = job.decode.get()](std::size_t k, hal::Frame&& frame, int bit_depth) {
     return feed->push(k, std::move(frame), bit_depth);
   };
@@ -418,12 +316,7 @@ void Controller::run_capture(Job& job) {
   });
   if (std::holds_alternative<FaultError>(result)) {
     FaultError e = std::get<FaultError>(result);
-    bool stopping;
-    {
-      std::lock_guard lock(mu_);
-      stopping = stopping_;
-    }
-    if (e.fault == Fault::kAbortedByOperator && stopping) e.fault = Fault::kAbortedByShutdown;
+    if (e.fault == Fault::kAbortedByOperator) e.fault = abort_fault();
     return fail_capture(job, e);
   }
   job.capture = std::move(std::get<Capture>(result));
@@ -476,11 +369,7 @@ void Controller::publish_result(Job& job) {
     idle = capture_queue_.empty() && (status_.state == State::kProcessing);
     if (idle) transition_locked(State::kDone);
   }
-  Event ev;
-  ev.type = Event::Type::kResult;
-  ev.measurement_id = job.id;
-  ev.progress_percent = 100;
-  bus_.publish(ev);
+  bus_.publish(result_event(job.id));
   if (idle) publish_state(State::kDone, job.id);
   settled(job);
 }
@@ -490,10 +379,7 @@ void Controller::run_processing(Job& job) {
   hooks.progress = [this, id = job.id](double percent, const std::string& step) { publish_progress(id, percent, step); };
   hooks.warnings = [this, id = job.id](const std::vector<std::string>& w) { publish_warnings(id, w); };
   hooks.cancelled = [this] { return cancel_.load(); };
-  hooks.abort_fault = [this] {
-    std::lock_guard lock(mu_);
-    return stopping_ ? Fault::kAbortedByShutdown : Fault::kAbortedByOperator;
-  };
+  hooks.abort_fault = [this] { return abort_fault(); };
   auto processed = process_job(job, *store_, hooks);
   if (auto* e = std::get_if<FaultError>(&processed)) return fail(job, std::move(*e));
   const ProcessedJob& p = std::get<ProcessedJob>(processed);

@@ -163,6 +163,8 @@ class Controller {
   void run_capture(Job& job);
   void run_processing(Job& job);
   void publish_result(Job& job);
+  // What a cancelled run is: the operator's abort, or pmdd stopping.
+  Fault abort_fault() const;
   void fail(Job& job, FaultError error);          // a processing failure: the hardware is not touched
   void fail_capture(Job& job, FaultError error);  // the hardware made safe first
   void settled(const Job& job);
@@ -179,10 +181,10 @@ class Controller {
   // Why no new measurement is taken now (mu_ held): pmdd stopping, the
   // tool in error, a wafer being captured, or `processing_full`.
   std::optional<FaultError> refusal_locked(bool processing_full) const;
-  // Takes the sequencer's queue place for a new capture and records the
-  // measurement (start, verify); a job without a geometry takes the
-  // active calibration's.
-  StartOutcome enqueue_capture(std::unique_ptr<Job> job);
+  // An admitted job (controller/admission.hpp) recorded and queued: a
+  // capture for the sequencer (taking the active calibration's geometry
+  // when it has none), a reprocessing for the worker; or why not now.
+  StartOutcome admit(std::variant<std::unique_ptr<Job>, FaultError> admitted);
 
   ControllerConfig config_;
   hal::Devices devices_;

@@ -76,4 +76,41 @@ void EventBus::publish(Event e) {
   });
 }
 
+Event state_event(State s, std::int64_t measurement_id) {
+  Event e;
+  e.type = Event::Type::kState;
+  e.state = s;
+  e.measurement_id = measurement_id;
+  return e;
+}
+
+Event progress_event(State s, std::int64_t measurement_id, double percent, std::string step) {
+  Event e;
+  e.type = Event::Type::kProgress;
+  e.state = s;
+  e.measurement_id = measurement_id;
+  e.progress_percent = percent;
+  e.step = std::move(step);
+  return e;
+}
+
+Event warning_event(std::int64_t measurement_id, std::string text, Fault fault) {
+  Event e;
+  e.type = Event::Type::kWarning;
+  e.measurement_id = measurement_id;
+  e.fault = fault;
+  e.text = std::move(text);
+  return e;
+}
+
+Event result_event(std::int64_t measurement_id, Fault fault, std::string text) {
+  Event e;
+  e.type = Event::Type::kResult;
+  e.measurement_id = measurement_id;
+  e.fault = fault;
+  e.text = std::move(text);
+  if (fault == Fault::kNone) e.progress_percent = 100;
+  return e;
+}
+
 }  // namespace pmd::controller

@@ -36,6 +36,14 @@ struct Event {
   std::uint64_t lost = 0;               // kLost: events this subscriber missed
 };
 
+// The events the controller publishes, each made in one place.
+Event state_event(State s, std::int64_t measurement_id = 0);
+Event progress_event(State s, std::int64_t measurement_id, double percent, std::string step);
+Event warning_event(std::int64_t measurement_id, std::string text, Fault fault = Fault::kNone);
+// A measurement's end: a result stored (no fault), or its fault. Every end
+// is one, so that watchers learn the record is final without polling.
+Event result_event(std::int64_t measurement_id, Fault fault = Fault::kNone, std::string text = {});
+
 class EventBus;
 
 class Subscription {

@@ -84,4 +84,14 @@ struct Job {
   IntegrationCache* cache = nullptr;
 };
 
+// The job's decode started for the capture of `frames`. Frames are
+// decoded as they come: a group of steps is folded and let go once
+// complete, so the capture never holds all of them, and in the camera's
+// buffers where they can be (DecodeFeed), so the feed is told the size of
+// the camera's pool. With `spool_dir`, each frame is written there first
+// (the recipe keeps them), by the same thread, one at a time. 502 store
+// write failed when the spool cannot be made.
+std::optional<FaultError> start_decode(Job& job, const std::vector<FringeFrame>& frames, const std::optional<std::filesystem::path>& spool_dir,
+                                       const hal::BulkPriority& priority, int camera_buffers);
+
 }  // namespace pmd::controller
