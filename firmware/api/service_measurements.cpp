@@ -11,6 +11,7 @@
 
 #include "api/convert.hpp"
 #include "api/services.hpp"
+#include "pipeline/result_io.hpp"
 #include "pipeline/study.hpp"
 #include "dataset/images.hpp"
 #include "dataset/result.hpp"
@@ -27,47 +28,10 @@ using namespace std::chrono_literals;
 using controller::Fault;
 using controller::fault;
 
-struct MapFile {
-  std::string name, unit;
-  fs::path path;
-  Grid grid;
-};
-
-// The maps of a done result: summary.json's, then stress/summary.json's.
-Expected<std::vector<MapFile>> result_maps(const fs::path& dir) {
-  std::vector<MapFile> out;
-  for (const char* sub : {"", "stress", "study"}) {
-    const fs::path file = dir / sub / "summary.json";
-    if (*sub != 0 && !fs::exists(file)) continue;
-    PMD_TRY_ASSIGN(nlohmann::json s, jf::read_json_file(file));
-    PMD_TRY_ASSIGN(const nlohmann::json* g, jf::member(s, "grid", file.string()));
-    PMD_TRY_ASSIGN(Grid grid, grid_from_json(*g, file.string() + ".grid"));
-    PMD_TRY_ASSIGN(const nlohmann::json* maps, jf::member(s, "maps", file.string()));
-    if (!maps->is_object()) return Error{ErrorCode::kFormat, file.string() + ".maps", "must be an object"};
-    for (const auto& [name, m] : maps->items()) {
-      PMD_TRY_ASSIGN(std::string f, jf::string(m, "file", file.string() + ".maps." + name));
-      if (f.find('/') != std::string::npos || f == "..") return Error{ErrorCode::kFormat, file.string() + ".maps." + name, "bad file name"};
-      std::string unit;
-      if (m.contains("unit") && m["unit"].is_string()) unit = m["unit"].get<std::string>();
-      out.push_back({name, unit, dir / sub / f, grid});
-    }
-  }
-  return out;
-}
-
-std::vector<fs::path> result_frames(const fs::path& dir) {
-  std::vector<fs::path> out;
-  std::error_code ec;
-  for (const auto& e : fs::directory_iterator(dir / "frames", ec))
-    if (e.is_regular_file() && e.path().extension() == ".png") out.push_back(e.path());
-  std::sort(out.begin(), out.end());
-  return out;
-}
-
 // The map's values as float32 little-endian, row j = 0 first: the stored
 // float32 samples as they are (the TIFF's header is checked against the
 // grid before decoding).
-Expected<std::string> raw_f32le(const MapFile& m) {
+Expected<std::string> raw_f32le(const ResultMap& m) {
   PMD_TRY_ASSIGN(const Image<float> img, read_tiff(m.path, ImageSize{m.grid.nx, m.grid.ny}, "the grid"));
   std::string out(img.data.size() * 4, '\0');
   if constexpr (std::endian::native == std::endian::little) {
@@ -300,12 +264,12 @@ class MeasurementsService final : public v1::Measurements::Service {
     if (auto st = record(req->id(), out->mutable_measurement()); !st.ok()) return st;
     if (out->measurement().state() != v1::MEASUREMENT_STATE_DONE) return grpc::Status::OK;
     const fs::path dir = s_.controller.store().result_dir(req->id());
-    auto text = read_text(dir / "summary.json");
+    auto text = read_summary_text(dir);
     if (!text.ok()) return status(text.error());
     out->set_summary_json(*text);
-    auto maps = result_maps(dir);
+    auto maps = list_result_maps(dir);
     if (!maps.ok()) return status(maps.error());
-    for (const MapFile& m : *maps) {
+    for (const ResultMap& m : *maps) {
       auto* i = out->add_maps();
       i->set_name(m.name);
       i->set_unit(m.unit);
@@ -315,7 +279,7 @@ class MeasurementsService final : public v1::Measurements::Service {
       i->set_tiff_bytes(bytes->size());
       i->set_tiff_crc32c(protocol::crc32c(*bytes));
     }
-    for (const fs::path& f : result_frames(dir)) {
+    for (const fs::path& f : list_result_frames(dir)) {
       auto* i = out->add_frames();
       i->set_name("frames/" + f.filename().string());
       std::error_code ec;
@@ -332,9 +296,9 @@ class MeasurementsService final : public v1::Measurements::Service {
     if (!v1::MapEncoding_IsValid(req->encoding()))
       return api_error(grpc::StatusCode::INVALID_ARGUMENT, "encoding", "unknown MapEncoding " + std::to_string(req->encoding()));
     if (auto st = done_result(req->id()); !st.ok()) return st;
-    auto maps = result_maps(s_.controller.store().result_dir(req->id()));
+    auto maps = list_result_maps(s_.controller.store().result_dir(req->id()));
     if (!maps.ok()) return status(maps.error());
-    const auto m = std::find_if(maps->begin(), maps->end(), [&](const MapFile& x) { return x.name == req->map(); });
+    const auto m = std::find_if(maps->begin(), maps->end(), [&](const ResultMap& x) { return x.name == req->map(); });
     if (m == maps->end())
       return api_error(grpc::StatusCode::NOT_FOUND, "map", "measurement " + std::to_string(req->id()) + " has no map \"" + req->map() + "\"");
     auto bytes = req->encoding() == v1::MAP_ENCODING_RAW_F32LE ? raw_f32le(*m) : read_text(m->path);
@@ -381,7 +345,7 @@ class MeasurementsService final : public v1::Measurements::Service {
     std::uint32_t chunk = 0;
     if (auto st = chunk_size(req->chunk_bytes(), &chunk); !st.ok()) return st;
     if (auto st = done_result(req->id()); !st.ok()) return st;
-    const auto frames = result_frames(s_.controller.store().result_dir(req->id()));
+    const auto frames = list_result_frames(s_.controller.store().result_dir(req->id()));
     if (frames.empty())
       return api_error(grpc::StatusCode::FAILED_PRECONDITION, "id",
                        "measurement " + std::to_string(req->id()) + " kept no raw frames (the recipe's keep_raw_frames)");

@@ -14,6 +14,7 @@
 #include "dataset/calibration_file.hpp"
 #include "dataset/files.hpp"
 #include "json/json_fields.hpp"
+#include "pipeline/result_io.hpp"
 #include "pmd/protocol/api.hpp"
 #include "pmd/protocol/crc32c.hpp"
 #include "pmd/v1/calibration.grpc.pb.h"
@@ -146,25 +147,18 @@ void to_proto(const controller::StoredCalibration& c, bool active, v1::Calibrati
 // A stored verification's answer, from its result's verification.json
 // (Verify's response, List's last_verification).
 Status verification_from_result(controller::Store& store, const controller::MeasurementRecord& rec, v1::VerifyCalibrationResponse* out) {
-  const auto file = store.result_dir(rec.id) / "verification.json";
-  PMD_TRY_ASSIGN(std::string text, read_text(file));
-  PMD_TRY_ASSIGN(const nlohmann::json doc, jf::parse_json_text(text, file.string()));
-  try {
-    const nlohmann::json& m = doc.at("measured");
-    out->set_calibration_id(doc.at("calibration").at("sha256").get<std::string>());
-    out->set_passed(doc.at("passed").get<bool>());
-    out->set_nominal_radius_mm(doc.at("reference").at("radius_mm").get<double>());
-    out->set_measured_radius_mm(m.at("radius_mm").get<double>());
-    out->set_radius_error_pct(m.at("radius_error_pct").get<double>());
-    out->set_residual_pv_um(m.at("residual_pv_um").get<double>());
-    out->set_residual_rms_um(m.at("residual_rms_um").get<double>());
-    out->set_nodes(m.at("samples").get<std::uint64_t>());
-    for (const auto& name : doc.at("exceeded")) out->add_exceeded(name.get<std::string>());
-  } catch (const nlohmann::json::exception& e) {
-    return Error{ErrorCode::kFormat, file.string(), e.what()};
-  }
+  PMD_TRY_ASSIGN(StoredVerification v, read_verification(store.result_dir(rec.id)));
+  out->set_calibration_id(v.calibration_sha256);
+  out->set_passed(v.passed);
+  out->set_nominal_radius_mm(v.nominal_radius_mm);
+  out->set_measured_radius_mm(v.measured_radius_mm);
+  out->set_radius_error_pct(v.radius_error_pct);
+  out->set_residual_pv_um(v.residual_pv_um);
+  out->set_residual_rms_um(v.residual_rms_um);
+  out->set_nodes(v.nodes);
+  for (const std::string& name : v.exceeded) out->add_exceeded(name);
   out->set_measurement_id(rec.id);
-  out->set_verification_json(std::move(text));
+  out->set_verification_json(std::move(v.json_text));
   out->set_time_unix_ms(rec.finished_unix_ms);
   return Status::Ok();
 }

@@ -9,6 +9,7 @@
 #include "dataset/dataset.hpp"
 #include "json/json_fields.hpp"
 #include "metrology/core/limits.hpp"
+#include "pipeline/result_io.hpp"
 #include "pipeline/study.hpp"
 
 namespace pmd::controller {
@@ -61,7 +62,7 @@ JobOrFault start_job(Store& store, const hal::Simulation* simulation, const Star
     job->pre_id = (*pre)->id;
     // Refused before the capture, not after it; the worker checks again
     // with the pre as it reads it.
-    auto summary = jf::read_json_file(store.result_dir(*job->pre_id) / "summary.json");
+    auto summary = read_summary(store.result_dir(*job->pre_id));
     if (!summary.ok()) return refuse(Fault::kNoPreMeasurement, summary.error());
     if (auto e = pre_pairing_refusal(*summary, *job->pre_id, job->recipe)) {
       return std::move(*e);

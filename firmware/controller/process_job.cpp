@@ -146,9 +146,7 @@ Status write_study(const Job& job, const MeasurementRecord& fin, Store& store, c
   PMD_TRY_ASSIGN(const Study study, repeat_study(members));
   fs::create_directories(dir / "study");
   PMD_TRY(write_study_files(dir / "study", study, {{"wafer_id", job.request.wafer_id}, {"recipe", job.recipe.name}}));
-  PMD_TRY_ASSIGN(nlohmann::json summary, jf::read_json_file(dir / "summary.json"));
-  summary["study"] = study_json(study);
-  return write_text_atomic(dir / "summary.json", summary.dump(2) + "\n");
+  return add_to_summary(dir, "study", study_json(study));
 }
 
 }  // namespace

@@ -1,5 +1,6 @@
 #include "pipeline/result_io.hpp"
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <utility>
@@ -375,6 +376,68 @@ Status write_verification_result(const fs::path& dir, const MeasurementResult& m
   summary["maps"]["sphere_residual"] = {{"file", "sphere_residual.tif"}, {"unit", "um"}};
   summary["verification"] = vj;
   return write_summary(dir, std::move(summary), extra);
+}
+
+Expected<std::vector<ResultMap>> list_result_maps(const fs::path& dir) {
+  std::vector<ResultMap> out;
+  for (const char* sub : {"", "stress", "study"}) {
+    const fs::path file = dir / sub / "summary.json";
+    if (*sub != 0 && !fs::exists(file)) continue;
+    PMD_TRY_ASSIGN(nlohmann::json s, jf::read_json_file(file));
+    PMD_TRY_ASSIGN(const nlohmann::json* g, jf::member(s, "grid", file.string()));
+    PMD_TRY_ASSIGN(Grid grid, grid_from_json(*g, file.string() + ".grid"));
+    PMD_TRY_ASSIGN(const nlohmann::json* maps, jf::member(s, "maps", file.string()));
+    if (!maps->is_object()) return Error{ErrorCode::kFormat, file.string() + ".maps", "must be an object"};
+    for (const auto& [name, m] : maps->items()) {
+      PMD_TRY_ASSIGN(std::string f, jf::string(m, "file", file.string() + ".maps." + name));
+      if (f.find('/') != std::string::npos || f == "..") return Error{ErrorCode::kFormat, file.string() + ".maps." + name, "bad file name"};
+      std::string unit;
+      if (m.contains("unit") && m["unit"].is_string()) unit = m["unit"].get<std::string>();
+      out.push_back({name, unit, dir / sub / f, grid});
+    }
+  }
+  return out;
+}
+
+std::vector<fs::path> list_result_frames(const fs::path& dir) {
+  std::vector<fs::path> out;
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(dir / "frames", ec))
+    if (e.is_regular_file() && e.path().extension() == ".png") out.push_back(e.path());
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+Expected<std::string> read_summary_text(const fs::path& dir) { return read_text(dir / "summary.json"); }
+
+Expected<nlohmann::json> read_summary(const fs::path& dir) { return jf::read_json_file(dir / "summary.json"); }
+
+Status add_to_summary(const fs::path& dir, const std::string& key, const nlohmann::json& block) {
+  PMD_TRY_ASSIGN(nlohmann::json summary, read_summary(dir));
+  summary[key] = block;
+  return write_text_atomic(dir / "summary.json", summary.dump(2) + "\n");
+}
+
+Expected<StoredVerification> read_verification(const fs::path& dir) {
+  const fs::path file = dir / "verification.json";
+  StoredVerification v;
+  PMD_TRY_ASSIGN(v.json_text, read_text(file));
+  PMD_TRY_ASSIGN(const nlohmann::json doc, jf::parse_json_text(v.json_text, file.string()));
+  try {
+    const nlohmann::json& m = doc.at("measured");
+    v.calibration_sha256 = doc.at("calibration").at("sha256").get<std::string>();
+    v.passed = doc.at("passed").get<bool>();
+    v.nominal_radius_mm = doc.at("reference").at("radius_mm").get<double>();
+    v.measured_radius_mm = m.at("radius_mm").get<double>();
+    v.radius_error_pct = m.at("radius_error_pct").get<double>();
+    v.residual_pv_um = m.at("residual_pv_um").get<double>();
+    v.residual_rms_um = m.at("residual_rms_um").get<double>();
+    v.nodes = m.at("samples").get<std::uint64_t>();
+    for (const auto& name : doc.at("exceeded")) v.exceeded.push_back(name.get<std::string>());
+  } catch (const nlohmann::json::exception& e) {
+    return Error{ErrorCode::kFormat, file.string(), e.what()};
+  }
+  return v;
 }
 
 }  // namespace pmd

@@ -89,4 +89,35 @@ struct VerificationInputs {
 Status write_verification_result(const std::filesystem::path& dir, const MeasurementResult& m, const nlohmann::json& extra,
                                  const VerificationInputs& in, const SphereVerification& v);
 
+// Reading a result directory: what the API serves and the controller
+// checks. Only this module knows the files' names and layout.
+
+// Every map a done result lists, in summary.json's order, then
+// stress/summary.json's and study/summary.json's when present.
+struct ResultMap {
+  std::string name, unit;
+  std::filesystem::path path;  // the float32 TIFF
+  Grid grid;
+};
+Expected<std::vector<ResultMap>> list_result_maps(const std::filesystem::path& dir);
+// The kept raw frames (frames/*.png), in order; none when not kept.
+std::vector<std::filesystem::path> list_result_frames(const std::filesystem::path& dir);
+// summary.json as stored (its bytes), and parsed.
+Expected<std::string> read_summary_text(const std::filesystem::path& dir);
+Expected<nlohmann::json> read_summary(const std::filesystem::path& dir);
+// summary.json rewritten (atomically) with `block` under `key`.
+Status add_to_summary(const std::filesystem::path& dir, const std::string& key, const nlohmann::json& block);
+
+// A verification's verdict as verification.json stores it.
+struct StoredVerification {
+  std::string calibration_sha256;
+  bool passed = false;
+  double nominal_radius_mm = 0, measured_radius_mm = 0, radius_error_pct = 0;
+  double residual_pv_um = 0, residual_rms_um = 0;
+  std::uint64_t nodes = 0;
+  std::vector<std::string> exceeded;
+  std::string json_text;  // the file's bytes
+};
+Expected<StoredVerification> read_verification(const std::filesystem::path& dir);
+
 }  // namespace pmd
