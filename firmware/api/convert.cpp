@@ -31,23 +31,27 @@ v1::MeasurementKind to_proto(controller::MeasurementKind k) {
   return v1::MEASUREMENT_KIND_UNSPECIFIED;
 }
 
-v1::MeasurementState measurement_state(const std::string& s) {
-  if (s == "running") return v1::MEASUREMENT_STATE_RUNNING;
-  if (s == "done") return v1::MEASUREMENT_STATE_DONE;
-  if (s == "failed") return v1::MEASUREMENT_STATE_FAILED;
-  if (s == "aborted") return v1::MEASUREMENT_STATE_ABORTED;
-  if (s == "purged") return v1::MEASUREMENT_STATE_PURGED;
+v1::MeasurementState to_proto(controller::RecordState s) {
+  using S = controller::RecordState;
+  switch (s) {
+    case S::kRunning: return v1::MEASUREMENT_STATE_RUNNING;
+    case S::kDone: return v1::MEASUREMENT_STATE_DONE;
+    case S::kFailed: return v1::MEASUREMENT_STATE_FAILED;
+    case S::kAborted: return v1::MEASUREMENT_STATE_ABORTED;
+    case S::kPurged: return v1::MEASUREMENT_STATE_PURGED;
+  }
   return v1::MEASUREMENT_STATE_UNSPECIFIED;
 }
 
-Expected<std::optional<std::string>> store_state(v1::MeasurementState s, const std::string& field) {
+Expected<std::optional<controller::RecordState>> from_proto(v1::MeasurementState s, const std::string& field) {
+  using S = controller::RecordState;
   switch (s) {
-    case v1::MEASUREMENT_STATE_UNSPECIFIED: return std::optional<std::string>();
-    case v1::MEASUREMENT_STATE_RUNNING: return std::optional<std::string>("running");
-    case v1::MEASUREMENT_STATE_DONE: return std::optional<std::string>("done");
-    case v1::MEASUREMENT_STATE_FAILED: return std::optional<std::string>("failed");
-    case v1::MEASUREMENT_STATE_ABORTED: return std::optional<std::string>("aborted");
-    case v1::MEASUREMENT_STATE_PURGED: return std::optional<std::string>("purged");
+    case v1::MEASUREMENT_STATE_UNSPECIFIED: return std::optional<S>();
+    case v1::MEASUREMENT_STATE_RUNNING: return std::optional<S>(S::kRunning);
+    case v1::MEASUREMENT_STATE_DONE: return std::optional<S>(S::kDone);
+    case v1::MEASUREMENT_STATE_FAILED: return std::optional<S>(S::kFailed);
+    case v1::MEASUREMENT_STATE_ABORTED: return std::optional<S>(S::kAborted);
+    case v1::MEASUREMENT_STATE_PURGED: return std::optional<S>(S::kPurged);
     default: return invalid(field, "unknown MeasurementState " + std::to_string(static_cast<int>(s)));
   }
 }
@@ -71,10 +75,10 @@ const controller::FaultInfo* fault_info(int code) {
   return nullptr;
 }
 
-v1::Judgement judgement(const std::string& j, const std::string& state) {
-  if (state != "done" && state != "purged") return v1::JUDGEMENT_UNSPECIFIED;
-  if (j == "pass") return v1::JUDGEMENT_PASS;
-  if (j == "fail") return v1::JUDGEMENT_FAIL;
+v1::Judgement judgement(controller::Judgement j, controller::RecordState state) {
+  if (state != controller::RecordState::kDone && state != controller::RecordState::kPurged) return v1::JUDGEMENT_UNSPECIFIED;
+  if (j == controller::Judgement::kPass) return v1::JUDGEMENT_PASS;
+  if (j == controller::Judgement::kFail) return v1::JUDGEMENT_FAIL;
   return v1::JUDGEMENT_NONE;
 }
 
@@ -85,11 +89,11 @@ void to_proto(const controller::MeasurementRecord& r, v1::Measurement* m) {
   m->set_wafer_id(r.wafer_id);
   m->set_lot(r.lot);
   m->set_slot(static_cast<std::uint32_t>(r.slot));
-  if (auto k = controller::parse_kind(r.kind, "kind"); k.ok()) m->set_kind(to_proto(*k));
+  m->set_kind(to_proto(r.kind));
   m->set_recipe_name(r.recipe_name);
   m->set_recipe_version(static_cast<std::uint32_t>(r.recipe_version));
   m->set_calibration_id(r.calibration_id);
-  m->set_state(measurement_state(r.state));
+  m->set_state(to_proto(r.state));
   m->set_error_code(static_cast<std::uint32_t>(r.error_code));
   if (const auto* f = fault_info(r.error_code); f != nullptr && r.error_code != 0) m->set_error_name(f->name);
   m->set_error_message(r.error_message);

@@ -16,10 +16,10 @@ namespace pmd::api {
 
 v1::ToolState to_proto(controller::State s);
 v1::MeasurementKind to_proto(controller::MeasurementKind k);
-v1::MeasurementState measurement_state(const std::string& store_state);
+v1::MeasurementState to_proto(controller::RecordState s);
 // The store's word for a state or kind; nothing for UNSPECIFIED. An enum
 // number this daemon does not know is an error naming `field`.
-Expected<std::optional<std::string>> store_state(v1::MeasurementState s, const std::string& field);
+Expected<std::optional<controller::RecordState>> from_proto(v1::MeasurementState s, const std::string& field);
 Expected<std::optional<controller::MeasurementKind>> from_proto(v1::MeasurementKind k, const std::string& field);
 
 void to_proto(const controller::MeasurementRecord& r, v1::Measurement* m);

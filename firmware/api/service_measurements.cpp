@@ -126,12 +126,12 @@ class MeasurementsService final : public v1::Measurements::Service {
     for (;;) {
       auto r = s_.controller.store().get(id);
       if (!r.ok()) return not_found_or(r.error(), id);
-      if (r->state != "running") {
+      if (r->state != controller::RecordState::kRunning) {
         v1::MeasurementProgress end;
         end.set_id(id);
-        end.set_state(measurement_state(r->state));
+        end.set_state(to_proto(r->state));
         end.set_tool_state(to_proto(s_.controller.status().state));
-        end.set_progress_percent(r->state == "done" ? 100 : 0);
+        end.set_progress_percent(r->state == controller::RecordState::kDone ? 100 : 0);
         end.set_time_unix_ms(now_unix_ms());
         end.set_ended(true);
         to_proto(*r, end.mutable_measurement());
@@ -182,7 +182,7 @@ class MeasurementsService final : public v1::Measurements::Service {
     if (id != 0) {
       auto r = s_.controller.store().get(id);
       if (!r.ok()) return not_found_or(r.error(), id);
-      if (r->state != "running") {
+      if (r->state != controller::RecordState::kRunning) {
         out->set_was_running(false);
         out->set_id(id);
         return grpc::Status::OK;
@@ -221,12 +221,12 @@ class MeasurementsService final : public v1::Measurements::Service {
     if (f.has_wafer_id()) q.wafer_id = f.wafer_id();
     if (f.has_lot()) q.lot = f.lot();
     if (f.has_recipe_name()) q.recipe_name = f.recipe_name();
-    auto state = store_state(f.state(), "filter.state");
+    auto state = from_proto(f.state(), "filter.state");
     if (!state.ok()) return status(state.error());
     q.state = *state;
     auto kind = from_proto(f.kind(), "filter.kind");
     if (!kind.ok()) return status(kind.error());
-    if (*kind) q.kind = controller::to_string(**kind);
+    q.kind = *kind;
     if (f.has_started_from_unix_ms()) q.from_unix_ms = f.started_from_unix_ms();
     if (f.has_started_to_unix_ms()) q.to_unix_ms = f.started_to_unix_ms();
     const std::uint32_t size = req->page().page_size() == 0 ? protocol::kDefaultPageSize : req->page().page_size();
@@ -421,10 +421,10 @@ class MeasurementsService final : public v1::Measurements::Service {
   grpc::Status done_result(std::int64_t id) {
     auto r = s_.controller.store().get(id);
     if (!r.ok()) return not_found_or(r.error(), id);
-    if (r->state == "done") return grpc::Status::OK;
-    const std::string why = r->state == "running"  ? "is still running"
-                            : r->state == "purged" ? "was purged for the store's quota: its files are gone"
-                                                   : "is " + r->state + ": it has no result";
+    if (r->state == controller::RecordState::kDone) return grpc::Status::OK;
+    const std::string why = r->state == controller::RecordState::kRunning  ? "is still running"
+                            : r->state == controller::RecordState::kPurged ? "was purged for the store's quota: its files are gone"
+                                                   : std::string("is ") + controller::to_string(r->state) + ": it has no result";
     return api_error(grpc::StatusCode::FAILED_PRECONDITION, "id", "measurement " + std::to_string(id) + " " + why);
   }
 

@@ -168,7 +168,7 @@ std::map<std::string, controller::MeasurementRecord> last_verifications(controll
   std::map<std::string, controller::MeasurementRecord> out;
   controller::MeasurementQuery q;
   q.wafer_id = controller::kReferenceSphereWaferId;
-  q.state = "done";
+  q.state = controller::RecordState::kDone;
   q.limit = 1000;
   auto found = store.query(q);
   if (!found.ok()) return out;
@@ -271,7 +271,7 @@ class CalibrationService final : public v1::Calibration::Service {
     }
     auto rec = s_.controller.store().get(id);
     if (!rec.ok()) return status(rec.error());
-    if (rec->state != "done")
+    if (rec->state != controller::RecordState::kDone)
       return status(controller::FaultError{static_cast<controller::Fault>(rec->error_code),
                                            Error{ErrorCode::kInternal, "measurement " + std::to_string(id), rec->error_message}});
     if (Status st = verification_from_result(s_.controller.store(), *rec, out); !st) return status(st.error());

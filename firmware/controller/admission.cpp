@@ -69,7 +69,7 @@ JobOrFault start_job(Store& store, const hal::Simulation* simulation, const Star
     }
   }
   if (!req.study_of.empty()) {
-    if (auto e = study_refusal(store, req.study_of, req.wafer_id, to_string(job->kind), job->recipe.name, job->recipe_version)) {
+    if (auto e = study_refusal(store, req.study_of, req.wafer_id, job->kind, job->recipe.name, job->recipe_version)) {
       return std::move(*e);
     }
     job->study_of = req.study_of;
@@ -77,7 +77,7 @@ JobOrFault start_job(Store& store, const hal::Simulation* simulation, const Star
   return job;
 }
 
-std::optional<FaultError> study_refusal(Store& store, const std::vector<std::int64_t>& ids, const std::string& wafer_id, const std::string& kind,
+std::optional<FaultError> study_refusal(Store& store, const std::vector<std::int64_t>& ids, const std::string& wafer_id, MeasurementKind kind,
                                         const std::string& recipe, int recipe_version) {
   auto refuse = [](const std::string& reason) { return fault(Fault::kStudyInvalid, invalid("study_of", reason)); };
   const int count = static_cast<int>(ids.size()) + 1;
@@ -89,11 +89,11 @@ std::optional<FaultError> study_refusal(Store& store, const std::vector<std::int
     if (!seen.insert(id).second) return refuse("measurement " + std::to_string(id) + " is named twice");
     auto rec = store.get(id);
     if (!rec.ok()) return refuse("measurement " + std::to_string(id) + ": " + rec.error().message());
-    if (rec->state != "done") return refuse("measurement " + std::to_string(id) + " is " + rec->state + ", not done");
+    if (rec->state != RecordState::kDone) return refuse("measurement " + std::to_string(id) + " is " + to_string(rec->state) + ", not done");
     // One recipe version: the same grid, resolution and analysis for every member.
     if (rec->wafer_id != wafer_id || rec->kind != kind || rec->recipe_name != recipe || rec->recipe_version != recipe_version)
-      return refuse("measurement " + std::to_string(id) + " is a " + rec->kind + " of wafer '" + rec->wafer_id + "' with recipe '" +
-                    rec->recipe_name + "' v" + std::to_string(rec->recipe_version) + ", not a " + kind + " of '" + wafer_id + "' with '" +
+      return refuse("measurement " + std::to_string(id) + " is a " + to_string(rec->kind) + " of wafer '" + rec->wafer_id + "' with recipe '" +
+                    rec->recipe_name + "' v" + std::to_string(rec->recipe_version) + ", not a " + to_string(kind) + " of '" + wafer_id + "' with '" +
                     recipe + "' v" + std::to_string(recipe_version));
   }
   return std::nullopt;
@@ -154,7 +154,7 @@ JobOrFault reprocess_job(Store& store, const ReprocessRequest& req) {
   const std::string what = "measurement " + std::to_string(req.id);
   auto src = store.get(req.id);
   if (!src.ok()) return refuse(src.error().code == ErrorCode::kNotFound ? Fault::kMeasurementNotFound : Fault::kStoreCorrupt, src.error());
-  if (src->state != "done") return refuse(Fault::kNoRawFrames, invalid("id", what + " is " + src->state + ": only a done measurement can be reprocessed"));
+  if (src->state != RecordState::kDone) return refuse(Fault::kNoRawFrames, invalid("id", what + " is " + to_string(src->state) + ": only a done measurement can be reprocessed"));
   auto job = std::make_unique<Job>();
   job->frames_dir = store.result_dir(req.id);
   std::error_code ec;
@@ -166,11 +166,9 @@ JobOrFault reprocess_job(Store& store, const ReprocessRequest& req) {
   if (auto* e = std::get_if<FaultError>(&loaded)) {
     return std::move(*e);
   }
-  auto kind = parse_kind(src->kind, "kind");
-  if (!kind.ok()) return refuse(Fault::kStoreCorrupt, kind.error());
   job->recipe = std::move(std::get<LoadedRecipe>(loaded).recipe);
   job->recipe_version = std::get<LoadedRecipe>(loaded).version;
-  job->kind = *kind;
+  job->kind = src->kind;
   job->request.wafer_id = src->wafer_id;
   job->request.lot = src->lot;
   job->request.slot = src->slot;
@@ -182,9 +180,9 @@ JobOrFault reprocess_job(Store& store, const ReprocessRequest& req) {
   job->frames_dataset = std::move(*ds);
   if (job->pre_id) {
     auto pre = store.get(*job->pre_id);
-    if (!pre.ok() || pre->state != "done")
+    if (!pre.ok() || pre->state != RecordState::kDone)
       return refuse(Fault::kNoPreMeasurement, invalid("id", what + " is a post of pre " + std::to_string(*job->pre_id) + ", which is " +
-                                                                (pre.ok() ? pre->state : std::string("missing")) + ": its stress cannot be computed again"));
+                                                                (pre.ok() ? std::string(to_string(pre->state)) : std::string("missing")) + ": its stress cannot be computed again"));
   }
   return job;
 }
@@ -202,7 +200,7 @@ MeasurementRecord begin_record(const Job& job) {
   rec.wafer_id = job.request.wafer_id;
   rec.lot = job.request.lot;
   rec.slot = job.request.slot;
-  rec.kind = to_string(job.kind);
+  rec.kind = job.kind;
   rec.recipe_name = job.recipe.name;
   rec.recipe_version = job.recipe_version;
   rec.calibration_id = job.calibration_id;

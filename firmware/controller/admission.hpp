@@ -36,7 +36,7 @@ JobOrFault verify_job(Store& store, const Calibrations& calibrations, const Veri
 JobOrFault reprocess_job(Store& store, const ReprocessRequest& req);
 
 // 411 study_invalid naming "study_of", or nothing (StartRequest::study_of).
-std::optional<FaultError> study_refusal(Store& store, const std::vector<std::int64_t>& ids, const std::string& wafer_id, const std::string& kind,
+std::optional<FaultError> study_refusal(Store& store, const std::vector<std::int64_t>& ids, const std::string& wafer_id, MeasurementKind kind,
                                         const std::string& recipe, int recipe_version);
 
 // The built-in recipes of the simulated wafers, stored like any other so

@@ -213,7 +213,7 @@ Expected<MeasurementRecord> Controller::wait(std::int64_t id, std::chrono::milli
     std::unique_lock lock(mu_);
     // The record is final before the state moves on (durable first), so a
     // caller that acts on the state, e.g. resets an error, waits for both.
-    if (r.state != "running" && in_flight_.count(id) == 0) return r;
+    if (r.state != RecordState::kRunning && in_flight_.count(id) == 0) return r;
     if (Clock::now() >= deadline) return Error{ErrorCode::kTimeout, "measurement " + std::to_string(id), "still running"};
     cv_.wait_for(lock, 50ms);
   }
@@ -230,7 +230,7 @@ void Controller::fail(Job& job, FaultError e) {
   job.decode.reset();
   job.spool.remove();
   const bool aborted = e.fault == Fault::kAbortedByOperator || e.fault == Fault::kAbortedByShutdown;
-  (void)store_->fail_measurement(job.id, aborted ? "aborted" : "failed", code(e.fault), e.error.message());
+  (void)store_->fail_measurement(job.id, aborted ? RecordState::kAborted : RecordState::kFailed, code(e.fault), e.error.message());
   // Every failure in the log, with its code: the record says it too, but
   // the log is where an engineer looks first (and a PLC reads only the code).
   if (aborted)

@@ -277,7 +277,7 @@ void PlcServer::publish_result(const MeasurementRecord& r) {
   put_float(plc::kIrBow, r.bow_um.value_or(nan));
   put_float(plc::kIrWarp, r.warp_um.value_or(nan));
   put_float(plc::kIrRadius, r.radius_m.value_or(nan));
-  irs_[plc::kIrJudgement] = r.judgement == "pass" ? 1 : (r.judgement == "fail" || gated) ? 2 : 0;
+  irs_[plc::kIrJudgement] = r.judgement == Judgement::kPass ? 1 : (r.judgement == Judgement::kFail || gated) ? 2 : 0;
   irs_[plc::kIrMeasurementId] = static_cast<std::uint16_t>(static_cast<std::uint64_t>(r.id) >> 16);
   irs_[plc::kIrMeasurementId + 1] = static_cast<std::uint16_t>(static_cast<std::uint64_t>(r.id) & 0xffff);
 }
@@ -320,10 +320,10 @@ std::optional<MeasurementRecord> PlcServer::finished(ToolStatus* status) {
   std::optional<MeasurementRecord> ended;
   if (running != 0) {
     auto r = controller_.store().get(running);
-    if (r.ok() && r->state != "running") ended = *r;
+    if (r.ok() && r->state != RecordState::kRunning) ended = *r;
   }
   *status = controller_.status();
-  if (ended && ended->state == "done" && status->last_result_id < static_cast<std::uint64_t>(ended->id)) ended.reset();
+  if (ended && ended->state == RecordState::kDone && status->last_result_id < static_cast<std::uint64_t>(ended->id)) ended.reset();
   return ended;
 }
 
@@ -354,7 +354,7 @@ void PlcServer::tick() {
     else error_code_ = code(Fault::kStartWhileNotReady);  // ignored, and said so
   }
   if (finished && phase_ == Phase::kBusy && finished->id == running_id_) {
-    if (finished->state == "done") {
+    if (finished->state == RecordState::kDone) {
       // Results first, then the counter, then DONE: a PLC that sees DONE
       // reads results that are already durable in the store.
       publish_result(*finished);

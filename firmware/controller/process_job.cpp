@@ -208,7 +208,7 @@ std::variant<ProcessedJob, FaultError> process_job(Job& job, Store& store, const
   }
   auto judged = judge_measurement(r, fin, out.stress ? &*out.stress : nullptr);
   if (std::holds_alternative<FaultError>(judged)) return std::get<FaultError>(std::move(judged));
-  out.judgement = std::get<Judgement>(std::move(judged));
+  out.judgement = std::get<JudgedMeasurement>(std::move(judged));
   if (!out.judgement.dies_json.is_null()) out.extra["dies"] = out.judgement.dies_json;
   // The stress maps' uncertainty beside the measurement's own, so that
   // GetSummary (which returns this summary) has it.
@@ -218,7 +218,7 @@ std::variant<ProcessedJob, FaultError> process_job(Job& job, Store& store, const
   // the verdict is the judgement.
   if (job.sphere) {
     if (auto e = verify_sphere(job, o, *m, out)) return std::move(*e);
-    fin.judgement = out.verdict->passed() ? "pass" : "fail";
+    fin.judgement = out.verdict->passed() ? Judgement::kPass : Judgement::kFail;
   }
   fin.finished_unix_ms = unix_ms();
   return p;
@@ -248,7 +248,7 @@ Status write_job_result(const Job& job, const ProcessedJob& p, Store& store, con
   }
   if (out.stress) {
     const StressStep& st = out.stress->step;
-    const Judgement& j = out.judgement;
+    const JudgedMeasurement& j = out.judgement;
     fs::create_directories(dir / "stress");
     if (!j.dies.empty()) PMD_TRY(write_text_atomic(dir / "stress" / "dies.csv", die_table_csv(j.dies, j.verdicts)));
     std::vector<NamedMap> more = stress_step_maps(st);

@@ -93,8 +93,8 @@ std::variant<PostStress, FaultError> post_stress(const std::filesystem::path& pr
   return out;
 }
 
-std::variant<Judgement, FaultError> judge_measurement(const Recipe& r, const MeasurementRecord& values, const PostStress* stress) {
-  Judgement out;
+std::variant<JudgedMeasurement, FaultError> judge_measurement(const Recipe& r, const MeasurementRecord& values, const PostStress* stress) {
+  JudgedMeasurement out;
   bool judged = false, pass = true;
   auto judge = [&](const Limit& l, const std::optional<double>& v) {
     if (l.empty() || !v) return;
@@ -137,7 +137,7 @@ std::variant<Judgement, FaultError> judge_measurement(const Recipe& r, const Mea
     out.dies_json = {{"count", out.dies.size()}, {"passed", passed}, {"failed", failed}, {"no_data", no_data},
                      {"table", die_table_json(out.dies, out.verdicts)}, {"file", "stress/dies.csv"}};
   }
-  out.judgement = judged ? (pass ? "pass" : "fail") : "none";
+  out.judgement = judged ? (pass ? Judgement::kPass : Judgement::kFail) : Judgement::kNone;
   return out;
 }
 

@@ -58,13 +58,13 @@ std::variant<PostStress, FaultError> post_stress(const std::filesystem::path& pr
 // the die limits, a die with too little data "no_data", neither passed
 // nor guessed (docs/recipes.md "Dies"). `dies_json` is the summary's
 // "dies" block (null without dies).
-struct Judgement {
-  std::string judgement = "none";
+struct JudgedMeasurement {
+  Judgement judgement = Judgement::kNone;
   std::vector<DieResult> dies;
   std::vector<std::string> verdicts;
   nlohmann::json dies_json;
 };
-std::variant<Judgement, FaultError> judge_measurement(const Recipe& r, const MeasurementRecord& values, const PostStress* stress);
+std::variant<JudgedMeasurement, FaultError> judge_measurement(const Recipe& r, const MeasurementRecord& values, const PostStress* stress);
 
 // What run_processing hands to the store: the summary's extra blocks, a
 // sphere's verdict, a post's stress, the judgement and its dies.
@@ -73,7 +73,7 @@ struct ResultToStore {
   std::optional<SphereVerification> verdict;
   VerificationInputs verification;
   std::optional<PostStress> stress;
-  Judgement judgement;
+  JudgedMeasurement judgement;
 };
 
 }  // namespace pmd::controller

@@ -56,22 +56,6 @@ json limit_json(const Limit& l) {
 
 }  // namespace
 
-const char* to_string(MeasurementKind kind) {
-  switch (kind) {
-    case MeasurementKind::kSingle: return "single";
-    case MeasurementKind::kPre: return "pre";
-    case MeasurementKind::kPost: return "post";
-  }
-  return "single";
-}
-
-Expected<MeasurementKind> parse_kind(const std::string& text, const std::string& field) {
-  if (text == "single") return MeasurementKind::kSingle;
-  if (text == "pre") return MeasurementKind::kPre;
-  if (text == "post") return MeasurementKind::kPost;
-  return invalid(field, "must be single, pre or post, got \"" + text + "\"");
-}
-
 Expected<double> Recipe::biaxial_modulus_pa() const {
   if (biaxial_modulus_gpa) return *biaxial_modulus_gpa * 1e9;
   if (youngs_gpa && poisson) return pmd::biaxial_modulus_pa(*youngs_gpa * 1e9, *poisson);

@@ -11,15 +11,12 @@
 
 #include <nlohmann/json_fwd.hpp>
 
+#include "controller/record_enums.hpp"
 #include "metrology/core/status.hpp"
 #include "pipeline/dies.hpp"
 #include "pipeline/quality.hpp"
 
 namespace pmd::controller {
-
-enum class MeasurementKind { kSingle, kPre, kPost };
-const char* to_string(MeasurementKind kind);
-Expected<MeasurementKind> parse_kind(const std::string& text, const std::string& field);
 
 struct Limit {
   std::optional<double> min, max;

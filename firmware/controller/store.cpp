@@ -243,17 +243,24 @@ CREATE INDEX IF NOT EXISTS measurements_pre ON measurements(pre_id);
   "error_message, started_unix_ms, finished_unix_ms, stress_mean_mpa, stress_x_center_mpa, stress_y_center_mpa, " \
   "bow_um, warp_um, radius_m, judgement, pre_id, bytes, reprocessed_from"
 
+// The schema's CHECK constraints hold every word to the enum's, so `fallback`
+// is never taken on an index this code wrote.
+template <class E>
+E word_or(const Expected<E>& parsed, E fallback) {
+  return parsed.ok() ? *parsed : fallback;
+}
+
 MeasurementRecord read_row(const Stmt& s) {
   MeasurementRecord r;
   r.id = s.i64(0);
   r.wafer_id = s.text(1);
   r.lot = s.text(2);
   r.slot = s.i32(3);
-  r.kind = s.text(4);
+  r.kind = word_or(parse_kind(s.text(4), "kind"), MeasurementKind::kSingle);
   r.recipe_name = s.text(5);
   r.recipe_version = s.i32(6);
   r.calibration_id = s.text(7);
-  r.state = s.text(8);
+  r.state = word_or(parse_record_state(s.text(8), "state"), RecordState::kFailed);
   r.error_code = s.i32(9);
   r.error_message = s.text(10);
   r.started_unix_ms = s.i64(11);
@@ -264,15 +271,11 @@ MeasurementRecord read_row(const Stmt& s) {
   r.bow_um = s.opt_double(16);
   r.warp_um = s.opt_double(17);
   r.radius_m = s.opt_double(18);
-  r.judgement = s.text(19);
+  r.judgement = word_or(parse_judgement(s.text(19), "judgement"), Judgement::kNone);
   r.pre_id = s.opt_i64(20);
   r.bytes = static_cast<std::uint64_t>(s.i64(21));
   r.reprocessed_from = s.opt_i64(22);
   return r;
-}
-
-bool known_state(const std::string& s) {
-  return s == "running" || s == "done" || s == "failed" || s == "aborted" || s == "purged";
 }
 
 fs::path recipe_file(const fs::path& state_dir, const std::string& name, int version) {
@@ -684,13 +687,11 @@ Expected<std::int64_t> Store::begin_measurement(MeasurementRecord d) {
   PMD_TRY(validate_wafer_id(d.wafer_id));
   PMD_TRY(validate_lot(d.lot));
   PMD_TRY(validate_slot(d.slot));
-  if (d.kind != "single" && d.kind != "pre" && d.kind != "post")
-    return invalid("kind", "'" + (printable_ascii(d.kind) ? d.kind : std::string("?")) + "' is not single, pre or post");
   PMD_TRY(validate_recipe_name(d.recipe_name));
   if (d.recipe_version < 1) return invalid("recipe_version", std::to_string(d.recipe_version) + " is below 1");
   PMD_TRY(check_printable(d.calibration_id, "calibration_id", 0, 128));
   if (d.started_unix_ms < 0) return invalid("started_unix_ms", "must not be negative");
-  if (d.pre_id && d.kind != "post") return invalid("pre_id", "only a post measurement pairs with a pre");
+  if (d.pre_id && d.kind != MeasurementKind::kPost) return invalid("pre_id", "only a post measurement pairs with a pre");
   if (d.reprocessed_from && *d.reprocessed_from < 1) return invalid("reprocessed_from", "must be a measurement id");
   if (d.started_unix_ms == 0) d.started_unix_ms = now_unix_ms();
 
@@ -710,27 +711,28 @@ Expected<std::int64_t> Store::begin_measurement(MeasurementRecord d) {
   if (d.pre_id) {
     auto pre = get_locked(*d.pre_id);
     if (!pre.ok()) return invalid("pre_id", "no measurement " + std::to_string(*d.pre_id));
-    if (pre->kind != "pre") return invalid("pre_id", "measurement " + std::to_string(*d.pre_id) + " is a " + pre->kind + ", not a pre");
+    if (pre->kind != MeasurementKind::kPre)
+      return invalid("pre_id", "measurement " + std::to_string(*d.pre_id) + " is a " + to_string(pre->kind) + ", not a pre");
     if (pre->wafer_id != d.wafer_id)
       return invalid("pre_id", "measurement " + std::to_string(*d.pre_id) + " is of wafer '" + pre->wafer_id + "'");
-    if (pre->state != "done")
-      return invalid("pre_id", "measurement " + std::to_string(*d.pre_id) + " is " + pre->state + ", not done");
+    if (pre->state != RecordState::kDone)
+      return invalid("pre_id", "measurement " + std::to_string(*d.pre_id) + " is " + to_string(pre->state) + ", not done");
   }
   if (d.reprocessed_from) {
     // Its frames are read while this one runs: it must be done (and the
     // quota keeps it until this one ends, see enforce_quota).
     auto src = get_locked(*d.reprocessed_from);
     if (!src.ok()) return invalid("reprocessed_from", "no measurement " + std::to_string(*d.reprocessed_from));
-    if (src->state != "done")
-      return invalid("reprocessed_from", "measurement " + std::to_string(*d.reprocessed_from) + " is " + src->state + ", not done");
+    if (src->state != RecordState::kDone)
+      return invalid("reprocessed_from", "measurement " + std::to_string(*d.reprocessed_from) + " is " + to_string(src->state) + ", not done");
     if (src->wafer_id != d.wafer_id || src->kind != d.kind)
-      return invalid("reprocessed_from", "measurement " + std::to_string(*d.reprocessed_from) + " is a " + src->kind + " of wafer '" +
-                                             src->wafer_id + "', not a " + d.kind + " of '" + d.wafer_id + "'");
+      return invalid("reprocessed_from", "measurement " + std::to_string(*d.reprocessed_from) + " is a " + to_string(src->kind) +
+                                             " of wafer '" + src->wafer_id + "', not a " + to_string(d.kind) + " of '" + d.wafer_id + "'");
   }
   Stmt s(db_,
          "INSERT INTO measurements(wafer_id, lot, slot, kind, recipe_name, recipe_version, calibration_id, state, "
          "started_unix_ms, pre_id, reprocessed_from) VALUES(?1, ?2, ?3, ?4, ?5, ?6, ?7, 'running', ?8, ?9, ?10)");
-  s.bind(1, d.wafer_id).bind(2, d.lot).bind(3, std::int64_t{d.slot}).bind(4, d.kind).bind(5, d.recipe_name);
+  s.bind(1, d.wafer_id).bind(2, d.lot).bind(3, std::int64_t{d.slot}).bind(4, std::string(to_string(d.kind))).bind(5, d.recipe_name);
   s.bind(6, std::int64_t{d.recipe_version}).bind(7, d.calibration_id).bind(8, d.started_unix_ms).bind(9, d.pre_id);
   s.bind(10, d.reprocessed_from);
   const int rc = s.step();  // autocommit: one statement, one transaction
@@ -742,9 +744,6 @@ namespace {
 
 // What a finished measurement's row may hold: a judgement, finite metrics.
 Status check_finished_record(const MeasurementRecord& f) {
-  if (f.judgement != "none" && f.judgement != "pass" && f.judgement != "fail")
-    return invalid("judgement", "'" + (printable_ascii(f.judgement) ? f.judgement : std::string("?")) +
-                                    "' is not none, pass or fail");
   const std::pair<const char*, const std::optional<double>*> metrics[] = {
       {"stress_mean_mpa", &f.stress_mean_mpa}, {"stress_x_center_mpa", &f.stress_x_center_mpa},
       {"stress_y_center_mpa", &f.stress_y_center_mpa}, {"bow_um", &f.bow_um},
@@ -766,8 +765,8 @@ Expected<FinishOutcome> Store::finish_measurement(std::int64_t id,
   {
     std::lock_guard lock(mu_);
     PMD_TRY_ASSIGN(const MeasurementRecord row, get_locked(id));
-    if (row.state != "running")
-      return invalid("id", "measurement " + std::to_string(id) + " is " + row.state + ", not running");
+    if (row.state != RecordState::kRunning)
+      return invalid("id", "measurement " + std::to_string(id) + " is " + to_string(row.state) + ", not running");
     if (!finishing_.insert(id).second)
       return Error{ErrorCode::kBusy, "id", "measurement " + std::to_string(id) + " is already being finished"};
   }
@@ -814,7 +813,7 @@ Expected<FinishOutcome> Store::finish_measurement(std::int64_t id,
            "judgement = ?9, bytes = ?10 WHERE id = ?1 AND state = 'running'");
     s.bind(1, id).bind(2, f.finished_unix_ms ? f.finished_unix_ms : now_unix_ms());
     s.bind(3, f.stress_mean_mpa).bind(4, f.stress_x_center_mpa).bind(5, f.stress_y_center_mpa);
-    s.bind(6, f.bow_um).bind(7, f.warp_um).bind(8, f.radius_m).bind(9, f.judgement);
+    s.bind(6, f.bow_um).bind(7, f.warp_um).bind(8, f.radius_m).bind(9, std::string(to_string(f.judgement)));
     s.bind(10, static_cast<std::int64_t>(bytes));
     const int rc = s.step();
     if (rc != SQLITE_DONE) return discard(db_error(db_, index_path_, rc, "mark measurement done"));
@@ -879,20 +878,20 @@ Status Store::enforce_quota(std::int64_t keep_id, FinishOutcome* out) {
   return Status::Ok();
 }
 
-Status Store::fail_measurement(std::int64_t id, const std::string& state, int error_code, const std::string& message) {
-  if (state != "failed" && state != "aborted")
-    return invalid("state", "'" + (printable_ascii(state) ? state : std::string("?")) + "' is not failed or aborted");
+Status Store::fail_measurement(std::int64_t id, RecordState state, int error_code, const std::string& message) {
+  if (state != RecordState::kFailed && state != RecordState::kAborted)
+    return invalid("state", std::string("'") + to_string(state) + "' is not failed or aborted");
   std::string text = message.substr(0, kMaxErrorMessage);
   std::lock_guard lock(mu_);
   Stmt s(db_,
          "UPDATE measurements SET state = ?2, error_code = ?3, error_message = ?4, finished_unix_ms = ?5 "
          "WHERE id = ?1 AND state = 'running'");
-  s.bind(1, id).bind(2, state).bind(3, std::int64_t{error_code}).bind(4, text).bind(5, now_unix_ms());
+  s.bind(1, id).bind(2, std::string(to_string(state))).bind(3, std::int64_t{error_code}).bind(4, text).bind(5, now_unix_ms());
   const int rc = s.step();
   if (rc != SQLITE_DONE) return db_error(db_, index_path_, rc, "fail measurement");
   if (sqlite3_changes(db_) == 0) {
     PMD_TRY_ASSIGN(const MeasurementRecord row, get_locked(id));
-    return invalid("id", "measurement " + std::to_string(id) + " is " + row.state + ", not running");
+    return invalid("id", "measurement " + std::to_string(id) + " is " + to_string(row.state) + ", not running");
   }
   return Status::Ok();
 }
@@ -914,8 +913,6 @@ Expected<MeasurementRecord> Store::get(std::int64_t id) {
 Expected<std::vector<MeasurementRecord>> Store::query(const MeasurementQuery& q) {
   if (q.wafer_id) PMD_TRY(validate_wafer_id(*q.wafer_id));
   if (q.lot) PMD_TRY(validate_lot(*q.lot));
-  if (q.state && !known_state(*q.state))
-    return invalid("state", "'" + (printable_ascii(*q.state) ? *q.state : std::string("?")) + "' is not a state");
   if (q.from_unix_ms && q.to_unix_ms && *q.to_unix_ms < *q.from_unix_ms)
     return invalid("to_unix_ms", "is before from_unix_ms");
   if (q.limit < 1 || q.limit > 10000) return invalid("limit", std::to_string(q.limit) + " is outside 1..10000");
@@ -937,8 +934,8 @@ Expected<std::vector<MeasurementRecord>> Store::query(const MeasurementQuery& q)
   int i = 0;
   if (q.wafer_id) s.bind(++i, *q.wafer_id);
   if (q.lot) s.bind(++i, *q.lot);
-  if (q.state) s.bind(++i, *q.state);
-  if (q.kind) s.bind(++i, *q.kind);
+  if (q.state) s.bind(++i, std::string(to_string(*q.state)));
+  if (q.kind) s.bind(++i, std::string(to_string(*q.kind)));
   if (q.recipe_name) s.bind(++i, *q.recipe_name);
   if (q.from_unix_ms) s.bind(++i, *q.from_unix_ms);
   if (q.to_unix_ms) s.bind(++i, *q.to_unix_ms);

@@ -35,6 +35,7 @@
 #include <string>
 #include <vector>
 
+#include "controller/record_enums.hpp"
 #include "metrology/core/status.hpp"
 
 struct sqlite3;  // the connection is private: callers never see SQLite
@@ -63,16 +64,16 @@ struct MeasurementRecord {
   std::string wafer_id;  // 1..32 printable ASCII
   std::string lot;       // 0..16 printable ASCII
   int slot = 0;          // 0..255
-  std::string kind;      // "single" | "pre" | "post"
+  MeasurementKind kind = MeasurementKind::kSingle;
   std::string recipe_name;
   int recipe_version = 0;
   std::string calibration_id;  // 0..128 printable ASCII
-  std::string state;           // "running" | "done" | "failed" | "aborted" | "purged"
+  RecordState state = RecordState::kRunning;
   int error_code = 0;          // the controller's numbered code (failed/aborted)
   std::string error_message;
   std::int64_t started_unix_ms = 0, finished_unix_ms = 0;
   std::optional<double> stress_mean_mpa, stress_x_center_mpa, stress_y_center_mpa, bow_um, warp_um, radius_m;
-  std::string judgement = "none";      // "none" | "pass" | "fail"
+  Judgement judgement = Judgement::kNone;
   std::optional<std::int64_t> pre_id;  // a post measurement: the pre it was paired with
   std::uint64_t bytes = 0;             // size of its result directory (sum of file sizes)
   // A reprocessing: the done measurement of the same wafer and kind whose
@@ -81,7 +82,10 @@ struct MeasurementRecord {
 };
 
 struct MeasurementQuery {
-  std::optional<std::string> wafer_id, lot, state, kind, recipe_name;
+  std::optional<std::string> wafer_id, lot;
+  std::optional<RecordState> state;
+  std::optional<MeasurementKind> kind;
+  std::optional<std::string> recipe_name;
   std::optional<std::int64_t> from_unix_ms, to_unix_ms;  // started_unix_ms in [from, to)
   std::optional<std::int64_t> before_id;                 // paging: only ids below this one
   int limit = 100;                                       // 1..10000
@@ -158,7 +162,7 @@ class Store {
                                              const MeasurementRecord& final_fields);
   // A running measurement ends "failed" or "aborted" with the controller's
   // code and message (truncated to 1024 bytes).
-  Status fail_measurement(std::int64_t id, const std::string& state, int error_code, const std::string& message);
+  Status fail_measurement(std::int64_t id, RecordState state, int error_code, const std::string& message);
 
   Expected<MeasurementRecord> get(std::int64_t id);
   // Newest first (by id, which grows in begin order).

@@ -97,7 +97,7 @@ struct Tool {
       return 0;
     }
     auto m = controller->wait(s.id, 300s);
-    if (!m.ok() || m->state != "done") error = "measurement failed";
+    if (!m.ok() || m->state != controller::RecordState::kDone) error = "measurement failed";
     return s.id;
   }
 
@@ -340,7 +340,7 @@ void BM_StatusRoundTrip(benchmark::State& state) {
     }
     for (int n = 0;; ++n) {
       if (!measuring && n == 2000) break;
-      if (measuring && t.controller->store().get(id)->state != "running") break;
+      if (measuring && t.controller->store().get(id)->state != controller::RecordState::kRunning) break;
       grpc::ClientContext c;
       t.auth(c);
       v1::GetStatusResponse r;

@@ -65,7 +65,7 @@ void BM_WafersInARow(benchmark::State& state) {
     }
     for (auto id : ids) {
       auto m = controller.wait(id, 600s);
-      if (!m.ok() || m->state != "done") return state.SkipWithError("a wafer failed");
+      if (!m.ok() || m->state != RecordState::kDone) return state.SkipWithError("a wafer failed");
     }
     std::map<std::int64_t, std::pair<std::chrono::system_clock::time_point, std::chrono::system_clock::time_point>> cap;
     while (auto e = sub->next(0ms)) {

@@ -226,7 +226,7 @@ TEST_F(RigController, CaptureSequenceCompletesWithEveryFrameMatchedToItsPattern)
   EXPECT_EQ(bridge_->commands_failed(), 0);
   EXPECT_EQ(controller_->devices().trigger->count(), static_cast<std::uint64_t>(total));
   // The fake camera's own picture has no fringes: processing says so.
-  EXPECT_EQ(m.state, "failed");
+  EXPECT_EQ(m.state, RecordState::kFailed);
   EXPECT_GE(m.error_code, 300);
   EXPECT_LT(m.error_code, 400) << m.error_message;
   std::printf("rig capture: %d patterns, then %d: %s\n", total, m.error_code, m.error_message.c_str());
@@ -247,7 +247,7 @@ TEST_F(RigController, DoorOpenedMidRunAbortsWithTheHardwareSafe) {
   EXPECT_EQ(line_value(kVacuumLine), 1) << "the vacuum holds the wafer during the capture";
   pull(kDoorLine, true);  // the door opens
   const MeasurementRecord m = must(controller_->wait(id, 60000ms), "wait");
-  EXPECT_EQ(m.state, "failed");
+  EXPECT_EQ(m.state, RecordState::kFailed);
   EXPECT_EQ(m.error_code, code(Fault::kInterlockOpenedMidRun)) << m.error_message;
   EXPECT_NE(m.error_message.find("door_closed"), std::string::npos) << m.error_message;
   EXPECT_TRUE(screen_dark());

@@ -419,7 +419,7 @@ TEST_F(ApiOnSimTool, SixtyFourEventStreamsEachSeeTheWholeMeasurementAndEndAtASto
   r.wafer_id = "sim-300-200";
   const auto started = controller_->start(r);
   ASSERT_TRUE(started.ok());
-  ASSERT_EQ(must(controller_->wait(started.id, 300s), "measurement").state, "done");
+  ASSERT_EQ(must(controller_->wait(started.id, 300s), "measurement").state, controller::RecordState::kDone);
   const auto saw_done = [&](const Watcher& w) {
     return std::any_of(w.got.begin(), w.got.end(), [&](const v1::Event& e) {
       return e.type() == v1::EVENT_TYPE_RESULT && e.measurement_id() == started.id;

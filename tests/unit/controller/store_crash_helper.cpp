@@ -50,15 +50,16 @@ int main(int argc, char** argv) {
   for (long n = 0;; ++n) {
     // Wafer ids unique per process life: a pre's pairing is never ambiguous.
     const std::string wafer = "w" + std::to_string(::getpid()) + "-" + std::to_string(n);
-    const std::vector<std::string> kinds =
-        n % 3 == 0 ? std::vector<std::string>{"pre", "post"} : std::vector<std::string>{"single"};
+    using pmd::controller::MeasurementKind;
+    const std::vector<MeasurementKind> kinds = n % 3 == 0 ? std::vector<MeasurementKind>{MeasurementKind::kPre, MeasurementKind::kPost}
+                                                          : std::vector<MeasurementKind>{MeasurementKind::kSingle};
     for (const auto& kind : kinds) {
       pmd::controller::MeasurementRecord draft;
       draft.wafer_id = wafer;
       draft.kind = kind;
       draft.recipe_name = "crash";
       draft.recipe_version = *version;
-      if (draft.kind == "post") {
+      if (draft.kind == MeasurementKind::kPost) {
         auto pre = store.latest_pre(wafer);
         if (!pre.ok() || !*pre) die("post without its pre");
         draft.pre_id = (*pre)->id;

@@ -105,10 +105,10 @@ TEST_F(SimToolController, PreAndPostGiveTheFilmStressOfTheirIds) {
     SCOPED_TRACE(id);
     const double truth = std::string(id) == "sim-300-200" ? 200.0 : -150.0;
     const MeasurementRecord pre = measure(id, MeasurementKind::kPre);
-    ASSERT_EQ(pre.state, "done") << pre.error_message;
+    ASSERT_EQ(pre.state, RecordState::kDone) << pre.error_message;
     EXPECT_FALSE(pre.stress_mean_mpa);  // a pre has no stress
     const MeasurementRecord post = measure(id, MeasurementKind::kPost);
-    ASSERT_EQ(post.state, "done") << post.error_message;
+    ASSERT_EQ(post.state, RecordState::kDone) << post.error_message;
     ASSERT_TRUE(post.pre_id);
     EXPECT_EQ(*post.pre_id, pre.id);
     // The reconstruction issue's tolerance: centre values within 1 %.
@@ -116,7 +116,7 @@ TEST_F(SimToolController, PreAndPostGiveTheFilmStressOfTheirIds) {
     EXPECT_NEAR(*post.stress_x_center_mpa, truth, 0.01 * std::abs(truth));
     EXPECT_NEAR(*post.stress_y_center_mpa, truth, 0.01 * std::abs(truth));
     EXPECT_NEAR(*post.stress_mean_mpa, truth, 0.01 * std::abs(truth));
-    EXPECT_EQ(post.judgement, "none");  // the built-in recipe has no limits
+    EXPECT_EQ(post.judgement, Judgement::kNone);  // the built-in recipe has no limits
     // Stored and read back: the index holds exactly the numbers of the files.
     const json summary = must(jf::read_json_file(controller_->store().result_dir(post.id) / "stress" / "summary.json"), "summary");
     EXPECT_EQ(summary["metrics"]["stress_mean_mpa"].get<double>(), *post.stress_mean_mpa);
@@ -147,7 +147,7 @@ TEST_F(SimToolController, AStatusThatCountsTheResultHasLeftProcessing) {
   std::this_thread::sleep_for(50ms);
   stop = true;
   poller.join();
-  ASSERT_EQ(m.state, "done") << m.error_message;
+  ASSERT_EQ(m.state, RecordState::kDone) << m.error_message;
   EXPECT_GT(seen.load(), 0);
   EXPECT_EQ(torn.load(), 0);
 }
@@ -158,12 +158,12 @@ TEST_F(SimToolController, LimitsJudgeAMeasurement) {
   r.bow_um = Limit{std::nullopt, 0.001};  // a bowed wafer fails
   must(controller_->store().put_recipe(r.name, recipe_to_json(r).dump()), "put");
   const MeasurementRecord m = measure("sim-300-100", MeasurementKind::kSingle, "bow-limit");
-  ASSERT_EQ(m.state, "done") << m.error_message;
-  EXPECT_EQ(m.judgement, "fail");
+  ASSERT_EQ(m.state, RecordState::kDone) << m.error_message;
+  EXPECT_EQ(m.judgement, Judgement::kFail);
   r.name = "bow-loose";
   r.bow_um = Limit{-1e4, 1e4};
   must(controller_->store().put_recipe(r.name, recipe_to_json(r).dump()), "put");
-  EXPECT_EQ(measure("sim-300-100", MeasurementKind::kSingle, "bow-loose").judgement, "pass");
+  EXPECT_EQ(measure("sim-300-100", MeasurementKind::kSingle, "bow-loose").judgement, Judgement::kPass);
 }
 
 // The map metrics of issue 21 over r <= r_max: per-node RMS of (map -
@@ -209,9 +209,9 @@ MapErrors map_errors(const Map& m, double truth, double r_max, int along) {
 // row means of sigma_y scattering <= 0.3 MPa (no stripes), the mean within
 // 0.1 %. At 7f93fde: 5.5 and 4.8 MPa RMS, scatter 4.4 and 1.06 MPa.
 TEST_F(SimToolController, TheStressMapsOfAUniformFilmHaveNoStripesAndMeetTheNoiseTarget) {
-  ASSERT_EQ(measure("sim-300-200", MeasurementKind::kPre).state, "done");
+  ASSERT_EQ(measure("sim-300-200", MeasurementKind::kPre).state, RecordState::kDone);
   const MeasurementRecord post = measure("sim-300-200", MeasurementKind::kPost);
-  ASSERT_EQ(post.state, "done") << post.error_message;
+  ASSERT_EQ(post.state, RecordState::kDone) << post.error_message;
   const fs::path dir = controller_->store().result_dir(post.id) / "stress";
   const json summary = must(jf::read_json_file(dir / "summary.json"), "stress summary");
   const Grid grid = must(grid_from_json(summary["grid"], "grid"), "grid");
@@ -255,9 +255,9 @@ TEST_F(SimToolController, TheNonlocalModelOfAUniformFilmIsItsStoneyStress) {
   r.name = "nonlocal-300";
   r.stress_model = "nonlocal";
   must(controller_->store().put_recipe(r.name, recipe_to_json(r).dump()), "put");
-  ASSERT_EQ(measure("sim-300-200", MeasurementKind::kPre, r.name).state, "done");
+  ASSERT_EQ(measure("sim-300-200", MeasurementKind::kPre, r.name).state, RecordState::kDone);
   const MeasurementRecord post = measure("sim-300-200", MeasurementKind::kPost, r.name);
-  ASSERT_EQ(post.state, "done") << post.error_message;
+  ASSERT_EQ(post.state, RecordState::kDone) << post.error_message;
   const fs::path dir = controller_->store().result_dir(post.id) / "stress";
   const json summary = must(jf::read_json_file(dir / "summary.json"), "stress summary");
   EXPECT_EQ(summary["stress_model"], "nonlocal");
@@ -313,10 +313,10 @@ FilmErrors film_errors(Controller& c, const std::string& wafer_id, const std::st
                        const std::function<MeasurementRecord(const std::string&, MeasurementKind, const std::string&)>& measure) {
   FilmErrors out;
   const MeasurementRecord pre = measure(wafer_id, MeasurementKind::kPre, recipe);
-  EXPECT_EQ(pre.state, "done") << pre.error_message;
+  EXPECT_EQ(pre.state, RecordState::kDone) << pre.error_message;
   const MeasurementRecord post = measure(wafer_id, MeasurementKind::kPost, recipe);
-  EXPECT_EQ(post.state, "done") << post.error_message;
-  if (post.state != "done") return out;
+  EXPECT_EQ(post.state, RecordState::kDone) << post.error_message;
+  if (post.state != RecordState::kDone) return out;
   const fs::path dir = c.store().result_dir(post.id) / "stress";
   const json summary = must(jf::read_json_file(dir / "summary.json"), "stress summary");
   const Grid grid = must(grid_from_json(summary["grid"], "grid"), "grid");
@@ -378,10 +378,10 @@ TEST_F(SimToolController, DiesOfAPatternedWaferGiveTheirStressOrAreFlaggedWithou
   r.dies->min_valid_fraction = 0.8;
   r.die_stress_mpa = Limit{190.0, 210.0};
   must(controller_->store().put_recipe(r.name, recipe_to_json(r).dump()), "put");
-  ASSERT_EQ(measure("sim-300-200-patterned", MeasurementKind::kPre, r.name).state, "done");
+  ASSERT_EQ(measure("sim-300-200-patterned", MeasurementKind::kPre, r.name).state, RecordState::kDone);
   const MeasurementRecord post = measure("sim-300-200-patterned", MeasurementKind::kPost, r.name);
-  ASSERT_EQ(post.state, "done") << post.error_message;
-  EXPECT_EQ(post.judgement, "pass");
+  ASSERT_EQ(post.state, RecordState::kDone) << post.error_message;
+  EXPECT_EQ(post.judgement, Judgement::kPass);
   const json summary = must(jf::read_json_file(controller_->store().result_dir(post.id) / "summary.json"), "summary");
   ASSERT_TRUE(summary.contains("dies")) << summary.dump();
   const json& table = summary["dies"]["table"];
@@ -446,7 +446,7 @@ TEST_F(SimToolController, DiesOfAPatternedWaferGiveTheirStressOrAreFlaggedWithou
 // as done; the tool is in error until reset, as for any other fault.
 TEST_F(SimToolController, AResultOutsideItsQualityLimitsFailsWithItsFaultAndIsNotStored) {
   const MeasurementRecord good = measure("sim-200-100", MeasurementKind::kSingle);
-  ASSERT_EQ(good.state, "done") << good.error_message;
+  ASSERT_EQ(good.state, RecordState::kDone) << good.error_message;
   const json summary = must(jf::read_json_file(controller_->store().result_dir(good.id) / "summary.json"), "summary");
   ASSERT_TRUE(summary.contains("quality")) << summary.dump();
   EXPECT_TRUE(summary["quality"]["passed"].get<bool>());
@@ -466,7 +466,7 @@ TEST_F(SimToolController, AResultOutsideItsQualityLimitsFailsWithItsFaultAndIsNo
       {"gate-modulation", "modulation_median", [](QualityLimits& q) { q.min_modulation = 0.99; }},
   };
   MeasurementQuery done_query;
-  done_query.state = "done";
+  done_query.state = RecordState::kDone;
   const std::size_t done_before = must(controller_->store().query(done_query), "query").size();
   for (const Case& c : cases) {
     SCOPED_TRACE(c.name);
@@ -475,7 +475,7 @@ TEST_F(SimToolController, AResultOutsideItsQualityLimitsFailsWithItsFaultAndIsNo
     c.set(r.quality);
     must(controller_->store().put_recipe(r.name, recipe_to_json(r).dump()), "put");
     const MeasurementRecord m = measure("sim-200-100", MeasurementKind::kSingle, c.name);
-    EXPECT_EQ(m.state, "failed");
+    EXPECT_EQ(m.state, RecordState::kFailed);
     EXPECT_EQ(m.error_code, code(Fault::kQualityGate));
     EXPECT_NE(m.error_message.find(c.figure), std::string::npos) << m.error_message;
     EXPECT_FALSE(m.bow_um);
@@ -491,7 +491,7 @@ TEST_F(SimToolController, AResultOutsideItsQualityLimitsFailsWithItsFaultAndIsNo
 // quality limits: refused at the start (before a capture) with 307.
 TEST_F(SimToolController, APostRefusesAPreOutsideItsQualityLimits) {
   const MeasurementRecord pre = measure("sim-200-100", MeasurementKind::kPre);
-  ASSERT_EQ(pre.state, "done") << pre.error_message;
+  ASSERT_EQ(pre.state, RecordState::kDone) << pre.error_message;
   Recipe r = default_sim_recipe(200);
   r.name = "post-strict";
   r.quality.min_modulation = 0.99;
@@ -518,7 +518,7 @@ TEST_F(SimToolController, APostRefusesAPreOutsideItsQualityLimits) {
   EXPECT_EQ(other.error->fault, Fault::kRecipeInvalid);
   EXPECT_EQ(other.error->error.field, "recipe.analysis.resolution_mm");
   const MeasurementRecord post = measure("sim-200-100", MeasurementKind::kPost);
-  ASSERT_EQ(post.state, "done") << post.error_message;
+  ASSERT_EQ(post.state, RecordState::kDone) << post.error_message;
   EXPECT_EQ(*post.pre_id, pre.id);
 }
 
@@ -554,7 +554,7 @@ TEST_F(SimToolController, BadRequestsAreRefusedWithTheirCodes) {
   const StartOutcome first = controller_->start(r);
   ASSERT_TRUE(first.ok());
   EXPECT_EQ(code_of(r), Fault::kBusy);
-  EXPECT_EQ(must(controller_->wait(first.id, 300000ms), "wait").state, "done");
+  EXPECT_EQ(must(controller_->wait(first.id, 300000ms), "wait").state, RecordState::kDone);
 }
 
 TEST_F(SimToolController, DoorOpenedMidRunAbortsSafelyAndTheToolStillServes) {
@@ -567,7 +567,7 @@ TEST_F(SimToolController, DoorOpenedMidRunAbortsSafelyAndTheToolStillServes) {
   wait_for_progress(*events, 10);
   world()->set_door_closed(false);
   const MeasurementRecord m = must(controller_->wait(s.id, 120000ms), "wait");
-  EXPECT_EQ(m.state, "failed");
+  EXPECT_EQ(m.state, RecordState::kFailed);
   EXPECT_EQ(m.error_code, code(Fault::kInterlockOpenedMidRun)) << m.error_message;
   EXPECT_EQ(controller_->status().state, State::kError);
   // Safe: vacuum off, lift pins down.
@@ -580,7 +580,7 @@ TEST_F(SimToolController, DoorOpenedMidRunAbortsSafelyAndTheToolStillServes) {
   EXPECT_EQ(must(controller_->wait(again.id, 120000ms), "wait").error_code, code(Fault::kDoorOpen));
   must(controller_->reset_error(), "reset");
   world()->set_door_closed(true);
-  EXPECT_EQ(measure("sim-300-120", MeasurementKind::kSingle).state, "done");
+  EXPECT_EQ(measure("sim-300-120", MeasurementKind::kSingle).state, RecordState::kDone);
 }
 
 TEST_F(SimToolController, CameraThatVanishesMidRunIsCameraLost) {
@@ -592,7 +592,7 @@ TEST_F(SimToolController, CameraThatVanishesMidRunIsCameraLost) {
   wait_for_progress(*events, 10);
   world()->unplug_camera();
   const MeasurementRecord m = must(controller_->wait(s.id, 120000ms), "wait");
-  EXPECT_EQ(m.state, "failed");
+  EXPECT_EQ(m.state, RecordState::kFailed);
   EXPECT_EQ(m.error_code, code(Fault::kCameraLost)) << m.error_message;
   EXPECT_FALSE(*world()->output("vacuum"));
 }
@@ -606,7 +606,7 @@ TEST_F(SimToolController, AbortLeavesTheToolReady) {
   wait_for_progress(*events, 5);
   must(controller_->abort(), "abort");
   const MeasurementRecord m = must(controller_->wait(s.id, 120000ms), "wait");
-  EXPECT_EQ(m.state, "aborted");
+  EXPECT_EQ(m.state, RecordState::kAborted);
   EXPECT_EQ(m.error_code, code(Fault::kAbortedByOperator));
   EXPECT_EQ(controller_->status().state, State::kReady);
   EXPECT_FALSE(*world()->output("vacuum"));
@@ -626,13 +626,13 @@ TEST_F(SimToolController, AbortDuringTheReconstructionStopsAtTheNextRound) {
       << "no progress event of the first RC round";
   must(controller_->abort(), "abort");
   const MeasurementRecord m = must(controller_->wait(s.id, 120000ms), "wait");
-  EXPECT_EQ(m.state, "aborted");
+  EXPECT_EQ(m.state, RecordState::kAborted);
   EXPECT_EQ(m.error_code, code(Fault::kAbortedByOperator));
   EXPECT_NE(m.error_message.find("stopped on request after round"), std::string::npos) << m.error_message;
   EXPECT_FALSE(fs::exists(controller_->store().result_dir(s.id) / "summary.json"));
   EXPECT_EQ(controller_->status().state, State::kReady);
   const MeasurementRecord again = measure("sim-300-80", MeasurementKind::kSingle);
-  EXPECT_EQ(again.state, "done") << again.error_message;
+  EXPECT_EQ(again.state, RecordState::kDone) << again.error_message;
 }
 
 std::string file_bytes(const fs::path& p) { return must(pmd::read_text(p), p.string()); }
@@ -668,11 +668,11 @@ TEST_F(SimToolController, KeptFramesAreWrittenAsTheyComeAndTheSpoolGoesWithTheMe
   EXPECT_LT(spooled, 48u);
   must(controller_->abort(), "abort");
   const MeasurementRecord aborted = must(controller_->wait(s.id, 120000ms), "wait");
-  EXPECT_EQ(aborted.state, "aborted");
+  EXPECT_EQ(aborted.state, RecordState::kAborted);
   EXPECT_FALSE(fs::exists(spool)) << "an aborted measurement leaves no spool";
 
   const MeasurementRecord done = measure("sim-200-100", MeasurementKind::kSingle, keep.name);
-  ASSERT_EQ(done.state, "done") << done.error_message;
+  ASSERT_EQ(done.state, RecordState::kDone) << done.error_message;
   EXPECT_FALSE(fs::exists(controller_->store().spool_dir(done.id)));
   const fs::path dir = controller_->store().result_dir(done.id);
   EXPECT_EQ(files_in(dir / "frames"), 48u);
@@ -697,7 +697,7 @@ TEST_F(SimToolController, KeptFramesAreWrittenAsTheyComeAndTheSpoolGoesWithTheMe
   }));
   must(controller_->abort(), "abort");
   const MeasurementRecord stopped = must(controller_->wait(rs.id, 120000ms), "wait");
-  EXPECT_EQ(stopped.state, "aborted");
+  EXPECT_EQ(stopped.state, RecordState::kAborted);
   EXPECT_EQ(stopped.error_code, code(Fault::kAbortedByOperator));
   EXPECT_NE(stopped.error_message.find("stopped on request after frame"), std::string::npos) << stopped.error_message;
   EXPECT_FALSE(fs::exists(controller_->store().result_dir(rs.id) / "summary.json"));
@@ -717,9 +717,9 @@ TEST_F(SimToolController, ReprocessingStoredFramesGivesTheSameMapsOrThoseOfAnoth
   keep.keep_raw_frames = true;
   const int v1 = must(controller_->store().put_recipe(keep.name, recipe_to_json(keep).dump()), "put v1");
   const MeasurementRecord pre = measure("sim-200-100", MeasurementKind::kPre);  // no frames kept
-  ASSERT_EQ(pre.state, "done") << pre.error_message;
+  ASSERT_EQ(pre.state, RecordState::kDone) << pre.error_message;
   const MeasurementRecord post = measure("sim-200-100", MeasurementKind::kPost, keep.name);
-  ASSERT_EQ(post.state, "done") << post.error_message;
+  ASSERT_EQ(post.state, RecordState::kDone) << post.error_message;
   const fs::path src = controller_->store().result_dir(post.id);
   ASSERT_TRUE(fs::exists(src / "dataset.json"));
 
@@ -731,10 +731,10 @@ TEST_F(SimToolController, ReprocessingStoredFramesGivesTheSameMapsOrThoseOfAnoth
   ReprocessRequest same;
   same.id = post.id;
   const MeasurementRecord again = reprocess(same);
-  ASSERT_EQ(again.state, "done") << again.error_message;
+  ASSERT_EQ(again.state, RecordState::kDone) << again.error_message;
   EXPECT_EQ(again.reprocessed_from, post.id);
   EXPECT_EQ(again.pre_id, post.pre_id);
-  EXPECT_EQ(again.kind, "post");
+  EXPECT_EQ(again.kind, MeasurementKind::kPost);
   EXPECT_EQ(again.wafer_id, post.wafer_id);
   EXPECT_EQ(again.recipe_version, v1);
   EXPECT_EQ(again.calibration_id, post.calibration_id);
@@ -757,10 +757,10 @@ TEST_F(SimToolController, ReprocessingStoredFramesGivesTheSameMapsOrThoseOfAnoth
   const int v2 = must(controller_->store().put_recipe(keep.name, recipe_to_json(judged).dump()), "put v2");
   ASSERT_EQ(v2, v1 + 1);
   const MeasurementRecord other = reprocess(same);  // the latest version of the name
-  ASSERT_EQ(other.state, "done") << other.error_message;
+  ASSERT_EQ(other.state, RecordState::kDone) << other.error_message;
   EXPECT_EQ(other.recipe_version, v2);
-  EXPECT_EQ(other.judgement, "fail");
-  EXPECT_EQ(post.judgement, "none");
+  EXPECT_EQ(other.judgement, Judgement::kFail);
+  EXPECT_EQ(post.judgement, Judgement::kNone);
   EXPECT_EQ(other.stress_mean_mpa, post.stress_mean_mpa);
   EXPECT_NE(other.warp_um, post.warp_um);
   const json summary = must(jf::read_json_file(controller_->store().result_dir(other.id) / "summary.json"), "summary");
@@ -773,7 +773,7 @@ TEST_F(SimToolController, ReprocessingStoredFramesGivesTheSameMapsOrThoseOfAnoth
   coarse.grid_mm = 1.0;
   ASSERT_EQ(must(controller_->store().put_recipe(keep.name, recipe_to_json(coarse).dump()), "put v3"), v2 + 1);
   const MeasurementRecord mismatch = reprocess(same);
-  EXPECT_EQ(mismatch.state, "failed");
+  EXPECT_EQ(mismatch.state, RecordState::kFailed);
   EXPECT_EQ(mismatch.error_code, code(Fault::kReconstructionFailed));
   EXPECT_NE(mismatch.error_message.find("grid differs from the pre"), std::string::npos) << mismatch.error_message;
   EXPECT_EQ(controller_->status().state, State::kReady);
@@ -798,12 +798,12 @@ TEST_F(SimToolController, ReprocessingStoredFramesGivesTheSameMapsOrThoseOfAnoth
   // and the tool stays ready with no fault of its own.
   fs::remove(src / "frames" / "frame_005.png");
   const MeasurementRecord broken = reprocess(same);
-  EXPECT_EQ(broken.state, "failed");
+  EXPECT_EQ(broken.state, RecordState::kFailed);
   EXPECT_EQ(broken.error_code, code(Fault::kStoreCorrupt));
   EXPECT_NE(broken.error_message.find("frame_005.png"), std::string::npos) << broken.error_message;
   EXPECT_EQ(controller_->status().state, State::kReady);
   EXPECT_EQ(controller_->status().last_fault, Fault::kNone);
-  EXPECT_EQ(must(controller_->store().get(post.id), "source").state, "done");
+  EXPECT_EQ(must(controller_->store().get(post.id), "source").state, RecordState::kDone);
 }
 
 // The calibration pmdd is started with (docs/config.md): a good one is
@@ -940,7 +940,7 @@ TEST(ControllerStudy, FiveMeasurementsOfANoisyToolStoreTheirScatterAndItsHonesty
   std::vector<std::int64_t> ids;
   for (int k = 0; k < 4; ++k) {
     const MeasurementRecord m = measure({});
-    ASSERT_EQ(m.state, "done") << m.error_message;
+    ASSERT_EQ(m.state, RecordState::kDone) << m.error_message;
     ids.push_back(m.id);
   }
   // Bad input, refused naming study_of before anything is stored: an
@@ -960,7 +960,7 @@ TEST(ControllerStudy, FiveMeasurementsOfANoisyToolStoreTheirScatterAndItsHonesty
   EXPECT_EQ(must(controller->store().query({}), "query").size(), before);
 
   const MeasurementRecord last = measure(ids);
-  ASSERT_EQ(last.state, "done") << last.error_message;
+  ASSERT_EQ(last.state, RecordState::kDone) << last.error_message;
   const fs::path result = controller->store().result_dir(last.id);
   const json summary = must(jf::read_json_file(result / "summary.json"), "summary");
   ASSERT_TRUE(summary.contains("study")) << summary.dump();

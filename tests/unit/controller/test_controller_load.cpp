@@ -73,21 +73,21 @@ TEST(ControllerUnderLoad, AMeasurementBesideBusyProcessesIsTheIdleOneOrFailsWith
     return must(controller->wait(s.id, 600000ms), "wait");
   };
   const MeasurementRecord idle = measure(MeasurementKind::kPre);
-  ASSERT_EQ(idle.state, "done") << idle.error_message;
+  ASSERT_EQ(idle.state, RecordState::kDone) << idle.error_message;
   const json idle_summary = must(jf::read_json_file(controller->store().result_dir(idle.id) / "summary.json"), "summary");
   const double idle_valid = idle_summary["quality"]["figures"]["valid_fraction"].get<double>();
 
   const auto burners = start_burners(3, 30);
   const MeasurementRecord loaded = measure(MeasurementKind::kPre);
   stop_burners(burners);
-  ::testing::Test::RecordProperty("loaded_state", loaded.state + " " + std::to_string(loaded.error_code));
-  if (loaded.state == "done") {
+  ::testing::Test::RecordProperty("loaded_state", std::string(to_string(loaded.state)) + " " + std::to_string(loaded.error_code));
+  if (loaded.state == RecordState::kDone) {
     const json s = must(jf::read_json_file(controller->store().result_dir(loaded.id) / "summary.json"), "summary");
     EXPECT_NEAR(s["quality"]["figures"]["valid_fraction"].get<double>(), idle_valid, 0.002);
     ASSERT_TRUE(loaded.bow_um && idle.bow_um);
     EXPECT_NEAR(*loaded.bow_um, *idle.bow_um, 0.5);
   } else {
-    EXPECT_EQ(loaded.state, "failed");
+    EXPECT_EQ(loaded.state, RecordState::kFailed);
     const std::set<int> causes{code(Fault::kFrameTimeout), code(Fault::kFrameMismatch), code(Fault::kQualityGate)};
     EXPECT_TRUE(causes.count(loaded.error_code)) << loaded.error_code << ": " << loaded.error_message;
     EXPECT_FALSE(loaded.error_message.empty());
@@ -95,7 +95,7 @@ TEST(ControllerUnderLoad, AMeasurementBesideBusyProcessesIsTheIdleOneOrFailsWith
   }
   // The post pairs with the latest pre that is done, and gives the film.
   const MeasurementRecord post = measure(MeasurementKind::kPost);
-  ASSERT_EQ(post.state, "done") << post.error_message;
+  ASSERT_EQ(post.state, RecordState::kDone) << post.error_message;
   ASSERT_TRUE(post.stress_mean_mpa);
   EXPECT_NEAR(*post.stress_mean_mpa, -150.0, 1.5);
   controller.reset();

@@ -189,13 +189,13 @@ TEST_F(Plc, HandshakePrePostThenSingleGiveTheStoredResults) {
   ASSERT_EQ(single.value("done", false), true) << single.dump();
   EXPECT_EQ(single["counter_delta"], 1);
   const auto srec = must(controller_->store().get(single["measurement_id"].get<std::int64_t>()), "record");
-  EXPECT_EQ(srec.kind, "single");
+  EXPECT_EQ(srec.kind, MeasurementKind::kSingle);
   EXPECT_FALSE(srec.stress_mean_mpa.has_value());
   same(srec.stress_mean_mpa, single["stress_mean_mpa"], "single: stress mean");
   same(srec.bow_um, single["bow_um"], "single: bow");
   same(srec.warp_um, single["warp_um"], "single: warp");
   same(srec.radius_m, single["radius_m"], "single: radius");
-  EXPECT_EQ(single["judgement"], 1 + (srec.judgement == "pass" ? 0 : srec.judgement == "fail" ? 1 : -1));
+  EXPECT_EQ(single["judgement"], 1 + (srec.judgement == Judgement::kPass ? 0 : srec.judgement == Judgement::kFail ? 1 : -1));
 }
 
 TEST_F(Plc, AbortEndsInErrorUntilReset) {

@@ -54,7 +54,7 @@ std::unique_ptr<Store> open_store(const fs::path& dir, StoreOptions options = {}
   return must(Store::open(dir, options), "open " + dir.string());
 }
 
-MeasurementRecord draft(const std::string& wafer, const std::string& kind = "single", int recipe_version = 1) {
+MeasurementRecord draft(const std::string& wafer, MeasurementKind kind = MeasurementKind::kSingle, int recipe_version = 1) {
   MeasurementRecord d;
   d.wafer_id = wafer;
   d.lot = "LOT1";
@@ -107,6 +107,30 @@ class StoreTest : public ::testing::Test {
 
 // --- recipes
 
+// The records' words exist only at the boundaries (the index, JSON, the
+// wire): each value has one word that reads back as it, and any other
+// word is refused naming the field.
+TEST(RecordEnums, EachValueHasOneWordAndAnyOtherIsRefusedByName) {
+  for (MeasurementKind k : {MeasurementKind::kSingle, MeasurementKind::kPre, MeasurementKind::kPost})
+    EXPECT_EQ(must(parse_kind(to_string(k), "kind"), "kind"), k);
+  for (RecordState r : {RecordState::kRunning, RecordState::kDone, RecordState::kFailed, RecordState::kAborted, RecordState::kPurged})
+    EXPECT_EQ(must(parse_record_state(to_string(r), "state"), "state"), r);
+  for (Judgement j : {Judgement::kNone, Judgement::kPass, Judgement::kFail}) EXPECT_EQ(must(parse_judgement(to_string(j), "judgement"), "j"), j);
+  const std::set<std::string> words{to_string(RecordState::kRunning), to_string(RecordState::kDone), to_string(RecordState::kFailed),
+                                    to_string(RecordState::kAborted), to_string(RecordState::kPurged)};
+  EXPECT_EQ(words.size(), 5u);
+  auto refused = [](const auto& r, const std::string& field) {
+    ASSERT_FALSE(r.ok());
+    EXPECT_EQ(r.error().field, field);
+    EXPECT_NE(r.error().reason.find("must be one of"), std::string::npos) << r.error().reason;
+  };
+  refused(parse_kind("double", "recipe.kind"), "recipe.kind");
+  refused(parse_kind("PRE", "kind"), "kind");
+  refused(parse_record_state("bogus", "filter.state"), "filter.state");
+  refused(parse_record_state("", "state"), "state");
+  refused(parse_judgement("maybe", "judgement"), "judgement");
+}
+
 TEST_F(StoreTest, RecipeVersionsAreImmutableAndNumbered) {
   Store& s = *store_;
   EXPECT_EQ(must(s.put_recipe("std", R"({"grid_mm": 2})"), "same text"), 1) << "identical text stores nothing";
@@ -154,7 +178,7 @@ TEST_F(StoreTest, DeletedRecipeKeepsItsVersionsButTakesNoNewMeasurement) {
   EXPECT_EQ(again.error().code, ErrorCode::kNotFound);
   // Putting the name again revives it with the next number: no number is reused.
   EXPECT_EQ(must(s.put_recipe("std", R"({"grid_mm": 2})"), "revive"), 2);
-  measure(s, draft("W2", "single", 2));
+  measure(s, draft("W2", MeasurementKind::kSingle, 2));
 }
 
 // --- measurements
@@ -165,7 +189,7 @@ TEST_F(StoreTest, MeasurementRoundTripSurvivesReopen) {
   const auto id = must(store_->begin_measurement(d), "begin");
   {
     const auto running = must(store_->get(id), "get running");
-    EXPECT_EQ(running.state, "running");
+    EXPECT_EQ(running.state, RecordState::kRunning);
     EXPECT_EQ(running.wafer_id, "WAFER-01");
     EXPECT_EQ(running.started_unix_ms, 1'700'000'000'000);
     EXPECT_FALSE(fs::exists(store_->result_dir(id)));
@@ -177,7 +201,7 @@ TEST_F(StoreTest, MeasurementRoundTripSurvivesReopen) {
   f.bow_um = -12.5;
   f.warp_um = 30.0;
   f.radius_m = 87.125;
-  f.judgement = "pass";
+  f.judgement = Judgement::kPass;
   f.finished_unix_ms = 1'700'000'060'000;
   const auto outcome = must(
       store_->finish_measurement(id, [&](const fs::path& dir) { return test::write_pattern(dir, id, 3, 4096); }, f),
@@ -185,10 +209,10 @@ TEST_F(StoreTest, MeasurementRoundTripSurvivesReopen) {
   EXPECT_TRUE(outcome.purged.empty());
   reopen();
   const auto r = must(store_->get(id), "get done");
-  EXPECT_EQ(r.state, "done");
+  EXPECT_EQ(r.state, RecordState::kDone);
   EXPECT_EQ(r.lot, "LOT1");
   EXPECT_EQ(r.slot, 3);
-  EXPECT_EQ(r.kind, "single");
+  EXPECT_EQ(r.kind, MeasurementKind::kSingle);
   EXPECT_EQ(r.recipe_name, "std");
   EXPECT_EQ(r.recipe_version, 1);
   EXPECT_EQ(r.calibration_id, "cal-2026-12-01");
@@ -198,7 +222,7 @@ TEST_F(StoreTest, MeasurementRoundTripSurvivesReopen) {
   EXPECT_EQ(r.bow_um, -12.5);
   EXPECT_EQ(r.warp_um, 30.0);
   EXPECT_EQ(r.radius_m, 87.125);
-  EXPECT_EQ(r.judgement, "pass");
+  EXPECT_EQ(r.judgement, Judgement::kPass);
   EXPECT_EQ(r.finished_unix_ms, 1'700'000'060'000);
   EXPECT_FALSE(r.pre_id);
   EXPECT_EQ(r.bytes, 3u * 4096u);
@@ -207,16 +231,16 @@ TEST_F(StoreTest, MeasurementRoundTripSurvivesReopen) {
   EXPECT_TRUE(store_->recovery().aborted.empty());
 
   // A done measurement cannot be finished or failed again.
-  auto refail = store_->fail_measurement(id, "failed", 7, "late");
+  auto refail = store_->fail_measurement(id, RecordState::kFailed, 7, "late");
   ASSERT_FALSE(refail.ok());
   EXPECT_EQ(refail.error().message(), "id: measurement " + std::to_string(id) + " is done, not running");
 }
 
 TEST_F(StoreTest, FailedMeasurementKeepsItsCodeAndMessage) {
   const auto id = must(store_->begin_measurement(draft("W1")), "begin");
-  must(store_->fail_measurement(id, "failed", 1203, "camera: frame 7 missing after 3 retries"), "fail");
+  must(store_->fail_measurement(id, RecordState::kFailed, 1203, "camera: frame 7 missing after 3 retries"), "fail");
   const auto r = must(store_->get(id), "get");
-  EXPECT_EQ(r.state, "failed");
+  EXPECT_EQ(r.state, RecordState::kFailed);
   EXPECT_EQ(r.error_code, 1203);
   EXPECT_EQ(r.error_message, "camera: frame 7 missing after 3 retries");
   EXPECT_GT(r.finished_unix_ms, 0);
@@ -237,7 +261,7 @@ TEST_F(StoreTest, FailingFillStoresNothing) {
       {});
   ASSERT_FALSE(fin.ok());
   EXPECT_EQ(fin.error().message(), "maps/stress.tiff: encoder refused");
-  EXPECT_EQ(must(store_->get(id), "get").state, "running") << "the caller fails it with its own code";
+  EXPECT_EQ(must(store_->get(id), "get").state, RecordState::kRunning) << "the caller fails it with its own code";
   EXPECT_FALSE(fs::exists(store_->result_dir(id)));
   EXPECT_TRUE(stray_entries(state()).empty());
 
@@ -277,13 +301,13 @@ TEST_F(StoreTest, AbortWhileFilesAreWrittenDiscardsThem) {
         // The sequencer aborts from another thread while the worker writes:
         // fill runs without the store's lock, so this does not deadlock.
         Status st;
-        std::thread([&] { st = store_->fail_measurement(id, "aborted", 5, "door opened"); }).join();
+        std::thread([&] { st = store_->fail_measurement(id, RecordState::kAborted, 5, "door opened"); }).join();
         return st;
       },
       {});
   ASSERT_FALSE(fin.ok());
   EXPECT_TRUE(starts_with(fin.error().message(), "id: ")) << fin.error().message();
-  EXPECT_EQ(must(store_->get(id), "get").state, "aborted");
+  EXPECT_EQ(must(store_->get(id), "get").state, RecordState::kAborted);
   EXPECT_FALSE(fs::exists(store_->result_dir(id)));
   EXPECT_TRUE(stray_entries(state()).empty());
 }
@@ -298,7 +322,7 @@ TEST_F(StoreTest, QueryFiltersNewestFirst) {
     ids.push_back(measure(s, d, 10, 1));
   }
   const auto failed = must(s.begin_measurement(draft("A")), "begin");
-  must(s.fail_measurement(failed, "failed", 3, "x"), "fail");
+  must(s.fail_measurement(failed, RecordState::kFailed, 3, "x"), "fail");
 
   auto ids_of = [](const std::vector<MeasurementRecord>& rs) {
     std::vector<std::int64_t> out;
@@ -310,7 +334,7 @@ TEST_F(StoreTest, QueryFiltersNewestFirst) {
   MeasurementQuery q;
   q.wafer_id = "A";
   EXPECT_EQ(ids_of(must(s.query(q), "wafer")), (V{failed, ids[5], ids[3], ids[1]}));
-  q.state = "done";
+  q.state = RecordState::kDone;
   EXPECT_EQ(ids_of(must(s.query(q), "wafer+state")), (V{ids[5], ids[3], ids[1]}));
   q = {};
   q.lot = "L1";
@@ -335,19 +359,19 @@ TEST_F(StoreTest, QueryFiltersNewestFirst) {
 TEST_F(StoreTest, PostPairsWithTheLatestDonePre) {
   Store& s = *store_;
   EXPECT_FALSE(must(s.latest_pre("W7"), "none yet"));
-  const auto pre1 = measure(s, draft("W7", "pre"));
-  const auto pre2 = measure(s, draft("W7", "pre"));
-  measure(s, draft("W8", "pre"));
-  const auto pre_failed = must(s.begin_measurement(draft("W7", "pre")), "begin");
-  must(s.fail_measurement(pre_failed, "failed", 1, "x"), "fail");
-  measure(s, draft("W7", "single"));
+  const auto pre1 = measure(s, draft("W7", MeasurementKind::kPre));
+  const auto pre2 = measure(s, draft("W7", MeasurementKind::kPre));
+  measure(s, draft("W8", MeasurementKind::kPre));
+  const auto pre_failed = must(s.begin_measurement(draft("W7", MeasurementKind::kPre)), "begin");
+  must(s.fail_measurement(pre_failed, RecordState::kFailed, 1, "x"), "fail");
+  measure(s, draft("W7", MeasurementKind::kSingle));
 
   const auto latest = must(s.latest_pre("W7"), "latest");
   ASSERT_TRUE(latest);
   EXPECT_EQ(latest->id, pre2) << "the latest done pre; the failed one and the single do not count";
   (void)pre1;
 
-  MeasurementRecord post = draft("W7", "post");
+  MeasurementRecord post = draft("W7", MeasurementKind::kPost);
   post.pre_id = latest->id;
   const auto post_id = measure(s, post);
   EXPECT_EQ(must(s.get(post_id), "post").pre_id, pre2);
@@ -357,19 +381,19 @@ TEST_F(StoreTest, PostPairsWithTheLatestDonePre) {
     ASSERT_FALSE(r.ok());
     EXPECT_EQ(r.error().message(), expected);
   };
-  MeasurementRecord other_wafer = draft("W9", "post");
+  MeasurementRecord other_wafer = draft("W9", MeasurementKind::kPost);
   other_wafer.pre_id = pre2;
   bad(other_wafer, "pre_id: measurement " + std::to_string(pre2) + " is of wafer 'W7'");
-  MeasurementRecord single = draft("W7", "single");
+  MeasurementRecord single = draft("W7", MeasurementKind::kSingle);
   single.pre_id = pre2;
   bad(single, "pre_id: only a post measurement pairs with a pre");
-  MeasurementRecord to_failed = draft("W7", "post");
+  MeasurementRecord to_failed = draft("W7", MeasurementKind::kPost);
   to_failed.pre_id = pre_failed;
   bad(to_failed, "pre_id: measurement " + std::to_string(pre_failed) + " is failed, not done");
-  MeasurementRecord to_post = draft("W7", "post");
+  MeasurementRecord to_post = draft("W7", MeasurementKind::kPost);
   to_post.pre_id = post_id;
   bad(to_post, "pre_id: measurement " + std::to_string(post_id) + " is a post, not a pre");
-  MeasurementRecord to_nothing = draft("W7", "post");
+  MeasurementRecord to_nothing = draft("W7", MeasurementKind::kPost);
   to_nothing.pre_id = 999;
   bad(to_nothing, "pre_id: no measurement 999");
 }
@@ -402,11 +426,11 @@ TEST_F(StoreTest, RecoveryAfterSimulatedCrash) {
   EXPECT_EQ(report.missing, std::vector<std::int64_t>{gone});
 
   const auto r = must(store_->get(running), "interrupted");
-  EXPECT_EQ(r.state, "aborted");
+  EXPECT_EQ(r.state, RecordState::kAborted);
   EXPECT_EQ(r.error_code, 1901);
   EXPECT_NE(r.error_message.find("interrupted"), std::string::npos) << r.error_message;
-  EXPECT_EQ(must(store_->get(gone), "gone").state, "purged");
-  EXPECT_EQ(must(store_->get(done), "done").state, "done");
+  EXPECT_EQ(must(store_->get(gone), "gone").state, RecordState::kPurged);
+  EXPECT_EQ(must(store_->get(done), "done").state, RecordState::kDone);
   EXPECT_EQ(test::check_pattern(store_->result_dir(done), done, 2, 5000), "");
   EXPECT_FALSE(fs::exists(results / std::to_string(running)));
   EXPECT_FALSE(fs::exists(results / "999"));
@@ -425,9 +449,9 @@ TEST_F(StoreTest, QuotaPurgesOldestButKeepsAReferencedPre) {
   constexpr std::size_t kFile = 500'000;  // two files: 1 MB a result
   reopen(StoreOptions{3'500'000});
   Store& s = *store_;
-  const auto pre = measure(s, draft("W1", "pre"), kFile);      // oldest of all
+  const auto pre = measure(s, draft("W1", MeasurementKind::kPre), kFile);      // oldest of all
   const auto s0 = measure(s, draft("W2"), kFile);
-  MeasurementRecord post_draft = draft("W1", "post");
+  MeasurementRecord post_draft = draft("W1", MeasurementKind::kPost);
   post_draft.pre_id = pre;
   const auto post = measure(s, post_draft, kFile);
   EXPECT_EQ(must(s.used_bytes(), "used"), 3'000'000u);
@@ -437,9 +461,9 @@ TEST_F(StoreTest, QuotaPurgesOldestButKeepsAReferencedPre) {
       s.finish_measurement(s1, [&](const fs::path& d) { return test::write_pattern(d, s1, 2, kFile); }, {}), "s1");
   EXPECT_EQ(out.purged, std::vector<std::int64_t>{s0}) << "the pre is older, but its post refers to it";
   EXPECT_FALSE(out.over_quota);
-  EXPECT_EQ(must(s.get(s0), "s0").state, "purged");
+  EXPECT_EQ(must(s.get(s0), "s0").state, RecordState::kPurged);
   EXPECT_FALSE(fs::exists(s.result_dir(s0)));
-  EXPECT_EQ(must(s.get(pre), "pre").state, "done");
+  EXPECT_EQ(must(s.get(pre), "pre").state, RecordState::kDone);
   EXPECT_EQ(test::check_pattern(s.result_dir(pre), pre, 2, kFile), "");
   EXPECT_EQ(must(s.used_bytes(), "used"), 3'000'000u);
 
@@ -452,18 +476,18 @@ TEST_F(StoreTest, QuotaPurgesOldestButKeepsAReferencedPre) {
       "big");
   EXPECT_EQ(out2.purged, (std::vector<std::int64_t>{post, s1}));
   EXPECT_TRUE(out2.over_quota);
-  EXPECT_EQ(must(s.get(big), "big").state, "done");
+  EXPECT_EQ(must(s.get(big), "big").state, RecordState::kDone);
   EXPECT_EQ(test::check_pattern(s.result_dir(big), big, 2, 2'000'000), "");
   // With its post gone the pre is an ordinary old result: the next finish
   // may purge it.
-  EXPECT_EQ(must(s.get(pre), "pre").state, "done");
+  EXPECT_EQ(must(s.get(pre), "pre").state, RecordState::kDone);
   const auto small_id = must(s.begin_measurement(draft("W5")), "begin small");
   const auto out3 = must(
       s.finish_measurement(small_id, [&](const fs::path& d) { return test::write_pattern(d, small_id, 2, 10); }, {}),
       "small");
   EXPECT_EQ(out3.purged, (std::vector<std::int64_t>{pre, big}));
   EXPECT_FALSE(out3.over_quota);
-  EXPECT_EQ(must(s.get(small_id), "small").state, "done");
+  EXPECT_EQ(must(s.get(small_id), "small").state, RecordState::kDone);
   EXPECT_EQ(must(s.used_bytes(), "used"), 20u);
   EXPECT_TRUE(stray_entries(state()).empty());
 
@@ -496,10 +520,10 @@ TEST_F(StoreTest, ReprocessedFromIsADoneMeasurementKeptWhileItIsRead) {
   d.wafer_id = "W2";
   EXPECT_EQ(refused(d, "of wafer 'W1'"), "");
   d.wafer_id = "W1";
-  d.kind = "pre";
+  d.kind = MeasurementKind::kPre;
   EXPECT_EQ(refused(d, "is a single"), "");
   const auto running = must(s.begin_measurement(draft("W9")), "begin running");
-  must(s.fail_measurement(running, "failed", 42, "test"), "fail");
+  must(s.fail_measurement(running, RecordState::kFailed, 42, "test"), "fail");
   MeasurementRecord of_failed = draft("W9");
   of_failed.reprocessed_from = running;
   EXPECT_EQ(refused(of_failed, "is failed, not done"), "");
@@ -513,7 +537,7 @@ TEST_F(StoreTest, ReprocessedFromIsADoneMeasurementKeptWhileItIsRead) {
   const auto out = must(s.finish_measurement(third, [&](const fs::path& dir) { return test::write_pattern(dir, third, 2, kFile); }, {}),
                         "third");
   EXPECT_EQ(out.purged, std::vector<std::int64_t>{other});
-  EXPECT_EQ(must(s.get(src), "src").state, "done");
+  EXPECT_EQ(must(s.get(src), "src").state, RecordState::kDone);
   const auto out2 = must(s.finish_measurement(rep, [&](const fs::path& dir) { return test::write_pattern(dir, rep, 2, kFile); }, {}),
                          "reprocess");
   EXPECT_EQ(out2.purged, std::vector<std::int64_t>{src}) << "done reading: the oldest again";
@@ -540,7 +564,6 @@ TEST_F(StoreTest, BadInputIsRefusedNamingTheField) {
   refused(with([](auto& d) { d.lot = "L\n"; }), "lot");
   refused(with([](auto& d) { d.slot = -1; }), "slot");
   refused(with([](auto& d) { d.slot = 256; }), "slot");
-  refused(with([](auto& d) { d.kind = "double"; }), "kind");
   refused(with([](auto& d) { d.recipe_name = "a/b"; }), "recipe_name");
   refused(with([](auto& d) { d.recipe_name = ".."; }), "recipe_name");
   refused(with([](auto& d) { d.recipe_name = std::string(65, 'r'); }), "recipe_name");
@@ -566,22 +589,16 @@ TEST_F(StoreTest, BadInputIsRefusedNamingTheField) {
 
   const auto id = must(s.begin_measurement(draft("W1")), "begin");
   MeasurementRecord f;
-  f.judgement = "maybe";
-  EXPECT_TRUE(starts_with(msg(s.finish_measurement(id, [](const fs::path&) { return Status::Ok(); }, f)), "judgement: "));
-  f = {};
   f.bow_um = std::nan("");
   EXPECT_TRUE(starts_with(msg(s.finish_measurement(id, [](const fs::path&) { return Status::Ok(); }, f)), "bow_um: "));
   EXPECT_TRUE(starts_with(msg(s.finish_measurement(999, [](const fs::path&) { return Status::Ok(); }, {})), "id: "));
   EXPECT_FALSE(fs::exists(s.result_dir(id)));
-  EXPECT_TRUE(starts_with(msg(s.fail_measurement(id, "done", 1, "x")), "state: "));
+  EXPECT_TRUE(starts_with(msg(s.fail_measurement(id, RecordState::kDone, 1, "x")), "state: "));
   EXPECT_TRUE(starts_with(msg(s.get(999)), "id: "));
 
   MeasurementQuery q;
   q.limit = 0;
   EXPECT_TRUE(starts_with(msg(s.query(q)), "limit: "));
-  q = {};
-  q.state = "bogus";
-  EXPECT_TRUE(starts_with(msg(s.query(q)), "state: "));
   q = {};
   q.wafer_id = "";
   EXPECT_TRUE(starts_with(msg(s.query(q)), "wafer_id: "));
@@ -690,7 +707,7 @@ TEST(StoreOpen, IndexOfSchemaOneIsUpgradedKeepingEverything) {
   sqlite3_close(db);
   auto s = open_store(tmp.path());
   const MeasurementRecord old = must(s->get(old_id), "old");
-  EXPECT_EQ(old.state, "done");
+  EXPECT_EQ(old.state, RecordState::kDone);
   EXPECT_EQ(old.stress_mean_mpa, 100.0 + static_cast<double>(old_id));
   EXPECT_FALSE(old.reprocessed_from);
   EXPECT_EQ(test::check_pattern(s->result_dir(old_id), old_id, 2, 1000), "");
@@ -756,7 +773,7 @@ TEST_F(StoreTest, ThreadsShareOneStore) {
   reader.join();
   EXPECT_EQ(failures, 0);
   MeasurementQuery q;
-  q.state = "done";
+  q.state = RecordState::kDone;
   q.limit = 1000;
   const auto all = must(store_->query(q), "all");
   ASSERT_EQ(all.size(), static_cast<std::size_t>(kThreads * kEach));
@@ -781,7 +798,7 @@ TEST_F(StoreTest, TimingOnThisDisk) {
   }
   for (int i = 0; i < 200; ++i) {
     const auto id = must(store_->begin_measurement(draft("R")), "begin");
-    must(store_->fail_measurement(id, "failed", 1, "x"), "fail");
+    must(store_->fail_measurement(id, RecordState::kFailed, 1, "x"), "fail");
   }
   const auto t0 = clock::now();
   reopen();
@@ -912,11 +929,11 @@ TEST(StoreCrash, KillNineDuringWritesLosesNothingCompleted) {
     std::set<std::int64_t> done_dirs;
     for (const auto& e : fs::directory_iterator(state / "results")) done_dirs.insert(std::stoll(e.path().filename().string()));
     for (const auto& [id, r] : rows) {
-      ASSERT_NE(r.state, "running") << id;
-      if (r.state == "aborted") {
+      ASSERT_NE(r.state, RecordState::kRunning) << id;
+      if (r.state == RecordState::kAborted) {
         EXPECT_NE(r.error_message.find("interrupted"), std::string::npos);
       }
-      if (r.state != "done") {
+      if (r.state != RecordState::kDone) {
         EXPECT_FALSE(done_dirs.count(id)) << "a result directory without a done row is visible: " << id;
         continue;
       }
@@ -924,14 +941,14 @@ TEST(StoreCrash, KillNineDuringWritesLosesNothingCompleted) {
       EXPECT_EQ(test::check_pattern(store->result_dir(id), id, kFiles, kFileBytes), "") << "kill " << k;
       EXPECT_EQ(r.bytes, kFiles * kFileBytes);
       EXPECT_EQ(r.stress_mean_mpa, static_cast<double>(id));
-      if (r.kind == "post") {
+      if (r.kind == MeasurementKind::kPost) {
         ASSERT_TRUE(r.pre_id);
-        EXPECT_EQ(rows.at(*r.pre_id).state, "done") << "the pre of done post " << id << " was purged";
+        EXPECT_EQ(rows.at(*r.pre_id).state, RecordState::kDone) << "the pre of done post " << id << " was purged";
       }
     }
     for (std::int64_t id : ever_done) {
       ASSERT_TRUE(rows.count(id)) << id;
-      EXPECT_TRUE(rows[id].state == "done" || rows[id].state == "purged")
+      EXPECT_TRUE(rows[id].state == RecordState::kDone || rows[id].state == RecordState::kPurged)
           << "measurement " << id << " was reported done and is now " << rows[id].state;
     }
     // Where the kill landed, as recovery saw it: inside fill (a temporary),
@@ -947,7 +964,7 @@ TEST(StoreCrash, KillNineDuringWritesLosesNothingCompleted) {
         ++purges;
       } else if (name.find_first_not_of("0123456789") == std::string::npos) {
         const auto row = rows.find(std::stoll(name));
-        if (row != rows.end() && row->second.state == "purged") ++purges;
+        if (row != rows.end() && row->second.state == RecordState::kPurged) ++purges;
         else ++uncommitted;
       }
     }
@@ -1005,21 +1022,21 @@ TEST_F(StoreDiskFull, FinishFailsWithNoSpaceAndLosesNothing) {
   EXPECT_EQ(full.error().field, store_->result_dir(id).string());
   EXPECT_TRUE(starts_with(full.error().reason, "no space left on device")) << full.error().message();
   std::printf("full disk: %s\n", full.error().message().c_str());
-  EXPECT_EQ(must(store_->get(id), "get").state, "running") << "nothing marked done";
+  EXPECT_EQ(must(store_->get(id), "get").state, RecordState::kRunning) << "nothing marked done";
   EXPECT_FALSE(fs::exists(store_->result_dir(id)));
   EXPECT_TRUE(stray_entries(state).empty()) << "the partial temporary is gone, its space with it";
 
   // The controller fails it with its code; the store goes on working.
-  must(store_->fail_measurement(id, "failed", 1501, full.error().message()), "fail after full disk");
+  must(store_->fail_measurement(id, RecordState::kFailed, 1501, full.error().message()), "fail after full disk");
   EXPECT_EQ(test::check_pattern(store_->result_dir(kept), kept, 2, 500'000), "");
   const auto next = measure(*store_, draft("W3"), 250'000);
 
   store_.reset();
   store_ = open_store(state);
   EXPECT_TRUE(store_->recovery().removed.empty());
-  EXPECT_EQ(must(store_->get(kept), "kept").state, "done");
+  EXPECT_EQ(must(store_->get(kept), "kept").state, RecordState::kDone);
   EXPECT_EQ(test::check_pattern(store_->result_dir(kept), kept, 2, 500'000), "");
-  EXPECT_EQ(must(store_->get(next), "next").state, "done");
+  EXPECT_EQ(must(store_->get(next), "next").state, RecordState::kDone);
   EXPECT_EQ(must(store_->get(id), "failed").error_code, 1501);
 }
 
@@ -1048,10 +1065,10 @@ TEST_F(StoreDiskFull, IndexWriteOnAFullDiskFailsAndLosesNothing) {
   }
   EXPECT_EQ(refused, 1) << "the index never hit the full disk";
   fs::remove(mnt_ / "filler");
-  EXPECT_EQ(must(store_->get(kept), "kept").state, "done");
+  EXPECT_EQ(must(store_->get(kept), "kept").state, RecordState::kDone);
   store_.reset();
   store_ = open_store(state);
-  EXPECT_EQ(must(store_->get(kept), "kept after reopen").state, "done");
+  EXPECT_EQ(must(store_->get(kept), "kept after reopen").state, RecordState::kDone);
   EXPECT_EQ(test::check_pattern(store_->result_dir(kept), kept, 2, 100'000), "");
   measure(*store_, draft("W3"), 100);
 }
