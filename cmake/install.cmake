@@ -1,17 +1,17 @@
 # `cmake --install`: the libraries (static), their headers under
-# include/pmd/ (included as "metrology/core/status.hpp", as in the tree),
+# include/pmd/ (included as "base/status.hpp", as in the tree),
 # pmd-lab, and an exported package: find_package(pmd) gives pmd::<library>.
 include(CMakePackageConfigHelpers)
 
 set(PMD_INSTALLED_LIBRARIES
-    pmd_cholmod pmd_core pmd_json pmd_fringe pmd_integration pmd_reconstruction pmd_analysis pmd_calibration
+    pmd_base pmd_cholmod pmd_core pmd_json pmd_fringe pmd_integration pmd_reconstruction pmd_analysis pmd_calibration
     pmd_pipeline pmd_dataset pmd_calibration_io pmd_charuco pmd_results pmd_sim)
 
 install(TARGETS ${PMD_INSTALLED_LIBRARIES} EXPORT pmdTargets
         ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
         INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/pmd)
 install(TARGETS pmd-lab RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
-install(DIRECTORY firmware/metrology firmware/json firmware/pipeline firmware/dataset firmware/sim
+install(DIRECTORY firmware/base firmware/metrology firmware/json firmware/pipeline firmware/dataset firmware/sim
         DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/pmd
         FILES_MATCHING PATTERN "*.hpp")
 

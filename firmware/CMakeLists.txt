@@ -1,6 +1,7 @@
 # Dependencies point one way: metrology <- sim <- hal <- controller.
 # json/ (field helpers) serves dataset/ and sim/; dataset/ (file formats)
 # sits beside sim: both build on metrology.
+add_subdirectory(base)
 add_subdirectory(metrology)
 add_subdirectory(json)
 add_subdirectory(pipeline)

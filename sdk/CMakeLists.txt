@@ -4,7 +4,7 @@
 # Installed with the protocol library and headers as the CMake package
 # PmdSdk (find_package(PmdSdk): PmdSdk::pmd_sdk, PmdSdk::pmd_sdk_c) and the
 # pkg-config files pmd-sdk (C++) and pmd-sdk-c (C).
-add_library(pmd_sdk STATIC src/client.cpp src/tls_pin.cpp)
+add_library(pmd_sdk STATIC src/client.cpp src/files.cpp src/tls_pin.cpp)
 target_include_directories(pmd_sdk PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
                                           $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(pmd_sdk PUBLIC pmd_protocol)
@@ -34,7 +34,7 @@ install(TARGETS pmd_sdk pmd_sdk_c pmd_protocol EXPORT PmdSdkTargets
         ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT sdk
         LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT sdk
         RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR} COMPONENT sdk)
-install(FILES include/pmd/client.hpp include/pmd/pmd.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/pmd COMPONENT sdk)
+install(FILES include/pmd/client.hpp include/pmd/files.hpp include/pmd/pmd.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/pmd COMPONENT sdk)
 install(DIRECTORY ${PROJECT_SOURCE_DIR}/protocol/include/pmd/protocol DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/pmd COMPONENT sdk
         FILES_MATCHING PATTERN "*.hpp")
 install(DIRECTORY ${PMD_PROTOCOL_CPP_DIR}/pmd/v1 DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/pmd COMPONENT sdk

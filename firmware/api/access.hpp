@@ -16,7 +16,7 @@
 
 #include <grpcpp/server_context.h>
 
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 #include "pmd/v1/common.pb.h"
 
 namespace google::protobuf {

@@ -13,7 +13,7 @@
 #include <string>
 #include <unordered_map>
 
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd::api {
 

@@ -13,7 +13,7 @@
 #include "api/access.hpp"
 #include "api/tls.hpp"
 #include "controller/controller.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd::api {
 

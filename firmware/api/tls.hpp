@@ -7,7 +7,7 @@
 #include <filesystem>
 #include <string>
 
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd::api {
 

@@ -24,7 +24,7 @@
 #include "controller/faults.hpp"
 #include "dataset/calibration_file.hpp"
 #include "hal/registry.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 #include "metrology/geometry/camera.hpp"
 #include "metrology/geometry/screen.hpp"
 #include "metrology/reconstruction/uncertainty.hpp"

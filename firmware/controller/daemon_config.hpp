@@ -16,7 +16,7 @@
 #include <nlohmann/json.hpp>
 
 #include "hal/thread_priority.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd::controller {
 

@@ -30,7 +30,7 @@
 #include "hal/thread_priority.hpp"
 #include "metrology/core/grid.hpp"
 #include "metrology/core/image_view.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 #include "metrology/fringe/decode.hpp"
 #include "metrology/fringe/pattern.hpp"
 

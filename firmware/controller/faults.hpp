@@ -9,7 +9,7 @@
 #include <span>
 #include <string>
 
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd::controller {
 

@@ -12,7 +12,7 @@
 #include <nlohmann/json_fwd.hpp>
 
 #include "controller/record_enums.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 #include "pipeline/dies.hpp"
 #include "pipeline/quality.hpp"
 

@@ -7,7 +7,7 @@
 #include <ostream>
 #include <string>
 
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd::controller {
 

@@ -36,7 +36,7 @@
 #include <vector>
 
 #include "controller/record_enums.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 struct sqlite3;  // the connection is private: callers never see SQLite
 

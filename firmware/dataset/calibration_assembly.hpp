@@ -13,7 +13,7 @@
 #include "metrology/calibration/joint.hpp"
 #include "metrology/calibration/screen_calibration.hpp"
 #include "metrology/calibration/stage.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd {
 

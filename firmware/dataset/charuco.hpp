@@ -19,7 +19,7 @@
 #include <Eigen/Core>
 
 #include "metrology/calibration/camera_intrinsics.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd {
 

@@ -16,7 +16,7 @@
 
 #include "metrology/core/grid.hpp"
 #include "metrology/core/image_view.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd::codec {
 

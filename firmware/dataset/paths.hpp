@@ -5,7 +5,7 @@
 
 #include <string>
 
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd {
 

@@ -12,7 +12,7 @@
 
 #include "hal/camera.hpp"
 #include "hal/trigger.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd::hal {
 

@@ -10,7 +10,7 @@
 #include <string>
 #include <vector>
 
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd::hal {
 

@@ -27,7 +27,7 @@
 #include "hal/sample.hpp"
 #include "hal/stage_io.hpp"
 #include "hal/trigger.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd::hal {
 

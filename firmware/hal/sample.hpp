@@ -10,7 +10,7 @@
 #include <optional>
 #include <string>
 
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 #include "metrology/geometry/camera.hpp"
 #include "metrology/geometry/screen.hpp"
 

@@ -17,7 +17,7 @@
 
 #include <nlohmann/json_fwd.hpp>
 
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd::hal {
 

@@ -11,7 +11,7 @@
 #include <string_view>
 #include <vector>
 
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd::hal {
 

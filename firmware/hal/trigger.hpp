@@ -6,7 +6,7 @@
 #include <chrono>
 #include <cstdint>
 
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd::hal {
 

@@ -6,7 +6,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 #include "metrology/geometry/camera.hpp"
 #include "metrology/geometry/screen.hpp"
 

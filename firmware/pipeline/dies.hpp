@@ -12,7 +12,7 @@
 #include <nlohmann/json_fwd.hpp>
 
 #include "metrology/core/grid.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd {
 

@@ -14,7 +14,7 @@
 #include "metrology/analysis/report.hpp"
 #include "metrology/analysis/sphere.hpp"
 #include "metrology/core/grid.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 #include "metrology/fringe/decode.hpp"
 #include "metrology/geometry/camera.hpp"
 #include "metrology/geometry/screen.hpp"

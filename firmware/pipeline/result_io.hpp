@@ -13,7 +13,7 @@
 #include "metrology/analysis/stoney.hpp"
 #include "metrology/analysis/verification.hpp"
 #include "metrology/core/grid.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 #include "pipeline/measure.hpp"
 
 namespace pmd {

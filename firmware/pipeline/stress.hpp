@@ -14,7 +14,7 @@
 #include "metrology/analysis/nonlocal.hpp"
 #include "metrology/analysis/stoney.hpp"
 #include "metrology/core/grid.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 #include "pipeline/result_io.hpp"
 
 namespace pmd {

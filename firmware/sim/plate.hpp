@@ -18,7 +18,7 @@
 #include <functional>
 
 #include "metrology/core/grid.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd::sim {
 

@@ -11,7 +11,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 #include "metrology/fringe/pattern.hpp"
 #include "metrology/geometry/camera.hpp"
 #include "metrology/geometry/screen.hpp"

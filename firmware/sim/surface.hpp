@@ -17,7 +17,7 @@
 #include <nlohmann/json.hpp>
 
 #include "metrology/core/grid.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd::sim {
 

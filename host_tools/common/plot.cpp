@@ -14,7 +14,6 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "dataset/files.hpp"
 
 namespace pmd {
 
@@ -367,14 +366,14 @@ Expected<cv::Mat> render_heatmap(const Raster& r, const HeatmapOptions& o) {
   return img;
 }
 
-Status write_png(const cv::Mat& img, const std::string& path) {
+Expected<std::vector<unsigned char>> encode_png(const cv::Mat& img) {
   std::vector<uchar> bytes;
   try {
-    if (!cv::imencode(".png", img, bytes)) return Error{ErrorCode::kInternal, path, "PNG encoding failed"};
+    if (!cv::imencode(".png", img, bytes)) return Error{ErrorCode::kInternal, "png", "PNG encoding failed"};
   } catch (const cv::Exception& e) {
-    return Error{ErrorCode::kInternal, path, std::string("PNG encoding failed: ") + e.what()};
+    return Error{ErrorCode::kInternal, "png", std::string("PNG encoding failed: ") + e.what()};
   }
-  return write_file_atomic(path, std::span<const unsigned char>(bytes.data(), bytes.size()));
+  return std::vector<unsigned char>(bytes.begin(), bytes.end());
 }
 
 }  // namespace
@@ -391,7 +390,7 @@ ImageSize heatmap_image_size(int w, int h, const HeatmapOptions& o) {
   return {l.width, l.height};
 }
 
-Status write_heatmap_png(const Map& map, const HeatmapOptions& o, const std::string& path) {
+Expected<std::vector<unsigned char>> heatmap_png(const Map& map, const HeatmapOptions& o) {
   const Grid& g = map.grid;
   if (g.nx <= 0 || g.ny <= 0) return invalid("map", "is empty");
   if (map.v.size() != g.size()) return invalid("map", "value count does not match its grid");
@@ -409,10 +408,10 @@ Status write_heatmap_png(const Map& map, const HeatmapOptions& o, const std::str
   r.wafer = true;
   Expected<cv::Mat> img = render_heatmap(r, o);
   if (!img) return img.error();
-  return write_png(*img, path);
+  return encode_png(*img);
 }
 
-Status write_image_heatmap_png(const Image<float>& image, const HeatmapOptions& o, const std::string& path) {
+Expected<std::vector<unsigned char>> image_heatmap_png(const Image<float>& image, const HeatmapOptions& o) {
   if (image.width <= 0 || image.height <= 0) return invalid("image", "is empty");
   if (image.data.size() != image.size() ||
       image.size() != static_cast<std::size_t>(image.width) * static_cast<std::size_t>(image.height))
@@ -429,11 +428,11 @@ Status write_image_heatmap_png(const Image<float>& image, const HeatmapOptions& 
   r.y_label = o.y_label.empty() ? "row (px)" : o.y_label;
   Expected<cv::Mat> img = render_heatmap(r, o);
   if (!img) return img.error();
-  return write_png(*img, path);
+  return encode_png(*img);
 }
 
-Status write_profile_png(const std::vector<PlotSeries>& series, const ProfilePlotOptions& o, const std::string& path) {
-  if (Status s = check_width(o.width_px, 300); !s) return s;
+Expected<std::vector<unsigned char>> profile_png(const std::vector<PlotSeries>& series, const ProfilePlotOptions& o) {
+  if (Status s = check_width(o.width_px, 300); !s) return s.error();
   if (o.height_px < 200 || o.height_px > 4000) return invalid("height_px", "must be between 200 and 4000");
   if (series.empty()) return invalid("series", "nothing to plot");
   if (series.size() > 8) return invalid("series", "at most 8 series per plot");
@@ -570,7 +569,7 @@ Status write_profile_png(const std::vector<PlotSeries>& series, const ProfilePlo
   put(img, o.title, 0.5 * o.width_px, 24 * f, title, Align::kCenter);
   put(img, o.x_label, plot.x + 0.5 * plot.width, o.height_px - 16 * f, label, Align::kCenter);
   put_vertical(img, o.y_label, 20 * f, plot.y + 0.5 * plot.height, label);
-  return write_png(img, path);
+  return encode_png(img);
 }
 
 }  // namespace pmd

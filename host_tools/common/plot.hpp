@@ -2,10 +2,9 @@
 // camera-grid images, and line plots of profiles. Not an interchange format
 // (that is TIFF + JSON, see docs/dataset-format.md).
 //
-// Every writer encodes the whole PNG in memory, writes it to a temporary
-// beside `path` (write_file_atomic), fsyncs and renames it over `path`, so
-// a reader never sees a partial file;
-// on failure it removes the temporary and returns kIo naming the path.
+// Each returns the PNG's bytes; writing them is the caller's (pmd-lab's
+// plot_files.hpp through dataset's durable writes, pmdctl's through the
+// SDK's save_file_atomic), so this library touches no file.
 #pragma once
 
 #include <optional>
@@ -14,7 +13,7 @@
 #include <vector>
 
 #include "metrology/core/grid.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd {
 
@@ -41,19 +40,19 @@ struct HeatmapOptions {
   std::string x_label{}, y_label{};    // default "x (mm)", "y (mm)" (maps), "column (px)", "row (px)" (images)
 };
 
-// Size of the PNG write_heatmap_png / write_image_heatmap_png will produce.
+// Size of the PNG heatmap_png / image_heatmap_png will produce.
 ImageSize heatmap_image_size(const Grid& grid, const HeatmapOptions& options);
 ImageSize heatmap_image_size(int image_width, int image_height, const HeatmapOptions& options);
 
 // World-frame map, +y up (row 0, the smallest y, at the bottom), equal
 // scale on both axes, NaN light grey. Errors: "map" empty or inconsistent,
 // "width_px", "scale", "robust_percent", "vmin"/"vmax" (non-finite or
-// vmin >= vmax), kIo naming path.
-Status write_heatmap_png(const Map& map, const HeatmapOptions& options, const std::string& path);
+// vmin >= vmax).
+Expected<std::vector<unsigned char>> heatmap_png(const Map& map, const HeatmapOptions& options);
 
 // Camera-grid image (e.g. decoded screen coordinate u or v per pixel),
 // row 0 at the top as the camera sees it. Non-finite values light grey.
-Status write_image_heatmap_png(const Image<float>& image, const HeatmapOptions& options, const std::string& path);
+Expected<std::vector<unsigned char>> image_heatmap_png(const Image<float>& image, const HeatmapOptions& options);
 
 struct PlotSeries {
   std::string label{};                            // legend entry; empty = none
@@ -73,8 +72,7 @@ struct ProfilePlotOptions {
 // Line plot of up to 8 series with axes, grid, tick labels and a legend.
 // A gap in x wider than 3 median spacings breaks the line (missing data
 // stays visible). Errors: "series" empty / no finite point / more than 8,
-// "width_px", "height_px", "ymin"/"ymax", kIo naming path.
-Status write_profile_png(const std::vector<PlotSeries>& series, const ProfilePlotOptions& options,
-                         const std::string& path);
+// "width_px", "height_px", "ymin"/"ymax".
+Expected<std::vector<unsigned char>> profile_png(const std::vector<PlotSeries>& series, const ProfilePlotOptions& options);
 
 }  // namespace pmd

@@ -18,7 +18,7 @@
 #include <numbers>
 #include <sstream>
 
-#include "common/plot.hpp"
+#include "pmd-lab/plot_files.hpp"
 #include "dataset/calibration_assembly.hpp"
 #include "dataset/calibration_file.hpp"
 #include "dataset/charuco.hpp"

@@ -10,7 +10,7 @@
 #include "dataset/files.hpp"
 #include "dataset/images.hpp"
 #include "pmd-lab/commands.hpp"
-#include "common/plot.hpp"
+#include "pmd-lab/plot_files.hpp"
 
 namespace pmd::lab {
 

@@ -6,7 +6,7 @@
 #include <filesystem>
 #include <memory>
 
-#include "common/plot.hpp"
+#include "pmd-lab/plot_files.hpp"
 #include "dataset/files.hpp"
 #include "pipeline/result_io.hpp"
 #include "pipeline/stress.hpp"

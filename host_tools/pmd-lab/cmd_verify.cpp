@@ -12,7 +12,7 @@
 #include <cstdio>
 #include <memory>
 
-#include "common/plot.hpp"
+#include "pmd-lab/plot_files.hpp"
 #include "dataset/calibration_file.hpp"
 #include "dataset/files.hpp"
 #include "dataset/images.hpp"

@@ -6,7 +6,7 @@
 
 #include <CLI/CLI.hpp>
 
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd::lab {
 

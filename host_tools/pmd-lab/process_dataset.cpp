@@ -3,7 +3,7 @@
 #include <chrono>
 #include <cstdio>
 
-#include "common/plot.hpp"
+#include "pmd-lab/plot_files.hpp"
 #include "dataset/calibration_file.hpp"
 #include "pipeline/result_io.hpp"
 

@@ -10,7 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include "dataset/dataset.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 #include "pipeline/measure.hpp"
 
 namespace pmd::lab {

@@ -183,13 +183,14 @@ int cmd_fetch(const Globals& g, std::int64_t id, const std::string& map, const s
       // A centred grid is the wafer's (the RC grid covers the disc).
       const double span = (gr.nx > 0 ? gr.nx - 1 : 0) * gr.dx_mm;
       if (std::abs(gr.x0_mm + span / 2) < 1e-6 * std::max(1.0, span)) o.wafer_diameter_mm = span;
-      auto st = pmd::write_heatmap_png(pm, o, out);
-      if (!st.ok()) {
-        std::cerr << "pmdctl: " << st.error().message() << "\n";
-        return st.error().code == pmd::ErrorCode::kIo ? kOutput : kFailed;
+      auto png = pmd::heatmap_png(pm, o);
+      if (!png.ok()) {
+        std::cerr << "pmdctl: " << png.error().message() << "\n";
+        return kFailed;
       }
-      std::error_code ec;
-      size = fs::file_size(out, ec);
+      const std::string bytes(png->begin(), png->end());
+      if (int rc = write_output(g, out, bytes); rc != kOk) return rc;
+      size = bytes.size();
     }
   }
   if (g.json)

@@ -13,7 +13,7 @@
 #include <sstream>
 #include <string>
 
-#include "dataset/files.hpp"
+#include "pmd/files.hpp"
 
 namespace pmdctl {
 
@@ -163,10 +163,9 @@ pmd::Result<std::string> read_file(const std::string& path) {
 // --- commands ---
 
 int write_output(const Globals& g, const std::string& path, const std::string& bytes) {
-  auto st = pmd::write_file_atomic(path, std::span(reinterpret_cast<const unsigned char*>(bytes.data()), bytes.size()));
-  if (!st.ok()) {
-    std::cerr << "pmdctl: " << st.error().message() << "\n";
-    if (g.json) std::cout << json{{"ok", false}, {"exit_code", kOutput}, {"message", st.error().message()}}.dump() << "\n";
+  if (const auto failed = pmd::save_file_atomic(path, bytes)) {
+    std::cerr << "pmdctl: " << *failed << "\n";
+    if (g.json) std::cout << json{{"ok", false}, {"exit_code", kOutput}, {"message", *failed}}.dump() << "\n";
     return kOutput;
   }
   return kOk;

@@ -8,7 +8,7 @@
 #include <string>
 #include <utility>
 
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd::test {
 

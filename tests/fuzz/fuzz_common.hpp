@@ -10,7 +10,7 @@
 #include <span>
 #include <string_view>
 
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd::fuzz {
 

@@ -10,7 +10,7 @@ mkdir -p "$work"
 cmake --install "$build" --prefix "$work/prefix" >/dev/null
 test -x "$work/prefix/bin/pmd-lab" || { echo "pmd-lab not installed" >&2; exit 1; }
 "$work/prefix/bin/pmd-lab" --help >/dev/null
-test -f "$work/prefix/include/pmd/metrology/core/status.hpp" || { echo "headers not installed" >&2; exit 1; }
+test -f "$work/prefix/include/pmd/base/status.hpp" || { echo "headers not installed" >&2; exit 1; }
 cmake -S "$consumer" -B "$work/consumer" -G Ninja -DCMAKE_BUILD_TYPE=Release \
       -DCMAKE_CXX_COMPILER="$cxx" -DCMAKE_PREFIX_PATH="$work/prefix" \
       -DCMAKE_CXX_FLAGS="$san" -DCMAKE_EXE_LINKER_FLAGS="$san" >"$work/configure.log" 2>&1 ||

@@ -22,7 +22,7 @@
 #include <string>
 
 #include "hal/sample.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 #include "sim/scene.hpp"
 
 namespace pmd::hal::sim {

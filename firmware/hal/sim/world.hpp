@@ -21,7 +21,7 @@
 
 #include "hal/thread_priority.hpp"
 #include "metrology/core/grid.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 #include "metrology/fringe/pattern.hpp"
 #include "sim/render.hpp"
 

@@ -43,7 +43,7 @@
 
 #include "metrology/analysis/sphere.hpp"
 #include "metrology/core/grid.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd {
 

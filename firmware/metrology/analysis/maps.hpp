@@ -9,7 +9,7 @@
 #include <vector>
 
 #include "metrology/core/grid.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd {
 

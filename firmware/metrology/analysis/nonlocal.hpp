@@ -19,7 +19,7 @@
 
 #include "metrology/analysis/stoney.hpp"
 #include "metrology/core/grid.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd {
 

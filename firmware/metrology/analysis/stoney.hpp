@@ -17,7 +17,7 @@
 #include "metrology/analysis/curvature.hpp"
 #include "metrology/analysis/maps.hpp"
 #include "metrology/core/grid.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd {
 

@@ -11,7 +11,7 @@
 
 #include "metrology/analysis/sphere.hpp"
 #include "metrology/core/grid.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd {
 

@@ -30,7 +30,7 @@
 #include "metrology/calibration/observations.hpp"
 #include "metrology/calibration/sag.hpp"
 #include "metrology/core/grid.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 #include "metrology/geometry/camera.hpp"
 #include "metrology/geometry/screen.hpp"
 

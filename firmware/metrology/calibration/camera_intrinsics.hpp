@@ -15,7 +15,7 @@
 #include <Eigen/Core>
 
 #include "metrology/core/grid.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 #include "metrology/geometry/camera.hpp"
 
 namespace pmd {

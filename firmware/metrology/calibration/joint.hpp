@@ -34,7 +34,7 @@
 #include "metrology/calibration/mirror.hpp"
 #include "metrology/calibration/observations.hpp"
 #include "metrology/calibration/screen_calibration.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 #include "metrology/geometry/camera.hpp"
 #include "metrology/geometry/screen.hpp"
 

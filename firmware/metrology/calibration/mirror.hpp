@@ -8,7 +8,7 @@
 
 #include <Eigen/Core>
 
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 #include "metrology/geometry/screen.hpp"
 
 namespace pmd {

@@ -9,7 +9,7 @@
 #include <Eigen/Core>
 
 #include "metrology/core/grid.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 #include "metrology/fringe/decode.hpp"
 
 namespace pmd {

@@ -21,7 +21,7 @@
 
 #include "metrology/core/grid.hpp"
 #include "metrology/core/image_view.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 #include "metrology/fringe/pattern.hpp"
 
 namespace pmd {

@@ -93,8 +93,8 @@ void fill_pattern_image(const FringeFrame& f, int width_px, int height_px, doubl
   const auto h = static_cast<std::size_t>(height_px);
   if (out.size() < w * h) throw std::invalid_argument("fill_pattern_image: buffer smaller than the panel");
   // Constant along one axis: a u pattern is one row repeated, a v pattern
-  // one value per row (a row copy or fill runs at memory speed, where a
-  // per-pixel lookup took 32 ms for a 3840 x 2160 panel).
+  // one value per row: a row copy or fill runs at memory speed, where a
+  // per-pixel lookup of the profile would not.
   if (f.axis == Axis::kU) {
     const auto row = pattern_profile(f, width_px, gamma);
     for (std::size_t y = 0; y < h; ++y) std::copy_n(row.data(), w, out.data() + y * w);

@@ -10,7 +10,7 @@
 #include <span>
 #include <vector>
 
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd {
 

@@ -7,7 +7,7 @@
 
 #include <Eigen/Core>
 
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd {
 

@@ -16,7 +16,7 @@
 #include <vector>
 
 #include "metrology/core/grid.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 #include "metrology/geometry/camera.hpp"
 #include "metrology/geometry/screen.hpp"
 #include "metrology/integration/integrate.hpp"

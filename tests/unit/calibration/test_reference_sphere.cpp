@@ -15,7 +15,7 @@
 #include <gtest/gtest.h>
 
 #include "board_sim.hpp"
-#include "common/plot.hpp"
+#include "pmd-lab/plot_files.hpp"
 #include "calib_sim.hpp"
 #include "metrology/analysis/maps.hpp"
 #include "metrology/calibration/screen_calibration.hpp"

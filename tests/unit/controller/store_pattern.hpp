@@ -10,7 +10,7 @@
 #include <vector>
 
 #include "dataset/files.hpp"
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd::test {
 

@@ -1,2 +1,2 @@
 pmd_add_test(test_plot test_plot.cpp)
-target_link_libraries(test_plot PRIVATE pmd_plot pmd_analysis pmd_dataset opencv_core opencv_imgcodecs)
+target_link_libraries(test_plot PRIVATE pmd_plot_files pmd_analysis pmd_dataset opencv_core opencv_imgcodecs)

@@ -11,7 +11,7 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
-#include "common/plot.hpp"
+#include "pmd-lab/plot_files.hpp"
 #include "dataset/files.hpp"
 #include "metrology/analysis/curvature.hpp"
 #include "metrology/analysis/maps.hpp"

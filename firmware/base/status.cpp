@@ -1,4 +1,4 @@
-#include "metrology/core/status.hpp"
+#include "base/status.hpp"
 
 namespace pmd {
 
