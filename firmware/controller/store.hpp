@@ -1,5 +1,8 @@
 // The durable result store of pmdd (docs/store.md): recipe versions and
-// measurement results on disk, indexed by one SQLite file.
+// measurement results on disk, indexed by one SQLite file. One class over
+// one index and one lock, in three files: store.cpp (opening, recovery,
+// the quota), store_recipes.cpp (the recipe versions), store_measurements.cpp
+// (the measurement index); store_sql.hpp holds what they share.
 //
 // Layout under the state directory (docs/store.md):
 //   <state>/index.sqlite            the index (WAL mode, synchronous=FULL)
