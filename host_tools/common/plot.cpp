@@ -380,29 +380,29 @@ Expected<std::vector<unsigned char>> encode_png(const cv::Mat& img) {
 
 // ---------------------------------------------------------------- public
 
-ImageSize heatmap_image_size(const Grid& g, const HeatmapOptions& o) {
-  const Layout l = layout_for(g.nx * g.dx_mm, g.ny * g.dy_mm, o.width_px);
+PngSize heatmap_png_size(double extent_x, double extent_y, const HeatmapOptions& o) {
+  const Layout l = layout_for(extent_x, extent_y, o.width_px);
   return {l.width, l.height};
 }
 
-ImageSize heatmap_image_size(int w, int h, const HeatmapOptions& o) {
-  const Layout l = layout_for(w, h, o.width_px);
-  return {l.width, l.height};
-}
+namespace {
 
-Expected<std::vector<unsigned char>> heatmap_png(const Map& map, const HeatmapOptions& o) {
-  const Grid& g = map.grid;
-  if (g.nx <= 0 || g.ny <= 0) return invalid("map", "is empty");
-  if (map.v.size() != g.size()) return invalid("map", "value count does not match its grid");
-  if (!(g.dx_mm > 0) || !(g.dy_mm > 0)) return invalid("map.grid", "spacing must be > 0");
+template <class T>
+Expected<std::vector<unsigned char>> map_heatmap_png(const MapSamples<T>& m, const HeatmapOptions& o) {
+  if (m.nx <= 0 || m.ny <= 0) return invalid("map", "is empty");
+  if (m.values.size() != static_cast<std::size_t>(m.nx) * static_cast<std::size_t>(m.ny))
+    return invalid("map", "value count does not match its grid");
+  if (!(m.dx_mm > 0) || !(m.dy_mm > 0)) return invalid("map.grid", "spacing must be > 0");
   Raster r;
-  r.cols = g.nx;
-  r.rows = g.ny;
-  r.value = [&map](int col, int row) { return map(col, map.grid.ny - 1 - row); };  // +y up
-  r.x_left = g.x0_mm - 0.5 * g.dx_mm;
-  r.x_right = g.x(g.nx - 1) + 0.5 * g.dx_mm;
-  r.y_top = g.y(g.ny - 1) + 0.5 * g.dy_mm;
-  r.y_bottom = g.y0_mm - 0.5 * g.dy_mm;
+  r.cols = m.nx;
+  r.rows = m.ny;
+  r.value = [&m](int col, int row) {  // +y up
+    return static_cast<double>(m.values[static_cast<std::size_t>(m.ny - 1 - row) * static_cast<std::size_t>(m.nx) + static_cast<std::size_t>(col)]);
+  };
+  r.x_left = m.x0_mm - 0.5 * m.dx_mm;
+  r.x_right = m.x0_mm + (m.nx - 1) * m.dx_mm + 0.5 * m.dx_mm;
+  r.y_top = m.y0_mm + (m.ny - 1) * m.dy_mm + 0.5 * m.dy_mm;
+  r.y_bottom = m.y0_mm - 0.5 * m.dy_mm;
   r.x_label = o.x_label.empty() ? "x (mm)" : o.x_label;
   r.y_label = o.y_label.empty() ? "y (mm)" : o.y_label;
   r.wafer = true;
@@ -411,15 +411,22 @@ Expected<std::vector<unsigned char>> heatmap_png(const Map& map, const HeatmapOp
   return encode_png(*img);
 }
 
-Expected<std::vector<unsigned char>> image_heatmap_png(const Image<float>& image, const HeatmapOptions& o) {
+}  // namespace
+
+Expected<std::vector<unsigned char>> heatmap_png(const MapSamples<double>& map, const HeatmapOptions& o) { return map_heatmap_png(map, o); }
+
+Expected<std::vector<unsigned char>> heatmap_png(const MapSamples<float>& map, const HeatmapOptions& o) { return map_heatmap_png(map, o); }
+
+Expected<std::vector<unsigned char>> image_heatmap_png(const ImageSamples& image, const HeatmapOptions& o) {
   if (image.width <= 0 || image.height <= 0) return invalid("image", "is empty");
-  if (image.data.size() != image.size() ||
-      image.size() != static_cast<std::size_t>(image.width) * static_cast<std::size_t>(image.height))
+  if (image.values.size() != static_cast<std::size_t>(image.width) * static_cast<std::size_t>(image.height))
     return invalid("image", "pixel count does not match width x height");
   Raster r;
   r.cols = image.width;
   r.rows = image.height;
-  r.value = [&image](int col, int row) { return static_cast<double>(image(col, row)); };
+  r.value = [&image](int col, int row) {
+    return static_cast<double>(image.values[static_cast<std::size_t>(row) * static_cast<std::size_t>(image.width) + static_cast<std::size_t>(col)]);
+  };
   r.x_left = -0.5;
   r.x_right = image.width - 0.5;
   r.y_top = -0.5;

@@ -7,12 +7,13 @@
 // SDK's save_file_atomic), so this library touches no file.
 #pragma once
 
+#include <cstddef>
 #include <optional>
+#include <span>
 #include <string>
 #include <utility>
 #include <vector>
 
-#include "metrology/core/grid.hpp"
 #include "base/status.hpp"
 
 namespace pmd {
@@ -40,19 +41,40 @@ struct HeatmapOptions {
   std::string x_label{}, y_label{};    // default "x (mm)", "y (mm)" (maps), "column (px)", "row (px)" (images)
 };
 
-// Size of the PNG heatmap_png / image_heatmap_png will produce.
-ImageSize heatmap_image_size(const Grid& grid, const HeatmapOptions& options);
-ImageSize heatmap_image_size(int image_width, int image_height, const HeatmapOptions& options);
+// A map as plain values: sample (i, j) at x = x0 + i dx, y = y0 + j dy
+// (mm), stored at index j * nx + i (DESIGN.md's map layout: row j = 0 is
+// the smallest y); NaN is no data. Float (the SDK's maps) or double (the
+// firmware's).
+template <class T>
+struct MapSamples {
+  double x0_mm = 0, y0_mm = 0, dx_mm = 0, dy_mm = 0;
+  int nx = 0, ny = 0;
+  std::span<const T> values;
+};
+
+// A camera-grid image as plain values: pixel (col, row) at index
+// row * width + col, row 0 at the top as the camera sees it.
+struct ImageSamples {
+  int width = 0, height = 0;
+  std::span<const float> values;
+};
+
+struct PngSize {
+  int width = 0, height = 0;
+};
+// The size of the PNG a heatmap of that extent (mm, or px for an image)
+// gets.
+PngSize heatmap_png_size(double extent_x, double extent_y, const HeatmapOptions& options);
 
 // World-frame map, +y up (row 0, the smallest y, at the bottom), equal
 // scale on both axes, NaN light grey. Errors: "map" empty or inconsistent,
-// "width_px", "scale", "robust_percent", "vmin"/"vmax" (non-finite or
-// vmin >= vmax).
-Expected<std::vector<unsigned char>> heatmap_png(const Map& map, const HeatmapOptions& options);
+// "map.grid" spacing, "width_px", "scale", "robust_percent", "vmin"/"vmax"
+// (non-finite or vmin >= vmax).
+Expected<std::vector<unsigned char>> heatmap_png(const MapSamples<double>& map, const HeatmapOptions& options);
+Expected<std::vector<unsigned char>> heatmap_png(const MapSamples<float>& map, const HeatmapOptions& options);
 
-// Camera-grid image (e.g. decoded screen coordinate u or v per pixel),
-// row 0 at the top as the camera sees it. Non-finite values light grey.
-Expected<std::vector<unsigned char>> image_heatmap_png(const Image<float>& image, const HeatmapOptions& options);
+// Camera-grid image (e.g. decoded screen coordinate u or v per pixel). Non-finite values light grey.
+Expected<std::vector<unsigned char>> image_heatmap_png(const ImageSamples& image, const HeatmapOptions& options);
 
 struct PlotSeries {
   std::string label{};                            // legend entry; empty = none

@@ -175,15 +175,15 @@ int cmd_fetch(const Globals& g, std::int64_t id, const std::string& map, const s
       if (int rc = write_output(g, out, text); rc != kOk) return rc;
       size = text.size();
     } else {
-      pmd::Map pm(pmd::Grid{gr.x0_mm, gr.y0_mm, gr.dx_mm, gr.dy_mm, static_cast<int>(gr.nx), static_cast<int>(gr.ny)});
-      for (std::size_t k = 0; k < m->values.size(); ++k) pm.v[k] = m->values[k];
+      const pmd::MapSamples<float> samples{gr.x0_mm, gr.y0_mm, gr.dx_mm, gr.dy_mm, static_cast<int>(gr.nx), static_cast<int>(gr.ny),
+                                           std::span<const float>(m->values)};
       pmd::HeatmapOptions o;
       o.title = map + " of measurement " + std::to_string(id);
       o.unit = m->unit;
       // A centred grid is the wafer's (the RC grid covers the disc).
       const double span = (gr.nx > 0 ? gr.nx - 1 : 0) * gr.dx_mm;
       if (std::abs(gr.x0_mm + span / 2) < 1e-6 * std::max(1.0, span)) o.wafer_diameter_mm = span;
-      auto png = pmd::heatmap_png(pm, o);
+      auto png = pmd::heatmap_png(samples, o);
       if (!png.ok()) {
         std::cerr << "pmdctl: " << png.error().message() << "\n";
         return kFailed;

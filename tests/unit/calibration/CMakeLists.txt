@@ -6,7 +6,7 @@ target_link_libraries(test_calibration PRIVATE pmd_calibration_io pmd_charuco pm
 add_dependencies(test_calibration pmd-lab)
 target_compile_definitions(test_calibration PRIVATE PMD_LAB_EXE="$<TARGET_FILE:pmd-lab>")
 
-# Issue 8 item 7: calibration accuracy on rendered data (its own binary:
+# Calibration accuracy on rendered data (its own binary:
 # no pmd-lab to build, and its long cases stand apart in CTest).
 pmd_add_test(test_calibration_accuracy test_calibration_accuracy.cpp)
 target_link_libraries(test_calibration_accuracy PRIVATE pmd_calibration pmd_sim)
