@@ -1,4 +1,4 @@
-# The SDK (issue 11 item 4): the C++ client pmd_sdk (include/pmd/client.hpp)
+# The SDK: the C++ client pmd_sdk (include/pmd/client.hpp)
 # over protocol/'s generated stubs, and the C API pmd_sdk_c
 # (include/pmd/pmd.h), a shared library for C, C#, LabVIEW and ctypes.
 # Installed with the protocol library and headers as the CMake package

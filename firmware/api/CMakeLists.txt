@@ -1,4 +1,4 @@
-# pmdd's gRPC service (issue 11 item 2, protocol/SPEC.md): the pmd.v1
+# pmdd's gRPC service (protocol/SPEC.md): the pmd.v1
 # services on the controller, tokens and roles, the audit log. gRPC's
 # server reflection comes from libgrpc++_reflection (Debian's
 # libgrpc++-dev ships it without a pkg-config file of its own). tls.cpp

@@ -1,13 +1,14 @@
-# The controller (issue 10): recipes, the fault table, the event bus, the
-# simulated wafers and the capture sequencer in pmd_controller_core; the
-# Controller itself, which needs the store, in pmd_controller.
+# The controller: recipes, the fault table, the event bus, the state table
+# and the capture sequencer in pmd_controller_core; the Controller itself
+# (admission, a job's processing, calibrations, the daemon's config), which
+# needs the store, in pmd_controller.
 add_library(pmd_controller_core STATIC recipe.cpp faults.cpp events.cpp tool_state.cpp sequencer.cpp decode_feed.cpp)
 target_include_directories(pmd_controller_core PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/firmware>)
 target_link_libraries(pmd_controller_core PUBLIC pmd_hal pmd_analysis pmd_pipeline pmd_json pmd_store)
 pmd_warnings(pmd_controller_core)
 
-# The controller (issue 10). pmd_store: the durable result store, recipe
-# versions and measurement results on disk with an SQLite index.
+# pmd_store: the durable result store, recipe versions and measurement
+# results on disk with an SQLite index, and the records' enums.
 find_package(SQLite3 REQUIRED)
 add_library(pmd_store STATIC store.cpp store_recipes.cpp store_measurements.cpp record_enums.cpp)
 target_include_directories(pmd_store PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/firmware>)

@@ -1,5 +1,5 @@
 // Decoding on simulated frames against the simulator's true screen
-// coordinates (issue 2): noise-free 12-bit RMS <= 0.01 screen px; with
+// coordinates: noise-free 12-bit RMS <= 0.01 screen px; with
 // Gaussian intensity noise of 0.3 % of full scale, RMS within 25 % of the
 // propagated sqrt(2/N) sigma / B, and no unwrapping error in the mask.
 #include <cmath>

@@ -1,4 +1,4 @@
-// Edge coverage (issue 8 item 1): how close to the boundary of the decoded
+// Edge coverage: how close to the boundary of the decoded
 // data the maps of process_frames() reach, at the wafer edge and around
 // holes in the data (scattering dies), and how accurate the nodes there are.
 //
@@ -16,7 +16,7 @@
 //  * every node at d >= 1 mm + one camera pixel (the pixel's own world
 //    footprint) has height, slopes and curvature;
 //  * nodes near a boundary (d < 3 mm) meet the end-to-end height target
-//    (RMS <= 50 nm after piston and tilt, issue 3) and their slopes and
+//    (RMS <= 50 nm after piston and tilt, the end-to-end target) and their slopes and
 //    curvatures are no noisier than the one-sided fits allow: at most 3x
 //    the interior RMS (a curvature fit is kept down to a quadrant of its
 //    window, 2.9x the interior noise for window 5, docs/analysis.md; the
@@ -52,10 +52,10 @@ constexpr double kDiameter = 100.0;
 constexpr double kDiameter = 300.0;
 #endif
 constexpr double kGrid = 0.5;           // RC grid, mm (the default)
-constexpr double kTargetMm = 1.0;       // issue 8: valid to 1 mm + 1 px of the last decoded pixel
+constexpr double kTargetMm = 1.0;       // valid to 1 mm + 1 px of the last decoded pixel
 constexpr double kNearMm = 3.0;         // "near a boundary" for the accuracy checks
 constexpr double kMaxD = 8.0;           // distances beyond this are "interior"
-constexpr double kHeightRmsNm = 50.0;   // end-to-end target (issue 3)
+constexpr double kHeightRmsNm = 50.0;   // end-to-end target
 constexpr double kOneSidedGain = 3.0;   // one-sided fits: 2.9x for a quadrant of window 5
 
 // The default rig's camera with its focal length and image scaled by f

@@ -1,4 +1,4 @@
-// End to end on simulated wafers (issue 3): render 12-bit frames with 0.3 %
+// End to end on simulated wafers: render 12-bit frames with 0.3 %
 // read noise, decode, RC on a 0.5 mm grid, compare with the true surface.
 // Height RMS error <= 50 nm after removing piston and tilt, best-fit radius
 // within 0.2 %; a 150 mm, 2 m radius sphere within 0.1 % in radius.

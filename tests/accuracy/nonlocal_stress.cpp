@@ -1,4 +1,4 @@
-// Non-uniform films (issue 21, item 5): the non-local stress model against
+// Non-uniform films: the non-local stress model against
 // the simulator's own plate solver (sim/plate.hpp: a free Kirchhoff disc
 // loaded by the film's eigen-moment, solved by energy minimization, which
 // knows nothing of the inverse formula). Three films on a 300 mm, 775 um

@@ -1,4 +1,4 @@
-// Stress (issue 3): pre and post simulations of a 200 mm Si(100) wafer,
+// Stress: pre and post simulations of a 200 mm Si(100) wafer,
 // 725 um thick, with a 620 nm film at 240 MPa: centre sigma_x and sigma_y
 // within 1 % of truth; standard deviation over 10 noisy repeats <= 1 MPa.
 #include <cmath>

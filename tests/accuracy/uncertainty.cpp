@@ -1,4 +1,4 @@
-// Uncertainty maps (issue 21, item 3): are they honest? One wafer measured
+// Uncertainty maps: are they honest? One wafer measured
 // 20 times with fresh noise per capture (pre and post each, so that a
 // stress repeat is a new pair): at every node the observed scatter over
 // the repeats against the predicted 1-sigma maps; the median of that ratio

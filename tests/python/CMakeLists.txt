@@ -24,7 +24,7 @@ set_tests_properties(sdk_python PROPERTIES
   # fetched in both encodings; a shared CI machine is slower.
   TIMEOUT 1200 COST 200)
 
-# pmdd killed with SIGKILL twenty times mid-measurement (issue 10), on its
+# pmdd killed with SIGKILL twenty times mid-measurement, on its
 # own so that CTest runs it beside the others.
 add_test(NAME pmdd_kill9
          COMMAND ${PMD_SYSTEM_PYTHON} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/test_crash.py)

@@ -140,7 +140,7 @@ def test_verify_measures_the_reference_sphere_and_changes_no_calibration(tool):
     call places a sphere of the nominal radius on the pins, measures it with a
     calibration and judges it. The golden file without its screen sag is the
     simulator's own geometry, so the radius must come back within the default
-    0.1 % and the residual within 0.48 um PV / 0.045 um RMS (issue 4's targets).
+    0.1 % and the residual within 0.48 um PV / 0.045 um RMS (the calibration targets of docs/calibration.md).
     The golden file itself (active since the previous test) carries a 0.4 mm
     sag that the simulated panel does not have: the verification must catch it
     (an answer, passed false with the tolerance named, not an error). Bad

@@ -1,6 +1,6 @@
 """pmdd killed with SIGKILL twenty times at points spread over a
 measurement (capture, processing, the store's write), restarted each time
-on the same state directory (issue 10: "kill -9 of pmdd x20").
+on the same state directory (kill -9 of pmdd, twenty times).
 
 After every restart: no record is left "running"; the killed measurement
 is "aborted" with the fault 606 interrupted, unless it had become durable

@@ -1,4 +1,4 @@
-// Screen calibration of the simulated section 6.1 rig (issue 4's "in
+// Screen calibration of the simulated section 6.1 rig (the target "in
 // <= 60 s"): twelve mirror poses at pmd-lab's default sampling (every 8th
 // camera pixel), 0.02 px phase noise, the joint sag fit with model choice.
 // Same-run baseline: the same adjustment with the sag fit off, so the

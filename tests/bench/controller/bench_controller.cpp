@@ -86,7 +86,7 @@ void BM_WafersInARow(benchmark::State& state) {
 }
 BENCHMARK(BM_WafersInARow)->Arg(0)->Arg(1)->ArgName("overlap")->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
 
-// The sequencer's own cost (issue 10: overhead beyond frames x (frame
+// The sequencer's own cost (the target: overhead beyond frames x (frame
 // period + settle), target <= 5 %). Baseline, in the same run on the same
 // simulated devices: for each pattern of the built-in recipe, show it (the
 // flip), wait the settle time, fire and take the frame (the camera's

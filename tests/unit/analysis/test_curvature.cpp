@@ -231,7 +231,7 @@ TEST(Curvature, OneSidedFitsReachTheCornerOfTheData) {
   EXPECT_NEAR(at(c->ky, 0, 0), 1.0 / kR, 1e-3 / kR);
   EXPECT_TRUE(std::isnan(at(c->mean, -20, 10)));
   EXPECT_TRUE(std::isnan(at(c->mean, -19.5, 10)));
-  // Counting samples instead (the rule before issue 8: 13 of 25) drops the corner.
+  // Counting samples instead (the earlier rule: 13 of 25) drops the corner.
   auto counted = curvature_from_slopes(s.sx, s.sy, {.window = 5, .min_samples = 13});
   ASSERT_TRUE(counted.ok());
   EXPECT_TRUE(std::isnan(at(counted->mean, 0, 0)));

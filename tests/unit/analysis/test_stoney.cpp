@@ -157,7 +157,7 @@ TEST(Stoney, AnisotropicStressFromKxAndKy) {
   EXPECT_NEAR(sum->stress_mean_center_mpa, 0.5 * f * (1 / Rx + 1 / Ry), 1e-5 * f / Rx);
 }
 
-// Principal stresses (issue 21, item 7): a film whose curvature change is
+// Principal stresses: a film whose curvature change is
 // a quadric with principal curvatures 1/Ra and 1/Rb turned by theta gives
 // sigma_1 = f/Ra, sigma_2 = f/Rb and the angle theta, at every node; a
 // uniform film (a sphere) gives sigma_1 = sigma_2 = sigma_mean.

@@ -2,8 +2,8 @@
 // gRPC channels over its Unix socket (and loopback TCP): access by token
 // and role for every method, the slow-down of wrong tokens, the audit log,
 // a live pre/post session whose maps are compared with the store's files
-// bit for bit, a fetch resumed from its offset, and the bad inputs of
-// issue 11, after each of which the daemon still serves.
+// bit for bit, a fetch resumed from its offset, and the bad inputs the
+// API refuses, after each of which the daemon still serves.
 #include <gtest/gtest.h>
 #include <sys/stat.h>
 #include <unistd.h>

@@ -1,4 +1,4 @@
-// Issue 8, item 7: calibration accuracy through the optical forward model.
+// Calibration accuracy through the optical forward model.
 // Five mirror poses rendered (1920x1200, 12 bit, lens blur 0.8 px, read
 // noise 0.3 % of full scale) and decoded, on two rig geometries, then the
 // whole screen calibration (closed form, inverse ray-trace adjustment, sag
@@ -106,7 +106,7 @@ void expect_accurate(sim::Scene rig, const char* name, std::uint64_t seed) {
   // correspondences of the full case,
   // so their statistical error is several times larger; the issue's
   // tolerances are asserted on the full case (the plain build) only, the
-  // sanitized run checks the same code path against issue 4's targets.
+  // sanitized run checks the same code path against the calibration targets of docs/calibration.md.
   constexpr int kPoses = 3, kStride = 8;
   constexpr double kT = 0.05, kR = 0.005, kN = 0.005;
   rig = crop_camera(rig, 960, 600);
@@ -290,8 +290,7 @@ TEST(CalibrationAccuracy, JointRefinementRecoversPerturbedIntrinsics) {
   for (int i = 0; i < 3; ++i) EXPECT_LT(std::abs(dt(i)), 4 * U.screen_translation_mm(i)) << "t axis " << i;
 }
 
-// The reported uncertainty when the residuals are correlated (issue 21,
-// item 8): five poses rendered once, then ten times a fresh smooth error
+// The reported uncertainty when the residuals are correlated: five poses rendered once, then ten times a fresh smooth error
 // field added to every pose's decoded coordinates (0.05 screen px RMS,
 // correlated over about 10 camera px, like a decode's structured error or
 // a mirror's figure) and calibrated. Over the ten, the RMS of the screen

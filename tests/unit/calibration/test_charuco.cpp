@@ -1,4 +1,4 @@
-// ChArUco boards (issue 8, item 7): views that show only part of the board
+// ChArUco boards: views that show only part of the board
 // are detected (dataset/charuco.hpp, OpenCV's aruco) and calibrate the
 // camera (calibrate_camera_from_corners) on the section 6.1 camera.
 #include <chrono>

@@ -1,5 +1,5 @@
 // pmd-lab calibrate camera | screen, run as a process on datasets written
-// to disk: the happy path and the bad inputs of issue 4 (exit 2, one line
+// to disk: the happy path and the bad inputs it must survive (exit 2, one line
 // naming the file or field, and no calibration file written).
 #include <sys/wait.h>
 #include <unistd.h>

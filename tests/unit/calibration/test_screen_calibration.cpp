@@ -263,7 +263,7 @@ TEST(ScreenCalibration, ReportedUncertaintyMatchesMonteCarlo) {
   }
 }
 
-// The time of the twelve-pose calibration with sag (issue 4: <= 60 s) is
+// The time of the twelve-pose calibration with sag (target <= 60 s) is
 // measured by tests/bench/calibration/bench_calibration, not asserted here:
 // a loaded or sanitized build must not fail a correct calibration.
 

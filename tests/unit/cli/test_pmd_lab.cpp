@@ -1,4 +1,4 @@
-// pmd-lab simulate/decode end to end, and every bad input of issue 2: exit
+// pmd-lab simulate/decode end to end, and every bad input it must survive: exit
 // status 2, one line naming the file and the field, no partial output.
 #include <sys/wait.h>
 #include <unistd.h>

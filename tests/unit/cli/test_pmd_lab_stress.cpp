@@ -1,4 +1,4 @@
-// pmd-lab integrate / stress / process on bad input (issue 3): exit 2, one
+// pmd-lab integrate / stress / process on bad input: exit 2, one
 // line naming the argument or field, never a crash or a NaN-filled success.
 #include <sys/wait.h>
 #include <unistd.h>
@@ -229,7 +229,7 @@ TEST_F(LabStress, ProcessBadOptions) {
              "cal.json", dir_ / "r");
 }
 
-// Large deflections (issue 21, item 6): a film that bends a 300 mm wafer
+// Large deflections: a film that bends a 300 mm wafer
 // by more than half its thickness is warned about, with the deflection and
 // the parameter in the summary; a thin film's is reported without a warning.
 TEST(StressStep, ALargeDeflectionIsWarnedAboutWithItsParameter) {

@@ -2,7 +2,7 @@ pmd_add_test(test_controller_core test_controller_core.cpp)
 target_link_libraries(test_controller_core PRIVATE pmd_controller_core)
 target_compile_definitions(test_controller_core PRIVATE PMD_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
-# The controller (issue 10). test_store: the durable result store on a real
+# The controller. test_store: the durable result store on a real
 # SQLite file, with store_crash_helper for the kill -9 loop.
 add_executable(store_crash_helper store_crash_helper.cpp)
 target_link_libraries(store_crash_helper PRIVATE pmd_store pmd_dataset)

@@ -1,7 +1,7 @@
 // The controller through its in-process API on the simulated tool: pre and
 // post of a 200 mm and a 300 mm wafer with the stress of their ids as the
-// truth, results stored and read back, judgements, and the bad inputs of
-// issue 10 (wafer ids, a post without a pre, busy, an interlock that opens
+// truth, results stored and read back, judgements, and the bad inputs a
+// daemon must survive (wafer ids, a post without a pre, busy, an interlock that opens
 // mid-run, a camera that vanishes, an abort), each leaving the hardware
 // safe and the daemon serving.
 #include <gtest/gtest.h>
@@ -166,7 +166,7 @@ TEST_F(SimToolController, LimitsJudgeAMeasurement) {
   EXPECT_EQ(measure("sim-300-100", MeasurementKind::kSingle, "bow-loose").judgement, Judgement::kPass);
 }
 
-// The map metrics of issue 21 over r <= r_max: per-node RMS of (map -
+// The map metrics of docs/accuracy.md over r <= r_max: per-node RMS of (map -
 // truth), the spread of the column means (along = 0: means over y, one per
 // x) or of the row means (along = 1), and the mean.
 struct MapErrors {
@@ -203,7 +203,7 @@ MapErrors map_errors(const Map& m, double truth, double r_max, int along) {
   return out;
 }
 
-// Issue 21: the demo's stress maps (pmdd on the simulated tool, sim-300-200,
+// The demo's stress maps (pmdd on the simulated tool, sim-300-200,
 // the built-in recipe at its default resolution) on a uniform 200 MPa film:
 // per-node RMS <= 1 MPa over r <= R - 10 mm, column means of sigma_x and
 // row means of sigma_y scattering <= 0.3 MPa (no stripes), the mean within
@@ -246,7 +246,7 @@ TEST_F(SimToolController, TheStressMapsOfAUniformFilmHaveNoStripesAndMeetTheNois
               top["uncertainty"]["median"]["height_sigma"].get<double>());
 }
 
-// The non-local stress model on the simulated tool (issue 21, item 5): a
+// The non-local stress model on the simulated tool: a
 // uniform film measured with analysis.stress_model "nonlocal" gives the
 // same 200 MPa as Stoney (the model's rim values come from the measured
 // curvature near the edge), and its maps are listed.
@@ -294,7 +294,7 @@ TEST_F(SimToolController, TheNonlocalModelOfAUniformFilmIsItsStoneyStress) {
   EXPECT_LE(rms, 1.1 * 2.0 / (1.0 + 0.28) * rms_stoney);
 }
 
-// Non-uniform films on the simulated tool (issue 21, item 5): the post's
+// Non-uniform films on the simulated tool: the post's
 // shape is the simulator's plate solver's (sim-300-200-radial: 200 MPa at
 // the centre, 300 at the rim; -hotspot: +50 % over a 20 mm spot), rendered
 // and measured end to end with analysis.stress_model "nonlocal". Against
@@ -365,7 +365,7 @@ TEST_F(SimToolController, NonUniformFilmsRenderedFromThePlateSolverAreMeasuredBy
   }
 }
 
-// Dies (issue 21, item 7): on a patterned wafer with a uniform 200 MPa
+// Dies: on a patterned wafer with a uniform 200 MPa
 // film, every die with enough data has its mean within 1 % of 200 MPa, the
 // dies that hold a scattering (dark) square are flagged no_data, and the
 // table is in the summary and in stress/dies.csv; the die limits judge.
@@ -441,7 +441,7 @@ TEST_F(SimToolController, DiesOfAPatternedWaferGiveTheirStressOrAreFlaggedWithou
   }
 }
 
-// Quality gates (issue 21): a result outside its recipe's quality limits
+// Quality gates: a result outside its recipe's quality limits
 // fails with 306 naming the figure and the limit; nothing of it is stored
 // as done; the tool is in error until reset, as for any other fault.
 TEST_F(SimToolController, AResultOutsideItsQualityLimitsFailsWithItsFaultAndIsNotStored) {
@@ -613,7 +613,7 @@ TEST_F(SimToolController, AbortLeavesTheToolReady) {
 }
 
 // An abort while the wafer is being reconstructed stops it at the next RC
-// round (issue 10 item 3: cancellation at the natural checkpoints), not
+// round (cancellation at the natural checkpoints), not
 // after the last: the measurement is aborted (601) with the round named,
 // nothing of it is stored, and the tool measures again.
 TEST_F(SimToolController, AbortDuringTheReconstructionStopsAtTheNextRound) {
@@ -644,7 +644,7 @@ std::size_t files_in(const fs::path& dir) {
   return n;
 }
 
-// Kept raw frames (issue 10 item 3: the capture never holds a wafer's
+// Kept raw frames (the capture never holds a wafer's
 // frames): each is written to the measurement's spool as it comes, by the
 // decoding thread, and linked into the result; the spool goes with the
 // measurement, whether it is aborted or done.
@@ -704,7 +704,7 @@ TEST_F(SimToolController, KeptFramesAreWrittenAsTheyComeAndTheSpoolGoesWithTheMe
   EXPECT_EQ(controller_->status().state, State::kReady);
 }
 
-// Reprocessing (issue 10 item 5): a post whose recipe kept its raw frames,
+// Reprocessing: a post whose recipe kept its raw frames,
 // processed again with the same recipe version, gives the very same files;
 // with another version, the same maps judged by its limits and its edge
 // exclusion; a grid its pre does not share fails that measurement. The
@@ -903,7 +903,7 @@ TEST(ControllerConfigFile, ProcessingSchedulingIsIdleOrNice) {
 namespace pmd::controller {
 namespace {
 
-// Repeatability studies (issue 21, item 4): a tool whose simulated camera
+// Repeatability studies: a tool whose simulated camera
 // has sensor noise (a fresh draw every capture) measures one wafer five
 // times; the last measurement names the other four and its result holds
 // the study: per-node standard-deviation maps, each map's observed scatter

@@ -171,7 +171,7 @@ TEST(Recipe, QualityLimitsAreReadCheckedAndWrittenBack) {
   EXPECT_EQ(bad([](json& j) { j["quality"] = 0.5; }).field, "recipe.quality");
 }
 
-// The stress model (issue 21, item 5): stoney by default, nonlocal with a
+// The stress model: stoney by default, nonlocal with a
 // Poisson ratio (the material's or the recipe's), anything else refused.
 TEST(Recipe, TheStressModelIsStoneyOrNonlocalWithAPoissonRatio) {
   EXPECT_EQ(recipe_from_json(good_recipe())->stress_model, "stoney");

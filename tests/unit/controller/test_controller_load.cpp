@@ -1,4 +1,4 @@
-// The controller under CPU load (issue 21, item 0). A binary of its own,
+// The controller under CPU load. A binary of its own,
 // run serially (RUN_SERIAL): its busy processes would starve the simulated
 // cameras of every test that runs beside it.
 #include <gtest/gtest.h>
@@ -50,7 +50,7 @@ void stop_burners(const std::vector<pid_t>& pids) {
   }
 }
 
-// Issue 21: with a compile running beside it, a pre of a patterned wafer
+// With a compile running beside it, a pre of a patterned wafer
 // decoded 6 % of its pixels, ended done, and its post reported -415 MPa
 // for a -150 MPa film. Under load a measurement may take longer or fail
 // with a fault that names the cause; it never comes out done and other.

@@ -1,4 +1,4 @@
-// DecodeFeed (issue 10 item 3: frames straight from the camera's buffers,
+// DecodeFeed (frames straight from the camera's buffers,
 // a strided view, no copy): a capture on the simulated tool whose Mono12
 // frames are decoded in the camera's buffers gives the bits of a decode of
 // their copies, holds at most buffers - 2 of the camera's buffers, and the

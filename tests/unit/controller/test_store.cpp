@@ -1,7 +1,7 @@
 // The durable result store (firmware/controller/store.hpp) on a real SQLite
 // file in a temporary directory: round trips, immutable recipe versions,
 // queries, pre/post pairing, crash recovery, quota, bad input, and the two
-// failures issue 10 asks to see: kill -9 during store writes (20 times) and
+// failures a durable store must survive: kill -9 during store writes (20 times) and
 // a full disk (a 4 MiB tmpfs).
 #include "controller/store.hpp"
 
@@ -811,7 +811,7 @@ TEST_F(StoreTest, TimingOnThisDisk) {
               open_ms);
 }
 
-// --- kill -9 during store writes (issue 10, "Must show")
+// --- kill -9 during store writes
 
 std::string read_log_text(const fs::path& log) {
   std::ifstream in(log);

@@ -110,7 +110,7 @@ TEST(Decode, UncertaintyMatchesScatter) {
   EXPECT_NEAR(reported, theory, 0.1 * theory);
 }
 
-// Issue 21's stripes: a systematic error of the finest period that repeats
+// The demo's stripes (docs/accuracy.md "Stress maps"): a systematic error of the finest period that repeats
 // every P = T / gcd(T, N) panel px (4 px for 32 px and 8 steps: the panel's
 // 8-bit levels, gamma, its pixel structure) is measured on the decoded map
 // and removed; the coarser periods' errors stay out of the coordinate

@@ -79,7 +79,7 @@ TEST_F(SimTool, CaptureSequenceIsBitIdenticalToTheSimulator) {
 // A real camera exposes at its trigger, however late it delivers: the
 // simulated one must too. Every pattern is replaced on the panel right
 // after its pulse, before the camera has rendered anything, and each frame
-// must still be its own pattern's, bit for bit (issue 21: a loaded machine
+// must still be its own pattern's, bit for bit (a loaded machine
 // delayed the rendering past the next pattern, and a capture that decoded
 // 6 % of its pixels came out done).
 TEST_F(SimTool, AFrameShowsThePanelAsItWasAtItsTriggerHoweverLateItIsRendered) {

@@ -268,7 +268,7 @@ TEST(Roles, EveryMethodHasItsRoleAndSpecSaysTheSame) {
         EXPECT_EQ(table[name], role_word(role)) << name;
       }
   for (const auto& [name, role] : table) EXPECT_TRUE(methods.count(name)) << "SPEC.md lists " << name << ", the .proto files do not";
-  // Only GetInfo is public (issue 11: every call but info is refused without a token).
+  // Only GetInfo is public (every call but info is refused without a token).
   for (const auto& [name, role] : table)
     if (role == "public") {
       EXPECT_EQ(name, "Tool.GetInfo");

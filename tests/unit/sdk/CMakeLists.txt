@@ -1,4 +1,4 @@
-# The SDK (issue 11 items 4 and 5) against a live pmdd of this build, each
+# The SDK against a live pmdd of this build, each
 # test with its own state directory under /tmp and no TCP port (so that
 # tests run in parallel): the C++ client, the C API, pmdctl, and the
 # installed package used out of tree by the examples. PMD_SDK_TEST_PMDD in

@@ -149,7 +149,7 @@ TEST(SdkCApi, ConnectStartWaitAndFetchAMapIntoABuffer) {
   EXPECT_EQ(pmd_abort(c, 0), PMD_OK);
   EXPECT_EQ(pmd_reset_error(c), PMD_OK);
 
-  // A verification on the simulator's own geometry: the issue 4 targets
+  // A verification on the simulator's own geometry: the calibration targets of docs/calibration.md
   // (0.1 %, 0.48 um PV, 0.045 um RMS) are pmdd's defaults and must hold;
   // a tolerance no measurement meets is an answer with its name; a bad
   // sphere is refused with fault 410 naming the field.

@@ -1,4 +1,4 @@
-// TLS on pmdd's TCP listener (issue 11 item 2; docs/api.md "TLS") with a
+// TLS on pmdd's TCP listener (docs/api.md "TLS") with a
 // live pmdd of this build on 127.0.0.1 port 0 and "tls": true: the C++
 // client pinned to the tool's certificate (by its file or its fingerprint)
 // talks; a client without TLS, one pinned to another certificate and one
