@@ -52,13 +52,39 @@ Status validate_recipe_name(const std::string& name, const std::string& field) {
 
 // --- open and recovery
 
-Store::Store(fs::path state_dir, StoreOptions options)
-    : state_dir_(std::move(state_dir)), index_path_(state_dir_ / "index.sqlite"), options_(options) {}
+Store::Store(fs::path state_dir, StoreOptions options) : ix_(std::make_unique<StoreIndex>()) {
+  ix_->state_dir = std::move(state_dir);
+  ix_->index_path = ix_->state_dir / "index.sqlite";
+  ix_->options = options;
+  recipes_ = std::make_unique<RecipeStore>(*ix_);
+  measurements_ = std::make_unique<MeasurementIndex>(*ix_);
+}
 
 Store::~Store() {
-  if (db_) sqlite3_close_v2(db_);
+  if (ix_->db) sqlite3_close_v2(ix_->db);
   if (lock_fd_ >= 0) ::close(lock_fd_);  // releases the flock
 }
+
+// The public calls, each the recipe store's or the measurement index's.
+Expected<int> Store::put_recipe(const std::string& name, const std::string& json_text) { return recipes_->put_recipe(name, json_text); }
+Expected<RecipeVersion> Store::get_recipe(const std::string& name, std::optional<int> version) { return recipes_->get_recipe(name, version); }
+Expected<std::vector<RecipeVersion>> Store::list_recipes() { return recipes_->list_recipes(); }
+Status Store::delete_recipe(const std::string& name) { return recipes_->delete_recipe(name); }
+Expected<std::int64_t> Store::begin_measurement(MeasurementRecord draft) { return measurements_->begin_measurement(std::move(draft)); }
+Expected<FinishOutcome> Store::finish_measurement(std::int64_t id, const std::function<Status(const fs::path& dir)>& fill,
+                                                  const MeasurementRecord& final_fields) {
+  return measurements_->finish_measurement(id, fill, final_fields);
+}
+Status Store::fail_measurement(std::int64_t id, RecordState state, int error_code, const std::string& message) {
+  return measurements_->fail_measurement(id, state, error_code, message);
+}
+Expected<MeasurementRecord> Store::get(std::int64_t id) { return measurements_->get(id); }
+Expected<std::vector<MeasurementRecord>> Store::query(const MeasurementQuery& q) { return measurements_->query(q); }
+Expected<std::optional<MeasurementRecord>> Store::latest_pre(const std::string& wafer_id) { return measurements_->latest_pre(wafer_id); }
+fs::path Store::result_dir(std::int64_t id) const { return measurements_->result_dir(id); }
+fs::path Store::spool_dir(std::int64_t id) const { return measurements_->spool_dir(id); }
+Expected<std::uint64_t> Store::used_bytes() { return measurements_->used_bytes(); }
+const fs::path& Store::state_dir() const { return ix_->state_dir; }
 
 Expected<std::unique_ptr<Store>> Store::open(const fs::path& state_dir, StoreOptions options) {
   if (state_dir.empty()) return invalid("state_dir", "must not be empty");
@@ -72,30 +98,30 @@ Expected<std::unique_ptr<Store>> Store::open(const fs::path& state_dir, StoreOpt
 Status Store::refuse_new_index_over_stored_files(const std::string& how) const {
   std::error_code ec;
   std::size_t results = 0, recipes = 0;
-  for (const auto& e : fs::directory_iterator(state_dir_ / "results", ec))
+  for (const auto& e : fs::directory_iterator(ix_->state_dir / "results", ec))
     if (is_decimal(e.path().filename().string())) ++results;
-  for (const auto& dir : fs::directory_iterator(state_dir_ / "recipes", ec))
+  for (const auto& dir : fs::directory_iterator(ix_->state_dir / "recipes", ec))
     for (const auto& f : fs::directory_iterator(dir.path(), ec))
       if (f.path().extension() == ".json") ++recipes;
   if (results + recipes == 0) return Status::Ok();
-  return Error{ErrorCode::kNotFound, index_path_.string(),
+  return Error{ErrorCode::kNotFound, ix_->index_path.string(),
                how + ", but the state directory holds " + std::to_string(results) + " results and " +
                    std::to_string(recipes) + " recipe versions; restore the index from a backup"};
 }
 
 Status Store::init() {
   std::error_code ec;
-  PMD_TRY(make_dir_durable(state_dir_));
+  PMD_TRY(make_dir_durable(ix_->state_dir));
   PMD_TRY(lock_state_dir());
-  const fs::path results = state_dir_ / "results";
-  if (!fs::exists(index_path_, ec)) PMD_TRY(refuse_new_index_over_stored_files("missing"));
+  const fs::path results = ix_->state_dir / "results";
+  if (!fs::exists(ix_->index_path, ec)) PMD_TRY(refuse_new_index_over_stored_files("missing"));
   PMD_TRY(make_dir_durable(results));
-  PMD_TRY(make_dir_durable(state_dir_ / "recipes"));
+  PMD_TRY(make_dir_durable(ix_->state_dir / "recipes"));
   PMD_TRY(open_index());
   PMD_TRY(migrate_schema());
   PMD_TRY(recover());
   FinishOutcome quota;
-  PMD_TRY(enforce_quota(-1, &quota));
+  PMD_TRY(measurements_->enforce_quota(-1, &quota));
   recovery_.purged = std::move(quota.purged);
   return Status::Ok();
 }
@@ -103,13 +129,13 @@ Status Store::init() {
 Status Store::lock_state_dir() {
   // Two daemons on one state directory would each "recover" the other's
   // running measurement; the kernel drops the lock when a process dies.
-  const fs::path lock_path = state_dir_ / "lock";
+  const fs::path lock_path = ix_->state_dir / "lock";
   lock_fd_ = ::open(lock_path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
   if (lock_fd_ < 0) return io_error(lock_path, "cannot open", errno);
   if (::flock(lock_fd_, LOCK_EX | LOCK_NB) != 0) {
     const int err = errno;
     if (err == EWOULDBLOCK)
-      return Error{ErrorCode::kBusy, state_dir_.string(), "state directory is in use by another store (pmdd running?)"};
+      return Error{ErrorCode::kBusy, ix_->state_dir.string(), "state directory is in use by another store (pmdd running?)"};
     return io_error(lock_path, "cannot lock", err);
   }
   return Status::Ok();
@@ -118,33 +144,33 @@ Status Store::lock_state_dir() {
 // The index opened in WAL mode with full sync, and checked: a file that is
 // not a database, or whose pages are damaged, is refused here.
 Status Store::open_index() {
-  int rc = sqlite3_open_v2(index_path_.c_str(), &db_, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_NOMUTEX,
+  int rc = sqlite3_open_v2(ix_->index_path.c_str(), &ix_->db, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_NOMUTEX,
                            nullptr);
-  if (rc != SQLITE_OK) return db_error(db_, index_path_, rc, "cannot open");
-  sqlite3_extended_result_codes(db_, 1);
-  sqlite3_busy_timeout(db_, 5000);
+  if (rc != SQLITE_OK) return db_error(ix_->db, ix_->index_path, rc, "cannot open");
+  sqlite3_extended_result_codes(ix_->db, 1);
+  sqlite3_busy_timeout(ix_->db, 5000);
 
   // The first statement reads the header: a file that is not a database
   // fails here (SQLITE_NOTADB), before anything could write to it.
   {
-    Stmt s(db_, "PRAGMA journal_mode=WAL");
+    Stmt s(ix_->db, "PRAGMA journal_mode=WAL");
     rc = s.step();
-    if (rc != SQLITE_ROW) return db_error(db_, index_path_, rc, "set WAL mode");
+    if (rc != SQLITE_ROW) return db_error(ix_->db, ix_->index_path, rc, "set WAL mode");
     if (s.text(0) != "wal")
-      return Error{ErrorCode::kIo, index_path_.string(), "cannot use WAL mode (journal_mode is " + s.text(0) + ")"};
+      return Error{ErrorCode::kIo, ix_->index_path.string(), "cannot use WAL mode (journal_mode is " + s.text(0) + ")"};
   }
   for (const char* pragma : {"PRAGMA synchronous=FULL", "PRAGMA foreign_keys=ON"}) {
-    rc = sqlite3_exec(db_, pragma, nullptr, nullptr, nullptr);
-    if (rc != SQLITE_OK) return db_error(db_, index_path_, rc, pragma);
+    rc = sqlite3_exec(ix_->db, pragma, nullptr, nullptr, nullptr);
+    if (rc != SQLITE_OK) return db_error(ix_->db, ix_->index_path, rc, pragma);
   }
   {
     // A header that parses does not mean the pages do.
-    Stmt s(db_, "PRAGMA quick_check");
+    Stmt s(ix_->db, "PRAGMA quick_check");
     rc = s.step();
-    if (rc != SQLITE_ROW) return db_error(db_, index_path_, rc, "quick_check");
+    if (rc != SQLITE_ROW) return db_error(ix_->db, ix_->index_path, rc, "quick_check");
     if (std::string first = s.text(0); first != "ok") {
       std::replace(first.begin(), first.end(), '\n', ' ');  // the one line a tool prints
-      return Error{ErrorCode::kFormat, index_path_.string(),
+      return Error{ErrorCode::kFormat, ix_->index_path.string(),
                    "not a valid SQLite index (quick_check: " + first + "); restore it from a backup: pmdd "
                    "starts no new index over stored results"};
     }
@@ -158,30 +184,30 @@ Status Store::migrate_schema() {
   int rc = SQLITE_OK;
   int version = 0;
   {
-    Stmt s(db_, "PRAGMA user_version");
+    Stmt s(ix_->db, "PRAGMA user_version");
     rc = s.step();
-    if (rc != SQLITE_ROW) return db_error(db_, index_path_, rc, "read schema version");
+    if (rc != SQLITE_ROW) return db_error(ix_->db, ix_->index_path, rc, "read schema version");
     version = s.i32(0);
   }
   if (version > kSchemaVersion)
-    return Error{ErrorCode::kFormat, index_path_.string(),
+    return Error{ErrorCode::kFormat, ix_->index_path.string(),
                  "schema version " + std::to_string(version) + " is newer than this pmdd's (" +
                      std::to_string(kSchemaVersion) + ")"};
   if (version == 0) PMD_TRY(refuse_new_index_over_stored_files("empty (no schema)"));
   if (version < kSchemaVersion) {
-    Txn t(db_, index_path_);
+    Txn t(ix_->db, ix_->index_path);
     PMD_TRY(t.begin());
     // A version-1 index gains the column in place; CREATE ... IF NOT EXISTS
     // then leaves its tables as they are.
     if (version == 1) {
-      rc = sqlite3_exec(db_, "ALTER TABLE measurements ADD COLUMN reprocessed_from INTEGER REFERENCES measurements(id)", nullptr,
+      rc = sqlite3_exec(ix_->db, "ALTER TABLE measurements ADD COLUMN reprocessed_from INTEGER REFERENCES measurements(id)", nullptr,
                         nullptr, nullptr);
-      if (rc != SQLITE_OK) return db_error(db_, index_path_, rc, "upgrade schema 1 to 2");
+      if (rc != SQLITE_OK) return db_error(ix_->db, ix_->index_path, rc, "upgrade schema 1 to 2");
     }
-    rc = sqlite3_exec(db_, kSchema, nullptr, nullptr, nullptr);
-    if (rc != SQLITE_OK) return db_error(db_, index_path_, rc, "create schema");
-    rc = sqlite3_exec(db_, ("PRAGMA user_version=" + std::to_string(kSchemaVersion)).c_str(), nullptr, nullptr, nullptr);
-    if (rc != SQLITE_OK) return db_error(db_, index_path_, rc, "set schema version");
+    rc = sqlite3_exec(ix_->db, kSchema, nullptr, nullptr, nullptr);
+    if (rc != SQLITE_OK) return db_error(ix_->db, ix_->index_path, rc, "create schema");
+    rc = sqlite3_exec(ix_->db, ("PRAGMA user_version=" + std::to_string(kSchemaVersion)).c_str(), nullptr, nullptr, nullptr);
+    if (rc != SQLITE_OK) return db_error(ix_->db, ix_->index_path, rc, "set schema version");
     PMD_TRY(t.commit());
   }
   return Status::Ok();
@@ -198,28 +224,28 @@ Status Store::recover() {
 Status Store::recover_rows(std::set<std::int64_t>& done) {
   const std::int64_t now = now_unix_ms();
   {
-    Txn t(db_, index_path_);
+    Txn t(ix_->db, ix_->index_path);
     PMD_TRY(t.begin());
     {
-      Stmt s(db_, "SELECT id FROM measurements WHERE state = 'running' ORDER BY id");
+      Stmt s(ix_->db, "SELECT id FROM measurements WHERE state = 'running' ORDER BY id");
       int rc;
       while ((rc = s.step()) == SQLITE_ROW) recovery_.aborted.push_back(s.i64(0));
-      if (rc != SQLITE_DONE) return db_error(db_, index_path_, rc, "find running measurements");
+      if (rc != SQLITE_DONE) return db_error(ix_->db, ix_->index_path, rc, "find running measurements");
     }
     {
-      Stmt s(db_,
+      Stmt s(ix_->db,
              "UPDATE measurements SET state = 'aborted', error_code = ?1, finished_unix_ms = ?2, "
              "error_message = 'interrupted: pmdd stopped while this measurement was running' "
              "WHERE state = 'running'");
-      s.bind(1, static_cast<std::int64_t>(options_.interrupted_error_code)).bind(2, now);
+      s.bind(1, static_cast<std::int64_t>(ix_->options.interrupted_error_code)).bind(2, now);
       const int rc = s.step();
-      if (rc != SQLITE_DONE) return db_error(db_, index_path_, rc, "abort interrupted measurements");
+      if (rc != SQLITE_DONE) return db_error(ix_->db, ix_->index_path, rc, "abort interrupted measurements");
     }
     {
-      Stmt s(db_, "SELECT id FROM measurements WHERE state = 'done'");
+      Stmt s(ix_->db, "SELECT id FROM measurements WHERE state = 'done'");
       int rc;
       while ((rc = s.step()) == SQLITE_ROW) done.insert(s.i64(0));
-      if (rc != SQLITE_DONE) return db_error(db_, index_path_, rc, "list done measurements");
+      if (rc != SQLITE_DONE) return db_error(ix_->db, ix_->index_path, rc, "list done measurements");
     }
     PMD_TRY(t.commit());
   }
@@ -229,7 +255,7 @@ Status Store::recover_rows(std::set<std::int64_t>& done) {
 Status Store::recover_results(const std::set<std::int64_t>& done) {
   // results/ is the store's alone: anything but a done row's directory is a
   // temporary, a rename whose row never committed, or a cut-short removal.
-  const fs::path results = state_dir_ / "results";
+  const fs::path results = ix_->state_dir / "results";
   std::error_code ec;
   std::set<std::int64_t> present;
   std::vector<fs::path> doomed;
@@ -252,15 +278,15 @@ Status Store::recover_results(const std::set<std::int64_t>& done) {
     if (!present.count(id)) recovery_.missing.push_back(id);
   if (!recovery_.missing.empty()) {
     // Someone removed files by hand: the row says so instead of lying "done".
-    Txn t(db_, index_path_);
+    Txn t(ix_->db, ix_->index_path);
     PMD_TRY(t.begin());
     for (std::int64_t id : recovery_.missing) {
-      Stmt s(db_,
+      Stmt s(ix_->db,
              "UPDATE measurements SET state = 'purged', error_message = 'result directory missing at open' "
              "WHERE id = ?1");
       s.bind(1, id);
       const int rc = s.step();
-      if (rc != SQLITE_DONE) return db_error(db_, index_path_, rc, "mark missing results");
+      if (rc != SQLITE_DONE) return db_error(ix_->db, ix_->index_path, rc, "mark missing results");
     }
     PMD_TRY(t.commit());
   }
@@ -273,12 +299,12 @@ Status Store::recover_recipes() {
   // Other files are left alone.
   std::set<std::pair<std::string, int>> versions;
   {
-    Stmt s(db_, "SELECT name, version FROM recipe_versions");
+    Stmt s(ix_->db, "SELECT name, version FROM recipe_versions");
     int rc;
     while ((rc = s.step()) == SQLITE_ROW) versions.insert({s.text(0), s.i32(1)});
-    if (rc != SQLITE_DONE) return db_error(db_, index_path_, rc, "list recipe versions");
+    if (rc != SQLITE_DONE) return db_error(ix_->db, ix_->index_path, rc, "list recipe versions");
   }
-  for (const auto& dir : fs::directory_iterator(state_dir_ / "recipes", ec)) {
+  for (const auto& dir : fs::directory_iterator(ix_->state_dir / "recipes", ec)) {
     if (!dir.is_directory(ec)) continue;
     std::vector<fs::path> stale;
     for (const auto& f : fs::directory_iterator(dir.path(), ec)) {

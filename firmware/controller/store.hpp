@@ -1,8 +1,10 @@
 // The durable result store of pmdd (docs/store.md): recipe versions and
-// measurement results on disk, indexed by one SQLite file. One class over
-// one index and one lock, in three files: store.cpp (opening, recovery,
-// the quota), store_recipes.cpp (the recipe versions), store_measurements.cpp
-// (the measurement index); store_sql.hpp holds what they share.
+// measurement results on disk, indexed by one SQLite file. Store owns the
+// state directory's lock, the index and the crash recovery (store.cpp), and
+// serves two parts over that one index: the recipe store (RecipeStore,
+// store_recipes.cpp) and the measurement index (MeasurementIndex,
+// store_measurements.cpp, with the result directories and the quota). Both
+// are declared in store_sql.hpp with what they share; callers use Store.
 //
 // Layout under the state directory (docs/store.md):
 //   <state>/index.sqlite            the index (WAL mode, synchronous=FULL)
@@ -108,6 +110,10 @@ struct FinishOutcome {
   bool over_quota = false;           // still over the quota: nothing more could be purged
 };
 
+struct StoreIndex;
+class RecipeStore;
+class MeasurementIndex;
+
 class Store {
  public:
   // Opens (creating if needed) the store in state_dir and recovers from a
@@ -180,7 +186,7 @@ class Store {
   // links them into the result): results/.frames-<id>, on the results' file
   // system. Its owner removes it; open() removes any that a crash left.
   std::filesystem::path spool_dir(std::int64_t id) const;
-  const std::filesystem::path& state_dir() const { return state_dir_; }
+  const std::filesystem::path& state_dir() const;
   const RecoveryReport& recovery() const { return recovery_; }
   // Bytes of all done results, as the quota counts them.
   Expected<std::uint64_t> used_bytes();
@@ -196,17 +202,10 @@ class Store {
   Status recover_results(const std::set<std::int64_t>& done);
   Status recover_recipes();
   Status refuse_new_index_over_stored_files(const std::string& how) const;
-  Status enforce_quota(std::int64_t keep_id, FinishOutcome* out);  // lock held
-  Expected<MeasurementRecord> get_locked(std::int64_t id);
-  Expected<std::optional<RecipeVersion>> latest_recipe_locked(const std::string& name, bool* deleted);
-
-  std::filesystem::path state_dir_;
-  std::filesystem::path index_path_;
-  StoreOptions options_;
-  std::mutex mu_;                          // guards db_ and finishing_
-  sqlite3* db_ = nullptr;
-  int lock_fd_ = -1;                       // flock on <state>/lock, held for the Store's life
-  std::set<std::int64_t> finishing_;       // ids inside finish_measurement()
+  std::unique_ptr<StoreIndex> ix_;                 // the index, its lock and paths, shared by:
+  std::unique_ptr<RecipeStore> recipes_;           // store_recipes.cpp
+  std::unique_ptr<MeasurementIndex> measurements_;  // store_measurements.cpp
+  int lock_fd_ = -1;                               // flock on <state>/lock, held for the Store's life
   RecoveryReport recovery_;
 };
 

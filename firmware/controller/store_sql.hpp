@@ -12,7 +12,12 @@
 #include <chrono>
 #include <cmath>
 #include <filesystem>
+#include <functional>
+#include <mutex>
+#include <optional>
+#include <set>
 #include <string>
+#include <vector>
 
 #include "controller/store.hpp"
 #include "dataset/files.hpp"
@@ -283,3 +288,54 @@ inline fs::path recipe_file(const fs::path& state_dir, const std::string& name, 
 }
 
 }  // namespace pmd::controller::store_detail
+
+namespace pmd::controller {
+
+// The one SQLite index and what guards it, shared by the recipe store and
+// the measurement index (one file, one lock, one recovery).
+struct StoreIndex {
+  std::filesystem::path state_dir, index_path;
+  StoreOptions options;
+  std::mutex mu;  // guards db and MeasurementIndex's finishing set
+  sqlite3* db = nullptr;
+};
+
+// Recipe versions: each immutable, files the truth, rows the index
+// (Store's recipe calls, documented there).
+class RecipeStore {
+ public:
+  explicit RecipeStore(StoreIndex& ix) : ix_(ix) {}
+  Expected<int> put_recipe(const std::string& name, const std::string& json_text);
+  Expected<RecipeVersion> get_recipe(const std::string& name, std::optional<int> version = std::nullopt);
+  Expected<std::vector<RecipeVersion>> list_recipes();
+  Status delete_recipe(const std::string& name);
+
+ private:
+  Expected<std::optional<RecipeVersion>> latest_locked(const std::string& name, bool* deleted);
+  StoreIndex& ix_;
+};
+
+// The measurements: their rows, their result directories and the quota
+// (Store's measurement calls, documented there).
+class MeasurementIndex {
+ public:
+  explicit MeasurementIndex(StoreIndex& ix) : ix_(ix) {}
+  Expected<std::int64_t> begin_measurement(MeasurementRecord draft);
+  Expected<FinishOutcome> finish_measurement(std::int64_t id, const std::function<Status(const std::filesystem::path& dir)>& fill,
+                                             const MeasurementRecord& final_fields);
+  Status fail_measurement(std::int64_t id, RecordState state, int error_code, const std::string& message);
+  Expected<MeasurementRecord> get(std::int64_t id);
+  Expected<std::vector<MeasurementRecord>> query(const MeasurementQuery& q);
+  Expected<std::optional<MeasurementRecord>> latest_pre(const std::string& wafer_id);
+  std::filesystem::path result_dir(std::int64_t id) const;
+  std::filesystem::path spool_dir(std::int64_t id) const;
+  Expected<std::uint64_t> used_bytes();
+  Status enforce_quota(std::int64_t keep_id, FinishOutcome* out);  // lock held
+
+ private:
+  Expected<MeasurementRecord> get_locked(std::int64_t id);
+  StoreIndex& ix_;
+  std::set<std::int64_t> finishing_;  // ids inside finish_measurement(), under ix_.mu
+};
+
+}  // namespace pmd::controller
