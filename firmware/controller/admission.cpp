@@ -49,9 +49,7 @@ JobOrFault start_job(Store& store, const hal::Simulation* simulation, const Star
     name = default_sim_recipe(*diameter).name;
   }
   auto loaded = load_recipe(store, name, req.recipe_version);
-  if (auto* e = std::get_if<FaultError>(&loaded)) {
-    return std::move(*e);
-  }
+  if (auto* e = std::get_if<FaultError>(&loaded)) return std::move(*e);
   job->recipe = std::move(std::get<LoadedRecipe>(loaded).recipe);
   job->recipe_version = std::get<LoadedRecipe>(loaded).version;
   job->kind = req.kind.value_or(job->recipe.kind);
@@ -64,9 +62,7 @@ JobOrFault start_job(Store& store, const hal::Simulation* simulation, const Star
     // with the pre as it reads it.
     auto summary = read_summary(store.result_dir(*job->pre_id));
     if (!summary.ok()) return refuse(Fault::kNoPreMeasurement, summary.error());
-    if (auto e = pre_pairing_refusal(*summary, *job->pre_id, job->recipe)) {
-      return std::move(*e);
-    }
+    if (auto e = pre_pairing_refusal(*summary, *job->pre_id, job->recipe)) return std::move(*e);
   }
   if (!req.study_of.empty()) {
     if (auto e = study_refusal(store, req.study_of, req.wafer_id, job->kind, job->recipe.name, job->recipe_version)) {
@@ -123,9 +119,7 @@ JobOrFault verify_job(Store& store, const Calibrations& calibrations, const Veri
   job->tolerance = req.tolerance;
   job->kind = MeasurementKind::kSingle;
   auto loaded = load_recipe(store, req.recipe.empty() ? default_sim_recipe(300).name : req.recipe, std::nullopt);
-  if (auto* e = std::get_if<FaultError>(&loaded)) {
-    return std::move(*e);
-  }
+  if (auto* e = std::get_if<FaultError>(&loaded)) return std::move(*e);
   // The recipe's fringes and camera settings, the sphere's geometry; no
   // wafer limits (the verdict is the judgement) and no stress.
   job->recipe = std::move(std::get<LoadedRecipe>(loaded).recipe);
@@ -142,9 +136,7 @@ JobOrFault verify_job(Store& store, const Calibrations& calibrations, const Veri
   // Another stored calibration than the active one: its geometry, checked
   // as an activation would check it.
   auto geometry = calibrations.stored_geometry(req.calibration_id);
-  if (auto* e = std::get_if<FaultError>(&geometry)) {
-    return std::move(*e);
-  }
+  if (auto* e = std::get_if<FaultError>(&geometry)) return std::move(*e);
   job->use(std::get<MeasurementGeometry>(geometry));
   return job;
 }
@@ -163,9 +155,7 @@ JobOrFault reprocess_job(Store& store, const ReprocessRequest& req) {
   auto ds = read_dataset(job->frames_dir);
   if (!ds.ok()) return refuse(Fault::kStoreCorrupt, ds.error());
   auto loaded = load_recipe(store, req.recipe.empty() ? src->recipe_name : req.recipe, req.recipe_version);
-  if (auto* e = std::get_if<FaultError>(&loaded)) {
-    return std::move(*e);
-  }
+  if (auto* e = std::get_if<FaultError>(&loaded)) return std::move(*e);
   job->recipe = std::move(std::get<LoadedRecipe>(loaded).recipe);
   job->recipe_version = std::get<LoadedRecipe>(loaded).version;
   job->kind = src->kind;

@@ -62,12 +62,10 @@ std::variant<MeasurementResult, FaultError> compute_maps(Job& job, const Process
     auto d = require_decoded_pixels(decode_dataset_frames(
         job.frames_dir, *job.frames_dataset, o.decode, failed, [&](std::size_t done, std::size_t total) {
           hooks.progress(5.0 + 75.0 * static_cast<double>(done) / static_cast<double>(total),
-                           "load and decode frames " + std::to_string(done) + "/" + std::to_string(total));
+                         "load and decode frames " + std::to_string(done) + "/" + std::to_string(total));
           return !hooks.cancelled();
         }));
-    if (!d.ok() && d.error().code == ErrorCode::kCancelled) {
-      return fault(hooks.abort_fault(), d.error());
-    }
+    if (!d.ok() && d.error().code == ErrorCode::kCancelled) return fault(hooks.abort_fault(), d.error());
     if (!d.ok()) return fault(failed == DatasetDecodeStep::kFrameFile ? Fault::kStoreCorrupt : Fault::kDecodeFailed, d.error());
     decoded = std::move(*d);
     hooks.progress(80, "reconstruct");
@@ -82,9 +80,7 @@ std::variant<MeasurementResult, FaultError> compute_maps(Job& job, const Process
     decoded = std::move(*d);
   }
   auto m = process_decoded(*decoded, job.camera, job.screen, o, job.cache);
-  if (!m.ok() && m.error().code == ErrorCode::kCancelled) {
-    return fault(hooks.abort_fault(), m.error());
-  }
+  if (!m.ok() && m.error().code == ErrorCode::kCancelled) return fault(hooks.abort_fault(), m.error());
   if (!m.ok()) return fault(Fault::kReconstructionFailed, m.error());
   return std::move(*m);
 }
