@@ -24,6 +24,8 @@ constexpr std::array kTable{
     Transition{S::kLoading, S::kError, "a fault (of this capture, or of the previous wafer's processing)"},
     Transition{S::kCapturing, S::kError, "a fault (of this capture, or of the previous wafer's processing)"},
     Transition{S::kProcessing, S::kError, "a fault"},
+    Transition{S::kError, S::kLoading, "a wafer admitted before the previous one failed goes on to its capture"},
+    Transition{S::kError, S::kCapturing, "a wafer admitted before the previous one failed goes on to its capture"},
     Transition{S::kError, S::kProcessing, "a wafer captured while the previous one failed goes on to its processing"},
     Transition{S::kError, S::kReady, "reset"},
 };
