@@ -97,7 +97,7 @@ class RecipesService final : public v1::Recipes::Service {
     auto version = store().put_recipe(name, req->json());
     if (!version.ok()) {
       s_.audit_change(caller, "Recipes.Put", name, "failed: " + version.error().message());
-      return status(fault(version.error().code == ErrorCode::kNoSpace ? Fault::kDiskFull : Fault::kStoreWriteFailed, version.error()));
+      return status(controller::store_write_fault(version.error()));
     }
     out->set_name(name);
     out->set_version(static_cast<std::uint32_t>(*version));

@@ -108,8 +108,6 @@ namespace {
 
 std::string size_text(int w, int h) { return std::to_string(w) + " x " + std::to_string(h); }
 
-FaultError store_fault(const Error& e) { return fault(e.code == ErrorCode::kNoSpace ? Fault::kDiskFull : Fault::kStoreWriteFailed, e); }
-
 }  // namespace
 
 ToolOptics tool_optics(const hal::Devices& devices, std::optional<double> max_age_days) {
@@ -201,7 +199,7 @@ CalibrationOutcome Calibrations::upload(const std::string& bytes, const std::str
   }
   auto put = store_.put(bytes, label);
   if (!put.ok()) {
-    out.error = store_fault(put.error());
+    out.error = store_write_fault(put.error());
     return out;
   }
   out.calibration = put->calibration;
@@ -233,7 +231,7 @@ CalibrationOutcome Calibrations::activate(const std::string& id, const Busy& bus
     return out;
   }
   if (Status s = store_.set_active(id); !s.ok()) {
-    out.error = store_fault(s.error());
+    out.error = store_write_fault(s.error());
     return out;
   }
   std::lock_guard lock(mu_);

@@ -386,9 +386,7 @@ void Controller::run_processing(Job& job) {
   const auto stored = store_->finish_measurement(
       job.id, [&](const fs::path& dir) { return write_job_result(job, p, *store_, dir); }, p.record);
   job.spool.remove();  // linked into the result, or of no use after a failed write
-  if (!stored.ok()) {
-    return fail(job, fault(stored.error().code == ErrorCode::kNoSpace ? Fault::kDiskFull : Fault::kStoreWriteFailed, stored.error()));
-  }
+  if (!stored.ok()) return fail(job, store_write_fault(stored.error()));
   publish_result(job);
 }
 

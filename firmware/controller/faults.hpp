@@ -81,6 +81,12 @@ struct FaultError {
 };
 
 inline FaultError fault(Fault f, Error e) { return FaultError{f, std::move(e)}; }
+// A write to the state directory that failed: disk_full when the disk was
+// full, else store_write_failed.
+inline FaultError store_write_fault(Error e) {
+  const Fault f = e.code == ErrorCode::kNoSpace ? Fault::kDiskFull : Fault::kStoreWriteFailed;
+  return fault(f, std::move(e));
+}
 
 // docs/errors.md as generated from the table.
 std::string errors_markdown();

@@ -75,7 +75,7 @@ std::variant<MeasurementResult, FaultError> compute_maps(Job& job, const Process
     const Status kept = job.decode->kept();
     job.decode.reset();
     if (!kept.ok())
-      return fault(kept.error().code == ErrorCode::kNoSpace ? Fault::kDiskFull : Fault::kStoreWriteFailed, kept.error());
+      return store_write_fault(kept.error());
     if (!d.ok()) return fault(Fault::kDecodeFailed, d.error());
     decoded = std::move(*d);
   }
