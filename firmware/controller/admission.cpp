@@ -1,6 +1,5 @@
 #include "controller/admission.hpp"
 
-#include <chrono>
 #include <cmath>
 #include <set>
 #include <system_error>
@@ -194,8 +193,6 @@ MeasurementRecord begin_record(const Job& job) {
   rec.recipe_name = job.recipe.name;
   rec.recipe_version = job.recipe_version;
   rec.calibration_id = job.calibration_id;
-  rec.started_unix_ms =
-      std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::system_clock::now().time_since_epoch()).count();
   rec.pre_id = job.pre_id;
   rec.reprocessed_from = job.reprocessed_from;
   return rec;

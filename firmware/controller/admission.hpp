@@ -43,7 +43,8 @@ std::optional<FaultError> study_refusal(Store& store, const std::vector<std::int
 // that a measurement records a name and version.
 Status put_builtin_recipes(Store& store);
 
-// The record an admitted job begins with (Store::begin_measurement).
+// The record an admitted job begins with (Store::begin_measurement, which
+// stamps its start).
 MeasurementRecord begin_record(const Job& job);
 
 }  // namespace pmd::controller
