@@ -40,15 +40,31 @@ Expected<Renderer> Renderer::create(const Scene& scene, int threads) {
   if (threads < 1) return invalid("threads", "must be >= 1");
   Renderer r;
   r.scene_ = scene;
-  const RenderSettings& rs = scene.render;
   r.lut_.resize(256);
-  for (int c = 0; c < 256; ++c) r.lut_[static_cast<std::size_t>(c)] = static_cast<float>(std::pow(c / 255.0, rs.panel_gamma));
+  for (int c = 0; c < 256; ++c)
+    r.lut_[static_cast<std::size_t>(c)] = static_cast<float>(std::pow(c / 255.0, scene.render.panel_gamma));
+  const std::optional<TraceCache> cache = trace_cache_from_env();
+  const std::string key = cache ? trace_key(scene) : std::string();
+  const std::size_t pixels = static_cast<std::size_t>(scene.camera.width) * static_cast<std::size_t>(scene.camera.height);
+  if (cache) {
+    if (auto hit = load_trace(*cache, key, pixels)) {
+      r.t_ = std::move(*hit);
+      return r;
+    }
+  }
+  PMD_TRY_ASSIGN(r.t_, trace(scene, threads));
+  if (cache) store_trace(*cache, key, r.t_);
+  return r;
+}
 
+Expected<TraceTables> Renderer::trace(const Scene& scene, int threads) {
+  const RenderSettings& rs = scene.render;
+  TraceTables t;
   const int W = scene.camera.width, H = scene.camera.height;
   const int SW = scene.screen.width_px, SH = scene.screen.height_px;
   const double gain = rs.exposure * scene.reflectance;
   const double gain2 = scene.rear ? gain * scene.rear->m2_over_m1 : 0.0;
-  r.has_rear_ = scene.rear.has_value() && gain2 > 0;
+  t.has_rear = scene.rear.has_value() && gain2 > 0;
   std::vector<std::uint8_t> wafer(static_cast<std::size_t>(W) * static_cast<std::size_t>(H), 0);
   const int workers = std::clamp(threads, 1, H);
   std::vector<std::vector<Entry>> chunks(static_cast<std::size_t>(workers));
@@ -67,7 +83,7 @@ Expected<Renderer> Renderer::create(const Scene& scene, int threads) {
             wafer[idx] = 0;
             continue;
           }
-          const bool rear = r.has_rear_ && p->has_rear && p->rear_on_panel;
+          const bool rear = t.has_rear && p->has_rear && p->rear_on_panel;
           if (!p->on_panel && !rear) continue;
           Entry e;
           e.idx = static_cast<std::uint32_t>(idx);
@@ -90,29 +106,29 @@ Expected<Renderer> Renderer::create(const Scene& scene, int threads) {
 
   std::size_t n = 0;
   for (const auto& c : chunks) n += c.size();
-  for (auto* v : {&r.iu_, &r.iv_, &r.iu2_, &r.iv2_}) v->reserve(n);
-  for (auto* v : {&r.fu_, &r.fv_, &r.fu2_, &r.fv2_, &r.w1_, &r.w2_}) v->reserve(n);
-  r.idx_.reserve(n);
+  for (auto* v : {&t.iu, &t.iv, &t.iu2, &t.iv2}) v->reserve(n);
+  for (auto* v : {&t.fu, &t.fv, &t.fu2, &t.fv2, &t.w1, &t.w2}) v->reserve(n);
+  t.idx.reserve(n);
   for (const auto& c : chunks)
     for (const Entry& e : c) {
-      r.idx_.push_back(e.idx);
-      r.iu_.push_back(e.iu);
-      r.iv_.push_back(e.iv);
-      r.fu_.push_back(e.fu);
-      r.fv_.push_back(e.fv);
-      r.w1_.push_back(e.w1);
-      if (r.has_rear_) {
-        r.iu2_.push_back(e.iu2);
-        r.iv2_.push_back(e.iv2);
-        r.fu2_.push_back(e.fu2);
-        r.fv2_.push_back(e.fv2);
-        r.w2_.push_back(e.w2);
+      t.idx.push_back(e.idx);
+      t.iu.push_back(e.iu);
+      t.iv.push_back(e.iv);
+      t.fu.push_back(e.fu);
+      t.fv.push_back(e.fv);
+      t.w1.push_back(e.w1);
+      if (t.has_rear) {
+        t.iu2.push_back(e.iu2);
+        t.iv2.push_back(e.iv2);
+        t.fu2.push_back(e.fu2);
+        t.fv2.push_back(e.fv2);
+        t.w2.push_back(e.w2);
       }
     }
-  r.base_.resize(wafer.size());
+  t.base.resize(wafer.size());
   for (std::size_t i = 0; i < wafer.size(); ++i)
-    r.base_[i] = static_cast<float>(rs.dark_level_fs + (wafer[i] ? 0.0 : rs.stage_level_fs));
-  return r;
+    t.base[i] = static_cast<float>(rs.dark_level_fs + (wafer[i] ? 0.0 : rs.stage_level_fs));
+  return t;
 }
 
 std::vector<float> Renderer::luminance(std::span<const std::uint8_t> codes) const {
@@ -126,20 +142,20 @@ Image<std::uint16_t> Renderer::profile_frame(Axis axis, std::span<const std::uin
   const std::vector<float> lum = luminance(codes);
   const float* L = lum.data();
   const bool along_u = axis == Axis::kU;
-  const std::int32_t* ia = along_u ? iu_.data() : iv_.data();
-  const float* fa = along_u ? fu_.data() : fv_.data();
-  std::vector<float> img = base_;
-  const std::size_t n = idx_.size();
+  const std::int32_t* ia = along_u ? t_.iu.data() : t_.iv.data();
+  const float* fa = along_u ? t_.fu.data() : t_.fv.data();
+  std::vector<float> img = t_.base;
+  const std::size_t n = t_.idx.size();
   for (std::size_t e = 0; e < n; ++e) {
     const float* l = L + ia[e];
-    img[idx_[e]] += w1_[e] * (l[0] + fa[e] * (l[1] - l[0]));
+    img[t_.idx[e]] += t_.w1[e] * (l[0] + fa[e] * (l[1] - l[0]));
   }
-  if (has_rear_) {
-    const std::int32_t* ib = along_u ? iu2_.data() : iv2_.data();
-    const float* fb = along_u ? fu2_.data() : fv2_.data();
+  if (t_.has_rear) {
+    const std::int32_t* ib = along_u ? t_.iu2.data() : t_.iv2.data();
+    const float* fb = along_u ? t_.fu2.data() : t_.fv2.data();
     for (std::size_t e = 0; e < n; ++e) {
       const float* l = L + ib[e];
-      img[idx_[e]] += w2_[e] * (l[0] + fb[e] * (l[1] - l[0]));
+      img[t_.idx[e]] += t_.w2[e] * (l[0] + fb[e] * (l[1] - l[0]));
     }
   }
   return finish(img, frame_index);
@@ -177,10 +193,10 @@ Expected<Image<std::uint16_t>> Renderer::render_panel(std::span<const std::uint8
     const float b = lut[row1[0]] + fu * (lut[row1[1]] - lut[row1[0]]);
     return a + fv * (b - a);
   };
-  std::vector<float> img = base_;
-  for (std::size_t e = 0; e < idx_.size(); ++e) {
-    img[idx_[e]] += w1_[e] * bilinear(iu_[e], fu_[e], iv_[e], fv_[e]);
-    if (has_rear_) img[idx_[e]] += w2_[e] * bilinear(iu2_[e], fu2_[e], iv2_[e], fv2_[e]);
+  std::vector<float> img = t_.base;
+  for (std::size_t e = 0; e < t_.idx.size(); ++e) {
+    img[t_.idx[e]] += t_.w1[e] * bilinear(t_.iu[e], t_.fu[e], t_.iv[e], t_.fv[e]);
+    if (t_.has_rear) img[t_.idx[e]] += t_.w2[e] * bilinear(t_.iu2[e], t_.fu2[e], t_.iv2[e], t_.fv2[e]);
   }
   return finish(img, frame_index);
 }

@@ -18,6 +18,7 @@
 #include "metrology/core/grid.hpp"
 #include "metrology/fringe/pattern.hpp"
 #include "sim/scene.hpp"
+#include "sim/trace_cache.hpp"
 
 namespace pmd::sim {
 
@@ -30,7 +31,9 @@ struct RenderedSequence {
 // frames. Thread-safe for concurrent render calls.
 class Renderer {
  public:
-  // Validates the scene and traces every camera pixel with `threads` workers.
+  // Validates the scene and traces every camera pixel with `threads` workers
+  // (or takes the tables from the trace cache, when PMD_SIM_TRACE_CACHE
+  // names one: sim/trace_cache.hpp).
   static Expected<Renderer> create(const Scene& scene, int threads = 2);
 
   // The panel showing `frame` (8-bit codes pre-compensated for
@@ -45,7 +48,7 @@ class Renderer {
   Expected<Image<std::uint16_t>> render_panel(std::span<const std::uint8_t> codes, std::uint64_t frame_index) const;
 
   const Scene& scene() const { return scene_; }
-  std::size_t lit_pixels() const { return idx_.size(); }  // pixels that receive light from the panel
+  std::size_t lit_pixels() const { return t_.idx.size(); }  // pixels that receive light from the panel
 
  private:
   Renderer() = default;
@@ -54,15 +57,11 @@ class Renderer {
   // Blur, noise and quantization of a signal image (modified in place).
   Image<std::uint16_t> finish(std::vector<float>& signal, std::uint64_t frame_index) const;
 
+  static Expected<TraceTables> trace(const Scene& scene, int threads);
+
   Scene scene_;
-  std::vector<float> lut_;   // code -> panel luminance
-  std::vector<float> base_;  // per camera pixel: dark + stage level (no panel light)
-  // Lit pixels: camera index, panel cell (i, frac) per axis, weight;
-  // the same for the rear reflection when there is one.
-  std::vector<std::uint32_t> idx_;
-  std::vector<std::int32_t> iu_, iv_, iu2_, iv2_;
-  std::vector<float> fu_, fv_, fu2_, fv2_, w1_, w2_;
-  bool has_rear_ = false;
+  std::vector<float> lut_;  // code -> panel luminance
+  TraceTables t_;           // base: dark + stage level (no panel light)
 };
 
 // Traces the scene and renders scene.sequence.frames(), frame k seeded with
