@@ -42,3 +42,4 @@ if(BUILD_TESTING)
 endif()
 
 include(cmake/install.cmake)
+include(cmake/package.cmake)

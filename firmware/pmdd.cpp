@@ -2,7 +2,7 @@
 // graph from the config and waits for SIGTERM; everything else is the
 // controller's (firmware/controller).
 //
-//   pmdd [--config FILE] [--state-dir DIR]
+//   pmdd [--config FILE] [--state-dir DIR] | --check-config FILE | --version
 //
 // With no config every device is simulated: the embedded default tool.
 #include <signal.h>
@@ -19,16 +19,37 @@
 #include <spdlog/spdlog.h>
 
 #include "api/server.hpp"
+#include "base/version.hpp"
 #include "controller/controller.hpp"
 #include "controller/plc_server.hpp"
 #include "json/json_fields.hpp"
 
+namespace {
+
+// pmdd --check-config FILE: the check Config.Set makes (docs/config.md).
+int check_config_file(const std::string& file) {
+  auto d = pmd::jf::read_json_file(file);
+  pmd::Status st = d.ok() ? pmd::api::check_config_document(*d, file, "/var/lib/pmdd") : pmd::Status(d.error());
+  if (!st.ok()) {
+    std::fprintf(stderr, "pmdd: %s\n", st.error().message().c_str());
+    return 2;
+  }
+  std::printf("%s: valid (the devices are opened only when pmdd starts)\n", file.c_str());
+  return 0;
+}
+
+}  // namespace
+
 int main(int argc, char** argv) {
   CLI::App app{"pmdd: phase-measuring deflectometry controller daemon"};
-  std::string config_file, state_dir;
+  app.set_version_flag("--version", pmd::version_line("pmdd"));
+  std::string config_file, state_dir, check_file;
   app.add_option("--config", config_file, "config file (JSON, docs/config.md); none: the simulated tool");
+  app.add_option("--check-config", check_file,
+                 "check a config file as pmdd reads it at start, without opening the devices, and exit (0: valid, 2: not)");
   app.add_option("--state-dir", state_dir, "where results, recipes and the index live (overrides the config)");
   CLI11_PARSE(app, argc, argv);
+  if (!check_file.empty()) return check_config_file(check_file);
   pmd::controller::configure_allocator();
 
   // SIGTERM and SIGINT are taken in order by the main thread (sigwait), not
@@ -46,7 +67,7 @@ int main(int argc, char** argv) {
       std::fprintf(stderr, "pmdd: %s\n", d.error().message().c_str());
       return 2;
     }
-    doc = std::move(*d);
+    doc = pmd::controller::strip_comments(*d);
   }
   auto config = pmd::controller::controller_config_from_json(pmd::controller::controller_part(doc), config_file.empty() ? "config" : config_file);
   if (!config.ok()) {

@@ -41,6 +41,11 @@ PACKAGES=(
   qemu-system-x86 busybox-static cpio kmod gpiod
   # ip(8): the target rig's controller test brings up the guest's loopback
   iproute2
+  # the Debian package (cmake/package.cmake, tests/install/check_package.sh):
+  # dpkg-shlibdeps finds its dependencies; the test installs it with dpkg
+  # into an overlayfs root (unshare, setpriv), where its maintainer scripts
+  # call adduser and deb-systemd-helper and systemd-analyze checks the unit
+  dpkg-dev util-linux adduser init-system-helpers systemd
 )
 
 # The rig boots the kernel that linux-image-amd64 depends on (downloaded into a

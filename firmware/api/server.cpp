@@ -117,8 +117,9 @@ Expected<ApiConfig> api_config_from_json(const nlohmann::json& j, const std::str
   return c;
 }
 
-Status check_config_document(const nlohmann::json& doc, const std::string& path, const fs::path& state_dir) {
-  if (!doc.is_object()) return invalid(path, "must be a JSON object");
+Status check_config_document(const nlohmann::json& file, const std::string& path, const fs::path& state_dir) {
+  if (!file.is_object()) return invalid(path, "must be a JSON object");
+  const nlohmann::json doc = controller::strip_comments(file);
   PMD_TRY_ASSIGN(const controller::ControllerConfig cc, controller::controller_config_from_json(controller::controller_part(doc), path));
   if (!cc.hardware.is_null()) PMD_TRY(hal::check_hardware_config(cc.hardware, jf::join(path, "hardware")));
   const fs::path dir = cc.state_dir.empty() ? state_dir : cc.state_dir;

@@ -50,7 +50,8 @@ Expected<ApiConfig> api_config_from_json(const nlohmann::json& j, const std::str
 // that is possible without opening the devices: every key of the
 // controller, the API and the PLC, and of "hardware" each section's
 // backend name and the camera settings (a backend's own fields are read
-// when it opens). Errors name the JSON path under `path`.
+// when it opens). Comments ("//" keys) are allowed anywhere. Errors name
+// the JSON path under `path`.
 Status check_config_document(const nlohmann::json& doc, const std::string& path, const std::filesystem::path& state_dir);
 
 class ApiServer {

@@ -11,6 +11,7 @@
 
 #include "api/convert.hpp"
 #include "api/services.hpp"
+#include "base/version.hpp"
 #include "dataset/calibration_file.hpp"
 #include "dataset/files.hpp"
 #include "json/json_fields.hpp"
@@ -21,12 +22,6 @@
 #include "pmd/v1/config.grpc.pb.h"
 #include "pmd/v1/tool.grpc.pb.h"
 
-#ifndef PMD_VERSION
-#define PMD_VERSION "0.1.0"
-#endif
-#ifndef PMD_REVISION
-#define PMD_REVISION "unknown"
-#endif
 
 namespace pmd::api {
 namespace {
@@ -51,8 +46,8 @@ class ToolService final : public v1::Tool::Service {
     Caller caller;
     if (auto st = s_.check(ctx, v1::Tool::service_full_name(), "GetInfo", &caller); !st.ok()) return st;
     out->set_product("pmdd");
-    out->set_daemon_version(PMD_VERSION);
-    out->set_build_revision(PMD_REVISION);
+    out->set_daemon_version(std::string(pmd::version()));
+    out->set_build_revision(std::string(pmd::build_revision()));
     out->set_api_major(protocol::kApiMajor);
     out->set_api_minor(protocol::kApiMinor);
     for (const auto& c : capabilities()) out->add_capabilities(c);
@@ -354,7 +349,7 @@ class ConfigService final : public v1::Config::Service {
       return api_error(grpc::StatusCode::ABORTED, "expected_revision",
                        "the config changed since revision " + req->expected_revision() + " (now " + revision(s_.stored_config) +
                            "): Get it again");
-    for (const auto& p : changed_paths(s_.config.document, *doc)) out->add_restart_required(p);
+    for (const auto& p : changed_paths(s_.config.document, controller::strip_comments(*doc))) out->add_restart_required(p);
     if (req->validate_only()) {
       out->set_revision(revision(s_.stored_config));
       return grpc::Status::OK;

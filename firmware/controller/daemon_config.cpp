@@ -7,6 +7,19 @@
 
 namespace pmd::controller {
 
+nlohmann::json strip_comments(const nlohmann::json& doc) {
+  if (doc.is_array()) {
+    nlohmann::json out = nlohmann::json::array();
+    for (const auto& v : doc) out.push_back(strip_comments(v));
+    return out;
+  }
+  if (!doc.is_object()) return doc;
+  nlohmann::json out = nlohmann::json::object();
+  for (const auto& [k, v] : doc.items())
+    if (k != "//") out[k] = strip_comments(v);
+  return out;
+}
+
 nlohmann::json controller_part(const nlohmann::json& doc) {
   nlohmann::json part = doc;
   if (part.is_object())

@@ -23,6 +23,11 @@ namespace pmd::controller {
 // The top-level sections that belong to the servers, not to the controller.
 inline constexpr const char* kServerSections[] = {"api", "plc", "log"};
 
+// The document without its comments: a key "//" is a comment wherever it
+// stands (a config file is JSON, which has none of its own), so an example
+// config can say what each section is for.
+nlohmann::json strip_comments(const nlohmann::json& doc);
+
 // A config document without the servers' sections: what
 // controller_config_from_json reads.
 nlohmann::json controller_part(const nlohmann::json& doc);

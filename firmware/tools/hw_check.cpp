@@ -15,6 +15,7 @@
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
+#include "base/version.hpp"
 #include "dataset/images.hpp"
 #include "hal/registry.hpp"
 #include "json/json_fields.hpp"
@@ -34,6 +35,7 @@ int fail(const pmd::Error& e, int code = 1) {
 
 int main(int argc, char** argv) {
   CLI::App app{"pmdd-hw-check: show a pattern, fire the trigger, grab a frame, read the stage inputs"};
+  app.set_version_flag("--version", pmd::version_line("pmdd-hw-check"));
   std::string config_file;
   bool list = false, inputs = false;
   double pattern_s = 0;

@@ -19,6 +19,7 @@
 #include <sstream>
 
 #include "pmd-lab/plot_files.hpp"
+#include "base/version.hpp"
 #include "dataset/calibration_assembly.hpp"
 #include "dataset/calibration_file.hpp"
 #include "dataset/charuco.hpp"
@@ -32,9 +33,6 @@
 #include "metrology/calibration/stage.hpp"
 #include "pmd-lab/commands.hpp"
 
-#ifndef PMD_VERSION_STRING
-#define PMD_VERSION_STRING "0.1.0"
-#endif
 
 namespace pmd::lab {
 
@@ -404,7 +402,7 @@ Status run_screen(const ScreenArgs& a) {
   run.fiducials_path = a.fiducials;
   run.options = so;
   run.stride_px = a.stride;
-  run.software = std::string("pmd-lab ") + PMD_VERSION_STRING;
+  run.software = "pmd-lab " + std::string(pmd::version());
   run.joint = joint;
   PMD_TRY_ASSIGN(const CalibrationFile cf, assemble_calibration(run, cal, stage));
   for (const std::string& w : cf.warnings) std::fprintf(stderr, "pmd-lab: warning: %s\n", w.c_str());

@@ -3,6 +3,7 @@
 #include <cstdio>
 #include <exception>
 
+#include "base/version.hpp"
 #include "pmd-lab/commands.hpp"
 
 namespace pmd::lab {
@@ -30,6 +31,7 @@ int exit_code(const Error& e) {
 int main(int argc, char** argv) {
   using namespace pmd::lab;
   CLI::App app{"pmd-lab: offline phase-measuring deflectometry (simulate, decode, process, integrate, stress)"};
+  app.set_version_flag("--version", pmd::version_line("pmd-lab"));
   app.require_subcommand(1);
   Command run;
   add_simulate(app, &run);
@@ -43,6 +45,8 @@ int main(int argc, char** argv) {
   } catch (const CLI::CallForHelp& e) {
     return app.exit(e);
   } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForVersion& e) {
     return app.exit(e);
   } catch (const CLI::ParseError& e) {
     // One line, naming the argument; --help gives the full usage.

@@ -9,6 +9,7 @@
 
 #include <CLI/CLI.hpp>
 
+#include "base/version.hpp"
 #include "pmdctl/common.hpp"
 
 namespace {
@@ -40,6 +41,7 @@ void add_global_options(CLI::App& app, pmdctl::Globals& g) {
 int main(int argc, char** argv) {
   using namespace pmdctl;
   CLI::App app{"pmdctl: talk to pmdd, the wafer stress mapper's daemon (docs/pmdctl.md)"};
+  app.set_version_flag("--version", pmd::version_line("pmdctl"));
   app.require_subcommand(1);
   app.fallthrough();
   Globals g;

@@ -9,3 +9,13 @@ add_test(NAME install_consumer
                  ${CMAKE_CURRENT_BINARY_DIR}/work ${CMAKE_CURRENT_SOURCE_DIR}/consumer ${CMAKE_CXX_COMPILER}
                  "${PMD_INSTALL_SANITIZE}")
 set_tests_properties(install_consumer PROPERTIES TIMEOUT 600)
+
+# The Debian package (docs/packaging.md): built by CPack from this tree and
+# installed with dpkg into a scratch root (tests/install/check_package.sh).
+add_test(NAME package_deb
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/check_package.sh ${PROJECT_BINARY_DIR} ${CMAKE_CURRENT_BINARY_DIR}/package ${PROJECT_VERSION})
+set_tests_properties(package_deb PROPERTIES TIMEOUT 900)
+
+# The shipped configs, and bad ones, through `pmdd --check-config`.
+add_test(NAME pmdd_check_config
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/check_configs.sh $<TARGET_FILE:pmdd> ${PROJECT_SOURCE_DIR} ${CMAKE_CURRENT_BINARY_DIR}/configs)

@@ -989,3 +989,40 @@ TEST(ControllerStudy, FiveMeasurementsOfANoisyToolStoreTheirScatterAndItsHonesty
 
 }  // namespace
 }  // namespace pmd::controller
+
+namespace pmd::controller {
+namespace {
+
+// A key "//" is a comment wherever it stands (docs/config.md); any other
+// unknown key is still refused by name.
+TEST(ControllerConfigFile, CommentsAreIgnoredAnywhereAndOtherUnknownKeysAreStillRefused) {
+  const auto doc = nlohmann::json::parse(R"({
+    "//": ["the simulated tool", "with comments"],
+    "capture": {"//": "per pattern", "retries": 3},
+    "hardware": {"camera": {"//": "sim", "backend": "sim", "roi": [0, 0, 64, 64]}},
+    "plc": {"//": "server", "recipes": {"//": "slot -> recipe", "1": "sim-300"}},
+    "list": [{"//": "inside an array", "a": 1}, 2]
+  })");
+  const nlohmann::json clean = strip_comments(doc);
+  EXPECT_EQ(clean, nlohmann::json::parse(R"({
+    "capture": {"retries": 3},
+    "hardware": {"camera": {"backend": "sim", "roi": [0, 0, 64, 64]}},
+    "plc": {"recipes": {"1": "sim-300"}},
+    "list": [{"a": 1}, 2]
+  })"));
+  nlohmann::json part = controller_part(clean);
+  part.erase("list");
+  const auto c = controller_config_from_json(part, "config");
+  ASSERT_TRUE(c.ok()) << c.error().message();
+  EXPECT_EQ(c->frame_retries, 3);
+  for (const char* key : {"/", "// note", "#"}) {
+    nlohmann::json bad = nlohmann::json::parse(R"({"capture": {"retries": 3}})");
+    bad["capture"][key] = "x";
+    const auto r = controller_config_from_json(strip_comments(bad), "config");
+    ASSERT_FALSE(r.ok()) << key;
+    EXPECT_EQ(r.error().field, std::string("config.capture.") + key) << r.error().message();
+  }
+}
+
+}  // namespace
+}  // namespace pmd::controller
