@@ -8,7 +8,8 @@
 #include <signal.h>
 #include <systemd/sd-daemon.h>
 
-#include <atomic>
+#include <condition_variable>
+#include <mutex>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -58,6 +59,11 @@ int main(int argc, char** argv) {
   sigemptyset(&stop);
   sigaddset(&stop, SIGTERM);
   sigaddset(&stop, SIGINT);
+  // PMDD_TEST_HOOKS=wedge: SIGUSR2 wedges the controller (the systemd test's
+  // watchdog case, tests/python/test_systemd.py); unset, SIGUSR2 is not taken.
+  const char* hooks = std::getenv("PMDD_TEST_HOOKS");
+  const bool wedge_hook = hooks != nullptr && std::string(hooks) == "wedge";
+  if (wedge_hook) sigaddset(&stop, SIGUSR2);
   pthread_sigmask(SIG_BLOCK, &stop, nullptr);  // before any thread starts, so all inherit it
 
   nlohmann::json doc = nlohmann::json::object();
@@ -127,28 +133,39 @@ int main(int argc, char** argv) {
   sd_notify(0, "READY=1");
 
   // The watchdog is fed while the controller's state can be read, i.e.
-  // while its lock is not stuck.
-  std::atomic<bool> running{true};
+  // while its lock is not stuck. It stops before the controller goes: a
+  // status() on a destroyed controller was a crash at every SIGTERM under
+  // systemd (tests/python/test_systemd.py).
+  std::mutex watchdog_mu;
+  std::condition_variable watchdog_cv;
+  bool running = true;
   std::thread watchdog;
   std::uint64_t usec = 0;
   if (sd_watchdog_enabled(0, &usec) > 0 && usec > 0) {
     watchdog = std::thread([&] {
+      std::unique_lock lock(watchdog_mu);
       while (running) {
+        lock.unlock();
         (void)(*controller)->status();
         sd_notify(0, "WATCHDOG=1");
-        std::this_thread::sleep_for(std::chrono::microseconds(usec / 3));
+        lock.lock();
+        watchdog_cv.wait_for(lock, std::chrono::microseconds(usec / 3), [&] { return !running; });
       }
     });
   }
   int sig = 0;
-  sigwait(&stop, &sig);
+  while (sigwait(&stop, &sig) == 0 && sig == SIGUSR2) (*controller)->wedge_for_test();
   spdlog::info("pmdd: {} received, stopping", sig == SIGTERM ? "SIGTERM" : "SIGINT");
   sd_notify(0, "STOPPING=1");
+  {
+    std::lock_guard lock(watchdog_mu);
+    running = false;
+  }
+  watchdog_cv.notify_all();
+  if (watchdog.joinable()) watchdog.join();
   api.reset();
   plc.reset();
   (*controller)->shutdown();
   controller->reset();  // joins the sequencer and worker, applies the safe state
-  running = false;
-  if (watchdog.joinable()) watchdog.join();
   return 0;
 }

@@ -92,6 +92,14 @@ void Controller::shutdown() {
   cv_.notify_all();
 }
 
+void Controller::wedge_for_test() {
+  spdlog::warn("test hook: the controller's lock is taken and never released (PMDD_TEST_HOOKS=wedge)");
+  std::thread([this] {
+    mu_.lock();
+    for (;;) std::this_thread::sleep_for(std::chrono::hours(1));
+  }).detach();
+}
+
 void Controller::set_state(State s, std::int64_t id) {
   {
     std::lock_guard lock(mu_);

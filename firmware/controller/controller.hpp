@@ -154,6 +154,11 @@ class Controller {
   hal::Devices& devices() { return devices_; }
   // Stops accepting starts; the running measurement is aborted (shutdown).
   void shutdown();
+  // A test hook (pmdd's PMDD_TEST_HOOKS=wedge, SIGUSR2): holds the
+  // controller's lock from a thread of its own and never gives it back, as
+  // a control thread stuck in a defect would, so that status() blocks and
+  // the systemd watchdog stops being fed. The process must then be killed.
+  void wedge_for_test();
 
  private:
   explicit Controller(ControllerConfig config);

@@ -43,3 +43,12 @@ set_tests_properties(sdk_python_tls PROPERTIES
 add_test(NAME sdk_python_package
          COMMAND ${PMD_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_package.py ${PMD_SDK_PYTHON_DIR})
 set_tests_properties(sdk_python_package PROPERTIES ENVIRONMENT "PYTHONDONTWRITEBYTECODE=1" TIMEOUT 60)
+
+# pmdd under systemd's notify protocol, with the test as the service
+# manager (docs/packaging.md "The unit"): READY, WATCHDOG, STOPPING, SIGTERM
+# during a capture and during the processing.
+add_test(NAME pmdd_systemd
+         COMMAND ${PMD_SYSTEM_PYTHON} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/test_systemd.py)
+set_tests_properties(pmdd_systemd PROPERTIES
+  ENVIRONMENT "PMD_PMDD=$<TARGET_FILE:pmdd>;PYTHONPATH=${PROJECT_SOURCE_DIR}/sdk/python:${PMD_PROTOCOL_PYTHON_DIR};PYTHONDONTWRITEBYTECODE=1"
+  TIMEOUT 900 COST 120)
