@@ -13,6 +13,7 @@
 #include <cstring>
 
 #include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
 
 #include "dataset/files.hpp"  // errno_text
 #include "hal/config.hpp"
@@ -178,20 +179,49 @@ void PlcServer::accept_loop() {
     char ip[INET_ADDRSTRLEN] = {0};
     inet_ntop(AF_INET, &peer.sin_addr, ip, sizeof ip);
     const bool allowed = cfg_.allowlist.empty() || std::find(cfg_.allowlist.begin(), cfg_.allowlist.end(), ip) != cfg_.allowlist.end();
-    if (!allowed || open_connections_ >= cfg_.max_connections) {
+    if (!allowed || (open_connections_ >= cfg_.max_connections && !make_room())) {
+      if (!allowed) spdlog::warn("PLC: connection from {} refused: not on the allowlist", ip);
       ::close(fd);  // refused before a byte is read
       continue;
     }
     ++open_connections_;
+    auto c = std::make_shared<Connection>();
+    c->fd = fd;
+    c->peer = ip;
+    c->last_request_ns = std::chrono::steady_clock::now().time_since_epoch().count();
     std::lock_guard lock(threads_mu_);
-    connections_.emplace_back([this, fd, peer_ip = std::string(ip)] { serve(fd, peer_ip); });
+    open_.push_back(c);
+    connections_.emplace_back([this, c] { serve(c); });
   }
 }
 
-void PlcServer::serve(int fd, std::string /*peer*/) {
+// Every slot is taken: the connection idle for longest (a PLC's old
+// connection after a cable pull or a restart, which its peer will never
+// use again) is closed so that the new one is served. False when there is
+// none to close.
+bool PlcServer::make_room() {
+  std::lock_guard lock(threads_mu_);
+  std::shared_ptr<Connection> oldest;
+  for (const auto& c : open_)
+    if (!c->reaped && (!oldest || c->last_request_ns < oldest->last_request_ns)) oldest = c;
+  if (!oldest) return false;
+  oldest->reaped = true;
+  ::shutdown(oldest->fd, SHUT_RDWR);  // its thread sees the end and closes it
+  spdlog::info("PLC: every connection slot ({}) taken: closed the one idle longest, from {}", cfg_.max_connections, oldest->peer);
+  return true;
+}
+
+void PlcServer::forget(const std::shared_ptr<Connection>& conn) {
+  std::lock_guard lock(threads_mu_);
+  open_.erase(std::remove(open_.begin(), open_.end(), conn), open_.end());
+}
+
+void PlcServer::serve(std::shared_ptr<Connection> conn) {
+  const int fd = conn->fd;
   modbus_t* ctx = modbus_new_tcp("127.0.0.1", port_);
   modbus_mapping_t* map = modbus_mapping_new(plc::kCoils, plc::kDis, plc::kHrs, plc::kIrs);
   if (ctx == nullptr || map == nullptr) {
+    forget(conn);
     ::close(fd);
     if (ctx != nullptr) modbus_free(ctx);
     if (map != nullptr) modbus_mapping_free(map);
@@ -245,7 +275,9 @@ void PlcServer::serve(int fd, std::string /*peer*/) {
     if (modbus_reply(ctx, req.data(), n, map) < 0) break;
     std::copy(map->tab_bits, map->tab_bits + plc::kCoils, coils_.begin());
     std::copy(map->tab_registers, map->tab_registers + plc::kHrs, hrs_.begin());
+    conn->last_request_ns = std::chrono::steady_clock::now().time_since_epoch().count();
   }
+  forget(conn);
   modbus_close(ctx);
   modbus_free(ctx);
   modbus_mapping_free(map);

@@ -46,8 +46,18 @@ class PlcServer {
 
  private:
   PlcServer(Controller& c, PlcConfig cfg) : controller_(c), cfg_(std::move(cfg)) {}
+  // One PLC connection: its socket, and when it last sent a whole request
+  // (the oldest idle one makes room when every slot is taken).
+  struct Connection {
+    int fd = -1;
+    std::string peer;
+    std::atomic<std::int64_t> last_request_ns{0};
+    std::atomic<bool> reaped{false};
+  };
   void accept_loop();
-  void serve(int fd, std::string peer);
+  bool make_room();
+  void forget(const std::shared_ptr<Connection>& conn);
+  void serve(std::shared_ptr<Connection> c);
   void tick_loop();
   void tick();
   std::optional<MeasurementRecord> finished(ToolStatus* status);
@@ -63,6 +73,7 @@ class PlcServer {
   std::thread acceptor_, ticker_;
   std::mutex threads_mu_;
   std::vector<std::thread> connections_;
+  std::vector<std::shared_ptr<Connection>> open_;  // guarded by threads_mu_
   std::atomic<int> open_connections_{0};
 
   // The register image, guarded by mu_ (the connections read and write it,

@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 
 #include <arpa/inet.h>
+#include <poll.h>
 #include <netinet/in.h>
 #include <sys/socket.h>
 #include <unistd.h>
@@ -68,6 +69,36 @@ std::vector<unsigned char> raw_exchange(int port, const std::vector<unsigned cha
   }
   ::close(fd);
   return out;
+}
+
+// A connection to the PLC server from `from` (a loopback address: any of
+// 127.0.0.0/8 is this host), or -1.
+int connect_from(const char* from, int port) {
+  const int fd = ::socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
+  sockaddr_in local{};
+  local.sin_family = AF_INET;
+  ::inet_pton(AF_INET, from, &local.sin_addr);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_port = htons(static_cast<std::uint16_t>(port));
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  if (::bind(fd, reinterpret_cast<sockaddr*>(&local), sizeof local) != 0 ||
+      ::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
+    ::close(fd);
+    return -1;
+  }
+  return fd;
+}
+
+// Reads what arrives within `wait`: the bytes, or "closed" when the server
+// ended the connection, or "silent".
+std::string read_within(int fd, std::chrono::milliseconds wait) {
+  pollfd p{fd, POLLIN, 0};
+  if (::poll(&p, 1, static_cast<int>(wait.count())) <= 0) return "silent";
+  unsigned char buf[512];
+  const ssize_t n = ::read(fd, buf, sizeof buf);
+  if (n <= 0) return "closed";
+  return std::string(reinterpret_cast<const char*>(buf), static_cast<std::size_t>(n));
 }
 
 // An MBAP header (transaction 7, protocol 0, unit 1) before `pdu`, with the
@@ -530,6 +561,79 @@ TEST_F(Plc, PmdctlShowsTheLiveRegistersInBothWordOrders) {
   EXPECT_EQ(exit_code(std::string(PMD_PMDCTL) + " plc --plc 127.0.0.1:1"), 3);
   EXPECT_EQ(exit_code(std::string(PMD_PMDCTL) + " plc --plc nowhere"), 2);
   EXPECT_EQ(exit_code(cdab_base + " --word-order BADC"), 2);
+}
+
+// A request for another unit id than the server's: the gateway-target
+// exception (0x0B), and the connection goes on.
+TEST_F(Plc, AForeignUnitIdIsAnsweredWithTheGatewayTargetException) {
+  auto frame = mbap({0x04, 0x00, 0x05, 0x00, 0x02});
+  frame[6] = 0x02;  // unit 2; the server is unit 1
+  const auto r = raw_exchange(plc_->port(), frame);
+  ASSERT_EQ(r.size(), 9u);
+  EXPECT_EQ(r[6], 0x02);
+  EXPECT_EQ(r[7], 0x04 | 0x80);
+  EXPECT_EQ(r[8], 0x0B);
+}
+
+// With an allowlist, a client on it is served and one off it (another
+// loopback address) is closed before a byte is read.
+TEST_F(Plc, TheAllowlistServesItsClientsAndClosesTheOthers) {
+  PlcConfig cfg;
+  cfg.allowlist = {"127.0.0.1"};
+  open(cfg);
+  const std::string v = mbpoll("-t 3:float -B -r 5 -c 1");
+  EXPECT_NE(v.find("123.45"), std::string::npos) << v;
+  const int other = connect_from("127.0.0.2", plc_->port());
+  ASSERT_GE(other, 0);
+  const auto frame = mbap({0x04, 0x00, 0x05, 0x00, 0x02});
+  (void)::write(other, frame.data(), frame.size());
+  EXPECT_EQ(read_within(other, 2000ms), "closed");
+  ::close(other);
+}
+
+// A frame begun and left unfinished: the connection is closed once the
+// indication timeout has passed, not held.
+TEST_F(Plc, AFrameLeftUnfinishedIsClosedAfterTheIndicationTimeout) {
+  PlcConfig cfg;
+  cfg.indication_timeout = 300ms;
+  open(cfg);
+  const int fd = connect_from("127.0.0.1", plc_->port());
+  ASSERT_GE(fd, 0);
+  const unsigned char part[3] = {0x00, 0x01, 0x00};
+  ASSERT_EQ(::write(fd, part, sizeof part), 3);
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_EQ(read_within(fd, 3000ms), "closed");
+  const auto took = std::chrono::steady_clock::now() - t0;
+  EXPECT_GE(took, 250ms);
+  EXPECT_LT(took, 2000ms);
+  ::close(fd);
+}
+
+// Every slot taken: a new PLC connection is served, and the connection
+// idle for longest is the one closed to make room.
+TEST_F(Plc, WithEverySlotTakenTheConnectionIdleLongestMakesRoom) {
+  PlcConfig cfg;
+  cfg.max_connections = 2;
+  open(cfg);
+  const auto request = mbap({0x04, 0x00, 0x05, 0x00, 0x02});
+  auto ask = [&](int fd) {
+    if (::write(fd, request.data(), request.size()) != static_cast<ssize_t>(request.size())) return std::string("write failed");
+    return read_within(fd, 2000ms);
+  };
+  const int oldest = connect_from("127.0.0.1", plc_->port());
+  ASSERT_GE(oldest, 0);
+  ASSERT_EQ(ask(oldest).size(), 13u);
+  std::this_thread::sleep_for(50ms);
+  const int recent = connect_from("127.0.0.1", plc_->port());
+  ASSERT_GE(recent, 0);
+  ASSERT_EQ(ask(recent).size(), 13u);
+  std::this_thread::sleep_for(50ms);
+  const int fresh = connect_from("127.0.0.1", plc_->port());
+  ASSERT_GE(fresh, 0);
+  EXPECT_EQ(ask(fresh).size(), 13u) << "the new connection is served";
+  EXPECT_EQ(read_within(oldest, 2000ms), "closed") << "the one idle longest made room";
+  EXPECT_EQ(ask(recent).size(), 13u) << "the other one is still served";
+  for (int fd : {oldest, recent, fresh}) ::close(fd);
 }
 
 }  // namespace
