@@ -636,5 +636,56 @@ TEST_F(Plc, WithEverySlotTakenTheConnectionIdleLongestMakesRoom) {
   for (int fd : {oldest, recent, fresh}) ::close(fd);
 }
 
+// A PLC that reads DONE and never clears START: after done_timeout_ms the
+// server goes back to READY with the error code 603 handshake_timeout
+// (docs/plc-register-map.md), rather than holding DONE for ever, and the
+// next measurement needs a new rising edge of START.
+TEST_F(Plc, APlcThatNeverClearsStartAfterDoneGetsTheHandshakeTimeout) {
+  PlcConfig cfg;
+  cfg.done_timeout = 300ms;
+  open(cfg);
+  modbus_t* c = modbus_new_tcp("127.0.0.1", plc_->port());
+  ASSERT_EQ(modbus_connect(c), 0);
+  modbus_set_slave(c, 1);
+  std::uint16_t hr[plc::kHrs] = {};
+  hr[plc::kHrRecipe] = 1;
+  const std::string wafer = "sim-300-200";
+  for (std::size_t i = 0; i < wafer.size(); i += 2)
+    hr[plc::kHrWaferId + i / 2] = static_cast<std::uint16_t>(wafer[i] << 8 | (i + 1 < wafer.size() ? wafer[i + 1] : 0));
+  hr[plc::kHrKind] = 1;  // pre
+  ASSERT_EQ(modbus_write_registers(c, 0, plc::kHrs, hr), plc::kHrs);
+  ASSERT_EQ(modbus_write_bit(c, plc::kCoilStart, 1), 1);
+  std::uint8_t di[plc::kDis] = {};
+  std::uint16_t ir[2] = {};
+  const auto deadline = std::chrono::steady_clock::now() + 600s;
+  do {
+    std::this_thread::sleep_for(50ms);
+    ASSERT_EQ(modbus_read_input_bits(c, 0, plc::kDis, di), plc::kDis);
+  } while (di[plc::kDiDone] == 0 && di[plc::kDiError] == 0 && std::chrono::steady_clock::now() < deadline);
+  ASSERT_EQ(di[plc::kDiDone], 1) << "the measurement did not end done";
+  const auto done_at = std::chrono::steady_clock::now();
+  ASSERT_EQ(modbus_read_input_registers(c, 0, 2, ir), 2);
+  EXPECT_EQ(ir[plc::kIrError], 0) << "an error code while DONE";
+  do {  // START stays high
+    std::this_thread::sleep_for(20ms);
+    ASSERT_EQ(modbus_read_input_bits(c, 0, plc::kDis, di), plc::kDis);
+  } while (di[plc::kDiDone] == 1 && std::chrono::steady_clock::now() - done_at < 5s);
+  const auto took = std::chrono::steady_clock::now() - done_at;
+  ASSERT_EQ(di[plc::kDiDone], 0) << "DONE held 5 s after it rose, START never cleared";
+  EXPECT_GE(took, 250ms);
+  EXPECT_EQ(di[plc::kDiReady], 1);
+  EXPECT_EQ(di[plc::kDiError], 0);
+  ASSERT_EQ(modbus_read_input_registers(c, 0, 2, ir), 2);
+  EXPECT_EQ(ir[plc::kIrError], code(Fault::kHandshakeTimeout));
+  EXPECT_EQ(ir[plc::kIrError], 603);
+  // START still high is not a new start: nothing more is measured.
+  std::this_thread::sleep_for(300ms);
+  ASSERT_EQ(modbus_read_input_bits(c, 0, plc::kDis, di), plc::kDis);
+  EXPECT_EQ(di[plc::kDiBusy], 0);
+  EXPECT_EQ(must(controller_->store().query({}), "query").size(), 1u);
+  modbus_close(c);
+  modbus_free(c);
+}
+
 }  // namespace
 }  // namespace pmd::controller
