@@ -82,6 +82,8 @@ class ToolService final : public v1::Tool::Service {
     out->set_results_since_start(t.results);
     out->set_last_result_id(static_cast<std::int64_t>(t.last_result_id));
     out->set_active_calibration_id(s_.controller.calibration_id());
+    out->set_calibration_valid(t.calibration_valid);
+    out->set_calibration_problem(t.calibration_problem);
     out->set_time_unix_ms(now_unix_ms());
     return grpc::Status::OK;
   }

@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <chrono>
+#include <iomanip>
+#include <sstream>
 #include <system_error>
 
 #include <nlohmann/json.hpp>
@@ -146,7 +148,8 @@ std::variant<MeasurementGeometry, FaultError> Calibrations::read_checked(const f
     if (!sha.ok()) return fault(Fault::kCalibrationInvalid, sha.error());
     id = *sha;
   }
-  return MeasurementGeometry{cal->camera, cal->screen, {cal->screen_rotation_std_deg, cal->screen_translation_std_mm}, std::move(id), file};
+  return MeasurementGeometry{cal->camera, cal->screen, {cal->screen_rotation_std_deg, cal->screen_translation_std_mm}, std::move(id), file,
+                             cal->created};
 }
 
 Status Calibrations::init(const std::optional<fs::path>& config_file, const std::optional<MeasurementGeometry>& simulated) {
@@ -179,6 +182,25 @@ MeasurementGeometry Calibrations::active() const {
 std::string Calibrations::active_id() const {
   std::lock_guard lock(mu_);
   return active_.calibration_id;
+}
+
+std::optional<Error> Calibrations::stale(std::chrono::system_clock::time_point now) const {
+  if (!tool_.max_age_days) return std::nullopt;
+  std::string created, id;
+  {
+    std::lock_guard lock(mu_);
+    created = active_.created;
+    id = active_.calibration_id;
+  }
+  const auto when = parse_iso8601_utc(created);
+  if (!when) return std::nullopt;  // the simulator's own geometry: no file, no age
+  const double age_days = std::chrono::duration<double>(now - *when).count() / 86400.0;
+  if (age_days <= *tool_.max_age_days) return std::nullopt;
+  std::ostringstream os;
+  os << std::fixed << std::setprecision(1) << "the active calibration " << id.substr(0, 12) << " (created " << created << ") is "
+     << age_days << " days old, the limit is " << *tool_.max_age_days
+     << " days: it is stale, recalibrate and activate the new one (docs/calibration.md)";
+  return Error{ErrorCode::kInvalidArgument, "calibration", os.str()};
 }
 
 CalibrationOutcome Calibrations::upload(const std::string& bytes, const std::string& label, bool activate, const Busy& busy) {

@@ -12,6 +12,7 @@
 // and never an active id without its file.
 #pragma once
 
+#include <chrono>
 #include <cstdint>
 #include <filesystem>
 #include <functional>
@@ -74,6 +75,7 @@ struct MeasurementGeometry {
   ScreenPoseSigma screen_sigma;  // the calibration's, for the correlated uncertainty term (zero for the simulator's)
   std::string calibration_id;
   std::optional<std::filesystem::path> file;
+  std::string created;  // the file's ISO 8601 UTC time; empty for the simulator's
 };
 inline constexpr const char* kSimTruthCalibrationId = "sim-truth";
 
@@ -111,6 +113,10 @@ class Calibrations {
 
   MeasurementGeometry active() const;
   std::string active_id() const;
+  // Why the active calibration may no longer be used at `now`: older than
+  // calibration_max_age_days (it was within it when pmdd started or it was
+  // activated, and has aged since). None when it is valid.
+  std::optional<Error> stale(std::chrono::system_clock::time_point now = std::chrono::system_clock::now()) const;
   // Upload: validates and stores the bytes by their SHA-256, then activates
   // them if asked. Activate: refused with what `busy` returns (a
   // measurement in flight); measurements started after it use it.

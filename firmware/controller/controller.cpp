@@ -45,7 +45,7 @@ Status Controller::init() {
   // given a calibration: the calibration error is the subject of
   // docs/calibration.md, not of pmdd.
   std::optional<MeasurementGeometry> simulated;
-  if (sim_) simulated = MeasurementGeometry{devices_.simulation->camera(), devices_.simulation->screen(), {}, kSimTruthCalibrationId, std::nullopt};
+  if (sim_) simulated = MeasurementGeometry{devices_.simulation->camera(), devices_.simulation->screen(), {}, kSimTruthCalibrationId, std::nullopt, {}};
   PMD_TRY(calibrations_->init(config_.calibration, simulated));
   PMD_TRY(put_builtin_recipes(*store_));
   {
@@ -140,8 +140,23 @@ void Controller::publish_progress(std::int64_t id, double percent, const std::st
 }
 
 ToolStatus Controller::status() const {
-  std::lock_guard lock(mu_);
-  return status_;
+  ToolStatus s;
+  {
+    std::lock_guard lock(mu_);
+    s = status_;
+  }
+  // A calibration ages while pmdd runs: the first status that finds it
+  // stale says so once, as a warning event and in the log; every start is
+  // refused from then on (start()).
+  if (auto e = calibrations_->stale()) {
+    s.calibration_valid = false;
+    s.calibration_problem = e->message();
+    if (!stale_reported_.exchange(true)) {
+      spdlog::warn("{}", s.calibration_problem);
+      bus_.publish(warning_event(0, s.calibration_problem, Fault::kCalibrationInvalid));
+    }
+  }
+  return s;
 }
 
 std::optional<FaultError> Controller::refusal_locked(bool processing_full) const {
@@ -155,7 +170,10 @@ std::optional<FaultError> Controller::refusal_locked(bool processing_full) const
   return std::nullopt;
 }
 
-StartOutcome Controller::start(const StartRequest& req) { return admit(start_job(*store_, devices_.simulation.get(), req)); }
+StartOutcome Controller::start(const StartRequest& req) {
+  if (auto e = calibrations_->stale()) return admit(fault(Fault::kCalibrationInvalid, std::move(*e)));
+  return admit(start_job(*store_, devices_.simulation.get(), req));
+}
 
 StartOutcome Controller::verify(const VerifyRequest& req) { return admit(verify_job(*store_, *calibrations_, req)); }
 

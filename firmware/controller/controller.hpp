@@ -102,6 +102,10 @@ struct ToolStatus {
   std::string step;                 // of the last progress ("capture 12/48", "decode and reconstruct", ...)
   std::uint64_t results = 0;        // results made durable since start
   std::uint64_t last_result_id = 0;
+  // The active calibration may be used now (the PLC's CALIBRATION_VALID);
+  // else why not (stale: older than calibration_max_age_days).
+  bool calibration_valid = true;
+  std::string calibration_problem;
 };
 
 class Controller {
@@ -194,7 +198,9 @@ class Controller {
   ControllerConfig config_;
   hal::Devices devices_;
   std::unique_ptr<Store> store_;
-  EventBus bus_;
+  // Mutable: publishing is thread-safe and changes no state of the
+  // controller, so status() may announce a calibration that went stale.
+  mutable EventBus bus_;
   std::unique_ptr<Calibrations> calibrations_;  // made in init(), once the devices say what a calibration must fit
   bool sim_ = false;
   hal::CameraSettings camera_settings_;  // the config's (hal::parse_camera_settings), parsed once in init()
@@ -209,6 +215,7 @@ class Controller {
   bool stopping_ = false;
   std::uint64_t unexpected_transitions_ = 0;
   std::atomic<bool> cancel_{false};
+  mutable std::atomic<bool> stale_reported_{false};  // the warning event of a calibration gone stale, once
   std::thread sequencer_, worker_;
 };
 

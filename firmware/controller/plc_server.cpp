@@ -418,7 +418,7 @@ void PlcServer::tick() {
   dis_[plc::kDiDone] = phase_ == Phase::kDone;
   dis_[plc::kDiError] = phase_ == Phase::kError;
   dis_[plc::kDiWaferPresent] = wafer;
-  dis_[plc::kDiCalibrationValid] = 1;  // pmdd does not run without a valid calibration
+  dis_[plc::kDiCalibrationValid] = st.calibration_valid;  // low once the active calibration is stale
   irs_[plc::kIrState] = phase_ == Phase::kError ? 5 : state_register(st.state);
   irs_[plc::kIrError] = error_code_;
   irs_[plc::kIrCounter] = counter_;

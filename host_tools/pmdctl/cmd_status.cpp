@@ -54,6 +54,8 @@ int cmd_status(const Globals& g) {
                 {"step", s->step()},
                 {"results_since_start", s->results_since_start()},
                 {"last_result_id", s->last_result_id()},
+                {"calibration_valid", s->calibration_valid()},
+                {"calibration_problem", s->calibration_problem()},
                 {"time_unix_ms", s->time_unix_ms()}}}};
     std::cout << j.dump(2) << "\n";
     return kOk;
@@ -70,7 +72,8 @@ int cmd_status(const Globals& g) {
     std::cout << "last fault: " << s->last_error().code() << " " << s->last_error().name() << ": " << s->last_error().reason()
               << (s->last_error().action().empty() ? "" : " (" + s->last_error().action() + ")") << "\n";
   std::cout << "results since start: " << s->results_since_start() << ", last " << s->last_result_id() << "\n"
-            << "calibration: " << (info.active_calibration_id().empty() ? "none" : info.active_calibration_id()) << "\n";
+            << "calibration: " << (info.active_calibration_id().empty() ? "none" : info.active_calibration_id())
+            << (s->calibration_valid() ? "" : "  NOT VALID: " + s->calibration_problem()) << "\n";
   return kOk;
 }
 

@@ -876,6 +876,51 @@ TEST(ControllerCalibration, AGoodOneIsUsedAndAStaleForeignOrCorruptOneIsRefusedB
   fs::remove_all(dir);
 }
 
+// A calibration ages while pmdd runs: once older than
+// calibration_max_age_days it is reported (GetStatus's calibration_valid,
+// the PLC's CALIBRATION_VALID, one warning event) and every start is refused
+// with 304, instead of being used silently.
+TEST(ControllerCalibration, AnActiveCalibrationThatAgesPastItsLimitIsReportedAndRefusesStarts) {
+  const fs::path dir = fs::temp_directory_path() / ("pmd_ctl_cal_age_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  CalibrationFile cal = test::sample_calibration();
+  const std::time_t t = std::time(nullptr);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&t));
+  cal.created = buf;
+  must(write_calibration_file(dir / "cal.json", cal), "write");
+  ControllerConfig c;
+  c.state_dir = dir / "state";
+  c.hardware = default_sim_hardware();
+  c.calibration = dir / "cal.json";
+  c.calibration_max_age_days = 3.0 / 86400.0;  // stale 3 s after it was made
+  auto controller = must(Controller::create(c), "create while the calibration is fresh");
+  auto events = controller->subscribe(4096);
+  EXPECT_TRUE(controller->status().calibration_valid);
+  EXPECT_TRUE(controller->status().calibration_problem.empty());
+  std::this_thread::sleep_for(4500ms);
+  const ToolStatus st = controller->status();
+  EXPECT_FALSE(st.calibration_valid);
+  EXPECT_NE(st.calibration_problem.find("stale"), std::string::npos) << st.calibration_problem;
+  EXPECT_NE(st.calibration_problem.find(cal.created), std::string::npos) << st.calibration_problem;
+  (void)controller->status();  // announced once, not at every status
+  int warnings = 0;
+  while (auto e = events->next(100ms))
+    if (e->type == Event::Type::kWarning && e->fault == Fault::kCalibrationInvalid) ++warnings;
+  EXPECT_EQ(warnings, 1);
+  StartRequest r;
+  r.wafer_id = "sim-300-200";
+  const StartOutcome s = controller->start(r);
+  ASSERT_FALSE(s.ok());
+  EXPECT_EQ(s.error->fault, Fault::kCalibrationInvalid);
+  EXPECT_EQ(code(s.error->fault), 304);
+  EXPECT_EQ(s.error->error.field, "calibration");
+  EXPECT_TRUE(must(controller->store().query({}), "query").empty()) << "a refused start stores no record";
+  controller.reset();
+  fs::remove_all(dir);
+}
+
 // processing.scheduling and .nice (docs/config.md): the default is the idle
 // class at nice 5; a bad value names its field.
 TEST(ControllerConfigFile, ProcessingSchedulingIsIdleOrNice) {

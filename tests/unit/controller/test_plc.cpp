@@ -25,6 +25,8 @@
 
 #include "controller/controller.hpp"
 #include "controller/plc_server.hpp"
+#include "calibration_sample.hpp"
+#include "dataset/calibration_file.hpp"
 #include "must.hpp"
 #include "process.hpp"
 
@@ -685,6 +687,40 @@ TEST_F(Plc, APlcThatNeverClearsStartAfterDoneGetsTheHandshakeTimeout) {
   EXPECT_EQ(must(controller_->store().query({}), "query").size(), 1u);
   modbus_close(c);
   modbus_free(c);
+}
+
+// CALIBRATION_VALID follows the active calibration: 1 while it is within
+// calibration_max_age_days, 0 once it has aged past it while pmdd runs.
+TEST_F(Plc, CalibrationValidFallsWhenTheActiveCalibrationGoesStale) {
+  plc_.reset();
+  controller_.reset();
+  fs::create_directories(dir_);
+  CalibrationFile cal = test::sample_calibration();
+  const std::time_t t = std::time(nullptr);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&t));
+  cal.created = buf;
+  must(write_calibration_file(dir_ / "cal.json", cal), "write");
+  ControllerConfig c;
+  c.state_dir = dir_ / "state";
+  c.hardware = default_sim_hardware();
+  c.calibration = dir_ / "cal.json";
+  c.calibration_max_age_days = 3.0 / 86400.0;
+  controller_ = must(Controller::create(c), "controller");
+  PlcConfig cfg;
+  cfg.port = 0;
+  plc_ = must(PlcServer::start(*controller_, cfg), "plc");
+  modbus_t* m = modbus_new_tcp("127.0.0.1", plc_->port());
+  ASSERT_EQ(modbus_connect(m), 0);
+  modbus_set_slave(m, 1);
+  std::uint8_t di[plc::kDis] = {};
+  ASSERT_EQ(modbus_read_input_bits(m, 0, plc::kDis, di), plc::kDis);
+  EXPECT_EQ(di[plc::kDiCalibrationValid], 1);
+  std::this_thread::sleep_for(4500ms);
+  ASSERT_EQ(modbus_read_input_bits(m, 0, plc::kDis, di), plc::kDis);
+  EXPECT_EQ(di[plc::kDiCalibrationValid], 0);
+  modbus_close(m);
+  modbus_free(m);
 }
 
 }  // namespace
