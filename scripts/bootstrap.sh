@@ -46,6 +46,8 @@ PACKAGES=(
   # into an overlayfs root (unshare, setpriv), where its maintainer scripts
   # call adduser and deb-systemd-helper and systemd-analyze checks the unit
   dpkg-dev util-linux adduser init-system-helpers systemd
+  # scripts/check-fresh.sh: both README commands in a minimal Debian 12 root
+  debootstrap
 )
 
 # The rig boots the kernel that linux-image-amd64 depends on (downloaded into a
