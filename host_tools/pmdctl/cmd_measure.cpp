@@ -187,6 +187,43 @@ int cmd_reprocess(const Globals& g, const ReprocessArgs& a) {
   return follow(g, **c, *m);
 }
 
+// abort [ID]: the running measurement (or only ID, so that a late abort
+// never hits the next wafer). Aborting when nothing runs is not an error:
+// it says so.
+int cmd_abort(const Globals& g, std::int64_t id) {
+  auto c = connect(g);
+  if (!c) return report(g, c.error());
+  auto r = (*c)->abort(id);
+  if (!r) return report(g, r.error(), id != 0 ? "abort " + std::to_string(id) : std::string("abort"));
+  if (g.json) {
+    std::cout << json{{"ok", true}, {"was_running", r->was_running()}, {"id", r->id()}}.dump(2) << "\n";
+  } else if (r->was_running()) {
+    std::cout << "measurement " << r->id() << " aborted: the hardware is left safe, the record ends aborted (601)\n";
+  } else {
+    std::cout << (id != 0 ? "measurement " + std::to_string(id) + " was not running" : std::string("nothing was running")) << "\n";
+  }
+  return kOk;
+}
+
+// reset: ERROR -> READY, once the cause is dealt with; no change otherwise.
+int cmd_reset(const Globals& g) {
+  auto c = connect(g);
+  if (!c) return report(g, c.error());
+  auto before = (*c)->status();
+  if (!before) return report(g, before.error(), "status");
+  auto r = (*c)->reset_error();
+  if (!r) return report(g, r.error(), "reset");
+  const bool was_error = before->state() == pmd::v1::TOOL_STATE_ERROR;
+  if (g.json) {
+    std::cout << json{{"ok", true}, {"was_error", was_error}, {"state", pmd::to_string(*r)}}.dump(2) << "\n";
+  } else if (was_error) {
+    std::cout << "reset: the tool was in error (" << before->last_error().code() << " " << before->last_error().name() << "), now "
+              << pmd::to_string(*r) << "\n";
+  } else {
+    std::cout << "reset: the tool was not in error (" << pmd::to_string(before->state()) << "); nothing changed\n";
+  }
+  return kOk;
+}
 
 }  // namespace
 
@@ -221,6 +258,13 @@ void add_measure_commands(CLI::App& app, const Globals& g, int* code) {
   reprocess->add_option("--version", ra->version, "recipe version (default: the latest)")->check(CLI::PositiveNumber);
   reprocess->add_flag("--wait", ra->wait, "follow it until it ends; exit 1 if it failed");
   reprocess->callback([&g, code, ra] { *code = cmd_reprocess(g, *ra); });
+
+  auto abort_id = std::make_shared<std::int64_t>(0);
+  auto* abort = app.add_subcommand("abort", "abort the running measurement, or only ID (operator); the hardware is left safe");
+  abort->add_option("ID", *abort_id, "only this measurement (a late abort never hits the next wafer)")->check(CLI::PositiveNumber);
+  abort->callback([&g, code, abort_id] { *code = cmd_abort(g, *abort_id); });
+  app.add_subcommand("reset", "bring the tool from ERROR back to READY once the cause is dealt with (operator)")
+      ->callback([&g, code] { *code = cmd_reset(g); });
 }
 
 }  // namespace pmdctl

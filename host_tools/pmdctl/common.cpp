@@ -61,8 +61,8 @@ pmd::Result<std::unique_ptr<pmd::Client>> connect(const Globals& g) {
   pmd::ConnectOptions o;
   if (!g.host.empty())
     o.target = g.host;
-  else if (!g.socket.empty())
-    o.target = g.socket[0] == '/' ? "unix:" + g.socket : g.socket;
+  else if (!g.socket.empty())  // a path, relative to where pmdctl runs (gRPC would take "unix:a/b" for a host name)
+    o.target = g.socket.rfind("unix:", 0) == 0 ? g.socket : "unix:" + std::filesystem::absolute(g.socket).string();
   o.token = g.token;
   o.tokens_file = g.token_file;
   o.role = g.role;

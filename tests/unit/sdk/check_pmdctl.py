@@ -4,7 +4,9 @@ measure --wait, results list --json, fetch to .tif/.png/.csv, and the
 exit codes of bad input: an unknown map (1, naming the map), a wrong token
 (4), no daemon (3), bad usage (2), calibrate verify (0 PASS, 7 out of
 tolerance, 1 a bad sphere), calibrate upload and list; reprocess of a result with
-frames (--wait, the same height.tif) and without (1, 409).
+frames (--wait, the same height.tif) and without (1, 409); abort (nothing
+running, an unknown id, a running one) and reset (from the ERROR of an open
+door, and when not in error), with a relative --socket path.
 
     check_pmdctl.py PMDCTL PMDD      (PMD_SDK_TEST_PMDD overrides PMDD)
 """
@@ -201,6 +203,32 @@ try:
     check(p.returncode == 2, "calibrate upload of a missing file: usage, got %d" % p.returncode)
     p = run("watch", "--count", "1", "--json", *base)
     check(p.returncode == 0 and json.loads(p.stdout.splitlines()[0])["type"] == "state", "watch --count 1")
+    # abort: nothing running is not an error; a running one ends aborted (601).
+    p = run("abort", *base, "--role", "operator")
+    check(p.returncode == 0 and "nothing was running" in p.stdout, "abort with nothing running: " + p.stdout + p.stderr)
+    p = run("abort", "999999", *base)
+    check(p.returncode == 1 and "407" in p.stderr, "abort of an unknown id: exit 1 with 407: " + p.stderr)
+    p = run("abort", *base, "--role", "viewer")
+    check(p.returncode == 4, "abort as viewer: exit 4, got %d" % p.returncode)
+    p = run("measure", "--wafer-id", "sim-300-200", "--json", *base)
+    check(p.returncode == 0, "measure to abort: " + p.stderr)
+    running = json.loads(p.stdout)["measurement"]["id"] if p.returncode == 0 else 0
+    deadline = time.time() + 60
+    while time.time() < deadline and json.loads(run("status", "--json", *base).stdout)["status"]["state"] not in ("capturing", "processing"):
+        time.sleep(0.05)
+    p = run("abort", str(running), "--json", *base)
+    a = json.loads(p.stdout) if p.returncode == 0 else {}
+    check(a.get("was_running") is True and a.get("id") == running, "abort ID of the running one: " + p.stdout + p.stderr)
+    deadline = time.time() + 60
+    state = ""
+    while time.time() < deadline:
+        state = json.loads(run("results", "show", str(running), "--json", *base).stdout)["measurement"]["state"]
+        if state != "running":
+            break
+        time.sleep(0.1)
+    check(state == "aborted", "the aborted measurement's record: " + state)
+    p = run("reset", *base)
+    check(p.returncode == 0 and "was not in error" in p.stdout, "reset when not in error changes nothing: " + p.stdout + p.stderr)
     p = run("bogus", *base)
     check(p.returncode == 2, "an unknown command: usage")
     p = run("--help")
@@ -210,6 +238,31 @@ finally:
 
 p = run("status", "--socket", sock)
 check(p.returncode == 3 and "cannot connect" in p.stderr, "no daemon: exit 3: " + p.stderr)
+
+# A tool in ERROR (the door open: 101) comes back with pmdctl reset, which
+# says what the fault was; a relative --socket path works.
+door = Pmdd(CHECKS, json.dumps({"plc": False, "api": {"tcp": ""},
+                                "hardware": {"sim": {"door_closed": False}, "display": {"backend": "sim"}, "camera": {"backend": "sim"},
+                                             "trigger": {"backend": "sim"}, "stage": {"backend": "sim"}}}), "pmdctl-door-")
+try:
+    rel = os.path.relpath(os.path.join(door.state, "pmdd.sock"))
+    dbase = ["--socket", rel]
+    deadline = time.time() + 30
+    while time.time() < deadline and door.proc.poll() is None and run("status", *dbase).returncode != 0:
+        time.sleep(0.2)
+    check(door.proc.poll() is None, "pmdd with the door open runs: " + door.log_tail())
+    p = run("measure", "--wafer-id", "sim-300-200", "--wait", *dbase)
+    check(p.returncode == 1 and "101 door_open" in p.stderr, "a measurement with the door open fails with 101: " + p.stderr)
+    check(json.loads(run("status", "--json", *dbase).stdout)["status"]["state"] == "error", "the tool is in error")
+    p = run("reset", *dbase, "--role", "viewer")
+    check(p.returncode == 4, "reset as viewer: exit 4, got %d" % p.returncode)
+    p = run("reset", "--json", *dbase)
+    r = json.loads(p.stdout) if p.returncode == 0 else {}
+    check(r.get("was_error") is True and r.get("state") == "ready", "reset from error: " + p.stdout + p.stderr)
+    p = run("reset", *dbase)
+    check(p.returncode == 0 and "was not in error (ready)" in p.stdout, "a second reset: " + p.stdout)
+finally:
+    door.stop()
 p = run("status", "--host", "127.0.0.1:1", "--token", "x" * 20, "--timeout", "2")
 check(p.returncode == 3, "no daemon on TCP: exit 3, got %d" % p.returncode)
 
