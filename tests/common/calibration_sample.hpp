@@ -4,6 +4,7 @@
 // generator (tests/unit/dataset/test_golden.cpp).
 #pragma once
 
+#include <ctime>
 #include <string>
 
 #include "dataset/calibration_file.hpp"
@@ -41,6 +42,17 @@ inline CalibrationFile sample_calibration() {
   c.sources = {{"camera", "camera.json", std::string(64, 'a')}, {"pose", "poses/p0", std::string(64, 'b')}};
   c.created = "2025-11-20T14:03:07Z";
   c.software = "pmd-lab test";
+  return c;
+}
+
+// The sample made this second (its `created` now, in ISO 8601 UTC), for
+// tests of a calibration's age.
+inline CalibrationFile sample_calibration_made_now() {
+  CalibrationFile c = sample_calibration();
+  const std::time_t t = std::time(nullptr);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&t));
+  c.created = buf;
   return c;
 }
 

@@ -884,11 +884,7 @@ TEST(ControllerCalibration, AnActiveCalibrationThatAgesPastItsLimitIsReportedAnd
   const fs::path dir = fs::temp_directory_path() / ("pmd_ctl_cal_age_" + std::to_string(::getpid()));
   fs::remove_all(dir);
   fs::create_directories(dir);
-  CalibrationFile cal = test::sample_calibration();
-  const std::time_t t = std::time(nullptr);
-  char buf[32];
-  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&t));
-  cal.created = buf;
+  const CalibrationFile cal = test::sample_calibration_made_now();
   must(write_calibration_file(dir / "cal.json", cal), "write");
   ControllerConfig c;
   c.state_dir = dir / "state";

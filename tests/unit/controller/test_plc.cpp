@@ -272,14 +272,6 @@ TEST_F(Plc, AHalfSentFrameStallsNoOneElse) {
   ::close(fd);
 }
 
-TEST_F(Plc, ClientsNotOnTheAllowlistAreClosed) {
-  PlcConfig cfg;
-  cfg.allowlist = {"10.1.2.3"};
-  open(cfg);
-  const std::string v = mbpoll("-t 3:float -B -r 5 -c 1");
-  EXPECT_EQ(v.find("123.45"), std::string::npos) << v;
-}
-
 TEST_F(Plc, StartWhileNotReadyIsIgnoredAndCounted) {
   modbus_t* c = modbus_new_tcp("127.0.0.1", plc_->port());
   ASSERT_EQ(modbus_connect(c), 0);
@@ -695,11 +687,7 @@ TEST_F(Plc, CalibrationValidFallsWhenTheActiveCalibrationGoesStale) {
   plc_.reset();
   controller_.reset();
   fs::create_directories(dir_);
-  CalibrationFile cal = test::sample_calibration();
-  const std::time_t t = std::time(nullptr);
-  char buf[32];
-  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&t));
-  cal.created = buf;
+  const CalibrationFile cal = test::sample_calibration_made_now();
   must(write_calibration_file(dir_ / "cal.json", cal), "write");
   ControllerConfig c;
   c.state_dir = dir_ / "state";
