@@ -45,7 +45,7 @@ PACKAGES=(
   # dpkg-shlibdeps finds its dependencies; the test installs it with dpkg
   # into an overlayfs root (unshare, setpriv), where its maintainer scripts
   # call adduser and deb-systemd-helper and systemd-analyze checks the unit
-  dpkg-dev util-linux adduser init-system-helpers systemd
+  dpkg-dev file util-linux adduser init-system-helpers systemd
   # scripts/check-fresh.sh: both README commands in a minimal Debian 12 root
   debootstrap
 )

@@ -33,3 +33,17 @@ add_subdirectory(repo)  # checks on the repository's own shape
 add_subdirectory(install)
 add_subdirectory(fuzz)  # libFuzzer targets (PMD_FUZZ) or their bounded CTest run
 add_subdirectory(target)  # a VM with real kernel drivers (DRM/KMS, GPIO)
+
+# The longest tests first on a fresh build tree too. CTest orders a run by
+# the times it measured in earlier runs (Testing/Temporary/CTestCostData.txt),
+# and a clean clone has none: it then runs the tests in their declared order,
+# and the two 90-second Uncertainty tests, declared late, ran at the end with
+# one core idle beside them (a clean clone's ctest: 822.6 s, against 620 s
+# in a tree with times). tests/ctest-costs.txt holds the times of such a
+# clean-clone run (tests of 0.5 s or more; docs/performance.md "The test
+# suite"), copied in only when the tree has no times of its own; CTest then
+# keeps it up to date. A test missing from it only starts in its declared order.
+set(PMD_CTEST_COSTS ${CMAKE_BINARY_DIR}/Testing/Temporary/CTestCostData.txt)
+if(NOT EXISTS ${PMD_CTEST_COSTS})
+  configure_file(ctest-costs.txt ${PMD_CTEST_COSTS} COPYONLY)
+endif()

@@ -162,7 +162,10 @@ ToolStatus Controller::status() const {
 std::optional<FaultError> Controller::refusal_locked(bool processing_full) const {
   if (stopping_) return fault(Fault::kAbortedByShutdown, Error{ErrorCode::kInvalidArgument, "pmdd", "is shutting down"});
   if (status_.state == State::kError)
-    return fault(Fault::kStartWhileNotReady, Error{ErrorCode::kInvalidArgument, "state", "the tool is in error (" + status_.last_message + "): reset it first"});
+    return fault(Fault::kStartWhileNotReady,
+                 Error{ErrorCode::kInvalidArgument, "state",
+                       "the tool is in error (" + std::to_string(code(status_.last_fault)) + " " + info(status_.last_fault).name + ": " +
+                           status_.last_message + "): reset it first"});
   const bool capturing = !capture_queue_.empty() || status_.state == State::kLoading || status_.state == State::kCapturing ||
                          status_.state == State::kAborting;
   if (capturing || processing_full)
@@ -271,7 +274,7 @@ void Controller::fail(Job& job, FaultError e) {
     std::lock_guard lock(mu_);
     if (!job.reprocessed_from) {
       status_.last_fault = e.fault;
-      status_.last_message = e.message();
+      status_.last_message = e.error.message();  // the fault's code and name are last_fault's
       next = aborted ? State::kReady : State::kError;
     } else if (status_.state == State::kProcessing && capture_queue_.empty()) {
       next = State::kReady;

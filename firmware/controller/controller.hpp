@@ -96,7 +96,7 @@ struct StartOutcome {
 struct ToolStatus {
   State state = State::kIdle;
   Fault last_fault = Fault::kNone;
-  std::string last_message;
+  std::string last_message;  // last_fault's error ("field: reason"), without its code and name
   std::int64_t current_id = 0;      // the measurement being captured
   double progress_percent = 0;
   std::string step;                 // of the last progress ("capture 12/48", "decode and reconstruct", ...)

@@ -254,6 +254,9 @@ try:
     p = run("measure", "--wafer-id", "sim-300-200", "--wait", *dbase)
     check(p.returncode == 1 and "101 door_open" in p.stderr, "a measurement with the door open fails with 101: " + p.stderr)
     check(json.loads(run("status", "--json", *dbase).stdout)["status"]["state"] == "error", "the tool is in error")
+    p = run("status", *dbase)
+    check("last fault: 101 door_open: stage" in p.stdout and "door_open: 101" not in p.stdout,
+          "status names the fault once: " + p.stdout)
     p = run("reset", *dbase, "--role", "viewer")
     check(p.returncode == 4, "reset as viewer: exit 4, got %d" % p.returncode)
     p = run("reset", "--json", *dbase)
