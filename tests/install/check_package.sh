@@ -41,7 +41,7 @@ grep -q '/libpmd_core.a' <<<"$listing" && fail "the science's static libraries a
 revision=$("$build/firmware/pmdd" --version)
 
 # The scratch root.
-unshare --mount --propagation private true 2>/dev/null ||
+unshare --mount --propagation unchanged true 2>/dev/null ||
   fail "cannot make a mount namespace (unshare --mount): the scratch root needs root with CAP_SYS_ADMIN, as the suite runs"
 mkdir -p "$work/upper" "$work/ovl" "$work/root"
 cat >"$work/inside.sh" <<'INSIDE'
@@ -94,9 +94,15 @@ echo "in the scratch root: installed, upgraded, served"
 INSIDE
 sed -i -e "s|@VERSION@|$version|g" -e "s|@REVISION@|$revision|g" "$work/inside.sh"
 chmod +x "$work/inside.sh"
-unshare --mount --propagation private /bin/sh -c '
+# The namespace's mounts stay in it: the work directory is bound onto itself
+# and made private, so nothing under it propagates to the machine's mounts.
+# (Not `--propagation private`: in a chroot, as scripts/check-fresh.sh runs
+# the suite, "/" is no mount point and cannot be made private.)
+unshare --mount --propagation unchanged /bin/sh -c '
   set -e
   work=$1
+  mount --bind "$work" "$work"
+  mount --make-private "$work"
   mount -t overlay overlay -o "lowerdir=/,upperdir=$work/upper,workdir=$work/ovl" "$work/root"
   mount --bind /proc "$work/root/proc"
   mount --bind /dev "$work/root/dev"
