@@ -179,12 +179,16 @@ void PlcServer::accept_loop() {
     char ip[INET_ADDRSTRLEN] = {0};
     inet_ntop(AF_INET, &peer.sin_addr, ip, sizeof ip);
     const bool allowed = cfg_.allowlist.empty() || std::find(cfg_.allowlist.begin(), cfg_.allowlist.end(), ip) != cfg_.allowlist.end();
-    if (!allowed || (open_connections_ >= cfg_.max_connections && !make_room())) {
+    bool full;
+    {
+      std::lock_guard lock(threads_mu_);
+      full = static_cast<int>(open_.size()) >= cfg_.max_connections;
+    }
+    if (!allowed || (full && !make_room())) {
       if (!allowed) spdlog::warn("PLC: connection from {} refused: not on the allowlist", ip);
       ::close(fd);  // refused before a byte is read
       continue;
     }
-    ++open_connections_;
     auto c = std::make_shared<Connection>();
     c->fd = fd;
     c->peer = ip;
@@ -225,7 +229,6 @@ void PlcServer::serve(std::shared_ptr<Connection> conn) {
     ::close(fd);
     if (ctx != nullptr) modbus_free(ctx);
     if (map != nullptr) modbus_mapping_free(map);
-    --open_connections_;
     return;
   }
   modbus_set_socket(ctx, fd);
@@ -281,7 +284,6 @@ void PlcServer::serve(std::shared_ptr<Connection> conn) {
   modbus_close(ctx);
   modbus_free(ctx);
   modbus_mapping_free(map);
-  --open_connections_;
 }
 
 void PlcServer::tick_loop() {

@@ -73,8 +73,7 @@ class PlcServer {
   std::thread acceptor_, ticker_;
   std::mutex threads_mu_;
   std::vector<std::thread> connections_;
-  std::vector<std::shared_ptr<Connection>> open_;  // guarded by threads_mu_
-  std::atomic<int> open_connections_{0};
+  std::vector<std::shared_ptr<Connection>> open_;  // guarded by threads_mu_; a connection leaves it as its thread ends
 
   // The register image, guarded by mu_ (the connections read and write it,
   // the ticker reads the PLC's writes and publishes the tool's state).
