@@ -57,12 +57,22 @@ int usage_error(const Globals& g, const std::string& message) {
   return kUsage;
 }
 
+// The socket's absolute path without "." and ".." steps: a Unix socket's
+// path is at most 107 bytes, and a relative path made absolute by prefixing
+// the working directory can pass that bound while naming a short path.
+static std::string socket_path(const std::string& given) {
+  std::error_code ec;
+  std::filesystem::path p = std::filesystem::weakly_canonical(std::filesystem::absolute(given, ec), ec);
+  if (ec) p = std::filesystem::absolute(given, ec).lexically_normal();
+  return p.string();
+}
+
 pmd::Result<std::unique_ptr<pmd::Client>> connect(const Globals& g) {
   pmd::ConnectOptions o;
   if (!g.host.empty())
     o.target = g.host;
   else if (!g.socket.empty())  // a path, relative to where pmdctl runs (gRPC would take "unix:a/b" for a host name)
-    o.target = g.socket.rfind("unix:", 0) == 0 ? g.socket : "unix:" + std::filesystem::absolute(g.socket).string();
+    o.target = g.socket.rfind("unix:", 0) == 0 ? g.socket : "unix:" + socket_path(g.socket);
   o.token = g.token;
   o.tokens_file = g.token_file;
   o.role = g.role;

@@ -245,7 +245,9 @@ door = Pmdd(CHECKS, json.dumps({"plc": False, "api": {"tcp": ""},
                                 "hardware": {"sim": {"door_closed": False}, "display": {"backend": "sim"}, "camera": {"backend": "sim"},
                                              "trigger": {"backend": "sim"}, "stage": {"backend": "sim"}}}), "pmdctl-door-")
 try:
-    rel = os.path.relpath(os.path.join(door.state, "pmdd.sock"))
+    # "./" steps make the path longer than a socket's 107 bytes unless pmdctl
+    # normalizes it (a CI checkout deeper than this one did that with "..").
+    rel = "./" * 40 + os.path.relpath(os.path.join(door.state, "pmdd.sock"))
     dbase = ["--socket", rel]
     deadline = time.time() + 30
     while time.time() < deadline and door.proc.poll() is None and run("status", *dbase).returncode != 0:
