@@ -288,7 +288,6 @@ void Controller::worker_loop() {
   // Processing is the daemon's bulk work: it yields to the sequencer's
   // timing and to the API's answers (docs/decisions.md "Thread
   // priorities"), as the config's processing.scheduling and .nice say.
-  hal::make_bulk_thread(config_.processing_priority);
   IntegrationCache cache;  // one per worker, reused across wafers of one mask and grid
   for (;;) {
     std::unique_ptr<Job> job;
@@ -301,6 +300,10 @@ void Controller::worker_loop() {
       processing_busy_ = true;
     }
     cv_.notify_all();  // the sequencer may hand over the next wafer
+    // Each job starts in the class the config asks for: a starvation
+    // guard that moved the worker out of the idle class during a busy
+    // spell (hal/starvation_guard.hpp) does so for that job only.
+    hal::make_bulk_thread(config_.processing_priority);
     job->cache = &cache;
     try {
       run_processing(*job);

@@ -1,7 +1,7 @@
 # The hardware layer (docs/hardware.md): interfaces and config in pmd_hal_core,
 # one library per backend folder (the only place its vendor headers are
 # included), and pmd_hal, which registers them all by name.
-add_library(pmd_hal_core STATIC frame.cpp config.cpp stage_config.cpp registry.cpp thread_priority.cpp)
+add_library(pmd_hal_core STATIC frame.cpp config.cpp stage_config.cpp registry.cpp thread_priority.cpp starvation_guard.cpp)
 target_include_directories(pmd_hal_core PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/firmware>)
 target_link_libraries(pmd_hal_core PUBLIC pmd_core pmd_json nlohmann_json::nlohmann_json Threads::Threads)
 pmd_warnings(pmd_hal_core)

@@ -1,5 +1,7 @@
 #include "hal/thread_priority.hpp"
 
+#include "hal/starvation_guard.hpp"
+
 #include <pthread.h>
 #include <sched.h>
 #include <sys/resource.h>
@@ -9,14 +11,20 @@ namespace pmd::hal {
 
 void make_bulk_thread(BulkPriority priority) {
   (void)::setpriority(PRIO_PROCESS, static_cast<id_t>(::gettid()), priority.nice);
-  if (priority.scheduling != BulkScheduling::kIdle) return;
+  sched_param none{};
+  none.sched_priority = 0;
+  // The idle class only where the starvation guard can take a thread out
+  // of it again; otherwise the normal class at the nice value, as "nice".
+  if (priority.scheduling != BulkScheduling::kIdle || !can_leave_idle_class(priority.nice)) {
+    (void)::pthread_setschedparam(::pthread_self(), SCHED_OTHER, &none);
+    return;
+  }
+  (void)process_starvation_guard();
   // The fair scheduler preempts a SCHED_IDLE thread as soon as a normal
   // one wakes on its core. A nice value only shrinks a thread's share: a
   // status call's thread that wakes behind one at nice 5 or 19 can wait
   // out that thread's slice, up to a scheduler tick (4 ms at HZ=250),
   // which is what the API's p99 showed (docs/performance.md "API").
-  sched_param none{};
-  none.sched_priority = 0;
   (void)::pthread_setschedparam(::pthread_self(), SCHED_IDLE, &none);
 }
 

@@ -1,4 +1,4 @@
-pmd_add_test(test_hal test_frame.cpp test_registry.cpp test_sim.cpp test_modbus.cpp test_thread_priority.cpp)
+pmd_add_test(test_hal test_frame.cpp test_registry.cpp test_sim.cpp test_modbus.cpp test_thread_priority.cpp test_starvation_guard.cpp)
 target_link_libraries(test_hal PRIVATE pmd_hal pmd_hal_sim pmd_sim)
 target_include_directories(test_hal PRIVATE ${PROJECT_SOURCE_DIR}/tests/unit/sim)
 # Debian's python3 (/usr/bin), whose python3-pymodbus the bootstrap installs;
