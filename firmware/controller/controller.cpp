@@ -288,7 +288,11 @@ void Controller::worker_loop() {
   // Processing is the daemon's bulk work: it yields to the sequencer's
   // timing and to the API's answers (docs/decisions.md "Thread
   // priorities"), as the config's processing.scheduling and .nice say.
-  IntegrationCache cache;  // one per worker, reused across wafers of one mask and grid
+  // One per worker, reused across wafers of one mask and grid. What it
+  // keeps while a new mask is factorized is bounded: the small factors
+  // (the uncertainty's coarse grid) stay, a 300 mm one (120 MB) goes
+  // before the next is made (docs/decisions.md "Memory").
+  IntegrationCache cache(4, FactorConfig{}, std::size_t{64} << 20);
   for (;;) {
     std::unique_ptr<Job> job;
     {

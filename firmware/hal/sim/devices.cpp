@@ -202,6 +202,10 @@ class SimCamera final : public Camera {
     std::lock_guard lock(mu_);
     ready_.clear();  // hands the queued frames' buffers back
     pending_.clear();  // exposures not yet read out are lost, as on a camera whose acquisition stops
+    // The buffers go with the acquisition, as an Aravis stream's do (8
+    // frames of 1920 x 1200 are 37 MB that processing would hold); frames
+    // still held keep the pool until they are let go.
+    pool_.reset();
     return Status::Ok();
   }
 

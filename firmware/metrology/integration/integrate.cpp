@@ -125,7 +125,8 @@ struct IntegrationCache::Impl {
     std::uint64_t last_use = 0;
   };
 
-  Impl(std::size_t cap, FactorConfig cfg) : capacity(std::max<std::size_t>(cap, 1)), config(cfg) {
+  Impl(std::size_t cap, FactorConfig cfg, std::size_t max_held)
+      : capacity(std::max<std::size_t>(cap, 1)), max_held_bytes(max_held), config(cfg) {
     cholmod_start(&common);
     common.print = 0;  // no output from CHOLMOD; errors come back as Status
     common.error_handler = nullptr;
@@ -167,13 +168,35 @@ struct IntegrationCache::Impl {
     return nullptr;
   }
 
-  Entry* insert(std::unique_ptr<Entry> e) {
-    if (entries.size() >= capacity) {
+  // What an entry holds: the factor (about 12 bytes per nonzero of L: the
+  // value and its row index), the four dense vectors and the per-node maps.
+  static std::size_t bytes(const Entry& e) {
+    const std::size_t nodes = e.valid.size();
+    return e.lnz * (sizeof(double) + sizeof(int)) + 4 * static_cast<std::size_t>(e.n) * sizeof(double) +
+           nodes * (sizeof(std::uint8_t) + 2 * sizeof(int));
+  }
+
+  // Before a factorization, not after it, so that a new factor is made
+  // beside what is kept and nothing more: the least recently used entries
+  // go while there are capacity or more, or while they hold more than
+  // max_held_bytes. pmdd's worker keeps 64 MB: a 300 mm factor (120 MB),
+  // used by every round of its wafer, goes when the uncertainty's coarse
+  // grid is factorized, and the coarse one (3 MB) is all that stays.
+  void make_room() {
+    auto held = [&] {
+      std::size_t b = 0;
+      for (const auto& e : entries) b += bytes(*e);
+      return b;
+    };
+    while (!entries.empty() && (entries.size() >= capacity || held() > max_held_bytes)) {
       auto lru = std::min_element(entries.begin(), entries.end(),
                                   [](const auto& a, const auto& b) { return a->last_use < b->last_use; });
       release(**lru);
       entries.erase(lru);
     }
+  }
+
+  Entry* insert(std::unique_ptr<Entry> e) {
     e->last_use = ++tick;
     entries.push_back(std::move(e));
     return entries.back().get();
@@ -181,6 +204,7 @@ struct IntegrationCache::Impl {
 
   cholmod_common common{};
   std::size_t capacity;
+  std::size_t max_held_bytes;
   FactorConfig config;
   std::vector<std::unique_ptr<Entry>> entries;
   std::uint64_t tick = 0;
@@ -189,8 +213,8 @@ struct IntegrationCache::Impl {
   std::vector<double> gx, gy, zraw;         // per-solve scratch, kept to avoid page faults
 };
 
-IntegrationCache::IntegrationCache(std::size_t capacity, FactorConfig config)
-    : impl_(std::make_unique<Impl>(capacity, config)) {}
+IntegrationCache::IntegrationCache(std::size_t capacity, FactorConfig config, std::size_t max_held_bytes)
+    : impl_(std::make_unique<Impl>(capacity, config, max_held_bytes)) {}
 IntegrationCache::~IntegrationCache() = default;
 IntegrationCache::IntegrationCache(IntegrationCache&&) noexcept = default;
 IntegrationCache& IntegrationCache::operator=(IntegrationCache&&) noexcept = default;
@@ -597,6 +621,7 @@ Expected<Map> integrate_impl(const Map& sx, const Map& sy, const IntegrationOpti
   }
   if (fresh) {
     ++cache.misses;
+    cache.make_room();
     if (Status st = factorize(*fresh, cache.common, cache.config.kind); !st) {
       cache.release(*fresh);
       return st.error();
@@ -685,7 +710,7 @@ Expected<Map> integrate(const Map& sx, const Map& sy, const IntegrationOptions& 
   rep = IntegrationReport{};
   try {
     if (cache && cache->impl_) return integrate_impl(sx, sy, options, *cache->impl_, rep);
-    IntegrationCache::Impl scratch(1, FactorConfig{});
+    IntegrationCache::Impl scratch(1, FactorConfig{}, 0);
     return integrate_impl(sx, sy, options, scratch, rep);
   } catch (const std::bad_alloc&) {
     return Error{ErrorCode::kInternal, "slope_x", "out of memory while integrating a " + std::to_string(sx.grid.nx) +

@@ -21,6 +21,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <limits>
 #include <memory>
 #include <string_view>
 
@@ -98,12 +99,15 @@ struct FactorConfig {
   Kind kind = Kind::kSupernodalThenSimplicial;
 };
 
-// Factorizations of the normal matrix keyed by (valid mask, dx, dy), with
-// least-recently-used eviction beyond `capacity` entries. Owns all CHOLMOD
-// state; not copyable; not thread-safe (one cache per worker thread).
+// Factorizations of the normal matrix keyed by (valid mask, dx, dy). Before
+// a new factorization, the least recently used entries are let go while
+// `capacity` or more remain or they hold more than `max_held_bytes`, so a
+// new factor is made beside at most that much. Owns all CHOLMOD state; not
+// copyable; not thread-safe (one cache per worker thread).
 class IntegrationCache {
  public:
-  explicit IntegrationCache(std::size_t capacity = 4, FactorConfig config = {});
+  explicit IntegrationCache(std::size_t capacity = 4, FactorConfig config = {},
+                            std::size_t max_held_bytes = std::numeric_limits<std::size_t>::max());
   ~IntegrationCache();
   IntegrationCache(const IntegrationCache&) = delete;
   IntegrationCache& operator=(const IntegrationCache&) = delete;

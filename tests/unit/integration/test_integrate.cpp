@@ -407,6 +407,33 @@ TEST(IntegrationCacheTest, DifferentMaskOrSpacingMisses) {
   EXPECT_EQ(cache.size(), 0u);
 }
 
+// A bound on what is held while a new mask is factorized: a large factor
+// goes before the next is made, a small one stays (pmdd lets a 300 mm
+// factor go when the uncertainty's coarse grid is factorized, and keeps
+// the coarse one).
+TEST(IntegrationCacheTest, ABoundOnWhatIsHeldLetsLargeFactorsGoBeforeTheNextIsMade) {
+  const test::Sampled large = paraboloid(Grid::centered(100.0, 0.5));  // about 31 000 unknowns
+  const test::Sampled small = paraboloid(Grid::centered(20.0, 0.5));   // about 1 300
+  test::Sampled other = large;
+  test::drop(other, 100, 40);
+  IntegrationCache cache(4, FactorConfig{}, std::size_t{1} << 20);
+  IntegrationReport rep;
+  ASSERT_TRUE(integrate(large.sx, large.sy, seeded(large, Integrator::kSlih), &cache, &rep).ok());
+  ASSERT_TRUE(integrate(small.sx, small.sy, seeded(small, Integrator::kSlih), &cache, &rep).ok());
+  EXPECT_EQ(cache.size(), 1u) << "the large factor, over 1 MB, went before the small one was made";
+  ASSERT_TRUE(integrate(other.sx, other.sy, seeded(other, Integrator::kSlih), &cache, &rep).ok());
+  EXPECT_EQ(cache.size(), 2u) << "the small factor, under 1 MB, stayed";
+  ASSERT_TRUE(integrate(small.sx, small.sy, seeded(small, Integrator::kSlih), &cache, &rep).ok());
+  EXPECT_TRUE(rep.cache_hit);
+  ASSERT_TRUE(integrate(large.sx, large.sy, seeded(large, Integrator::kSlih), &cache, &rep).ok());
+  EXPECT_FALSE(rep.cache_hit);
+  // Without the bound every factor is kept.
+  IntegrationCache unbounded(4);
+  for (const test::Sampled* s : {&large, &small, static_cast<const test::Sampled*>(&other)})
+    ASSERT_TRUE(integrate(s->sx, s->sy, seeded(*s, Integrator::kSlih), &unbounded, &rep).ok());
+  EXPECT_EQ(unbounded.size(), 3u);
+}
+
 TEST(IntegrationCacheTest, MovedCacheKeepsItsFactorizations) {
   const test::Sampled s = chirp_like();
   IntegrationCache a;
