@@ -7,7 +7,7 @@ target_link_libraries(pmd_hal_core PUBLIC pmd_core pmd_json nlohmann_json::nlohm
 pmd_warnings(pmd_hal_core)
 
 add_library(pmd_hal_sim STATIC sim/world.cpp sim/devices.cpp sim/sim_wafer.cpp)
-target_link_libraries(pmd_hal_sim PUBLIC pmd_hal_core pmd_sim pmd_analysis)
+target_link_libraries(pmd_hal_sim PUBLIC pmd_hal_core pmd_sim pmd_analysis PRIVATE pmd_dataset)
 pmd_warnings(pmd_hal_sim)
 
 add_library(pmd_hal_camera_software STATIC camera_software/trigger.cpp)

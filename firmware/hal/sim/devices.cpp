@@ -181,6 +181,8 @@ class SimCamera final : public Camera {
       stopping_ = false;
       pending_.clear();
       ready_.clear();
+      replay_start_ = starts_++;
+      replay_first_ = frame_index_;
     }
     running_ = true;
     if (settings_.trigger.enabled && settings_.trigger.source == "Line0")
@@ -308,7 +310,7 @@ class SimCamera final : public Camera {
       std::lock_guard lock(pool->mu);
       pool->free.push_back(slot);
     };
-    auto image = World::render(exposure, index);
+    auto image = world_->replaying() ? world_->replayed(replay_start_, index - replay_first_) : World::render(exposure, index);
     if (!image.ok()) {
       give_back();
       std::lock_guard lock(mu_);
@@ -325,7 +327,9 @@ class SimCamera final : public Camera {
     std::vector<std::byte>& buf = pool_->buffers[slot];
     // Counts scaled to the format's depth, MSB-aligned as most cameras do:
     // a 12-bit sensor in Mono16 reads 0 .. 65520.
-    const int depth = world_->bit_depth(), target = bit_depth(fi.format);
+    // Replayed frames are kept frames: counts at the pixel format's depth
+    // already, as the camera delivered them when they were recorded.
+    const int target = bit_depth(fi.format), depth = world_->replaying() ? target : world_->bit_depth();
     for (int y = 0; y < roi.height; ++y) {
       const std::uint16_t* src = &(*image)(roi.x, roi.y + y);
       std::byte* dst = buf.data() + fi.stride * static_cast<std::size_t>(y);
@@ -360,6 +364,8 @@ class SimCamera final : public Camera {
   bool stopping_ = false;
   std::deque<Exposure> pending_;  // triggered, not yet read out
   std::uint64_t frame_index_ = 0;
+  std::uint64_t starts_ = 0;                              // acquisitions started
+  std::uint64_t replay_start_ = 0, replay_first_ = 0;   // this acquisition's number and first frame index
   std::deque<Frame> ready_;
   CameraStats stats_;
 };

@@ -1,10 +1,13 @@
 #include "hal/sim/world.hpp"
 
 #include <algorithm>
+#include <cstdio>
 #include <cstring>
+#include <system_error>
 
 #include <nlohmann/json.hpp>
 
+#include "dataset/images.hpp"
 #include "hal/config.hpp"
 #include "json/json_fields.hpp"
 #include "sim/scene.hpp"
@@ -34,11 +37,35 @@ PanelContent analyse(std::span<const std::uint8_t> image, int width, int height)
   return p;
 }
 
+// "replay": directories of kept frames, each holding at least frame_000.png.
+Expected<std::vector<std::filesystem::path>> replay_directories(const nlohmann::json& sim, const std::string& path) {
+  std::vector<std::filesystem::path> dirs;
+  const nlohmann::json* r = jf::optional_member(sim, "replay");
+  if (r == nullptr) return dirs;
+  if (!r->is_array() || r->empty()) return invalid(path, "must be a non-empty list of directories of frames (frame_000.png, ...)");
+  for (std::size_t i = 0; i < r->size(); ++i) {
+    const std::string at = jf::index(path, i);
+    if (!(*r)[i].is_string() || (*r)[i].get<std::string>().empty()) return invalid(at, "must be a directory's path");
+    const std::filesystem::path dir = (*r)[i].get<std::string>();
+    std::error_code ec;
+    if (!std::filesystem::is_regular_file(dir / "frame_000.png", ec))
+      return invalid(at, "\"" + dir.string() + "\" holds no frame_000.png (a measurement's frames/, kept with keep_raw_frames)");
+    dirs.push_back(dir);
+  }
+  return dirs;
+}
+
 }  // namespace
 
 Expected<std::shared_ptr<World>> World::create(const pmd::sim::Scene& scene, const WorldOptions& options) {
-  PMD_TRY_ASSIGN(pmd::sim::Renderer r, pmd::sim::Renderer::create(scene, options.threads));
-  std::shared_ptr<World> w(new World(std::make_shared<const pmd::sim::Renderer>(std::move(r)), options));
+  std::shared_ptr<const pmd::sim::Renderer> renderer;
+  if (options.replay.empty()) {
+    PMD_TRY_ASSIGN(pmd::sim::Renderer r, pmd::sim::Renderer::create(scene, options.threads));
+    renderer = std::make_shared<const pmd::sim::Renderer>(std::move(r));
+  } else {
+    PMD_TRY(pmd::sim::validate(scene));
+  }
+  std::shared_ptr<World> w(new World(std::make_shared<const pmd::sim::Scene>(scene), std::move(renderer), options));
   w->wafer_present_ = options.wafer_present;
   w->door_closed_ = options.door_closed;
   return w;
@@ -48,7 +75,8 @@ Expected<std::shared_ptr<World>> World::from_config(const nlohmann::json* sim, c
   WorldOptions o;
   pmd::sim::Scene scene = pmd::sim::default_scene();
   if (sim != nullptr) {
-    PMD_TRY(jf::check_known_fields(*sim, path, {"scene", "vblank_hz", "free_run_fps", "wafer_present", "door_closed", "threads"}));
+    PMD_TRY(jf::check_known_fields(*sim, path, {"scene", "vblank_hz", "free_run_fps", "wafer_present", "door_closed", "threads", "replay"}));
+    PMD_TRY_ASSIGN(o.replay, replay_directories(*sim, jf::join(path, "replay")));
     if (jf::optional_member(*sim, "scene") != nullptr) {
       PMD_TRY_ASSIGN(const std::string file, jf::string(*sim, "scene", path));
       PMD_TRY_ASSIGN(scene, pmd::sim::scene_from_file(file));
@@ -83,18 +111,27 @@ Status World::show(std::span<const std::uint8_t> image, int width, int height) {
 
 pmd::sim::Scene World::scene() const {
   std::lock_guard lock(mu_);
-  return renderer_->scene();
+  return *scene_;
 }
 
 int World::bit_depth() const {
   std::lock_guard lock(mu_);
-  return renderer_->scene().render.bit_depth;
+  return scene_->render.bit_depth;
+}
+
+Expected<Image<std::uint16_t>> World::replayed(std::uint64_t start, std::uint64_t k) const {
+  if (options_.replay.empty()) return Error{ErrorCode::kInvalidArgument, "camera sim", "not replaying frames"};
+  const auto& dir = options_.replay[static_cast<std::size_t>(start % options_.replay.size())];
+  char name[32];
+  std::snprintf(name, sizeof name, "frame_%03llu.png", static_cast<unsigned long long>(k));
+  const int width = scene_->camera.width, height = scene_->camera.height;
+  return read_frame_png(dir / name, ImageSize{width, height}, "the simulated camera's sensor");
 }
 
 Status World::place_wafer(const pmd::sim::Scene& scene) {
   {
     std::lock_guard lock(mu_);
-    const auto& now = renderer_->scene();
+    const auto& now = *scene_;
     if (scene.screen.width_px != now.screen.width_px || scene.screen.height_px != now.screen.height_px ||
         scene.camera.width != now.camera.width || scene.camera.height != now.camera.height)
       return invalid("scene", "is another rig (camera or panel size differs from the simulated tool's)");
@@ -103,9 +140,16 @@ Status World::place_wafer(const pmd::sim::Scene& scene) {
   // work: it runs on bulk threads, as the simulated camera renders
   // (docs/decisions.md "Thread priorities"), or it would hold both cores
   // against the API for the second it takes.
-  PMD_TRY_ASSIGN(pmd::sim::Renderer r, run_as_bulk(kSimulatedHardwarePriority, [&] { return pmd::sim::Renderer::create(scene, options_.threads); }));
-  auto next = std::make_shared<const pmd::sim::Renderer>(std::move(r));
+  std::shared_ptr<const pmd::sim::Renderer> next;
+  if (options_.replay.empty()) {
+    PMD_TRY_ASSIGN(pmd::sim::Renderer r, run_as_bulk(kSimulatedHardwarePriority, [&] { return pmd::sim::Renderer::create(scene, options_.threads); }));
+    next = std::make_shared<const pmd::sim::Renderer>(std::move(r));
+  } else {
+    PMD_TRY(pmd::sim::validate(scene));
+  }
+  auto placed = std::make_shared<const pmd::sim::Scene>(scene);
   std::lock_guard lock(mu_);
+  scene_ = std::move(placed);
   renderer_ = std::move(next);
   return Status::Ok();
 }
@@ -116,6 +160,7 @@ Exposure World::expose() const {
 }
 
 Expected<Image<std::uint16_t>> World::render(const Exposure& exposure, std::uint64_t frame_index) {
+  if (!exposure.renderer) return Error{ErrorCode::kInvalidArgument, "camera sim", "nothing to render: the world replays frames"};
   const pmd::sim::Renderer& renderer = *exposure.renderer;
   const PanelContent* panel = exposure.panel.get();
   return catch_bad_alloc("sim camera", [&]() -> Expected<Image<std::uint16_t>> {

@@ -10,6 +10,7 @@
 #include <chrono>
 #include <condition_variable>
 #include <cstdint>
+#include <filesystem>
 #include <functional>
 #include <memory>
 #include <mutex>
@@ -38,6 +39,11 @@ struct WorldOptions {
   bool wafer_present = true;
   bool door_closed = true;
   int threads = 2;              // for tracing the scene once
+  // Frames replayed instead of rendered: the k-th frame after the n-th
+  // start of the camera's acquisition is frame_<k>.png (3 digits, as pmdd
+  // keeps them) of directory n, the directories taken in turn. Nothing is
+  // traced then: what remains is the product's own work and memory.
+  std::vector<std::filesystem::path> replay;
 };
 
 // The panel's content, kept in the form the renderer draws fastest: a
@@ -83,6 +89,10 @@ class World {
   static Expected<Image<std::uint16_t>> render(const Exposure& exposure, std::uint64_t frame_index);
   // What the camera records with the panel as it is now.
   Expected<Image<std::uint16_t>> render(std::uint64_t frame_index) const { return render(expose(), frame_index); }
+  // Replaying (options().replay not empty): the k-th frame after the
+  // acquisition's n-th start (0-based), read from its file.
+  bool replaying() const { return !options_.replay.empty(); }
+  Expected<Image<std::uint16_t>> replayed(std::uint64_t start, std::uint64_t k) const;
 
   // The trigger line: each pulse reaches whoever listens (the camera),
   // with the exposure it starts.
@@ -110,9 +120,11 @@ class World {
   std::uint64_t wait_io_change(std::uint64_t seen, std::chrono::steady_clock::time_point deadline) const;
 
  private:
-  World(std::shared_ptr<const pmd::sim::Renderer> renderer, const WorldOptions& options) : renderer_(std::move(renderer)), options_(options) {}
+  World(std::shared_ptr<const pmd::sim::Scene> scene, std::shared_ptr<const pmd::sim::Renderer> renderer, const WorldOptions& options)
+      : scene_(std::move(scene)), renderer_(std::move(renderer)), options_(options) {}
 
-  std::shared_ptr<const pmd::sim::Renderer> renderer_;  // guarded by mu_; each render holds its own reference
+  std::shared_ptr<const pmd::sim::Scene> scene_;        // guarded by mu_
+  std::shared_ptr<const pmd::sim::Renderer> renderer_;  // guarded by mu_; each render holds its own reference; null when replaying
   WorldOptions options_;
   mutable std::mutex mu_;
   mutable std::condition_variable changed_;

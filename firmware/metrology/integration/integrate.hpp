@@ -96,7 +96,10 @@ struct FactorConfig {
     kSupernodalThenSimplicial  // supernodal factorization, simplicial solves
   };
   Ordering ordering = Ordering::kAmd;
-  Kind kind = Kind::kSupernodalThenSimplicial;
+  // Supernodal throughout: converting the factor for faster solves held
+  // two copies of it at once, 51 MB more at 300 mm / 0.5 mm than pmdd's
+  // memory budget allows (docs/integration.md "Performance").
+  Kind kind = Kind::kSupernodal;
 };
 
 // Factorizations of the normal matrix keyed by (valid mask, dx, dy). Before

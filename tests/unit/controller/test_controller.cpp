@@ -704,6 +704,49 @@ TEST_F(SimToolController, KeptFramesAreWrittenAsTheyComeAndTheSpoolGoesWithTheMe
   EXPECT_EQ(controller_->status().state, State::kReady);
 }
 
+// Frames replayed from files (hardware.sim.replay): a measurement that
+// kept its frames, replayed by a tool that renders nothing, gives the very
+// same maps. This is how the product's own memory is measured without the
+// simulator's (docs/performance.md "Memory"). A replay directory without
+// frames is refused by its field.
+TEST_F(SimToolController, FramesReplayedFromFilesGiveTheMapsOfTheMeasurementThatKeptThem) {
+  Recipe keep = default_sim_recipe(200);
+  keep.name = "keep-200";
+  keep.keep_raw_frames = true;
+  must(controller_->store().put_recipe(keep.name, recipe_to_json(keep).dump()), "put");
+  const MeasurementRecord kept = measure("sim-200-100", MeasurementKind::kSingle, keep.name);
+  ASSERT_EQ(kept.state, RecordState::kDone) << kept.error_message;
+  const fs::path src = controller_->store().result_dir(kept.id);
+
+  const fs::path replay_dir = dir_ / "replaying";
+  ControllerConfig c;
+  c.state_dir = replay_dir;
+  c.hardware = default_sim_hardware();
+  c.hardware["sim"]["replay"] = json::array({(src / "frames").string()});
+  auto replaying = must(Controller::create(c), "create with replay");
+  EXPECT_EQ(hal::sim::world_of(replaying->devices())->expose().renderer, nullptr) << "nothing is traced when frames are replayed";
+  StartRequest r;
+  r.wafer_id = "sim-200-100";
+  r.kind = MeasurementKind::kSingle;
+  const StartOutcome s = replaying->start(r);
+  ASSERT_TRUE(s.ok()) << s.error->message();
+  const MeasurementRecord again = must(replaying->wait(s.id, 300000ms), "wait");
+  ASSERT_EQ(again.state, RecordState::kDone) << again.error_message;
+  EXPECT_EQ(again.bow_um, kept.bow_um);
+  for (const char* map : {"height.tif", "slope_x.tif", "slope_y.tif", "curvature_x.tif", "height_sigma.tif"})
+    EXPECT_EQ(must(read_text(replaying->store().result_dir(again.id) / map), map), must(read_text(src / map), map)) << map;
+  replaying.reset();
+
+  for (const json& bad : {json::array(), json::array({(dir_ / "no-such-dir").string()}), json::array({1})}) {
+    ControllerConfig b = c;
+    b.state_dir = dir_ / "bad";
+    b.hardware["sim"]["replay"] = bad;
+    auto refused = Controller::create(b);
+    ASSERT_FALSE(refused.ok()) << bad.dump();
+    EXPECT_NE(refused.error().field.find("sim.replay"), std::string::npos) << refused.error().message();
+  }
+}
+
 // Reprocessing: a post whose recipe kept its raw frames,
 // processed again with the same recipe version, gives the very same files;
 // with another version, the same maps judged by its limits and its edge
