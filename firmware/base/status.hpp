@@ -103,6 +103,14 @@ auto catch_bad_alloc(const Name& name, F&& f) -> decltype(f()) {
   }
 }
 
+// Whether `e` reports memory that ran out: what catch_bad_alloc returns, and
+// what other code that meets an allocation failure (CHOLMOD's status, a
+// thread that could not start) returns in the same form, so that each
+// caller can give it its own fault (pmdd's 604 out_of_memory).
+inline bool is_out_of_memory(const Error& e) {
+  return e.code == ErrorCode::kInternal && e.reason.rfind("out of memory", 0) == 0;
+}
+
 }  // namespace pmd
 
 // Propagate an error from an Expected/Status expression; bind the value.

@@ -2,6 +2,8 @@
 
 #include <spdlog/spdlog.h>
 
+#include <system_error>
+
 #include "controller/admission.hpp"
 #include "controller/job.hpp"
 #include "controller/process_job.hpp"
@@ -313,6 +315,10 @@ void Controller::worker_loop() {
       run_processing(*job);
     } catch (const std::bad_alloc&) {
       fail(*job, fault(Fault::kOutOfMemory, Error{ErrorCode::kInternal, "processing", "out of memory"}));
+    } catch (const std::system_error& ex) {
+      // A thread that could not start (EAGAIN): no memory for its stack.
+      const bool oom = ex.code() == std::errc::resource_unavailable_try_again;
+      fail(*job, fault(oom ? Fault::kOutOfMemory : Fault::kInternal, Error{ErrorCode::kInternal, "processing", ex.what()}));
     } catch (const std::exception& ex) {
       fail(*job, fault(Fault::kInternal, Error{ErrorCode::kInternal, "processing", ex.what()}));
     }

@@ -91,4 +91,8 @@ inline FaultError store_write_fault(Error e) {
 // docs/errors.md as generated from the table.
 std::string errors_markdown();
 
+// `f`, unless `e` says that memory ran out (is_out_of_memory): then 604,
+// whatever step it ran out in.
+inline Fault or_out_of_memory(Fault f, const Error& e) { return is_out_of_memory(e) ? Fault::kOutOfMemory : f; }
+
 }  // namespace pmd::controller

@@ -66,7 +66,7 @@ std::variant<MeasurementResult, FaultError> compute_maps(Job& job, const Process
           return !hooks.cancelled();
         }));
     if (!d.ok() && d.error().code == ErrorCode::kCancelled) return fault(hooks.abort_fault(), d.error());
-    if (!d.ok()) return fault(failed == DatasetDecodeStep::kFrameFile ? Fault::kStoreCorrupt : Fault::kDecodeFailed, d.error());
+    if (!d.ok()) return fault(failed == DatasetDecodeStep::kFrameFile ? Fault::kStoreCorrupt : or_out_of_memory(Fault::kDecodeFailed, d.error()), d.error());
     decoded = std::move(*d);
     hooks.progress(80, "reconstruct");
   } else {
@@ -76,12 +76,12 @@ std::variant<MeasurementResult, FaultError> compute_maps(Job& job, const Process
     job.decode.reset();
     if (!kept.ok())
       return store_write_fault(kept.error());
-    if (!d.ok()) return fault(Fault::kDecodeFailed, d.error());
+    if (!d.ok()) return fault(or_out_of_memory(Fault::kDecodeFailed, d.error()), d.error());
     decoded = std::move(*d);
   }
   auto m = process_decoded(*decoded, job.camera, job.screen, o, job.cache);
   if (!m.ok() && m.error().code == ErrorCode::kCancelled) return fault(hooks.abort_fault(), m.error());
-  if (!m.ok()) return fault(Fault::kReconstructionFailed, m.error());
+  if (!m.ok()) return fault(or_out_of_memory(Fault::kReconstructionFailed, m.error()), m.error());
   return std::move(*m);
 }
 

@@ -105,7 +105,7 @@ std::optional<FaultError> take_frame(hal::Devices& d, const CapturePlan& plan, s
     if (taken.ok() && plan.on_frame) taken = plan.on_frame(k, std::move(*f), out.bit_depth == 0 ? depth : out.bit_depth);
     if (!taken.ok()) {
       last_error = taken.error();
-      last_fault = taken.error().code == ErrorCode::kInternal ? Fault::kOutOfMemory : Fault::kFrameIncomplete;
+      last_fault = or_out_of_memory(Fault::kFrameIncomplete, taken.error());
       if (last_fault == Fault::kOutOfMemory) return fault(last_fault, last_error);
       continue;
     }
@@ -194,7 +194,7 @@ CaptureResult capture(hal::Devices& d, const CapturePlan& plan, const std::atomi
 
 std::optional<FaultError> load_sample(hal::Devices& devices, const hal::Sample& sample) {
   if (!devices.simulation) return std::nullopt;
-  if (Status s = devices.simulation->place(sample); !s.ok()) return fault(Fault::kInternal, s.error());
+  if (Status s = devices.simulation->place(sample); !s.ok()) return fault(or_out_of_memory(Fault::kInternal, s.error()), s.error());
   return std::nullopt;
 }
 

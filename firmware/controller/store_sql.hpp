@@ -100,6 +100,7 @@ inline bool out_of_space(const Error& e, const fs::path& on) {
 // A full disk says so in the words the operator searches for, naming the
 // result, whichever write inside it hit the wall.
 inline Error disk_full_or(Error e, const fs::path& on, const fs::path& where) {
+  if (e.code == ErrorCode::kNoSpace && e.field == where.string()) return e;  // said so already, once is enough
   if (out_of_space(e, on))
     return Error{ErrorCode::kNoSpace, where.string(), "no space left on device (" + e.message() + ")"};
   return e;

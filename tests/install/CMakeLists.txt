@@ -19,3 +19,10 @@ set_tests_properties(package_deb PROPERTIES TIMEOUT 900)
 # The shipped configs, and bad ones, through `pmdd --check-config`.
 add_test(NAME pmdd_check_config
          COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/check_configs.sh $<TARGET_FILE:pmdd> ${PROJECT_SOURCE_DIR} ${CMAKE_CURRENT_BINARY_DIR}/configs)
+
+# The pmdd binary's full disk (a small tmpfs in a mount namespace) and out
+# of memory (an address-space limit on the running daemon): 502 and 604,
+# nothing stored lost, the daemon serving on (check_pmdd_faults.py).
+add_test(NAME pmdd_faults
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/check_pmdd_faults.py $<TARGET_FILE:pmdctl> $<TARGET_FILE:pmdd>)
+set_tests_properties(pmdd_faults PROPERTIES TIMEOUT 600 ENVIRONMENT "PYTHONDONTWRITEBYTECODE=1")

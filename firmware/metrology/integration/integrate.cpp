@@ -104,6 +104,13 @@ std::string cholmod_status_text(int status) {
   }
 }
 
+// A CHOLMOD failure as an Error: memory that ran out in the form every
+// allocation failure takes (is_out_of_memory), anything else numerical.
+Error cholmod_error(int status, const std::string& what) {
+  if (status == CHOLMOD_OUT_OF_MEMORY) return Error{ErrorCode::kInternal, "cholmod", "out of memory (" + what + ")"};
+  return Error{ErrorCode::kNumerical, "cholmod", what + ": " + cholmod_status_text(status)};
+}
+
 }  // namespace
 
 struct IntegrationCache::Impl {
@@ -305,7 +312,7 @@ Status factorize(Entry& e, cholmod_common& c, FactorConfig::Kind kind) {
 
   const auto n = static_cast<std::size_t>(e.n);
   cholmod_sparse* A = cholmod_allocate_sparse(n, n, nnz, /*sorted=*/1, /*packed=*/1, /*stype=*/1, CHOLMOD_REAL, &c);
-  if (!A) return Error{ErrorCode::kNumerical, "cholmod", "allocate normal matrix: " + cholmod_status_text(c.status)};
+  if (!A) return cholmod_error(c.status, "allocate normal matrix");
   auto* Ap = static_cast<int*>(A->p);
   auto* Ai = static_cast<int*>(A->i);
   auto* Ax = static_cast<double*>(A->x);
@@ -356,12 +363,12 @@ Status factorize(Entry& e, cholmod_common& c, FactorConfig::Kind kind) {
   cholmod_free_sparse(&A, &c);
   if (!L || status != CHOLMOD_OK) {
     if (L) cholmod_free_factor(&L, &c);
-    return Error{ErrorCode::kNumerical, "cholmod", "factorize normal matrix: " + cholmod_status_text(status)};
+    return cholmod_error(status, "factorize normal matrix");
   }
   e.L = L;
   e.lnz = static_cast<std::size_t>(c.lnz);
   e.B = cholmod_zeros(n, 1, CHOLMOD_REAL, &c);
-  if (!e.B) return Error{ErrorCode::kNumerical, "cholmod", "allocate right-hand side: " + cholmod_status_text(c.status)};
+  if (!e.B) return cholmod_error(c.status, "allocate right-hand side");
   return Status::Ok();
 }
 
@@ -655,7 +662,7 @@ Expected<Map> integrate_impl(const Map& sx, const Map& sy, const IntegrationOpti
       }
     }
     if (!cholmod_solve2(CHOLMOD_A, e->L, e->B, nullptr, &e->X, nullptr, &e->Y, &e->E, &cache.common))
-      return Error{ErrorCode::kNumerical, "cholmod", "solve: " + cholmod_status_text(cache.common.status)};
+      return cholmod_error(cache.common.status, "solve");
     const auto* x = static_cast<const double*>(e->X->x);
     for (std::size_t p = 0; p < g.size(); ++p)
       if (e->col[p] >= 0) zraw[p] = x[e->col[p]];
