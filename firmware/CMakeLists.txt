@@ -10,12 +10,12 @@ add_subdirectory(sim)
 add_subdirectory(hal)
 add_subdirectory(tools)
 find_package(spdlog REQUIRED)  # the controller logs every failed measurement; the API its requests
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(LIBSYSTEMD REQUIRED IMPORTED_TARGET GLOBAL libsystemd)  # sd_notify (pmdd), the journal (the log)
 add_subdirectory(controller)
 add_subdirectory(api)
 
 # pmdd: main builds the object graph from the config (docs/config.md).
-find_package(PkgConfig REQUIRED)
-pkg_check_modules(LIBSYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
 add_executable(pmdd pmdd.cpp)
 target_link_libraries(pmdd PRIVATE pmd_version pmd_controller pmd_api CLI11::CLI11 spdlog::spdlog PkgConfig::LIBSYSTEMD)
 pmd_warnings(pmdd)

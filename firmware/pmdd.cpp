@@ -17,7 +17,7 @@
 
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
-#include <spdlog/spdlog.h>
+#include "controller/daemon_log.hpp"
 
 #include "api/server.hpp"
 #include "base/version.hpp"
@@ -75,6 +75,13 @@ int main(int argc, char** argv) {
     }
     doc = pmd::controller::strip_comments(*d);
   }
+  // The log first, so that everything after it goes where it says.
+  auto log = pmd::controller::log_config_from_json(pmd::jf::optional_member(doc, "log"), config_file.empty() ? "log" : pmd::jf::join(config_file, "log"));
+  if (!log.ok()) {
+    std::fprintf(stderr, "pmdd: %s\n", log.error().message().c_str());
+    return 2;
+  }
+  pmd::controller::configure_logging(*log);
   auto config = pmd::controller::controller_config_from_json(pmd::controller::controller_part(doc), config_file.empty() ? "config" : config_file);
   if (!config.ok()) {
     std::fprintf(stderr, "pmdd: %s\n", config.error().message().c_str());
@@ -87,7 +94,7 @@ int main(int argc, char** argv) {
   }
   auto controller = pmd::controller::Controller::create(*config);
   if (!controller.ok()) {
-    spdlog::error("{}", controller.error().message());
+    pmd::controller::log_of(pmd::controller::LogComponent::kDaemon)->error("{}", controller.error().message());
     return 1;
   }
   // The PLC's Modbus TCP server: on by default (127.0.0.1:1502), off with "plc": false.
@@ -101,11 +108,11 @@ int main(int argc, char** argv) {
     }
     auto server = pmd::controller::PlcServer::start(**controller, *pc);
     if (!server.ok()) {
-      spdlog::error("{}", server.error().message());
+      pmd::controller::log_of(pmd::controller::LogComponent::kDaemon)->error("{}", server.error().message());
       return 1;
     }
     plc = std::move(*server);
-    spdlog::info("PLC Modbus TCP server on {}:{}", pc->address, plc->port());
+    pmd::controller::log_of(pmd::controller::LogComponent::kDaemon)->info("PLC Modbus TCP server on {}:{}", pc->address, plc->port());
   }
   // The gRPC API (protocol/SPEC.md): <state-dir>/pmdd.sock and
   // 127.0.0.1:50051 by default (TLS beyond loopback), off with "api": false.
@@ -121,15 +128,15 @@ int main(int argc, char** argv) {
     if (!config_file.empty()) ac->config_file = std::filesystem::absolute(config_file);
     auto server = pmd::api::ApiServer::start(**controller, *ac);
     if (!server.ok()) {
-      spdlog::error("{}", server.error().message());
+      pmd::controller::log_of(pmd::controller::LogComponent::kDaemon)->error("{}", server.error().message());
       return 1;
     }
     api = std::move(*server);
-    if (!api->unix_socket().empty()) spdlog::info("API on unix:{}", api->unix_socket().string());
+    if (!api->unix_socket().empty()) pmd::controller::log_of(pmd::controller::LogComponent::kDaemon)->info("API on unix:{}", api->unix_socket().string());
     if (!ac->tcp.empty())
-      spdlog::info("API on {} (port {}{})", ac->tcp, api->tcp_port(), ac->tls.enabled ? ", TLS" : "");
+      pmd::controller::log_of(pmd::controller::LogComponent::kDaemon)->info("API on {} (port {}{})", ac->tcp, api->tcp_port(), ac->tls.enabled ? ", TLS" : "");
   }
-  spdlog::info("pmdd ready: state in {}", config->state_dir.string());
+  pmd::controller::log_of(pmd::controller::LogComponent::kDaemon)->info("pmdd ready: state in {}", config->state_dir.string());
   sd_notify(0, "READY=1");
 
   // The watchdog is fed while the controller's state can be read, i.e.
@@ -155,7 +162,7 @@ int main(int argc, char** argv) {
   }
   int sig = 0;
   while (sigwait(&stop, &sig) == 0 && sig == SIGUSR2) (*controller)->wedge_for_test();
-  spdlog::info("pmdd: {} received, stopping", sig == SIGTERM ? "SIGTERM" : "SIGINT");
+  pmd::controller::log_of(pmd::controller::LogComponent::kDaemon)->info("pmdd: {} received, stopping", sig == SIGTERM ? "SIGTERM" : "SIGINT");
   sd_notify(0, "STOPPING=1");
   {
     std::lock_guard lock(watchdog_mu);

@@ -13,7 +13,7 @@
 
 #include <google/protobuf/descriptor.h>
 #include <nlohmann/json.hpp>
-#include <spdlog/spdlog.h>
+#include "controller/daemon_log.hpp"
 
 #include "pmd/protocol/errors.hpp"
 
@@ -89,7 +89,7 @@ Expected<Tokens> load_or_create_tokens(const fs::path& path) {
   if (::lstat(path.c_str(), &st) != 0) {
     if (errno != ENOENT) return Error{ErrorCode::kIo, path.string(), std::strerror(errno)};
     PMD_TRY(create_tokens(path));
-    spdlog::info("API tokens written to {} (0600)", path.string());
+    controller::log_of(controller::LogComponent::kApi)->info("API tokens written to {} (0600)", path.string());
     if (::lstat(path.c_str(), &st) != 0) return Error{ErrorCode::kIo, path.string(), std::strerror(errno)};
   }
   if (!S_ISREG(st.st_mode)) return file_error(path, "the tokens file must be a regular file (not a link or a directory)");
@@ -187,7 +187,7 @@ grpc::Status Access::check(grpc::ServerContext& context, const google::protobuf:
   }
   auto refuse = [&](grpc::StatusCode code, const std::string& reason) {
     const auto delay = failure_delay();
-    spdlog::warn("API: {} refused for {}: {}{}", method.full_name(), caller->client, reason,
+    controller::log_of(controller::LogComponent::kApi)->warn("API: {} refused for {}: {}{}", method.full_name(), caller->client, reason,
                  delay.count() > 0 ? " (answered after " + std::to_string(delay.count()) + " ms)" : std::string());
     if (delay.count() > 0) std::this_thread::sleep_for(delay);
     return refusal(code, reason);

@@ -10,7 +10,7 @@
 #include <grpcpp/server.h>
 #include <grpcpp/server_builder.h>
 #include <google/protobuf/descriptor.h>
-#include <spdlog/spdlog.h>
+#include "controller/daemon_log.hpp"
 
 #include "api/services.hpp"
 #include "controller/plc_server.hpp"
@@ -73,9 +73,9 @@ Expected<std::shared_ptr<grpc::ServerCredentials>> tcp_credentials(const ApiConf
   if (!config.tls.enabled) return grpc::InsecureServerCredentials();
   PMD_TRY_ASSIGN(TlsIdentity id, load_or_create_tls_identity(config.tls, config.tool_id));
   if (id.created)
-    spdlog::info("API TLS: made a self-signed certificate {} and its key {} (0600)", config.tls.cert_file.string(),
+    controller::log_of(controller::LogComponent::kApi)->info("API TLS: made a self-signed certificate {} and its key {} (0600)", config.tls.cert_file.string(),
                  config.tls.key_file.string());
-  spdlog::info("API TLS certificate {}: SHA256 {}", config.tls.cert_file.string(), id.fingerprint);
+  controller::log_of(controller::LogComponent::kApi)->info("API TLS certificate {}: SHA256 {}", config.tls.cert_file.string(), id.fingerprint);
   grpc::SslServerCredentialsOptions tls;
   tls.pem_key_cert_pairs.push_back({id.key_pem, id.cert_pem});
   *fingerprint = id.fingerprint;
@@ -123,6 +123,7 @@ Status check_config_document(const nlohmann::json& file, const std::string& path
   PMD_TRY_ASSIGN(const controller::ControllerConfig cc, controller::controller_config_from_json(controller::controller_part(doc), path));
   if (!cc.hardware.is_null()) PMD_TRY(hal::check_hardware_config(cc.hardware, jf::join(path, "hardware")));
   const fs::path dir = cc.state_dir.empty() ? state_dir : cc.state_dir;
+  PMD_TRY(controller::log_config_from_json(jf::optional_member(doc, "log"), jf::join(path, "log")));
   for (const char* part : {"plc", "api"}) {
     const nlohmann::json* v = jf::optional_member(doc, part);
     if (v == nullptr || (v->is_boolean() && !v->get<bool>())) continue;
@@ -153,7 +154,7 @@ grpc::Status not_yet(Shared& s, grpc::ServerContext* ctx, const char* service, c
 void Shared::audit_change(const Caller& caller, const char* method, const std::string& target, const std::string& outcome) {
   const char* role = role_name(caller.role);
   if (Status s = audit.record(role != nullptr ? role : "public", caller.client, method, target, outcome); !s.ok())
-    spdlog::error("audit log: {} (the change was: {} {} {})", s.error().message(), method, target, outcome);
+    controller::log_of(controller::LogComponent::kApi)->error("audit log: {} (the change was: {} {} {})", s.error().message(), method, target, outcome);
 }
 
 struct ApiServer::Impl {

@@ -7,7 +7,7 @@
 #include <cstring>
 #include <limits>
 
-#include <spdlog/spdlog.h>
+#include "controller/daemon_log.hpp"
 
 #include "api/convert.hpp"
 #include "api/services.hpp"
@@ -110,9 +110,9 @@ class MeasurementsService final : public v1::Measurements::Service {
     bool repeated = false;
     if (auto st = once("Start", req->request_id(), params, [&] { return s_.controller.start(r); }, &id, &repeated); !st.ok()) return st;
     if (repeated)
-      spdlog::info("API: Start request {} again from {}: measurement {}", req->request_id(), caller.client, id);
+      controller::log_of(controller::LogComponent::kApi)->info("API: Start request {} again from {}: measurement {}", req->request_id(), caller.client, id);
     else
-      spdlog::info("API: measurement {} of {} started by {} ({})", id, r.wafer_id, role_name(caller.role), caller.client);
+      controller::log_of(controller::LogComponent::kApi)->info("API: measurement {} of {} started by {} ({})", id, r.wafer_id, role_name(caller.role), caller.client);
     return record(id, out->mutable_measurement());
   }
 
@@ -193,7 +193,7 @@ class MeasurementsService final : public v1::Measurements::Service {
                          t.state == controller::State::kProcessing;
     if (id == 0) id = running ? t.current_id : 0;
     if (Status st = s_.controller.abort(); !st.ok()) return status(st.error());
-    spdlog::info("API: abort by {} ({}): measurement {}", role_name(caller.role), caller.client, id);
+    controller::log_of(controller::LogComponent::kApi)->info("API: abort by {} ({}): measurement {}", role_name(caller.role), caller.client, id);
     out->set_was_running(running);
     out->set_id(id);
     return grpc::Status::OK;
@@ -333,7 +333,7 @@ class MeasurementsService final : public v1::Measurements::Service {
     if (auto st = once("Reprocess", req->request_id(), params, [&] { return s_.controller.reprocess(r); }, &id, &repeated); !st.ok())
       return st;
     if (!repeated)
-      spdlog::info("API: measurement {} reprocesses {} with {} ({} by {})", id, r.id, r.recipe.empty() ? "its recipe" : r.recipe,
+      controller::log_of(controller::LogComponent::kApi)->info("API: measurement {} reprocesses {} with {} ({} by {})", id, r.id, r.recipe.empty() ? "its recipe" : r.recipe,
                    role_name(caller.role), caller.client);
     return record(id, out->mutable_measurement());
   }

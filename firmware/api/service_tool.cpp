@@ -7,7 +7,7 @@
 
 #include <grpc/grpc_security_constants.h>
 #include <google/protobuf/descriptor.h>
-#include <spdlog/spdlog.h>
+#include "controller/daemon_log.hpp"
 
 #include "api/convert.hpp"
 #include "api/services.hpp"
@@ -219,7 +219,7 @@ class CalibrationService final : public v1::Calibration::Service {
     s_.audit_change(caller, "Calibration.Upload", o.calibration.id,
                     std::string(o.created ? "stored" : "already stored") + (header.activate() ? (o.ok() ? ", activated" : ", not activated: " + o.error->message()) : ""));
     if (!o.ok()) return status(*o.error);  // stored, but the activation was refused
-    spdlog::info("API: calibration {} {} by {} ({})", o.calibration.id, o.created ? "uploaded" : "uploaded again", role_name(caller.role), caller.client);
+    controller::log_of(controller::LogComponent::kApi)->info("API: calibration {} {} by {} ({})", o.calibration.id, o.created ? "uploaded" : "uploaded again", role_name(caller.role), caller.client);
     to_proto(o.calibration, s_.controller.calibration_id() == o.calibration.id, out->mutable_calibration());
     out->set_created(o.created);
     return grpc::Status::OK;
@@ -232,7 +232,7 @@ class CalibrationService final : public v1::Calibration::Service {
     const controller::CalibrationOutcome o = s_.controller.activate_calibration(req->id());
     s_.audit_change(caller, "Calibration.Activate", req->id(), o.ok() ? "activated" : "refused: " + o.error->message());
     if (!o.ok()) return status(*o.error);
-    spdlog::info("API: calibration {} activated by {} ({})", req->id(), role_name(caller.role), caller.client);
+    controller::log_of(controller::LogComponent::kApi)->info("API: calibration {} activated by {} ({})", req->id(), role_name(caller.role), caller.client);
     to_proto(o.calibration, true, out->mutable_calibration());
     return grpc::Status::OK;
   }
@@ -256,7 +256,7 @@ class CalibrationService final : public v1::Calibration::Service {
     const controller::StartOutcome started = s_.controller.verify(r);
     if (!started.ok()) return status(*started.error);
     const std::int64_t id = started.id;
-    spdlog::info("API: verification {} of calibration {} started by {} ({})", id,
+    controller::log_of(controller::LogComponent::kApi)->info("API: verification {} of calibration {} started by {} ({})", id,
                  r.calibration_id.empty() ? s_.controller.calibration_id() : r.calibration_id, role_name(caller.role), caller.client);
     for (;;) {
       if (ctx->IsCancelled()) {
@@ -272,7 +272,7 @@ class CalibrationService final : public v1::Calibration::Service {
       return status(controller::FaultError{static_cast<controller::Fault>(rec->error_code),
                                            Error{ErrorCode::kInternal, "measurement " + std::to_string(id), rec->error_message}});
     if (Status st = verification_from_result(s_.controller.store(), *rec, out); !st) return status(st.error());
-    spdlog::info("API: verification {}: {}", id, out->passed() ? "passed" : "not passed");
+    controller::log_of(controller::LogComponent::kApi)->info("API: verification {}: {}", id, out->passed() ? "passed" : "not passed");
     return grpc::Status::OK;
   }
 
@@ -371,7 +371,7 @@ class ConfigService final : public v1::Config::Service {
     s_.stored_config = *doc;
     out->set_revision(revision(s_.stored_config));
     s_.audit_change(caller, "Config.Set", s_.config.config_file.string(), "written, revision " + out->revision() + "; at the next start");
-    spdlog::info("API: config {} written by {} ({}); in effect when pmdd starts again", s_.config.config_file.string(),
+    controller::log_of(controller::LogComponent::kApi)->info("API: config {} written by {} ({}); in effect when pmdd starts again", s_.config.config_file.string(),
                  role_name(caller.role), caller.client);
     return grpc::Status::OK;
   }

@@ -1,6 +1,6 @@
 #include "controller/controller.hpp"
 
-#include <spdlog/spdlog.h>
+#include "controller/daemon_log.hpp"
 
 #include <system_error>
 
@@ -198,9 +198,10 @@ void Controller::fail(Job& job, FaultError e) {
   // Every failure in the log, with its code: the record says it too, but
   // the log is where an engineer looks first (and a PLC reads only the code).
   if (aborted)
-    spdlog::info("measurement {} of {} aborted ({} {}): {}", job.id, job.request.wafer_id, code(e.fault), info(e.fault).name, e.message());
+    log_of(LogComponent::kController)->info("measurement {} of {} aborted ({} {}): {}", job.id, job.request.wafer_id, code(e.fault), info(e.fault).name, e.message());
   else
-    spdlog::warn("measurement {} of {} failed ({} {}): {}", job.id, job.request.wafer_id, code(e.fault), info(e.fault).name, e.message());
+    log_fault(LogComponent::kController, code(e.fault), job.id,
+              fmt::format("measurement {} of {} failed: {}", job.id, job.request.wafer_id, e.message()));
   // A reprocessing touched no hardware and no PLC waits for it: its failure
   // is its measurement's alone. The tool goes back to ready if that was all
   // it did, and keeps its own last fault.

@@ -5,7 +5,7 @@
 #include <chrono>
 #include <thread>
 
-#include <spdlog/spdlog.h>
+#include "controller/daemon_log.hpp"
 
 #include "controller/controller.hpp"
 #include "controller/tool_state.hpp"
@@ -13,7 +13,7 @@
 namespace pmd::controller {
 
 void Controller::wedge_for_test() {
-  spdlog::warn("test hook: the controller's lock is taken and never released (PMDD_TEST_HOOKS=wedge)");
+  log_of(LogComponent::kController)->warn("test hook: the controller's lock is taken and never released (PMDD_TEST_HOOKS=wedge)");
   std::thread([this] {
     mu_.lock();
     for (;;) std::this_thread::sleep_for(std::chrono::hours(1));
@@ -32,7 +32,7 @@ void Controller::set_state(State s, std::int64_t id) {
 void Controller::transition_locked(State to) {
   if (!allowed(status_.state, to)) {
     ++unexpected_transitions_;
-    spdlog::error("state {} -> {} is not in the state table (controller/tool_state.cpp)", to_string(status_.state), to_string(to));
+    log_of(LogComponent::kController)->error("state {} -> {} is not in the state table (controller/tool_state.cpp)", to_string(status_.state), to_string(to));
   }
   status_.state = to;
 }
@@ -72,7 +72,7 @@ ToolStatus Controller::status() const {
     s.calibration_valid = false;
     s.calibration_problem = e->message();
     if (!stale_reported_.exchange(true)) {
-      spdlog::warn("{}", s.calibration_problem);
+      log_of(LogComponent::kController)->warn("{}", s.calibration_problem);
       bus_.publish(warning_event(0, s.calibration_problem, Fault::kCalibrationInvalid));
     }
   }

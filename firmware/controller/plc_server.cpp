@@ -13,7 +13,7 @@
 #include <cstring>
 
 #include <nlohmann/json.hpp>
-#include <spdlog/spdlog.h>
+#include "controller/daemon_log.hpp"
 
 #include "dataset/files.hpp"  // errno_text
 #include "hal/config.hpp"
@@ -185,7 +185,7 @@ void PlcServer::accept_loop() {
       full = static_cast<int>(open_.size()) >= cfg_.max_connections;
     }
     if (!allowed || (full && !make_room())) {
-      if (!allowed) spdlog::warn("PLC: connection from {} refused: not on the allowlist", ip);
+      if (!allowed) log_of(LogComponent::kPlc)->warn("PLC: connection from {} refused: not on the allowlist", ip);
       ::close(fd);  // refused before a byte is read
       continue;
     }
@@ -211,7 +211,7 @@ bool PlcServer::make_room() {
   if (!oldest) return false;
   oldest->reaped = true;
   ::shutdown(oldest->fd, SHUT_RDWR);  // its thread sees the end and closes it
-  spdlog::info("PLC: every connection slot ({}) taken: closed the one idle longest, from {}", cfg_.max_connections, oldest->peer);
+  log_of(LogComponent::kPlc)->info("PLC: every connection slot ({}) taken: closed the one idle longest, from {}", cfg_.max_connections, oldest->peer);
   return true;
 }
 

@@ -26,3 +26,10 @@ add_test(NAME pmdd_check_config
 add_test(NAME pmdd_faults
          COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/check_pmdd_faults.py $<TARGET_FILE:pmdctl> $<TARGET_FILE:pmdd>)
 set_tests_properties(pmdd_faults PROPERTIES TIMEOUT 600 ENVIRONMENT "PYTHONDONTWRITEBYTECODE=1")
+
+# pmdd's log: native journal entries with the fault's number when systemd
+# connects its stderr to the journal (this test plays journald), stderr with
+# the config's levels otherwise, bad log sections refused by field.
+add_test(NAME pmdd_journal
+         COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/check_pmdd_journal.py $<TARGET_FILE:pmdctl> $<TARGET_FILE:pmdd>)
+set_tests_properties(pmdd_journal PROPERTIES TIMEOUT 300 ENVIRONMENT "PYTHONDONTWRITEBYTECODE=1")

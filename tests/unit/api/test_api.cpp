@@ -28,6 +28,8 @@
 #include <spdlog/sinks/ostream_sink.h>
 #include <spdlog/spdlog.h>
 
+#include "controller/daemon_log.hpp"
+
 #include "api/server.hpp"
 #include "dataset/images.hpp"
 #include "json/json_fields.hpp"
@@ -241,9 +243,7 @@ TEST_F(ApiOnSimTool, EachRoleMayCallWhatItsLeastRoleAllowsAndNoMore) {
 TEST_F(ApiOnSimTool, RefusalsAreLoggedAndChangesAudited) {
   std::ostringstream log;
   auto sink = std::make_shared<spdlog::sinks::ostream_sink_mt>(log);
-  auto logger = std::make_shared<spdlog::logger>("test", sink);
-  auto previous = spdlog::default_logger();
-  spdlog::set_default_logger(logger);
+  controller::configure_logging(controller::LogConfig{}, sink);
 
   auto recipes = v1::Recipes::NewStub(channel_);
   v1::GetRecipeRequest get;
@@ -270,7 +270,7 @@ TEST_F(ApiOnSimTool, RefusalsAreLoggedAndChangesAudited) {
   v1::ActivateCalibrationResponse act;
   EXPECT_EQ(cal->Activate(as(v1::ROLE_OPERATOR).get(), v1::ActivateCalibrationRequest(), &act).error_code(),
             grpc::StatusCode::PERMISSION_DENIED);
-  spdlog::set_default_logger(previous);
+  controller::configure_logging(controller::LogConfig{});
 
   // Every refused call in the log, by method and client.
   const std::string text = log.str();
