@@ -20,6 +20,23 @@ using Clock = std::chrono::steady_clock;
 using namespace std::chrono_literals;
 namespace fs = std::filesystem;
 
+// The fault of the exception being handled, which escaped a job's `step`:
+// memory that ran out (604: a buffer, or a thread that could not start,
+// EAGAIN, for want of a stack) or a bug (605). Called inside a catch.
+FaultError escaped(const char* step) {
+  try {
+    throw;
+  } catch (const std::bad_alloc&) {
+    return fault(Fault::kOutOfMemory, Error{ErrorCode::kInternal, step, "out of memory"});
+  } catch (const std::system_error& ex) {
+    if (ex.code() == std::errc::resource_unavailable_try_again)
+      return fault(Fault::kOutOfMemory, Error{ErrorCode::kInternal, step, std::string("out of memory (") + ex.what() + ")"});
+    return fault(Fault::kInternal, Error{ErrorCode::kInternal, step, ex.what()});
+  } catch (const std::exception& ex) {
+    return fault(Fault::kInternal, Error{ErrorCode::kInternal, step, ex.what()});
+  }
+}
+
 }  // namespace
 
 Controller::Controller(ControllerConfig config) : config_(std::move(config)) {}
@@ -240,7 +257,12 @@ void Controller::sequencer_loop() {
       job = std::move(capture_queue_.front());
       capture_queue_.pop_front();
     }
-    run_capture(*job);
+    try {
+      run_capture(*job);
+    } catch (const std::exception&) {  // a thread or a buffer that could not be had: the job's fault, not pmdd's end
+      fail_capture(*job, escaped("capture"));
+      continue;
+    }
     if (job->capture.shown.empty()) continue;  // failed: fail() said why
     {
       // Hand over; the queue holds one job, so capture waits for a worker
@@ -314,14 +336,8 @@ void Controller::worker_loop() {
     job->cache = &cache;
     try {
       run_processing(*job);
-    } catch (const std::bad_alloc&) {
-      fail(*job, fault(Fault::kOutOfMemory, Error{ErrorCode::kInternal, "processing", "out of memory"}));
-    } catch (const std::system_error& ex) {
-      // A thread that could not start (EAGAIN): no memory for its stack.
-      const bool oom = ex.code() == std::errc::resource_unavailable_try_again;
-      fail(*job, fault(oom ? Fault::kOutOfMemory : Fault::kInternal, Error{ErrorCode::kInternal, "processing", ex.what()}));
-    } catch (const std::exception& ex) {
-      fail(*job, fault(Fault::kInternal, Error{ErrorCode::kInternal, "processing", ex.what()}));
+    } catch (const std::exception&) {
+      fail(*job, escaped("processing"));
     }
     {
       std::lock_guard lock(mu_);

@@ -53,7 +53,7 @@ constexpr std::array<FaultInfo, 40> kTable{{
     {Fault::kAbortedByOperator, "aborted", "the measurement was aborted on request; the hardware was left safe", "start again when ready"},
     {Fault::kAbortedByShutdown, "aborted_by_shutdown", "pmdd stopped (SIGTERM) during the measurement; the hardware was left safe", "start again"},
     {Fault::kHandshakeTimeout, "handshake_timeout", "the PLC did not clear START within the configured time after DONE", "clear START after reading the results"},
-    {Fault::kOutOfMemory, "out_of_memory", "the machine ran out of memory during the measurement", "lower the grid resolution or the camera ROI"},
+    {Fault::kOutOfMemory, "out_of_memory", "the machine ran out of memory during the measurement, in whichever step (the capture's buffers, the decode, the factorization, a thread that could not start); pmdd goes on serving", "lower the grid resolution or the camera ROI"},
     {Fault::kInternal, "internal", "an error that should not happen", "report it with the log"},
     {Fault::kInterrupted, "interrupted", "pmdd stopped unexpectedly (killed, power loss) during the measurement; found at the next start, nothing of it was kept",
      "measure the wafer again"},

@@ -7,6 +7,8 @@
 #include <sys/resource.h>
 #include <unistd.h>
 
+#include <exception>
+
 namespace pmd::hal {
 
 void make_bulk_thread(BulkPriority priority) {
@@ -15,11 +17,21 @@ void make_bulk_thread(BulkPriority priority) {
   none.sched_priority = 0;
   // The idle class only where the starvation guard can take a thread out
   // of it again; otherwise the normal class at the nice value, as "nice".
-  if (priority.scheduling != BulkScheduling::kIdle || !can_leave_idle_class(priority.nice)) {
+  // Both start a thread, which can fail when memory runs out: then the
+  // normal class too, never an exception from here.
+  bool guarded = false;
+  if (priority.scheduling == BulkScheduling::kIdle) {
+    try {
+      guarded = can_leave_idle_class(priority.nice);
+      if (guarded) (void)process_starvation_guard();
+    } catch (const std::exception&) {
+      guarded = false;
+    }
+  }
+  if (!guarded) {
     (void)::pthread_setschedparam(::pthread_self(), SCHED_OTHER, &none);
     return;
   }
-  (void)process_starvation_guard();
   // The fair scheduler preempts a SCHED_IDLE thread as soon as a normal
   // one wakes on its core. A nice value only shrinks a thread's share: a
   // status call's thread that wakes behind one at nice 5 or 19 can wait

@@ -25,7 +25,7 @@ add_test(NAME pmdd_check_config
 # nothing stored lost, the daemon serving on (check_pmdd_faults.py).
 add_test(NAME pmdd_faults
          COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/check_pmdd_faults.py $<TARGET_FILE:pmdctl> $<TARGET_FILE:pmdd>)
-set_tests_properties(pmdd_faults PROPERTIES TIMEOUT 600 ENVIRONMENT "PYTHONDONTWRITEBYTECODE=1")
+set_tests_properties(pmdd_faults PROPERTIES TIMEOUT 1500 ENVIRONMENT "PYTHONDONTWRITEBYTECODE=1")
 
 # pmdd's log: native journal entries with the fault's number when systemd
 # connects its stderr to the journal (this test plays journald), stderr with

@@ -62,9 +62,28 @@ class Daemon:
         """A path in the daemon's view of the file system."""
         return os.path.join("/proc/%d/root" % self.proc.pid, self.state.lstrip("/"), *parts)
 
-    def ctl(self, *args):
+    def ctl(self, *args, timeout=240):
         tokens = self.inside("tokens")
-        return subprocess.run([PMDCTL, *args, "--socket", self.sock, "--token-file", tokens], capture_output=True, text=True, timeout=600)
+        try:
+            return subprocess.run([PMDCTL, *args, "--socket", self.sock, "--token-file", tokens], capture_output=True, text=True, timeout=timeout)
+        except subprocess.TimeoutExpired:
+            # A measurement that never ends is a failure to show, not a test
+            # that hangs until CTest kills it: what pmdd's threads were doing.
+            alive = self.proc.poll() is None
+            threads = []
+            if alive:
+                for tid in os.listdir("/proc/%d/task" % self.proc.pid):
+                    try:
+                        with open("/proc/%d/task/%s/stat" % (self.proc.pid, tid)) as f:
+                            stat = f.read()
+                        with open("/proc/%d/task/%s/wchan" % (self.proc.pid, tid)) as f:
+                            wchan = f.read()
+                        threads.append("%s %s %s" % (tid, stat[stat.rfind(")") + 2], wchan))
+                    except OSError:
+                        pass
+            raise RuntimeError("pmdctl %s did not end within %d s; pmdd %s; threads: %s; log: %s" %
+                               (" ".join(args), timeout, "alive" if alive else "gone (%s)" % self.proc.returncode,
+                                ", ".join(threads), open(self.log.name).read()[-3000:]))
 
     def measure(self, kind):
         p = self.ctl("measure", "--wafer-id", "sim-300-200", "--kind", kind, "--wait", "--json")
