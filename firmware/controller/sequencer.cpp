@@ -12,6 +12,7 @@ using Clock = std::chrono::steady_clock;
 using namespace std::chrono_literals;
 
 Fault fault_of_frame_error(const Error& e) {
+  if (is_out_of_memory(e)) return Fault::kOutOfMemory;
   switch (e.code) {
     case ErrorCode::kTimeout: return Fault::kFrameTimeout;
     case ErrorCode::kDeviceLost: return Fault::kCameraLost;
@@ -73,7 +74,7 @@ std::optional<FaultError> take_frame(hal::Devices& d, const CapturePlan& plan, s
     if (!f.ok()) {
       last_error = f.error();
       last_fault = fault_of_frame_error(f.error());
-      if (last_fault == Fault::kCameraLost) return fault(last_fault, last_error);
+      if (last_fault == Fault::kCameraLost || last_fault == Fault::kOutOfMemory) return fault(last_fault, last_error);
       if (last_fault == Fault::kFrameTimeout) {
         // The late frame may still come, after the next pulse: it would be
         // taken for that pulse's, and every later frame for its

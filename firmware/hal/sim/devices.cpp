@@ -5,6 +5,7 @@
 #include <condition_variable>
 #include <deque>
 #include <mutex>
+#include <optional>
 #include <thread>
 
 #include <nlohmann/json.hpp>
@@ -220,6 +221,11 @@ class SimCamera final : public Camera {
     const auto deadline = Clock::now() + timeout;
     while (ready_.empty()) {
       if (!world_->camera_plugged()) return lost();
+      if (failed_) {
+        Error e = *failed_;
+        failed_.reset();
+        return e;
+      }
       if (cv_.wait_until(lock, std::min(deadline, Clock::now() + std::chrono::milliseconds(20))) == std::cv_status::timeout &&
           Clock::now() >= deadline && ready_.empty())
         return Error{ErrorCode::kTimeout, "camera sim", "no frame within " + std::to_string(timeout.count()) + " ms"};
@@ -315,6 +321,10 @@ class SimCamera final : public Camera {
       give_back();
       std::lock_guard lock(mu_);
       ++stats_.incomplete;
+      // Memory that ran out is said so at the next frame, not left to
+      // look like a camera that stopped sending (a timeout, 202).
+      if (is_out_of_memory(image.error())) failed_ = image.error();
+      cv_.notify_all();
       return;
     }
     const Roi roi = *settings_.roi;
@@ -367,6 +377,7 @@ class SimCamera final : public Camera {
   std::uint64_t starts_ = 0;                              // acquisitions started
   std::uint64_t replay_start_ = 0, replay_first_ = 0;   // this acquisition's number and first frame index
   std::deque<Frame> ready_;
+  std::optional<Error> failed_;  // a frame that could not be rendered for want of memory
   CameraStats stats_;
 };
 
