@@ -22,20 +22,17 @@ import json
 import os
 import resource
 import shutil
-import signal
 import subprocess
 import sys
 import tempfile
 import time
 
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "common"))
+from daemon_checks import Checks, stop_pmdd  # noqa: E402
+
 PMDCTL, PMDD = sys.argv[1], sys.argv[2]
-failures = []
-
-
-def check(cond, what):
-    print(("ok:   " if cond else "FAIL: ") + what, flush=True)
-    if not cond:
-        failures.append(what)
+CHECKS = Checks()
+check = CHECKS.check
 
 
 class Daemon:
@@ -93,12 +90,7 @@ class Daemon:
             raise RuntimeError("measure %s: %d %s %s" % (kind, p.returncode, p.stdout[-500:], p.stderr[-500:]))
 
     def stop(self):
-        self.proc.send_signal(signal.SIGTERM)
-        try:
-            rc = self.proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            rc = None
+        rc = stop_pmdd(self.proc)
         check(rc == 0, "pmdd ended on SIGTERM with 0 (%s)" % rc)
         self.log.close()
         shutil.rmtree(self.work, ignore_errors=True)
@@ -173,6 +165,4 @@ if os.geteuid() != 0:
     sys.exit(1)
 disk_full()
 out_of_memory()
-if failures:
-    print("\n%d failed" % len(failures))
-    sys.exit(1)
+CHECKS.finish()

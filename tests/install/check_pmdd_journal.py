@@ -20,21 +20,18 @@
 """
 import json
 import os
-import signal
 import socket
 import subprocess
 import sys
 import tempfile
 import time
 
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "common"))
+from daemon_checks import Checks, stop_pmdd  # noqa: E402
+
 PMDCTL, PMDD = sys.argv[1], sys.argv[2]
-failures = []
-
-
-def check(cond, what):
-    print(("ok:   " if cond else "FAIL: ") + what, flush=True)
-    if not cond:
-        failures.append(what)
+CHECKS = Checks()
+check = CHECKS.check
 
 
 def parse_entry(data):
@@ -82,11 +79,7 @@ def door_open_config(extra=None):
 
 
 def stop(proc, err):
-    proc.send_signal(signal.SIGTERM)
-    try:
-        proc.wait(timeout=30)
-    except subprocess.TimeoutExpired:
-        proc.kill()
+    stop_pmdd(proc)
     err.close()
 
 
@@ -165,6 +158,4 @@ if os.geteuid() != 0:
 journal()
 stderr_levels()
 bad_configs()
-if failures:
-    print("\n%d failed" % len(failures))
-    sys.exit(1)
+CHECKS.finish()

@@ -21,23 +21,20 @@ the replayed post's stress is not the kept one's.
 """
 import json
 import os
-import signal
 import subprocess
 import sys
 import tempfile
 import time
 
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "../..", "common"))
+from daemon_checks import Checks, stop_pmdd  # noqa: E402
+
 PMDCTL, PMDD = sys.argv[1], sys.argv[2]
 REPORT = sys.argv[3] if len(sys.argv) > 3 else None
 WAFER = "sim-300-200"
 BUDGET_MB = {"sim": 400.0, "replay": 300.0}
-failures = []
-
-
-def check(cond, what):
-    if not cond:
-        failures.append(what)
-        print("FAIL:", what, flush=True)
+CHECKS = Checks()
+check = CHECKS.check
 
 
 def status_kb(pid, field):
@@ -105,11 +102,7 @@ def run(name, hardware=None, keep_frames=None):
         out["results"] = os.path.join(state, "results")
         return out
     finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_pmdd(proc)
         log.close()
 
 
@@ -142,8 +135,7 @@ def main():
     if REPORT:
         with open(REPORT, "w") as f:
             json.dump(report, f, indent=2)
-    if failures:
-        sys.exit(1)
+    CHECKS.finish()
 
 
 if __name__ == "__main__":
