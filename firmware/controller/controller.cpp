@@ -1,10 +1,9 @@
 #include "controller/controller.hpp"
 
-#include "controller/daemon_log.hpp"
-
 #include <system_error>
 
 #include "controller/admission.hpp"
+#include "controller/daemon_log.hpp"
 #include "controller/job.hpp"
 #include "controller/process_job.hpp"
 #include "controller/sequencer.hpp"
