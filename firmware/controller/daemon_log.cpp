@@ -68,7 +68,6 @@ class JournalSink final : public spdlog::sinks::base_sink<std::mutex> {
 struct Loggers {
   std::mutex mu;
   std::array<std::shared_ptr<spdlog::logger>, 4> of;
-  bool journal = false;
 };
 
 void make(Loggers& l, spdlog::sink_ptr sink, const LogConfig& c) {
@@ -145,21 +144,14 @@ Expected<LogConfig> log_config_from_json(const nlohmann::json* section, const st
 void configure_logging(const LogConfig& config) {
   Loggers& l = loggers();
   std::lock_guard lock(l.mu);
-  l.journal = config.target == LogTarget::kJournal || (config.target == LogTarget::kAuto && stderr_is_journal());
-  make(l, l.journal ? spdlog::sink_ptr(std::make_shared<JournalSink>()) : stderr_sink(), config);
+  const bool journal = config.target == LogTarget::kJournal || (config.target == LogTarget::kAuto && stderr_is_journal());
+  make(l, journal ? spdlog::sink_ptr(std::make_shared<JournalSink>()) : stderr_sink(), config);
 }
 
 void configure_logging(const LogConfig& config, spdlog::sink_ptr sink) {
   Loggers& l = loggers();
   std::lock_guard lock(l.mu);
-  l.journal = false;
   make(l, std::move(sink), config);
-}
-
-bool logging_to_journal() {
-  Loggers& l = loggers();
-  std::lock_guard lock(l.mu);
-  return l.journal;
 }
 
 std::shared_ptr<spdlog::logger> log_of(LogComponent component) {

@@ -34,8 +34,6 @@ void configure_logging(const LogConfig& config);
 // Every component to `sink` at the config's levels: a test that reads the
 // log, an application that embeds the controller and has its own.
 void configure_logging(const LogConfig& config, spdlog::sink_ptr sink);
-// Whether configure_logging chose the journal.
-bool logging_to_journal();
 
 // The component's logger (shared: configure_logging may replace it while
 // a caller still logs through the one it got).

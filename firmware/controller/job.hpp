@@ -5,7 +5,6 @@
 #pragma once
 
 #include <cstdint>
-#include <cstdio>
 #include <filesystem>
 #include <memory>
 #include <optional>
@@ -24,13 +23,6 @@
 #include "pipeline/measure.hpp"
 
 namespace pmd::controller {
-
-// A kept frame's file name in the spool and under the result's frames/.
-inline std::string kept_frame_name(std::size_t k) {
-  char name[32];
-  std::snprintf(name, sizeof name, "frame_%03zu.png", k);
-  return name;
-}
 
 struct Job {
   std::int64_t id = 0;

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <map>
 #include <sstream>
 
@@ -245,6 +246,12 @@ json dataset_to_json(const Dataset& ds) {
                     {"nominal_z_mm", ds.wafer->nominal_z_mm},
                     {"seed_xy_mm", json::array({ds.wafer->seed_x_mm, ds.wafer->seed_y_mm})}};
   return out;
+}
+
+std::string kept_frame_name(std::size_t k) {
+  char name[32];
+  std::snprintf(name, sizeof name, "frame_%03zu.png", k);
+  return name;
 }
 
 std::string frame_file_name(const FringeFrame& f) {

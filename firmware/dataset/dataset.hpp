@@ -92,4 +92,9 @@ Status write_dataset(const std::filesystem::path& dir, const Dataset& ds,
 // Conventional frame file name: "frames/u_T4080_n3.png".
 std::string frame_file_name(const FringeFrame& f);
 
+// A frame pmdd keeps (keep_raw_frames), by its place k in the capture:
+// "frame_007.png", in the spool and under a result's frames/; the
+// simulated camera's replay reads them by the same name.
+std::string kept_frame_name(std::size_t k);
+
 }  // namespace pmd

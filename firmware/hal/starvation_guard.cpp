@@ -84,11 +84,12 @@ void StarvationGuard::look_once(std::chrono::steady_clock::duration since_last) 
     // Its nice value stays what make_bulk_thread gave it: the normal class
     // at that value is the share the "nice" scheduling would have given.
     sched_param none{};
+    // A refusal (the right lost since make_bulk_thread asked) is tried
+    // again after as many starved looks.
     if (::sched_setscheduler(tid, SCHED_OTHER, &none) == 0) {
       ++promotions_;
       alive.erase(tid);
     } else {
-      ++refusals_;
       it->second.starved = 0;
     }
   }

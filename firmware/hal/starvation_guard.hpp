@@ -36,13 +36,6 @@ class StarvationGuard {
 
   // Threads moved into the normal class since the guard started.
   std::uint64_t promotions() const { return promotions_.load(); }
-  // Moves that the kernel refused (no CAP_SYS_NICE and an RLIMIT_NICE
-  // below the thread's nice value): can_leave_idle_class() says so first.
-  std::uint64_t refusals() const { return refusals_.load(); }
-
-  // One look at the threads, as the guard's own thread takes every period
-  // (for tests that drive the guard themselves).
-  void look_once(std::chrono::steady_clock::duration since_last);
 
  private:
   struct Seen {
@@ -50,10 +43,12 @@ class StarvationGuard {
     int starved = 0;
   };
   void run();
+  // One look at the threads, `since_last` after the one before.
+  void look_once(std::chrono::steady_clock::duration since_last);
 
   StarvationGuardOptions options_;
   std::map<pid_t, Seen> seen_;  // idle-class threads by thread id, touched only by look_once
-  std::atomic<std::uint64_t> promotions_{0}, refusals_{0};
+  std::atomic<std::uint64_t> promotions_{0};
   std::mutex mu_;
   std::condition_variable cv_;
   bool stopping_ = false;

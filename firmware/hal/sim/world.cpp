@@ -1,12 +1,12 @@
 #include "hal/sim/world.hpp"
 
 #include <algorithm>
-#include <cstdio>
 #include <cstring>
 #include <system_error>
 
 #include <nlohmann/json.hpp>
 
+#include "dataset/dataset.hpp"
 #include "dataset/images.hpp"
 #include "hal/config.hpp"
 #include "json/json_fields.hpp"
@@ -48,8 +48,8 @@ Expected<std::vector<std::filesystem::path>> replay_directories(const nlohmann::
     if (!(*r)[i].is_string() || (*r)[i].get<std::string>().empty()) return invalid(at, "must be a directory's path");
     const std::filesystem::path dir = (*r)[i].get<std::string>();
     std::error_code ec;
-    if (!std::filesystem::is_regular_file(dir / "frame_000.png", ec))
-      return invalid(at, "\"" + dir.string() + "\" holds no frame_000.png (a measurement's frames/, kept with keep_raw_frames)");
+    if (!std::filesystem::is_regular_file(dir / kept_frame_name(0), ec))
+      return invalid(at, "\"" + dir.string() + "\" holds no " + kept_frame_name(0) + " (a measurement's frames/, kept with keep_raw_frames)");
     dirs.push_back(dir);
   }
   return dirs;
@@ -122,10 +122,8 @@ int World::bit_depth() const {
 Expected<Image<std::uint16_t>> World::replayed(std::uint64_t start, std::uint64_t k) const {
   if (options_.replay.empty()) return Error{ErrorCode::kInvalidArgument, "camera sim", "not replaying frames"};
   const auto& dir = options_.replay[static_cast<std::size_t>(start % options_.replay.size())];
-  char name[32];
-  std::snprintf(name, sizeof name, "frame_%03llu.png", static_cast<unsigned long long>(k));
   const int width = scene_->camera.width, height = scene_->camera.height;
-  return read_frame_png(dir / name, ImageSize{width, height}, "the simulated camera's sensor");
+  return read_frame_png(dir / kept_frame_name(static_cast<std::size_t>(k)), ImageSize{width, height}, "the simulated camera's sensor");
 }
 
 Status World::place_wafer(const pmd::sim::Scene& scene) {
