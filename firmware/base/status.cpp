@@ -1,5 +1,7 @@
 #include "base/status.hpp"
 
+#include <system_error>
+
 namespace pmd {
 
 const char* to_string(ErrorCode code) {
@@ -19,6 +21,20 @@ const char* to_string(ErrorCode code) {
     case ErrorCode::kInternal: return "internal error";
   }
   return "unknown";
+}
+
+Error error_of_current_exception(const std::string& field) {
+  try {
+    throw;
+  } catch (const std::bad_alloc&) {
+    return Error{ErrorCode::kInternal, field, "out of memory"};
+  } catch (const std::system_error& ex) {
+    if (ex.code() == std::errc::resource_unavailable_try_again)
+      return Error{ErrorCode::kInternal, field, std::string("out of memory (") + ex.what() + ")"};
+    return Error{ErrorCode::kInternal, field, ex.what()};
+  } catch (const std::exception& ex) {
+    return Error{ErrorCode::kInternal, field, ex.what()};
+  }
 }
 
 }  // namespace pmd

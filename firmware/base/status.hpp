@@ -111,6 +111,13 @@ inline bool is_out_of_memory(const Error& e) {
   return e.code == ErrorCode::kInternal && e.reason.rfind("out of memory", 0) == 0;
 }
 
+// The exception being handled, which escaped `field`'s work, as an Error
+// of that form: std::bad_alloc, and a thread that could not start (a
+// std::system_error of EAGAIN: no memory for its stack), are memory that
+// ran out; any other std::exception is kInternal with its text. Call it
+// inside a catch block only.
+Error error_of_current_exception(const std::string& field);
+
 }  // namespace pmd
 
 // Propagate an error from an Expected/Status expression; bind the value.

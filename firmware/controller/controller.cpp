@@ -1,7 +1,5 @@
 #include "controller/controller.hpp"
 
-#include <system_error>
-
 #include "controller/admission.hpp"
 #include "controller/daemon_log.hpp"
 #include "controller/job.hpp"
@@ -20,20 +18,10 @@ using namespace std::chrono_literals;
 namespace fs = std::filesystem;
 
 // The fault of the exception being handled, which escaped a job's `step`:
-// memory that ran out (604: a buffer, or a thread that could not start,
-// EAGAIN, for want of a stack) or a bug (605). Called inside a catch.
+// memory that ran out (604) or a bug (605). Called inside a catch.
 FaultError escaped(const char* step) {
-  try {
-    throw;
-  } catch (const std::bad_alloc&) {
-    return fault(Fault::kOutOfMemory, Error{ErrorCode::kInternal, step, "out of memory"});
-  } catch (const std::system_error& ex) {
-    if (ex.code() == std::errc::resource_unavailable_try_again)
-      return fault(Fault::kOutOfMemory, Error{ErrorCode::kInternal, step, std::string("out of memory (") + ex.what() + ")"});
-    return fault(Fault::kInternal, Error{ErrorCode::kInternal, step, ex.what()});
-  } catch (const std::exception& ex) {
-    return fault(Fault::kInternal, Error{ErrorCode::kInternal, step, ex.what()});
-  }
+  Error e = error_of_current_exception(step);
+  return fault(or_out_of_memory(Fault::kInternal, e), std::move(e));
 }
 
 }  // namespace

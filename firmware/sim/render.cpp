@@ -1,6 +1,5 @@
 #include "sim/render.hpp"
 
-#include <system_error>
 
 #include <algorithm>
 #include <cmath>
@@ -102,14 +101,8 @@ Expected<TraceTables> Renderer::trace(const Scene& scene, int threads) {
           out.push_back(e);
         }
     });
-  } catch (const std::bad_alloc&) {
-    return Error{ErrorCode::kInternal, "trace", "out of memory"};
-  } catch (const std::system_error& ex) {
-    // A worker thread that could not start: no memory for its stack.
-    if (ex.code() == std::errc::resource_unavailable_try_again) return Error{ErrorCode::kInternal, "trace", std::string("out of memory (") + ex.what() + ")"};
-    return Error{ErrorCode::kInternal, "trace", ex.what()};
-  } catch (const std::exception& ex) {
-    return Error{ErrorCode::kInternal, "trace", ex.what()};
+  } catch (const std::exception&) {
+    return error_of_current_exception("trace");  // a worker that could not start, or memory, or a bug
   }
 
   std::size_t n = 0;
@@ -257,14 +250,8 @@ Expected<RenderedSequence> render(const Scene& scene, int threads) {
         out.images[static_cast<std::size_t>(k)] =
             renderer.render_frame(out.frames[static_cast<std::size_t>(k)], static_cast<std::uint64_t>(k));
     });
-  } catch (const std::bad_alloc&) {
-    return Error{ErrorCode::kInternal, "render", "out of memory"};
-  } catch (const std::system_error& ex) {
-    // A worker thread that could not start: no memory for its stack.
-    if (ex.code() == std::errc::resource_unavailable_try_again) return Error{ErrorCode::kInternal, "render", std::string("out of memory (") + ex.what() + ")"};
-    return Error{ErrorCode::kInternal, "render", ex.what()};
-  } catch (const std::exception& ex) {
-    return Error{ErrorCode::kInternal, "render", ex.what()};
+  } catch (const std::exception&) {
+    return error_of_current_exception("render");  // a worker that could not start, or memory, or a bug
   }
   return out;
 }
