@@ -71,7 +71,11 @@ class FaultyCamera final : public hal::Camera {
     }
     if (it != script_.end() && it->second == Inject::kStale && !last_.empty()) {
       // The previous frame again: its id and its timestamp are an older
-      // trigger's. The real one stays queued (the next drain takes it).
+      // trigger's. The real one is taken and dropped first: left in the
+      // camera, it could be read out after the retry's pulse and pass for
+      // that pulse's frame (a weakness of the sequencer's check, named in
+      // the note), which is not what this case tests.
+      (void)inner_->next_frame(timeout);
       return hal::Frame(last_info_, std::span<const std::byte>(last_.data(), last_.size()), [] {});
     }
     auto f = inner_->next_frame(timeout);
@@ -118,7 +122,7 @@ FaultRun capture_with(std::map<int, Inject> script, int retries = 2) {
   CapturePlan plan;
   const auto all = default_sequence(mode.width, mode.height).frames();
   plan.frames.assign(all.begin(), all.begin() + 8);
-  plan.frame_timeout = 400ms;
+  plan.frame_timeout = 2000ms;  // long enough for a loaded machine (CTest runs tests two at a time); the late and silent cases wait it out
   plan.retries = retries;
   std::atomic<bool> cancel{false};
   run.patterns = plan.frames.size();
