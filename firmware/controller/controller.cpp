@@ -21,7 +21,10 @@ namespace fs = std::filesystem;
 // memory that ran out (604) or a bug (605). Called inside a catch.
 FaultError escaped(const char* step) {
   Error e = error_of_current_exception(step);
-  return fault(or_out_of_memory(Fault::kInternal, e), std::move(e));
+  // The fault first: in one call with std::move(e), the argument order is
+  // unspecified, and GCC moves e out before it is looked at.
+  const Fault f = or_out_of_memory(Fault::kInternal, e);
+  return fault(f, std::move(e));
 }
 
 }  // namespace

@@ -597,6 +597,50 @@ TEST_F(SimToolController, CameraThatVanishesMidRunIsCameraLost) {
   EXPECT_FALSE(*world()->output("vacuum"));
 }
 
+// The simulated camera, whose start throws std::bad_alloc once: memory
+// that runs out where no Expected carries it (a buffer of the camera's
+// driver, a thread that cannot start).
+class CameraOutOfMemoryAtStart final : public hal::Camera {
+ public:
+  explicit CameraOutOfMemoryAtStart(std::unique_ptr<hal::Camera> inner) : inner_(std::move(inner)) {}
+  const hal::CameraInfo& info() const override { return inner_->info(); }
+  Status configure(const hal::CameraSettings& s) override { return inner_->configure(s); }
+  Status start() override {
+    if (!thrown_) {
+      thrown_ = true;
+      throw std::bad_alloc();
+    }
+    return inner_->start();
+  }
+  Status stop() override { return inner_->stop(); }
+  Expected<hal::Frame> next_frame(std::chrono::milliseconds timeout) override { return inner_->next_frame(timeout); }
+  Status software_trigger() override { return inner_->software_trigger(); }
+  hal::CameraStats stats() const override { return inner_->stats(); }
+
+ private:
+  std::unique_ptr<hal::Camera> inner_;
+  bool thrown_ = false;
+};
+
+// An exception that escapes the capture is that measurement's fault, not
+// pmdd's end: out of memory is 604 (not 605 internal), the hardware is
+// made safe, and after a reset the tool measures again.
+TEST_F(SimToolController, MemoryThatRunsOutInTheCaptureIs604AndTheToolMeasuresAgain) {
+  hal::Devices& d = controller_->devices();
+  d.camera = std::make_unique<CameraOutOfMemoryAtStart>(std::move(d.camera));
+  StartRequest r;
+  r.wafer_id = "sim-300-80";
+  const StartOutcome s = controller_->start(r);
+  ASSERT_TRUE(s.ok()) << s.error->message();
+  const MeasurementRecord m = must(controller_->wait(s.id, 120000ms), "wait");
+  EXPECT_EQ(m.state, RecordState::kFailed);
+  EXPECT_EQ(m.error_code, code(Fault::kOutOfMemory)) << m.error_message;
+  EXPECT_NE(m.error_message.find("out of memory"), std::string::npos) << m.error_message;
+  EXPECT_FALSE(*world()->output("vacuum"));
+  if (controller_->status().state == State::kError) must(controller_->reset_error(), "reset");
+  EXPECT_EQ(measure("sim-300-80", MeasurementKind::kSingle).state, RecordState::kDone);
+}
+
 TEST_F(SimToolController, AbortLeavesTheToolReady) {
   auto events = controller_->subscribe(4096);
   StartRequest r;
