@@ -6,7 +6,7 @@ target_include_directories(pmd_hal_core PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURC
 target_link_libraries(pmd_hal_core PUBLIC pmd_core pmd_json nlohmann_json::nlohmann_json Threads::Threads)
 pmd_warnings(pmd_hal_core)
 
-add_library(pmd_hal_sim STATIC sim/world.cpp sim/devices.cpp sim/sim_wafer.cpp)
+add_library(pmd_hal_sim STATIC sim/world.cpp sim/devices.cpp sim/sim_wafer.cpp sim/line_tap.cpp)
 target_link_libraries(pmd_hal_sim PUBLIC pmd_hal_core pmd_sim pmd_analysis PRIVATE pmd_dataset)
 pmd_warnings(pmd_hal_sim)
 

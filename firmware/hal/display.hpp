@@ -34,6 +34,15 @@ struct GreyView {
   std::size_t stride = 0;
 };
 
+// What a panel shows, read back from the display controller: grey levels,
+// row-major, the mode's size; empty when the panel is dark (nothing
+// scanned out, or all black).
+struct PanelImage {
+  int width = 0, height = 0;
+  std::vector<std::uint8_t> grey;
+  bool dark() const { return grey.empty(); }
+};
+
 struct Flip {
   std::uint64_t sequence = 0;           // patterns shown since the display was opened (1, 2, ...)
   std::chrono::nanoseconds vblank{0};   // CLOCK_MONOTONIC of the vertical blank that showed it
@@ -55,6 +64,13 @@ class Display {
   // Puts back what was on the screen when the display was opened. Also done
   // by the destructor; calling it twice is harmless.
   virtual Status restore() = 0;
+  // What the panel shows now, read back from the buffer being scanned out
+  // (a simulated camera looking at a real panel uses it: the rig's
+  // end-to-end measurement, docs/hardware.md "A simulated camera on a real
+  // panel"). A display that cannot says so (kInvalidArgument).
+  virtual Expected<PanelImage> scanned_out() const {
+    return Error{ErrorCode::kInvalidArgument, "display", "this display cannot be read back"};
+  }
 };
 
 }  // namespace pmd::hal

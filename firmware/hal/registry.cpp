@@ -88,6 +88,7 @@ Expected<Devices> open_devices(const nlohmann::json& config, const std::string& 
   OpenContext ctx(config, path);
   Devices d;
   PMD_TRY_ASSIGN(d.display, open_one(config, path, "display", backends.displays, ctx));
+  ctx.set_display(d.display.get());
   PMD_TRY_ASSIGN(d.camera, open_one(config, path, "camera", backends.cameras, ctx));
   ctx.set_camera(d.camera.get());
   PMD_TRY_ASSIGN(d.trigger, open_one(config, path, "trigger", backends.triggers, ctx));

@@ -8,8 +8,9 @@
 // Each section is optional. Backends register a factory per kind under a
 // name (as libcamera's pipeline handlers do); the config picks one by its
 // "backend" field, and an unknown name is refused with the known ones.
-// Factories receive an OpenContext: the camera already opened (for the
-// camera-software trigger) and state shared by the backends of one family
+// Factories receive an OpenContext: the display and the camera already
+// opened (for a simulated camera on a real panel, for the camera-software
+// trigger) and state shared by the backends of one family
 // (the simulated world that the sim display, camera, trigger and stage all
 // act on).
 #pragma once
@@ -41,6 +42,8 @@ class OpenContext {
   const std::string& root_path() const { return root_path_; }
   Camera* camera() const { return camera_; }  // null until the camera is open (it opens before the trigger)
   void set_camera(Camera* camera) { camera_ = camera; }
+  Display* display() const { return display_; }  // null until the display is open (it opens first)
+  void set_display(Display* display) { display_ = display; }
   // Set by the backends of a simulated tool (Devices::simulation).
   const std::shared_ptr<Simulation>& simulation() const { return simulation_; }
   void set_simulation(std::shared_ptr<Simulation> s) { simulation_ = std::move(s); }
@@ -62,6 +65,7 @@ class OpenContext {
   const nlohmann::json& root_;
   std::string root_path_;
   Camera* camera_ = nullptr;
+  Display* display_ = nullptr;
   std::shared_ptr<Simulation> simulation_;
   std::map<std::string, std::shared_ptr<void>> shared_;
 };

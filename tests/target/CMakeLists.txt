@@ -23,3 +23,4 @@ pmd_add_target_test(NAME target_rig_cpp COMMAND $<TARGET_FILE:test_target_rig> T
 # The hal backends that need kernel drivers (tests/target/hal).
 add_subdirectory(hal)
 add_subdirectory(controller)
+add_subdirectory(pmdd)

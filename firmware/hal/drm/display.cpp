@@ -91,6 +91,36 @@ class DrmDisplay final : public Display {
     return f.ok() ? Status::Ok() : Status(f.error());
   }
 
+  // The framebuffer the CRTC scans out now, as the kernel has it (updated
+  // when a flip completes), read from its mapping: one of the two buffers
+  // of this display, or none (dark). Another's framebuffer (the console,
+  // once restored) is not read.
+  Expected<PanelImage> scanned_out() const override {
+    std::unique_ptr<drmModeCrtc, decltype(&drmModeFreeCrtc)> crtc(drmModeGetCrtc(fd_, crtc_), &drmModeFreeCrtc);
+    if (!crtc) return Error{ErrorCode::kIo, name_, "cannot read the display controller's state: " + errno_text(errno)};
+    PanelImage out;
+    if (crtc->buffer_id == 0) return out;
+    const DumbBuffer* b = nullptr;
+    for (const DumbBuffer& d : buffers_)
+      if (d.fb == crtc->buffer_id) b = &d;
+    if (b == nullptr) return Error{ErrorCode::kInvalidArgument, name_, "the panel shows a framebuffer that is not pmdd's"};
+    out.width = mode_.hdisplay;
+    out.height = mode_.vdisplay;
+    out.grey.resize(static_cast<std::size_t>(out.width) * static_cast<std::size_t>(out.height));
+    bool lit = false;
+    for (int y = 0; y < out.height; ++y) {
+      const auto* src = reinterpret_cast<const std::uint32_t*>(b->map + static_cast<std::size_t>(y) * b->pitch);
+      std::uint8_t* dst = out.grey.data() + static_cast<std::size_t>(y) * static_cast<std::size_t>(out.width);
+      for (int x = 0; x < out.width; ++x) {
+        const std::uint32_t p = src[x];  // XRGB8888: the mean of R, G, B (all equal for pmdd's patterns)
+        dst[x] = static_cast<std::uint8_t>((((p >> 16) & 0xffu) + ((p >> 8) & 0xffu) + (p & 0xffu)) / 3u);
+        lit = lit || dst[x] != 0;
+      }
+    }
+    if (!lit) out.grey.clear();
+    return out;
+  }
+
   Status restore() override {
     if (saved_ == nullptr) return Status::Ok();
     std::unique_ptr<drmModeCrtc, decltype(&drmModeFreeCrtc)> saved(saved_, &drmModeFreeCrtc);

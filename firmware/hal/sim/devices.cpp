@@ -12,6 +12,7 @@
 
 #include "hal/config.hpp"
 #include "hal/sim/backend.hpp"
+#include "hal/sim/line_tap.hpp"
 #include "hal/sim/sim_wafer.hpp"
 #include "hal/sim/world.hpp"
 #include "json/json_fields.hpp"
@@ -128,9 +129,18 @@ struct Pool {
   std::vector<std::size_t> free;
 };
 
+// Where the simulated camera looks, when not at the simulated panel: a real
+// display's scan-out, and a real GPIO line wired to its Line0
+// (docs/hardware.md "A simulated camera on a real panel").
+struct CameraView {
+  const Display* panel = nullptr;   // null: the world's panel (the sim display)
+  std::optional<int> line0_gpio;    // the kernel's GPIO number; unset: the world's trigger line
+  std::string tracefs = "/sys/kernel/tracing";
+};
+
 class SimCamera final : public Camera {
  public:
-  explicit SimCamera(std::shared_ptr<World> world) : world_(std::move(world)) {
+  SimCamera(std::shared_ptr<World> world, CameraView view) : world_(std::move(world)), view_(std::move(view)) {
     const auto c = world_->scene().camera;
     info_.id = "sim";
     info_.vendor = "pmd";
@@ -182,18 +192,38 @@ class SimCamera final : public Camera {
       stopping_ = false;
       pending_.clear();
       ready_.clear();
+      failed_.reset();  // a new acquisition: what failed in the last is no frame of this one
       replay_start_ = starts_++;
       replay_first_ = frame_index_;
     }
+    const bool line0 = settings_.trigger.enabled && settings_.trigger.source == "Line0";
+    if (line0 && view_.line0_gpio) {
+      // The exposure starts at the edge the kernel set: the panel is read
+      // back then, before the sequencer can show the next pattern (it waits
+      // for this frame first).
+      auto tap = GpioLineTap::open(
+          view_.tracefs, *view_.line0_gpio, [this] { request_look(); },
+          [this](Error e) {
+            std::lock_guard lock(mu_);
+            failed_ = std::move(e);
+            cv_.notify_all();
+          });
+      if (!tap.ok()) return tap.error();
+      tap_ = std::move(*tap);
+    } else if (line0) {
+      world_->set_pulse_listener([this](Exposure e) {
+        if (view_.panel != nullptr) request_look();
+        else request(std::move(e));
+      });
+    }
     running_ = true;
-    if (settings_.trigger.enabled && settings_.trigger.source == "Line0")
-      world_->set_pulse_listener([this](Exposure e) { request(std::move(e)); });
     worker_ = std::thread([this] { run(); });
     return Status::Ok();
   }
 
   Status stop() override {
     if (!running_) return Status::Ok();
+    tap_.reset();
     world_->set_pulse_listener(nullptr);
     {
       std::lock_guard lock(mu_);
@@ -241,7 +271,7 @@ class SimCamera final : public Camera {
     if (!running_) return Error{ErrorCode::kInvalidArgument, "camera sim: TriggerSoftware", "the camera is not started"};
     if (!settings_.trigger.enabled || settings_.trigger.source != "Software")
       return invalid("camera sim: TriggerSoftware", "TriggerSource is not Software (or the trigger is off)");
-    request(world_->expose());
+    request_look();
     return Status::Ok();
   }
 
@@ -254,6 +284,30 @@ class SimCamera final : public Camera {
   static constexpr int kMaxPending = 64;
 
   Error lost() const { return Error{ErrorCode::kDeviceLost, "camera sim", "the camera is gone (unplugged)"}; }
+
+  // The exposure of now: the panel read back from the real display first
+  // when the camera looks at one. A panel that cannot be read makes no
+  // exposure: the next frame is that error instead.
+  std::optional<Exposure> look() {
+    if (view_.panel != nullptr) {
+      Expected<PanelImage> shown = view_.panel->scanned_out();
+      Status s;
+      if (!shown.ok()) s = shown.error();
+      else if (shown->dark()) world_->clear_panel();
+      else s = world_->show(shown->grey, shown->width, shown->height);
+      if (!s.ok()) {
+        std::lock_guard lock(mu_);
+        failed_ = s.error();
+        cv_.notify_all();
+        return std::nullopt;
+      }
+    }
+    return world_->expose();
+  }
+
+  void request_look() {
+    if (std::optional<Exposure> e = look()) request(std::move(*e));
+  }
 
   // One exposure taken at its trigger, read out (rendered) when the
   // camera's thread gets to it.
@@ -364,6 +418,8 @@ class SimCamera final : public Camera {
   }
 
   std::shared_ptr<World> world_;
+  CameraView view_;
+  std::unique_ptr<GpioLineTap> tap_;  // while started, with a Line0 GPIO
   CameraInfo info_;
   CameraSettings settings_;
   std::shared_ptr<Pool> pool_;
@@ -443,6 +499,34 @@ class SimStage final : public StageIo {
   std::shared_ptr<World> world_;
 };
 
+// The camera section's "panel" ("sim", the default, or "display": the
+// opened display's scan-out, which must be the simulated panel's size),
+// "line0_gpio" and "tracefs".
+Expected<CameraView> camera_view(const nlohmann::json& section, const std::string& path, const OpenContext& ctx, const World& world) {
+  CameraView v;
+  PMD_TRY_ASSIGN(const std::string panel, jf::string_or(section, "panel", path, "sim"));
+  const std::string panel_field = jf::join(path, "panel");
+  if (panel == "display") {
+    if (ctx.display() == nullptr) return invalid(panel_field, "\"display\" needs a display section");
+    if (auto probe = ctx.display()->scanned_out(); !probe.ok()) return invalid(panel_field, probe.error().message());
+    const DisplayMode m = ctx.display()->mode();
+    const auto screen = world.scene().screen;
+    if (m.width != screen.width_px || m.height != screen.height_px)
+      return invalid(panel_field, "the display's " + m.name + " mode is not the simulated panel's " + std::to_string(screen.width_px) + "x" +
+                                      std::to_string(screen.height_px) + " (the screen of hardware.sim.scene)");
+    v.panel = ctx.display();
+  } else if (panel != "sim") {
+    return invalid(panel_field, "\"" + panel + "\" is not one of sim, display");
+  }
+  if (jf::optional_member(section, "line0_gpio") != nullptr) {
+    PMD_TRY_ASSIGN(const int gpio, jf::integer_or(section, "line0_gpio", path, 0));
+    if (gpio < 0) return invalid(jf::join(path, "line0_gpio"), "must be a GPIO number >= 0 (the kernel's, as its gpio_value events give it)");
+    v.line0_gpio = gpio;
+  }
+  PMD_TRY_ASSIGN(v.tracefs, jf::string_or(section, "tracefs", path, v.tracefs));
+  return v;
+}
+
 }  // namespace
 
 void add_backends(Backends& b) {
@@ -452,10 +536,12 @@ void add_backends(Backends& b) {
     return std::unique_ptr<Display>(std::make_unique<SimDisplay>(std::move(world)));
   };
   b.cameras["sim"] = [](const nlohmann::json& section, const std::string& path, OpenContext& ctx) -> Expected<std::unique_ptr<Camera>> {
-    PMD_TRY(jf::check_known_fields(section, path, {"backend", "pixel_format", "exposure_us", "gain_db", "roi", "buffers", "trigger"}));
+    PMD_TRY(jf::check_known_fields(section, path,
+                                   {"backend", "pixel_format", "exposure_us", "gain_db", "roi", "buffers", "trigger", "panel", "line0_gpio", "tracefs"}));
     PMD_TRY_ASSIGN(const CameraSettings settings, parse_camera_settings(section, path));
     PMD_TRY_ASSIGN(auto world, world_of(ctx));
-    auto cam = std::make_unique<SimCamera>(std::move(world));
+    PMD_TRY_ASSIGN(const CameraView view, camera_view(section, path, ctx, *world));
+    auto cam = std::make_unique<SimCamera>(std::move(world), view);
     PMD_TRY(cam->configure(settings));
     return std::unique_ptr<Camera>(std::move(cam));
   };

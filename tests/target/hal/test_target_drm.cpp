@@ -91,6 +91,14 @@ TEST(TargetDrm, PatternsFlipInOrderAndTheScreenShowsThemExactly) {
       for (int x = 0; x < m.width; ++x)
         if (dump.at(x, y) != 0x010101u * img[static_cast<std::size_t>(y) * static_cast<std::size_t>(m.width) + static_cast<std::size_t>(x)]) ++wrong;
     EXPECT_EQ(wrong, 0u) << "pixels that differ from the pattern";
+    // Read back from the scan-out (what a simulated camera on this panel
+    // sees): the pattern, every pixel; after dark(), a dark panel.
+    const PanelImage shown = must(d.display->scanned_out(), "scanned out");
+    ASSERT_EQ(shown.width, m.width);
+    ASSERT_EQ(shown.height, m.height);
+    EXPECT_TRUE(shown.grey == img) << "the scan-out read back is the pattern shown";
+    must(d.display->dark(2000ms), "dark");
+    EXPECT_TRUE(must(d.display->scanned_out(), "scanned out dark").dark());
   }
   const CrtcState after = crtc_state();
   EXPECT_EQ(after.fb, before.fb) << "the original framebuffer is back";

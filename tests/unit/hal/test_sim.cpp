@@ -7,6 +7,7 @@
 #include <atomic>
 #include <filesystem>
 #include <fstream>
+#include <mutex>
 #include <thread>
 #include <unistd.h>
 
@@ -198,6 +199,118 @@ TEST_F(SimTool, StageFollowsTheInterlockPhysicsAndEndsSafe) {
   // Closing the devices applied the safe state.
   EXPECT_FALSE(*world->output("vacuum"));
   EXPECT_FALSE(*world->output("lift_pins"));
+}
+
+// A display that keeps what it shows and gives it back as its scan-out,
+// as the drm backend reads its CRTC's framebuffer: the simulated camera on
+// a "real" panel (docs/hardware.md "A simulated camera on a real panel").
+class ReadbackDisplay final : public Display {
+ public:
+  ReadbackDisplay(int width, int height) {
+    mode_.width = width;
+    mode_.height = height;
+    mode_.refresh_hz = 60;
+    mode_.name = std::to_string(width) + "x" + std::to_string(height);
+  }
+  std::vector<DisplayOutput> outputs() const override { return {DisplayOutput{"READBACK-1", true, {mode_}}}; }
+  DisplayMode mode() const override { return mode_; }
+  Expected<Flip> show(const GreyView& p, std::chrono::milliseconds) override {
+    std::lock_guard lock(mu_);
+    shown_.assign(p.data, p.data + static_cast<std::size_t>(p.width) * static_cast<std::size_t>(p.height));
+    return Flip{++flips_, std::chrono::steady_clock::now().time_since_epoch()};
+  }
+  Status dark(std::chrono::milliseconds) override {
+    std::lock_guard lock(mu_);
+    shown_.clear();
+    return Status::Ok();
+  }
+  Status restore() override { return dark({}); }
+  Expected<PanelImage> scanned_out() const override {
+    std::lock_guard lock(mu_);
+    ++reads_;
+    return PanelImage{mode_.width, mode_.height, shown_};
+  }
+  int reads() const {
+    std::lock_guard lock(mu_);
+    return reads_;
+  }
+
+ private:
+  DisplayMode mode_;
+  mutable std::mutex mu_;
+  std::vector<std::uint8_t> shown_;
+  std::uint64_t flips_ = 0;
+  mutable int reads_ = 0;
+};
+
+Backends with_readback_display(int width, int height) {
+  Backends b = builtin_backends();
+  b.displays["readback"] = [=](const json&, const std::string&, OpenContext&) -> Expected<std::unique_ptr<Display>> {
+    return std::unique_ptr<Display>(std::make_unique<ReadbackDisplay>(width, height));
+  };
+  return b;
+}
+
+// With "panel": "display" the camera renders what the display reads back
+// at the pulse: the same frames, bit for bit, as with the sim display.
+TEST_F(SimTool, ACameraOnAPanelItReadsBackSeesWhatTheSimDisplayWouldShow) {
+  const pmd::sim::RenderedSequence truth = must(pmd::sim::render(scene_), "reference render");
+  json c = config();
+  c["display"] = {{"backend", "readback"}};
+  c["camera"]["panel"] = "display";
+  const Backends b = with_readback_display(scene_.screen.width_px, scene_.screen.height_px);
+  Devices d = must(open_devices(c, "hardware", b), "open");
+  must(d.trigger->arm(), "arm");
+  must(d.camera->start(), "start");
+  const auto frames = scene_.sequence.frames();
+  const DisplayMode mode = d.display->mode();
+  for (std::size_t k = 0; k < 3; ++k) {
+    const auto codes = pattern_image(frames[k], mode.width, mode.height, scene_.render.precomp_gamma);
+    must(d.display->show({codes.data(), mode.width, mode.height, static_cast<std::size_t>(mode.width)}, 1000ms), "show");
+    must(d.trigger->fire(), "fire");
+    const Image<std::uint16_t> counts = must(to_counts(must(d.camera->next_frame(5000ms), "frame")), "unpack");
+    EXPECT_EQ(counts.data, truth.images[k].data) << "frame " << k;
+  }
+  EXPECT_EQ(dynamic_cast<const ReadbackDisplay&>(*d.display).reads(), 1 + 3) << "once at open (the check), then once per pulse";
+}
+
+TEST_F(SimTool, ACameraOnARealPanelIsRefusedByItsFieldWhenItCannotBeOne) {
+  const Backends b = with_readback_display(scene_.screen.width_px, scene_.screen.height_px);
+  auto refused = [&](json c) {
+    auto d = open_devices(c, "hardware", b);
+    EXPECT_FALSE(d.ok());
+    return d.ok() ? Error{} : d.error();
+  };
+  json c = config();
+  c["camera"]["panel"] = "display";
+  Error e = refused(c);  // the sim display cannot be read back
+  EXPECT_EQ(e.field, "hardware.camera.panel");
+  EXPECT_NE(e.reason.find("cannot be read back"), std::string::npos) << e.message();
+  json no_display = c;
+  no_display.erase("display");
+  e = refused(no_display);
+  EXPECT_EQ(e.field, "hardware.camera.panel");
+  EXPECT_NE(e.reason.find("needs a display"), std::string::npos) << e.message();
+  json other = c;
+  other["camera"]["panel"] = "lcd";
+  EXPECT_EQ(refused(other).field, "hardware.camera.panel");
+  const Backends small = with_readback_display(640, 480);
+  c["display"] = {{"backend", "readback"}};
+  auto d = open_devices(c, "hardware", small);
+  ASSERT_FALSE(d.ok());
+  EXPECT_EQ(d.error().field, "hardware.camera.panel");
+  EXPECT_NE(d.error().reason.find("is not the simulated panel's"), std::string::npos) << d.error().message();
+  json gpio = config();
+  gpio["camera"]["line0_gpio"] = -3;
+  EXPECT_EQ(refused(gpio).field, "hardware.camera.line0_gpio");
+  // A tracefs that is not there: the camera opens, and its start says why.
+  gpio["camera"]["line0_gpio"] = 7;
+  gpio["camera"]["tracefs"] = (dir_ / "no-tracefs").string();
+  Devices t = must(open_devices(gpio, "hardware", b), "open with a Line0 GPIO");
+  const Status s = t.camera->start();
+  ASSERT_FALSE(s.ok());
+  EXPECT_EQ(s.error().code, ErrorCode::kNotFound) << s.error().message();
+  EXPECT_NE(s.error().message().find("tracing instance"), std::string::npos) << s.error().message();
 }
 
 TEST_F(SimTool, BadInputToTheDevices) {
