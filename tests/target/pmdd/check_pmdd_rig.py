@@ -195,8 +195,10 @@ def screen_dark():
 
 
 # The rig's recipe: its own periods for the 1280 x 800 panel (the coarsest
-# covers it), 4 steps: (3 + 3) x 4 = 24 patterns.
-FRINGES = {"periods_u_px": [1360, 209, 32], "periods_v_px": [850, 165, 32], "steps": 4}
+# covers it), 8 steps: (3 + 3) x 8 = 48 patterns. (With 4 steps the mean
+# stayed at 199.76 MPa but the centre values fell to 192.6 and 171.4 MPa,
+# in the rig and with the sim display alike.)
+FRINGES = {"periods_u_px": [1360, 209, 32], "periods_v_px": [850, 165, 32], "steps": 8}
 PATTERNS = (len(FRINGES["periods_u_px"]) + len(FRINGES["periods_v_px"])) * FRINGES["steps"]
 
 
@@ -241,9 +243,13 @@ def main():
             post = rig.ctl_json("results", "show", str(plc["measurement_id"]))["measurement"]
             n = PATTERNS
             check(pulses.rising() == n, "the post's capture fired one pulse per pattern: %d pulses, %d patterns" % (pulses.rising(), n))
-            stress = plc["stress_mean_mpa"]
-            check(stress is not None and abs(stress - 200.0) <= 2.0,
-                  "the film stress of sim-300-200 is 200 MPa within 1 %%: %s MPa (PLC), %s MPa (pmdctl)" % (stress, post.get("stress_mean_mpa")))
+            # The controller tests' tolerance for a uniform film: mean and
+            # centre values within 1 %.
+            for key, plc_key in (("stress_mean_mpa", "stress_mean_mpa"), ("stress_x_center_mpa", "sigma_x_mpa"),
+                                 ("stress_y_center_mpa", "sigma_y_mpa")):
+                v = post.get(key)
+                check(v is not None and abs(v - 200.0) <= 2.0 and plc[plc_key] is not None and abs(plc[plc_key] - v) <= 1e-4 * abs(v),
+                      "%s of sim-300-200 is 200 MPa within 1 %%, the PLC's the same: %s (pmdctl), %s (PLC)" % (key, v, plc[plc_key]))
             check(post.get("pre_id") == pre["id"], "the post is paired with the pre from pmdctl")
 
         # A door opened mid-run: once the fourth pattern's pulse is in the
