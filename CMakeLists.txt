@@ -11,6 +11,11 @@ endif()
 
 include(GNUInstallDirs)
 include(cmake/warnings.cmake)
+# pmd.v1's generated code and the C++ client are shared libraries (one copy
+# of the protobuf descriptors per process, however many of pmd's libraries
+# it loads: docs/decisions.md "One protocol library"). Installed programs
+# and libraries find them beside themselves, under any install prefix.
+set(CMAKE_INSTALL_RPATH "$ORIGIN" "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")
 # Tests and benchmarks: on by default when pmd is the top-level project.
 option(BUILD_TESTING "Build the tests and benchmarks" ${PROJECT_IS_TOP_LEVEL})
 

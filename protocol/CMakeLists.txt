@@ -1,5 +1,5 @@
 # The wire contract (SPEC.md): pmd/v1/*.proto compiled into
-#  - pmd_protocol, a static library of the C++ messages and gRPC stubs plus
+#  - pmd_protocol, a shared library of the C++ messages and gRPC stubs plus
 #    the small helpers every side needs (CRC32C, the error model, the API
 #    version and default limits); consumers include "pmd/v1/tool.pb.h",
 #    "pmd/v1/tool.grpc.pb.h" and "pmd/protocol/crc32c.hpp";
@@ -75,7 +75,11 @@ add_custom_target(pmd_protocol_python ALL DEPENDS ${py_outputs})
 # The files themselves, for sdk/python's installable copy.
 set(PMD_PROTOCOL_PYTHON_FILES ${py_outputs} CACHE INTERNAL "the generated pmd/v1/*.py(i) files")
 
-add_library(pmd_protocol STATIC ${cpp_outputs} src/crc32c.cpp src/errors.cpp src/api.cpp)
+# Shared: protobuf registers each .proto once per process, so a process
+# that holds two copies of these descriptors (the C and the C++ SDK, or two
+# plug-ins each with one) aborts at load. One library, linked by all.
+add_library(pmd_protocol SHARED ${cpp_outputs} src/crc32c.cpp src/errors.cpp src/api.cpp)
+set_target_properties(pmd_protocol PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR})
 # SYSTEM: the generated headers are protoc's code, not ours; consumers
 # compiled with pmd_warnings must not fail on them.
 target_include_directories(pmd_protocol SYSTEM PUBLIC $<BUILD_INTERFACE:${cpp_out}>)

@@ -4,17 +4,17 @@
 # Installed with the protocol library and headers as the CMake package
 # PmdSdk (find_package(PmdSdk): PmdSdk::pmd_sdk, PmdSdk::pmd_sdk_c) and the
 # pkg-config files pmd-sdk (C++) and pmd-sdk-c (C).
-add_library(pmd_sdk STATIC src/client.cpp src/files.cpp src/tls_pin.cpp)
+add_library(pmd_sdk SHARED src/client.cpp src/files.cpp src/tls_pin.cpp)
 target_include_directories(pmd_sdk PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
                                           $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(pmd_sdk PUBLIC pmd_protocol)
 target_compile_definitions(pmd_sdk PRIVATE PMD_SDK_VERSION_STRING="${PROJECT_VERSION}")
-set_target_properties(pmd_sdk PROPERTIES POSITION_INDEPENDENT_CODE ON)
+set_target_properties(pmd_sdk PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR})
 pmd_warnings(pmd_sdk)
 
-# The C library exports pmd_* only: the C++ of the static libraries inside
-# it (pmd_sdk, pmd_protocol's generated code) stays hidden, so it cannot
-# clash with a program's own copy of them.
+# The C library, built on the C++ client: it exports pmd_* only, and
+# shares libpmd_sdk and libpmd_protocol with whatever else the process
+# loads, so that a program (or two plug-ins) may use both SDKs.
 add_library(pmd_sdk_c SHARED src/c_api.cpp)
 target_include_directories(pmd_sdk_c PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
                                             $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)

@@ -7,7 +7,7 @@ set(CMAKE_CXX_STANDARD_REQUIRED ON)
 
 find_package(PmdSdk 0.1 REQUIRED)
 
-# C++: pmd::Client (static library; gRPC and protobuf come with it).
+# C++: pmd::Client (libpmd_sdk; gRPC and protobuf come with it).
 add_executable(pmd_example_cpp cpp/measure.cpp)
 target_link_libraries(pmd_example_cpp PRIVATE PmdSdk::pmd_sdk)
 

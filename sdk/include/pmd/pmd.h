@@ -25,8 +25,9 @@
  *    when longer (so the structs are plain memory for every FFI).
  *  - Numbers a measurement did not produce are NaN (the has_* flags say so
  *    too).
- *  - A process uses this library or the C++ one (pmd_sdk), not both: each
- *    carries pmd.v1's protobuf descriptors, which protobuf registers once.
+ *  - This library is built on the C++ one (libpmd_sdk) and shares its
+ *    libpmd_protocol: a process may use both, or load plug-ins built on
+ *    either (pmd.v1's protobuf descriptors are registered once).
  */
 #ifndef PMD_PMD_H
 #define PMD_PMD_H

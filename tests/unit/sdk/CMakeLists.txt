@@ -3,8 +3,8 @@
 # tests run in parallel): the C++ client, the C API, pmdctl, and the
 # installed package used out of tree by the examples. PMD_SDK_TEST_PMDD in
 # the environment runs them with another pmdd binary.
-# One binary per API: a process holds the C++ client or the C library,
-# not both (each carries pmd.v1's protobuf descriptors).
+# One binary per API, and one with both: the C library is built on the
+# C++ client and both share libpmd_protocol (pmd.v1's descriptors once).
 pmd_add_test(test_sdk test_sdk.cpp)
 target_link_libraries(test_sdk PRIVATE pmd_sdk pmd_dataset)
 target_compile_definitions(test_sdk PRIVATE PMD_PMDD="$<TARGET_FILE:pmdd>")
@@ -15,6 +15,9 @@ target_link_libraries(test_sdk_faults PRIVATE pmd_sdk)
 pmd_add_test(test_sdk_c test_c_api.cpp)
 target_link_libraries(test_sdk_c PRIVATE pmd_sdk_c pmd_dataset)
 target_compile_definitions(test_sdk_c PRIVATE PMD_PMDD="$<TARGET_FILE:pmdd>")
+pmd_add_test(test_sdk_both test_both_sdks.cpp)
+target_link_libraries(test_sdk_both PRIVATE pmd_sdk pmd_sdk_c)
+target_compile_definitions(test_sdk_both PRIVATE PMD_PMDD="$<TARGET_FILE:pmdd>")
 # TLS on the TCP listener (docs/api.md "TLS"): pmdd on 127.0.0.1 port 0,
 # second certificates from the openssl CLI.
 pmd_add_test(test_sdk_tls test_tls.cpp)

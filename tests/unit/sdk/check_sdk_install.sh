@@ -15,7 +15,7 @@ cmake --install "$build" --component sdk --prefix "$prefix" >/dev/null
 for f in include/pmd/client.hpp include/pmd/pmd.h include/pmd/v1/measurements.pb.h include/pmd/protocol/crc32c.hpp; do
   test -f "$prefix/$f" || { echo "not installed: $f" >&2; exit 1; }
 done
-libdir=$(dirname "$(find "$prefix" -name libpmd_sdk.a | head -1)")
+libdir=$(dirname "$(find "$prefix" -name "libpmd_sdk.so.*" | head -1)")
 test -f "$libdir/cmake/PmdSdk/PmdSdkConfig.cmake" || { echo "no PmdSdkConfig.cmake" >&2; exit 1; }
 test -f "$libdir/pkgconfig/pmd-sdk.pc" || { echo "no pmd-sdk.pc" >&2; exit 1; }
 examples=$(find "$prefix" -type d -name sdk-examples | head -1)

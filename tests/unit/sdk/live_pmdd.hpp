@@ -1,9 +1,8 @@
 // A live pmdd for the SDK's tests: its own state directory under /tmp (a
 // Unix socket path must stay under 108 bytes), no PLC server and no TCP
 // listener (parallel tests share no port), ready once its socket answers
-// GetInfo (asked through `answers`, so that a test of the C API needs no
-// C++ client: a process holds one of the two, never both, or protobuf would
-// register pmd.v1's descriptors twice); stopped with SIGTERM, as systemd stops it, and killed only if
+// GetInfo (asked through `answers`, so that a test of the C API checks it
+// with the C API alone); stopped with SIGTERM, as systemd stops it, and killed only if
 // it does not end within 15 s.
 #pragma once
 
