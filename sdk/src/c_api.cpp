@@ -150,6 +150,62 @@ void fill_grid(const pmd::v1::MapInfo& m, pmd_map_grid* g) {
   copy(g->unit, m.unit());
 }
 
+// A text out into the caller's buffer (pmd.h: the rule of
+// pmd_get_summary_json): NUL-terminated, *size_out its length.
+int put_text(const std::string& text, char* buf, size_t capacity, size_t* size_out, const char* what) {
+  if (size_out != nullptr) *size_out = text.size();
+  if (buf == nullptr || capacity <= text.size())
+    return set_error(PMD_E_BUFFER_TOO_SMALL, std::string(what) + " is " + std::to_string(text.size()) + " bytes and its NUL", "capacity");
+  std::memcpy(buf, text.data(), text.size());
+  buf[text.size()] = 0;
+  return set_ok();
+}
+
+void fill(const pmd::v1::CalibrationInfo& c, pmd_calibration* out) {
+  *out = pmd_calibration{};
+  copy(out->id, c.id());
+  copy(out->label, c.label());
+  out->created_unix_ms = c.created_unix_ms();
+  out->uploaded_unix_ms = c.uploaded_unix_ms();
+  copy(out->camera, c.camera());
+  copy(out->panel, c.panel());
+  out->bytes = c.bytes();
+  out->active = c.active() ? 1 : 0;
+  out->verified = c.has_last_verification() ? 1 : 0;
+  out->verification_passed = c.has_last_verification() && c.last_verification().passed() ? 1 : 0;
+}
+
+void fill(const pmd::v1::Event& e, pmd_event* out) {
+  *out = pmd_event{};
+  out->type = e.type();
+  copy(out->type_name, pmd::to_string(e.type()));
+  out->sequence = e.sequence();
+  out->time_unix_ms = e.time_unix_ms();
+  out->state = e.state();
+  copy(out->state_name, pmd::to_string(e.state()));
+  out->measurement_id = e.measurement_id();
+  out->progress_percent = e.progress_percent();
+  copy(out->step, e.step());
+  copy(out->text, e.text());
+  out->fault_code = e.fault().code();
+  copy(out->fault_name, e.fault().name());
+  out->lost = e.lost();
+}
+
+// pmd_wait's ending: the record, and PMD_E_MEASUREMENT_FAILED with its
+// fault when it did not end done.
+int ended(const pmd::v1::Measurement& m, pmd_measurement* out) {
+  if (out != nullptr) fill(m, out);
+  if (m.state() == pmd::v1::MEASUREMENT_STATE_FAILED || m.state() == pmd::v1::MEASUREMENT_STATE_ABORTED) {
+    set_error(PMD_E_MEASUREMENT_FAILED, "measurement " + std::to_string(m.id()) + " " + pmd::to_string(m.state()) + ": " +
+                                            std::to_string(m.error_code()) + " " + m.error_name() + ": " + m.error_message());
+    g_error.fault_code = m.error_code();
+    copy(g_error.fault_name, m.error_name());
+    return PMD_E_MEASUREMENT_FAILED;
+  }
+  return set_ok();
+}
+
 }  // namespace
 
 extern "C" {
@@ -269,6 +325,11 @@ int pmd_get_status(pmd_client* c, pmd_tool_status* out) {
 }
 
 int pmd_start(pmd_client* c, const char* wafer_id, const char* lot, uint32_t slot, int kind, const char* recipe, int64_t* id_out) {
+  return pmd_start_request(c, wafer_id, lot, slot, kind, recipe, 0, nullptr, id_out);
+}
+
+int pmd_start_request(pmd_client* c, const char* wafer_id, const char* lot, uint32_t slot, int kind, const char* recipe,
+                      uint32_t recipe_version, const char* request_id, int64_t* id_out) {
   return guarded([&]() -> int {
     if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");
     if (kind < PMD_KIND_UNSPECIFIED || kind > PMD_KIND_POST)
@@ -279,6 +340,8 @@ int pmd_start(pmd_client* c, const char* wafer_id, const char* lot, uint32_t slo
     o.slot = slot;
     o.kind = static_cast<pmd::v1::MeasurementKind>(kind);
     o.recipe = str(recipe);
+    if (recipe_version > 0) o.recipe_version = recipe_version;
+    o.request_id = str(request_id);
     auto m = c->client->start(o);
     if (!m.ok()) return set_error(m.error());
     if (id_out != nullptr) *id_out = m->id();
@@ -302,15 +365,7 @@ int pmd_wait(pmd_client* c, int64_t id, int32_t timeout_ms, pmd_measurement* out
     const auto timeout = timeout_ms > 0 ? std::chrono::milliseconds(timeout_ms) : std::chrono::milliseconds(600000);
     auto m = c->client->wait(id, timeout);
     if (!m.ok()) return set_error(m.error());
-    if (out != nullptr) fill(*m, out);
-    if (m->state() == pmd::v1::MEASUREMENT_STATE_FAILED || m->state() == pmd::v1::MEASUREMENT_STATE_ABORTED) {
-      set_error(PMD_E_MEASUREMENT_FAILED, "measurement " + std::to_string(id) + " " + pmd::to_string(m->state()) + ": " +
-                                              std::to_string(m->error_code()) + " " + m->error_name() + ": " + m->error_message());
-      g_error.fault_code = m->error_code();
-      copy(g_error.fault_name, m->error_name());
-      return PMD_E_MEASUREMENT_FAILED;
-    }
-    return set_ok();
+    return ended(*m, out);
   });
 }
 
@@ -435,6 +490,162 @@ int pmd_calibration_verify(pmd_client* c, const char* calibration_id, const pmd_
     for (const auto& e : r->exceeded()) names += (names.empty() ? "" : ",") + e;
     copy(out->exceeded, names);
     out->time_unix_ms = r->time_unix_ms();
+    return set_ok();
+  });
+}
+
+int pmd_list_measurements(pmd_client* c, const pmd_measurement_filter* f, pmd_measurement* out, size_t capacity, size_t* count_out) {
+  return guarded([&]() -> int {
+    if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");
+    if (count_out != nullptr) *count_out = 0;
+    if (out == nullptr && capacity > 0) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL with a capacity", "out");
+    if (capacity == 0) return set_ok();
+    pmd::v1::MeasurementFilter filter;
+    if (f != nullptr) {
+      if (f->wafer_id != nullptr) filter.set_wafer_id(f->wafer_id);
+      if (f->lot != nullptr) filter.set_lot(f->lot);
+      if (f->recipe_name != nullptr) filter.set_recipe_name(f->recipe_name);
+      if (f->state < 0 || f->state > PMD_MEAS_PURGED)
+        return set_error(PMD_E_INVALID_ARGUMENT, "must be 0 or a PMD_MEAS_*, got " + std::to_string(f->state), "filter.state");
+      if (f->kind < 0 || f->kind > PMD_KIND_POST)
+        return set_error(PMD_E_INVALID_ARGUMENT, "must be 0 or a PMD_KIND_*, got " + std::to_string(f->kind), "filter.kind");
+      filter.set_state(static_cast<pmd::v1::MeasurementState>(f->state));
+      filter.set_kind(static_cast<pmd::v1::MeasurementKind>(f->kind));
+      if (f->started_from_unix_ms != 0) filter.set_started_from_unix_ms(f->started_from_unix_ms);
+      if (f->started_to_unix_ms != 0) filter.set_started_to_unix_ms(f->started_to_unix_ms);
+    }
+    auto list = c->client->list(filter, capacity);
+    if (!list.ok()) return set_error(list.error());
+    const std::size_t n = std::min(capacity, list->size());
+    for (std::size_t i = 0; i < n; ++i) fill((*list)[i], &out[i]);
+    if (count_out != nullptr) *count_out = n;
+    return set_ok();
+  });
+}
+
+int pmd_get_summary_json(pmd_client* c, int64_t id, char* buf, size_t capacity, size_t* size_out) {
+  return guarded([&]() -> int {
+    if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");
+    auto s = c->client->summary(id);
+    if (!s.ok()) return set_error(s.error());
+    return put_text(s->summary_json(), buf, capacity, size_out, "the summary");
+  });
+}
+
+int pmd_recipe_list(pmd_client* c, pmd_recipe_summary* out, size_t capacity, size_t* count_out) {
+  return guarded([&]() -> int {
+    if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");
+    auto list = c->client->list_recipes();
+    if (!list.ok()) return set_error(list.error());
+    if (count_out != nullptr) *count_out = list->size();
+    const std::size_t n = out == nullptr ? 0 : std::min(capacity, list->size());
+    for (std::size_t i = 0; i < n; ++i) {
+      const pmd::v1::RecipeSummary& r = (*list)[i];
+      out[i] = pmd_recipe_summary{};
+      copy(out[i].name, r.name());
+      out[i].version = r.version();
+      copy(out[i].description, r.description());
+      out[i].kind = r.kind();
+      out[i].wafer_diameter_mm = r.wafer_diameter_mm();
+      out[i].created_unix_ms = r.created_unix_ms();
+    }
+    if (n < list->size())
+      return set_error(PMD_E_BUFFER_TOO_SMALL, "there are " + std::to_string(list->size()) + " recipes", "capacity");
+    return set_ok();
+  });
+}
+
+int pmd_recipe_get(pmd_client* c, const char* name, uint32_t version, char* buf, size_t capacity, size_t* size_out, uint32_t* version_out) {
+  return guarded([&]() -> int {
+    if (no_client(c) || name == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client and name must not be NULL");
+    auto r = c->client->get_recipe(name, version > 0 ? std::optional<std::uint32_t>(version) : std::nullopt);
+    if (!r.ok()) return set_error(r.error());
+    if (version_out != nullptr) *version_out = r->version();
+    return put_text(r->json(), buf, capacity, size_out, "the recipe");
+  });
+}
+
+int pmd_recipe_validate(pmd_client* c, const char* json, int* valid_out) {
+  return guarded([&]() -> int {
+    if (no_client(c) || json == nullptr || valid_out == nullptr)
+      return set_error(PMD_E_INVALID_ARGUMENT, "client, json and valid_out must not be NULL");
+    auto r = c->client->validate_recipe(json);
+    if (!r.ok()) return set_error(r.error());
+    *valid_out = r->valid() ? 1 : 0;
+    if (r->valid()) return set_ok();
+    // The check ran: PMD_OK, with the recipe's fault as the last error.
+    const pmd::v1::ErrorDetail& d = r->error();
+    set_error(PMD_E_INVALID_ARGUMENT, d.reason(), d.field());
+    g_error.fault_code = d.code();
+    copy(g_error.fault_name, d.name());
+    copy(g_error.action, d.action());
+    return PMD_OK;
+  });
+}
+
+int pmd_recipe_delete(pmd_client* c, const char* name) {
+  return guarded([&]() -> int {
+    if (no_client(c) || name == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client and name must not be NULL");
+    auto r = c->client->remove_recipe(name);
+    if (!r.ok()) return set_error(r.error());
+    return set_ok();
+  });
+}
+
+int pmd_calibration_list(pmd_client* c, pmd_calibration* out, size_t capacity, size_t* count_out) {
+  return guarded([&]() -> int {
+    if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");
+    auto list = c->client->list_calibrations();
+    if (!list.ok()) return set_error(list.error());
+    if (count_out != nullptr) *count_out = list->size();
+    const std::size_t n = out == nullptr ? 0 : std::min(capacity, list->size());
+    for (std::size_t i = 0; i < n; ++i) fill((*list)[i], &out[i]);
+    if (n < list->size())
+      return set_error(PMD_E_BUFFER_TOO_SMALL, "there are " + std::to_string(list->size()) + " calibrations", "capacity");
+    return set_ok();
+  });
+}
+
+int pmd_calibration_upload(pmd_client* c, const unsigned char* bytes, size_t size, const char* label, int activate, pmd_calibration* out) {
+  return guarded([&]() -> int {
+    if (no_client(c) || (bytes == nullptr && size > 0)) return set_error(PMD_E_INVALID_ARGUMENT, "client and bytes must not be NULL");
+    auto r = c->client->upload_calibration(std::string(reinterpret_cast<const char*>(bytes), size), str(label), activate != 0);
+    if (!r.ok()) return set_error(r.error());
+    if (out != nullptr) fill(r->calibration(), out);
+    return set_ok();
+  });
+}
+
+int pmd_calibration_activate(pmd_client* c, const char* id, pmd_calibration* out) {
+  return guarded([&]() -> int {
+    if (no_client(c) || id == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client and id must not be NULL");
+    auto r = c->client->activate_calibration(id);
+    if (!r.ok()) return set_error(r.error());
+    if (out != nullptr) fill(*r, out);
+    return set_ok();
+  });
+}
+
+int pmd_watch(pmd_client* c, int64_t id, pmd_progress_fn on_progress, void* user, pmd_measurement* out) {
+  return guarded([&]() -> int {
+    if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");
+    auto m = c->client->watch(id, [&](const pmd::v1::MeasurementProgress& p) {
+      return on_progress == nullptr || on_progress(user, p.id(), p.progress_percent(), p.step().c_str()) == 0;
+    });
+    if (!m.ok()) return set_error(m.error());
+    return ended(*m, out);
+  });
+}
+
+int pmd_watch_events(pmd_client* c, pmd_event_fn on_event, void* user) {
+  return guarded([&]() -> int {
+    if (no_client(c) || on_event == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client and on_event must not be NULL");
+    pmd_event e;
+    auto r = c->client->watch_events([&](const pmd::v1::Event& ev) {
+      fill(ev, &e);
+      return on_event(user, &e) == 0;
+    });
+    if (!r.ok()) return set_error(r.error());
     return set_ok();
   });
 }

@@ -249,6 +249,134 @@ typedef struct pmd_verification {
 PMD_EXPORT int pmd_calibration_verify(pmd_client* client, const char* calibration_id, const pmd_sphere* sphere,
                                       int32_t timeout_ms, pmd_verification* out);
 
+/* ---- Starting with a request id ---------------------------------------- */
+
+/* As pmd_start, with the recipe's version (0: the latest) and a request id
+ * (NULL or "": none; 1 .. 64 printable ASCII): a start sent again with the
+ * same request id (after a lost answer) returns the measurement the first
+ * one started instead of starting another, so a retry is harmless. */
+PMD_EXPORT int pmd_start_request(pmd_client* client, const char* wafer_id, const char* lot, uint32_t slot, int kind,
+                                 const char* recipe, uint32_t recipe_version, const char* request_id, int64_t* id_out);
+
+/* ---- Listing and querying results -------------------------------------- */
+
+/* Every field optional: NULL strings and zeros match anything. Zero-
+ * initialise it, then set what to match. */
+typedef struct pmd_measurement_filter {
+  const char* wafer_id;
+  const char* lot;
+  const char* recipe_name;
+  int state;                    /* PMD_MEAS_*; 0: any */
+  int kind;                     /* PMD_KIND_*; 0: any */
+  int64_t started_from_unix_ms; /* 0: no lower bound */
+  int64_t started_to_unix_ms;   /* 0: no upper bound (exclusive) */
+} pmd_measurement_filter;
+
+/* The stored measurements that match `filter` (NULL: all), newest first,
+ * at most `capacity` of them into out[0 .. capacity); *count_out is the
+ * number written. To page back in time, list again with
+ * started_to_unix_ms = the last one's started_unix_ms. */
+PMD_EXPORT int pmd_list_measurements(pmd_client* client, const pmd_measurement_filter* filter, pmd_measurement* out,
+                                     size_t capacity, size_t* count_out);
+
+/* Measurement id's summary.json (docs/dataset-format.md) as text into
+ * buf[0 .. capacity), NUL-terminated; *size_out (may be NULL) is its
+ * length without the NUL. buf NULL or capacity <= length:
+ * PMD_E_BUFFER_TOO_SMALL with *size_out set. The same rule holds for every
+ * text out of a buffer below (pmd_recipe_get, pmd_config_get). */
+PMD_EXPORT int pmd_get_summary_json(pmd_client* client, int64_t id, char* buf, size_t capacity, size_t* size_out);
+
+/* ---- Recipes ------------------------------------------------------------ */
+
+typedef struct pmd_recipe_summary {
+  char name[72];
+  uint32_t version;  /* the latest */
+  char description[1032];
+  int kind;          /* PMD_KIND_*: the recipe's default */
+  double wafer_diameter_mm;
+  int64_t created_unix_ms;
+} pmd_recipe_summary;
+
+/* The stored recipes (their latest versions), by name, into
+ * out[0 .. capacity); *count_out is how many there are: more than
+ * capacity is PMD_E_BUFFER_TOO_SMALL with the first capacity written. */
+PMD_EXPORT int pmd_recipe_list(pmd_client* client, pmd_recipe_summary* out, size_t capacity, size_t* count_out);
+/* Recipe `name` at `version` (0: the latest) as its JSON text (the text
+ * rule of pmd_get_summary_json); *version_out (may be NULL) is the version. */
+PMD_EXPORT int pmd_recipe_get(pmd_client* client, const char* name, uint32_t version, char* buf, size_t capacity,
+                              size_t* size_out, uint32_t* version_out);
+/* Checks a recipe's JSON as pmd_recipe_put would, storing nothing.
+ * PMD_OK when the check ran: *valid_out is 1, or 0 and the last error
+ * says what is wrong (field, reason and the fault's code, as a refused put
+ * would). */
+PMD_EXPORT int pmd_recipe_validate(pmd_client* client, const char* json, int* valid_out);
+/* Deletes recipe `name` (engineer): it can no longer be started; the
+ * measurements made with it keep it. */
+PMD_EXPORT int pmd_recipe_delete(pmd_client* client, const char* name);
+
+/* ---- Calibrations ------------------------------------------------------- */
+
+typedef struct pmd_calibration {
+  char id[80];    /* the file's SHA-256 */
+  char label[136];
+  int64_t created_unix_ms, uploaded_unix_ms;
+  char camera[136];
+  char panel[136];
+  uint64_t bytes;
+  int active;
+  int verified;              /* 1: a verification is on record */
+  int verification_passed;   /* the last verification's verdict */
+} pmd_calibration;
+
+/* The stored calibrations, newest first (the rule of pmd_recipe_list). */
+PMD_EXPORT int pmd_calibration_list(pmd_client* client, pmd_calibration* out, size_t capacity, size_t* count_out);
+/* Uploads a calibration file's bytes (admin), activating it when
+ * `activate` is nonzero; *out (may be NULL) is what pmdd stored. A file
+ * pmdd refuses stores nothing (faults 304 and 305, naming the field). */
+PMD_EXPORT int pmd_calibration_upload(pmd_client* client, const unsigned char* bytes, size_t size, const char* label,
+                                      int activate, pmd_calibration* out);
+/* Makes stored calibration `id` the active one (admin); refused while a
+ * measurement runs (405). */
+PMD_EXPORT int pmd_calibration_activate(pmd_client* client, const char* id, pmd_calibration* out);
+
+/* ---- Following: callbacks ----------------------------------------------- */
+
+/* Callbacks run on the thread that called pmd_watch or pmd_watch_events,
+ * one at a time; they must not call this library with the same client
+ * (another client is fine). Return 0 to go on, nonzero to stop. */
+typedef int (*pmd_progress_fn)(void* user, int64_t id, double progress_percent, const char* step);
+
+/* Follows measurement id until it ends, calling on_progress (may be NULL)
+ * for each progress message, then fills *out (may be NULL) as pmd_wait
+ * does, with its return codes; a callback that stops it: PMD_E_CANCELLED. */
+PMD_EXPORT int pmd_watch(pmd_client* client, int64_t id, pmd_progress_fn on_progress, void* user, pmd_measurement* out);
+
+/* pmd.v1.EventType numbers. */
+enum { PMD_EVENT_STATE = 1, PMD_EVENT_PROGRESS = 2, PMD_EVENT_WARNING = 3, PMD_EVENT_RESULT = 4, PMD_EVENT_LOST = 5 };
+
+typedef struct pmd_event {
+  int type;  /* PMD_EVENT_* */
+  char type_name[32];
+  uint64_t sequence;
+  int64_t time_unix_ms;
+  int state; /* PMD_STATE_* */
+  char state_name[32];
+  int64_t measurement_id;
+  double progress_percent;
+  char step[128];
+  char text[1024];
+  uint32_t fault_code;  /* a RESULT's or STATE's fault; 0: none */
+  char fault_name[64];
+  uint64_t lost;        /* PMD_EVENT_LOST: events this stream dropped */
+} pmd_event;
+
+typedef int (*pmd_event_fn)(void* user, const pmd_event* event);
+
+/* The tool's events as they happen, each passed to on_event, until it
+ * returns nonzero (then PMD_OK) or the stream fails (PMD_E_CONNECT when
+ * pmdd stops). Blocks the calling thread meanwhile. */
+PMD_EXPORT int pmd_watch_events(pmd_client* client, pmd_event_fn on_event, void* user);
+
 #ifdef __cplusplus
 }
 #endif

@@ -15,10 +15,13 @@
 // code is inlined, after the include.
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 #include <regex>
+#include <thread>
 #include <vector>
 
 #include <gtest/gtest.h>
 
+#include "calibration_sample.hpp"
+#include "dataset/calibration_file.hpp"
 #include "dataset/images.hpp"
 #include "live_pmdd.hpp"
 #include "pmd/pmd.h"
@@ -204,6 +207,188 @@ TEST(SdkCApi, ConnectStartWaitAndFetchAMapIntoABuffer) {
 // pmd_connect_tls to a pmdd with TLS on 127.0.0.1 (docs/api.md "TLS"):
 // pinned to the tool's certificate file it talks; without the pin it
 // cannot connect; a malformed fingerprint is refused by name.
+struct Progress {
+  int calls = 0;
+  double last = -1;
+  bool increasing = true;
+};
+
+int count_progress(void* user, int64_t, double percent, const char*) {
+  auto* p = static_cast<Progress*>(user);
+  ++p->calls;
+  p->increasing = p->increasing && percent >= p->last;
+  p->last = percent;
+  return 0;
+}
+
+int stop_at_first(void* user, int64_t, double, const char*) {
+  ++static_cast<Progress*>(user)->calls;
+  return 1;
+}
+
+struct Events {
+  int seen = 0;
+  int64_t result_of = 0;
+};
+
+int until_a_result(void* user, const pmd_event* e) {
+  auto* ev = static_cast<Events*>(user);
+  ++ev->seen;
+  if (e->type != PMD_EVENT_RESULT) return 0;
+  ev->result_of = e->measurement_id;
+  return 1;
+}
+
+// The C API past one measurement: a start with a request id (sent twice:
+// one measurement), progress through a callback and a callback that stops
+// following, the event stream until a result, listing by wafer id and
+// state with a page size, the summary's JSON, recipes listed, read,
+// validated and deleted, calibrations uploaded, listed and activated,
+// each bad argument with its code.
+TEST(SdkCApi, ListsQueriesRecipesCalibrationsAndFollowsThroughCallbacks) {
+  LivePmdd pmdd(answers);
+  ASSERT_TRUE(pmdd.ready()) << pmdd.log();
+  pmd_client* c = nullptr;
+  ASSERT_EQ(pmd_connect(pmdd.target().c_str(), nullptr, nullptr, "admin", &c), PMD_OK) << pmd_last_error_message();
+
+  int64_t id = 0, again = 0;
+  ASSERT_EQ(pmd_start_request(c, "sim-300-80", "LOT-L", 1, PMD_KIND_SINGLE, nullptr, 0, "req-c-1", &id), PMD_OK) << pmd_last_error_message();
+  Progress p;
+  pmd_measurement m;
+  ASSERT_EQ(pmd_watch(c, id, count_progress, &p, &m), PMD_OK) << pmd_last_error_message();
+  EXPECT_EQ(m.state, PMD_MEAS_DONE);
+  EXPECT_GT(p.calls, 1);
+  EXPECT_TRUE(p.increasing);
+  EXPECT_EQ(p.last, 100.0);
+  ASSERT_EQ(pmd_start_request(c, "sim-300-80", "LOT-L", 1, PMD_KIND_SINGLE, nullptr, 0, "req-c-1", &again), PMD_OK) << pmd_last_error_message();
+  EXPECT_EQ(again, id) << "the same request id: the same measurement, not a second";
+
+  // A second one, followed through the event stream (another client, on a
+  // thread of its own, subscribed before the start) to its result, and
+  // through a progress callback that stops at once.
+  pmd_client* events_client = nullptr;
+  ASSERT_EQ(pmd_connect(pmdd.target().c_str(), nullptr, nullptr, "viewer", &events_client), PMD_OK) << pmd_last_error_message();
+  Events ev;
+  int events_rc = -1;
+  std::thread events([&] { events_rc = pmd_watch_events(events_client, until_a_result, &ev); });
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));  // subscribed; the measurement takes seconds
+  int64_t id2 = 0;
+  ASSERT_EQ(pmd_start(c, "sim-300-80", "LOT-L", 2, PMD_KIND_SINGLE, nullptr, &id2), PMD_OK) << pmd_last_error_message();
+  Progress stopped;
+  EXPECT_EQ(pmd_watch(c, id2, stop_at_first, &stopped, nullptr), PMD_E_CANCELLED);
+  EXPECT_EQ(stopped.calls, 1);
+  events.join();
+  EXPECT_EQ(events_rc, PMD_OK);
+  EXPECT_EQ(ev.result_of, id2);
+  EXPECT_GT(ev.seen, 1) << "state and progress events came before the result";
+  pmd_close(events_client);
+  ASSERT_EQ(pmd_wait(c, id2, 300000, nullptr), PMD_OK) << pmd_last_error_message();
+  EXPECT_EQ(pmd_watch_events(c, nullptr, nullptr), PMD_E_INVALID_ARGUMENT);
+
+  // Listing: newest first, at most the capacity, filtered.
+  pmd_measurement list[4];
+  size_t n = 0;
+  ASSERT_EQ(pmd_list_measurements(c, nullptr, list, 4, &n), PMD_OK) << pmd_last_error_message();
+  ASSERT_EQ(n, 2u);
+  EXPECT_EQ(list[0].id, id2);
+  EXPECT_EQ(list[1].id, id);
+  ASSERT_EQ(pmd_list_measurements(c, nullptr, list, 1, &n), PMD_OK);
+  EXPECT_EQ(n, 1u);
+  EXPECT_EQ(list[0].id, id2);
+  pmd_measurement_filter f{};
+  f.wafer_id = "sim-300-80";
+  f.state = PMD_MEAS_DONE;
+  ASSERT_EQ(pmd_list_measurements(c, &f, list, 4, &n), PMD_OK);
+  EXPECT_EQ(n, 2u);
+  f.wafer_id = "no-such-wafer";
+  ASSERT_EQ(pmd_list_measurements(c, &f, list, 4, &n), PMD_OK);
+  EXPECT_EQ(n, 0u);
+  f = pmd_measurement_filter{};
+  f.started_to_unix_ms = list[0].started_unix_ms;  // paging back: older than the newest
+  ASSERT_EQ(pmd_list_measurements(c, nullptr, list, 4, &n), PMD_OK);
+  f.started_to_unix_ms = list[0].started_unix_ms;
+  ASSERT_EQ(pmd_list_measurements(c, &f, list, 4, &n), PMD_OK);
+  ASSERT_EQ(n, 1u);
+  EXPECT_EQ(list[0].id, id);
+  f = pmd_measurement_filter{};
+  f.state = 9;
+  EXPECT_EQ(pmd_list_measurements(c, &f, list, 4, &n), PMD_E_INVALID_ARGUMENT);
+  EXPECT_EQ(pmd_list_measurements(c, nullptr, nullptr, 4, &n), PMD_E_INVALID_ARGUMENT);
+
+  // The summary's JSON: the stored summary.json, byte for byte.
+  size_t size = 0;
+  EXPECT_EQ(pmd_get_summary_json(c, id, nullptr, 0, &size), PMD_E_BUFFER_TOO_SMALL);
+  std::vector<char> text(size + 1);
+  ASSERT_EQ(pmd_get_summary_json(c, id, text.data(), text.size(), &size), PMD_OK) << pmd_last_error_message();
+  EXPECT_EQ(std::string(text.data()), read_bytes(pmdd.state_dir() / "results" / std::to_string(id) / "summary.json"));
+  EXPECT_EQ(pmd_get_summary_json(c, 999999, text.data(), text.size(), &size), PMD_E_NOT_FOUND);
+
+  // Recipes.
+  const char* recipe = R"({"name": "c-list", "substrate": {"material": "si100", "thickness_um": 775}, "film": {"thickness_nm": 500}})";
+  int valid = -1;
+  ASSERT_EQ(pmd_recipe_validate(c, recipe, &valid), PMD_OK) << pmd_last_error_message();
+  EXPECT_EQ(valid, 1);
+  ASSERT_EQ(pmd_recipe_validate(c, R"({"name": "c-list", "grid_mm": 0})", &valid), PMD_OK) << pmd_last_error_message();
+  EXPECT_EQ(valid, 0);
+  pmd_error e;
+  pmd_last_error(&e);
+  EXPECT_EQ(e.fault_code, 401u) << e.message;
+  EXPECT_NE(std::string(e.field).find("recipe"), std::string::npos) << e.message;
+  uint32_t version = 0;
+  ASSERT_EQ(pmd_recipe_put(c, recipe, &version), PMD_OK) << pmd_last_error_message();
+  pmd_recipe_summary recipes[16];
+  size_t count = 0;
+  ASSERT_EQ(pmd_recipe_list(c, recipes, 16, &count), PMD_OK) << pmd_last_error_message();
+  bool listed = false;
+  for (size_t i = 0; i < count; ++i) listed = listed || (std::string(recipes[i].name) == "c-list" && recipes[i].version == version);
+  EXPECT_TRUE(listed);
+  EXPECT_EQ(pmd_recipe_list(c, recipes, 1, &count), count > 1 ? PMD_E_BUFFER_TOO_SMALL : PMD_OK);
+  char json[8192];
+  uint32_t got_version = 0;
+  ASSERT_EQ(pmd_recipe_get(c, "c-list", 0, json, sizeof json, &size, &got_version), PMD_OK) << pmd_last_error_message();
+  EXPECT_EQ(got_version, version);
+  EXPECT_NE(std::string(json).find("\"c-list\""), std::string::npos) << json;
+  char small[4];
+  EXPECT_EQ(pmd_recipe_get(c, "c-list", 0, small, sizeof small, &size, nullptr), PMD_E_BUFFER_TOO_SMALL);
+  EXPECT_EQ(size, std::strlen(json));
+  ASSERT_EQ(pmd_recipe_delete(c, "c-list"), PMD_OK) << pmd_last_error_message();
+  EXPECT_EQ(pmd_start(c, "sim-300-80", nullptr, 0, PMD_KIND_SINGLE, "c-list", &id2), PMD_E_NOT_FOUND);
+  EXPECT_EQ(pmd_recipe_delete(c, "no-such-recipe"), PMD_E_NOT_FOUND);
+
+  // Calibrations: one for the simulated camera and panel uploaded, listed,
+  // activated; one for another camera refused by its field.
+  pmd::CalibrationFile cal = pmd::test::sample_calibration_made_now();
+  cal.camera.width = 1920;
+  cal.camera.height = 1200;
+  cal.screen.width_px = 3840;
+  cal.screen.height_px = 2160;
+  const std::string bytes = pmd::calibration_to_json(cal).dump(2);
+  pmd_calibration uploaded;
+  ASSERT_EQ(pmd_calibration_upload(c, reinterpret_cast<const unsigned char*>(bytes.data()), bytes.size(), "c-api", 0, &uploaded), PMD_OK)
+      << pmd_last_error_message();
+  EXPECT_EQ(uploaded.active, 0);
+  EXPECT_STREQ(uploaded.label, "c-api");
+  EXPECT_EQ(uploaded.bytes, bytes.size());
+  pmd_calibration cals[8];
+  ASSERT_EQ(pmd_calibration_list(c, cals, 8, &count), PMD_OK) << pmd_last_error_message();
+  bool found = false;
+  for (size_t i = 0; i < count; ++i) found = found || std::string(cals[i].id) == uploaded.id;
+  EXPECT_TRUE(found);
+  pmd_calibration active;
+  ASSERT_EQ(pmd_calibration_activate(c, uploaded.id, &active), PMD_OK) << pmd_last_error_message();
+  EXPECT_EQ(active.active, 1);
+  pmd_info info;
+  ASSERT_EQ(pmd_get_info(c, &info), PMD_OK);
+  EXPECT_STREQ(info.active_calibration_id, uploaded.id);
+  cal.camera.width = 640;
+  const std::string foreign = pmd::calibration_to_json(cal).dump(2);
+  EXPECT_NE(pmd_calibration_upload(c, reinterpret_cast<const unsigned char*>(foreign.data()), foreign.size(), "foreign", 0, nullptr), PMD_OK);
+  pmd_last_error(&e);
+  EXPECT_EQ(e.fault_code, 305u) << e.message;
+  EXPECT_EQ(pmd_calibration_activate(c, "no-such-id", nullptr), PMD_E_NOT_FOUND) << pmd_last_error_message();
+  pmd_close(c);
+}
+
 TEST(SdkCApi, ConnectTlsPinnedToTheToolsCertificate) {
   pmd::test::LiveOptions options;
   options.config = R"({"plc": false, "api": {"tcp": "127.0.0.1:0", "tls": true}})";
