@@ -14,6 +14,14 @@ struct pmd_client {
   std::unique_ptr<pmd::Client> client;
 };
 
+struct pmd_transfer {
+  pmd::v1::MapEncoding encoding;
+  std::uint32_t chunk_bytes = 0;
+  pmd::Transfer transfer;
+  std::int64_t id = 0;  // the map it is of, once started
+  std::string name;
+};
+
 namespace {
 
 thread_local pmd_error g_error{};
@@ -407,6 +415,27 @@ int pmd_map_grid_of(pmd_client* c, int64_t id, const char* name, pmd_map_grid* g
   });
 }
 
+int pmd_list_maps(pmd_client* c, int64_t id, pmd_map_info* out, size_t capacity, size_t* count_out) {
+  return guarded([&]() -> int {
+    if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");
+    auto s = c->client->summary(id);
+    if (!s.ok()) return set_error(s.error());
+    const auto& maps = s->maps();
+    const std::size_t total = static_cast<std::size_t>(maps.size());
+    if (count_out != nullptr) *count_out = total;
+    const std::size_t n = out == nullptr ? 0 : std::min(capacity, total);
+    for (std::size_t i = 0; i < n; ++i) {
+      const pmd::v1::MapInfo& m = maps[static_cast<int>(i)];
+      out[i] = pmd_map_info{};
+      copy(out[i].name, m.name());
+      fill_grid(m, &out[i].grid);
+      out[i].tiff_bytes = m.tiff_bytes();
+    }
+    if (n < total) return set_error(PMD_E_BUFFER_TOO_SMALL, "measurement " + std::to_string(id) + " has " + std::to_string(total) + " maps", "capacity");
+    return set_ok();
+  });
+}
+
 int pmd_fetch_map(pmd_client* c, int64_t id, const char* name, float* values, size_t capacity, size_t* count_out,
                   pmd_map_grid* grid) {
   return guarded([&]() -> int {
@@ -646,6 +675,58 @@ int pmd_watch_events(pmd_client* c, pmd_event_fn on_event, void* user) {
       return on_event(user, &e) == 0;
     });
     if (!r.ok()) return set_error(r.error());
+    return set_ok();
+  });
+}
+
+int pmd_transfer_new(int encoding, uint32_t chunk_bytes, pmd_transfer** out) {
+  return guarded([&]() -> int {
+    if (out == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "out");
+    *out = nullptr;
+    if (encoding != PMD_ENCODING_TIFF && encoding != PMD_ENCODING_RAW_F32LE)
+      return set_error(PMD_E_INVALID_ARGUMENT, "must be PMD_ENCODING_TIFF or PMD_ENCODING_RAW_F32LE, got " + std::to_string(encoding), "encoding");
+    *out = new pmd_transfer{static_cast<pmd::v1::MapEncoding>(encoding), chunk_bytes, {}, 0, {}};
+    return set_ok();
+  });
+}
+
+void pmd_transfer_free(pmd_transfer* t) { delete t; }
+
+int pmd_fetch_map_resume(pmd_client* c, int64_t id, const char* name, pmd_transfer* t, pmd_chunk_fn on_chunk, void* user) {
+  return guarded([&]() -> int {
+    if (no_client(c) || t == nullptr || name == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client, name and transfer must not be NULL");
+    if (t->transfer.started && (t->id != id || t->name != name))
+      return set_error(PMD_E_INVALID_ARGUMENT, "is of map \"" + t->name + "\" of measurement " + std::to_string(t->id) + ": use a new one",
+                       "transfer");
+    t->id = id;
+    t->name = name;
+    pmd::FetchOptions o;
+    o.encoding = t->encoding;
+    o.chunk_bytes = t->chunk_bytes;
+    if (on_chunk != nullptr) o.on_chunk = [&](std::uint64_t held, std::uint64_t total) { return on_chunk(user, held, total) == 0; };
+    auto r = c->client->fetch_map_into(id, name, t->transfer, o);
+    if (!r.ok()) return set_error(r.error());
+    return set_ok();
+  });
+}
+
+int pmd_transfer_state(const pmd_transfer* t, uint64_t* held, uint64_t* total, int* complete) {
+  if (t == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "transfer");
+  if (held != nullptr) *held = t->transfer.data.size();
+  if (total != nullptr) *total = t->transfer.total_size;
+  if (complete != nullptr) *complete = t->transfer.complete ? 1 : 0;
+  return set_ok();
+}
+
+int pmd_transfer_copy(const pmd_transfer* t, unsigned char* buf, size_t capacity, size_t* size_out) {
+  return guarded([&]() -> int {
+    if (t == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "transfer");
+    const std::string& d = t->transfer.data;
+    if (size_out != nullptr) *size_out = d.size();
+    if (d.empty()) return set_ok();
+    if (buf == nullptr || capacity < d.size())
+      return set_error(PMD_E_BUFFER_TOO_SMALL, "the transfer holds " + std::to_string(d.size()) + " bytes", "capacity");
+    std::memcpy(buf, d.data(), d.size());
     return set_ok();
   });
 }

@@ -618,7 +618,7 @@ Result<void> Client::fetch_map_into(std::int64_t id, const std::string& name, Tr
       req.set_map(name);
       req.set_encoding(options.encoding);
       req.set_offset(t.data.size());
-      req.set_chunk_bytes(impl_->options.chunk_bytes);
+      req.set_chunk_bytes(options.chunk_bytes != 0 ? options.chunk_bytes : impl_->options.chunk_bytes);
       auto reader = impl_->measurements->FetchMap(&ctx, req);
       v1::FetchMapResponse r;
       bool bad = false, stopped = false, restart = false, left_early = true;

@@ -194,6 +194,8 @@ struct FetchOptions {
   // (the stream is cancelled; the call returns CANCELLED and the Transfer
   // keeps what arrived, to resume later).
   std::function<bool(std::uint64_t, std::uint64_t)> on_chunk;
+  // Chunk size asked for this fetch; 0: the client's (ConnectOptions).
+  std::uint32_t chunk_bytes = 0;
 };
 
 class Client {

@@ -202,6 +202,15 @@ typedef struct pmd_map_grid {
 /* The grid of map `name` of measurement id (from its summary), without
  * fetching it: values = nx * ny floats. */
 PMD_EXPORT int pmd_map_grid_of(pmd_client* client, int64_t id, const char* name, pmd_map_grid* grid);
+typedef struct pmd_map_info {
+  char name[64];        /* "height", "stress_x", ... */
+  pmd_map_grid grid;    /* with its unit */
+  uint64_t tiff_bytes;  /* the stored TIFF's size (pmd_fetch_map_tiff's buffer) */
+} pmd_map_info;
+/* Every map of measurement id (its summary's, then its stress and study
+ * maps), into out[0 .. capacity); *count_out is how many there are: more
+ * than capacity is PMD_E_BUFFER_TOO_SMALL with the first capacity written. */
+PMD_EXPORT int pmd_list_maps(pmd_client* client, int64_t id, pmd_map_info* out, size_t capacity, size_t* count_out);
 /* Fetches map `name` as float32 values (row j = 0, the smallest y, first;
  * NaN: no data) into values[0 .. capacity). *count_out (may be NULL) is
  * nx * ny. values NULL or capacity too small: PMD_E_BUFFER_TOO_SMALL with
@@ -376,6 +385,38 @@ typedef int (*pmd_event_fn)(void* user, const pmd_event* event);
  * returns nonzero (then PMD_OK) or the stream fails (PMD_E_CONNECT when
  * pmdd stops). Blocks the calling thread meanwhile. */
 PMD_EXPORT int pmd_watch_events(pmd_client* client, pmd_event_fn on_event, void* user);
+
+/* ---- Resumable fetches --------------------------------------------------- */
+
+/* A map's bytes fetched in checked chunks (each with its CRC32C, the whole
+ * with the object's), which can stop and go on from the bytes already
+ * checked: after a lost connection, or when the caller's chunk callback
+ * stops it. One transfer is for one map of one measurement. */
+typedef struct pmd_transfer pmd_transfer;
+/* pmd.v1.MapEncoding numbers: the stored float32 TIFF, byte for byte, or
+ * the values as little-endian float32 (row j = 0 first). */
+enum { PMD_ENCODING_TIFF = 1, PMD_ENCODING_RAW_F32LE = 2 };
+
+/* chunk_bytes: the chunk size asked (0: pmdd's default, 1 MiB; at most
+ * 2 MiB). */
+PMD_EXPORT int pmd_transfer_new(int encoding, uint32_t chunk_bytes, pmd_transfer** out);
+PMD_EXPORT void pmd_transfer_free(pmd_transfer* transfer);
+/* Called after each checked chunk with the bytes held and the total;
+ * nonzero stops the fetch (PMD_E_CANCELLED), keeping what came. */
+typedef int (*pmd_chunk_fn)(void* user, uint64_t held, uint64_t total);
+/* Fetches map `name` of measurement id into `transfer`, from the bytes it
+ * holds to the end (a lost stream or a bad chunk is fetched again from the
+ * checked offset a few times before an error is returned); call again to
+ * resume after an error. on_chunk may be NULL. */
+PMD_EXPORT int pmd_fetch_map_resume(pmd_client* client, int64_t id, const char* name, pmd_transfer* transfer,
+                                    pmd_chunk_fn on_chunk, void* user);
+/* The transfer's state: bytes held, the total (0 until the first chunk),
+ * complete (1: every byte, and the object's CRC32C matched). Any pointer
+ * may be NULL. */
+PMD_EXPORT int pmd_transfer_state(const pmd_transfer* transfer, uint64_t* held, uint64_t* total, int* complete);
+/* The bytes held, into buf[0 .. capacity) (PMD_E_BUFFER_TOO_SMALL with
+ * *size_out set when it does not fit). */
+PMD_EXPORT int pmd_transfer_copy(const pmd_transfer* transfer, unsigned char* buf, size_t capacity, size_t* size_out);
 
 #ifdef __cplusplus
 }

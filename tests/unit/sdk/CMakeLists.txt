@@ -44,3 +44,9 @@ add_test(NAME sdk_install_examples
          COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/check_sdk_install.sh ${PROJECT_BINARY_DIR} ${CMAKE_CURRENT_BINARY_DIR}/install-work
                  ${CMAKE_C_COMPILER} ${CMAKE_CXX_COMPILER} $<TARGET_FILE:pmdd> "${PMD_SDK_SANITIZE}")
 set_tests_properties(sdk_install_examples PROPERTIES TIMEOUT 600 COST 300)  # started early (tests/fuzz: COST)
+
+# The C API through Python ctypes, no compiled glue (as LabVIEW and C#
+# P/Invoke call it): a whole session against a live pmdd.
+add_test(NAME sdk_c_ctypes
+         COMMAND ${PMD_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_ctypes.py $<TARGET_FILE:pmd_sdk_c> $<TARGET_FILE:pmdd>)
+set_tests_properties(sdk_c_ctypes PROPERTIES TIMEOUT 300 ENVIRONMENT "PYTHONDONTWRITEBYTECODE=1")
