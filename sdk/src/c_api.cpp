@@ -2,6 +2,7 @@
 // and leaves its error in the calling thread's last error.
 #include "pmd/pmd.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -198,6 +199,15 @@ void fill(const pmd::v1::Event& e, pmd_event* out) {
   out->fault_code = e.fault().code();
   copy(out->fault_name, e.fault().name());
   out->lost = e.lost();
+}
+
+// A short text into (buf, capacity), NUL-terminated and truncated; no-op
+// for a NULL buffer.
+void put_short(const std::string& text, char* buf, size_t capacity) {
+  if (buf == nullptr || capacity == 0) return;
+  const std::size_t n = std::min(text.size(), capacity - 1);
+  std::memcpy(buf, text.data(), n);
+  buf[n] = 0;
 }
 
 // pmd_wait's ending: the record, and PMD_E_MEASUREMENT_FAILED with its
@@ -675,6 +685,60 @@ int pmd_watch_events(pmd_client* c, pmd_event_fn on_event, void* user) {
       return on_event(user, &e) == 0;
     });
     if (!r.ok()) return set_error(r.error());
+    return set_ok();
+  });
+}
+
+int pmd_has_capability(pmd_client* c, const char* name, int* has_out) {
+  return guarded([&]() -> int {
+    if (no_client(c) || name == nullptr || has_out == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client, name and has_out must not be NULL");
+    const auto& caps = c->client->cached_info().capabilities();
+    *has_out = std::find(caps.begin(), caps.end(), std::string(name)) != caps.end() ? 1 : 0;
+    return set_ok();
+  });
+}
+
+int pmd_get_limits(pmd_client* c, pmd_limits* out) {
+  return guarded([&]() -> int {
+    if (no_client(c) || out == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client and out must not be NULL");
+    const pmd::v1::Limits& l = c->client->cached_info().limits();
+    *out = pmd_limits{};
+    out->max_message_bytes = l.max_message_bytes();
+    out->max_chunk_bytes = l.max_chunk_bytes();
+    out->default_chunk_bytes = l.default_chunk_bytes();
+    out->max_page_size = l.max_page_size();
+    out->default_page_size = l.default_page_size();
+    out->max_recipe_bytes = l.max_recipe_bytes();
+    out->max_config_bytes = l.max_config_bytes();
+    out->max_calibration_bytes = l.max_calibration_bytes();
+    out->max_wafer_id_length = l.max_wafer_id_length();
+    out->max_lot_length = l.max_lot_length();
+    out->max_slot = l.max_slot();
+    out->event_queue_capacity = l.event_queue_capacity();
+    return set_ok();
+  });
+}
+
+int pmd_config_get(pmd_client* c, int effective, char* buf, size_t capacity, size_t* size_out, char* revision, size_t revision_capacity) {
+  return guarded([&]() -> int {
+    if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");
+    auto r = c->client->get_config();
+    if (!r.ok()) return set_error(r.error());
+    put_short(r->revision(), revision, revision_capacity);
+    return put_text(effective != 0 ? r->effective_json() : r->json(), buf, capacity, size_out, "the config");
+  });
+}
+
+int pmd_config_set(pmd_client* c, const char* json, const char* expected_revision, int validate_only, char* restart_required,
+                   size_t restart_capacity, char* revision, size_t revision_capacity) {
+  return guarded([&]() -> int {
+    if (no_client(c) || json == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client and json must not be NULL");
+    auto r = c->client->set_config(json, str(expected_revision), validate_only != 0);
+    if (!r.ok()) return set_error(r.error());
+    std::string keys;
+    for (const auto& k : r->restart_required()) keys += (keys.empty() ? "" : ",") + k;
+    put_short(keys, restart_required, restart_capacity);
+    put_short(r->revision(), revision, revision_capacity);
     return set_ok();
   });
 }

@@ -19,6 +19,7 @@
 #include "pmd/protocol/crc32c.hpp"
 #include "pmd/protocol/errors.hpp"
 #include "pmd/v1/calibration.grpc.pb.h"
+#include "pmd/v1/config.grpc.pb.h"
 #include "pmd/v1/measurements.grpc.pb.h"
 #include "pmd/v1/recipes.grpc.pb.h"
 #include "pmd/v1/tool.grpc.pb.h"
@@ -242,6 +243,7 @@ struct Client::Impl {
   std::unique_ptr<v1::Recipes::Stub> recipes;
   std::unique_ptr<v1::Measurements::Stub> measurements;
   std::unique_ptr<v1::Calibration::Stub> calibration;
+  std::unique_ptr<v1::Config::Stub> config;
   v1::GetInfoResponse info;
 
   // Deadline and token of one call. `timeout` zero: no deadline.
@@ -324,6 +326,7 @@ Result<std::unique_ptr<Client>> Client::connect(const ConnectOptions& options) {
     impl->recipes = v1::Recipes::NewStub(impl->channel);
     impl->measurements = v1::Measurements::NewStub(impl->channel);
     impl->calibration = v1::Calibration::NewStub(impl->channel);
+    impl->config = v1::Config::NewStub(impl->channel);
     grpc::ClientContext ctx;
     impl->prepare(ctx, options.connect_timeout);
     const grpc::Status st = impl->tool->GetInfo(&ctx, v1::GetInfoRequest(), &impl->info);
@@ -411,6 +414,18 @@ Result<void> Client::remove_recipe(const std::string& name) {
   auto r = impl_->unary<v1::DeleteRecipeResponse>(req, [&](auto* c, const auto& q, auto* a) { return impl_->recipes->Delete(c, q, a); });
   if (!r.ok()) return r.error();
   return {};
+}
+
+Result<v1::GetConfigResponse> Client::get_config() {
+  return impl_->unary<v1::GetConfigResponse>(v1::GetConfigRequest(), [&](auto* c, const auto& q, auto* a) { return impl_->config->Get(c, q, a); });
+}
+
+Result<v1::SetConfigResponse> Client::set_config(const std::string& json, const std::string& expected_revision, bool validate_only) {
+  v1::SetConfigRequest req;
+  req.set_json(json);
+  req.set_expected_revision(expected_revision);
+  req.set_validate_only(validate_only);
+  return impl_->unary<v1::SetConfigResponse>(req, [&](auto* c, const auto& q, auto* a) { return impl_->config->Set(c, q, a); });
 }
 
 Result<v1::Measurement> Client::start(const StartOptions& o) {

@@ -35,6 +35,7 @@
 #include <vector>
 
 #include "pmd/v1/calibration.pb.h"
+#include "pmd/v1/config.pb.h"
 #include "pmd/v1/measurements.pb.h"
 #include "pmd/v1/recipes.pb.h"
 #include "pmd/v1/tool.pb.h"
@@ -244,6 +245,12 @@ class Client {
   // error.
   Result<v1::VerifyCalibrationResponse> verify_calibration(const v1::VerifyCalibrationRequest& request,
                                                            std::chrono::milliseconds timeout = std::chrono::minutes(15));
+
+  // pmdd's config file (engineer: get; admin: set). Set replaces it whole,
+  // only if it still has `expected_revision` (non-empty), or only checks it
+  // (validate_only); its answer names the keys that need a restart.
+  Result<v1::GetConfigResponse> get_config();
+  Result<v1::SetConfigResponse> set_config(const std::string& json, const std::string& expected_revision = {}, bool validate_only = false);
 
   // Measurements
   // The accepted (running) record.

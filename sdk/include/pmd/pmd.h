@@ -386,6 +386,40 @@ typedef int (*pmd_event_fn)(void* user, const pmd_event* event);
  * pmdd stops). Blocks the calling thread meanwhile. */
 PMD_EXPORT int pmd_watch_events(pmd_client* client, pmd_event_fn on_event, void* user);
 
+/* ---- What the daemon serves ------------------------------------------- */
+
+/* *has_out is 1 when pmdd serves capability `name` ("measurements.fetch_map",
+ * "measurements.reprocess", ...: the list in docs/api.md), as GetInfo said
+ * at connect. */
+PMD_EXPORT int pmd_has_capability(pmd_client* client, const char* name, int* has_out);
+
+typedef struct pmd_limits {
+  uint32_t max_message_bytes, max_chunk_bytes, default_chunk_bytes;
+  uint32_t max_page_size, default_page_size;
+  uint32_t max_recipe_bytes, max_config_bytes;
+  uint64_t max_calibration_bytes;
+  uint32_t max_wafer_id_length, max_lot_length, max_slot;
+  uint32_t event_queue_capacity;
+} pmd_limits;
+/* The limits pmdd applies (GetInfo at connect). */
+PMD_EXPORT int pmd_get_limits(pmd_client* client, pmd_limits* out);
+
+/* ---- pmdd's configuration ------------------------------------------------ */
+
+/* The config file's JSON (effective nonzero: with every default written
+ * out), with the text rule of pmd_get_summary_json; revision (may be NULL)
+ * receives its revision (80 bytes hold it), for pmd_config_set. Engineer. */
+PMD_EXPORT int pmd_config_get(pmd_client* client, int effective, char* buf, size_t capacity, size_t* size_out, char* revision,
+                              size_t revision_capacity);
+/* Replaces the config file with `json` (admin), only if it still has
+ * expected_revision (NULL or "": whatever it has), or only checks it when
+ * validate_only is nonzero. A bad config is PMD_E_INVALID_ARGUMENT naming
+ * the JSON path; refused while a measurement runs (405). restart_required
+ * (may be NULL) receives the changed keys that take effect at pmdd's next
+ * start, comma-separated; revision (may be NULL) the new revision. */
+PMD_EXPORT int pmd_config_set(pmd_client* client, const char* json, const char* expected_revision, int validate_only,
+                              char* restart_required, size_t restart_capacity, char* revision, size_t revision_capacity);
+
 /* ---- Resumable fetches --------------------------------------------------- */
 
 /* A map's bytes fetched in checked chunks (each with its CRC32C, the whole

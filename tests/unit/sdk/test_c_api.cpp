@@ -389,6 +389,55 @@ TEST(SdkCApi, ListsQueriesRecipesCalibrationsAndFollowsThroughCallbacks) {
   pmd_close(c);
 }
 
+// What the daemon serves, and its config file through the C API: a
+// capability asked, the limits, the config read with its revision, a bad
+// config refused by its JSON path, a stale revision refused, a good one
+// stored with the keys that need a restart named.
+TEST(SdkCApi, CapabilitiesLimitsAndTheConfig) {
+  LivePmdd pmdd(answers);
+  ASSERT_TRUE(pmdd.ready()) << pmdd.log();
+  pmd_client* c = nullptr;
+  ASSERT_EQ(pmd_connect(pmdd.target().c_str(), nullptr, nullptr, "admin", &c), PMD_OK) << pmd_last_error_message();
+  int has = -1;
+  ASSERT_EQ(pmd_has_capability(c, "measurements.fetch_map", &has), PMD_OK);
+  EXPECT_EQ(has, 1);
+  ASSERT_EQ(pmd_has_capability(c, "no.such.capability", &has), PMD_OK);
+  EXPECT_EQ(has, 0);
+  EXPECT_EQ(pmd_has_capability(c, nullptr, &has), PMD_E_INVALID_ARGUMENT);
+  pmd_limits limits;
+  ASSERT_EQ(pmd_get_limits(c, &limits), PMD_OK);
+  EXPECT_EQ(limits.default_chunk_bytes, 1u << 20);
+  EXPECT_EQ(limits.max_chunk_bytes, 2u << 20);
+  EXPECT_EQ(limits.max_wafer_id_length, 32u);
+
+  char json[65536];
+  char revision[80] = "";
+  size_t size = 0;
+  ASSERT_EQ(pmd_config_get(c, 1, json, sizeof json, &size, revision, sizeof revision), PMD_OK) << pmd_last_error_message();
+  EXPECT_EQ(size, std::strlen(json));
+  EXPECT_NE(std::string(json).find("\"api\""), std::string::npos) << json;
+  EXPECT_STRNE(revision, "");
+  EXPECT_EQ(pmd_config_get(c, 0, nullptr, 0, &size, nullptr, 0), PMD_E_BUFFER_TOO_SMALL);
+
+  char restart[512] = "";
+  char next[80] = "";
+  EXPECT_EQ(pmd_config_set(c, R"({"capture": {"retries": -1}})", nullptr, 1, restart, sizeof restart, next, sizeof next), PMD_E_INVALID_ARGUMENT);
+  pmd_error e;
+  pmd_last_error(&e);
+  EXPECT_NE(std::string(e.field).find("capture.retries"), std::string::npos) << e.message;
+  const char* good = R"({"plc": false, "api": {"tcp": ""}, "store": {"quota_mb": 100}})";
+  EXPECT_NE(pmd_config_set(c, good, "not-the-revision", 0, restart, sizeof restart, next, sizeof next), PMD_OK);
+  ASSERT_EQ(pmd_config_set(c, good, revision, 0, restart, sizeof restart, next, sizeof next), PMD_OK) << pmd_last_error_message();
+  EXPECT_STRNE(next, revision);
+  std::printf("restart required: %s\n", restart);
+  char stored[65536];
+  char now[80] = "";
+  ASSERT_EQ(pmd_config_get(c, 0, stored, sizeof stored, &size, now, sizeof now), PMD_OK);
+  EXPECT_STREQ(now, next);
+  EXPECT_NE(std::string(stored).find("100"), std::string::npos) << stored;
+  pmd_close(c);
+}
+
 TEST(SdkCApi, ConnectTlsPinnedToTheToolsCertificate) {
   pmd::test::LiveOptions options;
   options.config = R"({"plc": false, "api": {"tcp": "127.0.0.1:0", "tls": true}})";
