@@ -26,6 +26,12 @@ if [ ! -x "$root/usr/bin/apt-get" ]; then
   echo "check-fresh: debootstrap --variant=minbase bookworm $root ($mirror)"
   debootstrap --variant=minbase bookworm "$root" "$mirror" >"$log" 2>&1 || { tail -20 "$log" >&2; exit 1; }
 fi
+# The root a mount point of its own, as / is on a machine: the tests that
+# make a mount namespace (unshare -m: pmdd_faults, pmdd_journal) change
+# its propagation, which the kernel refuses for a directory that is not one
+# ("cannot change root filesystem propagation: Invalid argument").
+mount --bind "$root" "$root"
+mounted+=("$root")
 for m in proc sys dev dev/pts; do
   mount --bind "/$m" "$root/$m"
   mounted+=("$root/$m")

@@ -309,8 +309,7 @@ std::string revision(const nlohmann::json& doc) {
 }
 
 // JSON paths whose values differ between two configs, to the second level
-// ("api.tcp", "processing"): pmdd reads its config at start only, so every
-// one of them waits for a restart.
+// ("api.tcp", "processing").
 std::vector<std::string> changed_paths(const nlohmann::json& a, const nlohmann::json& b) {
   std::set<std::string> keys;
   for (const auto* d : {&a, &b})
@@ -329,6 +328,13 @@ std::vector<std::string> changed_paths(const nlohmann::json& a, const nlohmann::
     }
   }
   return out;
+}
+
+// What Config.Set can change in a running pmdd (docs/config.md "Changing
+// the config"): the log's levels (not its target) and the store's quota.
+// Everything else is read at start only.
+bool applies_at_once(const std::string& path) {
+  return path == "log" || path == "log.level" || path == "log.components" || path == "store" || path == "store.quota_mb";
 }
 
 class ConfigService final : public v1::Config::Service {
@@ -351,7 +357,13 @@ class ConfigService final : public v1::Config::Service {
       return api_error(grpc::StatusCode::ABORTED, "expected_revision",
                        "the config changed since revision " + req->expected_revision() + " (now " + revision(s_.stored_config) +
                            "): Get it again");
-    for (const auto& p : changed_paths(s_.config.document, controller::strip_comments(*doc))) out->add_restart_required(p);
+    const nlohmann::json next = controller::strip_comments(*doc);
+    // Against what runs now: a key set live by an earlier Set is not
+    // changed again.
+    for (const auto& p : changed_paths(s_.live_config, next)) {
+      if (applies_at_once(p)) out->add_applied(p);
+      else out->add_restart_required(p);
+    }
     if (req->validate_only()) {
       out->set_revision(revision(s_.stored_config));
       return grpc::Status::OK;
@@ -370,10 +382,44 @@ class ConfigService final : public v1::Config::Service {
     }
     s_.stored_config = *doc;
     out->set_revision(revision(s_.stored_config));
-    s_.audit_change(caller, "Config.Set", s_.config.config_file.string(), "written, revision " + out->revision() + "; at the next start");
-    controller::log_of(controller::LogComponent::kApi)->info("API: config {} written by {} ({}); in effect when pmdd starts again", s_.config.config_file.string(),
-                 role_name(caller.role), caller.client);
+    apply_at_once(next, *out);
+    std::string now, later;
+    for (const auto& p : out->applied()) now += (now.empty() ? "" : ", ") + p;
+    for (const auto& p : out->restart_required()) later += (later.empty() ? "" : ", ") + p;
+    s_.audit_change(caller, "Config.Set", s_.config.config_file.string(),
+                    "written, revision " + out->revision() + "; in effect now: " + (now.empty() ? "-" : now) +
+                        "; at the next start: " + (later.empty() ? "-" : later));
+    controller::log_of(controller::LogComponent::kApi)
+        ->info("API: config {} written by {} ({}); in effect now: {}; at the next start: {}", s_.config.config_file.string(),
+               role_name(caller.role), caller.client, now.empty() ? "-" : now, later.empty() ? "-" : later);
     return grpc::Status::OK;
+  }
+
+  // The keys of out.applied, from the checked document `next`: the parse
+  // cannot fail (check_config_document passed); what runs now is updated.
+  void apply_at_once(const nlohmann::json& next, const v1::SetConfigResponse& out) {
+    bool log = false, store = false;
+    for (const auto& p : out.applied()) {
+      log = log || p.rfind("log", 0) == 0;
+      store = store || p.rfind("store", 0) == 0;
+    }
+    if (log)
+      if (auto c = controller::log_config_from_json(jf::optional_member(next, "log"), "config.log"); c.ok()) {
+        controller::set_log_levels(*c);
+        set_member(s_.live_config, "log", next);
+      }
+    if (store)
+      if (auto cc = controller::controller_config_from_json(controller::controller_part(next), "config"); cc.ok()) {
+        s_.controller.store().set_quota(cc->quota_bytes);
+        set_member(s_.live_config, "store", next);
+      }
+  }
+
+  // live[key] = from[key], or erased when `from` has none.
+  static void set_member(nlohmann::json& live, const char* key, const nlohmann::json& from) {
+    if (!live.is_object()) live = nlohmann::json::object();
+    if (const nlohmann::json* v = jf::optional_member(from, key)) live[key] = *v;
+    else live.erase(key);
   }
 
   grpc::Status Get(grpc::ServerContext* ctx, const v1::GetConfigRequest*, v1::GetConfigResponse* out) override {
@@ -381,7 +427,7 @@ class ConfigService final : public v1::Config::Service {
     if (auto st = s_.check(ctx, v1::Config::service_full_name(), "Get", &caller); !st.ok()) return st;
     std::lock_guard lock(s_.config_mu);
     out->set_json(s_.stored_config.dump(2));
-    out->set_effective_json(s_.config.document.dump(2));
+    out->set_effective_json(s_.live_config.dump(2));
     out->set_revision(revision(s_.stored_config));
     return grpc::Status::OK;
   }

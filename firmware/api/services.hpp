@@ -25,10 +25,12 @@ struct Shared {
   Access access;
   AuditLog audit;
   RequestIds request_ids;  // Start and Reprocess made idempotent
-  // The config as stored (Config.Set writes it; it takes effect when pmdd
-  // starts again: config.document is the one running).
+  // The config as stored (Config.Set writes it), and the one running:
+  // config.document as pmdd started, with the keys Config.Set applied at
+  // once (the log's levels, the quota). Both under config_mu.
   std::mutex config_mu;
   nlohmann::json stored_config;
+  nlohmann::json live_config;
   std::atomic<bool> stopping{false};
 
   // The caller's role for `method` ("Put") of `service` ("pmd.v1.Recipes"),

@@ -154,6 +154,15 @@ void configure_logging(const LogConfig& config, spdlog::sink_ptr sink) {
   make(l, std::move(sink), config);
 }
 
+void set_log_levels(const LogConfig& c) {
+  Loggers& l = loggers();
+  std::lock_guard lock(l.mu);
+  for (std::size_t k = 0; k < kComponentNames.size(); ++k) {
+    const auto it = c.components.find(static_cast<LogComponent>(k));
+    l.of[k]->set_level(it != c.components.end() ? it->second : c.level);
+  }
+}
+
 std::shared_ptr<spdlog::logger> log_of(LogComponent component) {
   Loggers& l = loggers();
   std::lock_guard lock(l.mu);

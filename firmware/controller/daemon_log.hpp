@@ -38,6 +38,9 @@ void configure_logging(const LogConfig& config, spdlog::sink_ptr sink);
 // The component's logger (shared: configure_logging may replace it while
 // a caller still logs through the one it got).
 std::shared_ptr<spdlog::logger> log_of(LogComponent component);
+// New levels for the loggers made (Config.Set applies log.level and
+// log.components so, without a restart); the destination stays.
+void set_log_levels(const LogConfig& config);
 
 // A measurement's fault, logged as a warning whose journal entry carries
 // PMD_FAULT=<number> (and PMD_MEASUREMENT=<id>) as fields to filter on:

@@ -84,6 +84,10 @@ Expected<std::optional<MeasurementRecord>> Store::latest_pre(const std::string& 
 fs::path Store::result_dir(std::int64_t id) const { return measurements_->result_dir(id); }
 fs::path Store::spool_dir(std::int64_t id) const { return measurements_->spool_dir(id); }
 Expected<std::uint64_t> Store::used_bytes() { return measurements_->used_bytes(); }
+void Store::set_quota(std::uint64_t bytes) {
+  std::lock_guard lock(ix_->mu);  // enforce_quota reads it under the same lock
+  ix_->options.quota_bytes = bytes;
+}
 const fs::path& Store::state_dir() const { return ix_->state_dir; }
 
 Expected<std::unique_ptr<Store>> Store::open(const fs::path& state_dir, StoreOptions options) {

@@ -190,6 +190,9 @@ class Store {
   const RecoveryReport& recovery() const { return recovery_; }
   // Bytes of all done results, as the quota counts them.
   Expected<std::uint64_t> used_bytes();
+  // A new quota (0: none), enforced from the next finished measurement on
+  // (Config.Set applies store.quota_mb so, without a restart).
+  void set_quota(std::uint64_t bytes);
 
  private:
   Store(std::filesystem::path state_dir, StoreOptions options);

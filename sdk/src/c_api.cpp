@@ -729,15 +729,19 @@ int pmd_config_get(pmd_client* c, int effective, char* buf, size_t capacity, siz
   });
 }
 
-int pmd_config_set(pmd_client* c, const char* json, const char* expected_revision, int validate_only, char* restart_required,
-                   size_t restart_capacity, char* revision, size_t revision_capacity) {
+int pmd_config_set(pmd_client* c, const char* json, const char* expected_revision, int validate_only, char* applied,
+                   size_t applied_capacity, char* restart_required, size_t restart_capacity, char* revision, size_t revision_capacity) {
   return guarded([&]() -> int {
     if (no_client(c) || json == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client and json must not be NULL");
     auto r = c->client->set_config(json, str(expected_revision), validate_only != 0);
     if (!r.ok()) return set_error(r.error());
-    std::string keys;
-    for (const auto& k : r->restart_required()) keys += (keys.empty() ? "" : ",") + k;
-    put_short(keys, restart_required, restart_capacity);
+    auto joined = [](const auto& list) {
+      std::string keys;
+      for (const auto& k : list) keys += (keys.empty() ? "" : ",") + k;
+      return keys;
+    };
+    put_short(joined(r->applied()), applied, applied_capacity);
+    put_short(joined(r->restart_required()), restart_required, restart_capacity);
     put_short(r->revision(), revision, revision_capacity);
     return set_ok();
   });

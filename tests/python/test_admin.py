@@ -260,6 +260,17 @@ def test_config_set_checks_writes_and_guards_the_revision(tool):
             assert json.load(f) == new
         after = admin.config.get()
         assert json.loads(after.json) == new and json.loads(after.effective_json) == json.loads(on_disk)
+        # The log's levels and the quota apply at once; processing still
+        # waits for the restart.
+        live = dict(new, log={"level": "debug", "components": {"api": "info"}}, store={"quota_mb": 5000})
+        done = admin.config.set(live, expected_revision=done.revision)
+        assert sorted(done.applied) == ["log", "store"] and list(done.restart_required) == ["processing"], done
+        effective = json.loads(admin.config.get().effective_json)
+        assert effective["log"] == live["log"] and effective["store"] == live["store"]
+        assert effective.get("processing") == json.loads(on_disk).get("processing")
+        again = admin.config.set(live, validate_only=True)
+        assert list(again.applied) == [] and list(again.restart_required) == ["processing"], "nothing left to apply"
+        new = live
         with pytest.raises(pmd.PmdError) as e:
             admin.config.set(json.loads(on_disk), expected_revision=r0)
         assert e.value.code == grpc.StatusCode.ABORTED and e.value.field == "expected_revision"

@@ -414,11 +414,13 @@ PMD_EXPORT int pmd_config_get(pmd_client* client, int effective, char* buf, size
 /* Replaces the config file with `json` (admin), only if it still has
  * expected_revision (NULL or "": whatever it has), or only checks it when
  * validate_only is nonzero. A bad config is PMD_E_INVALID_ARGUMENT naming
- * the JSON path; refused while a measurement runs (405). restart_required
- * (may be NULL) receives the changed keys that take effect at pmdd's next
- * start, comma-separated; revision (may be NULL) the new revision. */
+ * the JSON path; refused while a measurement runs (405). The changed keys,
+ * comma-separated, into applied (in effect at once: the log's levels, the
+ * quota) and restart_required (at pmdd's next start); revision receives
+ * the new revision. Each of the three may be NULL. */
 PMD_EXPORT int pmd_config_set(pmd_client* client, const char* json, const char* expected_revision, int validate_only,
-                              char* restart_required, size_t restart_capacity, char* revision, size_t revision_capacity);
+                              char* applied, size_t applied_capacity, char* restart_required, size_t restart_capacity,
+                              char* revision, size_t revision_capacity);
 
 /* ---- Resumable fetches --------------------------------------------------- */
 

@@ -687,7 +687,7 @@ class Config:
         return self._c._unary(self._stub.Get, config_pb2.GetConfigRequest())
 
     def set(self, config, expected_revision="", validate_only=False):
-        """SetConfigResponse: revision, restart_required."""
+        """SetConfigResponse: revision, applied (the keys in effect at once), restart_required."""
         request = config_pb2.SetConfigRequest(json=_json_text(config), expected_revision=expected_revision,
                                               validate_only=validate_only)
         return self._c._unary(self._stub.Set, request)

@@ -496,6 +496,26 @@ TEST_F(StoreTest, QuotaPurgesOldestButKeepsAReferencedPre) {
   EXPECT_EQ(store_->recovery().purged, std::vector<std::int64_t>{small_id});
 }
 
+// A quota set while the store is open (Config.Set's store.quota_mb) is
+// enforced from the next finished measurement on; 0 lifts it.
+TEST_F(StoreTest, AQuotaSetWhileOpenIsEnforcedAtTheNextFinish) {
+  constexpr std::size_t kFile = 500'000;
+  Store& s = *store_;  // no quota
+  const auto a = measure(s, draft("W1"), kFile);
+  const auto b = measure(s, draft("W2"), kFile);
+  s.set_quota(2'500'000);
+  EXPECT_EQ(must(s.get(a), "a").state, RecordState::kDone) << "nothing is purged before a measurement finishes";
+  const auto c = must(s.begin_measurement(draft("W3")), "begin c");
+  const auto out = must(s.finish_measurement(c, [&](const fs::path& d) { return test::write_pattern(d, c, 2, kFile); }, {}), "c");
+  EXPECT_EQ(out.purged, std::vector<std::int64_t>{a});
+  EXPECT_EQ(must(s.get(b), "b").state, RecordState::kDone);
+  s.set_quota(0);
+  const auto d = measure(s, draft("W4"), kFile);
+  EXPECT_EQ(must(s.get(b), "b").state, RecordState::kDone) << "no quota: nothing goes";
+  EXPECT_EQ(must(s.used_bytes(), "used"), 3'000'000u);
+  (void)d;
+}
+
 // A reprocessing names a done measurement of the same wafer and kind, and
 // the quota keeps that one while the reprocessing runs (its frames are
 // being read), then treats it as any other.

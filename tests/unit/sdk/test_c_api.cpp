@@ -419,17 +419,25 @@ TEST(SdkCApi, CapabilitiesLimitsAndTheConfig) {
   EXPECT_STRNE(revision, "");
   EXPECT_EQ(pmd_config_get(c, 0, nullptr, 0, &size, nullptr, 0), PMD_E_BUFFER_TOO_SMALL);
 
-  char restart[512] = "";
+  char applied[512] = "", restart[512] = "";
   char next[80] = "";
-  EXPECT_EQ(pmd_config_set(c, R"({"capture": {"retries": -1}})", nullptr, 1, restart, sizeof restart, next, sizeof next), PMD_E_INVALID_ARGUMENT);
+  EXPECT_EQ(pmd_config_set(c, R"({"capture": {"retries": -1}})", nullptr, 1, applied, sizeof applied, restart, sizeof restart, next, sizeof next),
+            PMD_E_INVALID_ARGUMENT);
   pmd_error e;
   pmd_last_error(&e);
   EXPECT_NE(std::string(e.field).find("capture.retries"), std::string::npos) << e.message;
   const char* good = R"({"plc": false, "api": {"tcp": ""}, "store": {"quota_mb": 100}})";
-  EXPECT_NE(pmd_config_set(c, good, "not-the-revision", 0, restart, sizeof restart, next, sizeof next), PMD_OK);
-  ASSERT_EQ(pmd_config_set(c, good, revision, 0, restart, sizeof restart, next, sizeof next), PMD_OK) << pmd_last_error_message();
+  EXPECT_NE(pmd_config_set(c, good, "not-the-revision", 0, applied, sizeof applied, restart, sizeof restart, next, sizeof next), PMD_OK);
+  ASSERT_EQ(pmd_config_set(c, good, revision, 0, applied, sizeof applied, restart, sizeof restart, next, sizeof next), PMD_OK)
+      << pmd_last_error_message();
   EXPECT_STRNE(next, revision);
-  std::printf("restart required: %s\n", restart);
+  EXPECT_STREQ(applied, "store") << "the quota is in effect at once";
+  EXPECT_STREQ(restart, "");
+  ASSERT_EQ(pmd_config_set(c, R"({"plc": false, "api": {"tcp": ""}, "store": {"quota_mb": 100}, "processing": {"threads": 1}})", next, 0,
+                           applied, sizeof applied, restart, sizeof restart, next, sizeof next), PMD_OK)
+      << pmd_last_error_message();
+  EXPECT_STREQ(applied, "");
+  EXPECT_STREQ(restart, "processing");
   char stored[65536];
   char now[80] = "";
   ASSERT_EQ(pmd_config_get(c, 0, stored, sizeof stored, &size, now, sizeof now), PMD_OK);
