@@ -51,5 +51,6 @@ void add_measure_commands(CLI::App& app, const Globals& g, int* code);      // m
 void add_results_commands(CLI::App& app, const Globals& g, int* code);      // results list|show, fetch
 void add_calibrate_commands(CLI::App& app, const Globals& g, int* code);    // calibrate list|upload|activate|verify
 void add_plc_command(CLI::App& app, const Globals& g, int* code);           // plc
+void add_config_commands(CLI::App& app, const Globals& g, int* code);       // config get|set
 
 }  // namespace pmdctl

@@ -53,6 +53,7 @@ int main(int argc, char** argv) {
   add_results_commands(app, g, &code);
   add_calibrate_commands(app, g, &code);
   add_plc_command(app, g, &code);
+  add_config_commands(app, g, &code);
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {

@@ -229,6 +229,33 @@ try:
     check(state == "aborted", "the aborted measurement's record: " + state)
     p = run("reset", *base)
     check(p.returncode == 0 and "was not in error" in p.stdout, "reset when not in error changes nothing: " + p.stdout + p.stderr)
+    # config get|set: the file as stored, the running one, a set that says
+    # what took effect now and what waits, a stale revision, a bad file.
+    p = run("config", "get", "--json", *base)
+    got = json.loads(p.stdout) if p.returncode == 0 else {}
+    check(p.returncode == 0 and got.get("config", {}).get("plc") is False and got.get("revision"), "config get --json: " + p.stdout + p.stderr)
+    live = dict(got.get("config", {}), log={"level": "debug"}, processing={"threads": 1})
+    live_file = os.path.join(work, "live-config.json")
+    with open(live_file, "w") as f:
+        json.dump(live, f)
+    p = run("config", "set", live_file, "--validate", "--json", *base)
+    v = json.loads(p.stdout) if p.returncode == 0 else {}
+    check(v.get("applied") == ["log"] and v.get("restart_required") == ["processing"] and v.get("revision") == got.get("revision"),
+          "config set --validate: the log now, processing at the next start, nothing written: " + p.stdout + p.stderr)
+    p = run("config", "set", live_file, "--revision", "not-it", *base)
+    check(p.returncode == 1 and "expected_revision" in p.stderr, "config set at a stale revision: exit 1 naming it: " + p.stderr)
+    p = run("config", "set", live_file, "--revision", got.get("revision", ""), *base)
+    check(p.returncode == 0 and "in effect now: log" in p.stdout and "at pmdd's next start: processing" in p.stdout,
+          "config set: " + p.stdout + p.stderr)
+    p = run("config", "get", "--effective", *base)
+    check(p.returncode == 0 and json.loads(p.stdout).get("log") == {"level": "debug"} and "processing" not in json.loads(p.stdout),
+          "config get --effective: the log's new level runs, processing waits: " + p.stdout)
+    with open(live_file, "w") as f:
+        f.write('{"capture": {"retries": 99}}')
+    p = run("config", "set", live_file, "--json", *base)
+    check(p.returncode == 1 and "capture.retries" in p.stdout + p.stderr, "a bad config: exit 1 naming capture.retries: " + p.stdout + p.stderr)
+    p = run("config", "set", live_file, *base, "--role", "engineer")
+    check(p.returncode == 4, "config set as engineer: exit 4, got %d" % p.returncode)
     p = run("bogus", *base)
     check(p.returncode == 2, "an unknown command: usage")
     p = run("--help")
