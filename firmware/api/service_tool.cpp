@@ -331,10 +331,18 @@ std::vector<std::string> changed_paths(const nlohmann::json& a, const nlohmann::
 }
 
 // What Config.Set can change in a running pmdd (docs/config.md "Changing
-// the config"): the log's levels (not its target) and the store's quota.
+// it through the API"): the log's levels (not its target) and the store's
+// quota.
 // Everything else is read at start only.
 bool applies_at_once(const std::string& path) {
   return path == "log" || path == "log.level" || path == "log.components" || path == "store" || path == "store.quota_mb";
+}
+
+// The log's target in a config document ("auto" when it says none).
+std::string log_target(const nlohmann::json& doc) {
+  const nlohmann::json* log = doc.is_object() ? jf::optional_member(doc, "log") : nullptr;
+  const nlohmann::json* t = log != nullptr && log->is_object() ? jf::optional_member(*log, "target") : nullptr;
+  return t != nullptr && t->is_string() ? t->get<std::string>() : "auto";
 }
 
 class ConfigService final : public v1::Config::Service {
@@ -364,6 +372,11 @@ class ConfigService final : public v1::Config::Service {
       if (applies_at_once(p)) out->add_applied(p);
       else out->add_restart_required(p);
     }
+    // A whole log section added or removed may also change its target,
+    // which waits for the restart like "log.target" itself.
+    if (log_target(s_.live_config) != log_target(next) &&
+        std::find(out->restart_required().begin(), out->restart_required().end(), "log.target") == out->restart_required().end())
+      out->add_restart_required("log.target");
     if (req->validate_only()) {
       out->set_revision(revision(s_.stored_config));
       return grpc::Status::OK;
@@ -406,7 +419,16 @@ class ConfigService final : public v1::Config::Service {
     if (log)
       if (auto c = controller::log_config_from_json(jf::optional_member(next, "log"), "config.log"); c.ok()) {
         controller::set_log_levels(*c);
+        // The levels run now; the target is still the one pmdd started
+        // with, and stays a change for the next start.
+        const nlohmann::json* before = jf::optional_member(s_.live_config, "log");
+        const nlohmann::json* old_target = before != nullptr ? jf::optional_member(*before, "target") : nullptr;
+        const nlohmann::json kept_target = old_target != nullptr ? *old_target : nlohmann::json();
         set_member(s_.live_config, "log", next);
+        if (nlohmann::json* l = s_.live_config.contains("log") ? &s_.live_config["log"] : nullptr; l != nullptr && l->is_object()) {
+          if (kept_target.is_null()) l->erase("target");
+          else (*l)["target"] = kept_target;
+        }
       }
     if (store)
       if (auto cc = controller::controller_config_from_json(controller::controller_part(next), "config"); cc.ok()) {

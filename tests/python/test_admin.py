@@ -270,7 +270,16 @@ def test_config_set_checks_writes_and_guards_the_revision(tool):
         assert effective.get("processing") == json.loads(on_disk).get("processing")
         again = admin.config.set(live, validate_only=True)
         assert list(again.applied) == [] and list(again.restart_required) == ["processing"], "nothing left to apply"
-        new = live
+        # The log's target is read at start only, also inside a section that
+        # otherwise applies at once.
+        target = admin.config.set(dict(live, log={"level": "info", "target": "stderr"}), validate_only=True)
+        assert sorted(target.applied) == ["log.components", "log.level"] and sorted(target.restart_required) == ["log.target", "processing"], target
+        no_log = {k: v for k, v in live.items() if k != "log"}
+        done = admin.config.set(no_log)
+        assert list(done.applied) == ["log"], done
+        whole = admin.config.set(dict(no_log, log={"level": "info", "target": "stderr"}), validate_only=True)
+        assert list(whole.applied) == ["log"] and sorted(whole.restart_required) == ["log.target", "processing"], whole
+        new = no_log
         with pytest.raises(pmd.PmdError) as e:
             admin.config.set(json.loads(on_disk), expected_revision=r0)
         assert e.value.code == grpc.StatusCode.ABORTED and e.value.field == "expected_revision"
