@@ -1,8 +1,25 @@
 #include "base/status.hpp"
 
+#include <cstring>
 #include <system_error>
 
 namespace pmd {
+
+namespace {
+
+// strerror() may return a shared buffer; strerror_r() is the thread-safe
+// one, GNU (returns the text) or XSI (fills buf, returns 0) by libc.
+[[maybe_unused]] std::string strerror_result(const char* text, const char*) { return text; }
+[[maybe_unused]] std::string strerror_result(int rc, const char* buf) {
+  return rc == 0 ? std::string(buf) : std::string("unknown error");
+}
+
+}  // namespace
+
+std::string errno_text(int err) {
+  char buf[256] = {0};
+  return strerror_result(::strerror_r(err, buf, sizeof buf), buf);
+}
 
 const char* to_string(ErrorCode code) {
   switch (code) {

@@ -111,6 +111,9 @@ inline bool is_out_of_memory(const Error& e) {
   return e.code == ErrorCode::kInternal && e.reason.rfind("out of memory", 0) == 0;
 }
 
+// The text of an errno value, thread-safe (strerror_r, not strerror).
+std::string errno_text(int err);
+
 // The exception being handled, which escaped `field`'s work, as an Error
 // of that form: std::bad_alloc, and a thread that could not start (a
 // std::system_error of EAGAIN: no memory for its stack), are memory that

@@ -15,7 +15,7 @@
 #include <nlohmann/json.hpp>
 #include "controller/daemon_log.hpp"
 
-#include "dataset/files.hpp"  // errno_text
+#include "base/status.hpp"  // errno_text
 #include "hal/config.hpp"
 #include "json/json_fields.hpp"
 

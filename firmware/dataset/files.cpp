@@ -19,13 +19,6 @@ namespace fs = std::filesystem;
 
 namespace {
 
-// strerror() may return a shared buffer; strerror_r() is the thread-safe
-// one, GNU (returns the text) or XSI (fills buf, returns 0) by libc.
-[[maybe_unused]] std::string strerror_result(const char* text, const char*) { return text; }
-[[maybe_unused]] std::string strerror_result(int rc, const char* buf) {
-  return rc == 0 ? std::string(buf) : std::string("unknown error");
-}
-
 Error io_error(const fs::path& path, const std::string& what, int err) {
   // A full disk is its own code: a daemon tells the operator to free space,
   // and must not need to read the text to know.
@@ -69,11 +62,6 @@ bool write_all(int fd, std::span<const unsigned char> bytes) {
 }
 
 }  // namespace
-
-std::string errno_text(int err) {
-  char buf[256] = {0};
-  return strerror_result(::strerror_r(err, buf, sizeof buf), buf);
-}
 
 Status write_file_atomic(const fs::path& path, std::span<const unsigned char> bytes) {
   const fs::path tmp = temp_name(path, "tmp");

@@ -33,9 +33,7 @@ Status fsync_dir(const std::filesystem::path& dir);
 // fsynced); an existing directory is left as it is.
 Status make_dir_durable(const std::filesystem::path& dir);
 
-// Reading a whole file: read_text() in json/json_fields.hpp.
-
-// The text of an errno value, thread-safe (strerror_r, not strerror).
-std::string errno_text(int err);
+// Reading a whole file: read_text() in json/json_fields.hpp. The text of
+// an errno value: errno_text() in base/status.hpp.
 
 }  // namespace pmd

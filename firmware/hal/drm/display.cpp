@@ -21,11 +21,6 @@ namespace {
 
 using std::chrono::milliseconds;
 
-std::string errno_text(int err) {
-  char buf[128];
-  return std::string(strerror_r(err, buf, sizeof buf));
-}
-
 std::string connector_name(const drmModeConnector* c) {
   const char* type = drmModeGetConnectorTypeName(c->connector_type);
   return std::string(type != nullptr ? type : "Unknown") + "-" + std::to_string(c->connector_type_id);

@@ -24,11 +24,6 @@ using std::chrono::milliseconds;
 
 constexpr const char* kConsumer = "pmdd";
 
-std::string errno_text(int err) {
-  char buf[128];
-  return std::string(strerror_r(err, buf, sizeof buf));
-}
-
 struct ChipDeleter {
   void operator()(gpiod_chip* c) const {
     if (c != nullptr) gpiod_chip_close(c);

@@ -11,11 +11,6 @@
 namespace pmd::hal::sim {
 namespace {
 
-std::string errno_text(int err) {
-  char buf[128];
-  return std::string(strerror_r(err, buf, sizeof buf));
-}
-
 Status write_text(const std::string& path, const std::string& text) {
   const int fd = ::open(path.c_str(), O_WRONLY | O_TRUNC | O_CLOEXEC);
   if (fd < 0) return Error{errno == ENOENT ? ErrorCode::kNotFound : ErrorCode::kIo, path, "cannot open: " + errno_text(errno)};
