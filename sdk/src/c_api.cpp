@@ -27,11 +27,26 @@ namespace {
 
 thread_local pmd_error g_error{};
 
+// A short text into (buf, capacity), NUL-terminated and truncated; no-op
+// for a NULL buffer. copy() for the structs' char arrays.
+void put_short(const std::string& text, char* buf, size_t capacity) {
+  if (buf == nullptr || capacity == 0) return;
+  const std::size_t n = std::min(text.size(), capacity - 1);
+  std::memcpy(buf, text.data(), n);
+  buf[n] = 0;
+}
+
 template <std::size_t N>
 void copy(char (&dst)[N], const std::string& src) {
-  const std::size_t n = std::min(src.size(), N - 1);
-  std::memcpy(dst, src.data(), n);
-  dst[n] = 0;
+  put_short(src, dst, N);
+}
+
+// The items of a list (repeated field or vector of strings), each after `sep`.
+template <class List>
+std::string joined(const List& items, const char* sep) {
+  std::string out;
+  for (const auto& i : items) out += (out.empty() ? "" : sep) + std::string(i);
+  return out;
 }
 
 std::string str(const char* s) { return s != nullptr ? std::string(s) : std::string(); }
@@ -138,8 +153,9 @@ int find_map(pmd_client* c, int64_t id, const std::string& name, pmd::v1::MapInf
       *out = m;
       return PMD_OK;
     }
-  std::string names;
-  for (const auto& m : s->maps()) names += (names.empty() ? "" : ", ") + m.name();
+  std::vector<std::string> listed;
+  for (const auto& m : s->maps()) listed.push_back(m.name());
+  const std::string names = joined(listed, ", ");
   if (s->measurement().state() != pmd::v1::MEASUREMENT_STATE_DONE)
     return set_error(PMD_E_REFUSED, "measurement " + std::to_string(id) + " is " + pmd::to_string(s->measurement().state()) +
                                         ": it has no maps", "id");
@@ -201,13 +217,35 @@ void fill(const pmd::v1::Event& e, pmd_event* out) {
   out->lost = e.lost();
 }
 
-// A short text into (buf, capacity), NUL-terminated and truncated; no-op
-// for a NULL buffer.
-void put_short(const std::string& text, char* buf, size_t capacity) {
-  if (buf == nullptr || capacity == 0) return;
-  const std::size_t n = std::min(text.size(), capacity - 1);
-  std::memcpy(buf, text.data(), n);
-  buf[n] = 0;
+void fill(const pmd::v1::RecipeSummary& r, pmd_recipe_summary* out) {
+  *out = pmd_recipe_summary{};
+  copy(out->name, r.name());
+  out->version = r.version();
+  copy(out->description, r.description());
+  out->kind = r.kind();
+  out->wafer_diameter_mm = r.wafer_diameter_mm();
+  out->created_unix_ms = r.created_unix_ms();
+}
+
+void fill(const pmd::v1::MapInfo& m, pmd_map_info* out) {
+  *out = pmd_map_info{};
+  copy(out->name, m.name());
+  fill_grid(m, &out->grid);
+  out->tiff_bytes = m.tiff_bytes();
+}
+
+// The listing rule of pmd.h (pmd_recipe_list): *count_out is how many
+// there are, the first `capacity` go to out (each by fill(item, &out[i])),
+// and more than fit is PMD_E_BUFFER_TOO_SMALL saying `how_many`.
+template <class List, class Out>
+int put_list(const List& items, Out* out, size_t capacity, size_t* count_out, const std::string& how_many) {
+  const std::size_t total = static_cast<std::size_t>(items.size());
+  if (count_out != nullptr) *count_out = total;
+  const std::size_t n = out == nullptr ? 0 : std::min(capacity, total);
+  std::size_t i = 0;
+  for (auto it = items.begin(); i < n; ++it, ++i) fill(*it, &out[i]);
+  if (n < total) return set_error(PMD_E_BUFFER_TOO_SMALL, how_many, "capacity");
+  return set_ok();
 }
 
 // pmd_wait's ending: the record, and PMD_E_MEASUREMENT_FAILED with its
@@ -430,19 +468,8 @@ int pmd_list_maps(pmd_client* c, int64_t id, pmd_map_info* out, size_t capacity,
     if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");
     auto s = c->client->summary(id);
     if (!s.ok()) return set_error(s.error());
-    const auto& maps = s->maps();
-    const std::size_t total = static_cast<std::size_t>(maps.size());
-    if (count_out != nullptr) *count_out = total;
-    const std::size_t n = out == nullptr ? 0 : std::min(capacity, total);
-    for (std::size_t i = 0; i < n; ++i) {
-      const pmd::v1::MapInfo& m = maps[static_cast<int>(i)];
-      out[i] = pmd_map_info{};
-      copy(out[i].name, m.name());
-      fill_grid(m, &out[i].grid);
-      out[i].tiff_bytes = m.tiff_bytes();
-    }
-    if (n < total) return set_error(PMD_E_BUFFER_TOO_SMALL, "measurement " + std::to_string(id) + " has " + std::to_string(total) + " maps", "capacity");
-    return set_ok();
+    return put_list(s->maps(), out, capacity, count_out,
+                    "measurement " + std::to_string(id) + " has " + std::to_string(s->maps().size()) + " maps");
   });
 }
 
@@ -525,9 +552,7 @@ int pmd_calibration_verify(pmd_client* c, const char* calibration_id, const pmd_
     out->residual_pv_um = r->residual_pv_um();
     out->residual_rms_um = r->residual_rms_um();
     out->nodes = r->nodes();
-    std::string names;
-    for (const auto& e : r->exceeded()) names += (names.empty() ? "" : ",") + e;
-    copy(out->exceeded, names);
+    copy(out->exceeded, joined(r->exceeded(), ","));
     out->time_unix_ms = r->time_unix_ms();
     return set_ok();
   });
@@ -576,21 +601,7 @@ int pmd_recipe_list(pmd_client* c, pmd_recipe_summary* out, size_t capacity, siz
     if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");
     auto list = c->client->list_recipes();
     if (!list.ok()) return set_error(list.error());
-    if (count_out != nullptr) *count_out = list->size();
-    const std::size_t n = out == nullptr ? 0 : std::min(capacity, list->size());
-    for (std::size_t i = 0; i < n; ++i) {
-      const pmd::v1::RecipeSummary& r = (*list)[i];
-      out[i] = pmd_recipe_summary{};
-      copy(out[i].name, r.name());
-      out[i].version = r.version();
-      copy(out[i].description, r.description());
-      out[i].kind = r.kind();
-      out[i].wafer_diameter_mm = r.wafer_diameter_mm();
-      out[i].created_unix_ms = r.created_unix_ms();
-    }
-    if (n < list->size())
-      return set_error(PMD_E_BUFFER_TOO_SMALL, "there are " + std::to_string(list->size()) + " recipes", "capacity");
-    return set_ok();
+    return put_list(*list, out, capacity, count_out, "there are " + std::to_string(list->size()) + " recipes");
   });
 }
 
@@ -636,12 +647,7 @@ int pmd_calibration_list(pmd_client* c, pmd_calibration* out, size_t capacity, s
     if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");
     auto list = c->client->list_calibrations();
     if (!list.ok()) return set_error(list.error());
-    if (count_out != nullptr) *count_out = list->size();
-    const std::size_t n = out == nullptr ? 0 : std::min(capacity, list->size());
-    for (std::size_t i = 0; i < n; ++i) fill((*list)[i], &out[i]);
-    if (n < list->size())
-      return set_error(PMD_E_BUFFER_TOO_SMALL, "there are " + std::to_string(list->size()) + " calibrations", "capacity");
-    return set_ok();
+    return put_list(*list, out, capacity, count_out, "there are " + std::to_string(list->size()) + " calibrations");
   });
 }
 
@@ -735,13 +741,8 @@ int pmd_config_set(pmd_client* c, const char* json, const char* expected_revisio
     if (no_client(c) || json == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client and json must not be NULL");
     auto r = c->client->set_config(json, str(expected_revision), validate_only != 0);
     if (!r.ok()) return set_error(r.error());
-    auto joined = [](const auto& list) {
-      std::string keys;
-      for (const auto& k : list) keys += (keys.empty() ? "" : ",") + k;
-      return keys;
-    };
-    put_short(joined(r->applied()), applied, applied_capacity);
-    put_short(joined(r->restart_required()), restart_required, restart_capacity);
+    put_short(joined(r->applied(), ","), applied, applied_capacity);
+    put_short(joined(r->restart_required(), ","), restart_required, restart_capacity);
     put_short(r->revision(), revision, revision_capacity);
     return set_ok();
   });
