@@ -28,7 +28,7 @@ import tempfile
 import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "common"))
-from daemon_checks import Checks, stop_pmdd  # noqa: E402
+from daemon_checks import Checks, launch_pmdd, stop_pmdd  # noqa: E402
 
 PMDCTL, PMDD = sys.argv[1], sys.argv[2]
 CHECKS = Checks()
@@ -41,14 +41,8 @@ class Daemon:
         self.state = os.path.join(self.work, "state")
         os.mkdir(self.state)
         self.sock = os.path.join(self.work, "pmdd.sock")  # outside the tmpfs: pmdctl must reach it
-        config = os.path.join(self.work, "config.json")
-        with open(config, "w") as f:
-            json.dump({"plc": False, "api": {"tcp": "", "unix_socket": self.sock}}, f)
-        cmd = [PMDD, "--config", config, "--state-dir", self.state]
-        if state_mb:
-            cmd = ["unshare", "-m", "sh", "-c", 'mount -t tmpfs -o size=%dm pmd-state "$0" && exec "$@"' % state_mb, self.state] + cmd
-        self.log = open(os.path.join(self.work, "pmdd.log"), "w")
-        self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT)
+        wrap = ["unshare", "-m", "sh", "-c", 'mount -t tmpfs -o size=%dm pmd-state "$0" && exec "$@"' % state_mb, self.state] if state_mb else []
+        self.proc, self.log = launch_pmdd(PMDD, self.work, {"plc": False, "api": {"tcp": "", "unix_socket": self.sock}}, wrap)
         deadline = time.time() + 60
         while self.ctl("status").returncode != 0:
             if self.proc.poll() is not None or time.time() > deadline:

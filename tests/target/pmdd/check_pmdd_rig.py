@@ -31,7 +31,7 @@ import tempfile
 import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "common"))
-from daemon_checks import Checks, stop_pmdd  # noqa: E402
+from daemon_checks import Checks, launch_pmdd, stop_pmdd  # noqa: E402
 
 PMDD, PMDCTL, PLC_CLIENT, SCENE, IP = sys.argv[1:6]
 CHECKS = Checks()
@@ -114,11 +114,7 @@ class Rig:
             "plc": {"address": "127.0.0.1", "port": PLC_PORT, "recipes": {"1": "rig-300"}},
             "api": {"tcp": "", "unix_socket": self.sock},
         }
-        path = os.path.join(self.work, "config.json")
-        with open(path, "w") as f:
-            json.dump(config, f)
-        self.log = open(os.path.join(self.work, "pmdd.log"), "w")
-        self.proc = subprocess.Popen([PMDD, "--config", path, "--state-dir", self.state], stdout=self.log, stderr=subprocess.STDOUT)
+        self.proc, self.log = launch_pmdd(PMDD, self.work, config)
         deadline = time.time() + 120
         while self.ctl("status").returncode != 0:
             if self.proc.poll() is not None or time.time() > deadline:

@@ -19,13 +19,12 @@ import ctypes as C
 import json
 import os
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "common"))
-from daemon_checks import Checks, stop_pmdd  # noqa: E402
+from daemon_checks import Checks, launch_pmdd, stop_pmdd  # noqa: E402
 
 LIB, PMDD = sys.argv[1], sys.argv[2]
 CHECKS = Checks()
@@ -112,11 +111,7 @@ class Daemon:
         self.work = tempfile.mkdtemp(prefix="pmd-ctypes-", dir="/tmp")
         self.state = os.path.join(self.work, "state")
         self.sock = os.path.join(self.work, "pmdd.sock")
-        config = os.path.join(self.work, "config.json")
-        with open(config, "w") as f:
-            json.dump({"plc": False, "api": {"tcp": "", "unix_socket": self.sock}}, f)
-        self.log = open(os.path.join(self.work, "pmdd.log"), "w")
-        self.proc = subprocess.Popen([PMDD, "--config", config, "--state-dir", self.state], stdout=self.log, stderr=subprocess.STDOUT)
+        self.proc, self.log = launch_pmdd(PMDD, self.work, {"plc": False, "api": {"tcp": "", "unix_socket": self.sock}})
         self.target = ("unix:" + self.sock).encode()
         self.tokens = os.path.join(self.state, "tokens").encode()
         deadline = time.time() + 60
