@@ -30,6 +30,9 @@ PACKAGES=(
   libgrpc++-dev protobuf-compiler-grpc python3-grpcio python3-protobuf
   # the Python SDK (sdk/python): maps as numpy arrays; its tests (tests/python) under pytest
   python3-numpy python3-pytest
+  # its wheel, built with no network (sdk/python/CMakeLists.txt), and the test
+  # that installs it into a virtual environment
+  python3-pip python3-setuptools python3-wheel python3-venv
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev
   # fuzzing (tests/fuzz, scripts/fuzz.sh): clang with libFuzzer and ASan

@@ -37,3 +37,27 @@ add_custom_command(
   VERBATIM)
 add_custom_target(pmd_sdk_python ALL DEPENDS ${sdk_outputs} ${stub_outputs})
 add_dependencies(pmd_sdk_python pmd_protocol_python)
+
+# The wheel a vendor installs (sdk/python/README.md "Installed"): built here
+# from the staged tree by Debian's pip, setuptools and wheel with no network,
+# so that installing it needs none of them, not even `wheel` in the venv
+# (pip install of a source tree does: "invalid command 'bdist_wheel'").
+# pip builds in the tree; its build/ and egg-info are removed first, or a
+# module deleted since the last build would stay in the wheel.
+set(PMD_SYSTEM_PYTHON /usr/bin/python3 CACHE FILEPATH "the python3 that has Debian's python3-* test packages")
+set(PMD_SDK_WHEEL_DIR ${CMAKE_BINARY_DIR}/sdk/dist CACHE INTERNAL "where the pmd wheel is built")
+file(STRINGS pyproject.toml version_line REGEX "^version = ")
+string(REGEX REPLACE "^version = \"([^\"]+)\"$" "\\1" PMD_SDK_PYTHON_VERSION "${version_line}")
+set(PMD_SDK_WHEEL ${PMD_SDK_WHEEL_DIR}/pmd-${PMD_SDK_PYTHON_VERSION}-py3-none-any.whl CACHE INTERNAL "the pmd wheel")
+add_custom_command(
+  OUTPUT ${PMD_SDK_WHEEL}
+  COMMAND ${CMAKE_COMMAND} -E rm -rf ${PMD_SDK_PYTHON_DIR}/build ${PMD_SDK_PYTHON_DIR}/pmd.egg-info ${PMD_SDK_WHEEL_DIR}
+  COMMAND ${PMD_SYSTEM_PYTHON} -m pip wheel --quiet --no-build-isolation --no-deps --no-index
+          --disable-pip-version-check --wheel-dir ${PMD_SDK_WHEEL_DIR} ${PMD_SDK_PYTHON_DIR}
+  COMMAND ${CMAKE_COMMAND} -E rm -rf ${PMD_SDK_PYTHON_DIR}/build ${PMD_SDK_PYTHON_DIR}/pmd.egg-info
+  DEPENDS ${sdk_outputs} ${stub_outputs}
+  COMMENT "sdk/python: building the pmd wheel"
+  VERBATIM)
+add_custom_target(pmd_sdk_python_wheel ALL DEPENDS ${PMD_SDK_WHEEL})
+add_dependencies(pmd_sdk_python_wheel pmd_sdk_python)
+install(FILES ${PMD_SDK_WHEEL} DESTINATION ${CMAKE_INSTALL_DATADIR}/pmd/python COMPONENT sdk)

@@ -52,3 +52,9 @@ add_test(NAME pmdd_systemd
 set_tests_properties(pmdd_systemd PROPERTIES
   ENVIRONMENT "PMD_PMDD=$<TARGET_FILE:pmdd>;PYTHONPATH=${PROJECT_SOURCE_DIR}/sdk/python:${PMD_PROTOCOL_PYTHON_DIR};PYTHONDONTWRITEBYTECODE=1"
   TIMEOUT 900 COST 120)
+
+# The wheel (target pmd_sdk_python_wheel) installed into virtual environments
+# with no network, and pmd.Client finding the tokens beside pmdd's socket.
+add_test(NAME sdk_python_wheel
+         COMMAND ${PMD_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_wheel.py ${PMD_SDK_WHEEL} $<TARGET_FILE:pmdd>)
+set_tests_properties(sdk_python_wheel PROPERTIES ENVIRONMENT "PYTHONDONTWRITEBYTECODE=1" TIMEOUT 300)

@@ -133,7 +133,22 @@ def test_client_token_choice(tmp_path):
         assert c.role == "viewer" and c.metadata() == (("authorization", "Bearer v-123"),)
     with pmd.Client("unix:" + str(tmp_path / "none.sock"), token="given", token_file=path) as c:
         assert c.metadata() == (("authorization", "Bearer given"),)
+    # Neither given: the tokens file beside the socket, its highest role.
     with pmd.Client("unix:" + str(tmp_path / "none.sock")) as c:
+        assert c.role == "admin" and c.metadata() == (("authorization", "Bearer a-000"),)
+    with pmd.Client("unix://" + str(tmp_path / "none.sock"), role="viewer") as c:
+        assert c.role == "viewer"
+    with pmd.Client("unix:" + str(tmp_path / "none.sock"), token="") as c:
+        assert c.metadata() == ()
+    # None beside it: no token (and the reason kept for an UNAUTHENTICATED),
+    # unless a role was asked for; a TCP target never reads one.
+    (tmp_path / "other").mkdir()
+    with pmd.Client("unix:" + str(tmp_path / "other" / "none.sock")) as c:
+        assert c.metadata() == () and "tokens" in c._token_note
+    with pytest.raises(pmd.PmdError) as e:
+        pmd.Client("unix:" + str(tmp_path / "other" / "none.sock"), role="viewer")
+    assert e.value.field == "token_file"
+    with pmd.Client("127.0.0.1:1") as c:
         assert c.metadata() == ()
 
 

@@ -133,7 +133,9 @@ def measured(daemon, operator):
 # -- Tool ------------------------------------------------------------------------
 
 def test_info_without_token(daemon):
-    with pmd.Client(daemon.target) as c:
+    with pmd.Client(daemon.target) as c:  # the tokens file beside the socket
+        assert c.role == "admin" and c.token
+    with pmd.Client(daemon.target, token="") as c:  # explicitly none
         assert c.token is None
         info = c.info()
     assert info.product == "pmdd" and info.api_major == 1
@@ -158,7 +160,7 @@ def test_status_with_a_viewer_token(viewer):
 
 
 def test_status_without_or_with_a_wrong_token(daemon):
-    for token in (None, "not-a-token"):
+    for token in ("", "not-a-token"):
         with pmd.Client(daemon.target, token=token) as c:
             with pytest.raises(pmd.PmdError) as e:
                 c.status()

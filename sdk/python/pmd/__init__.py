@@ -1,7 +1,7 @@
 """pmd: the Python client of the PMD wafer stress mapper's API (pmd.v1 over gRPC).
 
     import pmd
-    tool = pmd.Client("unix:/var/lib/pmdd/pmdd.sock", token_file="/var/lib/pmdd/tokens")
+    tool = pmd.Client("unix:/var/lib/pmdd/pmdd.sock")  # the tokens file beside the socket
     print(tool.info().daemon_version)
 
 The generated protobuf and gRPC modules are the subpackage pmd.v1

@@ -1,7 +1,7 @@
 """pmd.Client: the tool's gRPC API (package pmd.v1, protocol/SPEC.md) for Python.
 
     import pmd
-    with pmd.Client("unix:/var/lib/pmdd/pmdd.sock", token_file="/var/lib/pmdd/tokens") as tool:
+    with pmd.Client("unix:/var/lib/pmdd/pmdd.sock")  # the tokens file beside the socket as tool:
         m = tool.measurements.measure("W-0042", recipe="oxide-300", lot="LOT-7", slot=3, timeout=300)
         stress = tool.measurements.fetch_map(m.id, "stress_mean")
 
@@ -11,6 +11,7 @@ maps are pmd.Map with numpy values.
 """
 
 import json
+import os
 import time
 
 import grpc
@@ -47,6 +48,15 @@ _TOOL_STATES = {v: k for k, v in {"idle": common_pb2.TOOL_STATE_IDLE, "ready": c
 _EVENT_TYPES = {"state": tool_pb2.EVENT_TYPE_STATE, "progress": tool_pb2.EVENT_TYPE_PROGRESS,
                 "warning": tool_pb2.EVENT_TYPE_WARNING, "result": tool_pb2.EVENT_TYPE_RESULT,
                 "lost": tool_pb2.EVENT_TYPE_LOST}
+
+
+def socket_path(target):
+    """The file of a gRPC "unix:" target ("unix:/run/x.sock",
+    "unix:///run/x.sock", "unix:rel.sock"); None for a TCP one."""
+    if not target.startswith("unix:"):
+        return None
+    path = target[len("unix:"):]
+    return "/" + path.lstrip("/") if path.startswith("//") else path
 
 
 def _enum(value, names, field):
@@ -218,9 +228,14 @@ class Client:
 
     target      "unix:/path/pmdd.sock" (local; the socket's permissions decide
                 who may connect) or "host:port" (default 127.0.0.1:50051)
-    token       the bearer token; else
+    token       the bearer token ("": none, and no tokens file read); else
     token_file  pmdd's tokens file (`ROLE TOKEN` lines), whose token of
-                `role` is used, or the highest role's when role is None
+                `role` is used, or the highest role's when role is None;
+                neither given and target a Unix socket: the tokens file
+                beside the socket (pmdd's <state-dir>/tokens), as pmdctl
+                reads it; if it is missing or unreadable the client has no
+                token (GetInfo works, the rest is UNAUTHENTICATED) unless
+                role was given, which then raises
     role        "viewer", "operator", "engineer" or "admin"
     timeout     the deadline of unary calls, seconds (SPEC.md: 10 s)
     tls_cert    TLS (docs/api.md "TLS"): a PEM file whose certificate alone
@@ -243,11 +258,25 @@ class Client:
     def __init__(self, target=DEFAULT_TARGET, token=None, token_file=None, role=None, timeout=DEFAULT_TIMEOUT,
                  *, tls_cert=None, tls_fingerprint=None, tls_server_name=tls.DEFAULT_SERVER_NAME, credentials=None,
                  options=None, channel=None):
-        if token is not None:
-            self.token = token
+        self._token_note = None
+        if token is not None:  # "" : explicitly none
+            self.token = token or None
             self.role = role_name(role) if role is not None else None
         elif token_file is not None:
             self.role, self.token = read_token_file(token_file, role)
+        elif channel is None and socket_path(target) is not None:
+            # As pmdctl and the C++ client do: pmdd keeps its tokens file
+            # beside its socket (<state-dir>/tokens). A file that is missing
+            # or unreadable there leaves the client without a token (GetInfo
+            # still works), unless a role was asked for.
+            beside = os.path.join(os.path.dirname(socket_path(target)), "tokens")
+            try:
+                self.role, self.token = read_token_file(beside, role)
+            except PmdError as e:
+                if role is not None:
+                    raise
+                self.token, self.role = None, None
+                self._token_note = f"no token: {e.detail.reason if e.detail else e}"
         else:
             self.token, self.role = None, None
         self.target = target
@@ -277,7 +306,10 @@ class Client:
         try:
             return method(request, timeout=self.timeout if timeout is None else timeout, metadata=self.metadata())
         except grpc.RpcError as e:
-            raise PmdError.from_rpc_error(e) from e
+            err = PmdError.from_rpc_error(e)
+            if err.code == grpc.StatusCode.UNAUTHENTICATED and self._token_note:
+                err.message += f" ({self._token_note})"
+            raise err from e
 
     def _stream(self, method, request, timeout=None):
         return Stream(method(request, timeout=timeout, metadata=self.metadata()))
