@@ -24,7 +24,13 @@ struct LoadedRecipe {
 // A stored recipe version (unset: the latest), parsed and validated.
 std::variant<LoadedRecipe, FaultError> load_recipe(Store& store, const std::string& name, std::optional<int> version) {
   auto stored = store.get_recipe(name, version);
-  if (!stored.ok()) return fault(stored.error().code == ErrorCode::kNotFound ? Fault::kRecipeNotFound : Fault::kStoreCorrupt, stored.error());
+  if (!stored.ok()) {
+    Error e = stored.error();
+    // A name the store refuses as a name (too long, a '/') names no recipe:
+    // 402 like an unknown one, not a store that could not be read.
+    if (e.code == ErrorCode::kInvalidArgument) return fault(Fault::kRecipeNotFound, invalid("recipe_name", e.reason));
+    return fault(e.code == ErrorCode::kNotFound ? Fault::kRecipeNotFound : Fault::kStoreCorrupt, std::move(e));
+  }
   auto doc = jf::parse_json_text(stored->json_text, "recipe " + name);
   if (!doc.ok()) return fault(Fault::kRecipeInvalid, doc.error());
   auto recipe = recipe_from_json(*doc);

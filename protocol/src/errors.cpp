@@ -1,5 +1,6 @@
 #include "pmd/protocol/errors.hpp"
 
+#include <algorithm>
 #include <array>
 #include <string_view>
 #include <utility>
@@ -36,7 +37,49 @@ bool is_error_detail(const std::string& type_url) {
   return slash != std::string::npos && std::string_view(type_url).substr(slash + 1) == "pmd.v1.ErrorDetail";
 }
 
+// The length of the valid UTF-8 sequence at s[i], 0 when none starts there
+// (overlong forms, surrogates and code points past U+10FFFF included).
+std::size_t utf8_length(std::string_view s, std::size_t i) {
+  const auto b = [&](std::size_t k) { return static_cast<unsigned char>(s[i + k]); };
+  const unsigned char c = b(0);
+  if (c < 0x80) return 1;
+  std::size_t n = 0;
+  unsigned char lo = 0x80, hi = 0xBF;
+  if (c >= 0xC2 && c <= 0xDF) n = 2;
+  else if (c >= 0xE0 && c <= 0xEF) n = 3, lo = c == 0xE0 ? 0xA0 : 0x80, hi = c == 0xED ? 0x9F : 0xBF;
+  else if (c >= 0xF0 && c <= 0xF4) n = 4, lo = c == 0xF0 ? 0x90 : 0x80, hi = c == 0xF4 ? 0x8F : 0xBF;
+  else return 0;
+  if (i + n > s.size() || b(1) < lo || b(1) > hi) return 0;
+  for (std::size_t k = 2; k < n; ++k)
+    if ((b(k) & 0xC0) != 0x80) return 0;
+  return n;
+}
+
 }  // namespace
+
+std::string bounded_text(std::string_view text, std::size_t max_bytes) {
+  std::string out;
+  out.reserve(std::min(text.size(), max_bytes));
+  std::size_t i = 0;
+  while (i < text.size()) {
+    const std::size_t n = utf8_length(text, i);
+    const std::size_t take = n == 0 ? 1 : n;
+    if (out.size() + (n == 0 ? 3 : n) > max_bytes) break;
+    if (n == 0) out += "\xEF\xBF\xBD";  // U+FFFD for a byte that is not UTF-8
+    else out.append(text.substr(i, n));
+    i += take;
+  }
+  if (i < text.size()) {
+    // Cut back to leave room for the note, at a character's start.
+    const std::string note = "... (" + std::to_string(text.size() - i) + " bytes more)";
+    while (!out.empty() && out.size() + note.size() > max_bytes) {
+      while (!out.empty() && (static_cast<unsigned char>(out.back()) & 0xC0) == 0x80) out.pop_back();  // its continuation bytes
+      if (!out.empty()) out.pop_back();  // and the byte the character starts with
+    }
+    out += note;
+  }
+  return out;
+}
 
 grpc::StatusCode status_code_for_fault(std::uint32_t code) {
   if (code == 0) return grpc::StatusCode::OK;
@@ -64,8 +107,17 @@ std::string describe(const v1::ErrorDetail& detail) {
   return s;
 }
 
-grpc::Status make_status(grpc::StatusCode code, const v1::ErrorDetail& detail, std::string message) {
-  if (message.empty()) message = describe(detail);
+grpc::Status make_status(grpc::StatusCode code, const v1::ErrorDetail& given, std::string message) {
+  // What a status echoes of a request is bounded and made UTF-8 here, once
+  // for every error: a 5000-character map name would otherwise travel
+  // three times (message, and message and reason again in the details),
+  // past the 8 KiB of metadata a client accepts, and the client would read
+  // RESOURCE_EXHAUSTED instead of the NOT_FOUND it was sent; and a string
+  // that is not UTF-8 would make the details unparseable.
+  v1::ErrorDetail detail = given;
+  detail.set_field(bounded_text(detail.field(), kMaxErrorFieldBytes));
+  detail.set_reason(bounded_text(detail.reason(), kMaxErrorReasonBytes));
+  message = message.empty() ? describe(detail) : bounded_text(message, kMaxErrorMessageBytes);
   v1::RpcStatus rpc;
   rpc.set_code(static_cast<std::int32_t>(code));
   rpc.set_message(message);

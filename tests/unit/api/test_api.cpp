@@ -767,6 +767,18 @@ TEST_F(ApiOnSimTool, PreAndPostOverTheSocketMatchTheStoreBitForBitAndAStalledCli
   EXPECT_TRUE(part.bytes == whole);
   EXPECT_EQ(protocol::crc32c(part.bytes), part.object_crc);
 
+  // A map name of 5000 characters: NOT_FOUND naming the map, its echo
+  // bounded (unbounded it made 15 KB of metadata, which the client refused
+  // as RESOURCE_EXHAUSTED).
+  fr.set_map(std::string(5000, 'm'));
+  fr.set_offset(0);
+  Fetched none;
+  const grpc::Status long_name = fetch_map(*meas, as(v1::ROLE_VIEWER), fr, none);
+  EXPECT_EQ(long_name.error_code(), grpc::StatusCode::NOT_FOUND) << long_name.error_message().substr(0, 200);
+  EXPECT_LE(long_name.error_message().size(), protocol::kMaxErrorMessageBytes);
+  ASSERT_TRUE(protocol::error_detail(long_name).has_value());
+  EXPECT_EQ(protocol::error_detail(long_name)->field(), "map");
+
   // The stalled stream held nothing up, and the daemon still answers.
   v1::GetStatusResponse st;
   EXPECT_TRUE(tool->GetStatus(as(v1::ROLE_VIEWER).get(), v1::GetStatusRequest(), &st).ok());
@@ -836,6 +848,16 @@ TEST_F(ApiOnSimTool, BadRequestsAreRefusedByNameAndChangeNothing) {
     s.set_slot(1);
     s.set_recipe_name("no-such-recipe");
     got.push_back({"no recipe", meas->Start(as(v1::ROLE_OPERATOR).get(), s, &r), grpc::StatusCode::NOT_FOUND, 402, ""});
+    // A name of 5000 characters: echoed bounded, so the client reads the
+    // NOT_FOUND it was sent, not a RESOURCE_EXHAUSTED of its metadata limit.
+    s.set_recipe_name(std::string(5000, 'n'));
+    got.push_back({"no recipe of 5000 characters", meas->Start(as(v1::ROLE_OPERATOR).get(), s, &r), grpc::StatusCode::NOT_FOUND, 402,
+                   "recipe_name"});
+    v1::GetRecipeRequest long_get;
+    long_get.set_name(std::string(5000, 'n'));
+    v1::GetRecipeResponse long_got;
+    got.push_back({"get a recipe of 5000 characters", recipes->Get(as(v1::ROLE_VIEWER).get(), long_get, &long_got),
+                   grpc::StatusCode::INVALID_ARGUMENT, 0, "name"});
     s.set_recipe_name("");
     s.set_kind(v1::MEASUREMENT_KIND_POST);
     got.push_back({"post without pre", meas->Start(as(v1::ROLE_OPERATOR).get(), s, &r), grpc::StatusCode::FAILED_PRECONDITION, 303,
@@ -887,6 +909,7 @@ TEST_F(ApiOnSimTool, BadRequestsAreRefusedByNameAndChangeNothing) {
     }
     EXPECT_FALSE(d->reason().empty());
     EXPECT_FALSE(r.status.error_message().empty());
+    EXPECT_LE(r.status.error_message().size(), protocol::kMaxErrorMessageBytes);
   }
   // Nothing stored changed, and the daemon serves.
   v1::ListRecipesResponse after;

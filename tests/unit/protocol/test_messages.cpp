@@ -388,4 +388,48 @@ TEST(Faults, ErrorDetailTravelsInTheStatus) {
   EXPECT_EQ(pmd::protocol::fault_status(api).error_code(), grpc::StatusCode::UNKNOWN);
 }
 
+TEST(Faults, WhatAStatusEchoesIsBoundedAndUtf8) {
+  using pmd::protocol::bounded_text;
+  EXPECT_EQ(bounded_text("map \"height\"", 64), "map \"height\"");
+  // Valid UTF-8 stays as it is; a byte that starts no character is U+FFFD
+  // (a lone continuation byte, an overlong '/', a surrogate, past U+10FFFF).
+  EXPECT_EQ(bounded_text("\xC3\xA9\xE2\x82\xAC\xF0\x9F\x98\x80", 64), "\xC3\xA9\xE2\x82\xAC\xF0\x9F\x98\x80");
+  EXPECT_EQ(bounded_text("a\x80" "b", 64), "a\xEF\xBF\xBD" "b");
+  EXPECT_EQ(bounded_text("\xC0\xAF", 64), "\xEF\xBF\xBD\xEF\xBF\xBD");
+  EXPECT_EQ(bounded_text("\xED\xA0\x80", 64), "\xEF\xBF\xBD\xEF\xBF\xBD\xEF\xBF\xBD");
+  EXPECT_EQ(bounded_text("\xF4\x90\x80\x80", 64).substr(0, 3), "\xEF\xBF\xBD");
+  EXPECT_EQ(bounded_text("\xE2\x82", 64), "\xEF\xBF\xBD\xEF\xBF\xBD");  // cut short
+  // Longer than the bound: cut at a character's start, saying how much.
+  const std::string long_name(5000, 'x');
+  const std::string cut = bounded_text(long_name, 100);
+  EXPECT_LE(cut.size(), 100u);
+  EXPECT_NE(cut.find("bytes more)"), std::string::npos) << cut;
+  std::string euros;
+  for (int i = 0; i < 100; ++i) euros += "\xE2\x82\xAC";
+  const std::string e = bounded_text(euros, 64);
+  EXPECT_LE(e.size(), 64u);
+  EXPECT_EQ(e.find("..."), 3 * (e.find("...") / 3)) << "no character cut in half: " << e;
+
+  // In a status: a 5000-byte field and reason, one not UTF-8, travel within
+  // the bounds, and the details still parse.
+  pmd::v1::ErrorDetail d;
+  d.set_code(402);
+  d.set_name("recipe_not_found");
+  d.set_field(std::string(5000, 'f'));
+  d.set_reason("no recipe \"" + long_name + "\xFF\"");
+  const grpc::Status s = pmd::protocol::fault_status(d);
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::NOT_FOUND);
+  EXPECT_LE(s.error_message().size(), pmd::protocol::kMaxErrorMessageBytes);
+  EXPECT_LE(s.error_details().size(), 4096u);
+  const auto back = pmd::protocol::error_detail(s);
+  ASSERT_TRUE(back.has_value());
+  EXPECT_EQ(back->code(), 402u);
+  EXPECT_LE(back->field().size(), pmd::protocol::kMaxErrorFieldBytes);
+  EXPECT_LE(back->reason().size(), pmd::protocol::kMaxErrorReasonBytes);
+  EXPECT_EQ(back->reason().rfind("no recipe \"xxx", 0), 0u);
+  // A message given whole is bounded the same way.
+  EXPECT_LE(pmd::protocol::make_status(grpc::StatusCode::INTERNAL, d, std::string(9000, 'm')).error_message().size(),
+            pmd::protocol::kMaxErrorMessageBytes);
+}
+
 }  // namespace

@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <optional>
 #include <string>
+#include <string_view>
 
 #include <grpcpp/support/status.h>
 
@@ -24,9 +25,21 @@ namespace pmd::protocol {
 // library still maps sensibly; outside every family: UNKNOWN. 0: OK.
 grpc::StatusCode status_code_for_fault(std::uint32_t code);
 
+// What a status may echo: the detail's field and reason, and the message,
+// each at most this many bytes (SPEC.md "Errors").
+inline constexpr std::size_t kMaxErrorFieldBytes = 256;
+inline constexpr std::size_t kMaxErrorReasonBytes = 1024;
+inline constexpr std::size_t kMaxErrorMessageBytes = 1536;
+
+// `text` as valid UTF-8 (a byte that starts no character becomes U+FFFD) of
+// at most `max_bytes`, cut at a character's start with "... (N bytes more)"
+// when longer. max_bytes must leave room for that note (>= 32).
+std::string bounded_text(std::string_view text, std::size_t max_bytes);
+
 // A failed status carrying `detail`: the message is `message`, or, when
 // empty, made from the detail ("401 recipe_invalid: recipe.fringes.steps:
-// must be 3 .. 64, got 2").
+// must be 3 .. 64, got 2"). Field, reason and message are bounded_text()
+// of the limits above.
 grpc::Status make_status(grpc::StatusCode code, const v1::ErrorDetail& detail, std::string message = {});
 // The same with the status code of the detail's fault (status_code_for_fault).
 grpc::Status fault_status(const v1::ErrorDetail& detail, std::string message = {});
