@@ -1,8 +1,9 @@
 // Idempotent Start and Reprocess (StartRequest.request_id, SPEC.md): the
 // measurement each client-made request id started, so that a client whose
 // call timed out without an answer can send it again without starting a
-// second measurement. Held in memory for the last kCapacity ids: a pmdd
-// restart aborts what was running anyway (docs/api.md).
+// second measurement, also after pmdd restarted in between: the ids are
+// kept in the store's index (controller::Store::remember_request_id, the
+// newest kCapacity), with the last ones in memory as well.
 #pragma once
 
 #include <cstdint>
@@ -15,11 +16,19 @@
 
 #include "base/status.hpp"
 
+namespace pmd::controller {
+class Store;
+}
+
 namespace pmd::api {
 
 class RequestIds {
  public:
   static constexpr std::size_t kCapacity = 4096;
+
+  // `store` keeps the ids across restarts; without one (tests of the
+  // services alone) they live in memory only.
+  explicit RequestIds(controller::Store* store = nullptr) : store_(store) {}
 
   // What once() did.
   struct Outcome {
@@ -35,44 +44,23 @@ class RequestIds {
   // Requests with ids are serialized, so a retry that races its original
   // still finds it. `start` returns the new id, or nullopt when it failed
   // (keeping its error); nothing is remembered then: a retry tries again.
-  template <class Start>
-  Expected<Outcome> once(const std::string& method, const std::string& request_id, const std::string& parameters, Start&& start);
+  // A store that cannot be read is an error (kIo, the index named); one
+  // that cannot be written is logged: the measurement started, and an
+  // error would only make the client start it again.
+  Expected<Outcome> once(const std::string& method, const std::string& request_id, const std::string& parameters,
+                         const std::function<std::optional<std::int64_t>()>& start);
 
  private:
   struct Entry {
     std::string parameters;
     std::int64_t id = 0;
   };
-  Status check(const std::string& request_id) const;
+  static Status check(const std::string& request_id);
+  void remember_in_memory(const std::string& key, Entry e);
+  controller::Store* store_;
   std::mutex mu_;
   std::unordered_map<std::string, Entry> by_key_;
   std::deque<std::string> order_;  // oldest first, for the bound
 };
-
-template <class Start>
-Expected<RequestIds::Outcome> RequestIds::once(const std::string& method, const std::string& request_id, const std::string& parameters,
-                                               Start&& start) {
-  if (request_id.empty()) {
-    const std::optional<std::int64_t> id = start();
-    return id ? Outcome{*id, false, false} : Outcome{0, false, true};
-  }
-  PMD_TRY(check(request_id));
-  const std::string key = method + '\n' + request_id;
-  std::lock_guard lock(mu_);  // a Start is quick (checks and one row): holding it keeps the race out
-  if (auto it = by_key_.find(key); it != by_key_.end()) {
-    if (it->second.parameters != parameters)
-      return invalid("request_id", "\"" + request_id + "\" was used for another " + method + " request");
-    return Outcome{it->second.id, true, false};
-  }
-  const std::optional<std::int64_t> id = start();
-  if (!id) return Outcome{0, false, true};
-  by_key_.emplace(key, Entry{parameters, *id});
-  order_.push_back(key);
-  if (order_.size() > kCapacity) {
-    by_key_.erase(order_.front());
-    order_.pop_front();
-  }
-  return Outcome{*id, false, false};
-}
 
 }  // namespace pmd::api

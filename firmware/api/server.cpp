@@ -198,7 +198,8 @@ Expected<std::unique_ptr<ApiServer>> ApiServer::start(controller::Controller& co
   PMD_TRY_ASSIGN(Tokens tokens, load_or_create_tokens(config.tokens_file));
   PMD_TRY_ASSIGN(AuditLog audit, AuditLog::open(config.audit_log));
   auto impl = std::make_unique<Impl>();
-  impl->shared.reset(new Shared{controller, config, Access(std::move(tokens), config.failures), std::move(audit), {}, {}, config.document, config.document});
+  impl->shared.reset(new Shared{controller, config, Access(std::move(tokens), config.failures), std::move(audit),
+                                RequestIds(&controller.store()), {}, config.document, config.document});
   impl->services.push_back(make_tool_service(*impl->shared));
   impl->services.push_back(make_recipes_service(*impl->shared));
   impl->services.push_back(make_measurements_service(*impl->shared));

@@ -10,7 +10,7 @@ pmd_warnings(pmd_controller_core)
 # pmd_store: the durable result store, recipe versions and measurement
 # results on disk with an SQLite index, and the records' enums.
 find_package(SQLite3 REQUIRED)
-add_library(pmd_store STATIC store.cpp store_recipes.cpp store_measurements.cpp record_enums.cpp)
+add_library(pmd_store STATIC store.cpp store_recipes.cpp store_measurements.cpp store_request_ids.cpp record_enums.cpp)
 target_include_directories(pmd_store PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/firmware>)
 # pmd_dataset: write_directory_atomic and the other durable writes;
 # pmd_json: read_text and the JSON parser with its bounds.

@@ -194,6 +194,18 @@ class Store {
   // (Config.Set applies store.quota_mb so, without a restart).
   void set_quota(std::uint64_t bytes);
 
+  // --- Request ids (api/request_ids.hpp): which measurement a client's
+  // request id started, kept in the index so that a retry after a restart
+  // of pmdd finds it. `key` is "<method>\n<request id>".
+  struct RequestIdRow {
+    std::string parameters;  // the request's canonical text
+    std::int64_t measurement_id = 0;
+  };
+  Expected<std::optional<RequestIdRow>> find_request_id(const std::string& key);
+  // Remembered (a key seen again keeps its first row); then only the
+  // newest `keep` are kept.
+  Status remember_request_id(const std::string& key, const RequestIdRow& row, std::size_t keep);
+
  private:
   Store(std::filesystem::path state_dir, StoreOptions options);
   Status init();                                  // schema, then recover()

@@ -30,7 +30,7 @@ namespace fs = std::filesystem;
 
 // 1: the first index; 2: measurements.reprocessed_from (added by ALTER TABLE
 // when a version-1 index is opened).
-constexpr int kSchemaVersion = 2;
+constexpr int kSchemaVersion = 3;
 constexpr std::size_t kMaxRecipeBytes = 1u << 20;
 constexpr std::size_t kMaxErrorMessage = 1024;
 
@@ -242,6 +242,12 @@ CREATE INDEX IF NOT EXISTS measurements_wafer ON measurements(wafer_id, kind, st
 CREATE INDEX IF NOT EXISTS measurements_state ON measurements(state);
 CREATE INDEX IF NOT EXISTS measurements_started ON measurements(started_unix_ms);
 CREATE INDEX IF NOT EXISTS measurements_pre ON measurements(pre_id);
+CREATE TABLE IF NOT EXISTS request_ids(  -- schema 3: Start and Reprocess once per request id, across restarts
+  key TEXT PRIMARY KEY NOT NULL,         -- "<method>\n<request id>"
+  parameters TEXT NOT NULL,              -- the request's canonical text, to refuse a reuse for another
+  measurement_id INTEGER NOT NULL,
+  made_unix_ms INTEGER NOT NULL
+);
 )sql";
 
 #define PMD_MEASUREMENT_COLUMNS                                                                                 \

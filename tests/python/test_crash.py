@@ -6,7 +6,9 @@ After every restart: no record is left "running"; the killed measurement
 is "aborted" with the fault 606 interrupted, unless it had become durable
 before the kill ("done", and then whole); every done result's maps fetch
 with their CRC and equal the stored files; no temporary or partial result
-directory is left; and the daemon measures again.
+directory is left; a Start sent again with its request id answers the
+killed measurement instead of starting another; and the daemon measures
+again.
 """
 
 import json
@@ -64,7 +66,11 @@ def test_kill_minus_nine_twenty_times(tmp_path):
             if k > 0:
                 killed = check_store(d, op, outcomes[-1][0])
                 outcomes[-1] = (killed.id, pmd.state_name(killed.state))
-            m = op.measurements.start(WAFER, kind="single", lot="CRASH", slot=k)
+                # The client whose Start the kill cut off sends it again with
+                # its request id: the measurement that start made, not a new one.
+                again = op.measurements.start(WAFER, kind="single", lot="CRASH", slot=k - 1, request_id=f"crash-{k - 1}")
+                assert again.id == killed.id, f"the retry of crash-{k - 1} after the restart started {again.id}"
+            m = op.measurements.start(WAFER, kind="single", lot="CRASH", slot=k, request_id=f"crash-{k}")
             time.sleep(after)
         d.process.send_signal(signal.SIGKILL)
         d.process.wait(timeout=30)

@@ -700,13 +700,13 @@ TEST(StoreOpen, IndexOfANewerSchemaIsRefused) {
   { auto s = open_store(tmp.path()); }
   sqlite3* db = nullptr;
   ASSERT_EQ(sqlite3_open((tmp.path() / "index.sqlite").c_str(), &db), SQLITE_OK);
-  ASSERT_EQ(sqlite3_exec(db, "PRAGMA user_version=3", nullptr, nullptr, nullptr), SQLITE_OK);
+  ASSERT_EQ(sqlite3_exec(db, "PRAGMA user_version=4", nullptr, nullptr, nullptr), SQLITE_OK);
   sqlite3_close(db);
   auto opened = Store::open(tmp.path());
   ASSERT_FALSE(opened.ok());
   EXPECT_EQ(opened.error().code, ErrorCode::kFormat);
   EXPECT_EQ(opened.error().message(),
-            (tmp.path() / "index.sqlite").string() + ": schema version 3 is newer than this pmdd's (2)");
+            (tmp.path() / "index.sqlite").string() + ": schema version 4 is newer than this pmdd's (3)");
 }
 
 // An index of schema 1 (before reprocessed_from) is upgraded in place at
@@ -722,7 +722,8 @@ TEST(StoreOpen, IndexOfSchemaOneIsUpgradedKeepingEverything) {
   }
   sqlite3* db = nullptr;
   ASSERT_EQ(sqlite3_open((tmp.path() / "index.sqlite").c_str(), &db), SQLITE_OK);
-  ASSERT_EQ(sqlite3_exec(db, "ALTER TABLE measurements DROP COLUMN reprocessed_from; PRAGMA user_version=1", nullptr, nullptr, nullptr),
+  ASSERT_EQ(sqlite3_exec(db, "ALTER TABLE measurements DROP COLUMN reprocessed_from; DROP TABLE request_ids; PRAGMA user_version=1",
+                         nullptr, nullptr, nullptr),
             SQLITE_OK);
   sqlite3_close(db);
   auto s = open_store(tmp.path());
@@ -740,9 +741,31 @@ TEST(StoreOpen, IndexOfSchemaOneIsUpgradedKeepingEverything) {
   sqlite3_stmt* st = nullptr;
   ASSERT_EQ(sqlite3_prepare_v2(db, "PRAGMA user_version", -1, &st, nullptr), SQLITE_OK);
   ASSERT_EQ(sqlite3_step(st), SQLITE_ROW);
-  EXPECT_EQ(sqlite3_column_int(st, 0), 2);
+  EXPECT_EQ(sqlite3_column_int(st, 0), 3);
   sqlite3_finalize(st);
   sqlite3_close(db);
+  s = open_store(tmp.path());
+  EXPECT_TRUE(s->remember_request_id("Start\nr1", {"p", id}, 10).ok()) << "schema 3's table is there";
+}
+
+// Request ids outlive the store's process, keep the first measurement of a
+// key, and only the newest `keep` stay.
+TEST(StoreRequestIds, KeptAcrossAReopenFirstOneWinsOldestForgotten) {
+  TempDir tmp;
+  {
+    auto s = open_store(tmp.path());
+    EXPECT_FALSE(must(s->find_request_id("Start\nr1"), "none yet"));
+    ASSERT_TRUE(s->remember_request_id("Start\nr1", {"wafer W1", 7}, 3).ok());
+    ASSERT_TRUE(s->remember_request_id("Start\nr1", {"wafer W2", 8}, 3).ok());
+  }
+  auto s = open_store(tmp.path());
+  const auto r1 = must(s->find_request_id("Start\nr1"), "after a reopen");
+  ASSERT_TRUE(r1);
+  EXPECT_EQ(r1->measurement_id, 7);
+  EXPECT_EQ(r1->parameters, "wafer W1");
+  for (int i = 2; i <= 4; ++i) ASSERT_TRUE(s->remember_request_id("Start\nr" + std::to_string(i), {"p", i}, 3).ok());
+  EXPECT_FALSE(must(s->find_request_id("Start\nr1"), "oldest")) << "beyond the newest 3";
+  for (int i = 2; i <= 4; ++i) EXPECT_TRUE(must(s->find_request_id("Start\nr" + std::to_string(i)), "kept"));
 }
 
 TEST(StoreOpen, SecondStoreOnTheSameDirectoryIsBusy) {
