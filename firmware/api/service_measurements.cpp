@@ -269,21 +269,31 @@ class MeasurementsService final : public v1::Measurements::Service {
     out->set_summary_json(*text);
     auto maps = list_result_maps(dir);
     if (!maps.ok()) return status(maps.error());
+    // Sizes and CRCs as recorded when the result was made; a result made
+    // before files.json was recorded has its files read instead.
+    auto recorded = read_result_file_list(dir);
+    if (!recorded.ok()) return status(recorded.error());
+    const auto file_of = [&](const fs::path& path) -> Expected<ResultFile> {
+      if (auto it = recorded->find(path.lexically_relative(dir).generic_string()); it != recorded->end()) return it->second;
+      PMD_TRY_ASSIGN(const std::string bytes, read_text(path));
+      return ResultFile{bytes.size(), protocol::crc32c(bytes)};
+    };
     for (const ResultMap& m : *maps) {
       auto* i = out->add_maps();
       i->set_name(m.name);
       i->set_unit(m.unit);
       set_grid(m.grid, i->mutable_grid());
-      auto bytes = read_text(m.path);
-      if (!bytes.ok()) return status(bytes.error());
-      i->set_tiff_bytes(bytes->size());
-      i->set_tiff_crc32c(protocol::crc32c(*bytes));
+      auto f = file_of(m.path);
+      if (!f.ok()) return status(f.error());
+      i->set_tiff_bytes(f->bytes);
+      i->set_tiff_crc32c(f->crc32c);
     }
     for (const fs::path& f : list_result_frames(dir)) {
       auto* i = out->add_frames();
       i->set_name("frames/" + f.filename().string());
+      const auto it = recorded->find("frames/" + f.filename().string());
       std::error_code ec;
-      i->set_bytes(fs::file_size(f, ec));
+      i->set_bytes(it != recorded->end() ? it->second.bytes : fs::file_size(f, ec));
     }
     return grpc::Status::OK;
   }

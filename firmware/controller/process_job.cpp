@@ -13,6 +13,7 @@
 #include "pipeline/result_io.hpp"
 #include "pipeline/stress.hpp"
 #include "pipeline/study.hpp"
+#include "pmd/protocol/crc32c.hpp"
 
 namespace pmd::controller {
 namespace {
@@ -253,7 +254,8 @@ Status write_job_result(const Job& job, const ProcessedJob& p, Store& store, con
                                out.stress->extra, more));
   }
   if (!job.study_of.empty()) PMD_TRY(write_study(job, p.record, store, dir));
-  return Status::Ok();
+  // Last: the size and CRC32C of every file above, as the API sends them.
+  return write_result_file_list(dir, [](std::string_view bytes) { return protocol::crc32c(bytes); });
 }
 
 }  // namespace pmd::controller

@@ -408,6 +408,46 @@ std::vector<fs::path> list_result_frames(const fs::path& dir) {
   return out;
 }
 
+namespace {
+constexpr const char* kFileList = "files.json";
+constexpr const char* kFileListFormat = "pmd-result-files/1";
+}  // namespace
+
+Status write_result_file_list(const fs::path& dir, const ResultChecksum& crc32c) {
+  json files = json::object();
+  std::error_code ec;
+  for (auto it = fs::recursive_directory_iterator(dir, ec); !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
+    if (!it->is_regular_file()) continue;
+    const std::string rel = it->path().lexically_relative(dir).generic_string();
+    if (rel == kFileList) continue;
+    PMD_TRY_ASSIGN(const std::string bytes, read_text(it->path()));
+    files[rel] = {{"bytes", bytes.size()}, {"crc32c", crc32c(bytes)}};
+  }
+  if (ec) return Error{ErrorCode::kIo, dir.string(), "cannot list: " + ec.message()};
+  return write_text_atomic(dir / kFileList, json{{"format", kFileListFormat}, {"files", files}}.dump(1) + "\n");
+}
+
+Expected<std::map<std::string, ResultFile>> read_result_file_list(const fs::path& dir) {
+  std::map<std::string, ResultFile> out;
+  const fs::path file = dir / kFileList;
+  std::error_code ec;
+  if (!fs::exists(file, ec)) return out;
+  PMD_TRY_ASSIGN(const json doc, jf::read_json_file(file));
+  PMD_TRY_ASSIGN(const std::string format, jf::string(doc, "format", file.string()));
+  if (format != kFileListFormat) return Error{ErrorCode::kFormat, file.string() + ".format", "\"" + format + "\" is not " + kFileListFormat};
+  PMD_TRY_ASSIGN(const json* files, jf::member(doc, "files", file.string()));
+  if (!files->is_object()) return Error{ErrorCode::kFormat, file.string() + ".files", "must be an object"};
+  for (const auto& [name, f] : files->items()) {
+    const json* bytes = jf::optional_member(f, "bytes");
+    const json* crc = jf::optional_member(f, "crc32c");
+    if (bytes == nullptr || crc == nullptr || !bytes->is_number_unsigned() || !crc->is_number_unsigned() ||
+        crc->get<std::uint64_t>() > 0xFFFFFFFFu)
+      return Error{ErrorCode::kFormat, file.string() + ".files." + name, "must be {\"bytes\": N, \"crc32c\": N}"};
+    out[name] = {bytes->get<std::uint64_t>(), static_cast<std::uint32_t>(crc->get<std::uint64_t>())};
+  }
+  return out;
+}
+
 Expected<std::string> read_summary_text(const fs::path& dir) { return read_text(dir / "summary.json"); }
 
 Expected<nlohmann::json> read_summary(const fs::path& dir) { return jf::read_json_file(dir / "summary.json"); }

@@ -3,8 +3,12 @@
 // rad, curvature 1/m, stress MPa) plus summary.json.
 #pragma once
 
+#include <cstdint>
 #include <filesystem>
+#include <functional>
+#include <map>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include <nlohmann/json.hpp>
@@ -102,6 +106,21 @@ struct ResultMap {
 Expected<std::vector<ResultMap>> list_result_maps(const std::filesystem::path& dir);
 // The kept raw frames (frames/*.png), in order; none when not kept.
 std::vector<std::filesystem::path> list_result_frames(const std::filesystem::path& dir);
+// Every file of a result with its size and CRC32C, recorded in files.json
+// as the result is made (the last file written), so that a reader (the
+// API's GetSummary) need not read the maps again to answer them. The
+// checksum is the caller's (the API's CRC32C, pmd/protocol/crc32c.hpp:
+// results does not link the protocol).
+struct ResultFile {
+  std::uint64_t bytes = 0;
+  std::uint32_t crc32c = 0;
+};
+using ResultChecksum = std::function<std::uint32_t(std::string_view bytes)>;
+Status write_result_file_list(const std::filesystem::path& dir, const ResultChecksum& crc32c);
+// By path relative to the result ("stress/stress_mean.tif"); empty when
+// the result has no files.json (made by a pmdd before it was recorded).
+Expected<std::map<std::string, ResultFile>> read_result_file_list(const std::filesystem::path& dir);
+
 // summary.json as stored (its bytes), and parsed.
 Expected<std::string> read_summary_text(const std::filesystem::path& dir);
 Expected<nlohmann::json> read_summary(const std::filesystem::path& dir);

@@ -34,6 +34,7 @@
 #include "dataset/images.hpp"
 #include "json/json_fields.hpp"
 #include "must.hpp"
+#include "pipeline/result_io.hpp"
 #include "pmd/protocol/crc32c.hpp"
 #include "pmd/protocol/errors.hpp"
 #include "pmd/v1/calibration.grpc.pb.h"
@@ -748,6 +749,26 @@ TEST_F(ApiOnSimTool, PreAndPostOverTheSocketMatchTheStoreBitForBitAndAStalledCli
       if (std::memcmp(&want, &have, 4) != 0) ++differ;
     }
     EXPECT_EQ(differ, 0u);
+  }
+
+  // GetSummary answers from the sizes and CRCs recorded as the result was
+  // made (files.json), not by reading the maps: a map damaged on the disk
+  // afterwards keeps its recorded CRC there, so a client comparing it with
+  // what a fetch brings sees the damage.
+  const auto recorded = must(read_result_file_list(dir), "files.json");
+  EXPECT_EQ(recorded.at("stress/stress_mean.tif").crc32c, protocol::crc32c(read_file(dir / "stress" / "stress_mean.tif")));
+  EXPECT_EQ(recorded.count("summary.json"), 1u);
+  {
+    std::string damaged = read_file(dir / "height.tif");
+    damaged[damaged.size() / 2] = static_cast<char>(damaged[damaged.size() / 2] ^ 0x5a);
+    std::ofstream(dir / "height.tif", std::ios::binary) << damaged;
+    v1::GetSummaryResponse again;
+    ASSERT_TRUE(meas->GetSummary(as(v1::ROLE_VIEWER).get(), sr, &again).ok());
+    for (const auto& m : again.maps())
+      if (m.name() == "height") {
+        EXPECT_EQ(m.tiff_crc32c(), recorded.at("height.tif").crc32c);
+        EXPECT_NE(m.tiff_crc32c(), protocol::crc32c(damaged));
+      }
   }
 
   // A fetch cut after its first chunk resumes from what it holds.
