@@ -126,6 +126,7 @@ int main(int argc, char** argv) {
     }
     ac->document = doc;
     if (!config_file.empty()) ac->config_file = std::filesystem::absolute(config_file);
+    ac->plc = plc.get();
     auto server = pmd::api::ApiServer::start(**controller, *ac);
     if (!server.ok()) {
       pmd::controller::log_of(pmd::controller::LogComponent::kDaemon)->error("{}", server.error().message());

@@ -13,6 +13,7 @@
 #include "api/access.hpp"
 #include "api/tls.hpp"
 #include "controller/controller.hpp"
+#include "controller/plc_server.hpp"
 #include "base/status.hpp"
 
 namespace pmd::api {
@@ -40,6 +41,9 @@ struct ApiConfig {
   // and where it is, for Config.Set (empty: pmdd runs without one).
   nlohmann::json document = nlohmann::json::object();
   std::filesystem::path config_file;
+  // The PLC's server when pmdd runs one (not owned): Config.Set changes
+  // its live fields (controller::PlcServer::apply_live).
+  controller::PlcServer* plc = nullptr;
 };
 
 // Reads "api" (every key optional; unknown keys refused by name). The

@@ -331,12 +331,19 @@ std::vector<std::string> changed_paths(const nlohmann::json& a, const nlohmann::
 }
 
 // What Config.Set can change in a running pmdd (docs/config.md "Changing
-// it through the API"): the log's levels (not its target) and the store's
-// quota.
+// it through the API"): the log's levels (not its target), the store's
+// quota, and the PLC server's live fields when it runs (its section an
+// object before and after: "plc": false to on is a restart).
 // Everything else is read at start only.
-bool applies_at_once(const std::string& path) {
-  return path == "log" || path == "log.level" || path == "log.components" || path == "store" || path == "store.quota_mb";
+bool applies_at_once(const std::string& path, bool plc_serving) {
+  if (path == "log" || path == "log.level" || path == "log.components" || path == "store" || path == "store.quota_mb") return true;
+  return plc_serving && path.rfind("plc.", 0) == 0 && controller::PlcServer::changes_while_serving(path.substr(4));
 }
+
+// A key applied at once that would change what a running measurement does:
+// the quota (its finish purges by it) and the PLC's (the PLC is in the
+// middle of its handshake). The log's levels change nothing it does.
+bool affects_a_measurement(const std::string& path) { return path.rfind("log", 0) != 0; }
 
 // The log's target in a config document ("auto" when it says none).
 std::string log_target(const nlohmann::json& doc) {
@@ -368,8 +375,15 @@ class ConfigService final : public v1::Config::Service {
     const nlohmann::json next = controller::strip_comments(*doc);
     // Against what runs now: a key set live by an earlier Set is not
     // changed again.
-    for (const auto& p : changed_paths(s_.live_config, next)) {
-      if (applies_at_once(p)) out->add_applied(p);
+    const bool plc_serving = s_.config.plc != nullptr;
+    // A PLC that serves with no "plc" section runs on its defaults: a
+    // section added (or removed) changes the keys it names, not "plc".
+    nlohmann::json live_view = s_.live_config, next_view = next;
+    if (plc_serving)
+      for (nlohmann::json* d : {&live_view, &next_view})
+        if (d->is_object() && !d->contains("plc")) (*d)["plc"] = nlohmann::json::object();
+    for (const auto& p : changed_paths(live_view, next_view)) {
+      if (applies_at_once(p, plc_serving)) out->add_applied(p);
       else out->add_restart_required(p);
     }
     // A whole log section added or removed may also change its target,
@@ -384,11 +398,18 @@ class ConfigService final : public v1::Config::Service {
     if (s_.config.config_file.empty())
       return api_error(grpc::StatusCode::FAILED_PRECONDITION, "config",
                        "pmdd runs without a config file (--config): there is no file to write");
+    // While a measurement runs, only what cannot change it: keys for the
+    // next start (the file alone) and the log's levels; a key that would
+    // apply at once and affect it is refused by name, and nothing written.
     const controller::State state = s_.controller.status().state;
     if (state == controller::State::kLoading || state == controller::State::kCapturing || state == controller::State::kProcessing ||
         state == controller::State::kAborting)
-      return status(controller::fault(controller::Fault::kBusy,
-                                      Error{ErrorCode::kBusy, "state", std::string("a measurement is ") + controller::to_string(state)}));
+      for (const auto& p : out->applied())
+        if (affects_a_measurement(p))
+          return status(controller::fault(
+              controller::Fault::kBusy,
+              Error{ErrorCode::kBusy, "config." + p,
+                    "applies at once and a measurement is " + std::string(controller::to_string(state)) + ": set it when the tool is ready"}));
     if (Status st = write_text_atomic(s_.config.config_file, doc->dump(2) + "\n"); !st.ok()) {
       s_.audit_change(caller, "Config.Set", s_.config.config_file.string(), "failed: " + st.error().message());
       return status(st.error());
@@ -411,10 +432,11 @@ class ConfigService final : public v1::Config::Service {
   // The keys of out.applied, from the checked document `next`: the parse
   // cannot fail (check_config_document passed); what runs now is updated.
   void apply_at_once(const nlohmann::json& next, const v1::SetConfigResponse& out) {
-    bool log = false, store = false;
+    bool log = false, store = false, plc = false;
     for (const auto& p : out.applied()) {
       log = log || p.rfind("log", 0) == 0;
       store = store || p.rfind("store", 0) == 0;
+      plc = plc || p.rfind("plc.", 0) == 0;
     }
     if (log)
       if (auto c = controller::log_config_from_json(jf::optional_member(next, "log"), "config.log"); c.ok()) {
@@ -435,6 +457,24 @@ class ConfigService final : public v1::Config::Service {
         s_.controller.store().set_quota(cc->quota_bytes);
         set_member(s_.live_config, "store", next);
       }
+    if (plc)
+      if (auto pc = controller::plc_config_from_json(next.contains("plc") ? next["plc"] : nlohmann::json::object(), "config.plc"); pc.ok()) {
+        s_.config.plc->apply_live(*pc);
+        // Only the applied keys run now; the rest of the section waits.
+        for (const auto& p : out.applied())
+          if (p.rfind("plc.", 0) == 0) set_path(s_.live_config, "plc", p.substr(4), next);
+      }
+  }
+
+  // live[section][key] = from[section][key], or erased when `from` has none.
+  static void set_path(nlohmann::json& live, const char* section, const std::string& key, const nlohmann::json& from) {
+    if (!live.is_object()) live = nlohmann::json::object();
+    nlohmann::json& sec = live[section];
+    if (!sec.is_object()) sec = nlohmann::json::object();
+    const nlohmann::json* f = jf::optional_member(from, section);
+    const nlohmann::json* v = f != nullptr ? jf::optional_member(*f, key) : nullptr;
+    if (v != nullptr) sec[key] = *v;
+    else sec.erase(key);
   }
 
   // live[key] = from[key], or erased when `from` has none.

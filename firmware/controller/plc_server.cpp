@@ -147,6 +147,7 @@ Expected<std::unique_ptr<PlcServer>> PlcServer::start(Controller& controller, co
   socklen_t len = sizeof a;
   ::getsockname(s->listen_fd_, reinterpret_cast<sockaddr*>(&a), &len);
   s->port_ = ntohs(a.sin_port);
+  s->indication_ms_ = config.indication_timeout.count();
   s->last_beat_ = Clock::now();
   s->tick();  // the first image before anyone can read it
   s->acceptor_ = std::thread([p = s.get()] { p->accept_loop(); });
@@ -168,6 +169,33 @@ PlcServer::~PlcServer() {
   if (listen_fd_ >= 0) ::close(listen_fd_);
 }
 
+bool PlcServer::changes_while_serving(const std::string& key) {
+  return key == "allowlist" || key == "indication_timeout_ms" || key == "done_timeout_ms" || key == "recipes" || key == "max_connections";
+}
+
+void PlcServer::apply_live(const PlcConfig& next) {
+  {
+    std::lock_guard lock(mu_);
+    cfg_.recipes = next.recipes;
+    cfg_.done_timeout = next.done_timeout;
+  }
+  indication_ms_ = next.indication_timeout.count();
+  std::lock_guard lock(threads_mu_);
+  cfg_.max_connections = next.max_connections;
+  cfg_.allowlist = next.allowlist;
+  for (const auto& c : open_) {
+    if (c->reaped || allowed(c->peer)) continue;
+    c->reaped = true;
+    ::shutdown(c->fd, SHUT_RDWR);  // its thread sees the end and closes it
+    log_of(LogComponent::kPlc)->warn("PLC: connection from {} closed: no longer on the allowlist", c->peer);
+  }
+}
+
+// Called with threads_mu_ held.
+bool PlcServer::allowed(const std::string& ip) const {
+  return cfg_.allowlist.empty() || std::find(cfg_.allowlist.begin(), cfg_.allowlist.end(), ip) != cfg_.allowlist.end();
+}
+
 void PlcServer::accept_loop() {
   while (!stopping_) {
     pollfd p{listen_fd_, POLLIN, 0};
@@ -178,14 +206,14 @@ void PlcServer::accept_loop() {
     if (fd < 0) continue;
     char ip[INET_ADDRSTRLEN] = {0};
     inet_ntop(AF_INET, &peer.sin_addr, ip, sizeof ip);
-    const bool allowed = cfg_.allowlist.empty() || std::find(cfg_.allowlist.begin(), cfg_.allowlist.end(), ip) != cfg_.allowlist.end();
-    bool full;
+    bool full, ok;
     {
       std::lock_guard lock(threads_mu_);
+      ok = allowed(ip);
       full = static_cast<int>(open_.size()) >= cfg_.max_connections;
     }
-    if (!allowed || (full && !make_room())) {
-      if (!allowed) log_of(LogComponent::kPlc)->warn("PLC: connection from {} refused: not on the allowlist", ip);
+    if (!ok || (full && !make_room())) {
+      if (!ok) log_of(LogComponent::kPlc)->warn("PLC: connection from {} refused: not on the allowlist", ip);
       ::close(fd);  // refused before a byte is read
       continue;
     }
@@ -232,12 +260,17 @@ void PlcServer::serve(std::shared_ptr<Connection> conn) {
     return;
   }
   modbus_set_socket(ctx, fd);
-  const auto us = std::chrono::duration_cast<std::chrono::microseconds>(cfg_.indication_timeout).count();
-  // Once a request starts it must be complete within the indication timeout.
-  modbus_set_indication_timeout(ctx, static_cast<std::uint32_t>(us / 1000000), static_cast<std::uint32_t>(us % 1000000));
-  modbus_set_byte_timeout(ctx, static_cast<std::uint32_t>(us / 1000000), static_cast<std::uint32_t>(us % 1000000));
+  std::int64_t timeout_ms = 0;
   std::vector<std::uint8_t> req(MODBUS_TCP_MAX_ADU_LENGTH);
   while (!stopping_) {
+    // Once a request starts it must be complete within the indication
+    // timeout (Config.Set may change it: taken before each request).
+    if (const std::int64_t ms = indication_ms_; ms != timeout_ms) {
+      timeout_ms = ms;
+      const auto sec = static_cast<std::uint32_t>(ms / 1000), usec = static_cast<std::uint32_t>(ms % 1000 * 1000);
+      modbus_set_indication_timeout(ctx, sec, usec);
+      modbus_set_byte_timeout(ctx, sec, usec);
+    }
     pollfd p{fd, POLLIN, 0};
     const int r = ::poll(&p, 1, 100);
     if (r == 0) continue;

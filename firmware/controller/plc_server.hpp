@@ -44,6 +44,15 @@ class PlcServer {
   ~PlcServer();  // stops, closes every connection
   int port() const { return port_; }
 
+  // The fields of `next` that change while it serves (Config.Set,
+  // docs/config.md "Changing it through the API"): the allowlist (a
+  // connection from an address no longer on it is closed at once), the
+  // indication timeout (from each connection's next request on), the done
+  // timeout, the recipe numbers and the connection limit (new connections).
+  // Address, port, unit id and word order are read at start only.
+  static bool changes_while_serving(const std::string& key);
+  void apply_live(const PlcConfig& next);
+
  private:
   PlcServer(Controller& c, PlcConfig cfg) : controller_(c), cfg_(std::move(cfg)) {}
   // One PLC connection: its socket, and when it last sent a whole request
@@ -56,6 +65,7 @@ class PlcServer {
   };
   void accept_loop();
   bool make_room();
+  bool allowed(const std::string& ip) const;
   void forget(const std::shared_ptr<Connection>& conn);
   void serve(std::shared_ptr<Connection> c);
   void tick_loop();
@@ -66,7 +76,11 @@ class PlcServer {
   void put_float(int reg, double v);
 
   Controller& controller_;
+  // The config: address, port, unit_id and word order fixed at start;
+  // allowlist and max_connections guarded by threads_mu_, recipes and
+  // done_timeout by mu_; the indication timeout in indication_ms_.
   PlcConfig cfg_;
+  std::atomic<std::int64_t> indication_ms_{1000};
   int port_ = 0;
   int listen_fd_ = -1;
   std::atomic<bool> stopping_{false};

@@ -286,3 +286,90 @@ def test_config_set_checks_writes_and_guards_the_revision(tool):
     with open(os.path.join(tool.state, "audit.log")) as f:
         methods = [json.loads(line).get("method") for line in f if line.strip()]
     assert "Config.Set" in methods
+
+
+def plc_reads(port):
+    """Whether a new Modbus TCP connection to the PLC server is served."""
+    from pymodbus.client import ModbusTcpClient
+    c = ModbusTcpClient("127.0.0.1", port=port, timeout=1)
+    try:
+        return connection_reads(c)
+    finally:
+        c.close()
+
+
+def connection_reads(c):
+    """Whether a read of the discrete inputs on connection `c` is answered."""
+    try:
+        r = c.read_discrete_inputs(0, 6, slave=1)
+        return r is not None and not r.isError()
+    except Exception:  # pymodbus raises ConnectionException on a closed socket
+        return False
+
+
+def test_config_set_changes_the_plc_while_it_serves_and_refuses_what_a_measurement_would_feel(tmp_path):
+    """The PLC's allowlist, timeouts and recipe numbers apply at once
+    (docs/config.md): an address taken off the allowlist has its open
+    connection closed and new ones refused, without a restart; its address
+    and port wait for the next start. While a measurement runs, a key that
+    applies at once and would change it (the quota, the PLC's) is refused by
+    name and nothing is written; the log's levels and next-start keys are not."""
+    from pymodbus.client import ModbusTcpClient
+    import socket
+    import time
+    with socket.socket() as s:  # a free port for the PLC server
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    state = tmp_path / "state"
+    state.mkdir()
+    config = tmp_path / "config.json"
+    base = {"plc": {"port": port}, "api": {"tcp": ""}}
+    config.write_text(json.dumps(base))
+    d = Daemon(os.environ["PMD_PMDD"], str(state), str(tmp_path / "pmdd.log"))
+    d.start(str(config))
+    try:
+        held = ModbusTcpClient("127.0.0.1", port=port, timeout=1)
+        assert connection_reads(held), d.log_tail()
+        with d.client("admin") as admin:
+            off = dict(base, plc={"port": port, "allowlist": ["10.9.9.9"], "done_timeout_ms": 5000})
+            r = admin.config.set(off)
+            assert sorted(r.applied) == ["plc.allowlist", "plc.done_timeout_ms"] and list(r.restart_required) == [], r
+            deadline = time.monotonic() + 5
+            while connection_reads(held) and time.monotonic() < deadline:
+                time.sleep(0.1)
+            assert not connection_reads(held), "the connection from an address taken off the allowlist stays open"
+            assert not plc_reads(port), "a new connection from it is served"
+            assert "no longer on the allowlist" in d.log_tail(200)
+            effective = json.loads(admin.config.get().effective_json)
+            assert effective["plc"] == off["plc"], effective
+            on = dict(base, plc={"port": port, "allowlist": ["127.0.0.1"], "recipes": {"1": "sim-300", "2": "sim-150"}})
+            r = admin.config.set(on)
+            assert sorted(r.applied) == ["plc.allowlist", "plc.done_timeout_ms", "plc.recipes"], r
+            assert plc_reads(port), "the allowlist put back is not served without a restart"
+            r = admin.config.set(dict(on, plc=dict(on["plc"], port=port + 1, word_order="CDAB")), validate_only=True)
+            assert sorted(r.restart_required) == ["plc.port", "plc.word_order"] and list(r.applied) == [], r
+
+            # While a measurement runs.
+            with d.client("operator") as op:
+                m = op.measurements.start("sim-300-200", kind="single")
+                deadline = time.monotonic() + 60
+                while pmd.tool_state_name(op.status().state) not in ("capturing", "processing") and time.monotonic() < deadline:
+                    time.sleep(0.05)
+                with open(config) as f:
+                    before = f.read()
+                with pytest.raises(pmd.PmdError) as e:
+                    admin.config.set(dict(on, store={"quota_mb": 4000}))
+                assert e.value.code == grpc.StatusCode.FAILED_PRECONDITION and e.value.fault == 405, e.value
+                assert e.value.field == "config.store", e.value  # the section is new: named whole
+                with pytest.raises(pmd.PmdError) as e:
+                    admin.config.set(dict(on, plc=dict(on["plc"], allowlist=[])))
+                assert e.value.field == "config.plc.allowlist", e.value
+                with open(config) as f:
+                    assert f.read() == before, "a refused Set wrote the file"
+                r = admin.config.set(dict(on, log={"level": "debug"}, processing={"threads": 1}))
+                assert list(r.applied) == ["log"] and list(r.restart_required) == ["processing"], r
+                done = op.measurements.wait(m.id, MEASURE_TIMEOUT_S)
+                assert pmd.state_name(done.state) == "done", f"{done}\n{d.log_tail()}"
+    finally:
+        held.close()
+        assert d.stop() == 0, d.log_tail()
