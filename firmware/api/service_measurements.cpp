@@ -357,8 +357,8 @@ class MeasurementsService final : public v1::Measurements::Service {
     if (auto st = done_result(req->id()); !st.ok()) return st;
     const auto frames = list_result_frames(s_.controller.store().result_dir(req->id()));
     if (frames.empty())
-      return api_error(grpc::StatusCode::FAILED_PRECONDITION, "id",
-                       "measurement " + std::to_string(req->id()) + " kept no raw frames (the recipe's keep_raw_frames)");
+      return status(fault(Fault::kNoRawFrames,
+                          invalid("id", "measurement " + std::to_string(req->id()) + " kept no raw frames (the recipe's keep_raw_frames)")));
     if (req->frame_index() >= frames.size())
       return api_error(grpc::StatusCode::OUT_OF_RANGE, "frame_index",
                        std::to_string(req->frame_index()) + " is beyond the " + std::to_string(frames.size()) + " frames");

@@ -504,6 +504,10 @@ std::unique_ptr<grpc::Service> make_tool_service(Shared& s) { return std::make_u
 std::unique_ptr<grpc::Service> make_calibration_service(Shared& s) { return std::make_unique<CalibrationService>(s); }
 std::unique_ptr<grpc::Service> make_config_service(Shared& s) { return std::make_unique<ConfigService>(s); }
 
-std::vector<std::string> capabilities() { return {"measurements.fetch_map", "measurements.fetch_frames", "measurements.reprocess", "measurements.start_request_id", "measurements.study", "calibration.upload", "calibration.activate", "calibration.verify"}; }
+std::vector<std::string> capabilities() {
+  return {"measurements.fetch_map", "measurements.fetch_frames", "measurements.reprocess", "measurements.start_request_id",
+          "measurements.request_id_kept", "measurements.study", "calibration.upload", "calibration.activate", "calibration.verify",
+          "config.set_live"};
+}
 
 }  // namespace pmd::api

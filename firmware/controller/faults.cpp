@@ -41,7 +41,7 @@ constexpr std::array<FaultInfo, 40> kTable{{
     {Fault::kStartWhileNotReady, "start_while_not_ready", "START came while the tool was not READY (PLC)", "wait for READY before START"},
     {Fault::kMeasurementNotFound, "measurement_not_found", "no stored measurement with that id", "list the measurements"},
     {Fault::kKindInvalid, "kind_invalid", "the measurement kind is not single (0), pre (1) or post (2)", "send 0, 1 or 2"},
-    {Fault::kNoRawFrames, "no_raw_frames", "the measurement to reprocess is not done or kept no raw frames", "reprocess a done measurement whose recipe had keep_raw_frames"},
+    {Fault::kNoRawFrames, "no_raw_frames", "the measurement to reprocess, or whose frames are asked for, is not done or kept no raw frames", "use a done measurement whose recipe had keep_raw_frames"},
     {Fault::kReferenceInvalid, "reference_invalid", "the reference sphere of a verification (radius, aperture, height) or a tolerance is out of range",
      "fix the field the message names"},
     {Fault::kStudyInvalid, "study_invalid",

@@ -23,6 +23,13 @@ struct pmd_transfer {
   std::string name;
 };
 
+struct pmd_frames_transfer {
+  std::uint32_t chunk_bytes = 0;
+  pmd::FramesTransfer transfer;
+  std::int64_t id = 0;  // the measurement it is of, once started
+  bool started = false;
+};
+
 namespace {
 
 thread_local pmd_error g_error{};
@@ -682,14 +689,21 @@ int pmd_watch(pmd_client* c, int64_t id, pmd_progress_fn on_progress, void* user
   });
 }
 
-int pmd_watch_events(pmd_client* c, pmd_event_fn on_event, void* user) {
+int pmd_watch_events(pmd_client* c, pmd_event_fn on_event, void* user) { return pmd_watch_events_of(c, nullptr, 0, on_event, user); }
+
+int pmd_watch_events_of(pmd_client* c, const int* types, size_t count, pmd_event_fn on_event, void* user) {
   return guarded([&]() -> int {
     if (no_client(c) || on_event == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client and on_event must not be NULL");
+    if (count > 0 && types == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL when count > 0", "types");
+    std::vector<pmd::v1::EventType> wanted;
+    for (size_t k = 0; k < count; ++k) wanted.push_back(static_cast<pmd::v1::EventType>(types[k]));  // pmdd judges the numbers
     pmd_event e;
-    auto r = c->client->watch_events([&](const pmd::v1::Event& ev) {
-      fill(ev, &e);
-      return on_event(user, &e) == 0;
-    });
+    auto r = c->client->watch_events(
+        [&](const pmd::v1::Event& ev) {
+          fill(ev, &e);
+          return on_event(user, &e) == 0;
+        },
+        wanted);
     if (!r.ok()) return set_error(r.error());
     return set_ok();
   });
@@ -798,6 +812,44 @@ int pmd_transfer_copy(const pmd_transfer* t, unsigned char* buf, size_t capacity
     std::memcpy(buf, d.data(), d.size());
     return set_ok();
   });
+}
+
+int pmd_frames_transfer_new(uint32_t chunk_bytes, pmd_frames_transfer** out) {
+  return guarded([&]() -> int {
+    if (out == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "out");
+    *out = new pmd_frames_transfer{chunk_bytes, {}, 0, false};
+    return set_ok();
+  });
+}
+
+void pmd_frames_transfer_free(pmd_frames_transfer* t) { delete t; }
+
+int pmd_fetch_frames(pmd_client* c, int64_t id, pmd_frames_transfer* t, pmd_frame_fn on_frame, void* user) {
+  return guarded([&]() -> int {
+    if (no_client(c) || t == nullptr || on_frame == nullptr)
+      return set_error(PMD_E_INVALID_ARGUMENT, "client, transfer and on_frame must not be NULL");
+    if (t->started && t->id != id)
+      return set_error(PMD_E_INVALID_ARGUMENT, "is of the frames of measurement " + std::to_string(t->id) + ": use a new one", "transfer");
+    t->id = id;
+    t->started = true;
+    auto r = c->client->fetch_frames(
+        id, t->transfer,
+        [&](const pmd::Frame& f) {
+          return on_frame(user, f.index, f.frame_count, f.name.c_str(), reinterpret_cast<const unsigned char*>(f.data.data()),
+                          f.data.size()) == 0;
+        },
+        t->chunk_bytes);
+    if (!r.ok()) return set_error(r.error());
+    return set_ok();
+  });
+}
+
+int pmd_frames_transfer_state(const pmd_frames_transfer* t, uint32_t* next_index, uint32_t* count, int* complete) {
+  if (t == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "transfer");
+  if (next_index != nullptr) *next_index = t->transfer.next_index;
+  if (count != nullptr) *count = t->transfer.frame_count;
+  if (complete != nullptr) *complete = t->transfer.complete ? 1 : 0;
+  return set_ok();
 }
 
 }  // extern "C"

@@ -613,6 +613,43 @@ Result<v1::GetSummaryResponse> Client::summary(std::int64_t id) {
   return impl_->unary<v1::GetSummaryResponse>(req, [&](auto* c, const auto& q, auto* a) { return impl_->measurements->GetSummary(c, q, a); });
 }
 
+namespace {
+
+enum class ChunkVerdict { kTaken, kBad, kRestart };
+
+// One chunk of a transfer (SPEC.md "Chunked transfers"), checked: kBad for
+// one out of place or failing its CRC32C (fetch again from the checked
+// offset), kRestart when the object is another than the one begun (purged
+// and remade) or the whole fails its CRC32C (start over). `why` says which.
+ChunkVerdict take_chunk(Transfer& t, const v1::Chunk& c, std::string& why) {
+  if (t.started && (c.total_size() != t.total_size || c.object_crc32c() != t.object_crc32c)) {
+    why = "the object changed between streams";
+    return ChunkVerdict::kRestart;
+  }
+  if (c.offset() != t.data.size() || c.offset() + c.data().size() > c.total_size()) {
+    why = "chunk at offset " + std::to_string(c.offset()) + " where " + std::to_string(t.data.size()) + " was due";
+    return ChunkVerdict::kBad;
+  }
+  if (protocol::crc32c(c.data()) != c.crc32c()) {
+    why = "chunk at offset " + std::to_string(c.offset()) + " failed its CRC32C";
+    return ChunkVerdict::kBad;
+  }
+  t.started = true;
+  t.total_size = c.total_size();
+  t.object_crc32c = c.object_crc32c();
+  t.data += c.data();
+  if (t.data.size() == t.total_size) {
+    if (protocol::crc32c(t.data) != t.object_crc32c) {
+      why = "the whole object failed its CRC32C";
+      return ChunkVerdict::kRestart;
+    }
+    t.complete = true;
+  }
+  return ChunkVerdict::kTaken;
+}
+
+}  // namespace
+
 Result<void> Client::fetch_map_into(std::int64_t id, const std::string& name, Transfer& t, const FetchOptions& options) {
   return guarded([&]() -> Result<void> {
     int failures = 0;
@@ -642,35 +679,10 @@ Result<void> Client::fetch_map_into(std::int64_t id, const std::string& name, Tr
           set_grid(r.grid(), t.grid);
           t.unit = r.unit();
         }
-        const v1::Chunk& c = r.chunk();
-        if (t.started && (c.total_size() != t.total_size || c.object_crc32c() != t.object_crc32c)) {
-          // Another object than the one begun (purged and remade): start over.
-          why = "the object changed between streams";
-          restart = true;
-          break;
-        }
-        if (c.offset() != t.data.size() || c.offset() + c.data().size() > c.total_size()) {
-          why = "chunk at offset " + std::to_string(c.offset()) + " where " + std::to_string(t.data.size()) + " was due";
-          bad = true;
-          break;
-        }
-        if (protocol::crc32c(c.data()) != c.crc32c()) {
-          why = "chunk at offset " + std::to_string(c.offset()) + " failed its CRC32C";
-          bad = true;
-          break;
-        }
-        t.started = true;
-        t.total_size = c.total_size();
-        t.object_crc32c = c.object_crc32c();
-        t.data += c.data();
-        if (t.data.size() == t.total_size) {
-          if (protocol::crc32c(t.data) != t.object_crc32c) {
-            why = "the whole object failed its CRC32C";
-            restart = true;
-            break;
-          }
-          t.complete = true;
-        }
+        const ChunkVerdict v = take_chunk(t, r.chunk(), why);
+        bad = v == ChunkVerdict::kBad;
+        restart = v == ChunkVerdict::kRestart;
+        if (bad || restart) break;
         if (options.on_chunk && !options.on_chunk(t.data.size(), t.total_size)) {
           stopped = !t.complete;
           break;
@@ -699,6 +711,74 @@ Result<void> Client::fetch_map_into(std::int64_t id, const std::string& name, Tr
       if (++failures > impl_->options.fetch_retries)
         return client_error(grpc::StatusCode::DATA_LOSS, "fetch of map \"" + name + "\" of measurement " + std::to_string(id) +
                                                               " failed after " + std::to_string(failures) + " attempts: " + why);
+      std::this_thread::sleep_for(std::chrono::milliseconds(100 << std::min(failures, 5)));
+    }
+    return {};
+  });
+}
+
+Result<void> Client::fetch_frames(std::int64_t id, FramesTransfer& f, const std::function<bool(const Frame&)>& on_frame,
+                                  std::uint32_t chunk_bytes) {
+  return guarded([&]() -> Result<void> {
+    int failures = 0;
+    std::string why;
+    while (!f.complete) {
+      grpc::ClientContext ctx;
+      // One stream carries many frames: a minute each, and a stream that
+      // runs out is resumed from what it brought (as a lost one is).
+      impl_->prepare(ctx, std::chrono::milliseconds(60000));
+      if (failures > 0) ctx.set_wait_for_ready(true);
+      v1::FetchFramesRequest req;
+      req.set_id(id);
+      req.set_frame_index(f.next_index);
+      req.set_offset(f.current.data.size());
+      req.set_chunk_bytes(chunk_bytes != 0 ? chunk_bytes : impl_->options.chunk_bytes);
+      auto reader = impl_->measurements->FetchFrames(&ctx, req);
+      v1::FetchFramesResponse r;
+      bool bad = false, stopped = false, progressed = false, left_early = true;
+      while ((left_early = reader->Read(&r))) {
+        if (r.frame_index() != f.next_index || f.next_index >= r.frame_count()) {
+          why = "frame " + std::to_string(r.frame_index()) + " while " + std::to_string(f.next_index) + " was due";
+          bad = true;
+          break;
+        }
+        f.frame_count = r.frame_count();
+        if (!r.name().empty()) f.current_name = r.name();
+        const ChunkVerdict v = take_chunk(f.current, r.chunk(), why);
+        if (v == ChunkVerdict::kRestart) f.current = Transfer{};
+        if (v != ChunkVerdict::kTaken) {
+          bad = true;
+          break;
+        }
+        progressed = true;
+        if (!f.current.complete) continue;
+        Frame frame{f.next_index, f.frame_count, std::move(f.current_name), std::move(f.current.data)};
+        f.current = Transfer{};
+        f.current_name.clear();
+        f.complete = ++f.next_index >= f.frame_count;
+        if (on_frame && !on_frame(frame)) stopped = !f.complete;
+        if (stopped || f.complete) break;
+      }
+      if (left_early) ctx.TryCancel();
+      const grpc::Status st = reader->Finish();
+      if (f.complete) return {};
+      if (stopped)
+        return client_error(grpc::StatusCode::CANCELLED, "fetch of the frames of measurement " + std::to_string(id) +
+                                                              " stopped by the caller before frame " + std::to_string(f.next_index));
+      if (!bad) {
+        if (!st.ok()) {
+          RpcError e = impl_->error(st);
+          if (!e.connection_lost() && e.grpc_code != grpc::StatusCode::DEADLINE_EXCEEDED) return e;
+          why = e.message;
+        } else {
+          why = "the stream ended before the last frame";
+        }
+      }
+      failures = progressed ? 1 : failures + 1;
+      if (failures > impl_->options.fetch_retries)
+        return client_error(grpc::StatusCode::DATA_LOSS, "fetch of frame " + std::to_string(f.next_index) + " of measurement " +
+                                                              std::to_string(id) + " failed after " + std::to_string(failures) +
+                                                              " attempts: " + why);
       std::this_thread::sleep_for(std::chrono::milliseconds(100 << std::min(failures, 5)));
     }
     return {};

@@ -237,6 +237,8 @@ def test_config_set_checks_writes_and_guards_the_revision(tool):
     with open(tool.config) as f:
         on_disk = f.read()
     with tool.client("admin") as admin:
+        info = admin.info()
+        assert "config.set_live" in info.capabilities and info.api_minor >= 1, info
         got = admin.config.get()
         assert json.loads(got.json) == json.loads(on_disk)
         r0 = got.revision

@@ -412,7 +412,7 @@ def test_fetch_frames_of_a_result_without_frames(viewer, measured):
     else:
         with pytest.raises(pmd.PmdError) as e:
             list(viewer.measurements.fetch_frames(measured["pre"].id))
-        assert e.value.code == grpc.StatusCode.FAILED_PRECONDITION
+        assert e.value.code == grpc.StatusCode.FAILED_PRECONDITION and e.value.fault == 409, e.value
 
 
 @pytest.fixture(scope="module")
@@ -498,7 +498,7 @@ def test_a_retried_start_with_its_request_id_starts_nothing_new(daemon, operator
     the same id and request answer the first measurement; the id with
     another request, or a bad id, is refused naming request_id. GetStatus
     names the step while it runs."""
-    assert "measurements.start_request_id" in viewer.info().capabilities
+    assert {"measurements.start_request_id", "measurements.request_id_kept"} <= set(viewer.info().capabilities)
     first = operator.measurements.start("sim-300-0", recipe="pytest-frames", request_id="pytest-retry-1")
     steps = set()
     while True:

@@ -199,6 +199,25 @@ struct FetchOptions {
   std::uint32_t chunk_bytes = 0;
 };
 
+// One raw frame of FetchFrames (16-bit PNG), checked chunk by chunk and
+// whole: its index among frame_count, its name ("frames/frame_000.png").
+struct Frame {
+  std::uint32_t index = 0, frame_count = 0;
+  std::string name;
+  std::string data;
+};
+
+// The raw frames being fetched: the next frame due, how many there are
+// (known after the first chunk), and the checked bytes of the one under
+// way. Pass the same one again to resume.
+struct FramesTransfer {
+  std::uint32_t next_index = 0;
+  std::uint32_t frame_count = 0;
+  Transfer current;
+  std::string current_name;
+  bool complete = false;  // every frame was passed to on_frame
+};
+
 class Client {
  public:
   // Opens the channel, waits for it (connect_timeout) and calls GetInfo.
@@ -283,6 +302,14 @@ class Client {
   // verified offset up to fetch_retries times. On an error `transfer`
   // keeps what was checked; calling again resumes.
   Result<void> fetch_map_into(std::int64_t id, const std::string& name, Transfer& transfer, const FetchOptions& options = {});
+  // The measurement's kept raw frames from transfer.next_index on, each
+  // passed to `on_frame` once it is whole and checked (false: stop, with
+  // CANCELLED; the transfer resumes at the next frame). A lost or expired
+  // stream resumes from the frame and byte held, fetch_retries times in a
+  // row without progress. FAILED_PRECONDITION (409) when the recipe kept
+  // no frames. chunk_bytes 0: the client's.
+  Result<void> fetch_frames(std::int64_t id, FramesTransfer& transfer, const std::function<bool(const Frame&)>& on_frame,
+                            std::uint32_t chunk_bytes = 0);
 
   struct Impl;
 

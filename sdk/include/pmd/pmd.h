@@ -385,6 +385,10 @@ typedef int (*pmd_event_fn)(void* user, const pmd_event* event);
  * returns nonzero (then PMD_OK) or the stream fails (PMD_E_CONNECT when
  * pmdd stops). Blocks the calling thread meanwhile. */
 PMD_EXPORT int pmd_watch_events(pmd_client* client, pmd_event_fn on_event, void* user);
+/* The same for the event types types[0 .. count) only (PMD_EVENT_*; count
+ * 0: all). A type pmdd does not know is PMD_E_INVALID_ARGUMENT naming
+ * "types". */
+PMD_EXPORT int pmd_watch_events_of(pmd_client* client, const int* types, size_t count, pmd_event_fn on_event, void* user);
 
 /* ---- What the daemon serves ------------------------------------------- */
 
@@ -414,9 +418,11 @@ PMD_EXPORT int pmd_config_get(pmd_client* client, int effective, char* buf, size
 /* Replaces the config file with `json` (admin), only if it still has
  * expected_revision (NULL or "": whatever it has), or only checks it when
  * validate_only is nonzero. A bad config is PMD_E_INVALID_ARGUMENT naming
- * the JSON path; refused while a measurement runs (405). The changed keys,
- * comma-separated, into applied (in effect at once: the log's levels, the
- * quota) and restart_required (at pmdd's next start); revision receives
+ * the JSON path; while a measurement runs, a key that would apply at once
+ * and affect it (the quota, the PLC's) is refused with 405 naming it. The
+ * changed keys, comma-separated, into applied (in effect at once: the log's
+ * levels, the quota, the PLC's allowlist, timeouts and recipe numbers) and
+ * restart_required (at pmdd's next start); revision receives
  * the new revision. Each of the three may be NULL. */
 PMD_EXPORT int pmd_config_set(pmd_client* client, const char* json, const char* expected_revision, int validate_only,
                               char* applied, size_t applied_capacity, char* restart_required, size_t restart_capacity,
@@ -453,6 +459,28 @@ PMD_EXPORT int pmd_transfer_state(const pmd_transfer* transfer, uint64_t* held, 
 /* The bytes held, into buf[0 .. capacity) (PMD_E_BUFFER_TOO_SMALL with
  * *size_out set when it does not fit). */
 PMD_EXPORT int pmd_transfer_copy(const pmd_transfer* transfer, unsigned char* buf, size_t capacity, size_t* size_out);
+
+/* A measurement's kept raw frames (16-bit PNG, the recipe's keep_raw_frames),
+ * fetched one after the other, each checked chunk by chunk and whole, and
+ * resumable from the frame and byte held. One transfer is for the frames
+ * of one measurement. chunk_bytes as pmd_transfer_new's. */
+typedef struct pmd_frames_transfer pmd_frames_transfer;
+PMD_EXPORT int pmd_frames_transfer_new(uint32_t chunk_bytes, pmd_frames_transfer** out);
+PMD_EXPORT void pmd_frames_transfer_free(pmd_frames_transfer* transfer);
+/* Called with each whole, checked frame: its index among count, its name
+ * ("frames/frame_000.png") and bytes, valid only during the call (copy
+ * them to keep them). Nonzero stops the fetch (PMD_E_CANCELLED); the
+ * transfer resumes at the next frame. */
+typedef int (*pmd_frame_fn)(void* user, uint32_t index, uint32_t count, const char* name, const unsigned char* data, size_t size);
+/* Fetches the frames of measurement id from where `transfer` stands to the
+ * last, calling on_frame (must not be NULL) for each; a lost stream is
+ * resumed from the checked offset a few times before an error is returned;
+ * call again to resume after an error. PMD_E_REFUSED (fault 409) when the
+ * recipe kept no frames. */
+PMD_EXPORT int pmd_fetch_frames(pmd_client* client, int64_t id, pmd_frames_transfer* transfer, pmd_frame_fn on_frame, void* user);
+/* The next frame due, how many there are (0 until the first chunk), and
+ * complete (1: every frame was passed on). Any pointer may be NULL. */
+PMD_EXPORT int pmd_frames_transfer_state(const pmd_frames_transfer* transfer, uint32_t* next_index, uint32_t* count, int* complete);
 
 #ifdef __cplusplus
 }

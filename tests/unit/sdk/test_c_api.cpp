@@ -475,4 +475,125 @@ TEST(SdkCApi, ConnectTlsPinnedToTheToolsCertificate) {
   EXPECT_STREQ(e.field, "tls_fingerprint") << e.message;
 }
 
+// Raw frames through the C API: a recipe that keeps them, its frames
+// fetched by a callback that stops after two (PMD_E_CANCELLED, the
+// transfer at frame 2) and resumed to the end, each equal to the stored
+// PNG bit for bit; the event stream of one type only. Bad input: a NULL
+// callback, a transfer of another measurement, a measurement that kept no
+// frames (409), an event type pmdd does not know.
+struct Frames {
+  std::vector<std::string> names, data;
+  uint32_t count = 0;
+  size_t stop_after = 0;  // 0: never
+};
+
+int keep_frame(void* user, uint32_t index, uint32_t count, const char* name, const unsigned char* data, size_t size) {
+  auto* f = static_cast<Frames*>(user);
+  EXPECT_EQ(index, f->data.size()) << "frames in order, none twice";
+  f->count = count;
+  f->names.emplace_back(name);
+  f->data.emplace_back(reinterpret_cast<const char*>(data), size);
+  return f->stop_after != 0 && f->data.size() == f->stop_after ? 1 : 0;
+}
+
+struct TypedEvents {
+  std::vector<int> types;
+  int64_t result_of = 0;
+};
+
+pmd_error last_error() {
+  pmd_error e{};
+  pmd_last_error(&e);
+  return e;
+}
+
+// Every stream begins with the current state (SPEC.md "WatchEvents"),
+// whatever its types; then only those asked for.
+int until_a_result_of_one_type(void* user, const pmd_event* e) {
+  auto* ev = static_cast<TypedEvents*>(user);
+  ev->types.push_back(e->type);
+  if (e->type != PMD_EVENT_RESULT) return ev->types.size() > 1 ? 1 : 0;
+  ev->result_of = e->measurement_id;
+  return 1;
+}
+
+TEST(SdkCApi, RawFramesFetchedStoppedAndResumedAndEventsOfOneType) {
+  LivePmdd pmdd(answers);
+  ASSERT_TRUE(pmdd.ready()) << pmdd.log();
+  pmd_client* c = nullptr;
+  ASSERT_EQ(pmd_connect(pmdd.target().c_str(), nullptr, nullptr, "engineer", &c), PMD_OK) << pmd_last_error_message();
+  std::vector<char> text(1 << 16);
+  size_t size = 0;
+  ASSERT_EQ(pmd_recipe_get(c, "sim-300", 0, text.data(), text.size(), &size, nullptr), PMD_OK) << pmd_last_error_message();
+  std::string recipe(text.data(), size);
+  recipe = std::regex_replace(recipe, std::regex("\"name\"\\s*:\\s*\"sim-300\""), "\"name\": \"c-frames\"");
+  recipe = std::regex_replace(recipe, std::regex("\"keep_raw_frames\"\\s*:\\s*false"), "\"keep_raw_frames\": true");
+  ASSERT_NE(recipe.find("\"keep_raw_frames\": true"), std::string::npos) << recipe;
+  ASSERT_EQ(pmd_recipe_put(c, recipe.c_str(), nullptr), PMD_OK) << pmd_last_error_message();
+
+  pmd_client* events_client = nullptr;
+  ASSERT_EQ(pmd_connect(pmdd.target().c_str(), nullptr, nullptr, "viewer", &events_client), PMD_OK) << pmd_last_error_message();
+  TypedEvents ev;
+  int events_rc = -1;
+  const int only_results[] = {PMD_EVENT_RESULT};
+  std::thread events([&] { events_rc = pmd_watch_events_of(events_client, only_results, 1, until_a_result_of_one_type, &ev); });
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));  // subscribed; the measurement takes seconds
+  int64_t id = 0, plain = 0;
+  ASSERT_EQ(pmd_start(c, "sim-300-80", "LOT-F", 1, PMD_KIND_SINGLE, "c-frames", &id), PMD_OK) << pmd_last_error_message();
+  ASSERT_EQ(pmd_wait(c, id, 300000, nullptr), PMD_OK) << pmd_last_error_message();
+  events.join();
+  EXPECT_EQ(events_rc, PMD_OK);
+  EXPECT_EQ(ev.types, (std::vector<int>{PMD_EVENT_STATE, PMD_EVENT_RESULT})) << "the state it began in, then the result alone";
+  EXPECT_EQ(ev.result_of, id);
+  const int unknown[] = {77};
+  EXPECT_EQ(pmd_watch_events_of(events_client, unknown, 1, until_a_result_of_one_type, &ev), PMD_E_INVALID_ARGUMENT);
+  EXPECT_STREQ(last_error().field, "types");
+  EXPECT_EQ(pmd_watch_events_of(events_client, nullptr, 1, until_a_result_of_one_type, &ev), PMD_E_INVALID_ARGUMENT);
+  pmd_close(events_client);
+
+  pmd_frames_transfer* t = nullptr;
+  ASSERT_EQ(pmd_frames_transfer_new(64 * 1024, &t), PMD_OK);
+  Frames got;
+  got.stop_after = 2;
+  EXPECT_EQ(pmd_fetch_frames(c, id, t, keep_frame, &got), PMD_E_CANCELLED);
+  uint32_t next = 0, count = 0;
+  int complete = -1;
+  ASSERT_EQ(pmd_frames_transfer_state(t, &next, &count, &complete), PMD_OK);
+  EXPECT_EQ(next, 2u);
+  EXPECT_EQ(complete, 0);
+  got.stop_after = 0;
+  ASSERT_EQ(pmd_fetch_frames(c, id, t, keep_frame, &got), PMD_OK) << pmd_last_error_message();
+  ASSERT_EQ(pmd_frames_transfer_state(t, &next, &count, &complete), PMD_OK);
+  EXPECT_EQ(complete, 1);
+  EXPECT_EQ(next, count);
+  const std::filesystem::path frames = pmdd.state_dir() / "results" / std::to_string(id) / "frames";
+  size_t stored = 0;
+  for (const auto& e : std::filesystem::directory_iterator(frames)) stored += e.path().extension() == ".png" ? 1 : 0;
+  ASSERT_EQ(got.data.size(), stored);
+  ASSERT_EQ(count, stored);
+  ASSERT_GT(stored, 2u);
+  for (size_t k = 0; k < got.data.size(); ++k) {
+    SCOPED_TRACE(got.names[k]);
+    ASSERT_EQ(got.names[k].rfind("frames/", 0), 0u);
+    EXPECT_TRUE(got.data[k] == read_bytes(pmdd.state_dir() / "results" / std::to_string(id) / got.names[k])) << "bit for bit";
+  }
+
+  // Bad input.
+  EXPECT_EQ(pmd_fetch_frames(c, id, t, nullptr, &got), PMD_E_INVALID_ARGUMENT);
+  EXPECT_EQ(pmd_fetch_frames(c, id + 1, t, keep_frame, &got), PMD_E_INVALID_ARGUMENT);
+  EXPECT_STREQ(last_error().field, "transfer");
+  EXPECT_EQ(pmd_frames_transfer_state(nullptr, &next, nullptr, nullptr), PMD_E_INVALID_ARGUMENT);
+  pmd_frames_transfer_free(t);
+  ASSERT_EQ(pmd_start(c, "sim-300-80", "LOT-F", 2, PMD_KIND_SINGLE, nullptr, &plain), PMD_OK) << pmd_last_error_message();
+  ASSERT_EQ(pmd_wait(c, plain, 300000, nullptr), PMD_OK) << pmd_last_error_message();
+  ASSERT_EQ(pmd_frames_transfer_new(0, &t), PMD_OK);
+  Frames none;
+  EXPECT_EQ(pmd_fetch_frames(c, plain, t, keep_frame, &none), PMD_E_REFUSED);
+  EXPECT_EQ(last_error().fault_code, 409u) << pmd_last_error_message();
+  EXPECT_TRUE(none.data.empty());
+  pmd_frames_transfer_free(t);
+  pmd_frames_transfer_free(nullptr);
+  pmd_close(c);
+}
+
 }  // namespace

@@ -12,9 +12,10 @@ class Limits;
 namespace pmd::protocol {
 
 // Raised by one with every additive release of the v1 .proto files
-// (SPEC.md "Compatibility"); the major is the package name's.
+// (SPEC.md "Compatibility", which lists what each added); the major is the
+// package name's.
 inline constexpr std::uint32_t kApiMajor = 1;
-inline constexpr std::uint32_t kApiMinor = 0;
+inline constexpr std::uint32_t kApiMinor = 1;
 
 // Every message in either direction. 4 MiB is the receive limit every gRPC
 // implementation applies by default, so a client in any language talks to
