@@ -6,7 +6,10 @@ exit codes of bad input: an unknown map (1, naming the map), a wrong token
 tolerance, 1 a bad sphere), calibrate upload and list; reprocess of a result with
 frames (--wait, the same height.tif) and without (1, 409); abort (nothing
 running, an unknown id, a running one) and reset (from the ERROR of an open
-door, and when not in error), with a relative --socket path.
+door, and when not in error), with a relative --socket path; --json on
+every command, its errors included (`pmdctl plc --json`: test_plc); the
+progress bar of measure --wait on a pseudo-terminal (drawn in place, its
+percentages growing, the record after it).
 
     check_pmdctl.py PMDCTL PMDD      (PMD_SDK_TEST_PMDD overrides PMDD)
 """
@@ -70,6 +73,34 @@ try:
     check(p.returncode == 1 and "recipe.fringes.steps" in p.stdout, "validate names the field: " + p.stdout)
     p = run("recipe", "put", bad, *base)
     check(p.returncode == 1 and "401 recipe_invalid" in p.stderr, "a wrong recipe: exit 1 with the fault: " + p.stderr)
+    # --json on the rest of the recipe commands, their errors included.
+    p = run("recipe", "show", "ctl-300", "--json", *base)
+    r = json.loads(p.stdout) if p.returncode == 0 else {}
+    check(r.get("ok") is True and r.get("version") == 1 and json.loads(r.get("json", "{}")).get("name") == "ctl-300",
+          "recipe show --json: " + p.stdout + p.stderr)
+    p = run("recipe", "validate", recipe, "--json", *base)
+    check(p.returncode == 0 and json.loads(p.stdout)["valid"] is True, "recipe validate --json of a good one: " + p.stdout)
+    p = run("recipe", "validate", bad, "--json", *base)
+    r = json.loads(p.stdout) if p.stdout.strip() else {}
+    check(p.returncode == 1 and r.get("valid") is False and r.get("error", {}).get("field") == "recipe.fringes.steps",
+          "recipe validate --json of a bad one: " + p.stdout)
+    p = run("recipe", "put", bad, "--json", *base)
+    r = json.loads(p.stdout) if p.stdout.strip() else {}
+    check(p.returncode == 1 and r.get("ok") is False and r.get("fault_code") == 401 and r.get("exit_code") == 1,
+          "recipe put --json of a bad one: the error as JSON: " + p.stdout)
+    doomed = os.path.join(work, "rm.json")
+    with open(doomed, "w") as f:
+        json.dump({"name": "ctl-rm", "substrate": {"material": "si100", "thickness_um": 775}, "film": {"thickness_nm": 500}}, f)
+    run("recipe", "put", doomed, *base)
+    p = run("recipe", "rm", "ctl-rm", "--json", *base)
+    check(p.returncode == 0 and json.loads(p.stdout) == {"ok": True, "name": "ctl-rm"}, "recipe rm --json: " + p.stdout + p.stderr)
+    p = run("recipe", "rm", "ctl-rm", "--json", *base)
+    r = json.loads(p.stdout) if p.stdout.strip() else {}
+    check(p.returncode == 1 and r.get("ok") is False and r.get("grpc_code") == "NOT_FOUND", "recipe rm --json twice: " + p.stdout)
+    p = run("recipe", "show", "nope", "--json", *base)
+    r = json.loads(p.stdout) if p.stdout.strip() else {}
+    check(p.returncode == 1 and r.get("grpc_code") == "NOT_FOUND", "recipe show --json of no recipe: " + p.stdout)
+
 
     # One measurement with the stored recipe (the simulated wafer's shape).
     p = run("measure", "--recipe", "ctl-300", "--wafer-id", "sim-300-200", "--lot", "L1", "--slot", "2", "--wait", "--json", *base)
@@ -197,12 +228,51 @@ try:
     p = run("calibrate", "list", *base)
     check(p.returncode == 0 and cal_id in p.stdout and "* sim-truth" in p.stdout, "calibrate list: " + p.stdout)
     check("verified" in p.stdout and ": NOT PASSED (" in p.stdout, "calibrate list shows sim-truth's last verification, the out-of-tolerance one: " + p.stdout)
+    p = run("calibrate", "list", "--json", *base)
+    listed = json.loads(p.stdout)["calibrations"] if p.returncode == 0 else []
+    check(cal_id in [x["id"] for x in listed], "calibrate list --json: " + p.stdout[:400])
     p = run("calibrate", "activate", "f" * 64, *base)
     check(p.returncode == 1 and "NOT_FOUND" in p.stderr + p.stdout or "no calibration" in p.stderr, "activate unknown: " + p.stderr)
+    p = run("calibrate", "activate", "f" * 64, "--json", *base)
+    r = json.loads(p.stdout) if p.stdout.strip() else {}
+    check(p.returncode == 1 and r.get("ok") is False and r.get("exit_code") == 1, "activate unknown --json: " + p.stdout)
+    p = run("calibrate", "activate", cal_id, "--json", *base)
+    r = json.loads(p.stdout) if p.returncode == 0 else {}
+    check(r.get("calibration", {}).get("id") == cal_id and r["calibration"].get("active") is True,
+          "calibrate activate --json: " + p.stdout + p.stderr)
     p = run("calibrate", "upload", os.path.join(work, "none.json"), *base)
     check(p.returncode == 2, "calibrate upload of a missing file: usage, got %d" % p.returncode)
     p = run("watch", "--count", "1", "--json", *base)
     check(p.returncode == 0 and json.loads(p.stdout.splitlines()[0])["type"] == "state", "watch --count 1")
+    # The progress bar, on a terminal: a pseudo-terminal as pmdctl's stdout.
+    import pty
+    import subprocess
+    master, slave = pty.openpty()
+    proc = subprocess.Popen([CHECKS.pmdctl, "measure", "--recipe", "ctl-300", "--wafer-id", "sim-300-200", "--wait", *base],
+                            stdout=slave, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
+    os.close(slave)
+    screen = b""
+    while True:
+        try:
+            chunk = os.read(master, 4096)
+        except OSError:  # EIO: the other side closed
+            break
+        if not chunk:
+            break
+        screen += chunk
+    proc.wait(timeout=300)
+    os.close(master)
+    text = screen.decode(errors="replace").replace("\r\n", "\n")  # the terminal's own CR LF
+    bars = [b for b in text.split("\r") if b.startswith("[")]
+    percents = [float(b[32:36]) for b in bars if len(b) > 36 and b[31] == "]"]
+    print("$ pmdctl measure --wait on a pseudo-terminal -> %s: %d redraws of the bar, %s %%" % (proc.returncode, len(bars), percents),
+          flush=True)
+    check(proc.returncode == 0, "measure --wait on a terminal: exit 0, got %d" % proc.returncode)
+    check(len(bars) >= 3 and all(len(b.split("]")[0]) == 31 for b in bars),
+          "a 30-wide bar redrawn in place with \\r, %d times: %r" % (len(bars), text[:300]))
+    check(percents == sorted(percents) and percents and percents[-1] >= 90, "its percentages only grow, to the end: %s" % percents)
+    check("started" not in text.split("\r")[0], "no 'started' line on a terminal (the bar says it)")
+    check("done" in text.split("\r")[-1], "the final record after the bar: %r" % text.split("\r")[-1][-200:])
     # abort: nothing running is not an error; a running one ends aborted (601).
     p = run("abort", *base, "--role", "operator")
     check(p.returncode == 0 and "nothing was running" in p.stdout, "abort with nothing running: " + p.stdout + p.stderr)
