@@ -10,6 +10,7 @@
 #include <string>
 
 #include "pmd/client.hpp"
+#include "pmd/protocol/errors.hpp"
 
 struct pmd_client {
   std::unique_ptr<pmd::Client> client;
@@ -56,7 +57,21 @@ std::string joined(const List& items, const char* sep) {
   return out;
 }
 
-std::string str(const char* s) { return s != nullptr ? std::string(s) : std::string(); }
+// An argument string that is not UTF-8 (every string of pmd.v1 must be):
+// thrown by text() from anywhere in a call, answered by guarded().
+struct NotUtf8 {
+  std::string field;
+  std::size_t at;
+};
+
+// A string argument: NULL is empty; one that is not UTF-8 is refused,
+// naming `field`, before anything is sent.
+std::string text(const char* s, const char* field) {
+  if (s == nullptr) return {};
+  const std::string_view v(s);
+  if (const std::size_t at = pmd::protocol::invalid_utf8_at(v); at != std::string_view::npos) throw NotUtf8{field, at};
+  return std::string(v);
+}
 
 int code_for(const pmd::RpcError& e) {
   switch (e.grpc_code) {
@@ -107,6 +122,8 @@ template <class F>
 int guarded(F&& f) noexcept {
   try {
     return f();
+  } catch (const NotUtf8& e) {
+    return set_error(PMD_E_INVALID_ARGUMENT, "is not UTF-8 (byte " + std::to_string(e.at) + " starts no character)", e.field);
   } catch (const std::bad_alloc&) {
     return set_error(PMD_E_INTERNAL, "out of memory");
   } catch (const std::exception& x) {
@@ -314,12 +331,12 @@ int pmd_connect_tls(const char* target, const char* token, const char* tokens_fi
     if (out == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "out");
     *out = nullptr;
     pmd::ConnectOptions o;
-    o.target = str(target);
-    o.token = str(token);
-    o.tokens_file = str(tokens_file);
-    o.role = str(role);
-    o.tls_cert_file = str(tls_cert_file);
-    o.tls_fingerprint = str(tls_fingerprint);
+    o.target = text(target, "target");
+    o.token = text(token, "token");
+    o.tokens_file = text(tokens_file, "tokens_file");
+    o.role = text(role, "role");
+    o.tls_cert_file = text(tls_cert_file, "tls_cert_file");
+    o.tls_fingerprint = text(tls_fingerprint, "tls_fingerprint");
     if (tls_server_name != nullptr) o.tls_server_name = tls_server_name;
     auto c = pmd::Client::connect(o);
     if (!c.ok()) return set_error(c.error());
@@ -398,13 +415,13 @@ int pmd_start_request(pmd_client* c, const char* wafer_id, const char* lot, uint
     if (kind < PMD_KIND_UNSPECIFIED || kind > PMD_KIND_POST)
       return set_error(PMD_E_INVALID_ARGUMENT, "must be PMD_KIND_UNSPECIFIED .. PMD_KIND_POST, got " + std::to_string(kind), "kind");
     pmd::StartOptions o;
-    o.wafer_id = str(wafer_id);
-    o.lot = str(lot);
+    o.wafer_id = text(wafer_id, "wafer_id");
+    o.lot = text(lot, "lot");
     o.slot = slot;
     o.kind = static_cast<pmd::v1::MeasurementKind>(kind);
-    o.recipe = str(recipe);
+    o.recipe = text(recipe, "recipe");
     if (recipe_version > 0) o.recipe_version = recipe_version;
-    o.request_id = str(request_id);
+    o.request_id = text(request_id, "request_id");
     auto m = c->client->start(o);
     if (!m.ok()) return set_error(m.error());
     if (id_out != nullptr) *id_out = m->id();
@@ -415,7 +432,7 @@ int pmd_start_request(pmd_client* c, const char* wafer_id, const char* lot, uint
 int pmd_reprocess(pmd_client* c, int64_t id, const char* recipe, uint32_t recipe_version, int64_t* id_out) {
   return guarded([&]() -> int {
     if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");
-    auto m = c->client->reprocess(id, str(recipe), recipe_version > 0 ? std::optional<std::uint32_t>(recipe_version) : std::nullopt);
+    auto m = c->client->reprocess(id, text(recipe, "recipe"), recipe_version > 0 ? std::optional<std::uint32_t>(recipe_version) : std::nullopt);
     if (!m.ok()) return set_error(m.error());
     if (id_out != nullptr) *id_out = m->id();
     return set_ok();
@@ -464,7 +481,7 @@ int pmd_map_grid_of(pmd_client* c, int64_t id, const char* name, pmd_map_grid* g
   return guarded([&]() -> int {
     if (no_client(c) || grid == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client and grid must not be NULL");
     pmd::v1::MapInfo m;
-    if (int rc = find_map(c, id, str(name), &m); rc != PMD_OK) return rc;
+    if (int rc = find_map(c, id, text(name, "name"), &m); rc != PMD_OK) return rc;
     fill_grid(m, grid);
     return set_ok();
   });
@@ -485,14 +502,14 @@ int pmd_fetch_map(pmd_client* c, int64_t id, const char* name, float* values, si
   return guarded([&]() -> int {
     if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");
     pmd::v1::MapInfo info;
-    if (int rc = find_map(c, id, str(name), &info); rc != PMD_OK) return rc;
+    if (int rc = find_map(c, id, text(name, "name"), &info); rc != PMD_OK) return rc;
     const std::size_t n = std::size_t{info.grid().nx()} * info.grid().ny();
     if (count_out != nullptr) *count_out = n;
     fill_grid(info, grid);
     if (values == nullptr || capacity < n)
-      return set_error(PMD_E_BUFFER_TOO_SMALL, "map \"" + str(name) + "\" has " + std::to_string(n) + " values, the buffer holds " +
+      return set_error(PMD_E_BUFFER_TOO_SMALL, "map \"" + text(name, "name") + "\" has " + std::to_string(n) + " values, the buffer holds " +
                                                    std::to_string(values == nullptr ? 0 : capacity), "capacity");
-    auto m = c->client->fetch_map(id, str(name));
+    auto m = c->client->fetch_map(id, text(name, "name"));
     if (!m.ok()) return set_error(m.error());
     if (m->values.size() > capacity) return set_error(PMD_E_BUFFER_TOO_SMALL, "the map changed size", "capacity");
     std::memcpy(values, m->values.data(), m->values.size() * sizeof(float));
@@ -505,12 +522,12 @@ int pmd_fetch_map_tiff(pmd_client* c, int64_t id, const char* name, unsigned cha
   return guarded([&]() -> int {
     if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");
     pmd::v1::MapInfo info;
-    if (int rc = find_map(c, id, str(name), &info); rc != PMD_OK) return rc;
+    if (int rc = find_map(c, id, text(name, "name"), &info); rc != PMD_OK) return rc;
     const std::size_t n = info.tiff_bytes();
     if (size_out != nullptr) *size_out = n;
     if (buf == nullptr || capacity < n)
-      return set_error(PMD_E_BUFFER_TOO_SMALL, "map \"" + str(name) + "\" is " + std::to_string(n) + " bytes", "capacity");
-    auto b = c->client->fetch_map_bytes(id, str(name));
+      return set_error(PMD_E_BUFFER_TOO_SMALL, "map \"" + text(name, "name") + "\" is " + std::to_string(n) + " bytes", "capacity");
+    auto b = c->client->fetch_map_bytes(id, text(name, "name"));
     if (!b.ok()) return set_error(b.error());
     if (b->size() > capacity) return set_error(PMD_E_BUFFER_TOO_SMALL, "the map changed size", "capacity");
     std::memcpy(buf, b->data(), b->size());
@@ -522,7 +539,7 @@ int pmd_fetch_map_tiff(pmd_client* c, int64_t id, const char* name, unsigned cha
 int pmd_recipe_put(pmd_client* c, const char* json, uint32_t* version_out) {
   return guarded([&]() -> int {
     if (no_client(c) || json == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client and json must not be NULL");
-    auto r = c->client->put_recipe(json);
+    auto r = c->client->put_recipe(text(json, "json"));
     if (!r.ok()) return set_error(r.error());
     if (version_out != nullptr) *version_out = r->version();
     return set_ok();
@@ -535,7 +552,7 @@ int pmd_calibration_verify(pmd_client* c, const char* calibration_id, const pmd_
     if (no_client(c) || sphere == nullptr || out == nullptr)
       return set_error(PMD_E_INVALID_ARGUMENT, "client, sphere and out must not be NULL");
     pmd::v1::VerifyCalibrationRequest req;
-    req.set_calibration_id(str(calibration_id));
+    req.set_calibration_id(text(calibration_id, "calibration_id"));
     req.set_radius_mm(sphere->radius_mm);
     req.set_aperture_mm(sphere->aperture_mm);
     req.set_nominal_z_mm(sphere->nominal_z_mm);
@@ -573,9 +590,9 @@ int pmd_list_measurements(pmd_client* c, const pmd_measurement_filter* f, pmd_me
     if (capacity == 0) return set_ok();
     pmd::v1::MeasurementFilter filter;
     if (f != nullptr) {
-      if (f->wafer_id != nullptr) filter.set_wafer_id(f->wafer_id);
-      if (f->lot != nullptr) filter.set_lot(f->lot);
-      if (f->recipe_name != nullptr) filter.set_recipe_name(f->recipe_name);
+      if (f->wafer_id != nullptr) filter.set_wafer_id(text(f->wafer_id, "filter.wafer_id"));
+      if (f->lot != nullptr) filter.set_lot(text(f->lot, "filter.lot"));
+      if (f->recipe_name != nullptr) filter.set_recipe_name(text(f->recipe_name, "filter.recipe_name"));
       if (f->state < 0 || f->state > PMD_MEAS_PURGED)
         return set_error(PMD_E_INVALID_ARGUMENT, "must be 0 or a PMD_MEAS_*, got " + std::to_string(f->state), "filter.state");
       if (f->kind < 0 || f->kind > PMD_KIND_POST)
@@ -615,7 +632,7 @@ int pmd_recipe_list(pmd_client* c, pmd_recipe_summary* out, size_t capacity, siz
 int pmd_recipe_get(pmd_client* c, const char* name, uint32_t version, char* buf, size_t capacity, size_t* size_out, uint32_t* version_out) {
   return guarded([&]() -> int {
     if (no_client(c) || name == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client and name must not be NULL");
-    auto r = c->client->get_recipe(name, version > 0 ? std::optional<std::uint32_t>(version) : std::nullopt);
+    auto r = c->client->get_recipe(text(name, "name"), version > 0 ? std::optional<std::uint32_t>(version) : std::nullopt);
     if (!r.ok()) return set_error(r.error());
     if (version_out != nullptr) *version_out = r->version();
     return put_text(r->json(), buf, capacity, size_out, "the recipe");
@@ -626,7 +643,7 @@ int pmd_recipe_validate(pmd_client* c, const char* json, int* valid_out) {
   return guarded([&]() -> int {
     if (no_client(c) || json == nullptr || valid_out == nullptr)
       return set_error(PMD_E_INVALID_ARGUMENT, "client, json and valid_out must not be NULL");
-    auto r = c->client->validate_recipe(json);
+    auto r = c->client->validate_recipe(text(json, "json"));
     if (!r.ok()) return set_error(r.error());
     *valid_out = r->valid() ? 1 : 0;
     if (r->valid()) return set_ok();
@@ -643,7 +660,7 @@ int pmd_recipe_validate(pmd_client* c, const char* json, int* valid_out) {
 int pmd_recipe_delete(pmd_client* c, const char* name) {
   return guarded([&]() -> int {
     if (no_client(c) || name == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client and name must not be NULL");
-    auto r = c->client->remove_recipe(name);
+    auto r = c->client->remove_recipe(text(name, "name"));
     if (!r.ok()) return set_error(r.error());
     return set_ok();
   });
@@ -661,7 +678,7 @@ int pmd_calibration_list(pmd_client* c, pmd_calibration* out, size_t capacity, s
 int pmd_calibration_upload(pmd_client* c, const unsigned char* bytes, size_t size, const char* label, int activate, pmd_calibration* out) {
   return guarded([&]() -> int {
     if (no_client(c) || (bytes == nullptr && size > 0)) return set_error(PMD_E_INVALID_ARGUMENT, "client and bytes must not be NULL");
-    auto r = c->client->upload_calibration(std::string(reinterpret_cast<const char*>(bytes), size), str(label), activate != 0);
+    auto r = c->client->upload_calibration(std::string(reinterpret_cast<const char*>(bytes), size), text(label, "label"), activate != 0);
     if (!r.ok()) return set_error(r.error());
     if (out != nullptr) fill(r->calibration(), out);
     return set_ok();
@@ -671,7 +688,7 @@ int pmd_calibration_upload(pmd_client* c, const unsigned char* bytes, size_t siz
 int pmd_calibration_activate(pmd_client* c, const char* id, pmd_calibration* out) {
   return guarded([&]() -> int {
     if (no_client(c) || id == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client and id must not be NULL");
-    auto r = c->client->activate_calibration(id);
+    auto r = c->client->activate_calibration(text(id, "id"));
     if (!r.ok()) return set_error(r.error());
     if (out != nullptr) fill(*r, out);
     return set_ok();
@@ -753,7 +770,7 @@ int pmd_config_set(pmd_client* c, const char* json, const char* expected_revisio
                    size_t applied_capacity, char* restart_required, size_t restart_capacity, char* revision, size_t revision_capacity) {
   return guarded([&]() -> int {
     if (no_client(c) || json == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client and json must not be NULL");
-    auto r = c->client->set_config(json, str(expected_revision), validate_only != 0);
+    auto r = c->client->set_config(text(json, "json"), text(expected_revision, "expected_revision"), validate_only != 0);
     if (!r.ok()) return set_error(r.error());
     put_short(joined(r->applied(), ","), applied, applied_capacity);
     put_short(joined(r->restart_required(), ","), restart_required, restart_capacity);
@@ -778,16 +795,17 @@ void pmd_transfer_free(pmd_transfer* t) { delete t; }
 int pmd_fetch_map_resume(pmd_client* c, int64_t id, const char* name, pmd_transfer* t, pmd_chunk_fn on_chunk, void* user) {
   return guarded([&]() -> int {
     if (no_client(c) || t == nullptr || name == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client, name and transfer must not be NULL");
-    if (t->transfer.started && (t->id != id || t->name != name))
+    const std::string map = text(name, "name");
+    if (t->transfer.started && (t->id != id || t->name != map))
       return set_error(PMD_E_INVALID_ARGUMENT, "is of map \"" + t->name + "\" of measurement " + std::to_string(t->id) + ": use a new one",
                        "transfer");
     t->id = id;
-    t->name = name;
+    t->name = map;
     pmd::FetchOptions o;
     o.encoding = t->encoding;
     o.chunk_bytes = t->chunk_bytes;
     if (on_chunk != nullptr) o.on_chunk = [&](std::uint64_t held, std::uint64_t total) { return on_chunk(user, held, total) == 0; };
-    auto r = c->client->fetch_map_into(id, name, t->transfer, o);
+    auto r = c->client->fetch_map_into(id, map, t->transfer, o);
     if (!r.ok()) return set_error(r.error());
     return set_ok();
   });

@@ -20,7 +20,9 @@
  *    and action. No C++ exception crosses this API.
  *  - Handles are opaque; pmd_close(NULL) is harmless. One pmd_client may be
  *    used from several threads.
- *  - Strings in are UTF-8, NUL-terminated; NULL means empty. Strings out
+ *  - Strings in are UTF-8, NUL-terminated; NULL means empty; one that is
+ *    not UTF-8 is PMD_E_INVALID_ARGUMENT naming the parameter, and nothing
+ *    is sent. Strings out
  *    are fixed-size char arrays in the structs, NUL-terminated, truncated
  *    when longer (so the structs are plain memory for every FFI).
  *  - Numbers a measurement did not produce are NaN (the has_* flags say so

@@ -596,4 +596,83 @@ TEST(SdkCApi, RawFramesFetchedStoppedAndResumedAndEventsOfOneType) {
   pmd_close(c);
 }
 
+// Strings that are not UTF-8, through every kind of string argument: each
+// refused before it is sent, naming the parameter, and nothing stored
+// changed (no measurement, no recipe, the config as it was).
+TEST(SdkCApi, StringsThatAreNotUtf8AreRefusedByNameAndStoreNothing) {
+  LivePmdd pmdd(answers);
+  ASSERT_TRUE(pmdd.ready()) << pmdd.log();
+  pmd_client* c = nullptr;
+  ASSERT_EQ(pmd_connect(pmdd.target().c_str(), nullptr, nullptr, "admin", &c), PMD_OK) << pmd_last_error_message();
+  size_t recipes_before = 0;
+  pmd_recipe_summary rs[16];
+  ASSERT_EQ(pmd_recipe_list(c, rs, 16, &recipes_before), PMD_OK) << pmd_last_error_message();
+  std::vector<char> config(1 << 16);
+  size_t config_size = 0;
+  ASSERT_EQ(pmd_config_get(c, 0, config.data(), config.size(), &config_size, nullptr, 0), PMD_OK) << pmd_last_error_message();
+  const std::string config_before(config.data(), config_size);
+
+  const char* bad = "W\xff\xfe";         // bytes that start no character
+  const char* overlong = "\xc0\xaf";      // '/' in two bytes
+  const char* surrogate = "\xed\xa0\x80"; // U+D800
+  int64_t id = 0;
+  struct Case {
+    const char* what;
+    int rc;
+    const char* field;
+  };
+  std::vector<Case> got;
+  got.push_back({"start wafer_id", pmd_start(c, bad, "", 0, PMD_KIND_SINGLE, nullptr, &id), "wafer_id"});
+  got.push_back({"start lot", pmd_start(c, "sim-300-80", overlong, 0, PMD_KIND_SINGLE, nullptr, &id), "lot"});
+  got.push_back({"start recipe", pmd_start_request(c, "sim-300-80", "", 0, PMD_KIND_SINGLE, surrogate, 0, "r", &id), "recipe"});
+  got.push_back({"start request_id", pmd_start_request(c, "sim-300-80", "", 0, PMD_KIND_SINGLE, nullptr, 0, bad, &id), "request_id"});
+  uint32_t version = 0;
+  const std::string bad_recipe = std::string("{\"name\": \"") + bad + "\"}";
+  got.push_back({"recipe put", pmd_recipe_put(c, bad_recipe.c_str(), &version), "json"});
+  int valid = -1;
+  got.push_back({"recipe validate", pmd_recipe_validate(c, bad_recipe.c_str(), &valid), "json"});
+  got.push_back({"recipe delete", pmd_recipe_delete(c, bad), "name"});
+  size_t size = 0;
+  got.push_back({"recipe get", pmd_recipe_get(c, bad, 0, config.data(), config.size(), &size, nullptr), "name"});
+  const std::string bad_config = std::string("{\"plc\": false, \"x\": \"") + bad + "\"}";
+  got.push_back({"config set", pmd_config_set(c, bad_config.c_str(), nullptr, 0, nullptr, 0, nullptr, 0, nullptr, 0), "json"});
+  got.push_back({"calibration activate", pmd_calibration_activate(c, overlong, nullptr), "id"});
+  pmd_measurement_filter f{};
+  f.wafer_id = bad;
+  pmd_measurement list[2];
+  size_t n = 0;
+  got.push_back({"list filter", pmd_list_measurements(c, &f, list, 2, &n), "filter.wafer_id"});
+  pmd_map_grid grid;
+  got.push_back({"map name", pmd_map_grid_of(c, 1, surrogate, &grid), "name"});
+  pmd_client* other = nullptr;
+  got.push_back({"connect target", pmd_connect(bad, nullptr, nullptr, nullptr, &other), "target"});
+  for (const Case& k : got) {
+    SCOPED_TRACE(k.what);
+    EXPECT_EQ(k.rc, PMD_E_INVALID_ARGUMENT) << pmd_last_error_message();
+    // The last error is the last call's: check the field with a fresh one.
+  }
+  EXPECT_EQ(pmd_start(c, bad, "", 0, PMD_KIND_SINGLE, nullptr, &id), PMD_E_INVALID_ARGUMENT);
+  EXPECT_STREQ(last_error().field, "wafer_id");
+  EXPECT_NE(std::string(last_error().reason).find("not UTF-8"), std::string::npos) << last_error().reason;
+  EXPECT_EQ(pmd_config_set(c, bad_config.c_str(), nullptr, 0, nullptr, 0, nullptr, 0, nullptr, 0), PMD_E_INVALID_ARGUMENT);
+  EXPECT_STREQ(last_error().field, "json");
+  EXPECT_EQ(pmd_list_measurements(c, &f, list, 2, &n), PMD_E_INVALID_ARGUMENT);
+  EXPECT_STREQ(last_error().field, "filter.wafer_id");
+  EXPECT_EQ(other, nullptr);
+
+  // Nothing stored changed, and the daemon serves.
+  size_t recipes_after = 0, measurements = 0;
+  ASSERT_EQ(pmd_recipe_list(c, rs, 16, &recipes_after), PMD_OK) << pmd_last_error_message();
+  EXPECT_EQ(recipes_after, recipes_before);
+  ASSERT_EQ(pmd_list_measurements(c, nullptr, list, 2, &measurements), PMD_OK) << pmd_last_error_message();
+  EXPECT_EQ(measurements, 0u);
+  ASSERT_EQ(pmd_config_get(c, 0, config.data(), config.size(), &config_size, nullptr, 0), PMD_OK);
+  EXPECT_EQ(std::string(config.data(), config_size), config_before);
+  // Valid UTF-8 beyond ASCII passes the check (the daemon then judges it).
+  EXPECT_EQ(pmd_start(c, "W\xc3\xa9", "", 0, PMD_KIND_SINGLE, nullptr, &id), PMD_E_INVALID_ARGUMENT);
+  EXPECT_STREQ(last_error().field, "wafer_id");
+  EXPECT_EQ(last_error().fault_code, 403u) << "refused by pmdd (printable ASCII), not by the UTF-8 check: " << pmd_last_error_message();
+  pmd_close(c);
+}
+
 }  // namespace

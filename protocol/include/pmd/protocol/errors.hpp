@@ -35,6 +35,11 @@ inline constexpr std::size_t kMaxErrorMessageBytes = 1536;
 // at most `max_bytes`, cut at a character's start with "... (N bytes more)"
 // when longer. max_bytes must leave room for that note (>= 32).
 std::string bounded_text(std::string_view text, std::size_t max_bytes);
+// Where the first byte of `text` is that starts no UTF-8 character
+// (overlong forms, surrogates and code points past U+10FFFF included);
+// std::string_view::npos when all of it is UTF-8. Every string field of
+// pmd.v1 must be UTF-8 (proto3), so a client checks before it sends.
+std::size_t invalid_utf8_at(std::string_view text);
 
 // A failed status carrying `detail`: the message is `message`, or, when
 // empty, made from the detail ("401 recipe_invalid: recipe.fringes.steps:
