@@ -8,6 +8,7 @@
 
 #include <benchmark/benchmark.h>
 
+#include "bench_min_time.hpp"
 #include "metrology/fringe/decode.hpp"
 
 namespace {
@@ -57,7 +58,7 @@ void BM_MemcpyFrames(benchmark::State& state) {
   }
   state.SetBytesProcessed(static_cast<std::int64_t>(state.iterations()) * 48 * kW * kH * 2);
 }
-BENCHMARK(BM_MemcpyFrames)->Unit(benchmark::kMillisecond)->MinTime(1.0);
+BENCHMARK(BM_MemcpyFrames)->Unit(benchmark::kMillisecond)->MinTime(pmd::bench::min_time(1.0));
 
 void BM_DecodeUnwrap(benchmark::State& state) {
   const Data& d = data();
@@ -67,7 +68,7 @@ void BM_DecodeUnwrap(benchmark::State& state) {
   }
   state.SetBytesProcessed(static_cast<std::int64_t>(state.iterations()) * 48 * kW * kH * 2);
 }
-BENCHMARK(BM_DecodeUnwrap)->Unit(benchmark::kMillisecond)->MinTime(2.0);
+BENCHMARK(BM_DecodeUnwrap)->Unit(benchmark::kMillisecond)->MinTime(pmd::bench::min_time(2.0));
 
 // The same frames with a wafer's boundaries in them: dark outside a disc
 // of 560 px radius and on 60 px dies at a 150 px pitch, 30 % of them (a

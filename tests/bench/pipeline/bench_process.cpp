@@ -8,6 +8,7 @@
 
 #include <benchmark/benchmark.h>
 
+#include "bench_min_time.hpp"
 #include "metrology/analysis/stoney.hpp"
 #include "pipeline/measure.hpp"
 #include "sim/scene.hpp"
@@ -91,7 +92,7 @@ void run_process(benchmark::State& state, bool warm, int window = CurvatureOptio
 
 void BM_ProcessWarmCache(benchmark::State& state) { run_process(state, true); }
 void BM_ProcessColdCache(benchmark::State& state) { run_process(state, false); }
-BENCHMARK(BM_ProcessWarmCache)->Unit(benchmark::kMillisecond)->MinTime(2.0);
+BENCHMARK(BM_ProcessWarmCache)->Unit(benchmark::kMillisecond)->MinTime(pmd::bench::min_time(2.0));
 BENCHMARK(BM_ProcessColdCache)->Unit(benchmark::kMillisecond)->Iterations(3);
 // pmdd's default resolution, 5.5 mm: 11 nodes on the 0.5 mm grid (docs/analysis.md "Resolution").
 void BM_ProcessWarmCacheDefaultResolution(benchmark::State& state) { run_process(state, true, 11); }
