@@ -648,6 +648,21 @@ ChunkVerdict take_chunk(Transfer& t, const v1::Chunk& c, std::string& why) {
   return ChunkVerdict::kTaken;
 }
 
+// How a fetch's stream ended that did not bring the whole object: the
+// daemon's own answer, which a retry cannot change (returned), or a lost
+// or expired stream, resumed (nothing returned; `why` says what, with
+// `early` for a stream that ended OK before its end).
+std::optional<RpcError> unless_resumable(Client::Impl& impl, const grpc::Status& st, const char* early, std::string& why) {
+  if (st.ok()) {
+    why = early;
+    return std::nullopt;
+  }
+  RpcError e = impl.error(st);
+  if (!e.connection_lost() && e.grpc_code != grpc::StatusCode::DEADLINE_EXCEEDED) return e;
+  why = e.message;
+  return std::nullopt;
+}
+
 }  // namespace
 
 Result<void> Client::fetch_map_into(std::int64_t id, const std::string& name, Transfer& t, const FetchOptions& options) {
@@ -700,13 +715,7 @@ Result<void> Client::fetch_map_into(std::int64_t id, const std::string& name, Tr
       if (restart) {
         t = Transfer{};
       } else if (!bad) {
-        if (!st.ok()) {
-          RpcError e = impl_->error(st);
-          if (!e.connection_lost() && e.grpc_code != grpc::StatusCode::DEADLINE_EXCEEDED) return e;
-          why = e.message;
-        } else {
-          why = "the stream ended before the last chunk";
-        }
+        if (auto e = unless_resumable(*impl_, st, "the stream ended before the last chunk", why)) return *e;
       }
       if (++failures > impl_->options.fetch_retries)
         return client_error(grpc::StatusCode::DATA_LOSS, "fetch of map \"" + name + "\" of measurement " + std::to_string(id) +
@@ -765,15 +774,8 @@ Result<void> Client::fetch_frames(std::int64_t id, FramesTransfer& f, const std:
       if (stopped)
         return client_error(grpc::StatusCode::CANCELLED, "fetch of the frames of measurement " + std::to_string(id) +
                                                               " stopped by the caller before frame " + std::to_string(f.next_index));
-      if (!bad) {
-        if (!st.ok()) {
-          RpcError e = impl_->error(st);
-          if (!e.connection_lost() && e.grpc_code != grpc::StatusCode::DEADLINE_EXCEEDED) return e;
-          why = e.message;
-        } else {
-          why = "the stream ended before the last frame";
-        }
-      }
+      if (!bad)
+        if (auto e = unless_resumable(*impl_, st, "the stream ended before the last frame", why)) return *e;
       failures = progressed ? 1 : failures + 1;
       if (failures > impl_->options.fetch_retries)
         return client_error(grpc::StatusCode::DATA_LOSS, "fetch of frame " + std::to_string(f.next_index) + " of measurement " +
