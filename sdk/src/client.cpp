@@ -522,10 +522,20 @@ Result<v1::Measurement> follow(Client::Impl& impl, std::int64_t id, const std::f
                                Clock::time_point deadline) {
   return guarded([&]() -> Result<v1::Measurement> {
     for (int attempt = 0;; ++attempt) {
+      // A retry first waits, bounded, for the daemon to be back: with no
+      // deadline of its own a watch would otherwise wait for ever.
+      if (attempt > 0) {
+        const Clock::time_point back_by = Clock::now() + impl.options.reconnect_timeout;
+        if (!impl.channel->WaitForConnected(std::min(deadline, back_by)))
+          return deadline < back_by
+                     ? client_error(grpc::StatusCode::DEADLINE_EXCEEDED, "measurement " + std::to_string(id) + " did not end in time")
+                     : client_error(grpc::StatusCode::UNAVAILABLE,
+                                    "lost pmdd while watching measurement " + std::to_string(id) + ", and it did not answer again within " +
+                                        std::to_string(impl.options.reconnect_timeout.count()) + " ms");
+      }
       grpc::ClientContext ctx;
       impl.prepare(ctx, std::chrono::milliseconds(0));
       if (deadline != Clock::time_point::max()) ctx.set_deadline(deadline);
-      if (attempt > 0) ctx.set_wait_for_ready(true);
       v1::WatchMeasurementRequest req;
       req.set_id(id);
       auto reader = impl.measurements->Watch(&ctx, req);

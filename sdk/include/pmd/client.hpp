@@ -132,6 +132,10 @@ struct ConnectOptions {
   // lost stream or a bad chunk before giving up.
   std::uint32_t chunk_bytes = 0;
   int fetch_retries = 5;
+  // A watch or fetch whose stream was lost waits at most this long for
+  // pmdd to answer again before it gives up with UNAVAILABLE (a restart
+  // of pmdd takes seconds; a daemon that is gone must not hang the caller).
+  std::chrono::milliseconds reconnect_timeout{30000};
   // TLS, for a TCP listener that has it (docs/api.md "TLS"; pmdd's log
   // says "API on HOST:PORT (port N, TLS)"). Both empty: no TLS. At most one:
   // tls_cert_file: a PEM file whose certificates alone are trusted: the

@@ -91,6 +91,13 @@ class LivePmdd {
     return ended;
   }
 
+  // SIGKILL: pmdd dies as in a crash, nothing said to its clients.
+  void kill() {
+    if (!process_) return;
+    process_->signal(SIGKILL);
+    process_.reset();
+  }
+
   const std::filesystem::path& dir() const { return dir_; }
   const std::filesystem::path& state_dir() const { return state_; }
   std::filesystem::path socket_path() const { return state_ / "pmdd.sock"; }

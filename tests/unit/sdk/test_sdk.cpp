@@ -296,4 +296,38 @@ TEST(SdkLive, RefusesAWrongTokenAndTellsAMissingDaemon) {
   EXPECT_NE(none.error().describe().find("cannot connect"), std::string::npos) << none.error().describe();
 }
 
+// pmdd killed while a client watches a measurement: the watch gives up
+// with UNAVAILABLE once the daemon has not answered again within the
+// reconnect timeout, instead of waiting for ever (pmdctl measure --wait
+// hung so).
+TEST(SdkLive, AWatchWhosePmddDiedGivesUpAfterTheReconnectTimeout) {
+  LivePmdd pmdd(answers);
+  ASSERT_TRUE(pmdd.ready()) << pmdd.log();
+  pmd::ConnectOptions o;
+  o.target = pmdd.target();
+  o.reconnect_timeout = std::chrono::milliseconds(2000);
+  auto c = pmd::Client::connect(o);
+  ASSERT_TRUE(c.ok()) << c.error().describe();
+  pmd::StartOptions s;
+  s.wafer_id = "sim-300-200";
+  auto m = (*c)->start(s);
+  ASSERT_TRUE(m.ok()) << m.error().describe();
+  bool first = true;
+  std::chrono::steady_clock::time_point killed;
+  auto done = (*c)->watch(m->id(), [&](const pmd::v1::MeasurementProgress&) {
+    if (first) {
+      first = false;
+      pmdd.kill();
+      killed = std::chrono::steady_clock::now();
+    }
+    return true;
+  });
+  const double waited = std::chrono::duration<double>(std::chrono::steady_clock::now() - killed).count();
+  ASSERT_FALSE(done.ok());
+  EXPECT_EQ(done.error().grpc_code, 14) << done.error().describe();  // UNAVAILABLE
+  EXPECT_NE(done.error().message.find("did not answer again"), std::string::npos) << done.error().describe();
+  EXPECT_LT(waited, 10.0) << "the 2 s reconnect timeout, a first retry's back-off and the lost stream";
+  EXPECT_GT(waited, 1.9);
+}
+
 }  // namespace
