@@ -291,7 +291,7 @@ class MeasurementsService final : public v1::Measurements::Service {
     for (const fs::path& f : list_result_frames(dir)) {
       auto* i = out->add_frames();
       i->set_name("frames/" + f.filename().string());
-      const auto it = recorded->find("frames/" + f.filename().string());
+      const auto it = recorded->find(i->name());
       std::error_code ec;
       i->set_bytes(it != recorded->end() ? it->second.bytes : fs::file_size(f, ec));
     }

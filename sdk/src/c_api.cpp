@@ -501,15 +501,16 @@ int pmd_fetch_map(pmd_client* c, int64_t id, const char* name, float* values, si
                   pmd_map_grid* grid) {
   return guarded([&]() -> int {
     if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");
+    const std::string map = text(name, "name");
     pmd::v1::MapInfo info;
-    if (int rc = find_map(c, id, text(name, "name"), &info); rc != PMD_OK) return rc;
+    if (int rc = find_map(c, id, map, &info); rc != PMD_OK) return rc;
     const std::size_t n = std::size_t{info.grid().nx()} * info.grid().ny();
     if (count_out != nullptr) *count_out = n;
     fill_grid(info, grid);
     if (values == nullptr || capacity < n)
-      return set_error(PMD_E_BUFFER_TOO_SMALL, "map \"" + text(name, "name") + "\" has " + std::to_string(n) + " values, the buffer holds " +
+      return set_error(PMD_E_BUFFER_TOO_SMALL, "map \"" + map + "\" has " + std::to_string(n) + " values, the buffer holds " +
                                                    std::to_string(values == nullptr ? 0 : capacity), "capacity");
-    auto m = c->client->fetch_map(id, text(name, "name"));
+    auto m = c->client->fetch_map(id, map);
     if (!m.ok()) return set_error(m.error());
     if (m->values.size() > capacity) return set_error(PMD_E_BUFFER_TOO_SMALL, "the map changed size", "capacity");
     std::memcpy(values, m->values.data(), m->values.size() * sizeof(float));
@@ -521,13 +522,14 @@ int pmd_fetch_map(pmd_client* c, int64_t id, const char* name, float* values, si
 int pmd_fetch_map_tiff(pmd_client* c, int64_t id, const char* name, unsigned char* buf, size_t capacity, size_t* size_out) {
   return guarded([&]() -> int {
     if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");
+    const std::string map = text(name, "name");
     pmd::v1::MapInfo info;
-    if (int rc = find_map(c, id, text(name, "name"), &info); rc != PMD_OK) return rc;
+    if (int rc = find_map(c, id, map, &info); rc != PMD_OK) return rc;
     const std::size_t n = info.tiff_bytes();
     if (size_out != nullptr) *size_out = n;
     if (buf == nullptr || capacity < n)
-      return set_error(PMD_E_BUFFER_TOO_SMALL, "map \"" + text(name, "name") + "\" is " + std::to_string(n) + " bytes", "capacity");
-    auto b = c->client->fetch_map_bytes(id, text(name, "name"));
+      return set_error(PMD_E_BUFFER_TOO_SMALL, "map \"" + map + "\" is " + std::to_string(n) + " bytes", "capacity");
+    auto b = c->client->fetch_map_bytes(id, map);
     if (!b.ok()) return set_error(b.error());
     if (b->size() > capacity) return set_error(PMD_E_BUFFER_TOO_SMALL, "the map changed size", "capacity");
     std::memcpy(buf, b->data(), b->size());

@@ -264,12 +264,12 @@ class Client:
             self.role = role_name(role) if role is not None else None
         elif token_file is not None:
             self.role, self.token = read_token_file(token_file, role)
-        elif channel is None and socket_path(target) is not None:
+        elif channel is None and (sock := socket_path(target)) is not None:
             # As pmdctl and the C++ client do: pmdd keeps its tokens file
             # beside its socket (<state-dir>/tokens). A file that is missing
             # or unreadable there leaves the client without a token (GetInfo
             # still works), unless a role was asked for.
-            beside = os.path.join(os.path.dirname(socket_path(target)), "tokens")
+            beside = os.path.join(os.path.dirname(sock), "tokens")
             try:
                 self.role, self.token = read_token_file(beside, role)
             except PmdError as e:
