@@ -11,6 +11,7 @@
 #include <cerrno>
 #include <cmath>
 #include <cstring>
+#include <system_error>
 
 #include <nlohmann/json.hpp>
 #include "controller/daemon_log.hpp"
@@ -223,7 +224,15 @@ void PlcServer::accept_loop() {
     c->last_request_ns = std::chrono::steady_clock::now().time_since_epoch().count();
     std::lock_guard lock(threads_mu_);
     open_.push_back(c);
-    connections_.emplace_back([this, c] { serve(c); });
+    try {
+      connections_.emplace_back([this, c] { serve(c); });
+    } catch (const std::system_error& ex) {
+      // No thread for it (EAGAIN: memory ran out): the PLC is refused and
+      // tries again; an exception here would end pmdd.
+      open_.pop_back();
+      ::close(fd);
+      log_of(LogComponent::kPlc)->error("PLC: connection from {} refused: no thread to serve it ({})", ip, ex.what());
+    }
   }
 }
 

@@ -98,7 +98,7 @@ class Daemon:
         # and the measurement has ended). A start the API refused leaves no
         # newer record: that fails below.
         if "RESOURCE_EXHAUSTED" not in p.stdout:
-            raise RuntimeError("measure %s: %d %s %s" % (kind, p.returncode, p.stdout[-500:], p.stderr[-500:]))
+            raise RuntimeError("measure %s: %d %s %s%s" % (kind, p.returncode, p.stdout[-500:], p.stderr[-500:], self.if_gone()))
         deadline = time.time() + 240
         while time.time() < deadline:
             newest, last = self.newest_id()
@@ -107,9 +107,17 @@ class Daemon:
             time.sleep(0.5)
         raise RuntimeError("measure %s: no record after %s" % (kind, p.stdout[-500:]))
 
+    def if_gone(self):
+        """pmdd's exit and the end of its log when it is no longer running
+        (a crash is shown with what pmdd said before it), else ""."""
+        if self.proc.poll() is None:
+            return ""
+        self.log.flush()
+        return "; pmdd gone (%s), its log ends:\n%s" % (self.proc.returncode, open(self.log.name).read()[-3000:])
+
     def stop(self):
         rc = stop_pmdd(self.proc)
-        check(rc == 0, "pmdd ended on SIGTERM with 0 (%s)" % rc)
+        check(rc == 0, "pmdd ended on SIGTERM with 0 (%s)%s" % (rc, self.if_gone() if rc != 0 else ""))
         self.log.close()
         shutil.rmtree(self.work, ignore_errors=True)
 

@@ -6,6 +6,7 @@
 #include <deque>
 #include <mutex>
 #include <optional>
+#include <system_error>
 #include <thread>
 
 #include <nlohmann/json.hpp>
@@ -216,8 +217,14 @@ class SimCamera final : public Camera {
         else request(std::move(e));
       });
     }
+    try {
+      worker_ = std::thread([this] { run(); });
+    } catch (const std::system_error&) {
+      tap_.reset();
+      world_->set_pulse_listener(nullptr);
+      return error_of_current_exception("camera");  // a thread that cannot start is memory that ran out
+    }
     running_ = true;
-    worker_ = std::thread([this] { run(); });
     return Status::Ok();
   }
 
