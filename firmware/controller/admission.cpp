@@ -58,6 +58,11 @@ JobOrFault start_job(Store& store, const hal::Simulation* simulation, const Star
   job->recipe = std::move(std::get<LoadedRecipe>(loaded).recipe);
   job->recipe_version = std::get<LoadedRecipe>(loaded).version;
   job->kind = req.kind.value_or(job->recipe.kind);
+  if (job->recipe.capture_only && job->kind != MeasurementKind::kSingle)
+    return refuse(Fault::kRecipeInvalid, invalid("kind", "recipe '" + job->recipe.name + "' is capture_only: its captures are single "
+                                                         "measurements, not a " + std::string(to_string(job->kind))));
+  if (job->recipe.capture_only && !req.study_of.empty())
+    return refuse(Fault::kRecipeInvalid, invalid("study_of", "recipe '" + job->recipe.name + "' is capture_only: a capture is not a study's member"));
   if (job->kind == MeasurementKind::kPost) {
     auto pre = store.latest_pre(req.wafer_id);
     if (!pre.ok()) return refuse(Fault::kStoreCorrupt, pre.error());

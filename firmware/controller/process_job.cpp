@@ -89,9 +89,9 @@ std::variant<MeasurementResult, FaultError> compute_maps(Job& job, const Process
 // summary.json's blocks beside the maps: the measurement's identity, the
 // processing options, its recipe, the quality verdict, the capture's
 // retries and time.
-nlohmann::json summary_extra(const Job& job, const ProcessOptions& o, const QualityReport& quality) {
+nlohmann::json summary_extra(const Job& job, const ProcessOptions& o, const std::optional<QualityReport>& quality) {
   const Recipe& r = job.recipe;
-  return nlohmann::json{
+  nlohmann::json extra{
       {"measurement",
        {{"id", job.id}, {"wafer_id", job.request.wafer_id}, {"lot", job.request.lot}, {"slot", job.request.slot},
         {"kind", to_string(job.kind)}, {"recipe", r.name}, {"recipe_version", job.recipe_version}, {"calibration", job.calibration_id},
@@ -99,11 +99,12 @@ nlohmann::json summary_extra(const Job& job, const ProcessOptions& o, const Qual
         {"reprocessed_from", job.reprocessed_from ? nlohmann::json(*job.reprocessed_from) : nlohmann::json(nullptr)}}},
       {"options", processing_options_json(o, job.screen.sag.has_value())},
       {"recipe", recipe_to_json(r)},
-      {"quality", quality_report_to_json(quality)},
       {"capture",
        {{"retries", job.capture.retries_used},
         {"resyncs", job.capture.resyncs},
         {"seconds", std::chrono::duration<double>(job.capture.capture_time).count()}}}};
+  if (quality) extra["quality"] = quality_report_to_json(*quality);  // none for a capture, which has no maps to judge
+  return extra;
 }
 
 // The reference sphere's verdict and what verification.json records of it.
@@ -148,6 +149,28 @@ Status write_study(const Job& job, const MeasurementRecord& fin, Store& store, c
 
 }  // namespace
 
+// A capture-only recipe's measurement (a calibration view): the decode
+// that ran during the capture is finished for its counts, which say how
+// much of the image the view covers, and nothing is reconstructed. A
+// reprocessing with such a recipe has no capture to keep: refused here.
+std::variant<ProcessedJob, FaultError> capture_only(Job& job, ProcessedJob p) {
+  if (!job.decode) return fault(Fault::kRecipeInvalid, invalid("recipe.capture_only", "a capture-only recipe cannot reprocess stored frames"));
+  auto d = job.decode->finish();
+  const Status kept = job.decode->kept();
+  job.decode.reset();
+  if (!kept.ok()) return store_write_fault(kept.error());
+  if (!d.ok()) return fault(or_out_of_memory(Fault::kDecodeFailed, d.error()), d.error());
+  const DecodeStats& st = d->stats;
+  p.out.extra = summary_extra(job, p.options, std::nullopt);
+  p.out.extra["capture_only"] = true;
+  p.out.extra["decode"] = {{"pixels", st.pixels},       {"valid", st.valid},
+                           {"low_modulation", st.low_modulation}, {"clipped", st.clipped},
+                           {"order_errors", st.order_errors},     {"eroded", st.eroded}};
+  p.out.extra["warnings"] = d->warnings;
+  p.record.finished_unix_ms = unix_ms();
+  return p;
+}
+
 // The steps in order; each failure is the measurement's fault.
 std::variant<ProcessedJob, FaultError> process_job(Job& job, Store& store, const ProcessingHooks& hooks) {
   if (hooks.cancelled()) return fault(Fault::kAbortedByOperator, Error{ErrorCode::kInvalidArgument, "processing", "aborted before processing"});
@@ -167,6 +190,7 @@ std::variant<ProcessedJob, FaultError> process_job(Job& job, Store& store, const
     hooks.progress(80.0 + 15.0 * round.round / n, "reconstruct, round " + std::to_string(round.round) + "/" + std::to_string(n));
     return !hooks.cancelled();
   };
+  if (r.capture_only) return capture_only(job, std::move(p));
   if (job.frames_dataset) {
     // What the new result's dataset.json says of its (linked) frames.
     job.capture.bit_depth = job.frames_dataset->bit_depth;
@@ -228,7 +252,9 @@ Status write_job_result(const Job& job, const ProcessedJob& p, Store& store, con
   const ProcessOptions& o = p.options;
   const MeasurementResult& m = p.maps;
   const ResultToStore& out = p.out;
-  if (out.verdict)
+  if (job.recipe.capture_only)
+    PMD_TRY(write_text_atomic(dir / "summary.json", out.extra.dump(2) + "\n"));
+  else if (out.verdict)
     PMD_TRY(write_verification_result(dir, m, out.extra, out.verification, *out.verdict));
   else
     PMD_TRY(write_measurement_files(dir, m, out.extra));

@@ -119,6 +119,10 @@ Status validate(const Recipe& r, const std::string& path) {
   if (r.film_thickness_nm * 1e-3 >= r.substrate_thickness_um)
     return invalid(jf::join(path, "film.thickness_nm"), "must be thinner than the substrate");
   PMD_TRY(validate(r.quality, jf::join(path, "quality")));
+  if (r.capture_only && !r.keep_raw_frames)
+    return invalid(jf::join(path, "capture_only"), "keeps nothing but the raw frames: needs keep_raw_frames true");
+  if (r.capture_only && r.kind != MeasurementKind::kSingle)
+    return invalid(jf::join(path, "capture_only"), "a capture is a single measurement, not a " + std::string(to_string(r.kind)));
   if (r.dies) PMD_TRY(validate(*r.dies, r.wafer_diameter_mm, jf::join(path, "dies")));
   const std::string l = jf::join(path, "limits");
   for (const auto& [limit, key] : {std::pair{&r.die_stress_mpa, "die_stress_mpa"}, std::pair{&r.die_curvature_range_per_m, "die_curvature_range_per_m"},
@@ -176,7 +180,7 @@ Status read_quality(const json& q, const std::string& p, QualityLimits& g) {
 
 Expected<Recipe> recipe_from_json(const json& j, const std::string& path) {
   PMD_TRY(jf::check_known_fields(j, path, {"name", "description", "wafer", "grid_mm", "analysis", "fringes", "camera", "substrate", "film", "kind", "limits", "quality",
-                               "dies", "keep_raw_frames"}));
+                               "dies", "keep_raw_frames", "capture_only"}));
   Recipe r;
   PMD_TRY_ASSIGN(r.name, jf::string(j, "name", path));
   PMD_TRY_ASSIGN(r.description, jf::string_or(j, "description", path, ""));
@@ -233,6 +237,7 @@ Expected<Recipe> recipe_from_json(const json& j, const std::string& path) {
   if (const json* d = jf::optional_member(j, "dies")) PMD_TRY(read_dies(*d, jf::join(path, "dies"), r));
   if (const json* q = jf::optional_member(j, "quality")) PMD_TRY(read_quality(*q, jf::join(path, "quality"), r.quality));
   PMD_TRY_ASSIGN(r.keep_raw_frames, jf::boolean_or(j, "keep_raw_frames", path, false));
+  PMD_TRY_ASSIGN(r.capture_only, jf::boolean_or(j, "capture_only", path, false));
   PMD_TRY(validate(r, path));
   return r;
 }
@@ -272,6 +277,7 @@ json recipe_to_json(const Recipe& r) {
   if (!l.empty()) j["limits"] = l;
   j["quality"] = quality_limits_to_json(r.quality);
   j["keep_raw_frames"] = r.keep_raw_frames;
+  if (r.capture_only) j["capture_only"] = true;  // absent otherwise: earlier recipes' JSON is unchanged
   return j;
 }
 

@@ -65,6 +65,11 @@ struct Recipe {
   // outside them fails with quality_gate instead of ending done.
   QualityLimits quality;
   bool keep_raw_frames = false;
+  // A capture kept as a dataset and not processed (docs/recipes.md
+  // "Capture only"): a calibration view such as a mirror pose
+  // (docs/calibration.md "On the tool"), whose maps would mean nothing.
+  // Needs keep_raw_frames; its measurements are single, never a pre or post.
+  bool capture_only = false;
 
   // Pa: from whichever substrate form the recipe gives.
   Expected<double> biaxial_modulus_pa() const;

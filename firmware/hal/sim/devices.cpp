@@ -36,6 +36,8 @@ class WorldSimulation final : public Simulation {
       PMD_TRY_ASSIGN(scene, sim_sphere_scene(*sample.sphere, world_->scene()));
     } else if (const auto wafer = parse_sim_wafer_id(sample.wafer_id)) {
       PMD_TRY_ASSIGN(scene, sim_wafer_scene(*wafer, sample.stage, world_->scene(), sample.measurement_id));
+    } else if (const auto mirror = parse_sim_mirror_id(sample.wafer_id)) {
+      PMD_TRY_ASSIGN(scene, sim_mirror_scene(*mirror, world_->scene(), sample.measurement_id));
     } else {
       return Status::Ok();
     }
@@ -43,6 +45,7 @@ class WorldSimulation final : public Simulation {
   }
   std::optional<double> wafer_diameter_mm(const std::string& wafer_id) const override {
     const auto wafer = parse_sim_wafer_id(wafer_id);
+    if (!wafer && parse_sim_mirror_id(wafer_id)) return 300.0;  // the mirror fills a 300 mm wafer's view
     return wafer ? std::optional<double>(wafer->diameter_mm) : std::nullopt;
   }
   CameraModel camera() const override { return world_->scene().camera; }

@@ -5,6 +5,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <string_view>
 #include <tuple>
 
 #include "metrology/analysis/stoney.hpp"
@@ -191,6 +192,25 @@ Expected<pmd::sim::Scene> sim_sphere_scene(const ReferenceSphere& sphere, const 
   s.rear.reset();
   s.surface = std::make_shared<Sphere>(sphere.radius_mm, sphere.apex_z_mm);
   s.render.seed = rig.render.seed * 3 + 7;
+  PMD_TRY(validate(s));
+  return s;
+}
+
+std::optional<pmd::sim::MirrorPose> parse_sim_mirror_id(const std::string& id) {
+  constexpr std::string_view kPrefix = "sim-mirror-";
+  if (id.rfind(kPrefix, 0) != 0) return std::nullopt;
+  const std::string k = id.substr(kPrefix.size());
+  const auto poses = pmd::sim::calibration_mirror_poses();
+  if (k.empty() || k.size() > 2 || k.front() == '0' || k.find_first_not_of("0123456789") != std::string::npos) return std::nullopt;
+  const std::size_t n = std::stoul(k);
+  if (n < 1 || n > poses.size()) return std::nullopt;
+  return poses[n - 1];
+}
+
+Expected<pmd::sim::Scene> sim_mirror_scene(const pmd::sim::MirrorPose& pose, const pmd::sim::Scene& rig, std::uint64_t capture) {
+  pmd::sim::Scene s = pmd::sim::mirror_scene(rig, pose);
+  s.render.seed = rig.render.seed * 3 + 11;
+  if (capture != 0) s.render.seed = pmd::sim::frame_seed(s.render.seed, capture);
   PMD_TRY(validate(s));
   return s;
 }

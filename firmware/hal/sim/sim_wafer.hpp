@@ -23,6 +23,7 @@
 
 #include "hal/sample.hpp"
 #include "base/status.hpp"
+#include "sim/mirror.hpp"
 #include "sim/scene.hpp"
 
 namespace pmd::hal::sim {
@@ -66,5 +67,13 @@ Expected<pmd::sim::Scene> sim_wafer_scene(const SimWafer& w, SampleStage stage, 
                                           std::uint64_t capture = 0);
 // The reference sphere on `rig`, as Calibration.Verify places it.
 Expected<pmd::sim::Scene> sim_sphere_scene(const ReferenceSphere& sphere, const pmd::sim::Scene& rig);
+
+// "sim-mirror-K", K = 1 .. 12: the screen calibration's flat mirror in the
+// simulator's pose K (sim::calibration_mirror_poses, counted from 1);
+// nothing for another id.
+std::optional<pmd::sim::MirrorPose> parse_sim_mirror_id(const std::string& wafer_id);
+// That mirror on `rig`, with fresh noise per capture as a wafer's.
+Expected<pmd::sim::Scene> sim_mirror_scene(const pmd::sim::MirrorPose& pose, const pmd::sim::Scene& rig,
+                                           std::uint64_t capture = 0);
 
 }  // namespace pmd::hal::sim

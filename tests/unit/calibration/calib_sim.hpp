@@ -17,6 +17,7 @@
 #include "metrology/calibration/observations.hpp"
 #include "metrology/fringe/decode.hpp"
 #include "metrology/geometry/rotation.hpp"
+#include "sim/mirror.hpp"
 #include "sim/render.hpp"
 #include "sim/rng.hpp"
 #include "sim/scene.hpp"
@@ -25,27 +26,18 @@
 
 namespace pmd::calibtest {
 
-// A mirror pose: tilts (deg) about world x and y, height of its centre.
-struct MirrorPoseSpec {
-  double tilt_x_deg = 0, tilt_y_deg = 0, z0_mm = 0;
-};
+// The simulator's mirror poses (sim/mirror.hpp), which the simulated tool
+// places for "sim-mirror-K".
+using MirrorPoseSpec = sim::MirrorPose;
 
-// Twelve poses: tilted by 3-5 deg about both axes, at several heights
-// (the paper: four datasets of twelve poses).
 inline std::vector<MirrorPoseSpec> twelve_poses() {
-  // Any prefix of three or more is tilted about both axes.
-  return {{0, 0, 0},    {4, 0, 5},   {0, 4, 10},  {-4, 0, -5}, {0, -4, -10}, {3, 3, 0},
-          {-3, 3, 5},   {3, -3, -5}, {-3, -3, 8}, {5, 2, -8},  {-2, 5, 3},   {2, -5, -3}};
+  const auto poses = sim::calibration_mirror_poses();
+  return {poses.begin(), poses.end()};
 }
 
-// The rig with a flat mirror (disc of `diameter_mm`, no notch) as the "wafer".
-inline sim::Scene mirror_scene(const sim::Scene& rig, const MirrorPoseSpec& p, double diameter_mm = 340.0) {
-  sim::Scene s = rig;
-  s.surface = std::make_shared<sim::Plane>(p.z0_mm, std::tan(deg2rad(p.tilt_y_deg)), std::tan(deg2rad(p.tilt_x_deg)));
-  s.wafer.diameter_mm = diameter_mm;
-  s.wafer.notch = false;
-  return s;
-}
+// The rig with a flat mirror as the "wafer": sim::mirror_scene (found by
+// argument-dependent lookup from a MirrorPoseSpec).
+using sim::mirror_scene;
 
 // The true mirror plane of a scene with a Plane surface, camera frame.
 inline MirrorPlane true_mirror(const sim::Scene& s) {

@@ -16,7 +16,7 @@ target_compile_definitions(test_store PRIVATE PMD_STORE_CRASH_HELPER="$<TARGET_F
 # The Controller on the simulated tool, and the PLC server with real Modbus
 # clients (mbpoll, pymodbus).
 pmd_add_test(test_controller test_controller.cpp test_decode_feed.cpp test_sequencer_faults.cpp)
-target_link_libraries(test_controller PRIVATE pmd_controller)
+target_link_libraries(test_controller PRIVATE pmd_controller pmd_calibration)
 pmd_add_test(test_controller_load test_controller_load.cpp RUN_SERIAL)
 target_link_libraries(test_controller_load PRIVATE pmd_controller)
 pmd_add_test(test_plc test_plc.cpp)

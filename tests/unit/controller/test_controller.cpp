@@ -31,7 +31,11 @@
 #include "hal/sim/backend.hpp"
 #include "hal/sim/world.hpp"
 #include "json/json_fields.hpp"
+#include "metrology/calibration/observations.hpp"
+#include "metrology/calibration/screen_calibration.hpp"
 #include "must.hpp"
+#include "sim/mirror.hpp"
+#include "sim/surface.hpp"
 
 namespace pmd::controller {
 namespace {
@@ -1150,6 +1154,112 @@ TEST(ControllerConfigFile, CommentsAreIgnoredAnywhereAndOtherUnknownKeysAreStill
     ASSERT_FALSE(r.ok()) << key;
     EXPECT_EQ(r.error().field, std::string("config.capture.") + key) << r.error().message();
   }
+}
+
+}  // namespace
+}  // namespace pmd::controller
+
+namespace pmd::controller {
+namespace {
+
+// Calibration step 2 on the tool (docs/calibration.md): the flat mirror in
+// five of the simulator's poses ("sim-mirror-K"), each captured by the
+// tool with a recipe that keeps the raw frames, and the screen calibrated
+// from the stored datasets as `pmd-lab calibrate screen` does (decode with
+// the eroded mask, every 4th pixel, the inverse-ray adjustment). With the
+// sensor noise of CalibrationAccuracy.FiveRenderedPoses* (0.3 %), the
+// tool's own captures reach the accuracy asserted there for frames rendered
+// offline (screen translation 0.02 mm, rotation and mirror normals
+// 0.001 deg), against the simulated rig's truth.
+TEST_F(SimToolController, MirrorPosesCapturedByTheToolCalibrateTheScreenToTheOfflineAccuracy) {
+  // The rig with the offline test's sensor noise (0.3 % of full scale,
+  // fresh per capture), as hardware.sim.scene gives it to the tool.
+  sim::Scene noisy = sim::default_scene();
+  noisy.render.read_noise_fs = 0.003;
+  const fs::path scene_file = dir_ / "noisy-rig.json";
+  {
+    fs::create_directories(dir_);
+    std::ofstream(scene_file) << sim::scene_to_json(noisy).dump();
+  }
+  controller_.reset();
+  ControllerConfig c;
+  c.state_dir = dir_ / "state";
+  c.hardware = default_sim_hardware();
+  c.hardware["sim"]["vblank_hz"] = 240;
+  c.hardware["sim"]["scene"] = scene_file.string();
+  c.frame_timeout = 10000ms;
+  controller_ = must(Controller::create(c), "create");
+  Recipe keep = default_sim_recipe(300);
+  keep.name = "calibration-pose";
+  keep.keep_raw_frames = true;
+  keep.capture_only = true;
+  must(controller_->store().put_recipe(keep.name, recipe_to_json(keep).dump()), "put");
+  // A capture is a single measurement: as a pre it is refused by name
+  // before anything is captured.
+  StartRequest as_pre;
+  as_pre.wafer_id = "sim-mirror-1";
+  as_pre.recipe = keep.name;
+  as_pre.kind = MeasurementKind::kPre;
+  const StartOutcome refused = controller_->start(as_pre);
+  ASSERT_FALSE(refused.ok());
+  EXPECT_EQ(refused.error->fault, Fault::kRecipeInvalid);
+  EXPECT_EQ(refused.error->error.field, "kind");
+  EXPECT_TRUE(must(controller_->store().query(MeasurementQuery{}), "query").empty());
+  const sim::Scene rig = world()->scene();
+  ASSERT_EQ(rig.render.read_noise_fs, 0.003);
+  std::vector<PoseObservations> poses;
+  std::vector<MirrorPlane> truth;
+  for (int k = 1; k <= 5; ++k) {
+    const std::string id = "sim-mirror-" + std::to_string(k);
+    SCOPED_TRACE(id);
+    const MeasurementRecord m = measure(id, MeasurementKind::kSingle, keep.name);
+    ASSERT_EQ(m.state, RecordState::kDone) << m.error_message;
+    const fs::path dir = controller_->store().result_dir(m.id);
+    // A capture, not a measurement of a wafer: the frames and their
+    // decode's counts, no maps, no shape.
+    EXPECT_FALSE(fs::exists(dir / "height.tif"));
+    EXPECT_FALSE(m.bow_um);
+    const json summary = must(jf::read_json_file(dir / "summary.json"), "summary");
+    EXPECT_TRUE(summary["capture_only"].get<bool>());
+    const Dataset ds = must(read_dataset(dir), "dataset.json");
+    DecodeOptions o;
+    o.extend_px = 0;  // as pmd-lab calibrate: the eroded mask, nothing fitted
+    const DecodeResult d = must(decode_dataset_frames(dir, ds, o), "decode");
+    ObservationOptions oo;
+    oo.stride_px = 4;
+    poses.push_back(must(observations_from_decode(d, id, ds.screen.width_px, ds.screen.height_px, oo), "observations"));
+    std::printf("%s: measurement %lld, %zu of %zu pixels decoded (the tool's decode: %lld), %zu correspondences\n", id.c_str(),
+                static_cast<long long>(m.id), d.stats.valid, d.stats.pixels, summary["decode"]["valid"].get<long long>(),
+                poses.back().size());
+    // The mirror's true plane in the camera frame.
+    const auto pose = hal::sim::parse_sim_mirror_id(id);
+    ASSERT_TRUE(pose);
+    const sim::Scene s = sim::mirror_scene(rig, *pose);
+    const auto& pl = dynamic_cast<const sim::Plane&>(*s.surface);
+    MirrorPlane t;
+    t.normal_c = rig.camera.R_wc * Eigen::Vector3d(-pl.slope_x, -pl.slope_y, 1.0).normalized();
+    t.distance_mm = -t.normal_c.dot(rig.camera.R_wc * Eigen::Vector3d(0, 0, pl.z0_mm) + rig.camera.t_wc);
+    truth.push_back(t);
+  }
+  ScreenModel panel = rig.screen;
+  panel.sag.reset();
+  const ScreenCalibration cal = must(calibrate_screen(rig.camera, panel, poses), "screen calibration");
+  auto angle_deg = [](const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+    return std::atan2(a.normalized().cross(b.normalized()).norm(), a.normalized().dot(b.normalized())) * 180.0 / M_PI;
+  };
+  const double t_mm = (cal.screen.t_sc - rig.screen.t_sc).norm();
+  // |A - B|_F = 2 sqrt(2) sin(theta / 2)
+  const double r_deg = 2.0 * std::asin(std::min(1.0, (cal.screen.R_sc - rig.screen.R_sc).norm() / (2.0 * std::sqrt(2.0)))) * 180.0 / M_PI;
+  double n_deg = 0;
+  for (std::size_t k = 0; k < truth.size(); ++k) n_deg = std::max(n_deg, angle_deg(cal.mirrors[k].normal_c, truth[k].normal_c));
+  const BundleUncertainty& U = cal.bundle.uncertainty;
+  std::printf("the tool's five poses: screen t %.4f mm off (1-sigma %.4f), rotation %.5f deg (1-sigma %.5f), worst normal "
+              "%.5f deg; residual RMS %.4f screen px; calibration %.2f s\n",
+              t_mm, U.screen_translation_mm.norm(), r_deg, U.screen_rotation_deg.norm(), n_deg, cal.bundle.residuals[0].rms_px,
+              cal.time_s);
+  EXPECT_LE(t_mm, 0.02);
+  EXPECT_LE(r_deg, 0.001);
+  EXPECT_LE(n_deg, 0.001);
 }
 
 }  // namespace

@@ -393,3 +393,49 @@ TEST(SimWafer, Ids) {
 
 }  // namespace
 }  // namespace pmd::controller
+
+namespace pmd::controller {
+namespace {
+
+// A capture-only recipe (a calibration view): read, written back, and
+// refused by name without the frames it keeps or as a pre or post.
+TEST(Recipe, CaptureOnlyKeepsTheFramesOfASingleMeasurement) {
+  json j = good_recipe();
+  j["kind"] = "single";
+  j["capture_only"] = true;
+  auto r = recipe_from_json(j);
+  ASSERT_TRUE(r.ok()) << r.error().message();
+  EXPECT_TRUE(r->capture_only);
+  EXPECT_TRUE(recipe_from_json(recipe_to_json(*r))->capture_only);
+  EXPECT_FALSE(recipe_to_json(*recipe_from_json(good_recipe())).contains("capture_only"));  // earlier recipes' JSON unchanged
+  j["keep_raw_frames"] = false;
+  Error e = recipe_from_json(j).error();
+  EXPECT_EQ(e.field, "recipe.capture_only");
+  EXPECT_NE(e.reason.find("needs keep_raw_frames"), std::string::npos) << e.reason;
+  j["keep_raw_frames"] = true;
+  j["kind"] = "post";
+  e = recipe_from_json(j).error();
+  EXPECT_EQ(e.field, "recipe.capture_only");
+  EXPECT_NE(e.reason.find("not a post"), std::string::npos) << e.reason;
+  j["kind"] = "single";
+  j["capture_only"] = "yes";
+  EXPECT_EQ(recipe_from_json(j).error().field, "recipe.capture_only");
+}
+
+// "sim-mirror-K": the simulator's mirror pose K, 1 .. 12, nothing else.
+TEST(SimWafer, MirrorIds) {
+  const auto poses = sim::calibration_mirror_poses();
+  ASSERT_EQ(poses.size(), 12u);
+  for (std::size_t k = 1; k <= poses.size(); ++k) {
+    const auto p = hal::sim::parse_sim_mirror_id("sim-mirror-" + std::to_string(k));
+    ASSERT_TRUE(p) << k;
+    EXPECT_EQ(p->tilt_x_deg, poses[k - 1].tilt_x_deg);
+    EXPECT_EQ(p->z0_mm, poses[k - 1].z0_mm);
+  }
+  for (const char* id : {"sim-mirror-0", "sim-mirror-13", "sim-mirror-01", "sim-mirror-", "sim-mirror-1x", "sim-mirror--1", "sim-mirror-100"})
+    EXPECT_FALSE(hal::sim::parse_sim_mirror_id(id)) << id;
+  EXPECT_FALSE(parse_sim_wafer_id("sim-mirror-3")) << "a mirror is not a wafer";
+}
+
+}  // namespace
+}  // namespace pmd::controller
