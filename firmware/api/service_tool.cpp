@@ -276,6 +276,63 @@ class CalibrationService final : public v1::Calibration::Service {
     return grpc::Status::OK;
   }
 
+  // Fits the screen from the tool's capture-only views and stores the
+  // calibration, not active; answers when the fit has ended. Audited
+  // whether stored or refused.
+  grpc::Status Fit(grpc::ServerContext* ctx, const v1::FitCalibrationRequest* req, v1::FitCalibrationResponse* out) override {
+    Caller caller;
+    if (auto st = s_.check(ctx, v1::Calibration::service_full_name(), "Fit", &caller); !st.ok()) return st;
+    if (req->view_ids_size() > static_cast<int>(controller::kMaxFitViews))
+      return status(controller::fault(controller::Fault::kCalibrationViewsInvalid,
+                                      invalid("view_ids", std::to_string(req->view_ids_size()) + " views; at most " +
+                                                              std::to_string(controller::kMaxFitViews))));
+    controller::FitRequest r;
+    r.view_ids.assign(req->view_ids().begin(), req->view_ids().end());
+    r.camera_json = req->camera_json();
+    r.label = req->label();
+    r.stride_px = req->stride_px() == 0 ? 2 : static_cast<int>(std::min<std::uint32_t>(req->stride_px(), 1000));
+    r.fit_sag = !req->no_sag();
+    std::string views;
+    for (const std::int64_t id : r.view_ids) views += (views.empty() ? "" : ",") + std::to_string(id);
+    controller::log_of(controller::LogComponent::kApi)->info("API: calibration fit of views {} started by {} ({})", views, role_name(caller.role), caller.client);
+    auto fitted = s_.controller.fit_calibration(r);
+    if (auto* e = std::get_if<controller::FaultError>(&fitted)) {
+      s_.audit_change(caller, "Calibration.Fit", views, "refused: " + e->message());
+      return status(*e);
+    }
+    const controller::FitOutcome& o = std::get<controller::FitOutcome>(fitted);
+    s_.audit_change(caller, "Calibration.Fit", o.stored.calibration.id,
+                    std::string(o.stored.created ? "stored" : "already stored") + " from views " + views + ", not active");
+    to_proto(o.stored.calibration, s_.controller.calibration_id() == o.stored.calibration.id, out->mutable_calibration());
+    out->set_created(o.stored.created);
+    const ScreenCalibration& cal = o.fit.calibration;
+    for (std::size_t k = 0; k < o.fit.poses.size(); ++k) {
+      v1::FitView* v = out->add_views();
+      v->set_measurement_id(r.view_ids[k]);
+      v->set_pixels(o.fit.poses[k].pixels);
+      v->set_valid(o.fit.poses[k].valid);
+      v->set_correspondences(o.fit.poses[k].correspondences);
+      if (k < cal.bundle.residuals.size()) {
+        v->set_residual_rms_mm(cal.bundle.residuals[k].rms_mm);
+        v->set_residual_rms_px(cal.bundle.residuals[k].rms_px);
+      }
+      if (k < cal.bundle.uncertainty.mirror_normal_deg.size()) v->set_normal_std_deg(cal.bundle.uncertainty.mirror_normal_deg[k]);
+    }
+    for (int i = 0; i < 3; ++i) {
+      out->add_screen_translation_mm(cal.screen.t_sc[i]);
+      out->add_screen_translation_std_mm(o.fit.file.screen_translation_std_mm[i]);
+      out->add_screen_rotation_std_deg(o.fit.file.screen_rotation_std_deg[i]);
+    }
+    out->set_sag_pv_mm(o.fit.file.sag_pv_mm);
+    out->set_seconds(cal.time_s);
+    for (const auto& p : o.fit.poses)
+      for (const std::string& w : p.warnings) out->add_warnings("measurement " + p.name + ": " + w);
+    for (const std::string& w : o.fit.file.warnings) out->add_warnings(w);
+    out->set_calibration_json(o.bytes);
+    controller::log_of(controller::LogComponent::kApi)->info("API: calibration {} fitted from views {} ({:.1f} s)", o.stored.calibration.id, views, cal.time_s);
+    return grpc::Status::OK;
+  }
+
   grpc::Status List(grpc::ServerContext* ctx, const v1::ListCalibrationsRequest*, v1::ListCalibrationsResponse* out) override {
     Caller caller;
     if (auto st = s_.check(ctx, v1::Calibration::service_full_name(), "List", &caller); !st.ok()) return st;
@@ -507,7 +564,7 @@ std::unique_ptr<grpc::Service> make_config_service(Shared& s) { return std::make
 std::vector<std::string> capabilities() {
   return {"measurements.fetch_map", "measurements.fetch_frames", "measurements.reprocess", "measurements.start_request_id",
           "measurements.request_id_kept", "measurements.study", "calibration.upload", "calibration.activate", "calibration.verify",
-          "config.set_live"};
+          "calibration.fit", "config.set_live"};
 }
 
 }  // namespace pmd::api

@@ -125,6 +125,9 @@ Calibrations::Calibrations(fs::path state_dir, ToolOptics tool) : store_(std::mo
 std::optional<FaultError> Calibrations::check_fits(const CalibrationFile& cal, const std::string& what) const {
   CalibrationPolicy policy;
   policy.max_age_days = tool_.max_age_days;
+  // Without a measured stage frame the world is the camera frame and no
+  // wafer reprojects: every measurement would fail with 302.
+  policy.require_stage = true;
   if (Status s = check_calibration(cal, what, policy); !s.ok()) return fault(Fault::kCalibrationInvalid, s.error());
   if (const auto& px = tool_.sensor_px; px && (cal.camera.width != px->first || cal.camera.height != px->second))
     return fault(Fault::kCalibrationMismatch, invalid(what, "is for a " + size_text(cal.camera.width, cal.camera.height) +

@@ -22,6 +22,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "controller/calibration_fit.hpp"
 #include "controller/calibrations.hpp"
 #include "controller/daemon_config.hpp"
 #include "controller/events.hpp"
@@ -153,6 +154,11 @@ class Controller {
   // is the active one and was never uploaded.
   Expected<std::vector<StoredCalibration>> calibrations() const;
   CalibrationStore& calibration_store() { return calibrations_->store(); }
+  // Calibration.Fit (calibration_fit.cpp): the screen fitted from the
+  // capture-only views and stored, not active. 412 naming view_ids[k] or
+  // camera_json for a view or camera that cannot be used, 308 for a fit
+  // that fails, 304 / 305 when the result does not fit this tool.
+  std::variant<FitOutcome, FaultError> fit_calibration(const FitRequest& request);
   bool simulated() const { return sim_; }
   const ControllerConfig& config() const { return config_; }
   hal::Devices& devices() { return devices_; }

@@ -5,7 +5,7 @@
 namespace pmd::controller {
 namespace {
 
-constexpr std::array<FaultInfo, 40> kTable{{
+constexpr std::array<FaultInfo, 42> kTable{{
     {Fault::kNone, "none", "no error", ""},
     {Fault::kDoorOpen, "door_open", "the door interlock was open at the start", "close the door, then start again"},
     {Fault::kNoWafer, "no_wafer", "no wafer on the chuck at the start", "load a wafer, then start again"},
@@ -33,6 +33,10 @@ constexpr std::array<FaultInfo, 40> kTable{{
     {Fault::kPreQualityFailed, "pre_quality_failed",
      "the post's pre measurement does not pass the post recipe's quality limits, so no stress is formed with it",
      "measure the wafer as pre again (it must pass the same limits), or measure as single"},
+    {Fault::kCalibrationFitFailed, "calibration_fit_failed",
+     "a calibration could not be fitted from the views: poses that do not determine it (too few, tilted about one axis only), an adjustment "
+     "that is poorly determined or does not converge",
+     "capture 3 or more mirror poses tilted about two axes (docs/calibration.md step 2), then fit again"},
     {Fault::kRecipeInvalid, "recipe_invalid", "the recipe has a wrong type, an unknown key or a value out of range", "fix the field the message names"},
     {Fault::kRecipeNotFound, "recipe_not_found", "no recipe of that name (or version)", "list the recipes; store the recipe first"},
     {Fault::kWaferIdInvalid, "wafer_id_invalid", "the wafer id is empty, longer than 32 characters or not printable ASCII", "send a printable id of 1 to 32 characters"},
@@ -47,6 +51,9 @@ constexpr std::array<FaultInfo, 40> kTable{{
     {Fault::kStudyInvalid, "study_invalid",
      "a repeatability study's earlier members are too few or too many, not done, or not of this wafer, kind and recipe version",
      "name 1 .. 49 done measurements of the same wafer id, kind and recipe version"},
+    {Fault::kCalibrationViewsInvalid, "calibration_views_invalid",
+     "a calibration fit's views: unknown, not done, not captures of a capture-only recipe, of another camera or panel, or too many",
+     "name 3 .. 50 done capture-only measurements of this tool (docs/recipes.md \"Capture only\")"},
     {Fault::kStoreWriteFailed, "store_write_failed", "the result could not be written; nothing stored was changed", "see the message: it names the path"},
     {Fault::kDiskFull, "disk_full", "the state directory's disk is full; nothing stored was changed", "free space or lower the quota so that old results are retired"},
     {Fault::kStoreCorrupt, "store_corrupt", "the measurement index could not be read", "restore the state directory from a backup"},

@@ -37,6 +37,7 @@ enum class Fault : std::uint16_t {
   kCalibrationMismatch = 305,
   kQualityGate = 306,
   kPreQualityFailed = 307,
+  kCalibrationFitFailed = 308,
   // 4xx requests
   kRecipeInvalid = 401,
   kRecipeNotFound = 402,
@@ -49,6 +50,7 @@ enum class Fault : std::uint16_t {
   kNoRawFrames = 409,
   kReferenceInvalid = 410,
   kStudyInvalid = 411,
+  kCalibrationViewsInvalid = 412,
   // 5xx storage
   kStoreWriteFailed = 501,
   kDiskFull = 502,

@@ -124,7 +124,10 @@ Expected<CalibrationFile> assemble_calibration(const CalibrationRun& run, const 
     const auto [lo, hi] = std::minmax_element(cal.screen.sag->z_mm.begin(), cal.screen.sag->z_mm.end());
     cf.sag_pv_mm = *hi - *lo;
   }
-  PMD_TRY_ASSIGN(std::string camhash, sha256_file(run.camera_path));
+  std::string camhash = run.camera_sha256;
+  if (camhash.empty()) {
+    PMD_TRY_ASSIGN(camhash, sha256_file(run.camera_path));
+  }
   cf.sources.push_back({"camera", run.camera_path, camhash});
   for (const std::string& p : run.pose_paths) {
     PMD_TRY_ASSIGN(std::string h, sha256_dataset(p));

@@ -20,6 +20,7 @@ namespace pmd {
 struct CalibrationRun {
   CameraFile camera;                    // the intrinsics used, with their uncertainty
   std::string camera_path;              // hashed into sources ("camera")
+  std::string camera_sha256;            // given: the camera's hash, camera_path only names it (not a file here)
   std::vector<std::string> pose_paths;  // one per mirror pose, in the order calibrated ("pose")
   std::string stage_path;               // the flat's dataset; empty: no stage frame ("stage")
   double flat_thickness_mm = 0;

@@ -11,3 +11,9 @@ pmd_warnings(pmd_pipeline)
 add_library(pmd_results STATIC result_io.cpp stress.cpp study.cpp)
 target_link_libraries(pmd_results PUBLIC pmd_dataset pmd_pipeline PRIVATE opencv_core)
 pmd_warnings(pmd_results)
+
+# The screen calibration from mirror-pose datasets (screen_fit.hpp): pmd-lab
+# calibrate screen and the tool's Calibration.Fit run the same procedure.
+add_library(pmd_screen_fit STATIC screen_fit.cpp)
+target_link_libraries(pmd_screen_fit PUBLIC pmd_dataset pmd_calibration_io pmd_calibration)
+pmd_warnings(pmd_screen_fit)

@@ -384,6 +384,8 @@ Expected<std::vector<ResultMap>> list_result_maps(const fs::path& dir) {
     const fs::path file = dir / sub / "summary.json";
     if (*sub != 0 && !fs::exists(file)) continue;
     PMD_TRY_ASSIGN(nlohmann::json s, jf::read_json_file(file));
+    // A capture (a capture-only recipe's result) has frames and no maps.
+    if (*sub == 0 && s.is_object() && s.value("capture_only", false)) return out;
     PMD_TRY_ASSIGN(const nlohmann::json* g, jf::member(s, "grid", file.string()));
     PMD_TRY_ASSIGN(Grid grid, grid_from_json(*g, file.string() + ".grid"));
     PMD_TRY_ASSIGN(const nlohmann::json* maps, jf::member(s, "maps", file.string()));

@@ -32,6 +32,7 @@
 #include "metrology/calibration/screen_calibration.hpp"
 #include "metrology/calibration/stage.hpp"
 #include "pmd-lab/commands.hpp"
+#include "pipeline/screen_fit.hpp"
 
 
 namespace pmd::lab {
@@ -182,10 +183,6 @@ struct ScreenArgs {
   double min_modulation = 0.02;
 };
 
-struct Decoded {
-  Dataset ds;
-  DecodeResult d;
-};
 
 // --fiducials FILE: marks on the stage with their stage coordinates (from
 // the recipe or the stage drawing) and where the camera sees them:
@@ -227,37 +224,6 @@ Expected<std::vector<Fiducial>> read_fiducials(const std::string& file) {
   if (out.size() < 2)
     return Error{ErrorCode::kInvalidArgument, file + ": fiducials", "needs at least 2 marks (centre and orientation)"};
   return out;
-}
-
-Expected<Decoded> decode_dataset(const std::string& dir, double min_modulation) {
-  Decoded out;
-  PMD_TRY_ASSIGN(out.ds, read_dataset(dir, DatasetKind::kCalibration));
-  DecodeOptions o;
-  o.min_modulation_fs = min_modulation;
-  // The calibration reads the eroded mask itself (its own edge margin, the
-  // stage's rim): no fitted coordinates enter it.
-  o.extend_px = 0;
-  PMD_TRY_ASSIGN(out.d, decode_dataset_frames(dir, out.ds, o));
-  return out;
-}
-
-// Every pose must come from one camera at one setting and one panel.
-Status same_settings(const Dataset& ref, const std::string& ref_name, const Dataset& ds, const std::string& name,
-                     const CameraModel& cal) {
-  const std::string f = (fs::path(name) / "dataset.json").string();
-  if (ds.camera.width != cal.width || ds.camera.height != cal.height)
-    return invalid(f + ": camera.width", std::to_string(ds.camera.width) + "x" + std::to_string(ds.camera.height) +
-                                             " images, but the camera calibration is for " + std::to_string(cal.width) +
-                                             "x" + std::to_string(cal.height) + ": datasets from different camera settings");
-  if (ds.bit_depth != ref.bit_depth)
-    return invalid(f + ": camera.bit_depth", "differs from " + ref_name + ": datasets from different camera settings");
-  if ((ds.camera.K - ref.camera.K).norm() > 1e-9 || ds.camera.dist != ref.camera.dist)
-    return invalid(f + ": camera.K", "differs from " + ref_name +
-                                         "'s (refocused or another lens?): datasets from different camera settings");
-  if (ds.screen.width_px != ref.screen.width_px || ds.screen.height_px != ref.screen.height_px ||
-      ds.screen.pitch_u_mm != ref.screen.pitch_u_mm || ds.screen.pitch_v_mm != ref.screen.pitch_v_mm)
-    return invalid(f + ": screen", "panel size or pitch differs from " + ref_name);
-  return Status::Ok();
 }
 
 Status write_pictures(const fs::path& dir, const ScreenCalibration& cal, const std::vector<PoseObservations>& poses,
@@ -329,14 +295,14 @@ Status run_screen(const ScreenArgs& a) {
   ObservationOptions oo;
   oo.stride_px = a.stride;
   for (const std::string& p : a.poses) {
-    PMD_TRY_ASSIGN(Decoded dd, decode_dataset(p, a.min_modulation));
-    if (!ref) ref = dd.ds;
-    PMD_TRY(same_settings(*ref, a.poses.front(), dd.ds, p, cam));
-    for (const std::string& w : dd.d.warnings) std::fprintf(stderr, "pmd-lab: warning: %s: %s\n", p.c_str(), w.c_str());
+    PMD_TRY_ASSIGN(DecodedPose dd, decode_pose_dataset(p, a.min_modulation));
+    if (!ref) ref = dd.dataset;
+    PMD_TRY(same_pose_settings(*ref, a.poses.front(), dd.dataset, p, cam));
+    for (const std::string& w : dd.decoded.warnings) std::fprintf(stderr, "pmd-lab: warning: %s: %s\n", p.c_str(), w.c_str());
     PMD_TRY_ASSIGN(PoseObservations obs,
-                   observations_from_decode(dd.d, p, dd.ds.screen.width_px, dd.ds.screen.height_px, oo));
-    std::printf("%s: %zu of %zu pixels decoded, %zu correspondences\n", p.c_str(), dd.d.stats.valid,
-                dd.d.stats.pixels, obs.size());
+                   observations_from_decode(dd.decoded, p, dd.dataset.screen.width_px, dd.dataset.screen.height_px, oo));
+    std::printf("%s: %zu of %zu pixels decoded, %zu correspondences\n", p.c_str(), dd.decoded.stats.valid,
+                dd.decoded.stats.pixels, obs.size());
     poses.push_back(std::move(obs));
   }
   ScreenModel panel = ref->screen;
@@ -380,9 +346,9 @@ Status run_screen(const ScreenArgs& a) {
 
   std::optional<StageCalibration> stage;
   if (!a.stage.empty()) {
-    PMD_TRY_ASSIGN(Decoded dd, decode_dataset(a.stage, a.min_modulation));
-    PMD_TRY(same_settings(*ref, a.poses.front(), dd.ds, a.stage, cam));
-    StageObservation so2 = stage_observation(a.stage, dd.d, a.flat_thickness_mm);
+    PMD_TRY_ASSIGN(DecodedPose dd, decode_pose_dataset(a.stage, a.min_modulation));
+    PMD_TRY(same_pose_settings(*ref, a.poses.front(), dd.dataset, a.stage, cam));
+    StageObservation so2 = stage_observation(a.stage, dd.decoded, a.flat_thickness_mm);
     so2.diameter_mm = a.flat_diameter_mm;
     so2.notch = !a.flat_no_notch;
     so2.fiducials = fiducials;

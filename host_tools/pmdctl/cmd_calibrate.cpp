@@ -12,6 +12,10 @@
 #include <span>
 #include <sstream>
 #include <string>
+#include <variant>
+#include <vector>
+
+#include <unistd.h>
 
 
 namespace pmdctl {
@@ -148,6 +152,139 @@ int cmd_calibration_verify(const Globals& g, const VerifyArgs& a) {
   return r->passed() ? kOk : kNotPassed;
 }
 
+// calibrate screen: the mirror poses captured one by one (or the views
+// given), then the fit on the tool and the new calibration stored.
+struct ScreenArgs {
+  std::string recipe = "calibration-pose", wafer_id = "mirror-pose-{k}", camera, label, out;
+  int poses = 6, stride = 0, timeout_s = 600;
+  std::vector<std::int64_t> views;
+  bool no_sag = false, no_prompt = false;
+};
+
+// "{k}" in the wafer id template replaced by the pose number.
+std::string pose_wafer_id(const std::string& pattern, int k) {
+  std::string id = pattern;
+  if (const auto at = id.find("{k}"); at != std::string::npos) id.replace(at, 3, std::to_string(k));
+  return id;
+}
+
+// One mirror pose captured (after the engineer placed it, when asked):
+// its measurement id, or the exit code of what went wrong.
+std::variant<std::int64_t, int> capture_pose(const Globals& g, pmd::Client& c, const ScreenArgs& a, int k, bool prompt, json& captured) {
+  const std::string id = pose_wafer_id(a.wafer_id, k);
+  if (prompt) {
+    std::cerr << "place the mirror in pose " << k << " of " << a.poses
+              << " (tilted 3-5 deg, about another axis than the last; docs/calibration.md step 2), then press Enter ";
+    std::string line;
+    if (!std::getline(std::cin, line)) return usage_error(g, "stopped before pose " + std::to_string(k) + ": nothing fitted");
+  }
+  pmd::StartOptions o;
+  o.wafer_id = id;
+  o.recipe = a.recipe;
+  o.kind = pmd::v1::MEASUREMENT_KIND_SINGLE;
+  auto m = c.start(o);
+  if (!m) return report(g, m.error(), "capture pose " + std::to_string(k));
+  auto done = c.wait(m->id(), std::chrono::seconds(a.timeout_s));
+  if (!done) return report(g, done.error(), "capture pose " + std::to_string(k));
+  if (done->state() != pmd::v1::MEASUREMENT_STATE_DONE) {
+    if (g.json)
+      std::cout << json{{"ok", false}, {"exit_code", kFailed}, {"pose", k}, {"captured", captured}, {"measurement", to_json(*done)}}.dump(2) << "\n";
+    else
+      std::cerr << "pmdctl: capture of pose " << k << " failed: measurement " << done->id() << ": " << done->error_code() << " "
+                << done->error_name() << ": " << done->error_message() << "; nothing fitted\n";
+    return kFailed;
+  }
+  // The view's coverage: how much of the image decoded.
+  double valid = 0, pixels = 0;
+  if (auto sm = c.summary(done->id())) {
+    const json j = json::parse(sm->summary_json(), nullptr, false);
+    if (j.is_object() && j.contains("decode")) {
+      valid = j["decode"].value("valid", 0.0);
+      pixels = j["decode"].value("pixels", 0.0);
+    }
+  }
+  captured.push_back({{"pose", k}, {"wafer_id", id}, {"measurement_id", done->id()}, {"valid", valid}, {"pixels", pixels}});
+  if (!g.json)
+    std::cout << "pose " << k << ": measurement " << done->id() << ", " << fixed(pixels > 0 ? 100.0 * valid / pixels : 0.0, 1)
+              << " % of the image decoded" << std::endl;
+  return done->id();
+}
+
+int print_fit(const Globals& g, const pmd::v1::FitCalibrationResponse& r, const json& captured) {
+  if (g.json) {
+    json per = json::array();
+    for (const auto& v : r.views())
+      per.push_back({{"measurement_id", v.measurement_id()}, {"pixels", v.pixels()}, {"valid", v.valid()},
+                     {"correspondences", v.correspondences()}, {"residual_rms_mm", v.residual_rms_mm()},
+                     {"residual_rms_px", v.residual_rms_px()}, {"normal_std_deg", v.normal_std_deg()}});
+    json warnings = json::array();
+    for (const auto& w : r.warnings()) warnings.push_back(w);
+    auto vec = [](const auto& f) { return json(std::vector<double>(f.begin(), f.end())); };
+    std::cout << json{{"ok", true}, {"created", r.created()}, {"calibration", to_json(r.calibration())}, {"captured", captured},
+                      {"views", per}, {"screen_translation_mm", vec(r.screen_translation_mm())},
+                      {"screen_translation_std_mm", vec(r.screen_translation_std_mm())},
+                      {"screen_rotation_std_deg", vec(r.screen_rotation_std_deg())}, {"sag_pv_mm", r.sag_pv_mm()},
+                      {"seconds", r.seconds()}, {"warnings", warnings}}
+                     .dump(2)
+              << "\n";
+    return kOk;
+  }
+  for (const auto& v : r.views()) {
+    char line[200];
+    std::snprintf(line, sizeof line, "  measurement %lld: %llu correspondences, residual RMS %.4f mm = %.3f screen px; normal +- %.5f deg\n",
+                  static_cast<long long>(v.measurement_id()), static_cast<unsigned long long>(v.correspondences()), v.residual_rms_mm(),
+                  v.residual_rms_px(), v.normal_std_deg());
+    std::cout << line;
+  }
+  if (r.screen_translation_mm_size() == 3 && r.screen_translation_std_mm_size() == 3 && r.screen_rotation_std_deg_size() == 3) {
+    char line[300];
+    std::snprintf(line, sizeof line, "screen t_sc (%.3f, %.3f, %.3f) mm +- (%.4f, %.4f, %.4f); rotation +- (%.5f, %.5f, %.5f) deg; sag PV %.3f mm; %.1f s\n",
+                  r.screen_translation_mm(0), r.screen_translation_mm(1), r.screen_translation_mm(2), r.screen_translation_std_mm(0),
+                  r.screen_translation_std_mm(1), r.screen_translation_std_mm(2), r.screen_rotation_std_deg(0), r.screen_rotation_std_deg(1),
+                  r.screen_rotation_std_deg(2), r.sag_pv_mm(), r.seconds());
+    std::cout << line;
+  }
+  for (const auto& w : r.warnings()) std::cerr << "warning: " << w << "\n";
+  std::cout << "calibration " << r.calibration().id() << (r.created() ? " stored" : " was already stored")
+            << ", not active: pmdctl calibrate activate " << r.calibration().id() << " (admin)\n";
+  return kOk;
+}
+
+int cmd_calibration_screen(const Globals& g, const ScreenArgs& a) {
+  std::string camera_json;
+  if (!a.camera.empty()) {
+    auto bytes = read_file(a.camera);
+    if (!bytes) return usage_error(g, bytes.error().message);
+    camera_json = *bytes;
+  }
+  auto c = connect(g);
+  if (!c) return report(g, c.error());
+  if (!serves(**c, "calibration.fit")) return not_served(g, **c, "Calibration.Fit", "calibration.fit");
+  std::vector<std::int64_t> views = a.views;
+  json captured = json::array();
+  // Captured here unless the views are given.
+  const bool prompt = !a.no_prompt && a.views.empty() && ::isatty(STDIN_FILENO) != 0;
+  for (int k = 1; a.views.empty() && k <= a.poses; ++k) {
+    auto got = capture_pose(g, **c, a, k, prompt, captured);
+    if (const int* code = std::get_if<int>(&got)) return *code;
+    views.push_back(std::get<std::int64_t>(got));
+  }
+  pmd::v1::FitCalibrationRequest req;
+  for (const std::int64_t v : views) req.add_view_ids(v);
+  req.set_camera_json(camera_json);
+  req.set_label(a.label);
+  req.set_stride_px(static_cast<std::uint32_t>(a.stride));
+  req.set_no_sag(a.no_sag);
+  if (!g.json) std::cerr << "fitting the screen from " << views.size() << " poses ...\n";
+  auto r = (*c)->fit_calibration(req, std::chrono::seconds(a.timeout_s));
+  if (!r) return report(g, r.error(), "fit");
+  if (!a.out.empty()) {
+    std::ofstream f(a.out, std::ios::binary | std::ios::trunc);
+    f << r->calibration_json();
+    if (!f.flush()) return usage_error(g, "--out " + a.out + ": cannot write (the calibration " + r->calibration().id() + " is stored on the tool)");
+  }
+  return print_fit(g, *r, captured);
+}
 
 }  // namespace
 
@@ -185,6 +322,22 @@ void add_calibrate_commands(CLI::App& app, const Globals& g, int* code) {
   cverify->add_option("--timeout", va->timeout_s, "seconds to wait for the measurement (default 900); pmdd aborts it after")
       ->check(CLI::Range(1, 86400));
   cverify->callback([&g, code, va] { *code = cmd_calibration_verify(g, *va); });
+  auto sa = std::make_shared<ScreenArgs>();
+  auto* cscreen = calibrate->add_subcommand(
+      "screen", "capture the mirror poses with the tool and fit the screen on it; stored, not active (engineer; steps 2-4)");
+  cscreen->add_option("--poses", sa->poses, "how many mirror poses to capture (default 6; at least 3)")->check(CLI::Range(3, 50));
+  cscreen->add_option("--recipe", sa->recipe, "a capture-only recipe (docs/recipes.md \"Capture only\"; default calibration-pose)");
+  cscreen->add_option("--wafer-id", sa->wafer_id,
+                      "each pose's wafer id, {k} its number (default mirror-pose-{k}; the simulated tool: sim-mirror-{k})");
+  cscreen->add_option("--view", sa->views, "a pose captured before (its measurement id; repeat): fit these, capture none");
+  cscreen->add_option("--camera", sa->camera, "camera.json of step 1 (default: the active calibration's camera)");
+  cscreen->add_option("--label", sa->label, "for people");
+  cscreen->add_option("--out", sa->out, "also write the calibration.json here");
+  cscreen->add_option("--stride", sa->stride, "every N-th camera pixel (default 2)")->check(CLI::Range(1, 64));
+  cscreen->add_flag("--no-sag", sa->no_sag, "do not fit the screen sag (eq. 6)");
+  cscreen->add_flag("--no-prompt", sa->no_prompt, "capture each pose at once, without waiting for Enter (a stage that places the mirror)");
+  cscreen->add_option("--timeout", sa->timeout_s, "seconds to wait for each capture and for the fit (default 600)")->check(CLI::Range(1, 86400));
+  cscreen->callback([&g, code, sa] { *code = cmd_calibration_screen(g, *sa); });
 }
 
 }  // namespace pmdctl

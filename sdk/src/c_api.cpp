@@ -584,6 +584,36 @@ int pmd_calibration_verify(pmd_client* c, const char* calibration_id, const pmd_
   });
 }
 
+int pmd_calibration_fit(pmd_client* c, const int64_t* view_ids, size_t count, const char* camera_json, const char* label,
+                        uint32_t stride_px, int no_sag, int32_t timeout_ms, pmd_fit_result* out) {
+  return guarded([&]() -> int {
+    if (no_client(c) || out == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client and out must not be NULL");
+    if (view_ids == nullptr && count > 0) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL with a count", "view_ids");
+    pmd::v1::FitCalibrationRequest req;
+    for (size_t k = 0; k < count; ++k) req.add_view_ids(view_ids[k]);
+    req.set_camera_json(text(camera_json, "camera_json"));
+    req.set_label(text(label, "label"));
+    req.set_stride_px(stride_px);
+    req.set_no_sag(no_sag != 0);
+    const auto timeout = timeout_ms > 0 ? std::chrono::milliseconds(timeout_ms) : std::chrono::milliseconds(300000);
+    auto r = c->client->fit_calibration(req, timeout);
+    if (!r.ok()) return set_error(r.error());
+    *out = pmd_fit_result{};
+    copy(out->calibration_id, r->calibration().id());
+    out->created = r->created() ? 1 : 0;
+    out->views = static_cast<uint32_t>(r->views_size());
+    for (int i = 0; i < 3; ++i) {
+      if (i < r->screen_translation_mm_size()) out->screen_translation_mm[i] = r->screen_translation_mm(i);
+      if (i < r->screen_translation_std_mm_size()) out->screen_translation_std_mm[i] = r->screen_translation_std_mm(i);
+      if (i < r->screen_rotation_std_deg_size()) out->screen_rotation_std_deg[i] = r->screen_rotation_std_deg(i);
+    }
+    for (const auto& v : r->views()) out->worst_residual_rms_px = std::max(out->worst_residual_rms_px, v.residual_rms_px());
+    out->sag_pv_mm = r->sag_pv_mm();
+    out->seconds = r->seconds();
+    return set_ok();
+  });
+}
+
 int pmd_list_measurements(pmd_client* c, const pmd_measurement_filter* f, pmd_measurement* out, size_t capacity, size_t* count_out) {
   return guarded([&]() -> int {
     if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");

@@ -505,6 +505,17 @@ Result<v1::VerifyCalibrationResponse> Client::verify_calibration(const v1::Verif
   });
 }
 
+Result<v1::FitCalibrationResponse> Client::fit_calibration(const v1::FitCalibrationRequest& request, std::chrono::milliseconds timeout) {
+  return guarded([&]() -> Result<v1::FitCalibrationResponse> {
+    grpc::ClientContext ctx;
+    impl_->prepare(ctx, timeout);
+    v1::FitCalibrationResponse resp;
+    const grpc::Status st = impl_->calibration->Fit(&ctx, request, &resp);
+    if (!st.ok()) return impl_->error(st);
+    return resp;
+  });
+}
+
 Result<v1::Measurement> Client::reprocess(std::int64_t id, const std::string& recipe, std::optional<std::uint32_t> version) {
   v1::ReprocessRequest req;
   req.set_id(id);

@@ -375,3 +375,22 @@ def test_config_set_changes_the_plc_while_it_serves_and_refuses_what_a_measureme
     finally:
         held.close()
         assert d.stop() == 0, d.log_tail()
+
+
+def test_fit_is_an_engineers_and_names_the_view_it_cannot_use(tool):
+    """Calibration.Fit from Python (the whole procedure is sdk_pmdctl_calibrate's):
+    below engineer it is refused; views that do not exist are refused by
+    name with 412 and nothing is stored."""
+    for role in ("viewer", "operator"):
+        with tool.client(role) as c, pytest.raises(pmd.PmdError) as e:
+            c.calibration.fit([1, 2, 3])
+        assert e.value.code == grpc.StatusCode.PERMISSION_DENIED, role
+    with tool.client("engineer") as eng:
+        before = len(eng.calibration.list())
+        with pytest.raises(pmd.PmdError) as e:
+            eng.calibration.fit([10**9, 2, 3])
+        assert (e.value.fault, e.value.name, e.value.field) == (412, "calibration_views_invalid", "view_ids[0]")
+        with pytest.raises(pmd.PmdError) as e:
+            eng.calibration.fit([1, 2])
+        assert (e.value.fault, e.value.field) == (412, "view_ids")
+        assert len(eng.calibration.list()) == before

@@ -268,6 +268,11 @@ class Client {
   // error.
   Result<v1::VerifyCalibrationResponse> verify_calibration(const v1::VerifyCalibrationRequest& request,
                                                            std::chrono::milliseconds timeout = std::chrono::minutes(15));
+  // Fits a calibration from the tool's capture-only views (mirror poses)
+  // and stores it, not active (SPEC.md "Fit"); answers when the fit has
+  // ended (seconds to a minute), waiting up to `timeout`.
+  Result<v1::FitCalibrationResponse> fit_calibration(const v1::FitCalibrationRequest& request,
+                                                     std::chrono::milliseconds timeout = std::chrono::minutes(5));
 
   // pmdd's config file (engineer: get; admin: set). Set replaces it whole,
   // only if it still has `expected_revision` (non-empty), or only checks it

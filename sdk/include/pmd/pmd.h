@@ -260,6 +260,29 @@ typedef struct pmd_verification {
 PMD_EXPORT int pmd_calibration_verify(pmd_client* client, const char* calibration_id, const pmd_sphere* sphere,
                                       int32_t timeout_ms, pmd_verification* out);
 
+/* What a calibration fit on the tool gave (Calibration.Fit). */
+typedef struct pmd_fit_result {
+  char calibration_id[80];  /* stored, not active: an admin activates it */
+  int created;              /* 0: the same file was stored before */
+  uint32_t views;
+  double screen_translation_mm[3];      /* the screen's pose in the camera frame */
+  double screen_translation_std_mm[3];  /* 1-sigma */
+  double screen_rotation_std_deg[3];
+  double worst_residual_rms_px;         /* over the views, in screen pixels */
+  double sag_pv_mm, seconds;
+} pmd_fit_result;
+
+/* Fits the screen from `count` mirror poses the tool captured (the ids of
+ * done measurements of a capture-only recipe, at least 3) and stores the
+ * calibration, not active (engineer; docs/calibration.md "On the tool").
+ * camera_json NULL or "": the active calibration's camera, else a
+ * camera.json's text; label NULL: none; stride_px 0: 2; no_sag non-zero:
+ * no screen sag. Waits up to timeout_ms (<= 0: 5 min). A view that cannot
+ * be used is PMD_E_INVALID_ARGUMENT with fault 412 naming it
+ * ("view_ids[2]"); a fit that fails, fault 308. Nothing is stored then. */
+PMD_EXPORT int pmd_calibration_fit(pmd_client* client, const int64_t* view_ids, size_t count, const char* camera_json,
+                                   const char* label, uint32_t stride_px, int no_sag, int32_t timeout_ms, pmd_fit_result* out);
+
 /* ---- Starting with a request id ---------------------------------------- */
 
 /* As pmd_start, with the recipe's version (0: the latest) and a request id

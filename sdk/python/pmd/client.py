@@ -706,6 +706,15 @@ class Calibration:
         request = calibration_pb2.VerifyCalibrationRequest(calibration_id=calibration_id, **fields)
         return self._c._unary(self._stub.Verify, request, timeout)
 
+    def fit(self, view_ids, camera_json="", label="", stride_px=0, no_sag=False, timeout=300.0):
+        """Fits the screen from the tool's capture-only views (measurement
+        ids of mirror poses, at least 3) and stores the calibration, not
+        active: FitCalibrationResponse (docs/calibration.md "On the tool").
+        camera_json "": the active calibration's camera."""
+        request = calibration_pb2.FitCalibrationRequest(view_ids=list(view_ids), camera_json=camera_json, label=label,
+                                                        stride_px=stride_px, no_sag=no_sag)
+        return self._c._unary(self._stub.Fit, request, timeout)
+
 
 class Config:
     """The Config service: the config file of docs/config.md as JSON text."""

@@ -201,7 +201,7 @@ TEST(TlsIdentity, MadeOnceAndReadBack) {
 
 TEST_F(ApiOnSimTool, EveryCallButGetInfoRefusesNoTokenAndAWrongOne) {
   const auto methods = every_method();
-  ASSERT_EQ(methods.size(), 24u);
+  ASSERT_EQ(methods.size(), 25u);
   for (const auto* m : methods) {
     SCOPED_TRACE(m->full_name());
     for (const std::string& auth : {std::string(), std::string("Bearer not-a-token-of-this-tool"), std::string("Basic xyz")}) {

@@ -28,6 +28,12 @@ set(PMD_SYSTEM_PYTHON /usr/bin/python3 CACHE FILEPATH "the python3 that has Debi
 add_test(NAME sdk_pmdctl
          COMMAND ${PMD_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_pmdctl.py $<TARGET_FILE:pmdctl> $<TARGET_FILE:pmdd>)
 set_tests_properties(sdk_pmdctl PROPERTIES TIMEOUT 300 ENVIRONMENT "PYTHONDONTWRITEBYTECODE=1")
+# The screen calibration on the simulated tool from pmdctl, against the
+# rig's truth and pmd-lab's offline fit of the same views.
+add_test(NAME sdk_pmdctl_calibrate
+         COMMAND ${PMD_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_pmdctl_calibrate.py $<TARGET_FILE:pmdctl> $<TARGET_FILE:pmdd>
+                 $<TARGET_FILE:pmd-lab> ${PROJECT_SOURCE_DIR}/firmware/sim/scenes/wafer300_pre.json)
+set_tests_properties(sdk_pmdctl_calibrate PROPERTIES TIMEOUT 900 ENVIRONMENT "PYTHONDONTWRITEBYTECODE=1")
 add_test(NAME sdk_pmdctl_tls
          COMMAND ${PMD_SYSTEM_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/check_pmdctl_tls.py $<TARGET_FILE:pmdctl> $<TARGET_FILE:pmdd>)
 set_tests_properties(sdk_pmdctl_tls PROPERTIES TIMEOUT 120 ENVIRONMENT "PYTHONDONTWRITEBYTECODE=1")

@@ -646,6 +646,10 @@ TEST(SdkCApi, StringsThatAreNotUtf8AreRefusedByNameAndStoreNothing) {
   got.push_back({"map name", pmd_map_grid_of(c, 1, surrogate, &grid), "name"});
   pmd_client* other = nullptr;
   got.push_back({"connect target", pmd_connect(bad, nullptr, nullptr, nullptr, &other), "target"});
+  const int64_t views[3] = {1, 2, 3};
+  pmd_fit_result fit{};
+  got.push_back({"fit camera_json", pmd_calibration_fit(c, views, 3, bad, nullptr, 0, 0, 0, &fit), "camera_json"});
+  got.push_back({"fit label", pmd_calibration_fit(c, views, 3, nullptr, overlong, 0, 0, 0, &fit), "label"});
   for (const Case& k : got) {
     SCOPED_TRACE(k.what);
     EXPECT_EQ(k.rc, PMD_E_INVALID_ARGUMENT) << pmd_last_error_message();
@@ -668,6 +672,23 @@ TEST(SdkCApi, StringsThatAreNotUtf8AreRefusedByNameAndStoreNothing) {
   EXPECT_EQ(measurements, 0u);
   ASSERT_EQ(pmd_config_get(c, 0, config.data(), config.size(), &config_size, nullptr, 0), PMD_OK);
   EXPECT_EQ(std::string(config.data(), config_size), config_before);
+  // A fit of views that do not exist: the daemon names the first, and
+  // stores no calibration; NULL ids with a count and a NULL result are the
+  // library's own refusals.
+  size_t cals_before = 0;
+  pmd_calibration cals[8];
+  ASSERT_EQ(pmd_calibration_list(c, cals, 8, &cals_before), PMD_OK) << pmd_last_error_message();
+  EXPECT_EQ(pmd_calibration_fit(c, views, 3, nullptr, "x", 0, 0, 0, &fit), PMD_E_INVALID_ARGUMENT);
+  EXPECT_EQ(last_error().fault_code, 412u) << pmd_last_error_message();
+  EXPECT_STREQ(last_error().field, "view_ids[0]");
+  EXPECT_EQ(pmd_calibration_fit(c, views, 2, nullptr, nullptr, 0, 0, 0, &fit), PMD_E_INVALID_ARGUMENT);
+  EXPECT_STREQ(last_error().field, "view_ids");
+  EXPECT_EQ(pmd_calibration_fit(c, nullptr, 3, nullptr, nullptr, 0, 0, 0, &fit), PMD_E_INVALID_ARGUMENT);
+  EXPECT_STREQ(last_error().field, "view_ids");
+  EXPECT_EQ(pmd_calibration_fit(c, views, 3, nullptr, nullptr, 0, 0, 0, nullptr), PMD_E_INVALID_ARGUMENT);
+  size_t cals_after = 0;
+  ASSERT_EQ(pmd_calibration_list(c, cals, 8, &cals_after), PMD_OK) << pmd_last_error_message();
+  EXPECT_EQ(cals_after, cals_before);
   // Valid UTF-8 beyond ASCII passes the check (the daemon then judges it).
   EXPECT_EQ(pmd_start(c, "W\xc3\xa9", "", 0, PMD_KIND_SINGLE, nullptr, &id), PMD_E_INVALID_ARGUMENT);
   EXPECT_STREQ(last_error().field, "wafer_id");
