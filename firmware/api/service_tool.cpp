@@ -292,6 +292,10 @@ class CalibrationService final : public v1::Calibration::Service {
     r.label = req->label();
     r.stride_px = req->stride_px() == 0 ? 2 : static_cast<int>(std::min<std::uint32_t>(req->stride_px(), 1000));
     r.fit_sag = !req->no_sag();
+    r.kind = req->kind() == v1::FIT_KIND_CAMERA ? controller::FitKind::kCamera : controller::FitKind::kScreen;
+    r.board = {static_cast<int>(std::min<std::uint32_t>(req->board_cols(), 1000)), static_cast<int>(std::min<std::uint32_t>(req->board_rows(), 1000)),
+               req->board_square_mm()};
+    r.check_only = req->check_only();
     std::string views;
     for (const std::int64_t id : r.view_ids) views += (views.empty() ? "" : ",") + std::to_string(id);
     controller::log_of(controller::LogComponent::kApi)->info("API: calibration fit of views {} started by {} ({})", views, role_name(caller.role), caller.client);
@@ -301,6 +305,7 @@ class CalibrationService final : public v1::Calibration::Service {
       return status(*e);
     }
     const controller::FitOutcome& o = std::get<controller::FitOutcome>(fitted);
+    if (r.kind == controller::FitKind::kCamera) return camera_fit_answer(caller, r, views, o, out);
     s_.audit_change(caller, "Calibration.Fit", o.stored.calibration.id,
                     std::string(o.stored.created ? "stored" : "already stored") + " from views " + views + ", not active");
     to_proto(o.stored.calibration, s_.controller.calibration_id() == o.stored.calibration.id, out->mutable_calibration());
@@ -330,6 +335,30 @@ class CalibrationService final : public v1::Calibration::Service {
     for (const std::string& w : o.fit.file.warnings) out->add_warnings(w);
     out->set_calibration_json(o.bytes);
     controller::log_of(controller::LogComponent::kApi)->info("API: calibration {} fitted from views {} ({:.1f} s)", o.stored.calibration.id, views, cal.time_s);
+    return grpc::Status::OK;
+  }
+
+  // A camera fit's answer: each view's board and, unless only checked,
+  // the intrinsics and camera.json (nothing is stored on the tool).
+  grpc::Status camera_fit_answer(const Caller& caller, const controller::FitRequest& r, const std::string& views,
+                                 const controller::FitOutcome& o, v1::FitCalibrationResponse* out) {
+    for (std::size_t k = 0; k < o.boards.size(); ++k) {
+      v1::FitView* v = out->add_views();
+      v->set_measurement_id(r.view_ids[k]);
+      v->set_corners(static_cast<std::uint32_t>(o.boards[k].corners));
+      v->set_coverage(o.boards[k].coverage);
+      if (o.camera && k < o.camera->views.size()) v->set_residual_rms_px(o.camera->views[k].rms_px);
+    }
+    if (o.camera) {
+      const CameraCalibration& c = *o.camera;
+      for (double x : {c.camera.K(0, 0), c.camera.K(1, 1), c.camera.K(0, 2), c.camera.K(1, 2)}) out->add_intrinsics(x);
+      for (double x : {c.std.fx, c.std.fy, c.std.cx, c.std.cy}) out->add_intrinsics_std(x);
+      out->set_camera_rms_px(c.rms_px);
+      out->set_camera_json(o.camera_json);
+      for (const std::string& w : c.warnings) out->add_warnings(w);
+    }
+    s_.audit_change(caller, "Calibration.Fit", views,
+                    r.check_only ? "board views checked" : "camera fitted (camera.json returned, nothing stored)");
     return grpc::Status::OK;
   }
 

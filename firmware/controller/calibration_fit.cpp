@@ -2,11 +2,14 @@
 // camera chosen, the fit run at the processing priority, the file stored.
 #include "controller/calibration_fit.hpp"
 
+#include <chrono>
 #include <exception>
 
 #include <nlohmann/json.hpp>
 
 #include "base/version.hpp"
+#include "dataset/calibration_assembly.hpp"
+#include "dataset/images.hpp"
 #include "controller/controller.hpp"
 #include "hal/thread_priority.hpp"
 #include "pipeline/result_io.hpp"
@@ -46,17 +49,76 @@ std::variant<ScreenFitInput, FaultError> camera_input(const FitRequest& r, const
   return in;
 }
 
+// A board view's first frame, as the camera recorded it.
+Expected<BoardImage> board_image(const std::filesystem::path& dir, std::int64_t id) {
+  PMD_TRY_ASSIGN(const Dataset ds, read_dataset(dir, DatasetKind::kCalibration));
+  if (ds.frames.empty()) return invalid("frames", "the capture kept no frame");
+  PMD_TRY_ASSIGN(Image<std::uint16_t> img, read_frame_png(dir / ds.frames.front().file));
+  return BoardImage{"measurement " + std::to_string(id), std::move(img), ds.bit_depth};
+}
+
+BoardViewCheck check_board(const BoardImage& img, const CheckerboardSpec& board) {
+  BoardViewCheck c;
+  const auto corners = detect_checkerboard(img, board);
+  if (!corners || corners->empty()) return c;
+  c.corners = static_cast<int>(corners->size());
+  Eigen::Vector2d lo = corners->front(), hi = corners->front();
+  for (const auto& p : *corners) {
+    lo = lo.cwiseMin(p);
+    hi = hi.cwiseMax(p);
+  }
+  c.coverage = (hi - lo).prod() / (static_cast<double>(img.image.width) * img.image.height);
+  return c;
+}
+
+// Step 1 from board views: each view's board, then (unless only checked)
+// the intrinsics as pmd-lab calibrate camera fits them.
+std::variant<FitOutcome, FaultError> fit_camera(const FitRequest& r, const std::vector<std::filesystem::path>& dirs, hal::BulkPriority priority) {
+  if (Status st = validate(r.board); !st.ok()) {
+    Error e = st.error();
+    e.field = "board." + e.field;
+    return fault(Fault::kCalibrationViewsInvalid, e);
+  }
+  FitOutcome out;
+  std::vector<BoardImage> images;
+  for (std::size_t k = 0; k < dirs.size(); ++k) {
+    auto img = board_image(dirs[k], r.view_ids[k]);
+    if (!img.ok()) return views_invalid(view_field(k), "measurement " + std::to_string(r.view_ids[k]) + ": " + img.error().message());
+    images.push_back(std::move(*img));
+  }
+  for (const BoardImage& img : images) out.boards.push_back(check_board(img, r.board));
+  if (r.check_only) return out;
+  CameraCalibrationOptions o;
+  o.min_images = 3;
+  Expected<CameraCalibration> cal = Error{ErrorCode::kInternal, "fit", "not run"};
+  try {
+    cal = hal::run_as_bulk(priority, [&] { return calibrate_camera(images, r.board, o); });
+  } catch (const std::exception&) {
+    cal = error_of_current_exception("fit");
+  }
+  if (!cal.ok()) return fault(is_out_of_memory(cal.error()) ? Fault::kOutOfMemory : Fault::kCalibrationFitFailed, cal.error());
+  CameraFile cf = camera_file_of(*cal, BoardRecord{"checkerboard", r.board.cols, r.board.rows, 0, 0, r.board.square_mm, 0, ""}, o);
+  for (std::size_t k = 0; k < dirs.size(); ++k) {
+    auto h = sha256_dataset(dirs[k]);
+    if (!h.ok()) return fault(Fault::kStoreCorrupt, h.error());
+    cf.sources.push_back({"board_view", dirs[k].string(), *h});
+  }
+  cf.created = iso8601_utc(std::chrono::system_clock::now());
+  out.camera_json = camera_file_to_json(cf).dump(2) + "\n";
+  out.camera = std::move(*cal);
+  return out;
+}
+
 }  // namespace
 
 std::variant<FitOutcome, FaultError> Controller::fit_calibration(const FitRequest& r) {
-  if (r.view_ids.size() < 3 || r.view_ids.size() > kMaxFitViews)
-    return views_invalid("view_ids", std::to_string(r.view_ids.size()) + " views; give 3 .. " + std::to_string(kMaxFitViews) +
-                                         " mirror poses, tilted about two axes");
+  const std::size_t fewest = r.kind == FitKind::kCamera && r.check_only ? 1 : 3;
+  if (r.view_ids.size() < fewest || r.view_ids.size() > kMaxFitViews)
+    return views_invalid("view_ids", std::to_string(r.view_ids.size()) + " views; give " + std::to_string(fewest) + " .. " + std::to_string(kMaxFitViews) +
+                                         (r.kind == FitKind::kCamera ? " board views" : " mirror poses, tilted about two axes"));
   if (r.stride_px < 1 || r.stride_px > 64) return fault(Fault::kCalibrationViewsInvalid, invalid("stride_px", "must be 1 .. 64"));
-  auto input = camera_input(r, calibrations_->active());
-  if (auto* e = std::get_if<FaultError>(&input)) return std::move(*e);
-  ScreenFitInput in = std::get<ScreenFitInput>(std::move(input));
   // Each view: a done capture, once.
+  std::vector<std::filesystem::path> dirs;
   for (std::size_t k = 0; k < r.view_ids.size(); ++k) {
     const std::int64_t id = r.view_ids[k];
     for (std::size_t i = 0; i < k; ++i)
@@ -70,8 +132,13 @@ std::variant<FitOutcome, FaultError> Controller::fit_calibration(const FitReques
     if (!summary.ok() || !summary->value("capture_only", false))
       return views_invalid(view_field(k), "measurement " + std::to_string(id) + " is not a capture (its recipe '" + rec->recipe_name +
                                               "' is not capture_only)");
-    in.poses.push_back(dir.string());
+    dirs.push_back(dir);
   }
+  if (r.kind == FitKind::kCamera) return fit_camera(r, dirs, config_.processing_priority);
+  auto input = camera_input(r, calibrations_->active());
+  if (auto* e = std::get_if<FaultError>(&input)) return std::move(*e);
+  ScreenFitInput in = std::get<ScreenFitInput>(std::move(input));
+  for (const auto& d : dirs) in.poses.push_back(d.string());
   in.options.stride_px = r.stride_px;
   in.options.fit_sag = r.fit_sag;
   in.software = "pmdd " + std::string(pmd::version());

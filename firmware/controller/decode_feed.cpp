@@ -61,14 +61,18 @@ void DecodeFeed::run(hal::BulkPriority priority) {
       item = std::move(queue_.front());
       queue_.pop_front();
     }
-    if (!status_.ok()) continue;  // the first error stands; the rest is dropped
+    if (!keep_status_.ok()) continue;  // a frame that could not be kept ends both
     if (keep_) {
       keep_status_ = keep_(item.k, item.owner ? item.view : view(item.image), item.bit_depth);
       if (!keep_status_.ok()) {
-        status_ = keep_status_;
+        if (status_.ok()) status_ = keep_status_;
         continue;
       }
     }
+    // The first decode error stands and later frames are not decoded; they
+    // are still kept: a capture-only view without fringes (a calibration
+    // board) decodes nothing and is all its frames.
+    if (!status_.ok()) continue;
     if (!decoder_) {
       auto d = SequenceDecoder::create(plan_, item.bit_depth, screen_w_, screen_h_, options_);
       if (!d.ok()) {

@@ -159,14 +159,19 @@ std::variant<ProcessedJob, FaultError> capture_only(Job& job, ProcessedJob p) {
   const Status kept = job.decode->kept();
   job.decode.reset();
   if (!kept.ok()) return store_write_fault(kept.error());
-  if (!d.ok()) return fault(or_out_of_memory(Fault::kDecodeFailed, d.error()), d.error());
-  const DecodeStats& st = d->stats;
+  if (!d.ok() && is_out_of_memory(d.error())) return fault(Fault::kOutOfMemory, d.error());
   p.out.extra = summary_extra(job, p.options, std::nullopt);
   p.out.extra["capture_only"] = true;
-  p.out.extra["decode"] = {{"pixels", st.pixels},       {"valid", st.valid},
-                           {"low_modulation", st.low_modulation}, {"clipped", st.clipped},
-                           {"order_errors", st.order_errors},     {"eroded", st.eroded}};
-  p.out.extra["warnings"] = d->warnings;
+  // A view without fringes (a board) decodes nothing: said, not a failure.
+  if (d.ok()) {
+    const DecodeStats& st = d->stats;
+    p.out.extra["decode"] = {{"pixels", st.pixels},       {"valid", st.valid},
+                             {"low_modulation", st.low_modulation}, {"clipped", st.clipped},
+                             {"order_errors", st.order_errors},     {"eroded", st.eroded}};
+    p.out.extra["warnings"] = d->warnings;
+  } else {
+    p.out.extra["decode"] = {{"pixels", 0}, {"valid", 0}, {"error", d.error().message()}};
+  }
   p.record.finished_unix_ms = unix_ms();
   return p;
 }

@@ -75,6 +75,20 @@ Expected<CameraCalibration> camera_calibration_from_file(const CameraFile& camer
   return out;
 }
 
+CameraFile camera_file_of(const CameraCalibration& cal, const BoardRecord& board, const CameraCalibrationOptions& o) {
+  CameraFile cf;
+  cf.board = board;
+  cf.camera = cal.camera;
+  cf.rms_px = cal.rms_px;
+  cf.std = {cal.std.fx, cal.std.fy, cal.std.cx, cal.std.cy, cal.std.dist};
+  cf.fit = CameraFitRecord{o.square_pixels, o.fix_k3, o.fix_tangential};
+  for (const BoardView& v : cal.views) cf.images.push_back({v.name, v.detected, v.rms_px});
+  for (std::size_t k = 0; k < cal.corners.size(); ++k)  // for calibrate screen --joint
+    cf.views.push_back({cal.corners[k].name, cal.corners[k].board_mm, cal.corners[k].pixel, cal.board_poses[k].R, cal.board_poses[k].t});
+  cf.warnings = cal.warnings;
+  return cf;
+}
+
 Expected<CalibrationFile> assemble_calibration(const CalibrationRun& run, const ScreenCalibration& cal,
                                                const std::optional<StageCalibration>& stage) {
   if (run.pose_paths.size() != cal.mirrors.size() || cal.bundle.residuals.size() != cal.mirrors.size())

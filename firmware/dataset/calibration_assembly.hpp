@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "dataset/calibration_file.hpp"
+#include "metrology/calibration/camera_intrinsics.hpp"
 #include "metrology/calibration/joint.hpp"
 #include "metrology/calibration/screen_calibration.hpp"
 #include "metrology/calibration/stage.hpp"
@@ -39,6 +40,12 @@ struct CalibrationRun {
 // and the detected views' corners and board poses. Errors name `file` and
 // "views" when the file has none (written by hand or by an older pmd-lab).
 Expected<CameraCalibration> camera_calibration_from_file(const CameraFile& camera, const std::string& file);
+
+// camera.json of a board calibration (step 1; pmd-lab calibrate camera and
+// the tool's Calibration.Fit): the intrinsics with their RMS and 1-sigma,
+// the fit's options, the board, every image and each detected view (for a
+// joint refinement); sources and created are the caller's.
+CameraFile camera_file_of(const CameraCalibration& cal, const BoardRecord& board, const CameraCalibrationOptions& options);
 
 // Errors: "pose_paths" (count differs from the calibrated mirrors), the
 // source files' (hashing: not found, unreadable).

@@ -134,31 +134,22 @@ Status run_camera(const CameraArgs& a) {
   o.square_pixels = a.square_pixels;
   o.min_images = a.min_images;
   CameraCalibration cal;
-  CameraFile cf;
+  BoardRecord board;
   if (checker) {
     PMD_TRY_ASSIGN(cal, calibrate_camera(images, *checker, o));
-    cf.board.cols = checker->cols;
-    cf.board.rows = checker->rows;
-    cf.board.square_mm = checker->square_mm;
+    board.cols = checker->cols;
+    board.rows = checker->rows;
+    board.square_mm = checker->square_mm;
   } else {
     PMD_TRY_ASSIGN(cal, calibrate_charuco(images, *charuco, o));
-    cf.board = {"charuco", 0, 0, charuco->squares_x, charuco->squares_y, charuco->square_mm, charuco->marker_mm,
-                charuco->dictionary};
+    board = {"charuco", 0, 0, charuco->squares_x, charuco->squares_y, charuco->square_mm, charuco->marker_mm, charuco->dictionary};
   }
-  cf.camera = cal.camera;
-  cf.rms_px = cal.rms_px;
-  cf.std = {cal.std.fx, cal.std.fy, cal.std.cx, cal.std.cy, cal.std.dist};
-  cf.fit = CameraFitRecord{o.square_pixels, o.fix_k3, o.fix_tangential};
-  for (const BoardView& v : cal.views) cf.images.push_back({v.name, v.detected, v.rms_px});
-  for (std::size_t k = 0; k < cal.corners.size(); ++k)  // for calibrate screen --joint
-    cf.views.push_back({cal.corners[k].name, cal.corners[k].board_mm, cal.corners[k].pixel, cal.board_poses[k].R,
-                        cal.board_poses[k].t});
+  CameraFile cf = camera_file_of(cal, board, o);
   for (const std::string& f : a.images) {
     PMD_TRY_ASSIGN(std::string h, sha256_file(f));
     cf.sources.push_back({"board_image", f, h});
   }
   cf.created = iso8601_utc(std::chrono::system_clock::now());
-  cf.warnings = cal.warnings;
   for (const std::string& w : cal.warnings) std::fprintf(stderr, "pmd-lab: warning: %s\n", w.c_str());
   PMD_TRY(write_camera_file(a.out, cf));
   const auto& K = cal.camera.K;

@@ -168,13 +168,19 @@ std::string pose_wafer_id(const std::string& pattern, int k) {
   return id;
 }
 
-// One mirror pose captured (after the engineer placed it, when asked):
+// What a capture of one calibration view needs: the recipe, the wafer id
+// pattern, how long to wait, and what the engineer is asked to do.
+struct ViewCapture {
+  std::string recipe, wafer_id, ask;
+  int count = 0, timeout_s = 600;
+};
+
+// One view captured (after the engineer placed the target, when asked):
 // its measurement id, or the exit code of what went wrong.
-std::variant<std::int64_t, int> capture_pose(const Globals& g, pmd::Client& c, const ScreenArgs& a, int k, bool prompt, json& captured) {
+std::variant<std::int64_t, int> capture_view(const Globals& g, pmd::Client& c, const ViewCapture& a, int k, bool prompt, json& captured) {
   const std::string id = pose_wafer_id(a.wafer_id, k);
   if (prompt) {
-    std::cerr << "place the mirror in pose " << k << " of " << a.poses
-              << " (tilted 3-5 deg, about another axis than the last; docs/calibration.md step 2), then press Enter ";
+    std::cerr << a.ask << " " << k << " of " << a.count << ", then press Enter ";
     std::string line;
     if (!std::getline(std::cin, line)) return usage_error(g, "stopped before pose " + std::to_string(k) + ": nothing fitted");
   }
@@ -183,14 +189,14 @@ std::variant<std::int64_t, int> capture_pose(const Globals& g, pmd::Client& c, c
   o.recipe = a.recipe;
   o.kind = pmd::v1::MEASUREMENT_KIND_SINGLE;
   auto m = c.start(o);
-  if (!m) return report(g, m.error(), "capture pose " + std::to_string(k));
+  if (!m) return report(g, m.error(), "capture view " + std::to_string(k));
   auto done = c.wait(m->id(), std::chrono::seconds(a.timeout_s));
-  if (!done) return report(g, done.error(), "capture pose " + std::to_string(k));
+  if (!done) return report(g, done.error(), "capture view " + std::to_string(k));
   if (done->state() != pmd::v1::MEASUREMENT_STATE_DONE) {
     if (g.json)
-      std::cout << json{{"ok", false}, {"exit_code", kFailed}, {"pose", k}, {"captured", captured}, {"measurement", to_json(*done)}}.dump(2) << "\n";
+      std::cout << json{{"ok", false}, {"exit_code", kFailed}, {"view", k}, {"captured", captured}, {"measurement", to_json(*done)}}.dump(2) << "\n";
     else
-      std::cerr << "pmdctl: capture of pose " << k << " failed: measurement " << done->id() << ": " << done->error_code() << " "
+      std::cerr << "pmdctl: capture of view " << k << " failed: measurement " << done->id() << ": " << done->error_code() << " "
                 << done->error_name() << ": " << done->error_message() << "; nothing fitted\n";
     return kFailed;
   }
@@ -204,9 +210,6 @@ std::variant<std::int64_t, int> capture_pose(const Globals& g, pmd::Client& c, c
     }
   }
   captured.push_back({{"pose", k}, {"wafer_id", id}, {"measurement_id", done->id()}, {"valid", valid}, {"pixels", pixels}});
-  if (!g.json)
-    std::cout << "pose " << k << ": measurement " << done->id() << ", " << fixed(pixels > 0 ? 100.0 * valid / pixels : 0.0, 1)
-              << " % of the image decoded" << std::endl;
   return done->id();
 }
 
@@ -264,10 +267,17 @@ int cmd_calibration_screen(const Globals& g, const ScreenArgs& a) {
   json captured = json::array();
   // Captured here unless the views are given.
   const bool prompt = !a.no_prompt && a.views.empty() && ::isatty(STDIN_FILENO) != 0;
+  const ViewCapture vc{a.recipe, a.wafer_id, "place the mirror in pose (tilted 3-5 deg, about another axis than the last; docs/calibration.md step 2)",
+                       a.poses, a.timeout_s};
   for (int k = 1; a.views.empty() && k <= a.poses; ++k) {
-    auto got = capture_pose(g, **c, a, k, prompt, captured);
+    auto got = capture_view(g, **c, vc, k, prompt, captured);
     if (const int* code = std::get_if<int>(&got)) return *code;
     views.push_back(std::get<std::int64_t>(got));
+    const json& v = captured.back();
+    if (!g.json)
+      std::cout << "pose " << k << ": measurement " << views.back() << ", "
+                << fixed(v["pixels"].get<double>() > 0 ? 100.0 * v["valid"].get<double>() / v["pixels"].get<double>() : 0.0, 1)
+                << " % of the image decoded" << std::endl;
   }
   pmd::v1::FitCalibrationRequest req;
   for (const std::int64_t v : views) req.add_view_ids(v);
@@ -284,6 +294,92 @@ int cmd_calibration_screen(const Globals& g, const ScreenArgs& a) {
     if (!f.flush()) return usage_error(g, "--out " + a.out + ": cannot write (the calibration " + r->calibration().id() + " is stored on the tool)");
   }
   return print_fit(g, *r, captured);
+}
+
+// calibrate camera: board views captured one by one (each checked: its
+// corners and how much of the image they span), then the intrinsics fitted
+// on the tool and camera.json written here.
+struct CameraArgs {
+  std::string recipe = "calibration-pose", wafer_id = "board-{k}", board = "9x6", out = "camera.json";
+  double square_mm = 25;
+  int views_wanted = 12, timeout_s = 600;
+  std::vector<std::int64_t> views;
+  bool no_prompt = false;
+};
+
+int print_camera_fit(const Globals& g, const pmd::v1::FitCalibrationResponse& r, const std::string& out, const json& captured) {
+  if (g.json) {
+    json per = json::array();
+    for (const auto& v : r.views())
+      per.push_back({{"measurement_id", v.measurement_id()}, {"corners", v.corners()}, {"coverage", v.coverage()}, {"rms_px", v.residual_rms_px()}});
+    auto vec = [](const auto& f) { return json(std::vector<double>(f.begin(), f.end())); };
+    std::cout << json{{"ok", true}, {"captured", captured}, {"views", per}, {"intrinsics", vec(r.intrinsics())},
+                      {"intrinsics_std", vec(r.intrinsics_std())}, {"rms_px", r.camera_rms_px()}, {"camera_json", out}}
+                     .dump(2)
+              << "\n";
+    return kOk;
+  }
+  if (r.intrinsics_size() == 4 && r.intrinsics_std_size() == 4) {
+    char line[300];
+    std::snprintf(line, sizeof line, "camera: fx %.2f +- %.2f  fy %.2f +- %.2f  cx %.2f +- %.2f  cy %.2f +- %.2f px; RMS reprojection %.3f px\n",
+                  r.intrinsics(0), r.intrinsics_std(0), r.intrinsics(1), r.intrinsics_std(1), r.intrinsics(2), r.intrinsics_std(2),
+                  r.intrinsics(3), r.intrinsics_std(3), r.camera_rms_px());
+    std::cout << line;
+  }
+  for (const auto& w : r.warnings()) std::cerr << "warning: " << w << "\n";
+  std::cout << "wrote " << out << ": pmdctl calibrate screen --camera " << out << "\n";
+  return kOk;
+}
+
+int cmd_calibration_camera(const Globals& g, const CameraArgs& a) {
+  int cols = 0, rows = 0;
+  char x = 0;
+  std::istringstream is(a.board);
+  if (!(is >> cols >> x >> rows) || (x != 'x' && x != 'X') || !is.eof()) return usage_error(g, "--board: must be COLSxROWS inner corners, e.g. 9x6");
+  auto c = connect(g);
+  if (!c) return report(g, c.error());
+  if (!serves(**c, "calibration.fit")) return not_served(g, **c, "Calibration.Fit", "calibration.fit");
+  auto fit_request = [&](const std::vector<std::int64_t>& ids, bool check_only) {
+    pmd::v1::FitCalibrationRequest req;
+    for (const std::int64_t v : ids) req.add_view_ids(v);
+    req.set_kind(pmd::v1::FIT_KIND_CAMERA);
+    req.set_board_cols(static_cast<std::uint32_t>(cols));
+    req.set_board_rows(static_cast<std::uint32_t>(rows));
+    req.set_board_square_mm(a.square_mm);
+    req.set_check_only(check_only);
+    return req;
+  };
+  std::vector<std::int64_t> views = a.views;
+  json captured = json::array();
+  const bool prompt = !a.no_prompt && a.views.empty() && ::isatty(STDIN_FILENO) != 0;
+  const ViewCapture vc{a.recipe, a.wafer_id, "place the board in view (another place and tilt of the field; docs/calibration.md step 1)",
+                       a.views_wanted, a.timeout_s};
+  for (int k = 1; a.views.empty() && k <= a.views_wanted; ++k) {
+    auto got = capture_view(g, **c, vc, k, prompt, captured);
+    if (const int* code = std::get_if<int>(&got)) return *code;
+    const std::int64_t id = std::get<std::int64_t>(got);
+    auto checked = (*c)->fit_calibration(fit_request({id}, true), std::chrono::seconds(a.timeout_s));
+    if (!checked) return report(g, checked.error(), "check view " + std::to_string(k));
+    const auto& v = checked->views(0);
+    captured.back()["corners"] = v.corners();
+    captured.back()["coverage"] = v.coverage();
+    if (!g.json)
+      std::cout << "view " << k << ": measurement " << id << ", "
+                << (v.corners() > 0 ? std::to_string(v.corners()) + " board corners over " + fixed(100.0 * v.coverage(), 1) + " % of the image"
+                                    : std::string("no board found: place it again"))
+                << std::endl;
+    if (v.corners() > 0)
+      views.push_back(id);
+    else if (prompt)
+      --k;  // the same view again, placed anew
+  }
+  if (!g.json) std::cerr << "fitting the camera from " << views.size() << " views ...\n";
+  auto r = (*c)->fit_calibration(fit_request(views, false), std::chrono::seconds(a.timeout_s));
+  if (!r) return report(g, r.error(), "fit");
+  std::ofstream f(a.out, std::ios::binary | std::ios::trunc);
+  f << r->camera_json();
+  if (!f.flush()) return usage_error(g, "--out " + a.out + ": cannot write");
+  return print_camera_fit(g, *r, a.out, captured);
 }
 
 }  // namespace
@@ -322,6 +418,19 @@ void add_calibrate_commands(CLI::App& app, const Globals& g, int* code) {
   cverify->add_option("--timeout", va->timeout_s, "seconds to wait for the measurement (default 900); pmdd aborts it after")
       ->check(CLI::Range(1, 86400));
   cverify->callback([&g, code, va] { *code = cmd_calibration_verify(g, *va); });
+  auto ca = std::make_shared<CameraArgs>();
+  auto* ccamera = calibrate->add_subcommand(
+      "camera", "capture board views with the tool's camera and fit its intrinsics on the tool; writes camera.json (engineer; step 1)");
+  ccamera->add_option("--board", ca->board, "the checkerboard's inner corners, COLSxROWS (default 9x6)");
+  ccamera->add_option("--square-mm", ca->square_mm, "its square size (default 25)")->check(CLI::PositiveNumber);
+  ccamera->add_option("--views", ca->views_wanted, "how many views to capture (default 12; at least 3)")->check(CLI::Range(3, 50));
+  ccamera->add_option("--recipe", ca->recipe, "a capture-only recipe (default calibration-pose)");
+  ccamera->add_option("--wafer-id", ca->wafer_id, "each view's wafer id, {k} its number (default board-{k}; the simulated tool: sim-board-{k})");
+  ccamera->add_option("--view", ca->views, "a view captured before (its measurement id; repeat): fit these, capture none");
+  ccamera->add_option("--out", ca->out, "camera.json to write (default camera.json)");
+  ccamera->add_flag("--no-prompt", ca->no_prompt, "capture each view at once, without waiting for Enter");
+  ccamera->add_option("--timeout", ca->timeout_s, "seconds to wait for each capture and for the fit (default 600)")->check(CLI::Range(1, 86400));
+  ccamera->callback([&g, code, ca] { *code = cmd_calibration_camera(g, *ca); });
   auto sa = std::make_shared<ScreenArgs>();
   auto* cscreen = calibrate->add_subcommand(
       "screen", "capture the mirror poses with the tool and fit the screen on it; stored, not active (engineer; steps 2-4)");

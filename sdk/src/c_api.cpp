@@ -614,6 +614,43 @@ int pmd_calibration_fit(pmd_client* c, const int64_t* view_ids, size_t count, co
   });
 }
 
+int pmd_calibration_fit_camera(pmd_client* c, const int64_t* view_ids, size_t count, uint32_t cols, uint32_t rows, double square_mm,
+                               int check_only, int32_t timeout_ms, pmd_camera_fit_result* out, char* camera_json, size_t capacity,
+                               size_t* size_out) {
+  return guarded([&]() -> int {
+    if (no_client(c) || out == nullptr) return set_error(PMD_E_INVALID_ARGUMENT, "client and out must not be NULL");
+    if (view_ids == nullptr && count > 0) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL with a count", "view_ids");
+    if (camera_json == nullptr && capacity > 0) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL with a capacity", "camera_json");
+    pmd::v1::FitCalibrationRequest req;
+    for (size_t k = 0; k < count; ++k) req.add_view_ids(view_ids[k]);
+    req.set_kind(pmd::v1::FIT_KIND_CAMERA);
+    req.set_board_cols(cols);
+    req.set_board_rows(rows);
+    req.set_board_square_mm(square_mm);
+    req.set_check_only(check_only != 0);
+    const auto timeout = timeout_ms > 0 ? std::chrono::milliseconds(timeout_ms) : std::chrono::milliseconds(300000);
+    auto r = c->client->fit_calibration(req, timeout);
+    if (!r.ok()) return set_error(r.error());
+    *out = pmd_camera_fit_result{};
+    out->views = static_cast<uint32_t>(r->views_size());
+    out->worst_coverage = r->views_size() > 0 ? 1.0 : 0.0;
+    for (const auto& v : r->views()) {
+      if (v.corners() > 0) ++out->corners_found;
+      out->worst_coverage = std::min(out->worst_coverage, v.coverage());
+    }
+    if (r->intrinsics_size() == 4 && r->intrinsics_std_size() == 4) {
+      out->fx = r->intrinsics(0), out->fy = r->intrinsics(1), out->cx = r->intrinsics(2), out->cy = r->intrinsics(3);
+      out->fx_std = r->intrinsics_std(0), out->fy_std = r->intrinsics_std(1), out->cx_std = r->intrinsics_std(2), out->cy_std = r->intrinsics_std(3);
+    }
+    out->rms_px = r->camera_rms_px();
+    if (r->camera_json().empty() && capacity == 0) {
+      if (size_out != nullptr) *size_out = 0;
+      return set_ok();
+    }
+    return put_text(r->camera_json(), camera_json, capacity, size_out, "camera.json");
+  });
+}
+
 int pmd_list_measurements(pmd_client* c, const pmd_measurement_filter* f, pmd_measurement* out, size_t capacity, size_t* count_out) {
   return guarded([&]() -> int {
     if (no_client(c)) return set_error(PMD_E_INVALID_ARGUMENT, "must not be NULL", "client");

@@ -393,4 +393,7 @@ def test_fit_is_an_engineers_and_names_the_view_it_cannot_use(tool):
         with pytest.raises(pmd.PmdError) as e:
             eng.calibration.fit([1, 2])
         assert (e.value.fault, e.value.field) == (412, "view_ids")
+        with pytest.raises(pmd.PmdError) as e:
+            eng.calibration.fit_camera([10**9], check_only=True)
+        assert (e.value.fault, e.value.field) == (412, "view_ids[0]")
         assert len(eng.calibration.list()) == before

@@ -16,6 +16,7 @@
 #include "hal/sim/line_tap.hpp"
 #include "hal/sim/sim_wafer.hpp"
 #include "hal/sim/world.hpp"
+#include "hal/thread_priority.hpp"
 #include "json/json_fields.hpp"
 
 namespace pmd::hal::sim {
@@ -38,6 +39,13 @@ class WorldSimulation final : public Simulation {
       PMD_TRY_ASSIGN(scene, sim_wafer_scene(*wafer, sample.stage, world_->scene(), sample.measurement_id));
     } else if (const auto mirror = parse_sim_mirror_id(sample.wafer_id)) {
       PMD_TRY_ASSIGN(scene, sim_mirror_scene(*mirror, world_->scene(), sample.measurement_id));
+    } else if (const auto board = parse_sim_board_id(sample.wafer_id)) {
+      // Rendered on a bulk thread, as tracing a wafer is: it stands for the
+      // engineer placing the board, not for pmdd's work.
+      PMD_TRY_ASSIGN(Image<std::uint16_t> img, run_as_bulk(kSimulatedHardwarePriority, [&] {
+                       return sim_board_image(*board, world_->scene(), sample.measurement_id);
+                     }));
+      return world_->place_still(std::make_shared<const Image<std::uint16_t>>(std::move(img)));
     } else {
       return Status::Ok();
     }
@@ -45,7 +53,7 @@ class WorldSimulation final : public Simulation {
   }
   std::optional<double> wafer_diameter_mm(const std::string& wafer_id) const override {
     const auto wafer = parse_sim_wafer_id(wafer_id);
-    if (!wafer && parse_sim_mirror_id(wafer_id)) return 300.0;  // the mirror fills a 300 mm wafer's view
+    if (!wafer && (parse_sim_mirror_id(wafer_id) || parse_sim_board_id(wafer_id))) return 300.0;  // calibration targets: a 300 mm view
     return wafer ? std::optional<double>(wafer->diameter_mm) : std::nullopt;
   }
   CameraModel camera() const override { return world_->scene().camera; }

@@ -207,6 +207,27 @@ std::optional<pmd::sim::MirrorPose> parse_sim_mirror_id(const std::string& id) {
   return poses[n - 1];
 }
 
+std::optional<int> parse_sim_board_id(const std::string& id) {
+  constexpr std::string_view kPrefix = "sim-board-";
+  if (id.rfind(kPrefix, 0) != 0) return std::nullopt;
+  const std::string k = id.substr(kPrefix.size());
+  if (k.empty() || k.size() > 2 || k.front() == '0' || k.find_first_not_of("0123456789") != std::string::npos) return std::nullopt;
+  return std::stoi(k);
+}
+
+Expected<Image<std::uint16_t>> sim_board_image(int k, const pmd::sim::Scene& rig, std::uint64_t capture) {
+  const auto poses = pmd::sim::calibration_board_poses(rig.camera);
+  if (k < 1 || k > static_cast<int>(poses.size()))
+    return invalid("wafer_id", "sim-board-" + std::to_string(k) + ": the simulated camera has board poses 1 .. " + std::to_string(poses.size()));
+  const pmd::sim::PixelCornerRays rays(rig.camera);
+  Image<std::uint16_t> img = pmd::sim::render_checkerboard(rays, pmd::sim::kCalibrationBoard, poses[static_cast<std::size_t>(k - 1)],
+                                                           pmd::sim::frame_seed(rig.render.seed * 3 + 13 + static_cast<std::uint64_t>(k), capture));
+  // Levels of 255 as counts at the camera's depth.
+  const double scale = ((1 << rig.render.bit_depth) - 1) / 255.0;
+  for (auto& v : img.data) v = static_cast<std::uint16_t>(std::lround(v * scale));
+  return img;
+}
+
 Expected<pmd::sim::Scene> sim_mirror_scene(const pmd::sim::MirrorPose& pose, const pmd::sim::Scene& rig, std::uint64_t capture) {
   pmd::sim::Scene s = pmd::sim::mirror_scene(rig, pose);
   s.render.seed = rig.render.seed * 3 + 11;

@@ -23,6 +23,7 @@
 
 #include "hal/sample.hpp"
 #include "base/status.hpp"
+#include "sim/board.hpp"
 #include "sim/mirror.hpp"
 #include "sim/scene.hpp"
 
@@ -72,6 +73,13 @@ Expected<pmd::sim::Scene> sim_sphere_scene(const ReferenceSphere& sphere, const 
 // simulator's pose K (sim::calibration_mirror_poses, counted from 1);
 // nothing for another id.
 std::optional<pmd::sim::MirrorPose> parse_sim_mirror_id(const std::string& wafer_id);
+// "sim-board-K", K >= 1: the calibration board (sim::kCalibrationBoard)
+// in the simulator's board pose K for this camera
+// (sim::calibration_board_poses, counted from 1); nothing for another id.
+std::optional<int> parse_sim_board_id(const std::string& wafer_id);
+// Its image as the camera records it (counts at the rig's bit depth, fresh
+// noise per capture); K beyond the poses is refused naming wafer_id.
+Expected<Image<std::uint16_t>> sim_board_image(int k, const pmd::sim::Scene& rig, std::uint64_t capture = 0);
 // That mirror on `rig`, with fresh noise per capture as a wafer's.
 Expected<pmd::sim::Scene> sim_mirror_scene(const pmd::sim::MirrorPose& pose, const pmd::sim::Scene& rig,
                                            std::uint64_t capture = 0);

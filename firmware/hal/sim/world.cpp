@@ -149,15 +149,25 @@ Status World::place_wafer(const pmd::sim::Scene& scene) {
   std::lock_guard lock(mu_);
   scene_ = std::move(placed);
   renderer_ = std::move(next);
+  still_.reset();
+  return Status::Ok();
+}
+
+Status World::place_still(std::shared_ptr<const Image<std::uint16_t>> image) {
+  std::lock_guard lock(mu_);
+  if (!image || image->width != scene_->camera.width || image->height != scene_->camera.height)
+    return invalid("still", "must be an image of the camera's size");
+  still_ = std::move(image);
   return Status::Ok();
 }
 
 Exposure World::expose() const {
   std::lock_guard lock(mu_);
-  return Exposure{panel_, renderer_};
+  return Exposure{panel_, renderer_, still_};
 }
 
 Expected<Image<std::uint16_t>> World::render(const Exposure& exposure, std::uint64_t frame_index) {
+  if (exposure.still) return catch_bad_alloc("sim camera", [&]() -> Expected<Image<std::uint16_t>> { return *exposure.still; });
   if (!exposure.renderer) return Error{ErrorCode::kInvalidArgument, "camera sim", "nothing to render: the world replays frames"};
   const pmd::sim::Renderer& renderer = *exposure.renderer;
   const PanelContent* panel = exposure.panel.get();
@@ -180,7 +190,7 @@ void World::pulse() {
     std::lock_guard lock(mu_);
     ++pulses_;
     l = listener_;
-    e = Exposure{panel_, renderer_};
+    e = Exposure{panel_, renderer_, still_};
   }
   if (l) l(std::move(e));
 }

@@ -62,6 +62,9 @@ struct PanelContent {
 struct Exposure {
   std::shared_ptr<const PanelContent> panel;  // null: panel dark
   std::shared_ptr<const pmd::sim::Renderer> renderer;
+  // A diffuse target (a calibration board) before the camera instead of
+  // the specular wafer: its image, whatever the panel shows.
+  std::shared_ptr<const Image<std::uint16_t>> still;
 };
 
 class World {
@@ -79,6 +82,9 @@ class World {
   // rear reflection and render settings; the rig (camera and panel) must be
   // this world's. Traces the new scene before it takes effect.
   Status place_wafer(const pmd::sim::Scene& scene);
+  // A diffuse target instead: every frame is `image` (the camera's size,
+  // counts at bit_depth()) until place_wafer. Nothing is traced.
+  Status place_still(std::shared_ptr<const Image<std::uint16_t>> image);
   const WorldOptions& options() const { return options_; }
 
   // Display side: the panel shows `image` (panel size, row-major) from now on.
@@ -125,6 +131,7 @@ class World {
 
   std::shared_ptr<const pmd::sim::Scene> scene_;        // guarded by mu_
   std::shared_ptr<const pmd::sim::Renderer> renderer_;  // guarded by mu_; each render holds its own reference; null when replaying
+  std::shared_ptr<const Image<std::uint16_t>> still_;   // guarded by mu_; a board before the camera (place_still)
   WorldOptions options_;
   mutable std::mutex mu_;
   mutable std::condition_variable changed_;

@@ -283,6 +283,28 @@ typedef struct pmd_fit_result {
 PMD_EXPORT int pmd_calibration_fit(pmd_client* client, const int64_t* view_ids, size_t count, const char* camera_json,
                                    const char* label, uint32_t stride_px, int no_sag, int32_t timeout_ms, pmd_fit_result* out);
 
+/* What a camera fit on the tool gave (Calibration.Fit, FIT_KIND_CAMERA). */
+typedef struct pmd_camera_fit_result {
+  uint32_t views;
+  uint32_t corners_found;                /* views in which the board was found */
+  double fx, fy, cx, cy;                 /* px; 0 when only checked */
+  double fx_std, fy_std, cx_std, cy_std; /* 1-sigma */
+  double rms_px;                         /* reprojection RMS over every corner */
+  double worst_coverage;                 /* the smallest fraction of the image a view's corners span */
+} pmd_camera_fit_result;
+
+/* Fits the camera's intrinsics from `count` board views the tool captured
+ * (capture-only measurements, at least 3; with check_only non-zero, at
+ * least 1 and nothing is fitted: only each view's board is found) of a
+ * checkerboard of cols x rows inner corners, square_mm squares (engineer;
+ * docs/calibration.md "On the tool"). camera.json is written to
+ * camera_json (capacity bytes; *size_out the bytes it needs, without the
+ * terminating NUL; PMD_E_BUFFER_TOO_SMALL when it does not fit); nothing
+ * is stored on the tool. Waits up to timeout_ms (<= 0: 5 min). */
+PMD_EXPORT int pmd_calibration_fit_camera(pmd_client* client, const int64_t* view_ids, size_t count, uint32_t cols, uint32_t rows,
+                                          double square_mm, int check_only, int32_t timeout_ms, pmd_camera_fit_result* out,
+                                          char* camera_json, size_t capacity, size_t* size_out);
+
 /* ---- Starting with a request id ---------------------------------------- */
 
 /* As pmd_start, with the recipe's version (0: the latest) and a request id

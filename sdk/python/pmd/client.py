@@ -715,6 +715,15 @@ class Calibration:
                                                         stride_px=stride_px, no_sag=no_sag)
         return self._c._unary(self._stub.Fit, request, timeout)
 
+    def fit_camera(self, view_ids, cols=9, rows=6, square_mm=25.0, check_only=False, timeout=300.0):
+        """Fits the camera's intrinsics from the tool's board views (capture-only
+        measurement ids): FitCalibrationResponse, camera.json in camera_json;
+        check_only: each view's board corners and coverage only."""
+        request = calibration_pb2.FitCalibrationRequest(view_ids=list(view_ids), kind=calibration_pb2.FIT_KIND_CAMERA,
+                                                        board_cols=cols, board_rows=rows, board_square_mm=square_mm,
+                                                        check_only=check_only)
+        return self._c._unary(self._stub.Fit, request, timeout)
+
 
 class Config:
     """The Config service: the config file of docs/config.md as JSON text."""

@@ -435,6 +435,16 @@ TEST(SimWafer, MirrorIds) {
   for (const char* id : {"sim-mirror-0", "sim-mirror-13", "sim-mirror-01", "sim-mirror-", "sim-mirror-1x", "sim-mirror--1", "sim-mirror-100"})
     EXPECT_FALSE(hal::sim::parse_sim_mirror_id(id)) << id;
   EXPECT_FALSE(parse_sim_wafer_id("sim-mirror-3")) << "a mirror is not a wafer";
+  // "sim-board-K": the board views, whose count the camera decides when placed.
+  EXPECT_EQ(hal::sim::parse_sim_board_id("sim-board-7"), 7);
+  for (const char* id : {"sim-board-0", "sim-board-07", "sim-board-", "sim-board-x", "sim-board-100"})
+    EXPECT_FALSE(hal::sim::parse_sim_board_id(id)) << id;
+  const sim::Scene rig = sim::default_scene();
+  const std::size_t views = sim::calibration_board_poses(rig.camera).size();
+  EXPECT_EQ(views, 25u);
+  const auto beyond = hal::sim::sim_board_image(static_cast<int>(views) + 1, rig);
+  ASSERT_FALSE(beyond.ok());
+  EXPECT_EQ(beyond.error().field, "wafer_id");
 }
 
 }  // namespace

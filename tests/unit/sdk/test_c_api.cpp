@@ -686,6 +686,16 @@ TEST(SdkCApi, StringsThatAreNotUtf8AreRefusedByNameAndStoreNothing) {
   EXPECT_EQ(pmd_calibration_fit(c, nullptr, 3, nullptr, nullptr, 0, 0, 0, &fit), PMD_E_INVALID_ARGUMENT);
   EXPECT_STREQ(last_error().field, "view_ids");
   EXPECT_EQ(pmd_calibration_fit(c, views, 3, nullptr, nullptr, 0, 0, 0, nullptr), PMD_E_INVALID_ARGUMENT);
+  pmd_camera_fit_result cam{};
+  char camera_json[64];
+  size_t camera_size = 0;
+  EXPECT_EQ(pmd_calibration_fit_camera(c, views, 1, 9, 6, 25.0, 1, 0, &cam, camera_json, sizeof camera_json, &camera_size),
+            PMD_E_INVALID_ARGUMENT);
+  EXPECT_EQ(last_error().fault_code, 412u) << pmd_last_error_message();
+  EXPECT_STREQ(last_error().field, "view_ids[0]");
+  EXPECT_EQ(pmd_calibration_fit_camera(c, views, 3, 9, 6, 25.0, 0, 0, nullptr, nullptr, 0, nullptr), PMD_E_INVALID_ARGUMENT);
+  EXPECT_EQ(pmd_calibration_fit_camera(c, views, 3, 9, 6, 25.0, 0, 0, &cam, nullptr, 8, nullptr), PMD_E_INVALID_ARGUMENT);
+  EXPECT_STREQ(last_error().field, "camera_json");
   size_t cals_after = 0;
   ASSERT_EQ(pmd_calibration_list(c, cals, 8, &cals_after), PMD_OK) << pmd_last_error_message();
   EXPECT_EQ(cals_after, cals_before);
