@@ -76,7 +76,7 @@ BoardViewCheck check_board(const BoardImage& img, const CheckerboardSpec& board)
 std::variant<FitOutcome, FaultError> fit_camera(const FitRequest& r, const std::vector<std::filesystem::path>& dirs, hal::BulkPriority priority) {
   if (Status st = validate(r.board); !st.ok()) {
     Error e = st.error();
-    e.field = "board." + e.field;
+    e.field = "board_" + e.field;  // the request's board_cols, board_rows, board_square_mm
     return fault(Fault::kCalibrationViewsInvalid, e);
   }
   FitOutcome out;
@@ -86,16 +86,21 @@ std::variant<FitOutcome, FaultError> fit_camera(const FitRequest& r, const std::
     if (!img.ok()) return views_invalid(view_field(k), "measurement " + std::to_string(r.view_ids[k]) + ": " + img.error().message());
     images.push_back(std::move(*img));
   }
-  for (const BoardImage& img : images) out.boards.push_back(check_board(img, r.board));
-  if (r.check_only) return out;
   CameraCalibrationOptions o;
   o.min_images = 3;
   Expected<CameraCalibration> cal = Error{ErrorCode::kInternal, "fit", "not run"};
+  // The detection (about 0.1 s a view) and the fit at the processing
+  // priority, as the screen's fit.
   try {
-    cal = hal::run_as_bulk(priority, [&] { return calibrate_camera(images, r.board, o); });
+    cal = hal::run_as_bulk(priority, [&]() -> Expected<CameraCalibration> {
+      for (const BoardImage& img : images) out.boards.push_back(check_board(img, r.board));
+      if (r.check_only) return CameraCalibration{};
+      return calibrate_camera(images, r.board, o);
+    });
   } catch (const std::exception&) {
     cal = error_of_current_exception("fit");
   }
+  if (r.check_only && cal.ok()) return out;
   if (!cal.ok()) return fault(is_out_of_memory(cal.error()) ? Fault::kOutOfMemory : Fault::kCalibrationFitFailed, cal.error());
   CameraFile cf = camera_file_of(*cal, BoardRecord{"checkerboard", r.board.cols, r.board.rows, 0, 0, r.board.square_mm, 0, ""}, o);
   for (std::size_t k = 0; k < dirs.size(); ++k) {
@@ -124,6 +129,7 @@ std::variant<FitOutcome, FaultError> Controller::fit_calibration(const FitReques
     for (std::size_t i = 0; i < k; ++i)
       if (r.view_ids[i] == id) return views_invalid(view_field(k), "measurement " + std::to_string(id) + " is " + view_field(i) + " already");
     auto rec = store_->get(id);
+    if (!rec.ok() && rec.error().code != ErrorCode::kNotFound) return fault(Fault::kStoreCorrupt, rec.error());
     if (!rec.ok()) return views_invalid(view_field(k), "no measurement " + std::to_string(id));
     if (rec->state != RecordState::kDone)
       return views_invalid(view_field(k), "measurement " + std::to_string(id) + " is " + to_string(rec->state) + ", not done");

@@ -60,7 +60,10 @@ void gaussian_blur(std::vector<double>& img, int w, int h, double sigma) {
 
 Image<std::uint16_t> render_checkerboard(const PixelCornerRays& m, const Checkerboard& b, const BoardPose& pose, std::uint64_t seed) {
   constexpr int kSub = 16;
-  const auto& [R, t] = pose;
+  // Named references, not a structured binding: a lambda below uses them
+  // (clang 14, the fuzz build's, cannot capture a binding).
+  const Eigen::Matrix3d& R = pose.first;
+  const Eigen::Vector3d& t = pose.second;
   Image<std::uint16_t> img(m.width, m.height);
   const Eigen::Vector3d n = R.col(2);
   const double nd = n.dot(t);
