@@ -330,8 +330,8 @@ class CalibrationService final : public v1::Calibration::Service {
     }
     out->set_sag_pv_mm(o.fit.file.sag_pv_mm);
     out->set_seconds(cal.time_s);
-    for (const auto& p : o.fit.poses)
-      for (const std::string& w : p.warnings) out->add_warnings("measurement " + p.name + ": " + w);
+    for (std::size_t k = 0; k < o.fit.poses.size(); ++k)
+      for (const std::string& w : o.fit.poses[k].warnings) out->add_warnings("measurement " + std::to_string(r.view_ids[k]) + ": " + w);
     for (const std::string& w : o.fit.file.warnings) out->add_warnings(w);
     out->set_calibration_json(o.bytes);
     controller::log_of(controller::LogComponent::kApi)->info("API: calibration {} fitted from views {} ({:.1f} s)", o.stored.calibration.id, views, cal.time_s);
