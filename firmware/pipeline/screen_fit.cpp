@@ -39,27 +39,34 @@ Status same_pose_settings(const Dataset& ref, const std::string& ref_name, const
   return Status::Ok();
 }
 
+Expected<ObservedPoses> observe_poses(const std::vector<std::string>& poses, const CameraModel& camera, int stride_px,
+                                      double min_modulation, const std::function<void(const ScreenFitPose&)>& on_pose) {
+  ObservedPoses out;
+  ObservationOptions oo;
+  oo.stride_px = stride_px;
+  for (const std::string& p : poses) {
+    PMD_TRY_ASSIGN(DecodedPose dp, decode_pose_dataset(p, min_modulation));
+    if (out.observations.empty()) out.reference = dp.dataset;
+    PMD_TRY(same_pose_settings(out.reference, poses.front(), dp.dataset, p, camera));
+    PMD_TRY_ASSIGN(PoseObservations obs,
+                   observations_from_decode(dp.decoded, p, dp.dataset.screen.width_px, dp.dataset.screen.height_px, oo));
+    ScreenFitPose r{p, dp.decoded.stats.pixels, dp.decoded.stats.valid, obs.size(), dp.decoded.warnings};
+    if (on_pose) on_pose(r);
+    out.reports.push_back(std::move(r));
+    out.observations.push_back(std::move(obs));
+  }
+  return out;
+}
+
 Expected<ScreenFit> fit_screen(const ScreenFitInput& in, const std::function<void(const ScreenFitPose&)>& on_pose) {
   if (in.poses.size() < 3)
     return invalid("poses", std::to_string(in.poses.size()) + " mirror poses; at least 3, tilted about two axes (docs/calibration.md step 2)");
   const ScreenFitOptions& o = in.options;
   ScreenFit out;
-  std::vector<PoseObservations> poses;
-  std::optional<Dataset> ref;
-  ObservationOptions oo;
-  oo.stride_px = o.stride_px;
-  for (const std::string& p : in.poses) {
-    PMD_TRY_ASSIGN(DecodedPose dp, decode_pose_dataset(p, o.min_modulation));
-    if (!ref) ref = dp.dataset;
-    PMD_TRY(same_pose_settings(*ref, in.poses.front(), dp.dataset, p, in.camera.camera));
-    PMD_TRY_ASSIGN(PoseObservations obs,
-                   observations_from_decode(dp.decoded, p, dp.dataset.screen.width_px, dp.dataset.screen.height_px, oo));
-    ScreenFitPose r{p, dp.decoded.stats.pixels, dp.decoded.stats.valid, obs.size(), dp.decoded.warnings};
-    if (on_pose) on_pose(r);
-    out.poses.push_back(std::move(r));
-    poses.push_back(std::move(obs));
-  }
-  ScreenModel panel = ref->screen;
+  PMD_TRY_ASSIGN(ObservedPoses observed, observe_poses(in.poses, in.camera.camera, o.stride_px, o.min_modulation, on_pose));
+  out.poses = std::move(observed.reports);
+  const std::vector<PoseObservations>& poses = observed.observations;
+  ScreenModel panel = observed.reference.screen;
   panel.sag.reset();
   ScreenCalibrationOptions so;
   so.fit_sag = o.fit_sag;

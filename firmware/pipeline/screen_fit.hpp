@@ -50,6 +50,16 @@ struct ScreenFitPose {
   std::vector<std::string> warnings;
 };
 
+// Every pose dataset decoded and checked against the first and the camera,
+// its correspondences every `stride_px` pixels; `on_pose` after each.
+struct ObservedPoses {
+  std::vector<PoseObservations> observations;
+  std::vector<ScreenFitPose> reports;
+  Dataset reference;  // the first pose's dataset: the panel, the settings
+};
+Expected<ObservedPoses> observe_poses(const std::vector<std::string>& poses, const CameraModel& camera, int stride_px,
+                                      double min_modulation, const std::function<void(const ScreenFitPose&)>& on_pose = {});
+
 struct ScreenFit {
   ScreenCalibration calibration;
   CalibrationFile file;  // assembled, not written

@@ -281,22 +281,13 @@ Status run_screen(const ScreenArgs& a) {
   }
 
   // Decode every pose; check that they belong together.
-  std::vector<PoseObservations> poses;
-  std::optional<Dataset> ref;
-  ObservationOptions oo;
-  oo.stride_px = a.stride;
-  for (const std::string& p : a.poses) {
-    PMD_TRY_ASSIGN(DecodedPose dd, decode_pose_dataset(p, a.min_modulation));
-    if (!ref) ref = dd.dataset;
-    PMD_TRY(same_pose_settings(*ref, a.poses.front(), dd.dataset, p, cam));
-    for (const std::string& w : dd.decoded.warnings) std::fprintf(stderr, "pmd-lab: warning: %s: %s\n", p.c_str(), w.c_str());
-    PMD_TRY_ASSIGN(PoseObservations obs,
-                   observations_from_decode(dd.decoded, p, dd.dataset.screen.width_px, dd.dataset.screen.height_px, oo));
-    std::printf("%s: %zu of %zu pixels decoded, %zu correspondences\n", p.c_str(), dd.decoded.stats.valid,
-                dd.decoded.stats.pixels, obs.size());
-    poses.push_back(std::move(obs));
-  }
-  ScreenModel panel = ref->screen;
+  PMD_TRY_ASSIGN(ObservedPoses observed, observe_poses(a.poses, cam, a.stride, a.min_modulation, [](const ScreenFitPose& p) {
+                   for (const std::string& w : p.warnings) std::fprintf(stderr, "pmd-lab: warning: %s: %s\n", p.name.c_str(), w.c_str());
+                   std::printf("%s: %zu of %zu pixels decoded, %zu correspondences\n", p.name.c_str(), p.valid, p.pixels, p.correspondences);
+                 }));
+  const std::vector<PoseObservations>& poses = observed.observations;
+  const Dataset& ref = observed.reference;
+  ScreenModel panel = ref.screen;
   panel.sag.reset();
   ScreenCalibrationOptions so;
   so.fit_sag = !a.no_sag;
@@ -338,7 +329,7 @@ Status run_screen(const ScreenArgs& a) {
   std::optional<StageCalibration> stage;
   if (!a.stage.empty()) {
     PMD_TRY_ASSIGN(DecodedPose dd, decode_pose_dataset(a.stage, a.min_modulation));
-    PMD_TRY(same_pose_settings(*ref, a.poses.front(), dd.dataset, a.stage, cam));
+    PMD_TRY(same_pose_settings(ref, a.poses.front(), dd.dataset, a.stage, cam));
     StageObservation so2 = stage_observation(a.stage, dd.decoded, a.flat_thickness_mm);
     so2.diameter_mm = a.flat_diameter_mm;
     so2.notch = !a.flat_no_notch;
