@@ -13,3 +13,5 @@ target_link_libraries(pmd_core PUBLIC pmd_base Eigen3::Eigen)
 foreach(part fringe integration reconstruction analysis calibration)
   add_subdirectory(${part})
 endforeach()
+# The erosion's byte loops vectorise at -O3 (RelWithDebInfo is -O2).
+set_source_files_properties(core/mask.cpp PROPERTIES COMPILE_OPTIONS "-O3")

@@ -1,4 +1,5 @@
 #include "metrology/fringe/decode.hpp"
+#include "metrology/fringe/decode_kernels.hpp"
 #include "metrology/fringe/edge_extension.hpp"
 
 #include <algorithm>
@@ -12,300 +13,101 @@
 #include "metrology/core/limits.hpp"
 #include "metrology/core/mask.hpp"
 
-// The hot loops are built twice, for AVX2 and for the x86-64 baseline, and
-// the loader picks one per CPU (GCC function multi-versioning): the
-// controller's CPU is not fixed, and the baseline build must run anywhere.
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
-#define PMD_HOT_LOOP __attribute__((target_clones("avx2", "default")))
-#else
-#define PMD_HOT_LOOP
-#endif
-
 namespace pmd {
 
 namespace {
 constexpr float kTwoPi = 2.0f * std::numbers::pi_v<float>;
-constexpr float kPi = std::numbers::pi_v<float>;
-}  // namespace
 
-namespace {
-inline float atan2_poly(float y, float x) {
-  // atan on [0, 1] by an odd degree-15 polynomial (least-max-error fit,
-  // 4e-8 rad), then octant folding with selects so loops vectorise.
-  const float ax = std::fabs(x), ay = std::fabs(y);
-  const float hi = std::max(ax, ay), lo = std::min(ax, ay);
-  const float t = lo / std::max(hi, 1e-30f);  // no branch: (0, 0) gives 0
-  const float t2 = t * t;
-  float p = -0.00405489907f;
-  p = p * t2 + 0.0218641196f;
-  p = p * t2 - 0.0559139423f;
-  p = p * t2 + 0.0964231079f;
-  p = p * t2 - 0.139086718f;
-  p = p * t2 + 0.199465736f;
-  p = p * t2 - 0.333298614f;
-  p = p * t2 + 0.999999336f;
-  float a = p * t;
-  a = ay > ax ? 0.5f * kPi - a : a;
-  a = x < 0.0f ? kPi - a : a;
-  return y < 0.0f ? -a : a;
-}
-}  // namespace
-
-float fast_atan2(float y, float x) { return atan2_poly(y, x); }
-
-namespace {
-
-// Per-pixel sums of one row over all N steps, 8 pixels at a time so the
-// accumulators stay in registers while the N rows stream through.
-// Intensities are shifted by the first step's value so that the sum of
-// squares stays small enough in float for the residual; the shift does not
-// change C and S because the shifts d_n are equally spaced.
-constexpr int kBlock = 4;
-
-// GCC/Clang vector extensions: 4 lanes, lowered to SSE2 on x86-64 and NEON
-// on ARM, without target-specific intrinsics. Four lanes keep all six
-// accumulators in registers (eight spilled to the stack).
-using u16x4 = std::uint16_t __attribute__((vector_size(8)));
-using f32x4 = float __attribute__((vector_size(16)));
-
-using i32x4 = std::int32_t __attribute__((vector_size(16)));
-
-inline f32x4 load4(const std::uint16_t* p) {
-  u16x4 v;
-  std::memcpy(&v, p, sizeof v);
-  // Through int32: GCC turns u16 -> i32 into an unpack and i32 -> f32 into
-  // one cvtdq2ps; a direct u16 -> f32 conversion goes lane by lane.
-  return __builtin_convertvector(__builtin_convertvector(v, i32x4), f32x4);
-}
-inline void store4(float* p, f32x4 v) { std::memcpy(p, &v, sizeof v); }
-
-void accumulate_block(const std::uint16_t* const* rows, std::size_t N, const float* cosd, const float* sind, int x0,
-                      float* __restrict C, float* __restrict S, float* __restrict A, float* __restrict Q,
-                      float* __restrict LO, float* __restrict HI) {
-  const f32x4 f0 = load4(rows[0] + x0);
-  f32x4 c = {}, s = {}, a = {}, q = {}, lo = f0, hi = f0;
-  std::size_t n0 = 1;
-  if (N % 2 == 0) {
-    // Even N: steps n and n + N/2 have opposite cos and sin, so each pair
-    // costs one multiply-add per sum instead of two.
-    const std::size_t h = N / 2;
-    for (std::size_t n = 0; n < h; ++n) {
-      const f32x4 f1 = load4(rows[n] + x0), f2 = load4(rows[n + h] + x0);
-      const f32x4 d1 = f1 - f0, d2 = f2 - f0, e = d1 - d2;
-      c += e * cosd[n];
-      s += e * sind[n];
-      a += d1 + d2;
-      q += d1 * d1 + d2 * d2;
-      lo = f1 < lo ? f1 : lo;
-      hi = f1 > hi ? f1 : hi;
-      lo = f2 < lo ? f2 : lo;
-      hi = f2 > hi ? f2 : hi;
-    }
-    n0 = N;
-  }
-  for (std::size_t n = n0; n < N; ++n) {
-    const f32x4 f = load4(rows[n] + x0);
-    const f32x4 d = f - f0;
-    c += d * cosd[n];
-    s += d * sind[n];
-    a += d;
-    q += d * d;
-    lo = f < lo ? f : lo;
-    hi = f > hi ? f : hi;
-  }
-  store4(C + x0, c);
-  store4(S + x0, s);
-  store4(A + x0, a);
-  store4(Q + x0, q);
-  store4(LO + x0, lo);
-  store4(HI + x0, hi);
-}
-
-// The same for one pixel (row tails).
-void accumulate_one(const std::uint16_t* const* rows, std::size_t N, const float* cosd, const float* sind, int x,
-                    float* C, float* S, float* A, float* Q, float* LO, float* HI) {
-  const float r0 = rows[0][x];
-  float c = 0, s = 0, a = 0, q = 0, lo = r0, hi = r0;
-  for (std::size_t n = 1; n < N; ++n) {
-    const float r = rows[n][x];
-    const float d = r - r0;
-    c += d * cosd[n];
-    s += d * sind[n];
-    a += d;
-    q += d * d;
-    lo = std::min(lo, r);
-    hi = std::max(hi, r);
-  }
-  C[x] = c;
-  S[x] = s;
-  A[x] = a;
-  Q[x] = q;
-  LO[x] = lo;
-  HI[x] = hi;
-}
-
-PMD_HOT_LOOP void accumulate_row(const std::uint16_t* const* rows, std::size_t N, const float* cosd, const float* sind, int W,
-                    float* C, float* S, float* A, float* Q, float* LO, float* HI) {
-  int x0 = 0;
-  for (; x0 + kBlock <= W; x0 += kBlock) accumulate_block(rows, N, cosd, sind, x0, C, S, A, Q, LO, HI);
-  for (; x0 < W; ++x0) accumulate_one(rows, N, cosd, sind, x0, C, S, A, Q, LO, HI);
-}
-
-// Phase, modulation, background and residual noise of a row from its sums.
-PMD_HOT_LOOP void finish(const float* __restrict c, const float* __restrict s, const float* __restrict a,
-            const float* __restrict q, const float* __restrict lo, const float* __restrict hi,
-            const std::uint16_t* __restrict r0, float fN, float max_count, int W, float* __restrict ph,
-            float* __restrict md, float* __restrict bg, float* __restrict ns, std::uint32_t* __restrict cl) {
-  const float dof = fN > 3.0f ? fN - 3.0f : 1.0f;
-  const float b_scale = 4.0f / (fN * fN);
-  for (int x = 0; x < W; ++x) {
-    const float p = atan2_poly(-s[x], c[x]);
-    ph[x] = p < 0.0f ? p + kTwoPi : p;
-    const float B2 = (c[x] * c[x] + s[x] * s[x]) * b_scale;
-    md[x] = std::sqrt(B2);
-    const float mean_d = a[x] / fN;
-    bg[x] = static_cast<float>(r0[x]) + mean_d;
-    const float rss = q[x] - fN * mean_d * mean_d - 0.5f * fN * B2;
-    ns[x] = std::sqrt(std::max(rss, 0.0f) / dof);
-    cl[x] = (lo[x] <= 0.0f) | (hi[x] >= max_count);
-  }
-}
-
-// Per-row working set of one (axis, period) group: the accumulators and the
-// decoded row. Processing row by row keeps every period of a row in cache,
-// so a 48-frame sequence is read once and nothing full-size is written
-// besides the outputs.
-struct RowDecoder {
-  std::size_t N = 0;
+// cos and sin of the N phase shifts, 2 pi n / N.
+struct Shifts {
   std::vector<float> cosd, sind;
-  std::vector<float> C, S, A, Q;
-  std::vector<float> lo, hi;  // darkest and brightest step
-  std::vector<const std::uint16_t*> rows;
-  // Outputs for the current row.
-  std::vector<float> phase, modulation, background, noise;
-  std::vector<std::uint32_t> clipped;  // 1 if any step hit 0 or the maximum
-
-  RowDecoder(std::size_t steps, int width) : N(steps), cosd(steps), sind(steps) {
+  explicit Shifts(std::size_t N) : cosd(N), sind(N) {
     for (std::size_t n = 0; n < N; ++n) {
       const double d = 2.0 * std::numbers::pi * static_cast<double>(n) / static_cast<double>(N);
       cosd[n] = static_cast<float>(std::cos(d));
       sind[n] = static_cast<float>(std::sin(d));
     }
-    const auto w = static_cast<std::size_t>(width);
-    for (auto* v : {&C, &S, &A, &Q, &phase, &modulation, &background, &noise}) v->resize(w);
-    lo.resize(w);
-    hi.resize(w);
-    clipped.resize(w);
-  }
-
-  void run(const ImageView<std::uint16_t>* steps, int y, std::uint16_t max_count) {
-    const int W = steps[0].width;
-    rows.resize(N);
-    for (std::size_t n = 0; n < N; ++n) rows[n] = steps[n].row(y);
-    accumulate_row(rows.data(), N, cosd.data(), sind.data(), W, C.data(), S.data(), A.data(), Q.data(), lo.data(),
-                   hi.data());
-    const std::uint16_t* r0 = rows[0];
-    float* c_ = C.data();
-    float* s_ = S.data();
-    float* a_ = A.data();
-    float* q_ = Q.data();
-    const float* lo_ = lo.data();
-    const float* hi_ = hi.data();
-    finish(c_, s_, a_, q_, lo_, hi_, r0, static_cast<float>(N), static_cast<float>(max_count), W, phase.data(), modulation.data(),
-           background.data(), noise.data(), clipped.data());
   }
 };
 
 }  // namespace
 
-PhaseMap decode_phase(std::span<const Image<std::uint16_t>* const> steps, int max_count) {
+float fast_atan2(float y, float x) { return decode_kernels::atan2(y, x); }
+
+PhaseMap decode_phase(std::span<const Image<std::uint16_t>* const> steps, int max_count, decode_kernels::Isa isa) {
   const int W = steps.front()->width, H = steps.front()->height;
   PhaseMap out{Image<float>(W, H), Image<float>(W, H), Image<float>(W, H), Image<float>(W, H),
                Image<std::uint8_t>(W, H)};
-  RowDecoder row(steps.size(), W);
-  std::vector<ImageView<std::uint16_t>> views;
-  for (const Image<std::uint16_t>* s : steps) views.push_back(view(*s));
+  const Shifts shifts(steps.size());
+  decode_kernels::Group g;
+  g.steps = static_cast<int>(steps.size());
+  g.cosd = shifts.cosd.data();
+  g.sind = shifts.sind.data();
+  g.max_count = static_cast<float>(max_count);
+  std::vector<const std::uint16_t*> rows(steps.size());
   for (int y = 0; y < H; ++y) {
-    row.run(views.data(), y, static_cast<std::uint16_t>(max_count));
+    for (std::size_t n = 0; n < steps.size(); ++n) rows[n] = steps[n]->data.data() + static_cast<std::size_t>(y) * static_cast<std::size_t>(W);
     const std::size_t off = static_cast<std::size_t>(y) * static_cast<std::size_t>(W);
-    std::copy(row.phase.begin(), row.phase.end(), out.phase.data.begin() + static_cast<std::ptrdiff_t>(off));
-    std::copy(row.modulation.begin(), row.modulation.end(), out.modulation.data.begin() + static_cast<std::ptrdiff_t>(off));
-    std::copy(row.background.begin(), row.background.end(), out.background.data.begin() + static_cast<std::ptrdiff_t>(off));
-    std::copy(row.noise.begin(), row.noise.end(), out.noise.data.begin() + static_cast<std::ptrdiff_t>(off));
-    std::copy(row.clipped.begin(), row.clipped.end(), out.clipped.data.begin() + static_cast<std::ptrdiff_t>(off));
+    decode_kernels::phase(isa, rows.data(), g,
+                       {out.phase.data.data() + off, out.modulation.data.data() + off, out.background.data.data() + off,
+                        out.noise.data.data() + off, out.clipped.data.data() + off},
+                       W);
   }
   return out;
 }
 
 namespace {
 
-// Rounds to the nearest integer without SSE4.1's roundps, so the loops
-// below vectorise on the x86-64 baseline: adding and subtracting 1.5*2^23
-// leaves the integer part for |x| < 2^22 (screen coordinates are far less).
-inline float round_fast(float x) {
-  constexpr float kMagic = 12582912.0f;
-  return (x + kMagic) - kMagic;
-}
-
-// One period's step of the unwrapping for a row (see
-// SequenceDecoder::State::fold_ready). A free function with restrict
-// pointers: inlined into its caller GCC 12 does not vectorise it.
-__attribute__((noinline)) PMD_HOT_LOOP void unwrap_period(const float* __restrict ph, const float* __restrict md,
-                                             const float* __restrict ns, const std::uint32_t* __restrict cl, float T,
-                                             float noise_gain, float resid_k, float wscale, int W, float* __restrict mod_row,
-                                             float* __restrict prev, float* __restrict sw, float* __restrict swu,
-                                             float* __restrict sw2s2, std::uint32_t* __restrict bad) {
-  const float invT = 1.0f / T, T_over_2pi = T / kTwoPi;
-  for (int x = 0; x < W; ++x) {
-    const float B = md[x];
-    mod_row[x] = std::min(mod_row[x], B);
-    const float frac = T_over_2pi * ph[x];
-    const float orders = (prev[x] - frac) * invT;
-    const float m = round_fast(orders);
-    // clipped is 0/1; shifts instead of selects keep the loop vectorised.
-    bad[x] |= (cl[x] << 1) | (static_cast<std::uint32_t>(std::fabs(orders - m) > resid_k) << 2);
-    const float uk = frac + m * T;
-    prev[x] = uk;
-    const float w = wscale * (B * invT) * (B * invT);
-    const float sk = noise_gain * ns[x] / B;
-    sw[x] += w;
-    swu[x] += w * uk;
-    sw2s2[x] += w * w * sk * sk;
-  }
-}
-
-// The end of one axis's unwrapping for a row, once all its periods are
-// folded (unwrap_period): the reject reasons, the fused coordinate and its
-// uncertainty. Low modulation (no wafer, stage, dust) makes the other
-// tests meaningless (a dark pixel sits at 0 counts): it is reported alone.
-// Written with masks rather than a select so the loop vectorises.
-PMD_HOT_LOOP void finish_axis_row(const float* __restrict mod_row, const float* __restrict sw,
-                                  const float* __restrict swu, const float* __restrict sw2s2,
-                                  const std::uint32_t* __restrict bad, float min_mod, int W,
-                                  std::uint8_t* __restrict rej_row, float* __restrict coord, float* __restrict sigma) {
-  static_assert(kRejectLowModulation == 1 && kRejectClipped == 2 && kRejectOrder == 4);
-  for (int x = 0; x < W; ++x) {
-    const std::uint32_t low = mod_row[x] < min_mod ? 1u : 0u;
-    const std::uint32_t b = low | (bad[x] & (low - 1u));
-    rej_row[x] = static_cast<std::uint8_t>(rej_row[x] | b);
-    coord[x] = swu[x] / sw[x];
-    sigma[x] = std::sqrt(sw2s2[x]) / sw[x];
-  }
-}
-
-// Erodes the valid set (reject == 0) by r pixels (square element); the
-// pixels it removes are marked kRejectEroded. The image border does not
-// erode: a pixel there saw the wafer as well as any other.
-void erode_valid(Image<std::uint8_t>& reject, int r, DecodeStats& stats) {
-  if (r <= 0) return;
+// The valid set (reject == 0) eroded by r pixels (square element). The
+// image border does not erode: a pixel there saw the wafer as well as any
+// other. Empty when r is 0.
+Image<std::uint8_t> eroded_valid(const Image<std::uint8_t>& reject, int r) {
+  if (r <= 0) return {};
   Image<std::uint8_t> valid(reject.width, reject.height);
   for (std::size_t p = 0; p < valid.size(); ++p) valid.data[p] = reject.data[p] == 0 ? 1 : 0;
-  const Image<std::uint8_t> kept = erode(valid, r, Border::kValid);
-  for (std::size_t p = 0; p < valid.size(); ++p)
-    if (valid.data[p] && !kept.data[p]) {
-      reject.data[p] = kRejectEroded;
-      ++stats.eroded;
+  return erode(valid, r, Border::kValid);
+}
+
+// One pass over the map after the unwrapping: marks the pixels the erosion
+// removed (kRejectEroded), counts every reason once per pixel, sets the
+// coordinates of rejected pixels to NaN and the modulation to a fraction of
+// full scale. Branch-free per pixel so it vectorises; the counts are
+// summed per row in 32 bits.
+void finish_pixels(DecodeResult& res, const Image<std::uint8_t>& kept, float max_count) {
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  const std::size_t w = static_cast<std::size_t>(res.reject.width);
+  for (int y = 0; y < res.reject.height; ++y) {
+    const std::size_t off = static_cast<std::size_t>(y) * w;
+    std::uint8_t* __restrict rej = res.reject.data.data() + off;
+    const std::uint8_t* __restrict keep = kept.data.empty() ? nullptr : kept.data.data() + off;
+    float* __restrict u = res.u.data.data() + off;
+    float* __restrict v = res.v.data.data() + off;
+    float* __restrict su = res.sigma_u.data.data() + off;
+    float* __restrict sv = res.sigma_v.data.data() + off;
+    float* __restrict mod = res.modulation.data.data() + off;
+    std::uint32_t low = 0, clipped = 0, order = 0, eroded = 0, valid = 0;
+    for (std::size_t x = 0; x < w; ++x) {
+      const std::uint32_t r0 = rej[x];
+      const std::uint32_t er = keep ? static_cast<std::uint32_t>(r0 == 0 && keep[x] == 0) : 0u;
+      const std::uint32_t r = er ? std::uint32_t{kRejectEroded} : r0;
+      rej[x] = static_cast<std::uint8_t>(r);
+      low += r & kRejectLowModulation;
+      clipped += (r & kRejectClipped) >> 1;
+      order += (r & kRejectOrder) >> 2;
+      eroded += er;
+      valid += r == 0 ? 1u : 0u;
+      u[x] = r ? nan : u[x];
+      v[x] = r ? nan : v[x];
+      su[x] = r ? nan : su[x];
+      sv[x] = r ? nan : sv[x];
+      mod[x] /= max_count;
     }
+    res.stats.low_modulation += low;
+    res.stats.clipped += clipped;
+    res.stats.order_errors += order;
+    res.stats.eroded += eroded;
+    res.stats.valid += valid;
+  }
 }
 
 // The finest period's systematic error is periodic on the panel: with an
@@ -321,7 +123,7 @@ void erode_valid(Image<std::uint8_t>& reject, int r, DecodeStats& stats) {
 // (about 2^18 samples, thousands per bin) and applied to every pixel: the
 // whole costs about one pass over the map. Returns the peak-to-valley of
 // the table, or -1 when not applied.
-double correct_periodic_error(Image<float>& c, double T, int N) {
+double correct_periodic_error(Image<float>& c, double T, int N, decode_kernels::Isa isa) {
   constexpr int kHalf = 7, kBins = 64;
   constexpr std::size_t kMinPerBin = 200, kSamples = std::size_t{1} << 18;
   if (!(T > 0) || T != std::round(T) || N < 1) return -1;
@@ -362,19 +164,41 @@ double correct_periodic_error(Image<float>& c, double T, int N) {
   std::vector<std::size_t> cnt(kBins, 0);
   const int lines = along_x ? H : W, len = along_x ? W : H;
   const int stride = std::max<int>(1, static_cast<int>(static_cast<std::size_t>(lines) * static_cast<std::size_t>(len) / kSamples));
-  std::vector<float> line(static_cast<std::size_t>(len));
-  for (int l = 0; l < lines; l += stride) {
-    for (int i = 0; i < len; ++i) line[static_cast<std::size_t>(i)] = along_x ? c(i, l) : c(l, i);
+  // The sampled lines, each contiguous: rows in place, columns copied out
+  // row by row (reading down a column would miss the cache at every pixel).
+  const int sampled = (lines + stride - 1) / stride;
+  std::vector<float> columns;
+  if (!along_x) {
+    columns.resize(static_cast<std::size_t>(sampled) * static_cast<std::size_t>(H));
+    for (int y = 0; y < H; ++y)
+      for (int j = 0; j < sampled; ++j)
+        columns[static_cast<std::size_t>(j) * static_cast<std::size_t>(H) + static_cast<std::size_t>(y)] = c(j * stride, y);
+  }
+  std::vector<double> fits(static_cast<std::size_t>(len));
+  for (int j = 0; j < sampled; ++j) {
+    const float* line = along_x ? c.data.data() + static_cast<std::size_t>(j * stride) * static_cast<std::size_t>(W)
+                                : columns.data() + static_cast<std::size_t>(j) * static_cast<std::size_t>(H);
+    // The local quadratic at every centre, tap by tap so the loop runs
+    // over centres (and vectorises); each centre's sum still adds its taps
+    // in order. A window with a NaN gives NaN and is not used below.
+    const int centres = len - 2 * kHalf;
+    if (centres <= 0) continue;
+    std::fill(fits.begin(), fits.begin() + centres, 0.0);
+    for (int k = -kHalf; k <= kHalf; ++k) {
+      const double wkk = wk[k + kHalf];
+      const float* src = line + kHalf + k;
+      double* __restrict dst = fits.data();
+      for (int i = 0; i < centres; ++i) dst[i] += wkk * src[i];
+    }
     // Finite samples in a row so far: a window is whole when its last
     // 2 kHalf + 1 samples are finite.
     int run = 0;
     for (int i = 0; i < len; ++i) {
-      run = std::isfinite(line[static_cast<std::size_t>(i)]) ? run + 1 : 0;
+      run = std::isfinite(line[i]) ? run + 1 : 0;
       if (run < 2 * kHalf + 1) continue;
       const int centre = i - kHalf;
-      double fit = 0;
-      for (int k = -kHalf; k <= kHalf; ++k) fit += wk[k + kHalf] * line[static_cast<std::size_t>(centre + k)];
-      const double v = line[static_cast<std::size_t>(centre)];
+      const double fit = fits[static_cast<std::size_t>(centre - kHalf)];
+      const double v = line[centre];
       const int bi = std::min(kBins - 1, static_cast<int>(phase_of(v) * kBins));
       sum[static_cast<std::size_t>(bi)] += v - fit;
       ++cnt[static_cast<std::size_t>(bi)];
@@ -396,14 +220,7 @@ double correct_periodic_error(Image<float>& c, double T, int N) {
   }
   lut[kBins] = lut[0];  // the period wraps
   // Bin k's value belongs to its centre, (k + 0.5) / kBins of the period.
-  for (float& v : c.data) {
-    if (!std::isfinite(v)) continue;
-    double x = phase_of(v) * kBins - 0.5;
-    if (x < 0) x += kBins;
-    const int i0 = std::min(kBins - 1, static_cast<int>(x));
-    const double t = x - i0;
-    v = static_cast<float>(v - ((1 - t) * lut[static_cast<std::size_t>(i0)] + t * lut[static_cast<std::size_t>(i0 + 1)]));
-  }
+  decode_kernels::subtract_periodic(isa, c.data.data(), c.data.size(), lut.data(), kBins, inv_P);
   return hi - lo;
 }
 
@@ -419,6 +236,8 @@ Status validate(const DecodeOptions& o) {
                                    " px (the rim blur is a few px)");
   if (o.extend_px < 0 || o.extend_px > limits::kMaxErodePx)
     return invalid("extend_px", std::to_string(o.extend_px) + " is outside 0.." + std::to_string(limits::kMaxErodePx) + " px");
+  if (o.instruction_set && !decode_kernels::is_supported(*o.instruction_set))
+    return invalid("instruction_set", std::string(decode_kernels::name(*o.instruction_set)) + " is not supported by this CPU");
   return Status::Ok();
 }
 
@@ -649,9 +468,9 @@ Status SequenceDecoder::add_checked(std::size_t k, ImageView<std::uint16_t> imag
 }
 
 // Folds every group whose turn it is and whose steps are all in, row by
-// row: for each row, each group's phase (RowDecoder), its step of the
-// temporal unwrapping (unwrap_period) and, after an axis's finest period,
-// that axis's coordinate (finish_axis_row). The coarsest period is
+// row: for each row, each group's phase, its step of the temporal
+// unwrapping and, after an axis's finest period, that axis's coordinate
+// (decode_kernels::fold). The coarsest period is
 // absolute; its representative nearest the screen centre is taken, so the
 // wrap falls off the panel. Each finer period takes the order nearest the
 // previous estimate and flags the pixel when that choice is ambiguous. The
@@ -683,48 +502,55 @@ void SequenceDecoder::State::fold_ready() {
   }
   const auto max_count = static_cast<std::uint16_t>((1 << bit_depth) - 1);
   const float min_mod = static_cast<float>(options.min_modulation_fs) * static_cast<float>(max_count);
-  std::vector<RowDecoder> rows;
-  for (std::size_t g = next; g < end; ++g) rows.emplace_back(groups[g].frames.size(), W);
+  // Each group's constants, once per fold.
+  std::vector<Shifts> shifts;
+  std::vector<decode_kernels::Group> kernel;
+  for (std::size_t g = next; g < end; ++g) {
+    const Group& grp = groups[g];
+    const int a = grp.axis == Axis::kU ? 0 : 1;
+    shifts.emplace_back(grp.frames.size());
+    decode_kernels::Group k;
+    k.steps = grp.steps;
+    k.max_count = static_cast<float>(max_count);
+    k.period = static_cast<float>(grp.period);
+    k.noise_gain = k.period / kTwoPi * std::sqrt(2.0f / static_cast<float>(grp.steps));
+    k.first = g == first_group[a];
+    k.last = g == last_group[a];
+    // The coarsest period is never ambiguous.
+    k.order_residual = k.first ? std::numeric_limits<float>::infinity() : static_cast<float>(options.max_order_residual);
+    // Only the finest period makes the coordinate unless fuse_periods:
+    // the coarser ones pick its order. Their (B/T)^2 weight (1.4 % for
+    // 271 px against 32 px) suits white noise, but their systematic error
+    // (the panel's 8-bit levels: 0.07 px RMS at 271 px) is T/32 times the
+    // finest's in px, and through that weight it was the largest
+    // structured error of the fused coordinate (docs/decisions.md).
+    k.weight_scale = (options.fuse_periods || k.last) ? 1.0f : 0.0f;
+    k.start = 0.5f * static_cast<float>(a == 0 ? screen_w : screen_h);
+    k.min_modulation = min_mod;
+    kernel.push_back(k);
+  }
+  for (std::size_t g = next; g < end; ++g) {
+    kernel[g - next].cosd = shifts[g - next].cosd.data();
+    kernel[g - next].sind = shifts[g - next].sind.data();
+  }
+  const decode_kernels::Isa isa = options.instruction_set.value_or(decode_kernels::widest());
+  std::vector<const std::uint16_t*> rows(limits::kMaxSteps);
   for (int y = 0; y < H; ++y) {
     const std::size_t off = static_cast<std::size_t>(y) * w;
-    float* mod_row = res.modulation.data.data() + off;
     for (std::size_t g = next; g < end; ++g) {
       const Group& grp = groups[g];
       const int a = grp.axis == Axis::kU ? 0 : 1;
       AxisState& st = axis[a];
       const std::size_t so = st.full ? off : 0;
-      float* prev = st.prev.data() + so;
-      float* sw = st.sum_w.data() + so;
-      float* swu = st.sum_wu.data() + so;
-      float* sw2s2 = st.sum_w2s2.data() + so;
-      std::uint32_t* bad = st.bad.data() + so;
-      const bool first = g == first_group[a];
-      if (first) {
-        const float extent = static_cast<float>(a == 0 ? screen_w : screen_h);
-        std::fill(prev, prev + w, 0.5f * extent);
-        std::fill(sw, sw + w, 0.0f);
-        std::fill(swu, swu + w, 0.0f);
-        std::fill(sw2s2, sw2s2 + w, 0.0f);
-        std::fill(bad, bad + w, 0u);
+      decode_kernels::AxisRow r{st.prev.data() + so, st.sum_w.data() + so, st.sum_wu.data() + so, st.sum_w2s2.data() + so,
+                             st.bad.data() + so, res.modulation.data.data() + off};
+      if (g == last_group[a]) {
+        r.reject = res.reject.data.data() + off;
+        r.coord = (a == 0 ? res.u : res.v).data.data() + off;
+        r.sigma = (a == 0 ? res.sigma_u : res.sigma_v).data.data() + off;
       }
-      RowDecoder& row = rows[g - next];
-      row.run(grp.frames.data(), y, max_count);
-      const float T = static_cast<float>(grp.period);
-      const float noise_gain = T / kTwoPi * std::sqrt(2.0f / static_cast<float>(row.N));
-      // The coarsest period is never ambiguous.
-      const float resid_k = first ? std::numeric_limits<float>::infinity() : static_cast<float>(options.max_order_residual);
-      // Only the finest period makes the coordinate unless fuse_periods:
-      // the coarser ones pick its order. Their (B/T)^2 weight (1.4 % for
-      // 271 px against 32 px) suits white noise, but their systematic error
-      // (the panel's 8-bit levels: 0.07 px RMS at 271 px) is T/32 times the
-      // finest's in px, and through that weight it was the largest
-      // structured error of the fused coordinate (docs/decisions.md).
-      const float wscale = (options.fuse_periods || g == last_group[a]) ? 1.0f : 0.0f;
-      unwrap_period(row.phase.data(), row.modulation.data(), row.noise.data(), row.clipped.data(), T, noise_gain, resid_k, wscale, W,
-                    mod_row, prev, sw, swu, sw2s2, bad);
-      if (g == last_group[a])
-        finish_axis_row(mod_row, sw, swu, sw2s2, bad, min_mod, W, res.reject.data.data() + off,
-                        (a == 0 ? res.u : res.v).data.data() + off, (a == 0 ? res.sigma_u : res.sigma_v).data.data() + off);
+      for (std::size_t k = 0; k < grp.frames.size(); ++k) rows[k] = grp.frames[k].row(y);
+      decode_kernels::fold(isa, rows.data(), kernel[g - next], r, W);
     }
   }
   for (std::size_t g = next; g < end; ++g) {
@@ -747,28 +573,17 @@ Expected<DecodeResult> SequenceDecoder::finish() {
     st.finished = true;
     DecodeResult res = std::move(st.res);
     res.warnings = std::move(st.warnings);
-    const float nan = std::numeric_limits<float>::quiet_NaN();
     const float max_count = static_cast<float>((1 << st.bit_depth) - 1);
-    // Statistics before erosion: each reason once per pixel.
+    // The reasons are counted after the erosion: it only marks pixels
+    // that had none.
     res.stats.pixels = res.reject.size();
-    for (std::uint8_t r : res.reject.data) {
-      if (r & kRejectLowModulation) ++res.stats.low_modulation;
-      if (r & kRejectClipped) ++res.stats.clipped;
-      if (r & kRejectOrder) ++res.stats.order_errors;
-    }
-    erode_valid(res.reject, st.options.erode_px, res.stats);
-    for (std::size_t p = 0; p < res.reject.size(); ++p) {
-      if (res.reject.data[p]) {
-        res.u.data[p] = res.v.data[p] = res.sigma_u.data[p] = res.sigma_v.data[p] = nan;
-      } else {
-        ++res.stats.valid;
-      }
-      res.modulation.data[p] /= max_count;
-    }
+    const Image<std::uint8_t> kept = eroded_valid(res.reject, st.options.erode_px);
+    finish_pixels(res, kept, max_count);
     if (st.options.periodic_correction && !st.options.fuse_periods)
       for (int a = 0; a < 2; ++a) {
         const State::Group& g = st.groups[st.last_group[a]];
-        (void)correct_periodic_error(a == 0 ? res.u : res.v, g.period, g.steps);
+        (void)correct_periodic_error(a == 0 ? res.u : res.v, g.period, g.steps,
+                                     st.options.instruction_set.value_or(decode_kernels::widest()));
       }
     // After the periodic correction: the fits read corrected coordinates.
     EdgeExtensionOptions ext;

@@ -22,6 +22,7 @@
 #include "metrology/core/grid.hpp"
 #include "metrology/core/image_view.hpp"
 #include "base/status.hpp"
+#include "metrology/fringe/decode_kernels.hpp"
 #include "metrology/fringe/pattern.hpp"
 
 namespace pmd {
@@ -57,10 +58,15 @@ struct DecodeOptions {
   // on the decoded map itself: residuals of a local quadratic binned by the
   // coordinate modulo that period. Only without fuse_periods.
   bool periodic_correction = true;
+  // The instruction set of the per-row kernels; unset: the widest this CPU
+  // has. Every one gives the same bits (decode_kernels.hpp); tests and
+  // benchmarks compare them.
+  std::optional<decode_kernels::Isa> instruction_set = std::nullopt;
 };
 
 // min_modulation_fs inside 0..1, max_order_residual inside (0, 0.5],
-// erode_px and extend_px inside 0..limits::kMaxErodePx.
+// erode_px and extend_px inside 0..limits::kMaxErodePx, an
+// instruction_set this CPU has.
 Status validate(const DecodeOptions& options);
 
 // Decoded phase of one (axis, period) group, on the camera grid.
@@ -74,7 +80,8 @@ struct PhaseMap {
 
 // Least-squares N-step decode of one group. `steps[n]` is the frame of step
 // n; all frames have the same size. max_count = 2^bit_depth - 1.
-PhaseMap decode_phase(std::span<const Image<std::uint16_t>* const> steps, int max_count);
+PhaseMap decode_phase(std::span<const Image<std::uint16_t>* const> steps, int max_count,
+                      decode_kernels::Isa isa = decode_kernels::widest());
 
 // Why a pixel was rejected (a bit set per reason).
 enum RejectReason : std::uint8_t {

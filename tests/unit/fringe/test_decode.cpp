@@ -1,4 +1,5 @@
 #include "metrology/fringe/decode.hpp"
+#include "metrology/fringe/decode_kernels.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -30,15 +31,16 @@ struct Sequence {
   }
 };
 
-Sequence make_sequence(const FringeSequence& seq, int bit_depth, double noise_counts, unsigned seed = 1) {
+Sequence make_sequence(const FringeSequence& seq, int bit_depth, double noise_counts, unsigned seed = 1, int width = kW,
+                       int height = kH) {
   Sequence s;
   std::mt19937 rng(seed);
   std::normal_distribution<double> noise(0.0, noise_counts);
   const double full = (1 << bit_depth) - 1;
   for (const FringeFrame& f : seq.frames()) {
-    Image<std::uint16_t> img(kW, kH);
-    for (int y = 0; y < kH; ++y)
-      for (int x = 0; x < kW; ++x) {
+    Image<std::uint16_t> img(width, height);
+    for (int y = 0; y < height; ++y)
+      for (int x = 0; x < width; ++x) {
         const double a = f.axis == Axis::kU ? true_u(x, y) : true_v(x, y);
         double I = 0.9 * full * f.value(a) + (noise_counts > 0 ? noise(rng) : 0.0);
         img(x, y) = static_cast<std::uint16_t>(std::clamp(std::round(I), 0.0, full));
@@ -353,6 +355,63 @@ TEST(SequenceDecoder, BadFramesNameTheFieldAndMissingOnesAreRefused) {
   auto depth = SequenceDecoder::create(s.shown, 17, kScreenW, kScreenH);
   ASSERT_FALSE(depth.ok());
   EXPECT_EQ(depth.error().field, "bit_depth");
+}
+
+// The kernels are built for the x86-64 baseline, AVX2 and AVX-512 with 4,
+// 8 and 16 lanes; each gives the same bits, so a result does not depend on
+// the controller's CPU. A width that fills no whole vector (301 = 18 x 16
+// + 13) puts pixels in the padded blocks and the unpaired last columns;
+// even and odd step counts, noise, dark, clipped and ambiguous pixels, the
+// fused and the finest-period coordinate take every path.
+TEST(Decode, EveryInstructionSetGivesTheSameBits) {
+  const std::vector<decode_kernels::Isa> isas = decode_kernels::supported();
+  std::printf("instruction sets on this CPU:");
+  for (decode_kernels::Isa isa : isas) std::printf(" %s", std::string(decode_kernels::name(isa)).c_str());
+  std::printf("\n");
+  ASSERT_EQ(isas.front(), decode_kernels::Isa::kBaseline);
+  for (int steps : {8, 5}) {
+    FringeSequence seq = default_sequence(kScreenW, kScreenH);
+    seq.steps = steps;
+    Sequence s = make_sequence(seq, 12, 20.0, 3, 301, 37);
+    for (std::size_t i = 0; i < s.shown.size(); ++i) {
+      for (int x = 0; x < 301; x += 37) s.images[i](x, 11) = 90;                 // dark
+      s.images[i](299, 30) = static_cast<std::uint16_t>(std::min(3 * s.images[i](299, 30), 4095));  // clipped
+    }
+    for (bool fuse : {false, true}) {
+      DecodeOptions o;
+      o.fuse_periods = fuse;
+      o.instruction_set = decode_kernels::Isa::kBaseline;
+      auto base = decode(s.captured(), 12, kScreenW, kScreenH, o);
+      ASSERT_TRUE(base.ok()) << base.error().message();
+      // Past x = 65 the pixels look beyond the screen: order errors.
+      ASSERT_GT(base->stats.low_modulation, 0u);
+      ASSERT_GT(base->stats.clipped, 0u);
+      ASSERT_GT(base->stats.order_errors, 0u);
+      ASSERT_GT(base->stats.valid, 2000u);
+      std::vector<const Image<std::uint16_t>*> group;
+      for (int n = 0; n < steps; ++n) group.push_back(&s.images[static_cast<std::size_t>(n)]);
+      const PhaseMap base_phase = decode_phase(group, 4095, decode_kernels::Isa::kBaseline);
+      for (decode_kernels::Isa isa : isas) {
+        SCOPED_TRACE(std::string(decode_kernels::name(isa)) + " steps " + std::to_string(steps) + (fuse ? " fused" : ""));
+        o.instruction_set = isa;
+        auto r = decode(s.captured(), 12, kScreenW, kScreenH, o);
+        ASSERT_TRUE(r.ok()) << r.error().message();
+        expect_same_decode(*base, *r);
+        const PhaseMap p = decode_phase(group, 4095, isa);
+        expect_same_bits(base_phase.phase, p.phase, "phase");
+        expect_same_bits(base_phase.modulation, p.modulation, "phase modulation");
+        expect_same_bits(base_phase.background, p.background, "background");
+        expect_same_bits(base_phase.noise, p.noise, "noise");
+        EXPECT_EQ(base_phase.clipped.data, p.clipped.data);
+      }
+    }
+  }
+  // One the CPU does not have (or that does not exist) is refused by name.
+  DecodeOptions o;
+  o.instruction_set = static_cast<decode_kernels::Isa>(7);
+  const Status st = validate(o);
+  ASSERT_FALSE(st.ok());
+  EXPECT_EQ(st.error().field, "instruction_set");
 }
 
 }  // namespace

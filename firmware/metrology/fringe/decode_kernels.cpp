@@ -1,0 +1,460 @@
+#include "metrology/fringe/decode_kernels.hpp"
+#include "metrology/fringe/decode.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <numbers>
+
+// Each kernel is one template, built for every instruction set with the
+// lane width that set's registers hold: 4 floats on the x86-64 baseline
+// (SSE2) and on ARM (NEON), 8 with AVX2, 16 with AVX-512. The caller
+// chooses (DecodeOptions::instruction_set: by default the widest the CPU
+// has).
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#define PMD_DECODE_X86 1
+#else
+#define PMD_DECODE_X86 0
+#endif
+
+#define PMD_INLINE inline __attribute__((always_inline))
+
+// GCC warns that a function passing an AVX vector by value has another ABI
+// when built without AVX; every function here that takes or returns one
+// is always inlined into a function of its own instruction set, so no
+// vector crosses a call.
+#if defined(__GNUC__) && !defined(__clang__)
+#pragma GCC diagnostic ignored "-Wpsabi"
+#endif
+
+namespace pmd::decode_kernels {
+
+namespace {
+
+constexpr float kTwoPi = 2.0f * std::numbers::pi_v<float>;
+constexpr float kPi = std::numbers::pi_v<float>;
+
+// Pixels per chunk: a chunk's sums and the axis's estimate for it stay in
+// the first-level cache between the two halves of a fold.
+constexpr int kChunk = 256;
+constexpr int kPrefetchChunks = 4;
+
+template <int L>
+struct Vec {
+  typedef float f32 __attribute__((vector_size(4 * L)));
+  typedef std::int32_t i32 __attribute__((vector_size(4 * L)));
+  typedef std::uint16_t u16 __attribute__((vector_size(2 * L)));
+};
+
+template <int L>
+PMD_INLINE typename Vec<L>::f32 load(const std::uint16_t* p) {
+  typename Vec<L>::u16 v;
+  std::memcpy(&v, p, sizeof v);
+  // Through int32: an unpack and one cvtdq2ps; a direct u16 -> f32
+  // conversion goes lane by lane.
+  return __builtin_convertvector(__builtin_convertvector(v, typename Vec<L>::i32), typename Vec<L>::f32);
+}
+
+template <class V>
+PMD_INLINE void store(float* p, V v) {
+  std::memcpy(p, &v, sizeof v);
+}
+
+// The sums of one group over its N steps for a chunk of pixels.
+// Intensities are shifted by the first step's value so that the sum of
+// squares stays small enough in float for the residual; the shift does
+// not change C and S because the shifts d_n are equally spaced.
+struct Sums {
+  alignas(64) float c[kChunk], s[kChunk], a[kChunk], q[kChunk], lo[kChunk], hi[kChunk];
+};
+
+// L pixels from x of every step's row: the accumulators stay in registers
+// while the N rows stream through.
+template <int L>
+PMD_INLINE void accumulate_lanes(const std::uint16_t* const* rows, int x, const Group& g, Sums& out, int i) {
+  using F = typename Vec<L>::f32;
+  const std::size_t N = static_cast<std::size_t>(g.steps);
+  const F f0 = load<L>(rows[0] + x);
+  F c = {}, s = {}, a = {}, q = {}, lo = f0, hi = f0;
+  std::size_t n0 = 1;
+  if (N % 2 == 0) {
+    // Even N: steps n and n + N/2 have opposite cos and sin, so each pair
+    // costs one multiply-add per sum instead of two.
+    const std::size_t h = N / 2;
+    for (std::size_t n = 0; n < h; ++n) {
+      const F f1 = load<L>(rows[n] + x), f2 = load<L>(rows[n + h] + x);
+      const F d1 = f1 - f0, d2 = f2 - f0, e = d1 - d2;
+      c += e * g.cosd[n];
+      s += e * g.sind[n];
+      a += d1 + d2;
+      q += d1 * d1 + d2 * d2;
+      lo = f1 < lo ? f1 : lo;
+      hi = f1 > hi ? f1 : hi;
+      lo = f2 < lo ? f2 : lo;
+      hi = f2 > hi ? f2 : hi;
+    }
+    n0 = N;
+  }
+  for (std::size_t n = n0; n < N; ++n) {
+    const F f = load<L>(rows[n] + x);
+    const F d = f - f0;
+    c += d * g.cosd[n];
+    s += d * g.sind[n];
+    a += d;
+    q += d * d;
+    lo = f < lo ? f : lo;
+    hi = f > hi ? f : hi;
+  }
+  store(out.c + i, c);
+  store(out.s + i, s);
+  store(out.a + i, a);
+  store(out.q + i, q);
+  store(out.lo + i, lo);
+  store(out.hi + i, hi);
+}
+
+// The same sums for one pixel, step by step without pairing the steps:
+// how the decoder has always summed the last width % 4 columns of a row
+// (its 4-lane blocks did not reach them). Kept for them so that a decode
+// gives the bits earlier firmware gave for the same frames: for even N the
+// two orders round differently, and the residual noise, a difference of
+// large sums, by up to a few per cent.
+PMD_INLINE void accumulate_unpaired(const std::uint16_t* const* rows, int x, const Group& g, Sums& out, int i) {
+  const float r0 = rows[0][x];
+  float c = 0, s = 0, a = 0, q = 0, lo = r0, hi = r0;
+  for (int n = 1; n < g.steps; ++n) {
+    const float r = rows[n][x];
+    const float d = r - r0;
+    c += d * g.cosd[n];
+    s += d * g.sind[n];
+    a += d;
+    q += d * d;
+    lo = std::min(lo, r);
+    hi = std::max(hi, r);
+  }
+  out.c[i] = c;
+  out.s[i] = s;
+  out.a[i] = a;
+  out.q[i] = q;
+  out.lo[i] = lo;
+  out.hi[i] = hi;
+}
+
+// The sums of `n` pixels from x0 of a row `width` wide. Lanes that fill no
+// whole vector are copied to a zero-padded block and summed the same way,
+// so a pixel's arithmetic does not depend on the lane width.
+template <int L>
+PMD_INLINE void accumulate(const std::uint16_t* const* rows, int x0, int n, int width, const Group& g, Sums& out) {
+  const int paired = std::min(n, width - width % 4 - x0);
+  // The frames stream from memory: each step's row is read once, eight or
+  // more at a time, which the hardware prefetchers follow too late (the
+  // loads stalled most of the kernel's time). Ask for the cache lines
+  // kPrefetchChunks chunks ahead; past a row's end that is the next row,
+  // read next when the rows are contiguous, and a prefetch cannot fault.
+  for (int k = 0; k < g.steps; ++k) {
+    const char* ahead = reinterpret_cast<const char*>(rows[k] + x0 + kPrefetchChunks * kChunk);
+    for (int b = 0; b < kChunk * 2; b += 64) __builtin_prefetch(ahead + b);
+  }
+  int i = 0;
+  for (; i + L <= paired; i += L) accumulate_lanes<L>(rows, x0 + i, g, out, i);
+  if (i < paired) {
+    std::uint16_t pad[64][L] = {};  // limits::kMaxSteps
+    const std::uint16_t* padded[64];
+    const int left = paired - i;
+    for (int k = 0; k < g.steps; ++k) {
+      std::memcpy(pad[k], rows[k] + x0 + i, static_cast<std::size_t>(left) * sizeof(std::uint16_t));
+      padded[k] = pad[k];
+    }
+    Sums tail;
+    accumulate_lanes<L>(padded, 0, g, tail, 0);
+    for (auto [to, from] : {std::pair{out.c, tail.c}, {out.s, tail.s}, {out.a, tail.a}, {out.q, tail.q}, {out.lo, tail.lo},
+                            {out.hi, tail.hi}})
+      std::memcpy(to + i, from, static_cast<std::size_t>(left) * sizeof(float));
+    i = paired;
+  }
+  for (; i < n; ++i) accumulate_unpaired(rows, x0 + i, g, out, i);
+}
+
+// atan on [0, 1] by an odd degree-15 polynomial (least-max-error fit,
+// 4e-8 rad), then octant folding with selects so loops vectorise.
+PMD_INLINE float atan2_poly(float y, float x) {
+  const float ax = std::fabs(x), ay = std::fabs(y);
+  const float hi = std::max(ax, ay), lo = std::min(ax, ay);
+  const float t = lo / std::max(hi, 1e-30f);  // no branch: (0, 0) gives 0
+  const float t2 = t * t;
+  float p = -0.00405489907f;
+  p = p * t2 + 0.0218641196f;
+  p = p * t2 - 0.0559139423f;
+  p = p * t2 + 0.0964231079f;
+  p = p * t2 - 0.139086718f;
+  p = p * t2 + 0.199465736f;
+  p = p * t2 - 0.333298614f;
+  p = p * t2 + 0.999999336f;
+  float a = p * t;
+  a = ay > ax ? 0.5f * kPi - a : a;
+  a = x < 0.0f ? kPi - a : a;
+  return y < 0.0f ? -a : a;
+}
+
+// Rounds to the nearest integer without SSE4.1's roundps, so the loops
+// vectorise on the x86-64 baseline: adding and subtracting 1.5*2^23
+// leaves the integer part for |x| < 2^22 (screen coordinates are far less).
+PMD_INLINE float round_fast(float x) {
+  constexpr float kMagic = 12582912.0f;
+  return (x + kMagic) - kMagic;
+}
+
+// The phase, modulation and residual noise of one pixel from its sums.
+struct PixelPhase {
+  float phase, B, B2, mean_d, noise;
+  std::uint32_t clipped;
+};
+
+PMD_INLINE PixelPhase phase_of(const Sums& s, int i, float fN, float dof, float b_scale, float max_count) {
+  PixelPhase p;
+  const float c = s.c[i], sn = s.s[i];
+  const float ph = atan2_poly(-sn, c);
+  p.phase = ph < 0.0f ? ph + kTwoPi : ph;
+  p.B2 = (c * c + sn * sn) * b_scale;
+  p.B = std::sqrt(p.B2);
+  p.mean_d = s.a[i] / fN;
+  const float rss = s.q[i] - fN * p.mean_d * p.mean_d - 0.5f * fN * p.B2;
+  p.noise = std::sqrt(std::max(rss, 0.0f) / dof);
+  p.clipped = static_cast<std::uint32_t>(s.lo[i] <= 0.0f) | static_cast<std::uint32_t>(s.hi[i] >= max_count);
+  return p;
+}
+
+// One group's step of the temporal unwrapping for a chunk, from its sums:
+// the order nearest the previous estimate, flagged when that choice is
+// ambiguous; the inverse-variance sums; after the axis's finest period
+// the reject reasons, the coordinate and its uncertainty. Low modulation
+// (no wafer, stage, dust) makes the other tests meaningless (a dark pixel
+// sits at 0 counts): it is reported alone. Written with masks and selects
+// rather than branches so the loop vectorises.
+template <bool First, bool Last>
+PMD_INLINE void unwrap(const Sums& s, int n, const Group& g, float* __restrict prev, float* __restrict sw,
+                       float* __restrict swu, float* __restrict sw2s2, std::uint32_t* __restrict bad,
+                       float* __restrict mod, std::uint8_t* __restrict rej, float* __restrict coord,
+                       float* __restrict sigma) {
+  static_assert(kRejectLowModulation == 1 && kRejectClipped == 2 && kRejectOrder == 4);
+  const float fN = static_cast<float>(g.steps);
+  const float dof = fN > 3.0f ? fN - 3.0f : 1.0f;
+  const float b_scale = 4.0f / (fN * fN);
+  const float T = g.period, invT = 1.0f / T, T_over_2pi = T / kTwoPi;
+  const float resid_k = g.order_residual, wscale = g.weight_scale, noise_gain = g.noise_gain;
+  const float start = g.start, min_mod = g.min_modulation, max_count = g.max_count;
+  for (int i = 0; i < n; ++i) {
+    const PixelPhase p = phase_of(s, i, fN, dof, b_scale, max_count);
+    const float B = p.B;
+    const float m_all = std::min(mod[i], B);
+    mod[i] = m_all;
+    const float frac = T_over_2pi * p.phase;
+    const float orders = ((First ? start : prev[i]) - frac) * invT;
+    const float m = round_fast(orders);
+    // clipped is 0/1; shifts instead of selects keep the loop vectorised.
+    const std::uint32_t b = (First ? 0u : bad[i]) |
+                            ((p.clipped << 1) | (static_cast<std::uint32_t>(std::fabs(orders - m) > resid_k) << 2));
+    const float uk = frac + m * T;
+    const float w = wscale * (B * invT) * (B * invT);
+    const float sk = noise_gain * p.noise / B;
+    const float w_sum = (First ? 0.0f : sw[i]) + w;
+    const float wu_sum = (First ? 0.0f : swu[i]) + w * uk;
+    const float w2s2_sum = (First ? 0.0f : sw2s2[i]) + w * w * sk * sk;
+    if constexpr (Last) {
+      const std::uint32_t low = m_all < min_mod ? 1u : 0u;
+      rej[i] = static_cast<std::uint8_t>(rej[i] | (low | (b & (low - 1u))));
+      coord[i] = wu_sum / w_sum;
+      sigma[i] = std::sqrt(w2s2_sum) / w_sum;
+    } else {
+      prev[i] = uk;
+      sw[i] = w_sum;
+      swu[i] = wu_sum;
+      sw2s2[i] = w2s2_sum;
+      bad[i] = b;
+    }
+  }
+}
+
+template <bool First, bool Last>
+PMD_INLINE void unwrap_at(const Sums& s, int n, const Group& g, const AxisRow& r, int x) {
+  // The estimate is not read by the first group nor written by the last:
+  // an axis folded whole needs none.
+  auto at = [x](auto* p) { return p ? p + x : p; };
+  unwrap<First, Last>(s, n, g, at(r.prev), at(r.sum_w), at(r.sum_wu), at(r.sum_w2s2), at(r.bad), r.modulation + x,
+                      at(r.reject), at(r.coord), at(r.sigma));
+}
+
+template <int L>
+PMD_INLINE void fold_impl(const std::uint16_t* const* rows, const Group& g, const AxisRow& r, int width) {
+  Sums sums;
+  for (int x = 0; x < width; x += kChunk) {
+    const int n = std::min(kChunk, width - x);
+    accumulate<L>(rows, x, n, width, g, sums);
+    if (g.first && g.last)
+      unwrap_at<true, true>(sums, n, g, r, x);
+    else if (g.first)
+      unwrap_at<true, false>(sums, n, g, r, x);
+    else if (g.last)
+      unwrap_at<false, true>(sums, n, g, r, x);
+    else
+      unwrap_at<false, false>(sums, n, g, r, x);
+  }
+}
+
+template <int L>
+PMD_INLINE void phase_impl(const std::uint16_t* const* rows, const Group& g, const PhaseRow& out, int width) {
+  Sums sums;
+  const float fN = static_cast<float>(g.steps);
+  const float dof = fN > 3.0f ? fN - 3.0f : 1.0f;
+  const float b_scale = 4.0f / (fN * fN);
+  for (int x = 0; x < width; x += kChunk) {
+    const int n = std::min(kChunk, width - x);
+    accumulate<L>(rows, x, n, width, g, sums);
+    for (int i = 0; i < n; ++i) {
+      const PixelPhase p = phase_of(sums, i, fN, dof, b_scale, g.max_count);
+      out.phase[x + i] = p.phase;
+      out.modulation[x + i] = p.B;
+      out.background[x + i] = static_cast<float>(rows[0][x + i]) + p.mean_d;
+      out.noise[x + i] = p.noise;
+      out.clipped[x + i] = static_cast<std::uint8_t>(p.clipped);
+    }
+  }
+}
+
+// Branch-free so the loop vectorises where the instruction set rounds down
+// and gathers (AVX2, AVX-512); a NaN coordinate takes the table at 0 and
+// keeps its NaN.
+PMD_INLINE void subtract_periodic_impl(float* __restrict coord, std::size_t n, const double* __restrict lut, int bins,
+                                       double inv_period) {
+  const double fbins = bins;
+  for (std::size_t p = 0; p < n; ++p) {
+    const float v = coord[p];
+    const bool finite = std::isfinite(v);
+    const double f = static_cast<double>(finite ? v : 0.0f) * inv_period;
+    const double place = f - std::floor(f);  // 0 .. 1 of the period
+    double x = place * fbins - 0.5;
+    x = x < 0 ? x + fbins : x;
+    const int i0 = std::min(bins - 1, static_cast<int>(x));
+    const double t = x - i0;
+    const float corrected = static_cast<float>(v - ((1 - t) * lut[i0] + t * lut[i0 + 1]));
+    coord[p] = finite ? corrected : v;
+  }
+}
+
+void fold_baseline(const std::uint16_t* const* rows, const Group& g, const AxisRow& r, int width) {
+  fold_impl<4>(rows, g, r, width);
+}
+void phase_baseline(const std::uint16_t* const* rows, const Group& g, const PhaseRow& out, int width) {
+  phase_impl<4>(rows, g, out, width);
+}
+
+void subtract_periodic_baseline(float* coord, std::size_t n, const double* lut, int bins, double inv_period) {
+  subtract_periodic_impl(coord, n, lut, bins, inv_period);
+}
+
+#if PMD_DECODE_X86
+#define PMD_AVX2 __attribute__((target("avx2")))
+#define PMD_AVX512 __attribute__((target("avx512f,avx512bw,avx512dq,avx512vl")))
+PMD_AVX2 void fold_avx2(const std::uint16_t* const* rows, const Group& g, const AxisRow& r, int width) {
+  fold_impl<8>(rows, g, r, width);
+}
+PMD_AVX2 void phase_avx2(const std::uint16_t* const* rows, const Group& g, const PhaseRow& out, int width) {
+  phase_impl<8>(rows, g, out, width);
+}
+PMD_AVX2 void subtract_periodic_avx2(float* coord, std::size_t n, const double* lut, int bins, double inv_period) {
+  subtract_periodic_impl(coord, n, lut, bins, inv_period);
+}
+PMD_AVX512 void subtract_periodic_avx512(float* coord, std::size_t n, const double* lut, int bins, double inv_period) {
+  subtract_periodic_impl(coord, n, lut, bins, inv_period);
+}
+PMD_AVX512 void fold_avx512(const std::uint16_t* const* rows, const Group& g, const AxisRow& r, int width) {
+  fold_impl<16>(rows, g, r, width);
+}
+PMD_AVX512 void phase_avx512(const std::uint16_t* const* rows, const Group& g, const PhaseRow& out, int width) {
+  phase_impl<16>(rows, g, out, width);
+}
+#endif
+
+bool cpu_has(Isa isa) {
+  switch (isa) {
+    case Isa::kBaseline:
+      return true;
+#if PMD_DECODE_X86
+    case Isa::kAvx2:
+      return __builtin_cpu_supports("avx2");
+    case Isa::kAvx512:
+      return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
+             __builtin_cpu_supports("avx512dq") && __builtin_cpu_supports("avx512vl");
+#endif
+    default:
+      return false;
+  }
+}
+
+}  // namespace
+
+float atan2(float y, float x) { return atan2_poly(y, x); }
+
+std::string_view name(Isa isa) {
+  switch (isa) {
+    case Isa::kBaseline:
+      return "baseline";
+    case Isa::kAvx2:
+      return "avx2";
+    case Isa::kAvx512:
+      return "avx512";
+  }
+  return "?";
+}
+
+std::vector<Isa> supported() {
+  std::vector<Isa> out;
+  for (Isa isa : {Isa::kBaseline, Isa::kAvx2, Isa::kAvx512})
+    if (cpu_has(isa)) out.push_back(isa);
+  return out;
+}
+
+Isa widest() { return supported().back(); }
+
+bool is_supported(Isa isa) { return cpu_has(isa); }
+
+void fold(Isa isa, const std::uint16_t* const* rows, const Group& g, const AxisRow& r, int width) {
+  switch (isa) {
+#if PMD_DECODE_X86
+    case Isa::kAvx512:
+      return fold_avx512(rows, g, r, width);
+    case Isa::kAvx2:
+      return fold_avx2(rows, g, r, width);
+#endif
+    default:
+      return fold_baseline(rows, g, r, width);
+  }
+}
+
+void phase(Isa isa, const std::uint16_t* const* rows, const Group& g, const PhaseRow& out, int width) {
+  switch (isa) {
+#if PMD_DECODE_X86
+    case Isa::kAvx512:
+      return phase_avx512(rows, g, out, width);
+    case Isa::kAvx2:
+      return phase_avx2(rows, g, out, width);
+#endif
+    default:
+      return phase_baseline(rows, g, out, width);
+  }
+}
+
+void subtract_periodic(Isa isa, float* coord, std::size_t n, const double* lut, int bins, double inv_period) {
+  switch (isa) {
+#if PMD_DECODE_X86
+    case Isa::kAvx512:
+      return subtract_periodic_avx512(coord, n, lut, bins, inv_period);
+    case Isa::kAvx2:
+      return subtract_periodic_avx2(coord, n, lut, bins, inv_period);
+#endif
+    default:
+      return subtract_periodic_baseline(coord, n, lut, bins, inv_period);
+  }
+}
+
+}  // namespace pmd::decode_kernels
