@@ -69,8 +69,9 @@ struct Sums {
 };
 
 // L pixels from x of every step's row: the accumulators stay in registers
-// while the N rows stream through.
-template <int L>
+// while the N rows stream through. Without Noise, the sums that only the
+// residual noise needs (a, q) are left out.
+template <int L, bool Noise>
 PMD_INLINE void accumulate_lanes(const std::uint16_t* const* rows, int x, const Group& g, Sums& out, int i) {
   using F = typename Vec<L>::f32;
   const std::size_t N = static_cast<std::size_t>(g.steps);
@@ -86,8 +87,10 @@ PMD_INLINE void accumulate_lanes(const std::uint16_t* const* rows, int x, const 
       const F d1 = f1 - f0, d2 = f2 - f0, e = d1 - d2;
       c += e * g.cosd[n];
       s += e * g.sind[n];
-      a += d1 + d2;
-      q += d1 * d1 + d2 * d2;
+      if constexpr (Noise) {
+        a += d1 + d2;
+        q += d1 * d1 + d2 * d2;
+      }
       lo = f1 < lo ? f1 : lo;
       hi = f1 > hi ? f1 : hi;
       lo = f2 < lo ? f2 : lo;
@@ -100,15 +103,19 @@ PMD_INLINE void accumulate_lanes(const std::uint16_t* const* rows, int x, const 
     const F d = f - f0;
     c += d * g.cosd[n];
     s += d * g.sind[n];
-    a += d;
-    q += d * d;
+    if constexpr (Noise) {
+      a += d;
+      q += d * d;
+    }
     lo = f < lo ? f : lo;
     hi = f > hi ? f : hi;
   }
   store(out.c + i, c);
   store(out.s + i, s);
-  store(out.a + i, a);
-  store(out.q + i, q);
+  if constexpr (Noise) {
+    store(out.a + i, a);
+    store(out.q + i, q);
+  }
   store(out.lo + i, lo);
   store(out.hi + i, hi);
 }
@@ -119,6 +126,7 @@ PMD_INLINE void accumulate_lanes(const std::uint16_t* const* rows, int x, const 
 // gives the bits earlier firmware gave for the same frames: for even N the
 // two orders round differently, and the residual noise, a difference of
 // large sums, by up to a few per cent.
+template <bool Noise>
 PMD_INLINE void accumulate_unpaired(const std::uint16_t* const* rows, int x, const Group& g, Sums& out, int i) {
   const float r0 = rows[0][x];
   float c = 0, s = 0, a = 0, q = 0, lo = r0, hi = r0;
@@ -127,15 +135,19 @@ PMD_INLINE void accumulate_unpaired(const std::uint16_t* const* rows, int x, con
     const float d = r - r0;
     c += d * g.cosd[n];
     s += d * g.sind[n];
-    a += d;
-    q += d * d;
+    if constexpr (Noise) {
+      a += d;
+      q += d * d;
+    }
     lo = std::min(lo, r);
     hi = std::max(hi, r);
   }
   out.c[i] = c;
   out.s[i] = s;
-  out.a[i] = a;
-  out.q[i] = q;
+  if constexpr (Noise) {
+    out.a[i] = a;
+    out.q[i] = q;
+  }
   out.lo[i] = lo;
   out.hi[i] = hi;
 }
@@ -143,7 +155,7 @@ PMD_INLINE void accumulate_unpaired(const std::uint16_t* const* rows, int x, con
 // The sums of `n` pixels from x0 of a row `width` wide. Lanes that fill no
 // whole vector are copied to a zero-padded block and summed the same way,
 // so a pixel's arithmetic does not depend on the lane width.
-template <int L>
+template <int L, bool Noise>
 PMD_INLINE void accumulate(const std::uint16_t* const* rows, int x0, int n, int width, const Group& g, Sums& out) {
   const int paired = std::min(n, width - width % 4 - x0);
   // The frames stream from memory: each step's row is read once, eight or
@@ -156,7 +168,7 @@ PMD_INLINE void accumulate(const std::uint16_t* const* rows, int x0, int n, int 
     for (int b = 0; b < kChunk * 2; b += 64) __builtin_prefetch(ahead + b);
   }
   int i = 0;
-  for (; i + L <= paired; i += L) accumulate_lanes<L>(rows, x0 + i, g, out, i);
+  for (; i + L <= paired; i += L) accumulate_lanes<L, Noise>(rows, x0 + i, g, out, i);
   if (i < paired) {
     std::uint16_t pad[64][L] = {};  // limits::kMaxSteps
     const std::uint16_t* padded[64];
@@ -166,13 +178,14 @@ PMD_INLINE void accumulate(const std::uint16_t* const* rows, int x0, int n, int 
       padded[k] = pad[k];
     }
     Sums tail;
-    accumulate_lanes<L>(padded, 0, g, tail, 0);
+    accumulate_lanes<L, Noise>(padded, 0, g, tail, 0);
     for (auto [to, from] : {std::pair{out.c, tail.c}, {out.s, tail.s}, {out.a, tail.a}, {out.q, tail.q}, {out.lo, tail.lo},
                             {out.hi, tail.hi}})
+      if (Noise || (to != out.a && to != out.q))
       std::memcpy(to + i, from, static_cast<std::size_t>(left) * sizeof(float));
     i = paired;
   }
-  for (; i < n; ++i) accumulate_unpaired(rows, x0 + i, g, out, i);
+  for (; i < n; ++i) accumulate_unpaired<Noise>(rows, x0 + i, g, out, i);
 }
 
 // atan on [0, 1] by an odd degree-15 polynomial (least-max-error fit,
@@ -231,35 +244,67 @@ PMD_INLINE PixelPhase phase_of(const Sums& s, int i, float fN, float dof, float 
 // (no wafer, stage, dust) makes the other tests meaningless (a dark pixel
 // sits at 0 counts): it is reported alone. Written with masks and selects
 // rather than branches so the loop vectorises.
-template <bool First, bool Last>
+//
+// A period of weight 0 (not Weighted: it picks the order only) adds
+// nothing to the sums, and its residual noise is not needed: it is not
+// computed (of the default six groups, four are such). What such a period
+// added before is kept to the bit: exactly +0 to each sum, except when its
+// modulation is 0, where 0 x (noise / 0) made the uncertainty's sum NaN;
+// that NaN is made here at run time, as the CPU makes it (0 / 0), so its
+// bits are those of the arithmetic it replaces.
+template <bool First, bool Last, bool Weighted>
 PMD_INLINE void unwrap(const Sums& s, int n, const Group& g, float* __restrict prev, float* __restrict sw,
                        float* __restrict swu, float* __restrict sw2s2, std::uint32_t* __restrict bad,
                        float* __restrict mod, std::uint8_t* __restrict rej, float* __restrict coord,
                        float* __restrict sigma) {
   static_assert(kRejectLowModulation == 1 && kRejectClipped == 2 && kRejectOrder == 4);
+  static_assert(Weighted || !Last, "the finest period makes the coordinate");
   const float fN = static_cast<float>(g.steps);
   const float dof = fN > 3.0f ? fN - 3.0f : 1.0f;
   const float b_scale = 4.0f / (fN * fN);
   const float T = g.period, invT = 1.0f / T, T_over_2pi = T / kTwoPi;
   const float resid_k = g.order_residual, wscale = g.weight_scale, noise_gain = g.noise_gain;
   const float start = g.start, min_mod = g.min_modulation, max_count = g.max_count;
+  const float zero_weight_nan = Weighted ? 0.0f : wscale / wscale;  // 0 / 0 at run time
   for (int i = 0; i < n; ++i) {
-    const PixelPhase p = phase_of(s, i, fN, dof, b_scale, max_count);
-    const float B = p.B;
+    float phase_wrapped, B, B2, noise = 0;
+    std::uint32_t clipped;
+    if constexpr (Weighted) {
+      const PixelPhase p = phase_of(s, i, fN, dof, b_scale, max_count);
+      phase_wrapped = p.phase;
+      B = p.B;
+      B2 = p.B2;
+      noise = p.noise;
+      clipped = p.clipped;
+    } else {
+      const float c = s.c[i], sn = s.s[i];
+      const float ph = atan2_poly(-sn, c);
+      phase_wrapped = ph < 0.0f ? ph + kTwoPi : ph;
+      B2 = (c * c + sn * sn) * b_scale;
+      B = std::sqrt(B2);
+      clipped = static_cast<std::uint32_t>(s.lo[i] <= 0.0f) | static_cast<std::uint32_t>(s.hi[i] >= max_count);
+    }
     const float m_all = std::min(mod[i], B);
     mod[i] = m_all;
-    const float frac = T_over_2pi * p.phase;
+    const float frac = T_over_2pi * phase_wrapped;
     const float orders = ((First ? start : prev[i]) - frac) * invT;
     const float m = round_fast(orders);
     // clipped is 0/1; shifts instead of selects keep the loop vectorised.
     const std::uint32_t b = (First ? 0u : bad[i]) |
-                            ((p.clipped << 1) | (static_cast<std::uint32_t>(std::fabs(orders - m) > resid_k) << 2));
+                            ((clipped << 1) | (static_cast<std::uint32_t>(std::fabs(orders - m) > resid_k) << 2));
     const float uk = frac + m * T;
-    const float w = wscale * (B * invT) * (B * invT);
-    const float sk = noise_gain * p.noise / B;
-    const float w_sum = (First ? 0.0f : sw[i]) + w;
-    const float wu_sum = (First ? 0.0f : swu[i]) + w * uk;
-    const float w2s2_sum = (First ? 0.0f : sw2s2[i]) + w * w * sk * sk;
+    float w_sum, wu_sum, w2s2_sum;
+    if constexpr (Weighted) {
+      const float w = wscale * (B * invT) * (B * invT);
+      const float sk = noise_gain * noise / B;
+      w_sum = (First ? 0.0f : sw[i]) + w;
+      wu_sum = (First ? 0.0f : swu[i]) + w * uk;
+      w2s2_sum = (First ? 0.0f : sw2s2[i]) + w * w * sk * sk;
+    } else {
+      w_sum = First ? 0.0f : sw[i];
+      wu_sum = First ? 0.0f : swu[i];
+      w2s2_sum = (First ? 0.0f : sw2s2[i]) + (B2 == 0.0f ? zero_weight_nan : 0.0f);
+    }
     if constexpr (Last) {
       const std::uint32_t low = m_all < min_mod ? 1u : 0u;
       rej[i] = static_cast<std::uint8_t>(rej[i] | (low | (b & (low - 1u))));
@@ -267,37 +312,52 @@ PMD_INLINE void unwrap(const Sums& s, int n, const Group& g, float* __restrict p
       sigma[i] = std::sqrt(w2s2_sum) / w_sum;
     } else {
       prev[i] = uk;
-      sw[i] = w_sum;
-      swu[i] = wu_sum;
+      if (Weighted || First) {
+        sw[i] = w_sum;
+        swu[i] = wu_sum;
+      }
       sw2s2[i] = w2s2_sum;
       bad[i] = b;
     }
   }
 }
 
-template <bool First, bool Last>
+template <bool First, bool Last, bool Weighted>
 PMD_INLINE void unwrap_at(const Sums& s, int n, const Group& g, const AxisRow& r, int x) {
   // The estimate is not read by the first group nor written by the last:
   // an axis folded whole needs none.
   auto at = [x](auto* p) { return p ? p + x : p; };
-  unwrap<First, Last>(s, n, g, at(r.prev), at(r.sum_w), at(r.sum_wu), at(r.sum_w2s2), at(r.bad), r.modulation + x,
-                      at(r.reject), at(r.coord), at(r.sigma));
+  unwrap<First, Last, Weighted>(s, n, g, at(r.prev), at(r.sum_w), at(r.sum_wu), at(r.sum_w2s2), at(r.bad),
+                                r.modulation + x, at(r.reject), at(r.coord), at(r.sigma));
+}
+
+template <int L, bool First, bool Last, bool Weighted>
+PMD_INLINE void fold_chunks(const std::uint16_t* const* rows, const Group& g, const AxisRow& r, int width) {
+  Sums sums;
+  for (int x = 0; x < width; x += kChunk) {
+    const int n = std::min(kChunk, width - x);
+    accumulate<L, Weighted>(rows, x, n, width, g, sums);
+    unwrap_at<First, Last, Weighted>(sums, n, g, r, x);
+  }
 }
 
 template <int L>
 PMD_INLINE void fold_impl(const std::uint16_t* const* rows, const Group& g, const AxisRow& r, int width) {
-  Sums sums;
-  for (int x = 0; x < width; x += kChunk) {
-    const int n = std::min(kChunk, width - x);
-    accumulate<L>(rows, x, n, width, g, sums);
-    if (g.first && g.last)
-      unwrap_at<true, true>(sums, n, g, r, x);
-    else if (g.first)
-      unwrap_at<true, false>(sums, n, g, r, x);
-    else if (g.last)
-      unwrap_at<false, true>(sums, n, g, r, x);
+  const bool weighted = g.weight_scale != 0.0f || g.last;
+  if (g.last) {
+    if (g.first)
+      fold_chunks<L, true, true, true>(rows, g, r, width);
     else
-      unwrap_at<false, false>(sums, n, g, r, x);
+      fold_chunks<L, false, true, true>(rows, g, r, width);
+  } else if (g.first) {
+    if (weighted)
+      fold_chunks<L, true, false, true>(rows, g, r, width);
+    else
+      fold_chunks<L, true, false, false>(rows, g, r, width);
+  } else if (weighted) {
+    fold_chunks<L, false, false, true>(rows, g, r, width);
+  } else {
+    fold_chunks<L, false, false, false>(rows, g, r, width);
   }
 }
 
@@ -309,7 +369,7 @@ PMD_INLINE void phase_impl(const std::uint16_t* const* rows, const Group& g, con
   const float b_scale = 4.0f / (fN * fN);
   for (int x = 0; x < width; x += kChunk) {
     const int n = std::min(kChunk, width - x);
-    accumulate<L>(rows, x, n, width, g, sums);
+    accumulate<L, true>(rows, x, n, width, g, sums);
     for (int i = 0; i < n; ++i) {
       const PixelPhase p = phase_of(sums, i, fN, dof, b_scale, g.max_count);
       out.phase[x + i] = p.phase;
