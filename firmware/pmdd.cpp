@@ -21,6 +21,7 @@
 
 #include "api/server.hpp"
 #include "base/version.hpp"
+#include "controller/allocator.hpp"
 #include "controller/controller.hpp"
 #include "controller/plc_server.hpp"
 #include "json/json_fields.hpp"
@@ -42,6 +43,7 @@ int check_config_file(const std::string& file) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  pmd::controller::configure_allocator(argv);  // may re-execute pmdd once, so first of all
   CLI::App app{"pmdd: phase-measuring deflectometry controller daemon"};
   app.set_version_flag("--version", pmd::version_line("pmdd"));
   std::string config_file, state_dir, check_file;
@@ -51,7 +53,6 @@ int main(int argc, char** argv) {
   app.add_option("--state-dir", state_dir, "where results, recipes and the index live (overrides the config)");
   CLI11_PARSE(app, argc, argv);
   if (!check_file.empty()) return check_config_file(check_file);
-  pmd::controller::configure_allocator();
 
   // SIGTERM and SIGINT are taken in order by the main thread (sigwait), not
   // in a handler: shutting down runs the controller's normal safe path.

@@ -16,10 +16,16 @@ target_include_directories(pmd_store PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_D
 # pmd_json: read_text and the JSON parser with its bounds.
 target_link_libraries(pmd_store PUBLIC pmd_core PRIVATE pmd_dataset pmd_json SQLite::SQLite3)
 pmd_warnings(pmd_store)
+# pmd_allocator: pmdd's memory policy (allocator.hpp), on its own so the
+# benchmarks that time what pmdd runs use it without the controller.
+add_library(pmd_allocator STATIC allocator.cpp)
+target_include_directories(pmd_allocator PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/firmware>)
+pmd_warnings(pmd_allocator)
+
 # The Controller (needs the store, pmd_store) and the PLC's Modbus TCP server.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(PLC_MODBUS REQUIRED IMPORTED_TARGET GLOBAL libmodbus)
 add_library(pmd_controller STATIC controller.cpp controller_state.cpp admission.cpp job.cpp daemon_config.cpp daemon_log.cpp process_job.cpp processing.cpp calibrations.cpp calibration_fit.cpp plc_server.cpp)
-target_link_libraries(pmd_controller PUBLIC pmd_controller_core pmd_store pmd_pipeline pmd_results pmd_dataset pmd_screen_fit pmd_plc_map spdlog::spdlog
+target_link_libraries(pmd_controller PUBLIC pmd_allocator pmd_controller_core pmd_store pmd_pipeline pmd_results pmd_dataset pmd_screen_fit pmd_plc_map spdlog::spdlog
                       PRIVATE pmd_protocol PkgConfig::PLC_MODBUS PkgConfig::LIBSYSTEMD)
 pmd_warnings(pmd_controller)

@@ -1,6 +1,5 @@
 #include "controller/daemon_config.hpp"
 
-#include <malloc.h>
 
 #include "hal/config.hpp"
 #include "json/json_fields.hpp"
@@ -27,10 +26,6 @@ nlohmann::json controller_part(const nlohmann::json& doc) {
   return part;
 }
 
-void configure_allocator() {
-  // Fixing the threshold also turns off its dynamic adjustment.
-  (void)::mallopt(M_MMAP_THRESHOLD, 1 << 20);
-}
 
 nlohmann::json default_sim_hardware() {
   return nlohmann::json{{"sim", {{"vblank_hz", 60}}},

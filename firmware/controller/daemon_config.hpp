@@ -50,13 +50,4 @@ Expected<ControllerConfig> controller_config_from_json(const nlohmann::json& j, 
 // The simulated tool's hardware config (every device "sim").
 nlohmann::json default_sim_hardware();
 
-// Process-wide allocator settings for a daemon that measures wafer after
-// wafer (docs/decisions.md "Memory"): every block of 1 MiB or more (a
-// frame, a map, a factor) is mapped on its own and goes back to the system
-// when freed. glibc's default raises that threshold to the largest block
-// freed so far (up to 32 MiB), after which frames come from the heap and
-// its fragments stay resident (the peaks measured are in that section).
-// pmdd calls it first thing; so do the benchmarks that measure it.
-void configure_allocator();
-
 }  // namespace pmd::controller

@@ -2,7 +2,7 @@
 # to a baseline measured in the same run (see docs/performance.md).
 function(pmd_add_bench name)
   add_executable(${name} ${ARGN})
-  target_link_libraries(${name} PRIVATE benchmark::benchmark)
+  target_link_libraries(${name} PRIVATE benchmark::benchmark pmd_allocator)
   target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_FUNCTION_LIST_DIR}/common)
   pmd_warnings(${name})
 endfunction()

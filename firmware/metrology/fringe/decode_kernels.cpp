@@ -8,7 +8,9 @@
 
 // Each kernel is one template, built for every instruction set with the
 // lane width that set's registers hold: 4 floats on the x86-64 baseline
-// (SSE2) and on ARM (NEON), 8 with AVX2, 16 with AVX-512. The caller
+// (SSE2), with SSE4.2 (x86-64-v2: the unsigned 16-bit minimum and the
+// widening the baseline emulates) and on ARM (NEON), 8 with AVX2, 16 with
+// AVX-512. The caller
 // chooses (DecodeOptions::instruction_set: by default the widest the CPU
 // has).
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
@@ -47,12 +49,22 @@ struct Vec {
 };
 
 template <int L>
-PMD_INLINE typename Vec<L>::f32 load(const std::uint16_t* p) {
+PMD_INLINE typename Vec<L>::u16 load_u16(const std::uint16_t* p) {
   typename Vec<L>::u16 v;
   std::memcpy(&v, p, sizeof v);
-  // Through int32: an unpack and one cvtdq2ps; a direct u16 -> f32
-  // conversion goes lane by lane.
-  return __builtin_convertvector(__builtin_convertvector(v, typename Vec<L>::i32), typename Vec<L>::f32);
+  return v;
+}
+
+template <int L>
+PMD_INLINE typename Vec<L>::i32 widen(typename Vec<L>::u16 v) {
+  return __builtin_convertvector(v, typename Vec<L>::i32);
+}
+
+// Through int32: one cvtdq2ps; a direct u16 -> f32 conversion goes lane by
+// lane.
+template <int L>
+PMD_INLINE typename Vec<L>::f32 to_float(typename Vec<L>::i32 v) {
+  return __builtin_convertvector(v, typename Vec<L>::f32);
 }
 
 template <class V>
@@ -74,41 +86,51 @@ struct Sums {
 template <int L, bool Noise>
 PMD_INLINE void accumulate_lanes(const std::uint16_t* const* rows, int x, const Group& g, Sums& out, int i) {
   using F = typename Vec<L>::f32;
+  using I32 = typename Vec<L>::i32;
+  using U16 = typename Vec<L>::u16;
   const std::size_t N = static_cast<std::size_t>(g.steps);
-  const F f0 = load<L>(rows[0] + x);
-  F c = {}, s = {}, a = {}, q = {}, lo = f0, hi = f0;
+  // In integers until a difference is formed: the differences of counts
+  // below 2^16 are exact in float, so converting the difference (one
+  // conversion a pair) gives the bits that converting both counts and
+  // subtracting did. The darkest and brightest step stay 16-bit.
+  const U16 r0 = load_u16<L>(rows[0] + x);
+  const I32 i0 = widen<L>(r0);
+  F c = {}, s = {}, a = {}, q = {};
+  U16 lo = r0, hi = r0;
   std::size_t n0 = 1;
   if (N % 2 == 0) {
     // Even N: steps n and n + N/2 have opposite cos and sin, so each pair
     // costs one multiply-add per sum instead of two.
     const std::size_t h = N / 2;
     for (std::size_t n = 0; n < h; ++n) {
-      const F f1 = load<L>(rows[n] + x), f2 = load<L>(rows[n + h] + x);
-      const F d1 = f1 - f0, d2 = f2 - f0, e = d1 - d2;
+      const U16 r1 = load_u16<L>(rows[n] + x), r2 = load_u16<L>(rows[n + h] + x);
+      const I32 i1 = widen<L>(r1), i2 = widen<L>(r2);
+      const F e = to_float<L>(i1 - i2);  // d1 - d2
       c += e * g.cosd[n];
       s += e * g.sind[n];
       if constexpr (Noise) {
+        const F d1 = to_float<L>(i1 - i0), d2 = to_float<L>(i2 - i0);
         a += d1 + d2;
         q += d1 * d1 + d2 * d2;
       }
-      lo = f1 < lo ? f1 : lo;
-      hi = f1 > hi ? f1 : hi;
-      lo = f2 < lo ? f2 : lo;
-      hi = f2 > hi ? f2 : hi;
+      lo = r1 < lo ? r1 : lo;
+      hi = r1 > hi ? r1 : hi;
+      lo = r2 < lo ? r2 : lo;
+      hi = r2 > hi ? r2 : hi;
     }
     n0 = N;
   }
   for (std::size_t n = n0; n < N; ++n) {
-    const F f = load<L>(rows[n] + x);
-    const F d = f - f0;
+    const U16 r = load_u16<L>(rows[n] + x);
+    const F d = to_float<L>(widen<L>(r) - i0);
     c += d * g.cosd[n];
     s += d * g.sind[n];
     if constexpr (Noise) {
       a += d;
       q += d * d;
     }
-    lo = f < lo ? f : lo;
-    hi = f > hi ? f : hi;
+    lo = r < lo ? r : lo;
+    hi = r > hi ? r : hi;
   }
   store(out.c + i, c);
   store(out.s + i, s);
@@ -116,8 +138,8 @@ PMD_INLINE void accumulate_lanes(const std::uint16_t* const* rows, int x, const 
     store(out.a + i, a);
     store(out.q + i, q);
   }
-  store(out.lo + i, lo);
-  store(out.hi + i, hi);
+  store(out.lo + i, to_float<L>(widen<L>(lo)));
+  store(out.hi + i, to_float<L>(widen<L>(hi)));
 }
 
 // The same sums for one pixel, step by step without pairing the steps:
@@ -413,8 +435,18 @@ void subtract_periodic_baseline(float* coord, std::size_t n, const double* lut, 
 }
 
 #if PMD_DECODE_X86
+#define PMD_SSE42 __attribute__((target("sse4.2")))
 #define PMD_AVX2 __attribute__((target("avx2")))
 #define PMD_AVX512 __attribute__((target("avx512f,avx512bw,avx512dq,avx512vl")))
+PMD_SSE42 void fold_sse42(const std::uint16_t* const* rows, const Group& g, const AxisRow& r, int width) {
+  fold_impl<4>(rows, g, r, width);
+}
+PMD_SSE42 void phase_sse42(const std::uint16_t* const* rows, const Group& g, const PhaseRow& out, int width) {
+  phase_impl<4>(rows, g, out, width);
+}
+PMD_SSE42 void subtract_periodic_sse42(float* coord, std::size_t n, const double* lut, int bins, double inv_period) {
+  subtract_periodic_impl(coord, n, lut, bins, inv_period);
+}
 PMD_AVX2 void fold_avx2(const std::uint16_t* const* rows, const Group& g, const AxisRow& r, int width) {
   fold_impl<8>(rows, g, r, width);
 }
@@ -440,6 +472,8 @@ bool cpu_has(Isa isa) {
     case Isa::kBaseline:
       return true;
 #if PMD_DECODE_X86
+    case Isa::kSse42:
+      return __builtin_cpu_supports("sse4.2");
     case Isa::kAvx2:
       return __builtin_cpu_supports("avx2");
     case Isa::kAvx512:
@@ -459,6 +493,8 @@ std::string_view name(Isa isa) {
   switch (isa) {
     case Isa::kBaseline:
       return "baseline";
+    case Isa::kSse42:
+      return "sse4.2";
     case Isa::kAvx2:
       return "avx2";
     case Isa::kAvx512:
@@ -469,7 +505,7 @@ std::string_view name(Isa isa) {
 
 std::vector<Isa> supported() {
   std::vector<Isa> out;
-  for (Isa isa : {Isa::kBaseline, Isa::kAvx2, Isa::kAvx512})
+  for (Isa isa : {Isa::kBaseline, Isa::kSse42, Isa::kAvx2, Isa::kAvx512})
     if (cpu_has(isa)) out.push_back(isa);
   return out;
 }
@@ -485,6 +521,8 @@ void fold(Isa isa, const std::uint16_t* const* rows, const Group& g, const AxisR
       return fold_avx512(rows, g, r, width);
     case Isa::kAvx2:
       return fold_avx2(rows, g, r, width);
+    case Isa::kSse42:
+      return fold_sse42(rows, g, r, width);
 #endif
     default:
       return fold_baseline(rows, g, r, width);
@@ -498,6 +536,8 @@ void phase(Isa isa, const std::uint16_t* const* rows, const Group& g, const Phas
       return phase_avx512(rows, g, out, width);
     case Isa::kAvx2:
       return phase_avx2(rows, g, out, width);
+    case Isa::kSse42:
+      return phase_sse42(rows, g, out, width);
 #endif
     default:
       return phase_baseline(rows, g, out, width);
@@ -511,6 +551,8 @@ void subtract_periodic(Isa isa, float* coord, std::size_t n, const double* lut, 
       return subtract_periodic_avx512(coord, n, lut, bins, inv_period);
     case Isa::kAvx2:
       return subtract_periodic_avx2(coord, n, lut, bins, inv_period);
+    case Isa::kSse42:
+      return subtract_periodic_sse42(coord, n, lut, bins, inv_period);
 #endif
     default:
       return subtract_periodic_baseline(coord, n, lut, bins, inv_period);

@@ -19,7 +19,7 @@
 namespace pmd::decode_kernels {
 
 // The instruction sets the kernels are built for, narrowest first.
-enum class Isa { kBaseline, kAvx2, kAvx512 };
+enum class Isa { kBaseline, kSse42, kAvx2, kAvx512 };
 std::string_view name(Isa isa);
 std::vector<Isa> supported();  // by this CPU, narrowest first
 bool is_supported(Isa isa);

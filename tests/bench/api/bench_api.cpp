@@ -35,6 +35,7 @@
 #include "pmd/v1/measurements.grpc.pb.h"
 #include "pmd/v1/recipes.grpc.pb.h"
 #include "pmd/v1/tool.grpc.pb.h"
+#include "controller/allocator.hpp"
 
 namespace {
 
@@ -385,6 +386,7 @@ BENCHMARK(BM_StatusRoundTrip)
 int main(int argc, char** argv) {
   if (argc == 6 && std::string_view(argv[1]) == "--event-watchers")
     return run_event_watchers(std::atoi(argv[2]), argv[3], argv[4], argv[5]);
+  pmd::controller::configure_allocator(argv);  // pmdd's memory policy (bench_main.hpp)
   benchmark::Initialize(&argc, argv);
   if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
   benchmark::RunSpecifiedBenchmarks();

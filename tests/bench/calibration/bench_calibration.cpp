@@ -8,6 +8,8 @@
 #include "calib_sim.hpp"
 #include "metrology/calibration/screen_calibration.hpp"
 
+#include "bench_main.hpp"
+
 namespace {
 
 using namespace pmd;
@@ -52,4 +54,4 @@ BENCHMARK(BM_TwelvePosesWithSag)->Unit(benchmark::kSecond)->Iterations(2);
 
 }  // namespace
 
-BENCHMARK_MAIN();
+PMD_BENCHMARK_MAIN()

@@ -18,6 +18,8 @@
 #include "dataset/images.hpp"
 #include "metrology/fringe/pattern.hpp"
 
+#include "bench_main.hpp"
+
 namespace {
 
 namespace fs = std::filesystem;
@@ -33,7 +35,6 @@ double peak_rss_mb() {
 }
 
 void BM_WafersInARow(benchmark::State& state) {
-  configure_allocator();  // as pmdd does
   const bool overlap = state.range(0) == 1;
   const fs::path dir = fs::temp_directory_path() / ("pmd_bench_ctl_" + std::to_string(::getpid()) + (overlap ? "_on" : "_off"));
   fs::remove_all(dir);
@@ -193,4 +194,4 @@ BENCHMARK(BM_CaptureOverhead)->Arg(0)->Arg(1)->Arg(2)->ArgName("decode")->Iterat
 
 }  // namespace
 
-BENCHMARK_MAIN();
+PMD_BENCHMARK_MAIN()

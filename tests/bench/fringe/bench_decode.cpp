@@ -11,6 +11,8 @@
 #include "bench_min_time.hpp"
 #include "metrology/fringe/decode.hpp"
 
+#include "bench_main.hpp"
+
 namespace {
 
 using namespace pmd;
@@ -117,4 +119,4 @@ BENCHMARK(BM_DecodeUnwrapWafer)->Arg(0)->Arg(2)->Unit(benchmark::kMillisecond)->
 
 }  // namespace
 
-BENCHMARK_MAIN();
+PMD_BENCHMARK_MAIN()

@@ -18,6 +18,8 @@
 #include "sim/scene.hpp"
 #include "sim_test_util.hpp"
 
+#include "bench_main.hpp"
+
 namespace {
 
 using namespace std::chrono_literals;
@@ -123,4 +125,4 @@ BENCHMARK(BM_SimTriggerToFrame)->Arg(4)->Arg(1)->Unit(benchmark::kMillisecond)->
 
 }  // namespace
 
-BENCHMARK_MAIN();
+PMD_BENCHMARK_MAIN()

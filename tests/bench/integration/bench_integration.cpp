@@ -16,6 +16,8 @@
 
 #include "metrology/integration/integrate.hpp"
 
+#include "bench_main.hpp"
+
 namespace pmd {
 namespace {
 
@@ -179,4 +181,4 @@ BENCHMARK(BM_CachedSolve)
 }  // namespace
 }  // namespace pmd
 
-BENCHMARK_MAIN();
+PMD_BENCHMARK_MAIN()

@@ -12,6 +12,8 @@
 
 #include "dataset/codecs.hpp"
 
+#include "bench_main.hpp"
+
 namespace {
 
 pmd::Image<float> wafer_map(bool noisy) {
@@ -64,4 +66,4 @@ BENCHMARK(BM_DecodeMap)->ArgsProduct({{0, 1, 6}, {0, 1}})->ArgNames({"zip_level"
 
 }  // namespace
 
-BENCHMARK_MAIN();
+PMD_BENCHMARK_MAIN()

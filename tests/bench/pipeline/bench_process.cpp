@@ -18,6 +18,8 @@
 #include <cmath>
 #include <limits>
 
+#include "bench_main.hpp"
+
 namespace {
 
 using namespace pmd;
@@ -103,4 +105,4 @@ BENCHMARK(BM_ProcessWarmCacheDefaultResolutionNoUncertainty)->Unit(benchmark::kM
 
 }  // namespace
 
-BENCHMARK_MAIN();
+PMD_BENCHMARK_MAIN()

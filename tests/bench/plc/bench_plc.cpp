@@ -17,6 +17,8 @@
 #include "controller/controller.hpp"
 #include "controller/plc_server.hpp"
 
+#include "bench_main.hpp"
+
 namespace {
 
 namespace fs = std::filesystem;
@@ -104,4 +106,4 @@ BENCHMARK(BM_StartToBusy)->Iterations(20)->Unit(benchmark::kMillisecond)->UseRea
 
 }  // namespace
 
-BENCHMARK_MAIN();
+PMD_BENCHMARK_MAIN()

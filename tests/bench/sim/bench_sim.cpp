@@ -12,6 +12,8 @@
 #include "sim/render.hpp"
 #include "sim/scene.hpp"
 
+#include "bench_main.hpp"
+
 namespace {
 
 using pmd::sim::Scene;
@@ -85,4 +87,4 @@ BENCHMARK_CAPTURE(BM_RenderDefault300, threads2_read_noise, 2, 0.003)
 BENCHMARK(BM_TraceDefault300)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(3);
 BENCHMARK(BM_Memcpy48)->Unit(benchmark::kMillisecond)->UseRealTime();
 
-BENCHMARK_MAIN();
+PMD_BENCHMARK_MAIN()

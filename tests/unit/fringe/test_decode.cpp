@@ -357,8 +357,8 @@ TEST(SequenceDecoder, BadFramesNameTheFieldAndMissingOnesAreRefused) {
   EXPECT_EQ(depth.error().field, "bit_depth");
 }
 
-// The kernels are built for the x86-64 baseline, AVX2 and AVX-512 with 4,
-// 8 and 16 lanes; each gives the same bits, so a result does not depend on
+// The kernels are built for the x86-64 baseline, SSE4.2, AVX2 and AVX-512
+// with 4, 4, 8 and 16 lanes; each gives the same bits, so a result does not depend on
 // the controller's CPU. A width that fills no whole vector (301 = 18 x 16
 // + 13) puts pixels in the padded blocks and the unpaired last columns;
 // even and odd step counts, noise, dark, clipped and ambiguous pixels, the
@@ -408,7 +408,7 @@ TEST(Decode, EveryInstructionSetGivesTheSameBits) {
   }
   // One the CPU does not have (or that does not exist) is refused by name.
   DecodeOptions o;
-  o.instruction_set = static_cast<decode_kernels::Isa>(7);
+  o.instruction_set = static_cast<decode_kernels::Isa>(9);
   const Status st = validate(o);
   ASSERT_FALSE(st.ok());
   EXPECT_EQ(st.error().field, "instruction_set");
