@@ -13,7 +13,10 @@ void configure_allocator(char** argv) {
   const std::string tunables = set != nullptr ? set : "";
   if (argv != nullptr && argv[0] != nullptr && tunables.find("glibc.malloc.hugetlb") == std::string::npos &&
       std::getenv("PMD_NO_HUGE_PAGES") == nullptr) {
-    const std::string with = tunables.empty() ? "glibc.malloc.hugetlb=1" : tunables + ":glibc.malloc.hugetlb=1";
+    // In front: Debian 12's glibc (2.36) rewrites GLIBC_TUNABLES as a
+    // process starts, and its environment then shows the first tunable
+    // only (/proc/<pid>/environ); ours is the one we can see applied.
+    const std::string with = tunables.empty() ? "glibc.malloc.hugetlb=1" : "glibc.malloc.hugetlb=1:" + tunables;
     if (::setenv("GLIBC_TUNABLES", with.c_str(), 1) == 0) {
       ::execv("/proc/self/exe", argv);
       // Still here: the exec failed. Run on as we are, the environment as it was.

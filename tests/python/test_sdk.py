@@ -37,10 +37,10 @@ class Daemon:
         self.log_path = log_path
         self.process = None
 
-    def start(self, config):
+    def start(self, config, env=None):
         with open(self.log_path, "ab") as log:
             self.process = subprocess.Popen([self.binary, "--config", config, "--state-dir", self.state],
-                                            stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+                                            stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env)
         deadline = time.monotonic() + START_TIMEOUT_S
         # Ready: the socket exists and GetInfo answers.
         while True:
@@ -131,6 +131,33 @@ def measured(daemon, operator):
 
 
 # -- Tool ------------------------------------------------------------------------
+
+def environment_of(pid):
+    with open(f"/proc/{pid}/environ", "rb") as f:
+        return dict(e.decode(errors="replace").split("=", 1) for e in f.read().split(b"\0") if b"=" in e)
+
+
+def test_pmdd_asks_for_huge_pages_in_its_own_process(daemon, tmp_path):
+    """pmdd re-executes itself once, as the same process, with glibc told
+    to back large blocks with transparent huge pages (controller/allocator.hpp);
+    an operator's GLIBC_TUNABLES naming the tunable stands, and
+    PMD_NO_HUGE_PAGES leaves the environment as it was."""
+    env = environment_of(daemon.process.pid)  # Popen's pid: the exec kept it
+    assert env.get("GLIBC_TUNABLES") == "glibc.malloc.hugetlb=1", env.get("GLIBC_TUNABLES")
+    config = tmp_path / "config.json"
+    config.write_text(json.dumps({"plc": False, "api": {"tcp": ""}}))
+    for extra, expected in [({"GLIBC_TUNABLES": "glibc.malloc.hugetlb=0"}, "glibc.malloc.hugetlb=0"),
+                            ({"PMD_NO_HUGE_PAGES": "1"}, None)]:
+        state = tmp_path / ("state" + str(len(os.listdir(tmp_path))))
+        state.mkdir()
+        d = Daemon(daemon.binary, str(state), str(tmp_path / "pmdd.log"))
+        base = {k: v for k, v in os.environ.items() if k not in ("GLIBC_TUNABLES", "PMD_NO_HUGE_PAGES")}
+        d.start(str(config), env={**base, **extra})
+        try:
+            assert environment_of(d.process.pid).get("GLIBC_TUNABLES") == expected, (extra, d.log_tail())
+        finally:
+            assert d.stop() == 0, d.log_tail()
+
 
 def test_info_without_token(daemon):
     with pmd.Client(daemon.target) as c:  # the tokens file beside the socket
