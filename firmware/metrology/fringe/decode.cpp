@@ -58,6 +58,16 @@ PhaseMap decode_phase(std::span<const Image<std::uint16_t>* const> steps, int ma
 
 namespace {
 
+// band(0) .. band(bands - 1), through the caller's parallel_for when there
+// is more than one.
+void run_bands(const DecodeOptions& o, int bands, const std::function<void(int)>& band) {
+  if (bands > 1 && o.parallel_for) {
+    o.parallel_for(bands, band);
+  } else {
+    for (int b = 0; b < bands; ++b) band(b);
+  }
+}
+
 // The valid set (reject == 0) eroded by r pixels (square element). The
 // image border does not erode: a pixel there saw the wafer as well as any
 // other. Empty when r is 0.
@@ -73,10 +83,10 @@ Image<std::uint8_t> eroded_valid(const Image<std::uint8_t>& reject, int r) {
 // coordinates of rejected pixels to NaN and the modulation to a fraction of
 // full scale. Branch-free per pixel so it vectorises; the counts are
 // summed per row in 32 bits.
-void finish_pixels(DecodeResult& res, const Image<std::uint8_t>& kept, float max_count) {
+void finish_pixels(DecodeResult& res, const Image<std::uint8_t>& kept, float max_count, int y0, int y1, DecodeStats& stats) {
   const float nan = std::numeric_limits<float>::quiet_NaN();
   const std::size_t w = static_cast<std::size_t>(res.reject.width);
-  for (int y = 0; y < res.reject.height; ++y) {
+  for (int y = y0; y < y1; ++y) {
     const std::size_t off = static_cast<std::size_t>(y) * w;
     std::uint8_t* __restrict rej = res.reject.data.data() + off;
     const std::uint8_t* __restrict keep = kept.data.empty() ? nullptr : kept.data.data() + off;
@@ -102,11 +112,11 @@ void finish_pixels(DecodeResult& res, const Image<std::uint8_t>& kept, float max
       sv[x] = r ? nan : sv[x];
       mod[x] /= max_count;
     }
-    res.stats.low_modulation += low;
-    res.stats.clipped += clipped;
-    res.stats.order_errors += order;
-    res.stats.eroded += eroded;
-    res.stats.valid += valid;
+    stats.low_modulation += low;
+    stats.clipped += clipped;
+    stats.order_errors += order;
+    stats.eroded += eroded;
+    stats.valid += valid;
   }
 }
 
@@ -123,7 +133,7 @@ void finish_pixels(DecodeResult& res, const Image<std::uint8_t>& kept, float max
 // (about 2^18 samples, thousands per bin) and applied to every pixel: the
 // whole costs about one pass over the map. Returns the peak-to-valley of
 // the table, or -1 when not applied.
-double correct_periodic_error(Image<float>& c, double T, int N, decode_kernels::Isa isa) {
+double correct_periodic_error(Image<float>& c, double T, int N, const DecodeOptions& o) {
   constexpr int kHalf = 7, kBins = 64;
   constexpr std::size_t kMinPerBin = 200, kSamples = std::size_t{1} << 18;
   if (!(T > 0) || T != std::round(T) || N < 1) return -1;
@@ -220,7 +230,13 @@ double correct_periodic_error(Image<float>& c, double T, int N, decode_kernels::
   }
   lut[kBins] = lut[0];  // the period wraps
   // Bin k's value belongs to its centre, (k + 0.5) / kBins of the period.
-  decode_kernels::subtract_periodic(isa, c.data.data(), c.data.size(), lut.data(), kBins, inv_P);
+  const decode_kernels::Isa isa = o.instruction_set.value_or(decode_kernels::widest());
+  const int bands = std::max(1, std::min(o.parallel_tasks, H));
+  run_bands(o, bands, [&](int band) {
+    const std::size_t p0 = c.data.size() * static_cast<std::size_t>(band) / static_cast<std::size_t>(bands);
+    const std::size_t p1 = c.data.size() * static_cast<std::size_t>(band + 1) / static_cast<std::size_t>(bands);
+    decode_kernels::subtract_periodic(isa, c.data.data() + p0, p1 - p0, lut.data(), kBins, inv_P);
+  });
   return hi - lo;
 }
 
@@ -236,6 +252,10 @@ Status validate(const DecodeOptions& o) {
                                    " px (the rim blur is a few px)");
   if (o.extend_px < 0 || o.extend_px > limits::kMaxErodePx)
     return invalid("extend_px", std::to_string(o.extend_px) + " is outside 0.." + std::to_string(limits::kMaxErodePx) + " px");
+  if (o.parallel_tasks < 1 || o.parallel_tasks > 64)
+    return invalid("parallel_tasks", std::to_string(o.parallel_tasks) + " is outside 1..64");
+  if (o.parallel_tasks > 1 && !o.parallel_for)
+    return invalid("parallel_for", "parallel_tasks " + std::to_string(o.parallel_tasks) + " needs a parallel_for to run them");
   if (o.instruction_set && !decode_kernels::is_supported(*o.instruction_set))
     return invalid("instruction_set", std::string(decode_kernels::name(*o.instruction_set)) + " is not supported by this CPU");
   return Status::Ok();
@@ -487,11 +507,13 @@ void SequenceDecoder::State::fold_ready() {
   const std::size_t n = w * static_cast<std::size_t>(H);
   auto in_run = [&](std::size_t g) { return g >= next && g < end; };
   const float nan = std::numeric_limits<float>::quiet_NaN();
+  // Bands of rows, each with its own row of every per-row estimate.
+  const int bands = std::max(1, std::min(options.parallel_tasks, H));
   for (int a = 0; a < 2; ++a) {
     AxisState& st = axis[a];
     if (in_run(first_group[a])) {
       st.full = !in_run(last_group[a]);
-      const std::size_t size = st.full ? n : w;
+      const std::size_t size = st.full ? n : w * static_cast<std::size_t>(bands);
       for (auto* v : {&st.prev, &st.sum_w, &st.sum_wu, &st.sum_w2s2}) v->resize(size);
       st.bad.resize(size);
     }
@@ -534,25 +556,30 @@ void SequenceDecoder::State::fold_ready() {
     kernel[g - next].sind = shifts[g - next].sind.data();
   }
   const decode_kernels::Isa isa = options.instruction_set.value_or(decode_kernels::widest());
-  std::vector<const std::uint16_t*> rows(limits::kMaxSteps);
-  for (int y = 0; y < H; ++y) {
-    const std::size_t off = static_cast<std::size_t>(y) * w;
-    for (std::size_t g = next; g < end; ++g) {
-      const Group& grp = groups[g];
-      const int a = grp.axis == Axis::kU ? 0 : 1;
-      AxisState& st = axis[a];
-      const std::size_t so = st.full ? off : 0;
-      decode_kernels::AxisRow r{st.prev.data() + so, st.sum_w.data() + so, st.sum_wu.data() + so, st.sum_w2s2.data() + so,
-                             st.bad.data() + so, res.modulation.data.data() + off};
-      if (g == last_group[a]) {
-        r.reject = res.reject.data.data() + off;
-        r.coord = (a == 0 ? res.u : res.v).data.data() + off;
-        r.sigma = (a == 0 ? res.sigma_u : res.sigma_v).data.data() + off;
+  auto fold_band = [&](int band) {
+    std::vector<const std::uint16_t*> rows(limits::kMaxSteps);
+    const int y0 = static_cast<int>(static_cast<long long>(H) * band / bands);
+    const int y1 = static_cast<int>(static_cast<long long>(H) * (band + 1) / bands);
+    for (int y = y0; y < y1; ++y) {
+      const std::size_t off = static_cast<std::size_t>(y) * w;
+      for (std::size_t g = next; g < end; ++g) {
+        const Group& grp = groups[g];
+        const int a = grp.axis == Axis::kU ? 0 : 1;
+        AxisState& st = axis[a];
+        const std::size_t so = st.full ? off : static_cast<std::size_t>(band) * w;
+        decode_kernels::AxisRow r{st.prev.data() + so, st.sum_w.data() + so, st.sum_wu.data() + so, st.sum_w2s2.data() + so,
+                                  st.bad.data() + so, res.modulation.data.data() + off};
+        if (g == last_group[a]) {
+          r.reject = res.reject.data.data() + off;
+          r.coord = (a == 0 ? res.u : res.v).data.data() + off;
+          r.sigma = (a == 0 ? res.sigma_u : res.sigma_v).data.data() + off;
+        }
+        for (std::size_t k = 0; k < grp.frames.size(); ++k) rows[k] = grp.frames[k].row(y);
+        decode_kernels::fold(isa, rows.data(), kernel[g - next], r, W);
       }
-      for (std::size_t k = 0; k < grp.frames.size(); ++k) rows[k] = grp.frames[k].row(y);
-      decode_kernels::fold(isa, rows.data(), kernel[g - next], r, W);
     }
-  }
+  };
+  run_bands(options, bands, fold_band);
   for (std::size_t g = next; g < end; ++g) {
     held -= static_cast<std::size_t>(groups[g].steps);
     groups[g].frames.assign(groups[g].frames.size(), {});
@@ -578,12 +605,23 @@ Expected<DecodeResult> SequenceDecoder::finish() {
     // that had none.
     res.stats.pixels = res.reject.size();
     const Image<std::uint8_t> kept = eroded_valid(res.reject, st.options.erode_px);
-    finish_pixels(res, kept, max_count);
+    const int bands = std::max(1, std::min(st.options.parallel_tasks, res.reject.height));
+    std::vector<DecodeStats> counts(static_cast<std::size_t>(bands));
+    run_bands(st.options, bands, [&](int b) {
+      finish_pixels(res, kept, max_count, static_cast<int>(static_cast<long long>(res.reject.height) * b / bands),
+                    static_cast<int>(static_cast<long long>(res.reject.height) * (b + 1) / bands), counts[static_cast<std::size_t>(b)]);
+    });
+    for (const DecodeStats& c : counts) {
+      res.stats.low_modulation += c.low_modulation;
+      res.stats.clipped += c.clipped;
+      res.stats.order_errors += c.order_errors;
+      res.stats.eroded += c.eroded;
+      res.stats.valid += c.valid;
+    }
     if (st.options.periodic_correction && !st.options.fuse_periods)
       for (int a = 0; a < 2; ++a) {
         const State::Group& g = st.groups[st.last_group[a]];
-        (void)correct_periodic_error(a == 0 ? res.u : res.v, g.period, g.steps,
-                                     st.options.instruction_set.value_or(decode_kernels::widest()));
+        (void)correct_periodic_error(a == 0 ? res.u : res.v, g.period, g.steps, st.options);
       }
     // After the periodic correction: the fits read corrected coordinates.
     EdgeExtensionOptions ext;

@@ -13,6 +13,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <span>
@@ -62,11 +63,22 @@ struct DecodeOptions {
   // has. Every one gives the same bits (decode_kernels.hpp); tests and
   // benchmarks compare them.
   std::optional<decode_kernels::Isa> instruction_set = std::nullopt;
+  // Bands of rows the fold and the passes after it are cut into, run
+  // through parallel_for (the decoder starts no thread of its own: the
+  // caller owns the threads and decides when the controller has a core to
+  // spare). 1: one band, on the caller's thread. Every pixel sees the same
+  // operations whatever the bands: the same bits.
+  int parallel_tasks = 1;
+  // Runs task(0) .. task(count - 1), each once, possibly at the same time
+  // on other threads, and returns when all have run. Needed when
+  // parallel_tasks > 1.
+  std::function<void(int count, const std::function<void(int)>& task)> parallel_for = nullptr;
 };
 
 // min_modulation_fs inside 0..1, max_order_residual inside (0, 0.5],
 // erode_px and extend_px inside 0..limits::kMaxErodePx, an
-// instruction_set this CPU has.
+// instruction_set this CPU has, parallel_tasks 1..64 (above 1 with a
+// parallel_for).
 Status validate(const DecodeOptions& options);
 
 // Decoded phase of one (axis, period) group, on the camera grid.

@@ -21,13 +21,11 @@
 
 #define PMD_INLINE inline __attribute__((always_inline))
 
-// GCC warns that a function passing an AVX vector by value has another ABI
+// GCC and Clang warn that a function passing an AVX vector by value has another ABI
 // when built without AVX; every function here that takes or returns one
 // is always inlined into a function of its own instruction set, so no
 // vector crosses a call.
-#if defined(__GNUC__) && !defined(__clang__)
-#pragma GCC diagnostic ignored "-Wpsabi"
-#endif
+#pragma GCC diagnostic ignored "-Wpsabi"  // GCC and Clang
 
 namespace pmd::decode_kernels {
 

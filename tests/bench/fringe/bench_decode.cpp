@@ -5,6 +5,7 @@
 #include <cstring>
 #include <numbers>
 #include <random>
+#include <thread>
 
 #include <benchmark/benchmark.h>
 
@@ -71,6 +72,27 @@ void BM_DecodeUnwrap(benchmark::State& state) {
   state.SetBytesProcessed(static_cast<std::int64_t>(state.iterations()) * 48 * kW * kH * 2);
 }
 BENCHMARK(BM_DecodeUnwrap)->Unit(benchmark::kMillisecond)->MinTime(pmd::bench::min_time(2.0));
+
+// The same decode in bands of rows on two threads (DecodeOptions::
+// parallel_tasks): what the controller's second core gives one capture's
+// decode when it has nothing else to do. Real time: two threads run.
+void BM_DecodeUnwrapTwoThreads(benchmark::State& state) {
+  const Data& d = data();
+  DecodeOptions o;
+  o.parallel_tasks = 2;
+  o.parallel_for = [](int count, const std::function<void(int)>& task) {
+    std::vector<std::thread> threads;
+    for (int k = 1; k < count; ++k) threads.emplace_back(task, k);
+    task(0);
+    for (std::thread& t : threads) t.join();
+  };
+  for (auto _ : state) {
+    auto r = decode(d.captured, 12, 3840, 2160, o);
+    benchmark::DoNotOptimize(r);
+  }
+  state.SetBytesProcessed(static_cast<std::int64_t>(state.iterations()) * 48 * kW * kH * 2);
+}
+BENCHMARK(BM_DecodeUnwrapTwoThreads)->Unit(benchmark::kMillisecond)->MinTime(pmd::bench::min_time(2.0))->UseRealTime();
 
 // The same frames with a wafer's boundaries in them: dark outside a disc
 // of 560 px radius and on 60 px dies at a 150 px pitch, 30 % of them (a

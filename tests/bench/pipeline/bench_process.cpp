@@ -89,6 +89,11 @@ void run_process(benchmark::State& state, bool warm, int window = CurvatureOptio
     auto s = stoney_stress(m->curvature, m->curvature, in);
     benchmark::DoNotOptimize(s);
     state.counters["nodes"] = static_cast<double>(m->integration.samples_used);
+    // Where the time goes, as the summary's timings give it: the RC rounds,
+    // then the uncertainty, curvature and shape metrics (ms, last run).
+    state.counters["reconstruct_ms"] = 1e3 * m->reconstruct_s;
+    state.counters["analyse_ms"] = 1e3 * m->analyse_s;
+    for (const RcRound& r : m->rounds) state.counters["round" + std::to_string(r.round) + "_ms"] = 1e3 * r.seconds;
   }
 }
 

@@ -7,6 +7,7 @@
 #include <cstring>
 #include <numbers>
 #include <random>
+#include <thread>
 
 #include <gtest/gtest.h>
 
@@ -412,6 +413,52 @@ TEST(Decode, EveryInstructionSetGivesTheSameBits) {
   const Status st = validate(o);
   ASSERT_FALSE(st.ok());
   EXPECT_EQ(st.error().field, "instruction_set");
+}
+
+// The fold and the passes after it cut into bands of rows, run on threads:
+// the same bits as one band, for a decode after the capture and for one
+// fed during it (whose estimate spans folds), whatever the band count,
+// rows fewer than bands included.
+void on_threads(int count, const std::function<void(int)>& task) {
+  std::vector<std::thread> threads;
+  for (int k = 1; k < count; ++k) threads.emplace_back(task, k);
+  task(0);
+  for (std::thread& t : threads) t.join();
+}
+
+TEST(Decode, BandsOnThreadsGiveTheSameBits) {
+  const Sequence s = rich_sequence();
+  const DecodeOptions one{.erode_px = 1};
+  auto base = decode(s.captured(), 12, kScreenW, kScreenH, one);
+  ASSERT_TRUE(base.ok()) << base.error().message();
+  for (int tasks : {2, 3, 7, kH + 5}) {
+    SCOPED_TRACE("tasks " + std::to_string(tasks));
+    DecodeOptions o = one;
+    o.parallel_tasks = tasks;
+    o.parallel_for = on_threads;
+    auto r = decode(s.captured(), 12, kScreenW, kScreenH, o);
+    ASSERT_TRUE(r.ok()) << r.error().message();
+    expect_same_decode(*base, *r);
+    EXPECT_EQ(base->stats.low_modulation, r->stats.low_modulation);
+    EXPECT_EQ(base->stats.clipped, r->stats.clipped);
+    EXPECT_EQ(base->stats.order_errors, r->stats.order_errors);
+    auto d = SequenceDecoder::create(s.shown, 12, kScreenW, kScreenH, o);
+    ASSERT_TRUE(d.ok()) << d.error().message();
+    for (std::size_t k = 0; k < s.images.size(); ++k) ASSERT_TRUE(d->add(k, &s.images[k]).ok());
+    auto streamed = d->finish();
+    ASSERT_TRUE(streamed.ok()) << streamed.error().message();
+    expect_same_decode(*base, *streamed);
+  }
+  DecodeOptions bad = one;
+  bad.parallel_tasks = 0;
+  EXPECT_EQ(validate(bad).error().field, "parallel_tasks");
+  bad.parallel_tasks = 65;
+  EXPECT_EQ(validate(bad).error().field, "parallel_tasks");
+  bad.parallel_tasks = 2;
+  EXPECT_EQ(validate(bad).error().field, "parallel_for");
+  auto refused = decode(s.captured(), 12, kScreenW, kScreenH, bad);
+  ASSERT_FALSE(refused.ok());
+  EXPECT_EQ(refused.error().field, "parallel_for");
 }
 
 }  // namespace
