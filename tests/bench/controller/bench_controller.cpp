@@ -34,14 +34,48 @@ double peak_rss_mb() {
   return static_cast<double>(u.ru_maxrss) / 1024.0;  // kB on Linux
 }
 
+// The frames of one sim-300-200 measurement, rendered once and kept, for
+// the simulated camera to replay (hardware.sim.replay): the capture then
+// costs the reading of 48 PNG files instead of the simulator's tracing and
+// rendering, so the wafers per hour are pmdd's own with the simulator's
+// cost set apart (all but the replay's file reading).
+fs::path kept_frames(const fs::path& dir) {
+  fs::remove_all(dir);
+  ControllerConfig c;
+  c.state_dir = dir;
+  c.hardware = default_sim_hardware();
+  auto ctl = Controller::create(c);
+  if (!ctl.ok()) return {};
+  Recipe r = default_sim_recipe(300);
+  r.keep_raw_frames = true;
+  if (!(*ctl)->store().put_recipe("frames-300", recipe_to_json(r).dump()).ok()) return {};
+  StartRequest s;
+  s.wafer_id = "sim-300-200";
+  s.recipe = "frames-300";
+  auto started = (*ctl)->start(s);
+  if (!started.ok()) return {};
+  auto m = (*ctl)->wait(started.id, 600s);
+  if (!m.ok() || m->state != RecordState::kDone) return {};
+  return dir / "results" / std::to_string(started.id) / "frames";
+}
+
+// Argument: 0 overlap off, 1 overlap on, 2 overlap on with the frames
+// replayed.
 void BM_WafersInARow(benchmark::State& state) {
-  const bool overlap = state.range(0) == 1;
-  const fs::path dir = fs::temp_directory_path() / ("pmd_bench_ctl_" + std::to_string(::getpid()) + (overlap ? "_on" : "_off"));
+  const bool overlap = state.range(0) >= 1, replay = state.range(0) == 2;
+  const std::string tag = std::to_string(::getpid()) + "_" + std::to_string(state.range(0));
+  const fs::path dir = fs::temp_directory_path() / ("pmd_bench_ctl_" + tag);
+  const fs::path source = fs::temp_directory_path() / ("pmd_bench_ctl_frames_" + tag);
   fs::remove_all(dir);
   ControllerConfig c;
   c.state_dir = dir;
   c.hardware = default_sim_hardware();
   c.overlap = overlap;
+  if (replay) {
+    const fs::path frames = kept_frames(source);
+    if (frames.empty()) return state.SkipWithError("could not keep the frames to replay");
+    c.hardware["sim"]["replay"] = nlohmann::json::array({frames.string()});
+  }
   auto ctl = Controller::create(c);
   if (!ctl.ok()) return state.SkipWithError(ctl.error().message().c_str());
   Controller& controller = **ctl;
@@ -81,11 +115,12 @@ void BM_WafersInARow(benchmark::State& state) {
       benchmark::Counter(static_cast<double>(kWafers) * static_cast<double>(state.iterations()) * 3600.0, benchmark::Counter::kIsRate);
   state.counters["capture_s_per_wafer"] = capture_s / (kWafers * static_cast<double>(state.iterations()));
   state.counters["peak_rss_mb"] = peak_rss_mb();
-  state.SetLabel(overlap ? "overlap on" : "overlap off (baseline)");
+  state.SetLabel(replay ? "overlap on, frames replayed" : overlap ? "overlap on" : "overlap off (baseline)");
   ctl->reset();
   fs::remove_all(dir);
+  fs::remove_all(source);
 }
-BENCHMARK(BM_WafersInARow)->Arg(0)->Arg(1)->ArgName("overlap")->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
+BENCHMARK(BM_WafersInARow)->Arg(0)->Arg(1)->Arg(2)->ArgName("overlap")->Iterations(1)->Unit(benchmark::kSecond)->UseRealTime();
 
 // The sequencer's own cost (the target: overhead beyond frames x (frame
 // period + settle), target <= 5 %). Baseline, in the same run on the same
