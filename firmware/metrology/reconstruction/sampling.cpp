@@ -16,18 +16,21 @@ void keys_weights(double t, double w[4]) {
   w[3] = -a * (t3 - t2);
 }
 
+// False when a sample of the 4 x 4 is not finite. Tested on the sum, not
+// sample by sample: a NaN or an infinity among the samples leaves it NaN
+// or infinite whatever its weight (0 x inf is NaN), and sixteen finite
+// floats cannot overflow a double; without the early exits the
+// loops vectorise, and the sum is the same, term for term.
 bool cubic(const Image<float>& img, int x0, int y0, const double wx[4], const double wy[4], double* out) {
   if (x0 < 1 || y0 < 1 || x0 + 2 >= img.width || y0 + 2 >= img.height) return false;
   double acc = 0;
   for (int j = 0; j < 4; ++j) {
     const float* row = &img(x0 - 1, y0 - 1 + j);
     double r = 0;
-    for (int i = 0; i < 4; ++i) {
-      if (!std::isfinite(row[i])) return false;
-      r += wx[i] * row[i];
-    }
+    for (int i = 0; i < 4; ++i) r += wx[i] * row[i];
     acc += wy[j] * r;
   }
+  if (!std::isfinite(acc)) return false;
   *out = acc;
   return true;
 }
