@@ -11,10 +11,6 @@ PACKAGES=(
   build-essential cmake ninja-build pkg-config git
   # metrology core
   libeigen3-dev libopencv-dev libceres-dev libsuitesparse-dev
-  # the BLAS under CHOLMOD (Debian's alternatives choose it over ATLAS):
-  # single-threaded OpenBLAS, whose triangular solves are optimised where
-  # ATLAS's are its reference code (docs/performance.md "Full process")
-  libopenblas0-serial
   # ChArUco detection (OpenCV's aruco module; firmware/dataset/charuco.*)
   libopencv-contrib-dev
   # hardware backends (HAL)
