@@ -512,49 +512,49 @@ Isa widest() { return supported().back(); }
 
 bool is_supported(Isa isa) { return cpu_has(isa); }
 
-void fold(Isa isa, const std::uint16_t* const* rows, const Group& g, const AxisRow& r, int width) {
-  switch (isa) {
+namespace {
+
+// Each instruction set's build of the three kernels, by Isa.
+struct Kernels {
+  void (*fold)(const std::uint16_t* const*, const Group&, const AxisRow&, int);
+  void (*phase)(const std::uint16_t* const*, const Group&, const PhaseRow&, int);
+  void (*subtract_periodic)(float*, std::size_t, const double*, int, double);
+};
+
+const Kernels& kernels(Isa isa) {
+  static constexpr Kernels kBaseline{fold_baseline, phase_baseline, subtract_periodic_baseline};
 #if PMD_DECODE_X86
+  static constexpr Kernels kSse42{fold_sse42, phase_sse42, subtract_periodic_sse42};
+  static constexpr Kernels kAvx2{fold_avx2, phase_avx2, subtract_periodic_avx2};
+  static constexpr Kernels kAvx512{fold_avx512, phase_avx512, subtract_periodic_avx512};
+  switch (isa) {
     case Isa::kAvx512:
-      return fold_avx512(rows, g, r, width);
+      return kAvx512;
     case Isa::kAvx2:
-      return fold_avx2(rows, g, r, width);
+      return kAvx2;
     case Isa::kSse42:
-      return fold_sse42(rows, g, r, width);
-#endif
-    default:
-      return fold_baseline(rows, g, r, width);
+      return kSse42;
+    case Isa::kBaseline:
+      break;
   }
+#else
+  (void)isa;
+#endif
+  return kBaseline;
+}
+
+}  // namespace
+
+void fold(Isa isa, const std::uint16_t* const* rows, const Group& g, const AxisRow& r, int width) {
+  kernels(isa).fold(rows, g, r, width);
 }
 
 void phase(Isa isa, const std::uint16_t* const* rows, const Group& g, const PhaseRow& out, int width) {
-  switch (isa) {
-#if PMD_DECODE_X86
-    case Isa::kAvx512:
-      return phase_avx512(rows, g, out, width);
-    case Isa::kAvx2:
-      return phase_avx2(rows, g, out, width);
-    case Isa::kSse42:
-      return phase_sse42(rows, g, out, width);
-#endif
-    default:
-      return phase_baseline(rows, g, out, width);
-  }
+  kernels(isa).phase(rows, g, out, width);
 }
 
 void subtract_periodic(Isa isa, float* coord, std::size_t n, const double* lut, int bins, double inv_period) {
-  switch (isa) {
-#if PMD_DECODE_X86
-    case Isa::kAvx512:
-      return subtract_periodic_avx512(coord, n, lut, bins, inv_period);
-    case Isa::kAvx2:
-      return subtract_periodic_avx2(coord, n, lut, bins, inv_period);
-    case Isa::kSse42:
-      return subtract_periodic_sse42(coord, n, lut, bins, inv_period);
-#endif
-    default:
-      return subtract_periodic_baseline(coord, n, lut, bins, inv_period);
-  }
+  kernels(isa).subtract_periodic(coord, n, lut, bins, inv_period);
 }
 
 }  // namespace pmd::decode_kernels
