@@ -10,9 +10,8 @@
 // lane width that set's registers hold: 4 floats on the x86-64 baseline
 // (SSE2), with SSE4.2 (x86-64-v2: the unsigned 16-bit minimum and the
 // widening the baseline emulates) and on ARM (NEON), 8 with AVX2, 16 with
-// AVX-512. The caller
-// chooses (DecodeOptions::instruction_set: by default the widest the CPU
-// has).
+// AVX-512. The caller chooses (DecodeOptions::instruction_set: by default
+// the widest the CPU has).
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
 #define PMD_DECODE_X86 1
 #else
@@ -21,11 +20,11 @@
 
 #define PMD_INLINE inline __attribute__((always_inline))
 
-// GCC and Clang warn that a function passing an AVX vector by value has another ABI
-// when built without AVX; every function here that takes or returns one
-// is always inlined into a function of its own instruction set, so no
-// vector crosses a call.
-#pragma GCC diagnostic ignored "-Wpsabi"  // GCC and Clang
+// GCC and Clang warn that a function passing an AVX vector by value has
+// another ABI when built without AVX; every function here that takes or
+// returns one is always inlined into a function of its own instruction
+// set, so no vector crosses a call.
+#pragma GCC diagnostic ignored "-Wpsabi"
 
 namespace pmd::decode_kernels {
 
@@ -35,7 +34,9 @@ constexpr float kTwoPi = 2.0f * std::numbers::pi_v<float>;
 constexpr float kPi = std::numbers::pi_v<float>;
 
 // Pixels per chunk: a chunk's sums and the axis's estimate for it stay in
-// the first-level cache between the two halves of a fold.
+// the first-level cache between the two halves of a fold. The frames are
+// prefetched this many chunks ahead (2, 4 and 8 measured: 4 kept, the
+// differences within this machine's noise).
 constexpr int kChunk = 256;
 constexpr int kPrefetchChunks = 4;
 
