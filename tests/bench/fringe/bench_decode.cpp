@@ -11,6 +11,7 @@
 
 #include "bench_min_time.hpp"
 #include "metrology/fringe/decode.hpp"
+#include "metrology/fringe/decode_kernels.hpp"
 
 #include "bench_main.hpp"
 
@@ -138,6 +139,62 @@ void BM_DecodeUnwrapWafer(benchmark::State& state) {
   state.SetBytesProcessed(static_cast<std::int64_t>(state.iterations()) * 48 * kW * kH * 2);
 }
 BENCHMARK(BM_DecodeUnwrapWafer)->Arg(0)->Arg(2)->Unit(benchmark::kMillisecond)->MinTime(2.0);
+
+// The fused per-row kernel alone (decode_kernels::fold) over the 48 frames
+// of the default sequence, for each instruction set this CPU has (first
+// argument: its index in decode_kernels::supported()), the rows read from
+// memory (second argument 0) or the same four rows again and again, from
+// the cache (1): its memory and its compute apart.
+void BM_FoldKernel(benchmark::State& state) {
+  const std::vector<decode_kernels::Isa> isas = decode_kernels::supported();
+  const auto which = static_cast<std::size_t>(state.range(0));
+  if (which >= isas.size()) return state.SkipWithError("this CPU does not have that instruction set");
+  const decode_kernels::Isa isa = isas[which];
+  const bool cached = state.range(1) == 1;
+  const Data& d = data();
+  constexpr int kSteps = 8, kGroups = 6;
+  float cosd[kSteps], sind[kSteps];
+  for (int n = 0; n < kSteps; ++n) {
+    cosd[n] = static_cast<float>(std::cos(2 * std::numbers::pi * n / kSteps));
+    sind[n] = static_cast<float>(std::sin(2 * std::numbers::pi * n / kSteps));
+  }
+  const auto w = static_cast<std::size_t>(kW);
+  std::vector<float> prev(w), sw(w), swu(w), s2(w), mod(w * kH, 1e30f), coord(w * kH), sigma(w * kH);
+  std::vector<std::uint32_t> bad(w);
+  std::vector<std::uint8_t> reject(w * kH);
+  for (auto _ : state) {
+    for (int y = 0; y < kH; ++y) {
+      const std::size_t off = static_cast<std::size_t>(y) * w;
+      for (int g = 0; g < kGroups; ++g) {
+        decode_kernels::Group k;
+        k.steps = kSteps;
+        k.cosd = cosd;
+        k.sind = sind;
+        k.max_count = 4095;
+        k.period = 32;
+        k.noise_gain = 1;
+        k.order_residual = 0.25f;
+        k.first = g % 3 == 0;
+        k.last = g % 3 == 2;
+        k.weight_scale = k.last ? 1.0f : 0.0f;  // the default: the finest period makes the coordinate
+        k.start = 1920;
+        k.min_modulation = 80;
+        const std::uint16_t* rows[kSteps];
+        const int yy = cached ? y % 4 : y;
+        for (int n = 0; n < kSteps; ++n)
+          rows[n] = d.images[static_cast<std::size_t>(g * kSteps + n)].data.data() + static_cast<std::size_t>(yy) * w;
+        decode_kernels::fold(isa, rows, k,
+                             {prev.data(), sw.data(), swu.data(), s2.data(), bad.data(), mod.data() + off, reject.data() + off,
+                              coord.data() + off, sigma.data() + off},
+                             kW);
+      }
+    }
+    benchmark::DoNotOptimize(coord.data());
+    benchmark::ClobberMemory();
+  }
+  state.SetLabel(std::string(decode_kernels::name(isa)) + (cached ? ", rows from cache" : ", rows from memory"));
+}
+BENCHMARK(BM_FoldKernel)->ArgsProduct({{0, 1, 2, 3}, {0, 1}})->Unit(benchmark::kMillisecond)->MinTime(pmd::bench::min_time(1.0));
 
 }  // namespace
 
