@@ -240,10 +240,12 @@ PMD_INLINE float round_fast(float x) {
 
 // The phase, modulation and residual noise of one pixel from its sums.
 struct PixelPhase {
-  float phase, B, B2, mean_d, noise;
+  float phase, B, B2, mean_d = 0, noise = 0;
   std::uint32_t clipped;
 };
 
+// Without Noise (sums made without a and q), mean_d and noise stay 0.
+template <bool Noise>
 PMD_INLINE PixelPhase phase_of(const Sums& s, int i, float fN, float dof, float b_scale, float max_count) {
   PixelPhase p;
   const float c = s.c[i], sn = s.s[i];
@@ -251,9 +253,11 @@ PMD_INLINE PixelPhase phase_of(const Sums& s, int i, float fN, float dof, float 
   p.phase = ph < 0.0f ? ph + kTwoPi : ph;
   p.B2 = (c * c + sn * sn) * b_scale;
   p.B = std::sqrt(p.B2);
-  p.mean_d = s.a[i] / fN;
-  const float rss = s.q[i] - fN * p.mean_d * p.mean_d - 0.5f * fN * p.B2;
-  p.noise = std::sqrt(std::max(rss, 0.0f) / dof);
+  if constexpr (Noise) {
+    p.mean_d = s.a[i] / fN;
+    const float rss = s.q[i] - fN * p.mean_d * p.mean_d - 0.5f * fN * p.B2;
+    p.noise = std::sqrt(std::max(rss, 0.0f) / dof);
+  }
   p.clipped = static_cast<std::uint32_t>(s.lo[i] <= 0.0f) | static_cast<std::uint32_t>(s.hi[i] >= max_count);
   return p;
 }
@@ -288,43 +292,28 @@ PMD_INLINE void unwrap(const Sums& s, int n, const Group& g, float* __restrict p
   const float start = g.start, min_mod = g.min_modulation, max_count = g.max_count;
   const float zero_weight_nan = Weighted ? 0.0f : wscale / wscale;  // 0 / 0 at run time
   for (int i = 0; i < n; ++i) {
-    float phase_wrapped, B, B2, noise = 0;
-    std::uint32_t clipped;
-    if constexpr (Weighted) {
-      const PixelPhase p = phase_of(s, i, fN, dof, b_scale, max_count);
-      phase_wrapped = p.phase;
-      B = p.B;
-      B2 = p.B2;
-      noise = p.noise;
-      clipped = p.clipped;
-    } else {
-      const float c = s.c[i], sn = s.s[i];
-      const float ph = atan2_poly(-sn, c);
-      phase_wrapped = ph < 0.0f ? ph + kTwoPi : ph;
-      B2 = (c * c + sn * sn) * b_scale;
-      B = std::sqrt(B2);
-      clipped = static_cast<std::uint32_t>(s.lo[i] <= 0.0f) | static_cast<std::uint32_t>(s.hi[i] >= max_count);
-    }
+    const PixelPhase p = phase_of<Weighted>(s, i, fN, dof, b_scale, max_count);
+    const float B = p.B;
     const float m_all = std::min(mod[i], B);
     mod[i] = m_all;
-    const float frac = T_over_2pi * phase_wrapped;
+    const float frac = T_over_2pi * p.phase;
     const float orders = ((First ? start : prev[i]) - frac) * invT;
     const float m = round_fast(orders);
     // clipped is 0/1; shifts instead of selects keep the loop vectorised.
     const std::uint32_t b = (First ? 0u : bad[i]) |
-                            ((clipped << 1) | (static_cast<std::uint32_t>(std::fabs(orders - m) > resid_k) << 2));
+                            ((p.clipped << 1) | (static_cast<std::uint32_t>(std::fabs(orders - m) > resid_k) << 2));
     const float uk = frac + m * T;
     float w_sum, wu_sum, w2s2_sum;
     if constexpr (Weighted) {
       const float w = wscale * (B * invT) * (B * invT);
-      const float sk = noise_gain * noise / B;
+      const float sk = noise_gain * p.noise / B;
       w_sum = (First ? 0.0f : sw[i]) + w;
       wu_sum = (First ? 0.0f : swu[i]) + w * uk;
       w2s2_sum = (First ? 0.0f : sw2s2[i]) + w * w * sk * sk;
     } else {
       w_sum = First ? 0.0f : sw[i];
       wu_sum = First ? 0.0f : swu[i];
-      w2s2_sum = (First ? 0.0f : sw2s2[i]) + (B2 == 0.0f ? zero_weight_nan : 0.0f);
+      w2s2_sum = (First ? 0.0f : sw2s2[i]) + (p.B2 == 0.0f ? zero_weight_nan : 0.0f);
     }
     if constexpr (Last) {
       const std::uint32_t low = m_all < min_mod ? 1u : 0u;
@@ -392,7 +381,7 @@ PMD_INLINE void phase_impl(const std::uint16_t* const* rows, const Group& g, con
     const int n = std::min(kChunk, width - x);
     accumulate<L, true>(rows, x, n, width, g, sums);
     for (int i = 0; i < n; ++i) {
-      const PixelPhase p = phase_of(sums, i, fN, dof, b_scale, g.max_count);
+      const PixelPhase p = phase_of<true>(sums, i, fN, dof, b_scale, g.max_count);
       out.phase[x + i] = p.phase;
       out.modulation[x + i] = p.B;
       out.background[x + i] = static_cast<float>(rows[0][x + i]) + p.mean_d;
