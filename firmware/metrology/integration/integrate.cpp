@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "metrology/integration/stencils.hpp"
+#include "metrology/integration/triangular.hpp"
 
 namespace pmd {
 
@@ -129,6 +130,10 @@ struct IntegrationCache::Impl {
     cholmod_dense* X = nullptr;  // solution and solve workspace, reused
     cholmod_dense* Y = nullptr;
     cholmod_dense* E = nullptr;
+    // A supernodal L L' factor is solved by our own code (triangular.hpp),
+    // with these two as its scratch; other factors by cholmod_solve2.
+    bool own_solve = false;
+    std::vector<double> solve_y, solve_w;
     std::uint64_t last_use = 0;
   };
 
@@ -180,7 +185,7 @@ struct IntegrationCache::Impl {
   static std::size_t bytes(const Entry& e) {
     const std::size_t nodes = e.valid.size();
     return e.lnz * (sizeof(double) + sizeof(int)) + 4 * static_cast<std::size_t>(e.n) * sizeof(double) +
-           nodes * (sizeof(std::uint8_t) + 2 * sizeof(int));
+           e.solve_w.size() * sizeof(double) + nodes * (sizeof(std::uint8_t) + 2 * sizeof(int));
   }
 
   // Before a factorization, not after it, so that a new factor is made
@@ -369,6 +374,11 @@ Status factorize(Entry& e, cholmod_common& c, FactorConfig::Kind kind) {
   e.lnz = static_cast<std::size_t>(c.lnz);
   e.B = cholmod_zeros(n, 1, CHOLMOD_REAL, &c);
   if (!e.B) return cholmod_error(c.status, "allocate right-hand side");
+  e.own_solve = L->is_super && L->is_ll && L->xtype == CHOLMOD_REAL && L->itype == CHOLMOD_INT;
+  if (e.own_solve) {
+    e.solve_y.resize(n);
+    e.solve_w.resize(integration_detail::max_supernode_rows(integration_detail::supernodal_view(*L)));
+  }
   return Status::Ok();
 }
 
@@ -661,9 +671,15 @@ Expected<Map> integrate_impl(const Map& sx, const Map& sy, const IntegrationOpti
         if (e->col[p + nx] >= 0) b[e->col[p + nx]] += wy * gy[p];
       }
     }
-    if (!cholmod_solve2(CHOLMOD_A, e->L, e->B, nullptr, &e->X, nullptr, &e->Y, &e->E, &cache.common))
-      return cholmod_error(cache.common.status, "solve");
-    const auto* x = static_cast<const double*>(e->X->x);
+    const double* x = b;
+    if (e->own_solve) {
+      integration_detail::solve_supernodal(integration_detail::supernodal_view(*e->L), b, b, e->solve_y.data(),
+                                           e->solve_w.data());
+    } else {
+      if (!cholmod_solve2(CHOLMOD_A, e->L, e->B, nullptr, &e->X, nullptr, &e->Y, &e->E, &cache.common))
+        return cholmod_error(cache.common.status, "solve");
+      x = static_cast<const double*>(e->X->x);
+    }
     for (std::size_t p = 0; p < g.size(); ++p)
       if (e->col[p] >= 0) zraw[p] = x[e->col[p]];
   }

@@ -156,13 +156,13 @@ constexpr int kMixed = static_cast<int>(FactorConfig::Kind::kSupernodalThenSimpl
 
 BENCHMARK(BM_Baseline_ReadTwoWriteOne)->Unit(benchmark::kMillisecond);
 // The shipped configuration (FactorConfig{}) first, then the alternatives.
-BENCHMARK(BM_FirstSolve)->Unit(benchmark::kMillisecond)->Args({kAmd, kMixed});
-BENCHMARK(BM_CachedSolve)->Unit(benchmark::kMillisecond)->Args({kAmd, kMixed, kSlih});
+BENCHMARK(BM_FirstSolve)->Unit(benchmark::kMillisecond)->Args({kAmd, kSuper});
+BENCHMARK(BM_CachedSolve)->Unit(benchmark::kMillisecond)->Args({kAmd, kSuper, kSlih});
 BENCHMARK(BM_Baseline_ReadTwoWriteOne)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_FirstSolve)
     ->Unit(benchmark::kMillisecond)
     ->Args({kAmd, kSimp})
-    ->Args({kAmd, kSuper})
+    ->Args({kAmd, kMixed})
     ->Args({kMetis, kMixed})
     ->Args({kMetis, kSimp})
     ->Args({kNesdis, kMixed})
@@ -170,13 +170,13 @@ BENCHMARK(BM_FirstSolve)
 BENCHMARK(BM_CachedSolve)
     ->Unit(benchmark::kMillisecond)
     ->Args({kAmd, kSimp, kSlih})
-    ->Args({kAmd, kSuper, kSlih})
+    ->Args({kAmd, kMixed, kSlih})
     ->Args({kMetis, kMixed, kSlih})
     ->Args({kMetis, kSimp, kSlih})
     ->Args({kNesdis, kMixed, kSlih})
     ->Args({kDefault, kSuper, kSlih})
-    ->Args({kAmd, kMixed, static_cast<int>(Integrator::kTfli)})
-    ->Args({kAmd, kMixed, static_cast<int>(Integrator::kSli)});
+    ->Args({kAmd, kSuper, static_cast<int>(Integrator::kTfli)})
+    ->Args({kAmd, kSuper, static_cast<int>(Integrator::kSli)});
 
 }  // namespace
 }  // namespace pmd

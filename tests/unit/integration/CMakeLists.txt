@@ -1,2 +1,2 @@
-pmd_add_test(test_integration test_accuracy.cpp test_integrate.cpp test_stencils.cpp)
+pmd_add_test(test_integration test_accuracy.cpp test_integrate.cpp test_stencils.cpp test_triangular.cpp)
 target_link_libraries(test_integration PRIVATE pmd_integration)
