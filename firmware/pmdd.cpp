@@ -43,7 +43,7 @@ int check_config_file(const std::string& file) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  pmd::controller::configure_allocator(argv);  // may re-execute pmdd once, so first of all
+  pmd::controller::configure_runtime(argv);  // may re-execute pmdd once, so first of all
   CLI::App app{"pmdd: phase-measuring deflectometry controller daemon"};
   app.set_version_flag("--version", pmd::version_line("pmdd"));
   std::string config_file, state_dir, check_file;

@@ -1,6 +1,7 @@
-// pmdd's memory policy, for pmdd and for the benchmarks that time what it
-// runs (tests/bench/common/bench_main.hpp). Its own small library: a
-// benchmark needs it without the controller.
+// What pmdd sets before its first thread: its memory policy and the
+// OpenMP runtime's thread limit, for pmdd and for the benchmarks that time
+// what it runs (tests/bench/common/bench_main.hpp). Its own small library:
+// a benchmark needs it without the controller.
 #pragma once
 
 namespace pmd::controller {
@@ -22,8 +23,19 @@ namespace pmd::controller {
 // to the environment. Not when GLIBC_TUNABLES names glibc.malloc.hugetlb
 // already (the operator's choice stands), nor when PMD_NO_HUGE_PAGES is
 // set; if the exec fails the process runs on with 4 KiB pages.
+//
+// The same exec sets OMP_THREAD_LIMIT=1 unless the environment has it.
+// Debian's CHOLMOD (SuiteSparse 5.12) runs parts of its supernodal
+// factorization in OpenMP regions of a fixed 4 threads
+// (CHOLMOD_OMP_NUM_THREADS, compiled in; OMP_NUM_THREADS does not change
+// it), whatever the cores: on two cores the factorization of a 300 mm
+// wafer took 1.48 - 1.62 s with them against 1.11 - 1.21 s without, and
+// the processing is one worker's job at the bulk priority, beside the
+// capture. libgomp reads the limit once, at start, which is why it goes
+// with the exec (docs/decisions.md "The allocator").
+//
 // pmdd calls it first thing, before any thread starts; so do the
 // benchmarks that measure what it runs (tests/bench/common/bench_main.hpp).
-void configure_allocator(char** argv);
+void configure_runtime(char** argv);
 
 }  // namespace pmd::controller

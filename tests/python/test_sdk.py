@@ -137,24 +137,31 @@ def environment_of(pid):
         return dict(e.decode(errors="replace").split("=", 1) for e in f.read().split(b"\0") if b"=" in e)
 
 
-def test_pmdd_asks_for_huge_pages_in_its_own_process(daemon, tmp_path):
+def test_pmdd_sets_its_start_environment_in_its_own_process(daemon, tmp_path):
     """pmdd re-executes itself once, as the same process, with glibc told
-    to back large blocks with transparent huge pages (controller/allocator.hpp);
-    an operator's GLIBC_TUNABLES naming the tunable stands, and
-    PMD_NO_HUGE_PAGES leaves the environment as it was."""
+    to back large blocks with transparent huge pages and the OpenMP runtime
+    limited to one thread (controller/allocator.hpp); an operator's
+    GLIBC_TUNABLES naming the tunable or OMP_THREAD_LIMIT stands, and
+    PMD_NO_HUGE_PAGES leaves GLIBC_TUNABLES as it was."""
     env = environment_of(daemon.process.pid)  # Popen's pid: the exec kept it
     assert env.get("GLIBC_TUNABLES") == "glibc.malloc.hugetlb=1", env.get("GLIBC_TUNABLES")
+    assert env.get("OMP_THREAD_LIMIT") == "1", env.get("OMP_THREAD_LIMIT")
     config = tmp_path / "config.json"
     config.write_text(json.dumps({"plc": False, "api": {"tcp": ""}}))
-    for extra, expected in [({"GLIBC_TUNABLES": "glibc.malloc.hugetlb=0"}, "glibc.malloc.hugetlb=0"),
-                            ({"PMD_NO_HUGE_PAGES": "1"}, None)]:
+    for extra, tunables, limit in [({"GLIBC_TUNABLES": "glibc.malloc.hugetlb=0"}, "glibc.malloc.hugetlb=0", "1"),
+                                   ({"PMD_NO_HUGE_PAGES": "1"}, None, "1"),
+                                   ({"OMP_THREAD_LIMIT": "2"}, "glibc.malloc.hugetlb=1", "2"),
+                                   ({"PMD_NO_HUGE_PAGES": "1", "OMP_THREAD_LIMIT": "3"}, None, "3")]:
         state = tmp_path / ("state" + str(len(os.listdir(tmp_path))))
         state.mkdir()
         d = Daemon(daemon.binary, str(state), str(tmp_path / "pmdd.log"))
-        base = {k: v for k, v in os.environ.items() if k not in ("GLIBC_TUNABLES", "PMD_NO_HUGE_PAGES")}
+        base = {k: v for k, v in os.environ.items()
+                if k not in ("GLIBC_TUNABLES", "PMD_NO_HUGE_PAGES", "OMP_THREAD_LIMIT")}
         d.start(str(config), env={**base, **extra})
         try:
-            assert environment_of(d.process.pid).get("GLIBC_TUNABLES") == expected, (extra, d.log_tail())
+            got = environment_of(d.process.pid)
+            assert got.get("GLIBC_TUNABLES") == tunables, (extra, d.log_tail())
+            assert got.get("OMP_THREAD_LIMIT") == limit, (extra, d.log_tail())
         finally:
             assert d.stop() == 0, d.log_tail()
 

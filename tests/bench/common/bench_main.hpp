@@ -1,6 +1,7 @@
-// main() of a benchmark that times what pmdd runs: pmdd's memory policy
+// main() of a benchmark that times what pmdd runs: pmdd's start settings
 // first (controller/allocator.hpp: large blocks mapped on their own, in
-// transparent huge pages, which re-executes the benchmark once), then
+// transparent huge pages, one OpenMP thread; it re-executes the benchmark
+// once), then
 // Google Benchmark's own main.
 #pragma once
 
@@ -10,7 +11,7 @@
 
 #define PMD_BENCHMARK_MAIN()                                      \
   int main(int argc, char** argv) {                               \
-    pmd::controller::configure_allocator(argv);                   \
+    pmd::controller::configure_runtime(argv);                     \
     benchmark::Initialize(&argc, argv);                           \
     if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1; \
     benchmark::RunSpecifiedBenchmarks();                          \
