@@ -22,6 +22,14 @@ Fault fault_of_frame_error(const Error& e) {
   }
 }
 
+// A camera that would not start: its own loss, memory that ran out (a
+// thread or buffer it could not make: pmdd's 604, as in every step), or
+// the hardware otherwise unavailable.
+Fault fault_of_start_error(const Error& e) {
+  if (is_out_of_memory(e)) return Fault::kOutOfMemory;
+  return e.code == ErrorCode::kDeviceLost ? Fault::kCameraLost : Fault::kHardwareUnavailable;
+}
+
 std::chrono::nanoseconds monotonic_now() { return std::chrono::duration_cast<std::chrono::nanoseconds>(Clock::now().time_since_epoch()); }
 
 // Frames nobody asked for (a free-running camera, a second trigger source)
@@ -83,8 +91,7 @@ std::optional<FaultError> take_frame(hal::Devices& d, const CapturePlan& plan, s
         // (docs/decisions.md "Late frames").
         ++out.resyncs;
         (void)d.camera->stop();
-        if (Status s = d.camera->start(); !s.ok())
-          return fault(s.error().code == ErrorCode::kDeviceLost ? Fault::kCameraLost : Fault::kHardwareUnavailable, s.error());
+        if (Status s = d.camera->start(); !s.ok()) return fault(fault_of_start_error(s.error()), s.error());
         run.have_last = false;  // a restarted camera may number its frames afresh
       }
       continue;
@@ -158,7 +165,7 @@ CaptureResult capture(hal::Devices& d, const CapturePlan& plan, const std::atomi
     }
   }
   if (Status s = d.trigger->arm(); !s.ok()) return fault(Fault::kTriggerFailed, s.error());
-  if (Status s = d.camera->start(); !s.ok()) return fault(s.error().code == ErrorCode::kDeviceLost ? Fault::kCameraLost : Fault::kHardwareUnavailable, s.error());
+  if (Status s = d.camera->start(); !s.ok()) return fault(fault_of_start_error(s.error()), s.error());
   const hal::DisplayMode mode = d.display->mode();
   RunState run;
   run.out.shown.reserve(plan.frames.size());

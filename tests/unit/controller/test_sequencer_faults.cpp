@@ -10,6 +10,7 @@
 #include <chrono>
 #include <map>
 #include <memory>
+#include <optional>
 #include <thread>
 #include <variant>
 #include <vector>
@@ -46,6 +47,7 @@ class FaultyCamera final : public hal::Camera {
   Status configure(const hal::CameraSettings& s) override { return inner_->configure(s); }
   Status start() override {
     ++starts;
+    if (start_error) return *start_error;
     return inner_->start();
   }
   Status stop() override {
@@ -90,6 +92,7 @@ class FaultyCamera final : public hal::Camera {
   bool stopped_by_sequencer() const { return running_stopped_; }
   int attempts = 0;
   int starts = 0;
+  std::optional<Error> start_error;  // what start() returns instead of starting
 
  private:
   std::unique_ptr<hal::Camera> inner_;
@@ -110,13 +113,14 @@ struct FaultRun {
 
 // A capture of the first 8 patterns of the built-in sequence, with the
 // faults of `script` and `retries` per pattern; then the state it left.
-FaultRun capture_with(std::map<int, Inject> script, int retries = 2) {
+FaultRun capture_with(std::map<int, Inject> script, int retries = 2, std::optional<Error> start_error = {}) {
   nlohmann::json hw = default_sim_hardware();
   hw["sim"]["vblank_hz"] = 240;
   hal::Devices d = must(hal::open_devices(hw), "open");
   auto faulty = std::make_unique<FaultyCamera>(std::move(d.camera), std::move(script));
   FaultRun run;
   run.camera = faulty.get();
+  run.camera->start_error = std::move(start_error);
   d.camera = std::move(faulty);
   const hal::DisplayMode mode = d.display->mode();
   CapturePlan plan;
@@ -210,6 +214,29 @@ TEST(SequencerFaults, ACameraThatStopsDeliveringEndsTheRunAsATimeoutAfterItsRetr
   EXPECT_EQ(r.camera->starts, 3) << "each timeout restarts the acquisition";
   EXPECT_LT(took, 10s) << "the run ends; it does not wait on a camera that is gone";
   expect_safe(r);
+}
+
+TEST(SequencerFaults, ACameraThatCannotStartNamesWhy) {
+  // Under an address-space limit the simulated camera's thread could not
+  // start (pmdd_faults saw it): that is memory, pmdd's 604 in every step,
+  // not the hardware's 208.
+  struct Case {
+    Error error;
+    Fault fault;
+  };
+  for (const Case& c : {Case{{ErrorCode::kInternal, "camera", "out of memory (Resource temporarily unavailable)"}, Fault::kOutOfMemory},
+                        Case{{ErrorCode::kDeviceLost, "camera", "gone"}, Fault::kCameraLost},
+                        Case{{ErrorCode::kIo, "camera", "stream refused"}, Fault::kHardwareUnavailable}}) {
+    SCOPED_TRACE(c.error.message());
+    const FaultRun r = capture_with({}, 2, c.error);
+    ASSERT_TRUE(std::holds_alternative<FaultError>(r.result));
+    const FaultError& e = std::get<FaultError>(r.result);
+    EXPECT_EQ(e.fault, c.fault);
+    EXPECT_NE(e.message().find(c.error.reason), std::string::npos) << e.message();
+    EXPECT_EQ(r.camera->attempts, 0) << "no frame asked of a camera that did not start";
+    EXPECT_TRUE(r.panel_dark);
+    EXPECT_FALSE(r.trigger_fires) << "the trigger is disarmed";
+  }
 }
 
 }  // namespace
