@@ -6,10 +6,10 @@
 // runs its reference dtrsv (half an RC round's time), OpenBLAS picks its
 // kernels by the CPU's name and can pick one the CPU cannot run
 // (docs/decisions.md "Our own triangular solves"). The solves are two
-// passes over the factor, limited by reading it; they need nothing a
-// library tunes. Here each supernode's dense block is walked column by
-// column in an order fixed by the code alone, so a solve gives the same
-// bits on every x86-64, whichever BLAS is installed.
+// passes over the factor, one multiply-add per value read; they need
+// nothing a library tunes. Here each supernode's dense block is walked
+// column by column in an order fixed by the code alone, so a solve gives
+// the same bits on every x86-64, whichever BLAS is installed.
 #pragma once
 
 #include <cstddef>
