@@ -26,8 +26,7 @@ Fault fault_of_frame_error(const Error& e) {
 // thread or buffer it could not make: pmdd's 604, as in every step), or
 // the hardware otherwise unavailable.
 Fault fault_of_start_error(const Error& e) {
-  if (is_out_of_memory(e)) return Fault::kOutOfMemory;
-  return e.code == ErrorCode::kDeviceLost ? Fault::kCameraLost : Fault::kHardwareUnavailable;
+  return or_out_of_memory(e.code == ErrorCode::kDeviceLost ? Fault::kCameraLost : Fault::kHardwareUnavailable, e);
 }
 
 std::chrono::nanoseconds monotonic_now() { return std::chrono::duration_cast<std::chrono::nanoseconds>(Clock::now().time_since_epoch()); }
