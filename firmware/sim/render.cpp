@@ -11,7 +11,8 @@
 
 #include "json/json_fields.hpp"  // PMD_TRY
 #include "sim/parallel.hpp"
-#include "sim/rng.hpp"
+#include "sim/rng.hpp"  // frame_seed
+#include "sim/sensor.hpp"
 #include "sim/trace.hpp"
 
 namespace pmd::sim {
@@ -209,32 +210,8 @@ Image<std::uint16_t> Renderer::finish(std::vector<float>& img, std::uint64_t fra
     cv::Mat m(H, W, CV_32F, img.data());
     cv::GaussianBlur(m, m, cv::Size(0, 0), rs.blur_sigma_px, rs.blur_sigma_px, cv::BORDER_REFLECT_101);
   }
-  const double maxc = static_cast<double>((1 << rs.bit_depth) - 1);
   Image<std::uint16_t> out(W, H);
-  auto quantize = [maxc](double s) {
-    const double q = s * maxc + 0.5;
-    if (!(q > 0)) return std::uint16_t{0};
-    if (q >= maxc) return static_cast<std::uint16_t>(maxc);
-    return static_cast<std::uint16_t>(q);  // q > 0: truncation rounds s*maxc half up
-  };
-  const std::size_t n = img.size();
-  const float* in = img.data();
-  std::uint16_t* dst = out.data.data();
-  if (rs.read_noise_fs > 0 || rs.full_well_e > 0) {
-    Rng rng(frame_seed(rs.seed, frame_index));
-    const double dark = rs.dark_level_fs, read = rs.read_noise_fs;
-    if (rs.full_well_e > 0) {
-      const double read2 = read * read, inv_fw = 1.0 / rs.full_well_e;
-      for (std::size_t i = 0; i < n; ++i) {
-        const double s = in[i];
-        dst[i] = quantize(s + std::sqrt(read2 + std::max(s - dark, 0.0) * inv_fw) * rng.normal());
-      }
-    } else {
-      for (std::size_t i = 0; i < n; ++i) dst[i] = quantize(in[i] + read * rng.normal());
-    }
-  } else {
-    for (std::size_t i = 0; i < n; ++i) dst[i] = quantize(in[i]);
-  }
+  expose(img, {rs.bit_depth, rs.dark_level_fs, rs.read_noise_fs, rs.full_well_e}, frame_seed(rs.seed, frame_index), out.data);
   return out;
 }
 

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdint>
 #include <numbers>
+#include <span>
 
 namespace pmd::sim {
 
@@ -58,35 +59,33 @@ class Rng {
     for (auto& w : s_) w = splitmix64(s);
   }
 
-  std::uint64_t next() {
-    const std::uint64_t result = rotl(s_[0] + s_[3], 23) + s_[0];
-    const std::uint64_t t = s_[1] << 17;
-    s_[2] ^= s_[0];
-    s_[3] ^= s_[1];
-    s_[1] ^= s_[2];
-    s_[0] ^= s_[3];
-    s_[2] ^= t;
-    s_[3] = rotl(s_[3], 45);
-    return result;
-  }
+  std::uint64_t next() { return step(s_[0], s_[1], s_[2], s_[3]); }
 
   // Uniform in [0, 1) with 53 random bits.
   double uniform() { return static_cast<double>(next() >> 11) * 0x1.0p-53; }
 
   // A standard normal deviate by the Ziggurat method: one 64-bit draw in
   // about 99 % of the calls (top 53 bits: position, low 7 bits: layer).
-  double normal() {
-    for (;;) {
-      const std::uint64_t bits = next();
-      const double u = 2.0 * (static_cast<double>(bits >> 11) * 0x1.0p-53) - 1.0;  // [-1, 1)
-      const int i = static_cast<int>(bits & 0x7F);
-      if (std::abs(u) < zig_.ratio[i]) return u * zig_.x[i];
-      if (i == 0) return tail(u < 0);
-      const double x = u * zig_.x[i];
-      const double f0 = std::exp(-0.5 * (zig_.x[i] * zig_.x[i] - x * x));
-      const double f1 = std::exp(-0.5 * (zig_.x[i + 1] * zig_.x[i + 1] - x * x));
-      if (f1 + uniform() * (f0 - f1) < 1.0) return x;
+  double normal() { return normal_from(next()); }
+
+  // out.size() standard normal deviates: the same numbers, in the same
+  // order, as that many calls of normal(). The generator's state stays in
+  // locals (registers) on the fast path, where a call per deviate would keep
+  // it in memory: the renderer draws one deviate per pixel.
+  void normals(std::span<double> out) {
+    std::uint64_t a = s_[0], b = s_[1], c = s_[2], d = s_[3];
+    for (double& z : out) {
+      const std::uint64_t bits = step(a, b, c, d);
+      const Layer l = layer(bits);
+      if (std::abs(l.u) < zig_.ratio[l.i]) {
+        z = l.u * zig_.x[l.i];
+        continue;
+      }
+      s_[0] = a, s_[1] = b, s_[2] = c, s_[3] = d;
+      z = normal_from(bits);  // rare: the tail, the wedge test or a new draw
+      a = s_[0], b = s_[1], c = s_[2], d = s_[3];
     }
+    s_[0] = a, s_[1] = b, s_[2] = c, s_[3] = d;
   }
 
   // Two independent standard normal deviates (Box-Muller).
@@ -101,6 +100,39 @@ class Rng {
 
  private:
   static std::uint64_t rotl(std::uint64_t x, int k) { return (x << k) | (x >> (64 - k)); }
+  // One xoshiro256++ step on the state (a, b, c, d).
+  static std::uint64_t step(std::uint64_t& a, std::uint64_t& b, std::uint64_t& c, std::uint64_t& d) {
+    const std::uint64_t result = rotl(a + d, 23) + a;
+    const std::uint64_t t = b << 17;
+    c ^= a;
+    d ^= b;
+    b ^= c;
+    a ^= d;
+    c ^= t;
+    d = rotl(d, 45);
+    return result;
+  }
+  // A draw's position u in [-1, 1) (top 53 bits) and layer i (low 7 bits).
+  struct Layer {
+    double u;
+    int i;
+  };
+  static Layer layer(std::uint64_t bits) {
+    return {2.0 * (static_cast<double>(bits >> 11) * 0x1.0p-53) - 1.0, static_cast<int>(bits & 0x7F)};
+  }
+  // The Ziggurat from the draw `bits` on: accepted inside its layer's
+  // rectangle, else the tail (layer 0) or the wedge test, else a new draw.
+  double normal_from(std::uint64_t bits) {
+    for (;; bits = next()) {
+      const auto [u, i] = layer(bits);
+      if (std::abs(u) < zig_.ratio[i]) return u * zig_.x[i];
+      if (i == 0) return tail(u < 0);
+      const double x = u * zig_.x[i];
+      const double f0 = std::exp(-0.5 * (zig_.x[i] * zig_.x[i] - x * x));
+      const double f1 = std::exp(-0.5 * (zig_.x[i + 1] * zig_.x[i + 1] - x * x));
+      if (f1 + uniform() * (f0 - f1) < 1.0) return x;
+    }
+  }
   // Marsaglia's tail beyond kR.
   double tail(bool negative) {
     double x, y;

@@ -44,9 +44,10 @@ double memcpy_48_s() {
   return best;
 }
 
-void BM_RenderDefault300(benchmark::State& state, int threads, double noise) {
+void BM_RenderDefault300(benchmark::State& state, int threads, double noise, double full_well_e = 0.0) {
   Scene s = bench_scene();
   s.render.read_noise_fs = noise;
+  s.render.full_well_e = full_well_e;
   double total_s = 0;
   for (auto _ : state) {
     const auto a = std::chrono::steady_clock::now();
@@ -81,6 +82,12 @@ void BM_Memcpy48(benchmark::State& state) {
 BENCHMARK_CAPTURE(BM_RenderDefault300, threads2, 2, 0.0)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(3);
 BENCHMARK_CAPTURE(BM_RenderDefault300, threads1, 1, 0.0)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(2);
 BENCHMARK_CAPTURE(BM_RenderDefault300, threads2_read_noise, 2, 0.003)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime()
+    ->Iterations(2);
+// The noise alone on one core: photon noise (20 000 e-) and 0.05 % read
+// noise, the repeat study's noise (tests/accuracy/uncertainty.cpp).
+BENCHMARK_CAPTURE(BM_RenderDefault300, threads1_photon_noise, 1, 0.0005, 20000.0)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime()
     ->Iterations(2);

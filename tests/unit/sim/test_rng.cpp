@@ -1,7 +1,9 @@
 #include "sim/rng.hpp"
 
+#include <bit>
 #include <cmath>
 #include <set>
+#include <vector>
 
 #include <gtest/gtest.h>
 
@@ -62,6 +64,33 @@ TEST(Rng, FrameSeedsAreDistinctAndReproducible) {
   EXPECT_EQ(frame_seed(5, 7), frame_seed(5, 7));
   Rng a(frame_seed(5, 7)), b(frame_seed(5, 7));
   for (int i = 0; i < 100; ++i) EXPECT_EQ(a.normal(), b.normal());
+}
+
+// normals() gives the numbers of as many normal() calls, in their order,
+// and leaves the generator where those calls leave it: the renderer's
+// frames stay bit-identical to those rendered a deviate at a time. Four
+// million deviates reach the tail and the wedge test (about 1 % of draws).
+TEST(Rng, NormalsAreTheSequenceOfNormal) {
+  for (const std::uint64_t seed : {std::uint64_t{1}, std::uint64_t{12345}, frame_seed(7, 3)}) {
+    Rng one(seed), block(seed);
+    std::vector<double> z(4'000'000);
+    std::vector<double> ones(z.size());
+    for (double& v : ones) v = one.normal();
+    // Blocks of uneven sizes, an empty one among them.
+    std::size_t at = 0;
+    for (const std::size_t len : {std::size_t{0}, std::size_t{1}, std::size_t{7}, std::size_t{4096}, std::size_t{1000}}) {
+      block.normals({z.data() + at, len});
+      at += len;
+    }
+    block.normals({z.data() + at, z.size() - at});
+    std::size_t tails = 0;
+    for (std::size_t i = 0; i < z.size(); ++i) {
+      ASSERT_EQ(std::bit_cast<std::uint64_t>(z[i]), std::bit_cast<std::uint64_t>(ones[i])) << "seed " << seed << ", deviate " << i;
+      tails += std::abs(z[i]) > ZigguratTables::kR;
+    }
+    EXPECT_GT(tails, 1000u);  // the tail's own path was taken
+    EXPECT_EQ(block.next(), one.next());
+  }
 }
 
 }  // namespace
