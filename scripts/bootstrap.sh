@@ -18,9 +18,10 @@ PACKAGES=(
   # controller, protocol, storage
   libsqlite3-dev libprotobuf-dev protobuf-compiler libasio-dev nlohmann-json3-dev libsystemd-dev
   libcli11-dev libspdlog-dev libzstd-dev libssl-dev
-  # the tool's image files (firmware/dataset/codecs.cpp): frames as PNG,
+  # the tool's image files (firmware/dataset/codecs.cpp): frames as PNG
+  # (through zlib, whose strategy codecs.cpp sets),
   # maps as float32 TIFF
-  libpng-dev libtiff-dev
+  libpng-dev zlib1g-dev libtiff-dev
   # the openssl CLI: tests/unit/sdk checks pmdd's TLS certificate against it
   # and makes second certificates with it
   openssl

@@ -2,6 +2,7 @@
 
 #include <png.h>
 #include <tiffio.h>
+#include <zlib.h>  // Z_HUFFMAN_ONLY: libpng compresses through zlib
 
 #include <algorithm>
 #include <bit>
@@ -115,6 +116,14 @@ bool png_write_from(PngIo& io, png_uint_32 width, png_uint_32 height, int depth,
   png_set_IHDR(p, info, width, height, depth, PNG_COLOR_TYPE_GRAY, PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_DEFAULT,
                PNG_FILTER_TYPE_DEFAULT);
   png_set_compression_level(p, level);
+  // Every row filtered "up" (minus the row above) and Deflate's Huffman
+  // coding without string matching: a frame is noise over smooth fringes,
+  // where matches are rare and libpng's per-row choice among five filters
+  // costs a pass each. Measured on 16-bit rendered frames (docs/performance.md
+  // "Raw frames"): 2.2x faster than level 1's defaults, as small or smaller,
+  // read as fast. Every PNG reader reads it.
+  png_set_compression_strategy(p, Z_HUFFMAN_ONLY);
+  png_set_filter(p, PNG_FILTER_TYPE_BASE, PNG_FILTER_UP);
   png_write_info(p, info);
   if (depth == 16 && kLittleEndianHost) png_set_swap(p);
   png_write_image(p, rows);

@@ -27,7 +27,8 @@ Expected<Image<std::uint16_t>> decode_gray_png(std::span<const unsigned char> by
 
 // A grayscale PNG, 8-bit when bit_depth <= 8 (counts above 255 refused),
 // 16-bit otherwise; zlib level `level` (1: frames are noisy, higher levels
-// cost much time and save little).
+// cost much time and save little), the "up" filter on every row and
+// Huffman coding only (codecs.cpp says why).
 Expected<std::vector<unsigned char>> encode_gray_png(ImageView<std::uint16_t> img, int bit_depth, int level,
                                                      const std::string& name);
 

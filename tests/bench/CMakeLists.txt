@@ -7,7 +7,7 @@ function(pmd_add_bench name)
   pmd_warnings(${name})
 endfunction()
 
-foreach(part fringe sim integration calibration pipeline hal api plc controller memory)
+foreach(part fringe sim dataset integration calibration pipeline hal api plc controller memory)
   if(NOT EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${part}/CMakeLists.txt)
     message(FATAL_ERROR "tests/bench/${part}/CMakeLists.txt does not exist")
   endif()

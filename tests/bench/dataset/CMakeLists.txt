@@ -1,0 +1,2 @@
+pmd_add_bench(bench_dataset bench_dataset.cpp)
+target_link_libraries(bench_dataset PRIVATE pmd_dataset pmd_sim)
