@@ -126,7 +126,7 @@ class ToolService final : public v1::Tool::Service {
 
 // A stored calibration as the API shows it: what the file itself says
 // (date, camera and panel sizes) read from it.
-void to_proto(const controller::StoredCalibration& c, bool active, v1::CalibrationInfo* out) {
+void calibration_info(const controller::StoredCalibration& c, bool active, v1::CalibrationInfo* out) {
   out->set_id(c.id);
   out->set_label(c.label);
   out->set_uploaded_unix_ms(c.uploaded_unix_ms);
@@ -220,7 +220,7 @@ class CalibrationService final : public v1::Calibration::Service {
                     std::string(o.created ? "stored" : "already stored") + (header.activate() ? (o.ok() ? ", activated" : ", not activated: " + o.error->message()) : ""));
     if (!o.ok()) return status(*o.error);  // stored, but the activation was refused
     controller::log_of(controller::LogComponent::kApi)->info("API: calibration {} {} by {} ({})", o.calibration.id, o.created ? "uploaded" : "uploaded again", role_name(caller.role), caller.client);
-    to_proto(o.calibration, s_.controller.calibration_id() == o.calibration.id, out->mutable_calibration());
+    calibration_info(o.calibration, s_.controller.calibration_id() == o.calibration.id, out->mutable_calibration());
     out->set_created(o.created);
     return grpc::Status::OK;
   }
@@ -233,7 +233,7 @@ class CalibrationService final : public v1::Calibration::Service {
     s_.audit_change(caller, "Calibration.Activate", req->id(), o.ok() ? "activated" : "refused: " + o.error->message());
     if (!o.ok()) return status(*o.error);
     controller::log_of(controller::LogComponent::kApi)->info("API: calibration {} activated by {} ({})", req->id(), role_name(caller.role), caller.client);
-    to_proto(o.calibration, true, out->mutable_calibration());
+    calibration_info(o.calibration, true, out->mutable_calibration());
     return grpc::Status::OK;
   }
 
@@ -308,7 +308,7 @@ class CalibrationService final : public v1::Calibration::Service {
     if (r.kind == controller::FitKind::kCamera) return camera_fit_answer(caller, r, views, o, out);
     s_.audit_change(caller, "Calibration.Fit", o.stored.calibration.id,
                     std::string(o.stored.created ? "stored" : "already stored") + " from views " + views + ", not active");
-    to_proto(o.stored.calibration, s_.controller.calibration_id() == o.stored.calibration.id, out->mutable_calibration());
+    calibration_info(o.stored.calibration, s_.controller.calibration_id() == o.stored.calibration.id, out->mutable_calibration());
     out->set_created(o.stored.created);
     const ScreenCalibration& cal = o.fit.calibration;
     for (std::size_t k = 0; k < o.fit.poses.size(); ++k) {
@@ -375,7 +375,7 @@ class CalibrationService final : public v1::Calibration::Service {
       c->set_active(true);
       c->set_label("the simulator's own geometry");
     }
-    for (const auto& c : *all) to_proto(c, c.id == active, out->add_calibrations());
+    for (const auto& c : *all) calibration_info(c, c.id == active, out->add_calibrations());
     const auto last = last_verifications(s_.controller.store());
     for (auto& c : *out->mutable_calibrations())
       if (auto it = last.find(c.id()); it != last.end())

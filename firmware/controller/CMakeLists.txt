@@ -27,5 +27,5 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(PLC_MODBUS REQUIRED IMPORTED_TARGET GLOBAL libmodbus)
 add_library(pmd_controller STATIC controller.cpp controller_state.cpp admission.cpp job.cpp daemon_config.cpp daemon_log.cpp process_job.cpp processing.cpp calibrations.cpp calibration_fit.cpp plc_server.cpp)
 target_link_libraries(pmd_controller PUBLIC pmd_allocator pmd_controller_core pmd_store pmd_pipeline pmd_results pmd_dataset pmd_screen_fit pmd_plc_map spdlog::spdlog
-                      PRIVATE pmd_protocol PkgConfig::PLC_MODBUS PkgConfig::LIBSYSTEMD)
+                      PRIVATE pmd_protocol pmd_version PkgConfig::PLC_MODBUS PkgConfig::LIBSYSTEMD)  # pmd_version: calibration_fit.cpp
 pmd_warnings(pmd_controller)

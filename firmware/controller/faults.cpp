@@ -5,7 +5,7 @@
 namespace pmd::controller {
 namespace {
 
-constexpr std::array<FaultInfo, 42> kTable{{
+constexpr std::array<FaultInfo, 42> kFaults{{
     {Fault::kNone, "none", "no error", ""},
     {Fault::kDoorOpen, "door_open", "the door interlock was open at the start", "close the door, then start again"},
     {Fault::kNoWafer, "no_wafer", "no wafer on the chuck at the start", "load a wafer, then start again"},
@@ -68,14 +68,14 @@ constexpr std::array<FaultInfo, 42> kTable{{
 
 }  // namespace
 
-std::span<const FaultInfo> fault_table() { return kTable; }
+std::span<const FaultInfo> fault_table() { return kFaults; }
 
 const FaultInfo& info(Fault f) {
-  for (const auto& i : kTable)
+  for (const auto& i : kFaults)
     if (i.fault == f) return i;
-  for (const auto& i : kTable)
+  for (const auto& i : kFaults)
     if (i.fault == Fault::kInternal) return i;
-  return kTable.front();
+  return kFaults.front();
 }
 
 std::string errors_markdown() {
@@ -87,7 +87,7 @@ std::string errors_markdown() {
       "PLC's input register 1, in the API's error details. Numbers are a contract:\n"
       "they are never reused, only added.\n\n"
       "| code | name | meaning | what to do |\n|---|---|---|---|\n";
-  for (const auto& i : kTable)
+  for (const auto& i : kFaults)
     s += "| " + std::to_string(code(i.fault)) + " | `" + i.name + "` | " + i.meaning + " | " + i.action + " |\n";
   return s;
 }

@@ -8,7 +8,7 @@ namespace {
 
 using S = State;
 
-constexpr std::array kTable{
+constexpr std::array kTransitions{
     Transition{S::kIdle, S::kReady, "the controller started"},
     Transition{S::kReady, S::kLoading, "a start admitted"},
     Transition{S::kDone, S::kLoading, "a start admitted"},
@@ -32,15 +32,15 @@ constexpr std::array kTable{
 
 }  // namespace
 
-std::span<const Transition> transition_table() { return kTable; }
+std::span<const Transition> transition_table() { return kTransitions; }
 
 bool allowed(State from, State to) {
-  return from == to || std::any_of(kTable.begin(), kTable.end(), [&](const Transition& t) { return t.from == from && t.to == to; });
+  return from == to || std::any_of(kTransitions.begin(), kTransitions.end(), [&](const Transition& t) { return t.from == from && t.to == to; });
 }
 
 std::string state_table_markdown() {
   std::string md = "| from | to | when |\n|---|---|---|\n";
-  for (const Transition& t : kTable) md += std::string("| ") + to_string(t.from) + " | " + to_string(t.to) + " | " + t.why + " |\n";
+  for (const Transition& t : kTransitions) md += std::string("| ") + to_string(t.from) + " | " + to_string(t.to) + " | " + t.why + " |\n";
   return md;
 }
 

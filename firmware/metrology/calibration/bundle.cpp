@@ -13,8 +13,12 @@
 #include <ceres/rotation.h>
 
 #include "metrology/calibration/inverse_ray.hpp"
+#include "metrology/calibration/rotation.hpp"
 
 namespace pmd {
+
+using calibration_detail::exp_so3;
+using calibration_detail::kRad2Deg;
 
 const char* to_string(BundleCost c) {
   switch (c) {
@@ -39,7 +43,6 @@ using detail::MirrorFrame;
 using detail::mirror_normal;
 using detail::trace_residual;
 
-constexpr double kRad2Deg = 180.0 / std::numbers::pi;
 
 struct InverseRayCost {
   const Eigen::Matrix3d* R0;
@@ -269,15 +272,6 @@ struct ReprojectionCost {
     return true;
   }
 };
-
-Eigen::Matrix3d exp_so3(const double* w) {
-  Eigen::Matrix3d R;
-  double Rm[9];
-  ceres::AngleAxisToRotationMatrix(w, ceres::ColumnMajorAdapter3x3(Rm));
-  for (int r = 0; r < 3; ++r)
-    for (int c = 0; c < 3; ++c) R(r, c) = Rm[c * 3 + r];
-  return R;
-}
 
 double percentile(std::vector<double> v, double p) {
   if (v.empty()) return 0;

@@ -9,11 +9,13 @@
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core.hpp>
 
+#include "metrology/calibration/rotation.hpp"
+
 namespace pmd {
 
-namespace {
+using calibration_detail::kRad2Deg;
 
-constexpr double kRad2Deg = 180.0 / std::numbers::pi;
+namespace {
 
 double rotation_angle_rad(const Eigen::Matrix3d& R) {
   return std::acos(std::clamp(0.5 * (R.trace() - 1.0), -1.0, 1.0));
@@ -25,7 +27,7 @@ std::string names_list(std::span<const std::string> names, const std::vector<std
   return s;
 }
 
-std::string fmt(double v, int prec = 3) {
+std::string fixed(double v, int prec = 3) {
   std::ostringstream os;
   os.precision(prec);
   os << std::fixed << v;
@@ -124,8 +126,8 @@ Expected<ClosedFormResult> closed_form_screen_pose(std::span<const VirtualScreen
   }
   if (!isolated.empty())
     return Error{ErrorCode::kDegenerate, names_list(names, isolated),
-                 "mirror normals nearly parallel (largest angle between any two poses " + fmt(out.max_pair_angle_deg) +
-                     " deg; each pose needs two others tilted by >= " + fmt(o.min_normal_angle_deg, 1) +
+                 "mirror normals nearly parallel (largest angle between any two poses " + fixed(out.max_pair_angle_deg) +
+                     " deg; each pose needs two others tilted by >= " + fixed(o.min_normal_angle_deg, 1) +
                      " deg): the screen pose is not determined; tilt the mirror by a few degrees between poses, "
                      "about two different axes"};
 
@@ -225,7 +227,7 @@ Expected<ClosedFormResult> closed_form_screen_pose(std::span<const VirtualScreen
     for (std::size_t j = i + 1; j < K; ++j)
       if (angle(i, j) < min_angle)
         out.warnings.push_back(names[i] + " and " + names[j] + ": mirror normals only " +
-                               fmt(angle(i, j) * kRad2Deg) + " deg apart (this pair adds no orientation information)");
+                               fixed(angle(i, j) * kRad2Deg) + " deg apart (this pair adds no orientation information)");
   return out;
 }
 

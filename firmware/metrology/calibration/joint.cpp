@@ -15,8 +15,12 @@
 #include <ceres/rotation.h>
 
 #include "metrology/calibration/inverse_ray.hpp"
+#include "metrology/calibration/rotation.hpp"
 
 namespace pmd {
+
+using calibration_detail::exp_so3;
+using calibration_detail::kRad2Deg;
 
 namespace {
 
@@ -24,7 +28,6 @@ using detail::MirrorFrame;
 using detail::mirror_normal;
 using detail::trace_residual;
 
-constexpr double kRad2Deg = 180.0 / std::numbers::pi;
 constexpr int kIntr = 9;  // fx fy cx cy k1 k2 p1 p2 k3
 constexpr std::array<const char*, kIntr> kIntrNames{"fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"};
 
@@ -202,15 +205,6 @@ class MirrorRayCost final : public ceres::CostFunction {
   const MirrorFrame* frame_;
   double skew_, px_, py_, xm_, ym_, z_, inv_sigma_;
 };
-
-Eigen::Matrix3d exp_so3(const double* w) {
-  double Rm[9];
-  ceres::AngleAxisToRotationMatrix(w, ceres::ColumnMajorAdapter3x3(Rm));
-  Eigen::Matrix3d R;
-  for (int r = 0; r < 3; ++r)
-    for (int c = 0; c < 3; ++c) R(r, c) = Rm[c * 3 + r];
-  return R;
-}
 
 std::array<double, 3> log_so3(const Eigen::Matrix3d& R) {
   double Rm[9];

@@ -10,7 +10,7 @@ namespace pmd {
 
 namespace {
 
-std::string fmt(double v, int prec = 4) {
+std::string general(double v, int prec = 4) {
   std::ostringstream os;
   os.precision(prec);
   os << v;
@@ -58,7 +58,7 @@ Expected<ScreenCalibration> calibrate_screen(const CameraModel& camera, const Sc
     for (const PoseObservations& p : poses) {
       PMD_TRY_ASSIGN(VirtualScreenEstimate e, estimate_virtual_screen(camera, panel, p));
       if (e.rms_px > 2.0)
-        out.warnings.push_back(p.name + ": PnP of the virtual screen leaves " + fmt(e.rms_px, 3) +
+        out.warnings.push_back(p.name + ": PnP of the virtual screen leaves " + general(e.rms_px, 3) +
                                " px RMS (a curved mirror or a bad decode?)");
       vs.push_back(e.pose);
       out.virtual_screens.push_back(e);
@@ -203,17 +203,17 @@ Expected<ScreenCalibration> calibrate_screen(const CameraModel& camera, const Sc
   const BundleUncertainty& U = ba.uncertainty;
   if (U.screen_translation_mm.maxCoeff() > o.max_translation_std_mm)
     return Error{ErrorCode::kDegenerate, "screen.t_sc_mm",
-                 "poorly determined: 1-sigma " + fmt(U.screen_translation_mm.maxCoeff()) + " mm > " +
-                     fmt(o.max_translation_std_mm) + " mm; add mirror poses with larger tilts"};
+                 "poorly determined: 1-sigma " + general(U.screen_translation_mm.maxCoeff()) + " mm > " +
+                     general(o.max_translation_std_mm) + " mm; add mirror poses with larger tilts"};
   if (U.screen_rotation_deg.maxCoeff() > o.max_rotation_std_deg)
     return Error{ErrorCode::kDegenerate, "screen.R_sc",
-                 "poorly determined: 1-sigma " + fmt(U.screen_rotation_deg.maxCoeff()) + " deg > " +
-                     fmt(o.max_rotation_std_deg) + " deg; add mirror poses with larger tilts"};
+                 "poorly determined: 1-sigma " + general(U.screen_rotation_deg.maxCoeff()) + " deg > " +
+                     general(o.max_rotation_std_deg) + " deg; add mirror poses with larger tilts"};
   for (std::size_t k = 0; k < poses.size(); ++k)
     if (U.mirror_normal_deg[k] > o.max_normal_std_deg)
       return Error{ErrorCode::kDegenerate, names[k],
-                   "poorly determined mirror normal: 1-sigma " + fmt(U.mirror_normal_deg[k]) + " deg > " +
-                       fmt(o.max_normal_std_deg) + " deg"};
+                   "poorly determined mirror normal: 1-sigma " + general(U.mirror_normal_deg[k]) + " deg > " +
+                       general(o.max_normal_std_deg) + " deg"};
 
   out.camera = ba.camera;
   out.screen = ba.screen;

@@ -8,12 +8,13 @@
 #include <Eigen/Dense>
 
 #include "metrology/calibration/closed_form.hpp"
+#include "metrology/calibration/rotation.hpp"
 
 namespace pmd {
 
-namespace {
+using calibration_detail::kRad2Deg;
 
-constexpr double kRad2Deg = 180.0 / std::numbers::pi;
+namespace {
 
 struct Circle {
   Eigen::Vector2d c{0, 0};

@@ -18,11 +18,11 @@ namespace {
 using test::height_on_disc;
 using test::sphere_height;
 
-const Grid kGrid = Grid::centered(200.0, 0.5);
+const Grid kShapeGrid = Grid::centered(200.0, 0.5);
 
 TEST(FitSphere, RecoversRadiusOfAnExactSphere) {
   for (double R : {2000.0, 1.0e5, -500.0, -3.0e4}) {
-    const Map z = height_on_disc(kGrid, 200.0, [R](double x, double y) { return sphere_height(R, x, y); });
+    const Map z = height_on_disc(kShapeGrid, 200.0, [R](double x, double y) { return sphere_height(R, x, y); });
     auto f = fit_sphere(z);
     ASSERT_TRUE(f.ok()) << f.error().message();
     EXPECT_NEAR(f->radius_mm / R, 1.0, 1e-6) << "R = " << R;
@@ -39,7 +39,7 @@ TEST(FitSphere, ShiftedTiltedSphereAndNotAParaboloid) {
   // Centre at (7, -4, 800 + 3): an exact sphere, far from a paraboloid at
   // r = 100 mm (the paraboloid differs by r^4/(8R^3) = 24 um).
   const double R = 800.0, cx = 7.0, cy = -4.0, cz = R + 3.0;
-  const Map z = height_on_disc(kGrid, 200.0, [&](double x, double y) {
+  const Map z = height_on_disc(kShapeGrid, 200.0, [&](double x, double y) {
     return cz - std::sqrt(R * R - (x - cx) * (x - cx) - (y - cy) * (y - cy));
   });
   auto f = fit_sphere(z);
@@ -50,21 +50,21 @@ TEST(FitSphere, ShiftedTiltedSphereAndNotAParaboloid) {
   EXPECT_NEAR(f->center_z_mm, cz, 1e-6);
   EXPECT_LT(f->residual_pv_mm, 1e-9);
   // A paraboloid with the same vertex curvature does leave a residual.
-  const Map p = height_on_disc(kGrid, 200.0, [&](double x, double y) { return (x * x + y * y) / (2 * R); });
+  const Map p = height_on_disc(kShapeGrid, 200.0, [&](double x, double y) { return (x * x + y * y) / (2 * R); });
   auto fp = fit_sphere(p);
   ASSERT_TRUE(fp.ok());
   EXPECT_GT(fp->residual_pv_mm, 1e-3);
 }
 
 TEST(FitSphere, PlaneHasZeroCurvatureAndResidualsAreMeasured) {
-  const Map plane = height_on_disc(kGrid, 200.0, [](double x, double y) { return 0.2 + 1e-3 * x - 2e-3 * y; });
+  const Map plane = height_on_disc(kShapeGrid, 200.0, [](double x, double y) { return 0.2 + 1e-3 * x - 2e-3 * y; });
   auto f = fit_sphere(plane);
   ASSERT_TRUE(f.ok());
   EXPECT_NEAR(f->curvature_per_mm, 0.0, 1e-12);
   EXPECT_GT(std::abs(f->radius_mm), 1e9);
   EXPECT_LT(f->residual_rms_mm, 1e-9);
   // A 1 um cosine ripple over the sphere shows up as ~2 um PV, ~0.7 um RMS.
-  const Map rip = height_on_disc(kGrid, 200.0, [](double x, double y) {
+  const Map rip = height_on_disc(kShapeGrid, 200.0, [](double x, double y) {
     return sphere_height(5000.0, x, y) + 1e-3 * std::cos(2 * M_PI * x / 20.0) * std::cos(2 * M_PI * y / 20.0);
   });
   auto fr = fit_sphere(rip);
@@ -75,12 +75,12 @@ TEST(FitSphere, PlaneHasZeroCurvatureAndResidualsAreMeasured) {
 }
 
 TEST(FitSphere, RejectsTooLittleData) {
-  Map z(kGrid);
+  Map z(kShapeGrid);
   auto f = fit_sphere(z);
   ASSERT_FALSE(f.ok());
   EXPECT_EQ(f.error().field, "height");
   EXPECT_EQ(f.error().code, ErrorCode::kDegenerate);
-  for (int i = 0; i < kGrid.nx; ++i) z(i, 100) = 0.0;  // one line
+  for (int i = 0; i < kShapeGrid.nx; ++i) z(i, 100) = 0.0;  // one line
   f = fit_sphere(z);
   ASSERT_FALSE(f.ok());
   EXPECT_EQ(f.error().code, ErrorCode::kDegenerate);
@@ -90,7 +90,7 @@ TEST(FitSphere, RejectsTooLittleData) {
 TEST(BowWarp, TiltedParaboloidBowIsTheSagittaAtTheThreePointRadius) {
   const double R = 5000.0;
   const auto surf = [R](double x, double y) { return (x * x + y * y) / (2 * R) + 1e-3 * x - 2e-3 * y + 0.1; };
-  const Map z = height_on_disc(kGrid, 200.0, surf);
+  const Map z = height_on_disc(kShapeGrid, 200.0, surf);
   BowWarpOptions o;
   o.wafer_diameter_mm = 200.0;
   o.edge_exclusion_mm = 3.0;
@@ -111,7 +111,7 @@ TEST(BowWarp, TiltedParaboloidBowIsTheSagittaAtTheThreePointRadius) {
   EXPECT_NEAR(bw->reference_points[1].x_mm, -ra * std::sqrt(3.0) / 2, 1e-9);
 
   // Convex up: bow > 0.
-  const Map zc = height_on_disc(kGrid, 200.0, [&](double x, double y) { return -surf(x, y); });
+  const Map zc = height_on_disc(kShapeGrid, 200.0, [&](double x, double y) { return -surf(x, y); });
   auto bwc = bow_warp(zc, o);
   ASSERT_TRUE(bwc.ok());
   EXPECT_NEAR(bwc->bow_mm, sag, 2e-5);
@@ -134,7 +134,7 @@ TEST(BowWarp, TiltedParaboloidBowIsTheSagittaAtTheThreePointRadius) {
 }
 
 TEST(BowWarp, PureTiltHasNoBowAndNoWarp) {
-  const Map z = height_on_disc(kGrid, 200.0, [](double x, double y) { return 0.05 + 3e-3 * x + 1e-3 * y; });
+  const Map z = height_on_disc(kShapeGrid, 200.0, [](double x, double y) { return 0.05 + 3e-3 * x + 1e-3 * y; });
   for (auto ref : {WarpReference::kBestFitPlane, WarpReference::kThreePoint}) {
     auto bw = bow_warp(z, {.wafer_diameter_mm = 200.0, .edge_exclusion_mm = 3.0, .warp_reference = ref});
     ASSERT_TRUE(bw.ok());
@@ -146,7 +146,7 @@ TEST(BowWarp, PureTiltHasNoBowAndNoWarp) {
 TEST(BowWarp, SaddleWarpIsNotBow) {
   // z = (x^2 - y^2) / (2R): large warp, yet zero bow.
   const double R = 4000.0;
-  const Map z = height_on_disc(kGrid, 200.0, [R](double x, double y) { return (x * x - y * y) / (2 * R); });
+  const Map z = height_on_disc(kShapeGrid, 200.0, [R](double x, double y) { return (x * x - y * y) / (2 * R); });
   auto bw = bow_warp(z, {.wafer_diameter_mm = 200.0, .edge_exclusion_mm = 3.0});
   ASSERT_TRUE(bw.ok());
   // Best-fit plane of a symmetric saddle is z = 0, so warp = 2 * 97^2 / (2R).
@@ -158,7 +158,7 @@ TEST(BowWarp, SaddleWarpIsNotBow) {
 }
 
 TEST(BowWarp, RejectsBadOptionsAndMissingData) {
-  const Map z = height_on_disc(kGrid, 200.0, [](double, double) { return 0.0; });
+  const Map z = height_on_disc(kShapeGrid, 200.0, [](double, double) { return 0.0; });
   auto e = bow_warp(z, {.wafer_diameter_mm = 0.0});
   ASSERT_FALSE(e.ok());
   EXPECT_EQ(e.error().field, "wafer_diameter");
@@ -175,9 +175,9 @@ TEST(BowWarp, RejectsBadOptionsAndMissingData) {
   ASSERT_FALSE(e.ok());
   EXPECT_EQ(e.error().field, "center_fit_radius");
   // Fewer than three samples: no reference of any kind is possible.
-  Map two(kGrid);
-  two(kGrid.nx / 2, kGrid.ny / 2) = 0.0;
-  two(kGrid.nx / 2 + 1, kGrid.ny / 2) = 0.0;
+  Map two(kShapeGrid);
+  two(kShapeGrid.nx / 2, kShapeGrid.ny / 2) = 0.0;
+  two(kShapeGrid.nx / 2 + 1, kShapeGrid.ny / 2) = 0.0;
   e = bow_warp(two, {.wafer_diameter_mm = 200.0, .edge_exclusion_mm = 3.0});
   ASSERT_FALSE(e.ok());
   EXPECT_EQ(e.error().field, "height");
@@ -189,8 +189,8 @@ TEST(BowWarp, RejectsBadOptionsAndMissingData) {
 // z = r^2 / (2R) has the same height all along the reference circle, so a
 // reference point moved along it leaves the bow at -ra^2 / (2R); 2e-5 mm is
 // the bilinear interpolation error bound of the test above.
-const double kR = 5000.0;
-double bowl(double x, double y) { return (x * x + y * y) / (2 * kR) + 1e-3 * x - 2e-3 * y + 0.1; }
+const double kBowlR = 5000.0;
+double bowl(double x, double y) { return (x * x + y * y) / (2 * kBowlR) + 1e-3 * x - 2e-3 * y + 0.1; }
 
 Map with_hole(Map z, double cx, double cy, double radius) {
   for (int j = 0; j < z.grid.ny; ++j)
@@ -200,7 +200,7 @@ Map with_hole(Map z, double cx, double cy, double radius) {
 }
 
 TEST(BowWarp, ReferencePointWithoutDataMovesAlongTheCircle) {
-  const Map full = height_on_disc(kGrid, 200.0, bowl);
+  const Map full = height_on_disc(kShapeGrid, 200.0, bowl);
   // A 4 mm hole on the first reference point, (0, 97) mm.
   const Map z = with_hole(full, 0.0, 97.0, 4.0);
   BowWarpOptions o{.wafer_diameter_mm = 200.0, .edge_exclusion_mm = 3.0};
@@ -215,14 +215,14 @@ TEST(BowWarp, ReferencePointWithoutDataMovesAlongTheCircle) {
   EXPECT_NEAR(std::hypot(p.x_mm, p.y_mm), 97.0, 1e-9) << "moved off the reference circle";
   const double moved = std::hypot(p.x_mm, p.y_mm - 97.0);
   // Bilinear reads data up to one node spacing inside the hole's rim.
-  EXPECT_GT(moved, 4.0 - kGrid.dx_mm);
+  EXPECT_GT(moved, 4.0 - kShapeGrid.dx_mm);
   EXPECT_LE(moved, o.reference_search_mm);
-  EXPECT_NEAR(bw->bow_mm, -97.0 * 97.0 / (2 * kR), 2e-5);
+  EXPECT_NEAR(bw->bow_mm, -97.0 * 97.0 / (2 * kBowlR), 2e-5);
   EXPECT_TRUE(std::isfinite(bw->warp_mm));
 }
 
 TEST(BowWarp, ReferencePointFarFromDataFallsBackToTheBestFitPlane) {
-  const Map full = height_on_disc(kGrid, 200.0, bowl);
+  const Map full = height_on_disc(kShapeGrid, 200.0, bowl);
   // A 20 mm hole on the second reference point: beyond the 12 mm search.
   const double t = 210.0 * std::numbers::pi / 180.0;
   const Map z = with_hole(full, 97.0 * std::cos(t), 97.0 * std::sin(t), 20.0);
@@ -247,7 +247,7 @@ TEST(BowWarp, ReferencePointFarFromDataFallsBackToTheBestFitPlane) {
 
   // Data only on a 150 mm disc of a declared 200 mm wafer: no reference
   // point has data; the best-fit plane stands in for all three.
-  const Map small = height_on_disc(kGrid, 150.0, bowl);
+  const Map small = height_on_disc(kShapeGrid, 150.0, bowl);
   auto bs = bow_warp(small, {.wafer_diameter_mm = 200.0, .edge_exclusion_mm = 3.0});
   ASSERT_TRUE(bs.ok()) << bs.error().message();
   EXPECT_EQ(bs->bow_reference, BowReference::kBestFitPlane);
@@ -257,7 +257,7 @@ TEST(BowWarp, ReferencePointFarFromDataFallsBackToTheBestFitPlane) {
 TEST(BowWarp, CentreWithoutDataFromALocalFit) {
   // The quadratic fit contains the surface, so the centre it gives is the
   // true one to rounding, and so is the bow.
-  const Map full = height_on_disc(kGrid, 200.0, bowl);
+  const Map full = height_on_disc(kShapeGrid, 200.0, bowl);
   auto ref = bow_warp(full, {.wafer_diameter_mm = 200.0, .edge_exclusion_mm = 3.0});
   ASSERT_TRUE(ref.ok());
   const Map z = with_hole(full, 0.0, 0.0, 10.0);  // a 20 mm centre die
@@ -282,18 +282,18 @@ TEST(BowWarp, CentreWithoutDataFromALocalFit) {
   EXPECT_TRUE(std::isfinite(bn->warp_mm));
   // Data on one side only: the fit would extrapolate, so it is not made.
   Map half = full;
-  for (int j = 0; j < kGrid.ny; ++j)
-    for (int i = 0; i < kGrid.nx; ++i)
-      if (kGrid.x(i) < 0.5) half(i, j) = kNaN;
+  for (int j = 0; j < kShapeGrid.ny; ++j)
+    for (int i = 0; i < kShapeGrid.nx; ++i)
+      if (kShapeGrid.x(i) < 0.5) half(i, j) = kNaN;
   auto bh = bow_warp(half, {.wafer_diameter_mm = 200.0, .edge_exclusion_mm = 3.0});
   ASSERT_TRUE(bh.ok()) << bh.error().message();
   EXPECT_EQ(bh->center_source, CenterSource::kNone);
 }
 
 TEST(Maps, EdgeExclusionCutsAtTheRadius) {
-  const Map z = height_on_disc(kGrid, 200.0, [](double, double) { return 1.0; });
+  const Map z = height_on_disc(kShapeGrid, 200.0, [](double, double) { return 1.0; });
   const Map e = apply_edge_exclusion(z, 200.0, 5.0);
-  const int mid = kGrid.nx / 2;  // x = 0 at mid
+  const int mid = kShapeGrid.nx / 2;  // x = 0 at mid
   EXPECT_TRUE(e.valid(mid + 190, mid));   // x = 95 mm: on the circle, kept
   EXPECT_FALSE(e.valid(mid + 191, mid));  // x = 95.5 mm: excluded
   EXPECT_TRUE(z.valid(mid + 191, mid));
@@ -304,13 +304,13 @@ TEST(Maps, EdgeExclusionCutsAtTheRadius) {
 }
 
 TEST(Maps, DifferenceNeedsOneGrid) {
-  Map a(kGrid, 2.0), b(kGrid, 0.5);
+  Map a(kShapeGrid, 2.0), b(kShapeGrid, 0.5);
   b(3, 4) = kNaN;
   auto d = difference(a, b);
   ASSERT_TRUE(d.ok());
   EXPECT_DOUBLE_EQ((*d)(0, 0), 1.5);
   EXPECT_TRUE(std::isnan((*d)(3, 4)));
-  Grid shifted = kGrid;
+  Grid shifted = kShapeGrid;
   shifted.x0_mm += 0.25;
   Map c(shifted, 0.0);
   auto e = difference(a, c);

@@ -19,10 +19,10 @@ using test::sphere_slopes;
 constexpr double kDiameter = 200.0;     // mm
 constexpr double kTs = 0.725;           // mm (725 um)
 constexpr double kTf = 620e-6;          // mm (620 nm)
-const Grid kGrid = Grid::centered(kDiameter, 0.5);
+const Grid kStoneyGrid = Grid::centered(kDiameter, 0.5);
 
 CurvatureMaps sphere_curvature(double R) {
-  const auto s = slopes_on_disc(kGrid, kDiameter, [R](double x, double y, double* a, double* b) {
+  const auto s = slopes_on_disc(kStoneyGrid, kDiameter, [R](double x, double y, double* a, double* b) {
     if (std::isinf(R)) {
       *a = 2e-4;  // a flat but tilted bare wafer
       *b = -1e-4;
@@ -125,8 +125,8 @@ TEST(Stoney, Recovers240MPaFromABowedBareWafer) {
   EXPECT_LT(sum->stress_mean_std_mpa, 1e-3);
   // FLX-style midline profiles: NaN-free, all 240 MPa, the full diameter
   // but the two rim nodes (11 samples in their window, fewer than 13).
-  ASSERT_EQ(sum->profile_x_mpa.size(), static_cast<std::size_t>(kGrid.nx - 2));
-  ASSERT_EQ(sum->profile_y_mpa.size(), static_cast<std::size_t>(kGrid.ny - 2));
+  ASSERT_EQ(sum->profile_x_mpa.size(), static_cast<std::size_t>(kStoneyGrid.nx - 2));
+  ASSERT_EQ(sum->profile_y_mpa.size(), static_cast<std::size_t>(kStoneyGrid.ny - 2));
   EXPECT_DOUBLE_EQ(sum->profile_x_mpa.front().first, -99.5);
   EXPECT_DOUBLE_EQ(sum->profile_y_mpa.back().first, 99.5);
   for (const auto& [pos, v] : sum->profile_x_mpa) EXPECT_NEAR(v, 240.0, 1e-3) << pos;
@@ -140,7 +140,7 @@ TEST(Stoney, Recovers240MPaFromABowedBareWafer) {
 TEST(Stoney, AnisotropicStressFromKxAndKy) {
   // Post wafer a toroid: Kx = 1/Rx, Ky = 1/Ry -> sigma_x != sigma_y.
   const double Rx = 8e4, Ry = 1.6e5;
-  const auto s = slopes_on_disc(kGrid, kDiameter, [&](double x, double y, double* a, double* b) {
+  const auto s = slopes_on_disc(kStoneyGrid, kDiameter, [&](double x, double y, double* a, double* b) {
     *a = x / Rx;
     *b = y / Ry;
   });
@@ -169,7 +169,7 @@ TEST(Stoney, PrincipalStressesAndTheirDirectionFromTheCurvatureTensor) {
     // z = (x'^2 / Ra + y'^2 / Rb) / 2 with x' along theta: a Hessian
     // Q = R diag(1/Ra, 1/Rb) R^T.
     const double qxx = c * c / Ra + sn * sn / Rb, qyy = sn * sn / Ra + c * c / Rb, qxy = c * sn * (1 / Ra - 1 / Rb);
-    const auto s = slopes_on_disc(kGrid, kDiameter, [&](double x, double y, double* a, double* b) {
+    const auto s = slopes_on_disc(kStoneyGrid, kDiameter, [&](double x, double y, double* a, double* b) {
       *a = qxx * x + qxy * y;
       *b = qxy * x + qyy * y;
     });
@@ -178,9 +178,9 @@ TEST(Stoney, PrincipalStressesAndTheirDirectionFromTheCurvatureTensor) {
     const StressMaps m = test::must(stoney_stress(pre, post, si100_inputs()), "stoney_stress");
     const double f = stoney_factor_pa_mm(si100_inputs());
     int checked = 0;
-    for (int j = 0; j < kGrid.ny; ++j)
-      for (int i = 0; i < kGrid.nx; ++i) {
-        if (std::hypot(kGrid.x(i), kGrid.y(j)) > 60.0 || !m.sigma_1.valid(i, j)) continue;
+    for (int j = 0; j < kStoneyGrid.ny; ++j)
+      for (int i = 0; i < kStoneyGrid.nx; ++i) {
+        if (std::hypot(kStoneyGrid.x(i), kStoneyGrid.y(j)) > 60.0 || !m.sigma_1.valid(i, j)) continue;
         // The slopes reach 1e-3: Kx = L/E differs from the Hessian by that squared.
         EXPECT_NEAR(m.sigma_1(i, j), f / Ra, 1e-5 * f / Ra);
         EXPECT_NEAR(m.sigma_2(i, j), f / Rb, 1e-5 * f / Ra);
@@ -194,7 +194,7 @@ TEST(Stoney, PrincipalStressesAndTheirDirectionFromTheCurvatureTensor) {
   }
   // A uniform film: no preferred direction, both principal values the mean.
   const StressMaps u = test::must(stoney_stress(sphere_curvature(INFINITY), sphere_curvature(50000.0), si100_inputs()), "sphere");
-  const int ic = kGrid.nx / 2, jc = kGrid.ny / 2;
+  const int ic = kStoneyGrid.nx / 2, jc = kStoneyGrid.ny / 2;
   EXPECT_NEAR(u.sigma_1(ic, jc), u.sigma_mean(ic, jc), 1e-6 * std::abs(u.sigma_mean(ic, jc)));
   EXPECT_NEAR(u.sigma_2(ic, jc), u.sigma_mean(ic, jc), 1e-6 * std::abs(u.sigma_mean(ic, jc)));
   // Without twist maps (a stored result of before): the principal maps are NaN.
@@ -239,7 +239,7 @@ TEST(Stoney, RejectsBadInputsNamingTheField) {
 
   // All-NaN.
   CurvatureMaps empty;
-  for (Map* m : {&empty.kx, &empty.ky, &empty.mean}) *m = Map(kGrid);
+  for (Map* m : {&empty.kx, &empty.ky, &empty.mean}) *m = Map(kStoneyGrid);
   e = stoney_stress(flat, empty, in);
   ASSERT_FALSE(e.ok());
   EXPECT_EQ(e.error().field, "post");
@@ -249,9 +249,9 @@ TEST(Stoney, RejectsBadInputsNamingTheField) {
   EXPECT_EQ(e.error().field, "pre");
   // Both have data, but not on the same nodes.
   CurvatureMaps left = bent, right = bent;
-  for (int j = 0; j < kGrid.ny; ++j)
-    for (int i = 0; i < kGrid.nx; ++i) {
-      Map& m = (kGrid.x(i) < 0 ? right : left).mean;
+  for (int j = 0; j < kStoneyGrid.ny; ++j)
+    for (int i = 0; i < kStoneyGrid.nx; ++i) {
+      Map& m = (kStoneyGrid.x(i) < 0 ? right : left).mean;
       m(i, j) = kNaN;
     }
   e = stoney_stress(left, right, in);
@@ -261,13 +261,13 @@ TEST(Stoney, RejectsBadInputsNamingTheField) {
   EXPECT_FALSE(stoney_stress(CurvatureMaps{}, bent, in).ok());
 
   // The single-map form and the summary.
-  auto one = stoney_stress(Map(kGrid), in);
+  auto one = stoney_stress(Map(kStoneyGrid), in);
   ASSERT_FALSE(one.ok());
   EXPECT_EQ(one.error().field, "curvature_change");
-  auto ok = stoney_stress(Map(kGrid, 1e-5), in);
+  auto ok = stoney_stress(Map(kStoneyGrid, 1e-5), in);
   ASSERT_TRUE(ok.ok());
   EXPECT_NEAR(ok->v[0], stoney_factor_pa_mm(in) * 1e-5, 1e-9);
-  StressMaps nan_maps{Map(kGrid), Map(kGrid), Map(kGrid), Map(kGrid), Map(kGrid), Map(kGrid), {}};
+  StressMaps nan_maps{Map(kStoneyGrid), Map(kStoneyGrid), Map(kStoneyGrid), Map(kStoneyGrid), Map(kStoneyGrid), Map(kStoneyGrid), {}};
   auto sum = summarize_stress(nan_maps);
   ASSERT_FALSE(sum.ok());
   EXPECT_EQ(sum.error().field, "stress");

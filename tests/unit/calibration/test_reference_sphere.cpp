@@ -29,7 +29,7 @@ namespace {
 using namespace calibtest;
 
 constexpr double kRadiusMm = 500.0, kApertureMm = 150.0, kEdgeExclusionMm = 3.0;
-constexpr double kFlatThicknessMm = 10.0;
+constexpr double kSphereRigFlatThicknessMm = 10.0;
 
 // The rig, its measurements (mirror poses traced with 0.02 screen px of
 // phase noise; the flat and the sphere rendered with 0.3 % read noise).
@@ -47,7 +47,7 @@ struct Bench {
       poses.push_back(traced_observations(mirror_scene(rig, specs[static_cast<std::size_t>(k)]), 8, 0.02,
                                           900 + static_cast<std::uint64_t>(k), "pose" + std::to_string(k)));
     sim::Scene f = rig;
-    f.surface = std::make_shared<sim::Plane>(kFlatThicknessMm, 0.0, 0.0);
+    f.surface = std::make_shared<sim::Plane>(kSphereRigFlatThicknessMm, 0.0, 0.0);
     f.wafer.diameter_mm = 300.0;
     f.wafer.notch = true;
     f.render.read_noise_fs = 0.003;
@@ -86,7 +86,7 @@ Calibrated calibrate(const CameraModel& intrinsics) {
   const Bench& b = bench();
   auto sc_or = calibrate_screen(intrinsics, b.panel, b.poses);
   const ScreenCalibration& sc = must(sc_or, "calibrate_screen");
-  auto st_or = calibrate_stage(sc.camera, sc.screen, stage_observation("flat", b.flat, kFlatThicknessMm));
+  auto st_or = calibrate_stage(sc.camera, sc.screen, stage_observation("flat", b.flat, kSphereRigFlatThicknessMm));
   const StageCalibration& st = must(st_or, "calibrate_stage");
   Calibrated c{sc.camera, sc.screen};
   c.camera.R_wc = st.R_wc;
