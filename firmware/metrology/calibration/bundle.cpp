@@ -131,7 +131,7 @@ struct SharedState final : ceres::EvaluationCallback {
   void PrepareForEvaluation(bool /*evaluate_jacobians*/, bool new_point) override {
     if (!new_point && !mirrors.empty()) return;
     const double mw[3] = {-w[0], -w[1], -w[2]};
-    E = exp_rot(mw);
+    E = exp_so3(mw);
     R0t = R0->transpose();
     Rt = R0t * E;
     tv = Eigen::Vector3d(t[0], t[1], t[2]);
@@ -158,15 +158,6 @@ struct SharedState final : ceres::EvaluationCallback {
       M.dn_db = P * f.e2;
       M.d = m[2];
     }
-  }
-
-  static Eigen::Matrix3d exp_rot(const double* v) {
-    double Rm[9];
-    ceres::AngleAxisToRotationMatrix(v, ceres::ColumnMajorAdapter3x3(Rm));
-    Eigen::Matrix3d R;
-    for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 3; ++c) R(r, c) = Rm[c * 3 + r];
-    return R;
   }
 };
 
