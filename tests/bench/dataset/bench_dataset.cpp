@@ -5,10 +5,9 @@
 // PNG and decoded again, against a memcpy of the frame in the same run.
 // Reported: ms per frame, the ratio to the memcpy, and the PNG's size as a
 // fraction of the raw counts.
-#include <algorithm>
 #include <chrono>
 #include <cstdint>
-#include <cstring>
+#include <cstdlib>
 #include <vector>
 
 #include <benchmark/benchmark.h>
@@ -18,10 +17,12 @@
 #include "sim/scene.hpp"
 
 #include "bench_main.hpp"
+#include "bench_memcpy.hpp"
 
 namespace {
 
-// Frame 4 (u, finest period) and frame 29 (v) of the default sequence.
+// Frame 4 (u, the coarsest period: 4080 px, step 4 of 8) and frame 29 (v,
+// 2295 px, step 5 of 8) of the default sequence.
 const pmd::Image<std::uint16_t>& frame(bool u) {
   static const auto frames = [] {
     pmd::sim::Scene s = pmd::sim::default_scene(300.0);
@@ -36,18 +37,7 @@ const pmd::Image<std::uint16_t>& frame(bool u) {
 
 // A frame's memcpy at the memory's pace: 48 frames' buffers (beyond the
 // caches, as a capture is) copied, per frame.
-double memcpy_s(const pmd::Image<std::uint16_t>& img) {
-  std::vector<std::vector<std::uint16_t>> src(48, img.data), dst = src;
-  double best = 1e9;
-  for (int rep = 0; rep < 5; ++rep) {
-    const auto a = std::chrono::steady_clock::now();
-    for (std::size_t k = 0; k < src.size(); ++k) std::memcpy(dst[k].data(), src[k].data(), img.data.size() * sizeof(std::uint16_t));
-    benchmark::DoNotOptimize(dst.back().data());
-    benchmark::ClobberMemory();
-    best = std::min(best, std::chrono::duration<double>(std::chrono::steady_clock::now() - a).count());
-  }
-  return best / static_cast<double>(src.size());
-}
+double memcpy_s(const pmd::Image<std::uint16_t>& img) { return pmd::bench::memcpy_frames_s(img.data.size()) / 48.0; }
 
 void counters(benchmark::State& state, const pmd::Image<std::uint16_t>& img, double total_s, std::size_t png_bytes) {
   const double base = memcpy_s(img);

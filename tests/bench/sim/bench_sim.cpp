@@ -13,6 +13,7 @@
 #include "sim/scene.hpp"
 
 #include "bench_main.hpp"
+#include "bench_memcpy.hpp"
 
 namespace {
 
@@ -29,20 +30,7 @@ Scene bench_scene() {
 }
 
 // Baseline: memcpy of 48 buffers of 1920x1200 uint16, seconds per pass.
-double memcpy_48_s() {
-  const std::size_t n = 1920u * 1200u;
-  std::vector<std::vector<std::uint16_t>> src(48, std::vector<std::uint16_t>(n, 1)), dst = src;
-  double best = 1e9;
-  for (int rep = 0; rep < 5; ++rep) {
-    const auto a = std::chrono::steady_clock::now();
-    for (std::size_t k = 0; k < src.size(); ++k) std::memcpy(dst[k].data(), src[k].data(), n * sizeof(std::uint16_t));
-    benchmark::DoNotOptimize(dst.back().data());
-    benchmark::ClobberMemory();
-    const auto b = std::chrono::steady_clock::now();
-    best = std::min(best, std::chrono::duration<double>(b - a).count());
-  }
-  return best;
-}
+double memcpy_48_s() { return pmd::bench::memcpy_frames_s(1920u * 1200u); }
 
 void BM_RenderDefault300(benchmark::State& state, int threads, double noise, double full_well_e = 0.0) {
   Scene s = bench_scene();
