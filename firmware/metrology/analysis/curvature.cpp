@@ -22,6 +22,52 @@ Status check_slope_map(const Map& m, const char* field) {
   return Status::Ok();
 }
 
+// Pass 1 of the curvature fit for one grid row: per node, sums over
+// di in [-h, h] of the valid samples of the row: count, di, di^2, s, di*s
+// for both slopes. Offsets are local integers, so nothing cancels. With
+// sigmas: also the sums of sigma_x^2 and sigma_y^2 (a node without a sigma
+// counts as 0, not expected where the slopes are valid).
+enum { kC0, kC1, kC2, kX0, kX1, kY0, kY1, kPx, kPy, kRowSums };
+struct RowInputs {
+  const Map& sx;
+  const Map& sy;
+  const Map* sx_sigma;  // both or neither
+  const Map* sy_sigma;
+  const std::vector<unsigned char>& valid;
+  int h;
+};
+void row_sums(const RowInputs& in, int j, double* out) {
+  const Grid& g = in.sx.grid;
+  const int nx = g.nx, h = in.h;
+  const bool with_sigma = in.sx_sigma != nullptr;
+  auto var_of = [](const Map* m, std::size_t k) {
+    const double s = m->v[k];
+    return std::isfinite(s) ? s * s : 0.0;
+  };
+  const std::size_t base = g.index(0, j);
+  for (int i = 0; i < nx; ++i) {
+    double acc[kRowSums] = {};
+    const int lo = std::max(0, i - h), hi = std::min(nx - 1, i + h);
+    for (int ii = lo; ii <= hi; ++ii) {
+      const std::size_t k = base + static_cast<std::size_t>(ii);
+      if (!in.valid[k]) continue;
+      const double d = ii - i;
+      acc[kC0] += 1.0;
+      acc[kC1] += d;
+      acc[kC2] += d * d;
+      acc[kX0] += in.sx.v[k];
+      acc[kX1] += d * in.sx.v[k];
+      acc[kY0] += in.sy.v[k];
+      acc[kY1] += d * in.sy.v[k];
+      if (with_sigma) {
+        acc[kPx] += var_of(in.sx_sigma, k);
+        acc[kPy] += var_of(in.sy_sigma, k);
+      }
+    }
+    std::copy(acc, acc + kRowSums, out + static_cast<std::size_t>(i) * kRowSums);
+  }
+}
+
 }  // namespace
 
 Status validate(const CurvatureOptions& options) {
@@ -116,44 +162,17 @@ Expected<CurvatureMaps> curvature_from_slopes(const Map& sx, const Map& sy, cons
   const double min_moment = (h + 1.0) * (h + 1.0) * h * (h + 2.0) / 12.0 * (1.0 - 1e-9);
   const std::size_t n = g.size();
 
-  // Pass 1 (along x): per node, sums over di in [-h, h] of the valid
-  // samples of the row: count, di, di^2, s, di*s for both slopes. Offsets
-  // are local integers, so nothing cancels.
-  // With sigmas: also the sums of sigma_x^2 and sigma_y^2 (a node without
-  // a sigma counts as 0, not expected where the slopes are valid).
-  enum { kC0, kC1, kC2, kX0, kX1, kY0, kY1, kPx, kPy, kRowSums };
-  std::vector<double> row(n * kRowSums, 0.0);
+  // Pass 1 (along x), row by row as pass 2 reaches it: per node, sums
+  // over the row's window (row_sums). Only pass 2's window of rows is
+  // held, in a ring: 2h + 1 rows instead of a map of ten sums per node,
+  // which cost as much in fresh pages as in arithmetic.
   std::vector<unsigned char> valid(n);
   for (std::size_t k = 0; k < n; ++k) valid[k] = std::isfinite(sx.v[k]) && std::isfinite(sy.v[k]);
-  auto var_of = [](const Map* m, std::size_t k) {
-    const double s = m->v[k];
-    return std::isfinite(s) ? s * s : 0.0;
-  };
-
-  for (int j = 0; j < ny; ++j) {
-    const std::size_t base = g.index(0, j);
-    for (int i = 0; i < nx; ++i) {
-      double acc[kRowSums] = {};
-      const int lo = std::max(0, i - h), hi = std::min(nx - 1, i + h);
-      for (int ii = lo; ii <= hi; ++ii) {
-        const std::size_t k = base + static_cast<std::size_t>(ii);
-        if (!valid[k]) continue;
-        const double d = ii - i;
-        acc[kC0] += 1.0;
-        acc[kC1] += d;
-        acc[kC2] += d * d;
-        acc[kX0] += sx.v[k];
-        acc[kX1] += d * sx.v[k];
-        acc[kY0] += sy.v[k];
-        acc[kY1] += d * sy.v[k];
-        if (with_sigma) {
-          acc[kPx] += var_of(sx_sigma, k);
-          acc[kPy] += var_of(sy_sigma, k);
-        }
-      }
-      std::copy(acc, acc + kRowSums, &row[(base + static_cast<std::size_t>(i)) * kRowSums]);
-    }
-  }
+  const RowInputs in{sx, sy, with_sigma ? sx_sigma : nullptr, with_sigma ? sy_sigma : nullptr, valid, h};
+  const int ring = std::min(ny, 2 * h + 1);
+  std::vector<double> rows(static_cast<std::size_t>(ring) * static_cast<std::size_t>(nx) * kRowSums);
+  auto ring_row = [&](int jj) { return &rows[static_cast<std::size_t>(jj % ring) * static_cast<std::size_t>(nx) * kRowSums]; };
+  int rows_summed = 0;
 
   CurvatureMaps out;
   for (Map* m : {&out.kx, &out.ky, &out.mean, &out.gaussian, &out.k1, &out.k2, &out.twist}) *m = Map(g);
@@ -167,9 +186,10 @@ Expected<CurvatureMaps> curvature_from_slopes(const Map& sx, const Map& sy, cons
   for (int j = 0; j < ny; ++j) {
     std::fill(col.begin(), col.end(), 0.0);
     const int lo = std::max(0, j - h), hi = std::min(ny - 1, j + h);
+    for (; rows_summed <= hi; ++rows_summed) row_sums(in, rows_summed, ring_row(rows_summed));
     for (int jj = lo; jj <= hi; ++jj) {
       const double d = jj - j;
-      const double* r = &row[g.index(0, jj) * kRowSums];
+      const double* r = ring_row(jj);
       for (int i = 0; i < nx; ++i, r += kRowSums) {
         double* c = &col[static_cast<std::size_t>(i) * kColSums];
         c[kN] += r[kC0];

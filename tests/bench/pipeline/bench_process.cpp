@@ -9,6 +9,7 @@
 #include <benchmark/benchmark.h>
 
 #include "bench_min_time.hpp"
+#include "metrology/analysis/curvature.hpp"
 #include "metrology/analysis/stoney.hpp"
 #include "pipeline/measure.hpp"
 #include "sim/scene.hpp"
@@ -107,6 +108,31 @@ BENCHMARK(BM_ProcessWarmCacheDefaultResolution)->Unit(benchmark::kMillisecond)->
 // The same without the uncertainty maps: what they cost (docs/performance.md).
 void BM_ProcessWarmCacheDefaultResolutionNoUncertainty(benchmark::State& state) { run_process(state, true, 11, 0); }
 BENCHMARK(BM_ProcessWarmCacheDefaultResolutionNoUncertainty)->Unit(benchmark::kMillisecond)->MinTime(2.0);
+
+// The curvature fit alone (window 5, and pmdd's 11), with the slopes'
+// sigmas, on the slopes of one process: the largest part of the analysis.
+const MeasurementResult& processed() {
+  static const MeasurementResult m = [] {
+    const Data& d = data();
+    auto r = process_decoded(d.decoded, d.scene.camera, d.scene.screen, d.options);
+    return r.ok() ? std::move(*r) : MeasurementResult{};
+  }();
+  return m;
+}
+void BM_CurvatureFromSlopes(benchmark::State& state) {
+  const MeasurementResult& m = processed();
+  CurvatureOptions o;
+  o.window = static_cast<int>(state.range(0));
+  for (auto _ : state) {
+    auto c = curvature_from_slopes(m.slope_x, m.slope_y, o, &m.slope_x_sigma, &m.slope_y_sigma);
+    if (!c.ok()) {
+      state.SkipWithError(c.error().message().c_str());
+      break;
+    }
+    benchmark::DoNotOptimize(c->mean.v.data());
+  }
+}
+BENCHMARK(BM_CurvatureFromSlopes)->Arg(5)->Arg(11)->Unit(benchmark::kMillisecond);
 
 }  // namespace
 
