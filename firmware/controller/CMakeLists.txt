@@ -18,7 +18,7 @@ target_link_libraries(pmd_store PUBLIC pmd_core PRIVATE pmd_dataset pmd_json SQL
 pmd_warnings(pmd_store)
 # pmd_allocator: pmdd's memory policy (allocator.hpp), on its own so the
 # benchmarks that time what pmdd runs use it without the controller.
-add_library(pmd_allocator STATIC allocator.cpp)
+add_library(pmd_allocator STATIC allocator.cpp held_blocks.cpp)
 target_include_directories(pmd_allocator PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/firmware>)
 pmd_warnings(pmd_allocator)
 

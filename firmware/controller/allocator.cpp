@@ -1,5 +1,7 @@
 #include "controller/allocator.hpp"
 
+#include "controller/held_blocks.hpp"
+
 #include <malloc.h>
 #include <unistd.h>
 
@@ -41,7 +43,8 @@ void configure_runtime(char** argv) {
     if (omp) (void)::unsetenv("OMP_THREAD_LIMIT");
   }
   // Fixing the threshold also turns off its dynamic adjustment.
-  (void)::mallopt(M_MMAP_THRESHOLD, 1 << 20);
+  (void)::mallopt(M_MMAP_THRESHOLD, static_cast<int>(kHeldMinBytes));
+  enable_block_reuse(std::getenv("PMD_NO_BLOCK_REUSE") == nullptr);
 }
 
 }  // namespace pmd::controller

@@ -2,6 +2,7 @@
 
 #include "controller/admission.hpp"
 #include "controller/daemon_log.hpp"
+#include "controller/held_blocks.hpp"
 #include "controller/job.hpp"
 #include "controller/process_job.hpp"
 #include "controller/sequencer.hpp"
@@ -16,6 +17,10 @@ namespace {
 using Clock = std::chrono::steady_clock;
 using namespace std::chrono_literals;
 namespace fs = std::filesystem;
+
+// How long the worker waits with nothing to process before it lets the
+// held blocks go: wafer after wafer keeps them, an idle tool does not.
+constexpr auto kReleaseHeldAfter = 10s;
 
 // The fault of the exception being handled, which escaped a job's `step`:
 // memory that ran out (604) or a bug (605). Called inside a catch.
@@ -312,7 +317,15 @@ void Controller::worker_loop() {
     std::unique_ptr<Job> job;
     {
       std::unique_lock lock(mu_);
-      cv_.wait(lock, [&] { return stopping_ || !process_queue_.empty(); });
+      const auto ready = [&] { return stopping_ || !process_queue_.empty(); };
+      // Idle for a while: the large blocks held for the next wafer's maps
+      // go back to the system (controller/held_blocks.hpp).
+      if (!cv_.wait_for(lock, kReleaseHeldAfter, ready)) {
+        lock.unlock();
+        release_held_blocks();
+        lock.lock();
+        cv_.wait(lock, ready);
+      }
       if (process_queue_.empty()) return;
       job = std::move(process_queue_.front());
       process_queue_.pop_front();

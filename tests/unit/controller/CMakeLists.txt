@@ -2,6 +2,10 @@ pmd_add_test(test_controller_core test_controller_core.cpp)
 target_link_libraries(test_controller_core PRIVATE pmd_controller_core)
 target_compile_definitions(test_controller_core PRIVATE PMD_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
+# The reuse of large blocks behind the global operator new (pmd_allocator).
+pmd_add_test(test_held_blocks test_held_blocks.cpp)
+target_link_libraries(test_held_blocks PRIVATE pmd_allocator Threads::Threads)
+
 # The controller. test_store: the durable result store on a real
 # SQLite file, with store_crash_helper for the kill -9 loop.
 add_executable(store_crash_helper store_crash_helper.cpp)
