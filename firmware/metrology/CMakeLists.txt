@@ -7,7 +7,7 @@ function(pmd_metrology_module name)
   pmd_warnings(${name})
 endfunction()
 
-pmd_metrology_module(pmd_core core/mask.cpp geometry/camera.cpp geometry/screen.cpp)
+pmd_metrology_module(pmd_core core/isa.cpp core/mask.cpp geometry/camera.cpp geometry/screen.cpp)
 target_link_libraries(pmd_core PUBLIC pmd_base Eigen3::Eigen)
 
 foreach(part fringe integration reconstruction analysis calibration)

@@ -1,5 +1,6 @@
 #include "metrology/fringe/decode_kernels.hpp"
 #include "metrology/fringe/decode.hpp"
+#include "metrology/core/isa.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -12,14 +13,6 @@
 // widening the baseline emulates) and on ARM (NEON), 8 with AVX2, 16 with
 // AVX-512. The caller chooses (DecodeOptions::instruction_set: by default
 // the widest the CPU has).
-#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
-#define PMD_DECODE_X86 1
-#else
-#define PMD_DECODE_X86 0
-#endif
-
-#define PMD_INLINE inline __attribute__((always_inline))
-
 // GCC and Clang warn that a function passing an AVX vector by value has
 // another ABI when built without AVX; every function here that takes or
 // returns one is always inlined into a function of its own instruction
@@ -422,85 +415,39 @@ void subtract_periodic_baseline(float* coord, std::size_t n, const double* lut, 
   subtract_periodic_impl(coord, n, lut, bins, inv_period);
 }
 
-#if PMD_DECODE_X86
-#define PMD_SSE42 __attribute__((target("sse4.2")))
-#define PMD_AVX2 __attribute__((target("avx2")))
-#define PMD_AVX512 __attribute__((target("avx512f,avx512bw,avx512dq,avx512vl")))
-PMD_SSE42 void fold_sse42(const std::uint16_t* const* rows, const Group& g, const AxisRow& r, int width) {
+#if PMD_ISA_X86
+PMD_TARGET_SSE42 void fold_sse42(const std::uint16_t* const* rows, const Group& g, const AxisRow& r, int width) {
   fold_impl<4>(rows, g, r, width);
 }
-PMD_SSE42 void phase_sse42(const std::uint16_t* const* rows, const Group& g, const PhaseRow& out, int width) {
+PMD_TARGET_SSE42 void phase_sse42(const std::uint16_t* const* rows, const Group& g, const PhaseRow& out, int width) {
   phase_impl<4>(rows, g, out, width);
 }
-PMD_SSE42 void subtract_periodic_sse42(float* coord, std::size_t n, const double* lut, int bins, double inv_period) {
+PMD_TARGET_SSE42 void subtract_periodic_sse42(float* coord, std::size_t n, const double* lut, int bins, double inv_period) {
   subtract_periodic_impl(coord, n, lut, bins, inv_period);
 }
-PMD_AVX2 void fold_avx2(const std::uint16_t* const* rows, const Group& g, const AxisRow& r, int width) {
+PMD_TARGET_AVX2 void fold_avx2(const std::uint16_t* const* rows, const Group& g, const AxisRow& r, int width) {
   fold_impl<8>(rows, g, r, width);
 }
-PMD_AVX2 void phase_avx2(const std::uint16_t* const* rows, const Group& g, const PhaseRow& out, int width) {
+PMD_TARGET_AVX2 void phase_avx2(const std::uint16_t* const* rows, const Group& g, const PhaseRow& out, int width) {
   phase_impl<8>(rows, g, out, width);
 }
-PMD_AVX2 void subtract_periodic_avx2(float* coord, std::size_t n, const double* lut, int bins, double inv_period) {
+PMD_TARGET_AVX2 void subtract_periodic_avx2(float* coord, std::size_t n, const double* lut, int bins, double inv_period) {
   subtract_periodic_impl(coord, n, lut, bins, inv_period);
 }
-PMD_AVX512 void subtract_periodic_avx512(float* coord, std::size_t n, const double* lut, int bins, double inv_period) {
+PMD_TARGET_AVX512 void subtract_periodic_avx512(float* coord, std::size_t n, const double* lut, int bins, double inv_period) {
   subtract_periodic_impl(coord, n, lut, bins, inv_period);
 }
-PMD_AVX512 void fold_avx512(const std::uint16_t* const* rows, const Group& g, const AxisRow& r, int width) {
+PMD_TARGET_AVX512 void fold_avx512(const std::uint16_t* const* rows, const Group& g, const AxisRow& r, int width) {
   fold_impl<16>(rows, g, r, width);
 }
-PMD_AVX512 void phase_avx512(const std::uint16_t* const* rows, const Group& g, const PhaseRow& out, int width) {
+PMD_TARGET_AVX512 void phase_avx512(const std::uint16_t* const* rows, const Group& g, const PhaseRow& out, int width) {
   phase_impl<16>(rows, g, out, width);
 }
 #endif
 
-bool cpu_has(Isa isa) {
-  switch (isa) {
-    case Isa::kBaseline:
-      return true;
-#if PMD_DECODE_X86
-    case Isa::kSse42:
-      return __builtin_cpu_supports("sse4.2");
-    case Isa::kAvx2:
-      return __builtin_cpu_supports("avx2");
-    case Isa::kAvx512:
-      return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
-             __builtin_cpu_supports("avx512dq") && __builtin_cpu_supports("avx512vl");
-#endif
-    default:
-      return false;
-  }
-}
-
 }  // namespace
 
 float atan2(float y, float x) { return atan2_poly(y, x); }
-
-std::string_view name(Isa isa) {
-  switch (isa) {
-    case Isa::kBaseline:
-      return "baseline";
-    case Isa::kSse42:
-      return "sse4.2";
-    case Isa::kAvx2:
-      return "avx2";
-    case Isa::kAvx512:
-      return "avx512";
-  }
-  return "?";
-}
-
-std::vector<Isa> supported() {
-  std::vector<Isa> out;
-  for (Isa isa : {Isa::kBaseline, Isa::kSse42, Isa::kAvx2, Isa::kAvx512})
-    if (cpu_has(isa)) out.push_back(isa);
-  return out;
-}
-
-Isa widest() { return supported().back(); }
-
-bool is_supported(Isa isa) { return cpu_has(isa); }
 
 namespace {
 
@@ -513,7 +460,7 @@ struct Kernels {
 
 const Kernels& kernels(Isa isa) {
   static constexpr Kernels kBaseline{fold_baseline, phase_baseline, subtract_periodic_baseline};
-#if PMD_DECODE_X86
+#if PMD_ISA_X86
   static constexpr Kernels kSse42{fold_sse42, phase_sse42, subtract_periodic_sse42};
   static constexpr Kernels kAvx2{fold_avx2, phase_avx2, subtract_periodic_avx2};
   static constexpr Kernels kAvx512{fold_avx512, phase_avx512, subtract_periodic_avx512};

@@ -16,14 +16,16 @@
 #include <string_view>
 #include <vector>
 
+#include "metrology/core/isa.hpp"
+
 namespace pmd::decode_kernels {
 
-// The instruction sets the kernels are built for, narrowest first.
-enum class Isa { kBaseline, kSse42, kAvx2, kAvx512 };
-std::string_view name(Isa isa);
-std::vector<Isa> supported();  // by this CPU, narrowest first
-bool is_supported(Isa isa);
-Isa widest();                  // supported().back()
+// The instruction sets the kernels are built for (metrology/core/isa.hpp).
+using cpu::Isa;
+using cpu::is_supported;
+using cpu::name;
+using cpu::supported;
+using cpu::widest;
 
 // One (axis, period) group's constants.
 struct Group {

@@ -14,6 +14,8 @@
 
 #include <cstddef>
 
+#include "metrology/core/isa.hpp"
+
 struct cholmod_factor_struct;  // cholmod.h's cholmod_factor
 
 namespace pmd::integration_detail {
@@ -43,7 +45,10 @@ SupernodalFactor supernodal_view(const cholmod_factor_struct& L);
 std::size_t max_supernode_rows(const SupernodalFactor& L);
 
 // Solves A x = b. y holds n values, w max_supernode_rows(L); b and x may be
-// the same array.
+// the same array. Built for each instruction set (metrology/core/isa.hpp),
+// every one giving the same bits; the first form runs the widest this CPU
+// has, the second the one named (which the CPU must have).
 void solve_supernodal(const SupernodalFactor& L, const double* b, double* x, double* y, double* w);
+void solve_supernodal(const SupernodalFactor& L, const double* b, double* x, double* y, double* w, cpu::Isa isa);
 
 }  // namespace pmd::integration_detail

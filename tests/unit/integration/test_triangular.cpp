@@ -7,6 +7,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <string>
 #include <random>
 #include <vector>
 
@@ -116,6 +119,49 @@ TEST(SupernodalSolve, AgreesWithCholmodsOwnOnGridMatrices) {
 
     cholmod_free_dense(&X, &c);
     cholmod_free_dense(&B, &c);
+    cholmod_free_factor(&L, &c);
+    cholmod_free_sparse(&A, &c);
+    cholmod_finish(&c);
+  }
+}
+
+// Each instruction set's build of the solve (metrology/core/isa.hpp) gives
+// the baseline's bits, on factors with wide and tall supernodes and on a
+// strip of narrow ones. The CPU runs what it has: this machine type all
+// three (AMD EPYC, AVX-512), the target rig's qemu64 the baseline only.
+TEST(SupernodalSolve, EveryInstructionSetGivesTheSameBits) {
+  const std::vector<cpu::Isa> isas = cpu::supported();
+  std::printf("instruction sets:");
+  for (cpu::Isa isa : isas) std::printf(" %s", std::string(cpu::name(isa)).c_str());
+  std::printf("\n");
+  for (const Case& cs : {Case{97, 61, CHOLMOD_AMD}, Case{120, 90, CHOLMOD_NESDIS}, Case{3, 200, CHOLMOD_NATURAL}}) {
+    cholmod_common c;
+    cholmod_start(&c);
+    c.print = 0;
+    c.supernodal = CHOLMOD_SUPERNODAL;
+    c.nmethods = 1;
+    c.method[0].ordering = cs.ordering;
+    cholmod_sparse* A = grid_matrix(cs.nx, cs.ny, 11u + static_cast<unsigned>(cs.ny), &c);
+    cholmod_factor* L = cholmod_analyze(A, &c);
+    ASSERT_NE(L, nullptr);
+    ASSERT_TRUE(cholmod_factorize(A, L, &c));
+    const SupernodalFactor f = supernodal_view(*L);
+    const int n = f.n;
+    std::mt19937 rng(5);
+    std::normal_distribution<double> normal;
+    std::vector<double> b(n), y(n), w(max_supernode_rows(f));
+    for (double& v : b) v = normal(rng);
+    std::vector<double> base(n);
+    solve_supernodal(f, b.data(), base.data(), y.data(), w.data(), cpu::Isa::kBaseline);
+    for (cpu::Isa isa : isas) {
+      std::vector<double> x(n);
+      solve_supernodal(f, b.data(), x.data(), y.data(), w.data(), isa);
+      EXPECT_EQ(std::memcmp(x.data(), base.data(), sizeof(double) * n), 0)
+          << cpu::name(isa) << " on " << cs.nx << "x" << cs.ny;
+    }
+    std::vector<double> widest(n);
+    solve_supernodal(f, b.data(), widest.data(), y.data(), w.data());
+    EXPECT_EQ(std::memcmp(widest.data(), base.data(), sizeof(double) * n), 0) << "the default";
     cholmod_free_factor(&L, &c);
     cholmod_free_sparse(&A, &c);
     cholmod_finish(&c);
