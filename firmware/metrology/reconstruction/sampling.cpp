@@ -16,22 +16,32 @@ void keys_weights(double t, double w[4]) {
   w[3] = -a * (t3 - t2);
 }
 
-// False when a sample of the 4 x 4 is not finite. Tested on the sum, not
-// sample by sample: a NaN or an infinity among the samples leaves it NaN
-// or infinite whatever its weight (0 x inf is NaN), and sixteen finite
-// floats cannot overflow a double; without the early exits the
-// loops vectorise, and the sum is the same, term for term.
-bool cubic(const Image<float>& img, int x0, int y0, const double wx[4], const double wy[4], double* out) {
-  if (x0 < 1 || y0 < 1 || x0 + 2 >= img.width || y0 + 2 >= img.height) return false;
-  double acc = 0;
+// The Keys interpolation of u and of v at one place, with the same
+// weights, in one pass; false when a sample of either 4 x 4 is not
+// finite. Tested on the sums, not sample by sample: a NaN or an infinity
+// among the samples leaves the sum NaN or infinite whatever its weight
+// (0 x inf is NaN), and sixteen finite floats cannot overflow a double;
+// without the early exits the loops vectorise, and each sum is the same,
+// term for term, as it was for one map at a time.
+bool cubic_uv(const Image<float>& u, const Image<float>& v, int x0, int y0, const double wx[4], const double wy[4],
+              double* u_out, double* v_out) {
+  if (x0 < 1 || y0 < 1 || x0 + 2 >= u.width || y0 + 2 >= u.height || x0 + 2 >= v.width || y0 + 2 >= v.height)
+    return false;
+  double acc_u = 0, acc_v = 0;
   for (int j = 0; j < 4; ++j) {
-    const float* row = &img(x0 - 1, y0 - 1 + j);
-    double r = 0;
-    for (int i = 0; i < 4; ++i) r += wx[i] * row[i];
-    acc += wy[j] * r;
+    const float* row_u = &u(x0 - 1, y0 - 1 + j);
+    const float* row_v = &v(x0 - 1, y0 - 1 + j);
+    double ru = 0, rv = 0;
+    for (int i = 0; i < 4; ++i) {
+      ru += wx[i] * row_u[i];
+      rv += wx[i] * row_v[i];
+    }
+    acc_u += wy[j] * ru;
+    acc_v += wy[j] * rv;
   }
-  if (!std::isfinite(acc)) return false;
-  *out = acc;
+  if (!std::isfinite(acc_u) || !std::isfinite(acc_v)) return false;
+  *u_out = acc_u;
+  *v_out = acc_v;
   return true;
 }
 
@@ -67,7 +77,7 @@ bool locate(const Image<float>& img, double px, double py, Cell* c) {
 bool sample_uv(const Image<float>& u, const Image<float>& v, double px, double py, double* u_out, double* v_out) {
   Cell c;
   if (!locate(u, px, py, &c)) return false;
-  if (cubic(u, c.x0, c.y0, c.wx, c.wy, u_out) && cubic(v, c.x0, c.y0, c.wx, c.wy, v_out)) return true;
+  if (cubic_uv(u, v, c.x0, c.y0, c.wx, c.wy, u_out, v_out)) return true;
   return linear(u, c.x0, c.y0, c.fx, c.fy, u_out) && linear(v, c.x0, c.y0, c.fx, c.fy, v_out);
 }
 
@@ -75,8 +85,8 @@ bool sample_stencil(const Image<float>& u, const Image<float>& v, double px, dou
   // The same decisions as sample_uv, returning the weights instead of the value.
   Cell c;
   if (!locate(u, px, py, &c)) return false;
-  double unused;
-  if (cubic(u, c.x0, c.y0, c.wx, c.wy, &unused) && cubic(v, c.x0, c.y0, c.wx, c.wy, &unused)) {
+  double unused, unused_v;
+  if (cubic_uv(u, v, c.x0, c.y0, c.wx, c.wy, &unused, &unused_v)) {
     s->x0 = c.x0 - 1;
     s->y0 = c.y0 - 1;
     s->n = 4;
