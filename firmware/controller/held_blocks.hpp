@@ -2,9 +2,10 @@
 // (docs/decisions.md "Memory", "Held blocks"). Under pmdd's allocator
 // policy (allocator.hpp) every block of 1 MiB or more is a mapping of its
 // own, and each fresh one costs the kernel's clearing of its pages and a
-// fault per page on first touch: a warm 300 mm processing allocates about
-// 140 MB of maps, most of them intermediate, and spent about a tenth of its
-// time there. With reuse on, pmd's replacement of the global operator
+// fault per page on first touch: a 300 mm processing at 0.5 mm maps about
+// 140 MB of such blocks, about half of them intermediate, and a warm
+// one spent about a tenth of its time in those faults (docs/decisions.md
+// "Memory"). With reuse on, pmd's replacement of the global operator
 // new / delete keeps a freed block of 1 MiB or more (up to kMaxHeldBlocks,
 // kMaxHeldBytes) and hands it to the next allocation of its size (the
 // same to within kHeldSlack bytes).
