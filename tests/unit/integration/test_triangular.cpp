@@ -64,20 +64,38 @@ struct Case {
   int ordering;
 };
 
-TEST(SupernodalSolve, AgreesWithCholmodsOwnOnGridMatrices) {
-  for (const Case& cs : {Case{40, 30, CHOLMOD_AMD}, Case{97, 61, CHOLMOD_AMD}, Case{97, 61, CHOLMOD_NESDIS},
-                         Case{3, 200, CHOLMOD_NATURAL}, Case{1, 50, CHOLMOD_AMD}}) {
-    cholmod_common c;
+// CHOLMOD's supernodal L L' factor of a grid_matrix, freed with it; L is
+// null when the analysis or the factorization failed.
+struct GridFactor {
+  cholmod_common c;
+  cholmod_sparse* A = nullptr;
+  cholmod_factor* L = nullptr;
+  GridFactor(const Case& cs, unsigned seed) {
     cholmod_start(&c);
     c.print = 0;
     c.supernodal = CHOLMOD_SUPERNODAL;
     c.nmethods = 1;
     c.method[0].ordering = cs.ordering;
-    cholmod_sparse* A = grid_matrix(cs.nx, cs.ny, 7u + static_cast<unsigned>(cs.nx), &c);
-    cholmod_factor* L = cholmod_analyze(A, &c);
-    ASSERT_NE(L, nullptr);
-    ASSERT_TRUE(cholmod_factorize(A, L, &c));
-    ASSERT_EQ(c.status, CHOLMOD_OK);
+    A = grid_matrix(cs.nx, cs.ny, seed, &c);
+    L = cholmod_analyze(A, &c);
+    if (L != nullptr && (!cholmod_factorize(A, L, &c) || c.status != CHOLMOD_OK)) cholmod_free_factor(&L, &c);
+  }
+  ~GridFactor() {
+    if (L != nullptr) cholmod_free_factor(&L, &c);
+    cholmod_free_sparse(&A, &c);
+    cholmod_finish(&c);
+  }
+  GridFactor(const GridFactor&) = delete;
+  GridFactor& operator=(const GridFactor&) = delete;
+};
+
+TEST(SupernodalSolve, AgreesWithCholmodsOwnOnGridMatrices) {
+  for (const Case& cs : {Case{40, 30, CHOLMOD_AMD}, Case{97, 61, CHOLMOD_AMD}, Case{97, 61, CHOLMOD_NESDIS},
+                         Case{3, 200, CHOLMOD_NATURAL}, Case{1, 50, CHOLMOD_AMD}}) {
+    GridFactor g(cs, 7u + static_cast<unsigned>(cs.nx));
+    cholmod_common& c = g.c;
+    ASSERT_NE(g.L, nullptr);
+    const cholmod_factor* L = g.L;
     ASSERT_TRUE(L->is_super && L->is_ll);
     const SupernodalFactor f = supernodal_view(*L);
     // Supernodes wider than a column and taller than their width, or the
@@ -99,7 +117,7 @@ TEST(SupernodalSolve, AgreesWithCholmodsOwnOnGridMatrices) {
     std::normal_distribution<double> normal;
     auto* b = static_cast<double*>(B->x);
     for (int k = 0; k < n; ++k) b[k] = normal(rng);
-    cholmod_dense* X = cholmod_solve(CHOLMOD_A, L, B, &c);
+    cholmod_dense* X = cholmod_solve(CHOLMOD_A, g.L, B, &c);
     ASSERT_NE(X, nullptr);
     const auto* want = static_cast<const double*>(X->x);
 
@@ -119,9 +137,6 @@ TEST(SupernodalSolve, AgreesWithCholmodsOwnOnGridMatrices) {
 
     cholmod_free_dense(&X, &c);
     cholmod_free_dense(&B, &c);
-    cholmod_free_factor(&L, &c);
-    cholmod_free_sparse(&A, &c);
-    cholmod_finish(&c);
   }
 }
 
@@ -135,17 +150,9 @@ TEST(SupernodalSolve, EveryInstructionSetGivesTheSameBits) {
   for (cpu::Isa isa : isas) std::printf(" %s", std::string(cpu::name(isa)).c_str());
   std::printf("\n");
   for (const Case& cs : {Case{97, 61, CHOLMOD_AMD}, Case{120, 90, CHOLMOD_NESDIS}, Case{3, 200, CHOLMOD_NATURAL}}) {
-    cholmod_common c;
-    cholmod_start(&c);
-    c.print = 0;
-    c.supernodal = CHOLMOD_SUPERNODAL;
-    c.nmethods = 1;
-    c.method[0].ordering = cs.ordering;
-    cholmod_sparse* A = grid_matrix(cs.nx, cs.ny, 11u + static_cast<unsigned>(cs.ny), &c);
-    cholmod_factor* L = cholmod_analyze(A, &c);
-    ASSERT_NE(L, nullptr);
-    ASSERT_TRUE(cholmod_factorize(A, L, &c));
-    const SupernodalFactor f = supernodal_view(*L);
+    GridFactor g(cs, 11u + static_cast<unsigned>(cs.ny));
+    ASSERT_NE(g.L, nullptr);
+    const SupernodalFactor f = supernodal_view(*g.L);
     const int n = f.n;
     std::mt19937 rng(5);
     std::normal_distribution<double> normal;
@@ -162,9 +169,6 @@ TEST(SupernodalSolve, EveryInstructionSetGivesTheSameBits) {
     std::vector<double> widest(n);
     solve_supernodal(f, b.data(), widest.data(), y.data(), w.data());
     EXPECT_EQ(std::memcmp(widest.data(), base.data(), sizeof(double) * n), 0) << "the default";
-    cholmod_free_factor(&L, &c);
-    cholmod_free_sparse(&A, &c);
-    cholmod_finish(&c);
   }
 }
 
