@@ -89,6 +89,8 @@ void enable_block_reuse(bool on) {
 
 bool block_reuse_enabled() { return g_reuse.load(std::memory_order_relaxed); }
 
+bool block_reuse_built() { return PMD_HELD_BLOCKS != 0; }
+
 void release_held_blocks() { free_all_held(); }
 
 HeldBlocks held_blocks() {

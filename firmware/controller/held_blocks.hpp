@@ -34,6 +34,7 @@ inline constexpr std::size_t kMaxHeldBytes = std::size_t{512} << 20;
 
 void enable_block_reuse(bool on);
 bool block_reuse_enabled();
+bool block_reuse_built();  // false under AddressSanitizer: enabling it does nothing
 
 // Frees every held block (thread-safe).
 void release_held_blocks();

@@ -41,6 +41,8 @@ std::size_t resident_bytes() {
 class HeldBlocksTest : public ::testing::Test {
  protected:
   void SetUp() override {
+    // The sanitized build (not CI's) has no replacement to test.
+    if (!block_reuse_built()) GTEST_SKIP() << "held blocks are compiled out under AddressSanitizer";
     (void)::mallopt(M_MMAP_THRESHOLD, static_cast<int>(kHeldMinBytes));  // as configure_runtime sets it
     enable_block_reuse(true);
     release_held_blocks();
