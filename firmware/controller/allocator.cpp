@@ -44,7 +44,9 @@ void configure_runtime(char** argv) {
   }
   // Fixing the threshold also turns off its dynamic adjustment.
   (void)::mallopt(M_MMAP_THRESHOLD, static_cast<int>(kHeldMinBytes));
-  enable_block_reuse(std::getenv("PMD_NO_BLOCK_REUSE") == nullptr);
+  // Opt-in (held_blocks.hpp: what a held block can starve).
+  const char* reuse = std::getenv("PMD_BLOCK_REUSE");
+  enable_block_reuse(reuse != nullptr && std::string(reuse) == "1");
 }
 
 }  // namespace pmd::controller

@@ -10,17 +10,25 @@
 // kMaxHeldBytes) and hands it to the next allocation of its size (the
 // same to within kHeldSlack bytes).
 //
-// The peak does not rise: an allocation that finds no held block of its
-// size first frees every held block, then maps a new one, so memory grows
-// only when nothing is held, as it would without reuse; a reuse takes
-// memory that is resident already. What changes is the time a freed block
-// stays resident: until the next allocation that misses, or
-// release_held_blocks() (pmdd's worker calls it when it has been idle for
-// a while).
+// For those blocks the peak does not rise: an allocation that finds no
+// held block of its size first frees every held block, then maps a new
+// one, so memory grows only when nothing is held, as it would without
+// reuse; a reuse takes memory that is resident already. What changes is
+// the time a freed block stays resident: until the next allocation that
+// misses, or release_held_blocks() (pmdd's worker calls it when it has
+// been idle for a while).
 //
-// Off until enable_block_reuse(true) (configure_runtime does it, unless
-// PMD_NO_BLOCK_REUSE is set), and compiled out under AddressSanitizer,
-// whose use-after-free checks a held block would hide.
+// The peak argument holds for the blocks that come through operator new.
+// Memory that others take meanwhile does not free a held block: C
+// libraries' malloc (CHOLMOD's factor), abseil's mmap (gRPC's). Under an
+// address space limit that is a failure: pmdd_faults' out-of-memory run, once in
+// three whole-suite runs, had a measurement fail for memory and abseil's
+// allocator then abort on its mmap, most likely for the memory of the
+// blocks that measurement had freed, held. So reuse is off unless PMD_BLOCK_REUSE=1 (configure_runtime reads
+// it) until a held block can be given back to any allocator that needs
+// the memory (docs/decisions.md "Memory", "Held blocks"). Compiled out
+// under AddressSanitizer, whose use-after-free checks a held block would
+// hide.
 #pragma once
 
 #include <cstddef>

@@ -164,8 +164,8 @@ Expected<CurvatureMaps> curvature_from_slopes(const Map& sx, const Map& sy, cons
 
   // Pass 1 (along x), row by row as pass 2 reaches it: per node, sums
   // over the row's window (row_sums). Only pass 2's window of rows is
-  // held, in a ring: 2h + 1 rows instead of a map of ten sums per node,
-  // which cost as much in fresh pages as in arithmetic.
+  // held, in a ring of 2h + 1 rows (0.23 MB at 300 mm / 0.5 mm, window 5)
+  // instead of a map of ten sums per node (26 MB).
   std::vector<unsigned char> valid(n);
   for (std::size_t k = 0; k < n; ++k) valid[k] = std::isfinite(sx.v[k]) && std::isfinite(sy.v[k]);
   const RowInputs in{sx, sy, with_sigma ? sx_sigma : nullptr, with_sigma ? sy_sigma : nullptr, valid, h};
