@@ -6,6 +6,7 @@
 #include <unistd.h>
 
 #include <cstdlib>
+#include <fstream>
 #include <string>
 
 namespace pmd::controller {
@@ -16,6 +17,34 @@ namespace {
 // variable names the tunable already or PMD_NO_HUGE_PAGES is set.
 bool want_huge_pages(const std::string& tunables) {
   return tunables.find("glibc.malloc.hugetlb") == std::string::npos && std::getenv("PMD_NO_HUGE_PAGES") == nullptr;
+}
+
+// True when this process's cgroup (v2), or one above it, has a memory.max:
+// held blocks are charged to it, and a C library's malloc beside them
+// could meet the limit earlier than without them.
+bool cgroup_memory_limited() {
+  std::ifstream self("/proc/self/cgroup");
+  std::string line, path;
+  while (std::getline(self, line))
+    if (line.rfind("0::", 0) == 0) path = line.substr(3);
+  if (path.empty() || path[0] != '/') return false;  // no unified hierarchy
+  for (;;) {
+    std::ifstream max("/sys/fs/cgroup" + path + "/memory.max");
+    std::string value;
+    if (max >> value && value != "max") return true;
+    if (path == "/") return false;
+    const std::size_t slash = path.find_last_of('/');
+    path = slash == 0 ? "/" : path.substr(0, slash);
+  }
+}
+
+// PMD_BLOCK_REUSE=1 / 0 decides; unset: on, unless a cgroup memory limit
+// applies at start. An address space limit, whenever set, stops the
+// holding by itself (held_blocks.cpp).
+bool want_block_reuse() {
+  const char* reuse = std::getenv("PMD_BLOCK_REUSE");
+  if (reuse != nullptr) return std::string(reuse) == "1";
+  return !cgroup_memory_limited();
 }
 
 }  // namespace
@@ -44,9 +73,7 @@ void configure_runtime(char** argv) {
   }
   // Fixing the threshold also turns off its dynamic adjustment.
   (void)::mallopt(M_MMAP_THRESHOLD, static_cast<int>(kHeldMinBytes));
-  // Opt-in (held_blocks.hpp: what a held block can starve).
-  const char* reuse = std::getenv("PMD_BLOCK_REUSE");
-  enable_block_reuse(reuse != nullptr && std::string(reuse) == "1");
+  enable_block_reuse(want_block_reuse());
 }
 
 }  // namespace pmd::controller

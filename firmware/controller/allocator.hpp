@@ -34,8 +34,9 @@ namespace pmd::controller {
 // capture. libgomp reads the limit once, at start, which is why it goes
 // with the exec (docs/decisions.md "The allocator").
 //
-// Then it turns on the reuse of large blocks (held_blocks.hpp) when
-// PMD_BLOCK_REUSE=1 is set; off otherwise.
+// Then it turns on the reuse of large blocks (held_blocks.hpp) unless
+// PMD_BLOCK_REUSE=0, or, with the variable unset, the process's cgroup has
+// a memory limit (memory.max); PMD_BLOCK_REUSE=1 turns it on regardless.
 //
 // pmdd calls it first thing, before any thread starts; so do the
 // benchmarks that measure what it runs (tests/bench/common/bench_main.hpp).

@@ -1,6 +1,7 @@
 #include "controller/held_blocks.hpp"
 
 #include <malloc.h>
+#include <sys/resource.h>
 
 #include <atomic>
 #include <cstdlib>
@@ -44,11 +45,22 @@ void free_all_held() {
   for (std::size_t k = 0; k < n; ++k) std::free(out[k]);
 }
 
-// The held block that fits n best, taken off the list; none: every held
-// block is freed (so that the new mapping is made with nothing held) and
-// nullptr returned.
+// An address space limit (RLIMIT_AS, or RLIMIT_DATA, which counts
+// private mappings) makes a held block a failure waiting: memory that C
+// malloc or abseil's mmap ask for meanwhile cannot free it. The limit can
+// be set from outside at any time (prlimit), so it is read at each large
+// allocation and free: one system call beside a mapping's or unmapping's.
+bool address_space_limited() {
+  rlimit as{}, data{};
+  return (::getrlimit(RLIMIT_AS, &as) == 0 && as.rlim_cur != RLIM_INFINITY) ||
+         (::getrlimit(RLIMIT_DATA, &data) == 0 && data.rlim_cur != RLIM_INFINITY);
+}
+
+// The held block that fits n best, taken off the list; none, or under an
+// address space limit: every held block is freed (so that the new mapping
+// is made with nothing held) and nullptr returned.
 [[maybe_unused]] void* take(std::size_t n) {
-  {
+  if (!address_space_limited()) {
     std::lock_guard lock(g_mu);
     std::size_t best = g_count;
     for (std::size_t k = 0; k < g_count; ++k)
@@ -66,10 +78,15 @@ void free_all_held() {
   return nullptr;
 }
 
-// Keeps p if it is large and there is room; false: the caller frees it.
+// Keeps p if it is large and there is room and no address space limit
+// (which frees every held block); false: the caller frees it.
 [[maybe_unused]] bool hold(void* p) {
   const std::size_t usable = ::malloc_usable_size(p);
   if (usable < kHeldMinBytes) return false;
+  if (address_space_limited()) {
+    free_all_held();
+    return false;
+  }
   std::lock_guard lock(g_mu);
   if (g_count == kMaxHeldBlocks || g_bytes + usable > kMaxHeldBytes) return false;
   g_block[g_count] = p;

@@ -21,14 +21,15 @@
 // The peak argument holds for the blocks that come through operator new.
 // Memory that others take meanwhile does not free a held block: C
 // libraries' malloc (CHOLMOD's factor), abseil's mmap (gRPC's). Under an
-// address space limit that is a failure: pmdd_faults' out-of-memory run, once in
-// three whole-suite runs, had a measurement fail for memory and abseil's
-// allocator then abort on its mmap, most likely for the memory of the
-// blocks that measurement had freed, held. So reuse is off unless PMD_BLOCK_REUSE=1 (configure_runtime reads
-// it) until a held block can be given back to any allocator that needs
-// the memory (docs/decisions.md "Memory", "Held blocks"). Compiled out
-// under AddressSanitizer, whose use-after-free checks a held block would
-// hide.
+// address space limit that is a failure: pmdd_faults' out-of-memory run
+// (a prlimit on a running pmdd), once in three whole-suite runs, had a
+// measurement fail for memory and abseil's allocator then abort on its
+// mmap, most likely for the blocks that measurement had freed, held. So
+// nothing is held while RLIMIT_AS or RLIMIT_DATA is finite: each large
+// allocation and free reads the limits, and finding one frees every held
+// block. configure_runtime leaves reuse off under a cgroup memory limit
+// (docs/decisions.md "Memory", "Held blocks"). Compiled out under
+// AddressSanitizer, whose use-after-free checks a held block would hide.
 #pragma once
 
 #include <cstddef>

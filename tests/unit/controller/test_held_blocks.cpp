@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <malloc.h>
+#include <sys/resource.h>
 #include <unistd.h>
 
 #include <cstddef>
@@ -14,6 +15,7 @@
 #include <thread>
 #include <vector>
 
+#include "controller/allocator.hpp"
 #include "controller/held_blocks.hpp"
 
 namespace {
@@ -113,6 +115,45 @@ TEST_F(HeldBlocksTest, SmallBlocksAndBlocksFreedWithReuseOffAreNeverHeld) {
   void* large = touched(3 * kMiB);
   ::operator delete(large);
   EXPECT_EQ(held_blocks().blocks, 0u);
+}
+
+// A limit set on a running process (as prlimit does from outside): the
+// next large allocation frees what is held, and nothing is held while it
+// stands; lifted, blocks are held again.
+TEST_F(HeldBlocksTest, AnAddressSpaceLimitFreesTheHeldBlocksAndHoldsNone) {
+  rlimit old{};
+  ASSERT_EQ(::getrlimit(RLIMIT_AS, &old), 0);
+  ASSERT_EQ(old.rlim_cur, RLIM_INFINITY) << "the test needs an unlimited address space to start from";
+  void* three = touched(3 * kMiB);
+  void* five = touched(5 * kMiB);
+  ::operator delete(three);
+  ::operator delete(five);
+  ASSERT_EQ(held_blocks().blocks, 2u);
+  rlimit finite = old;
+  finite.rlim_cur = rlim_t{1} << 45;  // 32 TiB: finite, and far above this process
+  ASSERT_EQ(::setrlimit(RLIMIT_AS, &finite), 0);
+  void* b = touched(3 * kMiB);
+  EXPECT_EQ(held_blocks().blocks, 0u) << "the allocation under the limit freed the held blocks (without it: took one of them)";
+  ::operator delete(b);
+  EXPECT_EQ(held_blocks().blocks, 0u) << "a block freed under the limit is not held";
+  ASSERT_EQ(::setrlimit(RLIMIT_AS, &old), 0);
+  ::operator delete(touched(3 * kMiB));
+  EXPECT_EQ(held_blocks().blocks, 1u) << "with the limit lifted blocks are held again";
+}
+
+// The environment decides when it is set; PMD_BLOCK_REUSE=0 frees what is
+// held.
+TEST_F(HeldBlocksTest, PmdBlockReuseTurnsItOnOrOff) {
+  ::operator delete(touched(3 * kMiB));
+  ASSERT_EQ(held_blocks().blocks, 1u);
+  ASSERT_EQ(::setenv("PMD_BLOCK_REUSE", "0", 1), 0);
+  configure_runtime(nullptr);
+  EXPECT_FALSE(block_reuse_enabled());
+  EXPECT_EQ(held_blocks().blocks, 0u);
+  ASSERT_EQ(::setenv("PMD_BLOCK_REUSE", "1", 1), 0);
+  configure_runtime(nullptr);
+  EXPECT_TRUE(block_reuse_enabled());
+  ASSERT_EQ(::unsetenv("PMD_BLOCK_REUSE"), 0);
 }
 
 TEST_F(HeldBlocksTest, NoMoreThanTheLimitsAreHeld) {
