@@ -4,11 +4,12 @@
 #include <cmath>
 #include <cstdint>
 #include <string>
+#include <vector>
 
 #include <Eigen/Dense>
 
 #include "metrology/core/limits.hpp"
-#include "metrology/reconstruction/deflectometry.hpp"
+#include "metrology/reconstruction/rc_kernels.hpp"
 #include "metrology/reconstruction/sampling.hpp"
 
 namespace pmd {
@@ -58,27 +59,46 @@ bool cells_decoded(const ScreenCoordinates& uv, const Eigen::Vector2d& p, double
 
 void rc_slopes_with_margin(const ScreenCoordinates& uv, const CameraModel& camera, const ScreenModel& screen,
                            const Map& height, double margin_px, Map* slope_x, Map* slope_y) {
+  using namespace reconstruction_detail;
   const Grid& g = height.grid;
   *slope_x = Map(g);
   *slope_y = Map(g);
-  const Eigen::Vector3d C = camera.center_w();
-  const Eigen::Matrix3d R_cw = camera.R_wc.transpose();
-  for (int j = 0; j < g.ny; ++j)
+  const Projector projection = projector(camera);
+  const Reflector reflection = reflector(camera, screen);
+  // A row at a time: its nodes' reprojections across the row (eq. 8), the
+  // phase match per node (sampling, scalar), then the slopes across the
+  // nodes that matched (eq. 1). Each node's numbers are those of
+  // project_world, sample_uv, screen_point_camera and slopes_from_points.
+  const auto nx = static_cast<std::size_t>(g.nx);
+  std::vector<double> x(nx), z(nx), px(nx), py(nx), u(nx), v(nx), sag(nx, 0.0), sx(nx), sy(nx);
+  std::vector<int> at(nx);
+  for (int j = 0; j < g.ny; ++j) {
+    const double y = g.y(j);
+    std::size_t n = 0;
     for (int i = 0; i < g.nx; ++i) {
-      const double z = height(i, j);
-      if (!std::isfinite(z)) continue;
-      const Eigen::Vector3d T(g.x(i), g.y(j), z);
-      // Eq. 8: reproject, then phase-match: the screen point this camera
-      // pixel sees.
-      const Eigen::Vector2d px = project_world(camera, T);
-      if (margin_px > 0 && !cells_decoded(uv, px, margin_px)) continue;
-      double u, v;
-      if (!sample_uv(*uv.u, *uv.v, px.x(), px.y(), &u, &v)) continue;
-      const Eigen::Vector3d S = R_cw * (screen_point_camera(screen, u, v) - camera.t_wc);
-      const Eigen::Vector2d s = slopes_from_points(T, C, S);
-      (*slope_x)(i, j) = s.x();
-      (*slope_y)(i, j) = s.y();
+      const double zi = height(i, j);
+      if (!std::isfinite(zi)) continue;
+      at[n] = i;
+      x[n] = g.x(i);
+      z[n++] = zi;
     }
+    project_row(projection, x.data(), y, z.data(), n, px.data(), py.data());
+    std::size_t m = 0;  // the nodes that match, packed in front
+    for (std::size_t k = 0; k < n; ++k) {
+      const Eigen::Vector2d p(px[k], py[k]);
+      if (margin_px > 0 && !cells_decoded(uv, p, margin_px)) continue;
+      if (!sample_uv(*uv.u, *uv.v, p.x(), p.y(), &u[m], &v[m])) continue;
+      if (screen.sag) sag[m] = screen.sag->at(u[m], v[m]);
+      at[m] = at[k];
+      x[m] = x[k];
+      z[m++] = z[k];
+    }
+    slopes_row(reflection, x.data(), y, z.data(), u.data(), v.data(), sag.data(), m, sx.data(), sy.data());
+    for (std::size_t k = 0; k < m; ++k) {
+      (*slope_x)(at[k], j) = sx[k];
+      (*slope_y)(at[k], j) = sy[k];
+    }
+  }
 }
 
 Expected<RcResult> reconstruct_rc(const ScreenCoordinates& uv, const CameraModel& camera, const ScreenModel& screen,

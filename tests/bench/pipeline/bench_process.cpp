@@ -11,6 +11,7 @@
 #include "bench_min_time.hpp"
 #include "metrology/analysis/curvature.hpp"
 #include "metrology/analysis/stoney.hpp"
+#include "metrology/reconstruction/rc.hpp"
 #include "pipeline/measure.hpp"
 #include "sim/scene.hpp"
 #include "sim/surface.hpp"
@@ -133,6 +134,22 @@ void BM_CurvatureFromSlopes(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_CurvatureFromSlopes)->Arg(5)->Arg(11)->Unit(benchmark::kMillisecond);
+
+// One RC step alone at the processed heights: the reprojection, the phase
+// match and the slopes of every node; margin 0 (rounds 2 on) and the first
+// round's margin, whose check reads the decoded cells around each node.
+void BM_RcSlopes(benchmark::State& state) {
+  const Data& d = data();
+  const MeasurementResult& m = processed();
+  const ScreenCoordinates uv{&d.decoded.u, &d.decoded.v};
+  const double margin = state.range(0) != 0 ? RcOptions{}.mask_margin_px : 0.0;
+  Map sx, sy;
+  for (auto _ : state) {
+    rc_slopes_with_margin(uv, d.scene.camera, d.scene.screen, m.height, margin, &sx, &sy);
+    benchmark::DoNotOptimize(sx.v.data());
+  }
+}
+BENCHMARK(BM_RcSlopes)->Arg(0)->Arg(1)->ArgName("margin")->Unit(benchmark::kMillisecond);
 
 }  // namespace
 
