@@ -6,4 +6,4 @@ target_link_libraries(pmd_reconstruction PUBLIC pmd_core pmd_integration)
 # roots that set no errno and selects that may evaluate both sides (no
 # trapping math); without contraction every instruction set rounds it
 # alike (rc_kernels.hpp).
-set_source_files_properties(rc_kernels.cpp PROPERTIES COMPILE_OPTIONS "-O3;-fno-math-errno;-fno-trapping-math;-ffp-contract=off")
+set_source_files_properties(rc_kernels.cpp sampling.cpp PROPERTIES COMPILE_OPTIONS "-O3;-fno-math-errno;-fno-trapping-math;-ffp-contract=off")

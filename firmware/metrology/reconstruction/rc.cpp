@@ -66,12 +66,14 @@ void rc_slopes_with_margin(const ScreenCoordinates& uv, const CameraModel& camer
   const Projector projection = projector(camera);
   const Reflector reflection = reflector(camera, screen);
   // A row at a time: its nodes' reprojections across the row (eq. 8), the
-  // phase match per node (sampling, scalar), then the slopes across the
-  // nodes that matched (eq. 1). Each node's numbers are those of
-  // project_world, sample_uv, screen_point_camera and slopes_from_points.
+  // first round's margin per node, the phase match (the bicubic sampling)
+  // across the nodes, then the slopes across those that matched (eq. 1).
+  // Each node's numbers are those of project_world, sample_uv,
+  // screen_point_camera and slopes_from_points.
   const auto nx = static_cast<std::size_t>(g.nx);
   std::vector<double> x(nx), z(nx), px(nx), py(nx), u(nx), v(nx), sag(nx, 0.0), sx(nx), sy(nx);
   std::vector<int> at(nx);
+  std::vector<unsigned char> ok(nx);
   for (int j = 0; j < g.ny; ++j) {
     const double y = g.y(j);
     std::size_t n = 0;
@@ -83,11 +85,24 @@ void rc_slopes_with_margin(const ScreenCoordinates& uv, const CameraModel& camer
       z[n++] = zi;
     }
     project_row(projection, x.data(), y, z.data(), n, px.data(), py.data());
+    if (margin_px > 0) {  // the first round: only nodes well inside the data
+      std::size_t kept = 0;
+      for (std::size_t k = 0; k < n; ++k) {
+        if (!cells_decoded(uv, Eigen::Vector2d(px[k], py[k]), margin_px)) continue;
+        at[kept] = at[k];
+        x[kept] = x[k];
+        z[kept] = z[k];
+        px[kept] = px[k];
+        py[kept++] = py[k];
+      }
+      n = kept;
+    }
+    sample_uv_many(*uv.u, *uv.v, px.data(), py.data(), n, u.data(), v.data(), ok.data());
     std::size_t m = 0;  // the nodes that match, packed in front
     for (std::size_t k = 0; k < n; ++k) {
-      const Eigen::Vector2d p(px[k], py[k]);
-      if (margin_px > 0 && !cells_decoded(uv, p, margin_px)) continue;
-      if (!sample_uv(*uv.u, *uv.v, p.x(), p.y(), &u[m], &v[m])) continue;
+      if (!ok[k]) continue;
+      u[m] = u[k];
+      v[m] = v[k];
       if (screen.sag) sag[m] = screen.sag->at(u[m], v[m]);
       at[m] = at[k];
       x[m] = x[k];

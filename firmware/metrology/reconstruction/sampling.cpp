@@ -1,13 +1,15 @@
 #include "metrology/reconstruction/sampling.hpp"
 
 #include <cmath>
+#include <cstddef>
+#include <limits>
 
 namespace pmd {
 
 namespace {
 
 // Keys cubic convolution weights for fractional offset t in [0, 1).
-void keys_weights(double t, double w[4]) {
+PMD_INLINE void keys_weights(double t, double w[4]) {
   const double a = -0.5;
   const double t2 = t * t, t3 = t2 * t;
   w[0] = a * (t3 - 2 * t2 + t);
@@ -72,6 +74,98 @@ bool locate(const Image<float>& img, double px, double py, Cell* c) {
   return true;
 }
 
+// sample_uv's first part across points, kChunk at a time: where each
+// point falls and its bicubic sums, lane by lane in sample_uv's order
+// (locate, keys_weights, cubic_uv's sums from 0, row by row). A point
+// whose sums are its sample gets them; any other (off the image, outside
+// the bicubic bounds, a sample not finite) gets NaN, and sample_uv decides
+// for it. Every operation is done on every lane and the results selected,
+// so that the loops vectorise, with gathers. Two loops: GCC 12 vectorises
+// no gather whose index comes from a select in the same loop. Indices are
+// int: an image has at most 2^28 pixels (limits.hpp).
+constexpr std::size_t kChunk = 256;
+
+struct Cells {
+  int base[kChunk];             // the 4 x 4 block's first pixel; 0 where not inside
+  double inside[kChunk];        // 1 where the block is in the image, else 0
+  double wx[4][kChunk], wy[4][kChunk];
+};
+
+PMD_INLINE void locate_many(int width, int height, const double* __restrict px, const double* __restrict py,
+                            std::size_t n, Cells* __restrict c) {
+  const double w = width, h = height;
+  for (std::size_t k = 0; k < n; ++k) {
+    const double x = px[k], y = py[k];
+    const double fx0 = std::floor(x), fy0 = std::floor(y);
+    // & and |, not && and ||: no branch. locate()'s test, then cubic_uv's
+    // bounds, compared in double (the same test for these integers).
+    const bool located = std::isfinite(x) & std::isfinite(y) & !((fx0 < -1) | (fy0 < -1) | (fx0 > w) | (fy0 > h));
+    const bool inside = located & (fx0 >= 1) & (fy0 >= 1) & (fx0 + 2 < w) & (fy0 + 2 < h);
+    c->base[k] = static_cast<int>(inside ? fy0 - 1 : 0.0) * width + static_cast<int>(inside ? fx0 - 1 : 0.0);
+    c->inside[k] = inside ? 1.0 : 0.0;
+    double wx[4], wy[4];
+    keys_weights(inside ? x - fx0 : 0.0, wx);
+    keys_weights(inside ? y - fy0 : 0.0, wy);
+    for (int i = 0; i < 4; ++i) {
+      c->wx[i][k] = wx[i];
+      c->wy[i][k] = wy[i];
+    }
+  }
+}
+
+// One row of a block, cubic_uv's sum from 0 in its order.
+PMD_INLINE double row_sum(const Cells& c, std::size_t k, const float* __restrict img, int at) {
+  double r = 0;
+  r += c.wx[0][k] * img[at];
+  r += c.wx[1][k] * img[at + 1];
+  r += c.wx[2][k] * img[at + 2];
+  r += c.wx[3][k] * img[at + 3];
+  return r;
+}
+
+PMD_INLINE void cubic_many_impl(const float* __restrict u, const float* __restrict v, int width, int height,
+                                const double* __restrict px, const double* __restrict py, std::size_t n,
+                                double* __restrict u_out, double* __restrict v_out) {
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  Cells c;
+  for (std::size_t at = 0; at < n; at += kChunk) {
+    const std::size_t m = n - at < kChunk ? n - at : kChunk;
+    locate_many(width, height, px + at, py + at, m, &c);
+    for (std::size_t k = 0; k < m; ++k) {
+      // Written out: loops here would stay loops inside the loop over
+      // points, which GCC then does not vectorise.
+      const int r0 = c.base[k], r1 = r0 + width, r2 = r1 + width, r3 = r2 + width;
+      double acc_u = 0, acc_v = 0;
+      acc_u += c.wy[0][k] * row_sum(c, k, u, r0);
+      acc_u += c.wy[1][k] * row_sum(c, k, u, r1);
+      acc_u += c.wy[2][k] * row_sum(c, k, u, r2);
+      acc_u += c.wy[3][k] * row_sum(c, k, u, r3);
+      acc_v += c.wy[0][k] * row_sum(c, k, v, r0);
+      acc_v += c.wy[1][k] * row_sum(c, k, v, r1);
+      acc_v += c.wy[2][k] * row_sum(c, k, v, r2);
+      acc_v += c.wy[3][k] * row_sum(c, k, v, r3);
+      const bool sampled = (c.inside[k] != 0) & std::isfinite(acc_u) & std::isfinite(acc_v);
+      u_out[at + k] = sampled ? acc_u : nan;
+      v_out[at + k] = sampled ? acc_v : nan;
+    }
+  }
+}
+
+void cubic_many_baseline(const float* u, const float* v, int width, int height, const double* px, const double* py,
+                         std::size_t n, double* u_out, double* v_out) {
+  cubic_many_impl(u, v, width, height, px, py, n, u_out, v_out);
+}
+#if PMD_ISA_X86
+PMD_TARGET_AVX2 void cubic_many_avx2(const float* u, const float* v, int width, int height, const double* px,
+                                     const double* py, std::size_t n, double* u_out, double* v_out) {
+  cubic_many_impl(u, v, width, height, px, py, n, u_out, v_out);
+}
+PMD_TARGET_AVX512 void cubic_many_avx512(const float* u, const float* v, int width, int height, const double* px,
+                                         const double* py, std::size_t n, double* u_out, double* v_out) {
+  cubic_many_impl(u, v, width, height, px, py, n, u_out, v_out);
+}
+#endif
+
 }  // namespace
 
 bool sample_uv(const Image<float>& u, const Image<float>& v, double px, double py, double* u_out, double* v_out) {
@@ -103,6 +197,37 @@ bool sample_stencil(const Image<float>& u, const Image<float>& v, double px, dou
   s->w[1][0] = c.fy * (1 - c.fx);
   s->w[1][1] = c.fy * c.fx;
   return true;
+}
+
+
+void sample_uv_many(const Image<float>& u, const Image<float>& v, const double* px, const double* py, std::size_t n,
+                    double* u_out, double* v_out, unsigned char* ok, cpu::Isa isa) {
+  // Smaller than a 4 x 4 block, no point has the bicubic sums, and the
+  // kernel's stand-in index (0) of the points outside would not be safe.
+  if (u.width != v.width || u.height != v.height || u.width < 4 || u.height < 4) {
+    for (std::size_t k = 0; k < n; ++k) ok[k] = sample_uv(u, v, px[k], py[k], &u_out[k], &v_out[k]) ? 1 : 0;
+    return;
+  }
+  switch (isa) {
+#if PMD_ISA_X86
+    case cpu::Isa::kAvx512:
+      cubic_many_avx512(u.data.data(), v.data.data(), u.width, u.height, px, py, n, u_out, v_out);
+      break;
+    case cpu::Isa::kAvx2:
+      cubic_many_avx2(u.data.data(), v.data.data(), u.width, u.height, px, py, n, u_out, v_out);
+      break;
+#endif
+    default:
+      cubic_many_baseline(u.data.data(), v.data.data(), u.width, u.height, px, py, n, u_out, v_out);
+  }
+  for (std::size_t k = 0; k < n; ++k)
+    ok[k] = std::isfinite(u_out[k]) || sample_uv(u, v, px[k], py[k], &u_out[k], &v_out[k]) ? 1 : 0;
+}
+
+void sample_uv_many(const Image<float>& u, const Image<float>& v, const double* px, const double* py, std::size_t n,
+                    double* u_out, double* v_out, unsigned char* ok) {
+  static const cpu::Isa widest = cpu::widest();
+  sample_uv_many(u, v, px, py, n, u_out, v_out, ok, widest);
 }
 
 }  // namespace pmd
