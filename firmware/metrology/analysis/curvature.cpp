@@ -26,7 +26,9 @@ Status check_slope_map(const Map& m, const char* field) {
 // di in [-h, h] of the valid samples of the row: count, di, di^2, s, di*s
 // for both slopes. Offsets are local integers, so nothing cancels. With
 // sigmas: also the sums of sigma_x^2 and sigma_y^2 (a node without a sigma
-// counts as 0, not expected where the slopes are valid).
+// counts as 0, not expected where the slopes are valid). Stored by sum,
+// then node (out[c * nx + i]), so that both passes run along a row of
+// nodes and vectorise.
 enum { kC0, kC1, kC2, kX0, kX1, kY0, kY1, kPx, kPy, kRowSums };
 struct RowInputs {
   const Map& sx;
@@ -36,36 +38,139 @@ struct RowInputs {
   const std::vector<unsigned char>& valid;
   int h;
 };
-void row_sums(const RowInputs& in, int j, double* out) {
+// A row's samples, 0 where not valid (w: 1 where valid).
+struct RowSamples {
+  std::vector<double> w, sx, sy, px, py;
+  explicit RowSamples(int nx)
+      : w(static_cast<std::size_t>(nx)), sx(w.size()), sy(w.size()), px(w.size()), py(w.size()) {}
+};
+// For i in [lo, hi): s0[i] += x, then s1[i] += d x and s2[i] += d d x
+// for the first Terms of them, with x = r[i + offset]: pass 1 weighs a
+// sample by its offset along the row (d = offset), pass 2 a row by its
+// offset v (offset 0, d = v). Each sum its own restrict pointer: the loop
+// vectorises (GCC 12 does not with the sums as parts of one block).
+template <int Terms>
+PMD_INLINE void add_terms(const double* __restrict r, int offset, double d, int lo, int hi, double* __restrict s0,
+                          double* __restrict s1, double* __restrict s2) {
+  for (int i = lo; i < hi; ++i) {
+    const double x = r[i + offset];
+    s0[i] += x;
+    if constexpr (Terms >= 2) s1[i] += d * x;
+    if constexpr (Terms >= 3) s2[i] += d * d * x;
+  }
+}
+
+// Pass 1's sums of a row (row_sums), from its samples.
+PMD_INLINE void accumulate_row_impl(const RowSamples& r, int h, int nx, bool with_sigma, double* out) {
+  const std::size_t stride = static_cast<std::size_t>(nx);
+  std::fill(out, out + kRowSums * stride, 0.0);
+  auto sum = [&](int which) { return out + static_cast<std::size_t>(which) * stride; };
+  for (int di = -h; di <= h; ++di) {
+    // The nodes i whose sample i + di is in the row.
+    const int lo = std::max(0, -di), hi = std::min(nx, nx - di);
+    const double d = di;
+    add_terms<3>(r.w.data(), di, d, lo, hi, sum(kC0), sum(kC1), sum(kC2));
+    add_terms<2>(r.sx.data(), di, d, lo, hi, sum(kX0), sum(kX1), nullptr);
+    add_terms<2>(r.sy.data(), di, d, lo, hi, sum(kY0), sum(kY1), nullptr);
+    if (with_sigma) {
+      add_terms<1>(r.px.data(), di, d, lo, hi, sum(kPx), nullptr, nullptr);
+      add_terms<1>(r.py.data(), di, d, lo, hi, sum(kPy), nullptr, nullptr);
+    }
+  }
+}
+
+// Pass 2: the row sums r of the row v = jj - j away into the column sums
+// (by sum, then node, as the row sums); each column sum adds its rows in
+// the order of v, as it did node by node.
+enum { kN, kU, kV, kUU, kUV, kVV, kSx, kSxu, kSxv, kSy, kSyu, kSyv, kPxx, kPyy, kColSums };
+PMD_INLINE void accumulate_column_impl(const double* r, double v, int nx, bool with_sigma, double* col) {
+  const std::size_t stride = static_cast<std::size_t>(nx);
+  auto row = [&](int which) { return r + static_cast<std::size_t>(which) * stride; };
+  auto col_sum = [&](int which) { return col + static_cast<std::size_t>(which) * stride; };
+  add_terms<3>(row(kC0), 0, v, 0, nx, col_sum(kN), col_sum(kV), col_sum(kVV));
+  add_terms<2>(row(kC1), 0, v, 0, nx, col_sum(kU), col_sum(kUV), nullptr);
+  add_terms<1>(row(kC2), 0, v, 0, nx, col_sum(kUU), nullptr, nullptr);
+  add_terms<2>(row(kX0), 0, v, 0, nx, col_sum(kSx), col_sum(kSxv), nullptr);
+  add_terms<1>(row(kX1), 0, v, 0, nx, col_sum(kSxu), nullptr, nullptr);
+  add_terms<2>(row(kY0), 0, v, 0, nx, col_sum(kSy), col_sum(kSyv), nullptr);
+  add_terms<1>(row(kY1), 0, v, 0, nx, col_sum(kSyu), nullptr, nullptr);
+  if (with_sigma) {
+    add_terms<1>(row(kPx), 0, v, 0, nx, col_sum(kPxx), nullptr, nullptr);
+    add_terms<1>(row(kPy), 0, v, 0, nx, col_sum(kPyy), nullptr, nullptr);
+  }
+}
+
+// Each built for each instruction set (metrology/core/isa.hpp): the sums'
+// loops at its width, the same bits.
+void accumulate_row_baseline(const RowSamples& r, int h, int nx, bool with_sigma, double* out) {
+  accumulate_row_impl(r, h, nx, with_sigma, out);
+}
+void accumulate_column_baseline(const double* r, double v, int nx, bool with_sigma, double* col) {
+  accumulate_column_impl(r, v, nx, with_sigma, col);
+}
+#if PMD_ISA_X86
+PMD_TARGET_AVX2 void accumulate_row_avx2(const RowSamples& r, int h, int nx, bool with_sigma, double* out) {
+  accumulate_row_impl(r, h, nx, with_sigma, out);
+}
+PMD_TARGET_AVX2 void accumulate_column_avx2(const double* r, double v, int nx, bool with_sigma, double* col) {
+  accumulate_column_impl(r, v, nx, with_sigma, col);
+}
+PMD_TARGET_AVX512 void accumulate_row_avx512(const RowSamples& r, int h, int nx, bool with_sigma, double* out) {
+  accumulate_row_impl(r, h, nx, with_sigma, out);
+}
+PMD_TARGET_AVX512 void accumulate_column_avx512(const double* r, double v, int nx, bool with_sigma, double* col) {
+  accumulate_column_impl(r, v, nx, with_sigma, col);
+}
+#endif
+
+void accumulate_row(const RowSamples& r, int h, int nx, bool with_sigma, double* out, cpu::Isa isa) {
+  switch (isa) {
+#if PMD_ISA_X86
+    case cpu::Isa::kAvx512:
+      return accumulate_row_avx512(r, h, nx, with_sigma, out);
+    case cpu::Isa::kAvx2:
+      return accumulate_row_avx2(r, h, nx, with_sigma, out);
+#endif
+    default:
+      return accumulate_row_baseline(r, h, nx, with_sigma, out);
+  }
+}
+
+void accumulate_column(const double* r, double v, int nx, bool with_sigma, double* col, cpu::Isa isa) {
+  switch (isa) {
+#if PMD_ISA_X86
+    case cpu::Isa::kAvx512:
+      return accumulate_column_avx512(r, v, nx, with_sigma, col);
+    case cpu::Isa::kAvx2:
+      return accumulate_column_avx2(r, v, nx, with_sigma, col);
+#endif
+    default:
+      return accumulate_column_baseline(r, v, nx, with_sigma, col);
+  }
+}
+
+// The offsets d run outside the nodes, from -h up, so that each node
+// adds its terms in the order of its samples, as a loop over the window
+// per node would; a sample that is not valid adds 0 (or -0 from d * 0),
+// which leaves a sum as it is: a sum from +0 is never -0. So the sums are
+// those of skipping it, bit for bit.
+void row_sums(const RowInputs& in, int j, RowSamples& r, double* out, cpu::Isa isa) {
   const Grid& g = in.sx.grid;
   const int nx = g.nx, h = in.h;
   const bool with_sigma = in.sx_sigma != nullptr;
-  auto var_of = [](const Map* m, std::size_t k) {
-    const double s = m->v[k];
-    return std::isfinite(s) ? s * s : 0.0;
-  };
   const std::size_t base = g.index(0, j);
   for (int i = 0; i < nx; ++i) {
-    double acc[kRowSums] = {};
-    const int lo = std::max(0, i - h), hi = std::min(nx - 1, i + h);
-    for (int ii = lo; ii <= hi; ++ii) {
-      const std::size_t k = base + static_cast<std::size_t>(ii);
-      if (!in.valid[k]) continue;
-      const double d = ii - i;
-      acc[kC0] += 1.0;
-      acc[kC1] += d;
-      acc[kC2] += d * d;
-      acc[kX0] += in.sx.v[k];
-      acc[kX1] += d * in.sx.v[k];
-      acc[kY0] += in.sy.v[k];
-      acc[kY1] += d * in.sy.v[k];
-      if (with_sigma) {
-        acc[kPx] += var_of(in.sx_sigma, k);
-        acc[kPy] += var_of(in.sy_sigma, k);
-      }
-    }
-    std::copy(acc, acc + kRowSums, out + static_cast<std::size_t>(i) * kRowSums);
+    const std::size_t k = base + static_cast<std::size_t>(i);
+    const bool ok = in.valid[k] != 0;
+    const std::size_t n = static_cast<std::size_t>(i);
+    r.w[n] = ok ? 1.0 : 0.0;
+    r.sx[n] = ok ? in.sx.v[k] : 0.0;
+    r.sy[n] = ok ? in.sy.v[k] : 0.0;
+    const double sigx = with_sigma ? in.sx_sigma->v[k] : 0.0, sigy = with_sigma ? in.sy_sigma->v[k] : 0.0;
+    r.px[n] = ok && std::isfinite(sigx) ? sigx * sigx : 0.0;
+    r.py[n] = ok && std::isfinite(sigy) ? sigy * sigy : 0.0;
   }
+  accumulate_row(r, h, nx, with_sigma, out, isa);
 }
 
 }  // namespace
@@ -137,6 +242,12 @@ CurvatureNoiseGain curvature_noise_gain(const Grid& grid, const CurvatureOptions
 
 Expected<CurvatureMaps> curvature_from_slopes(const Map& sx, const Map& sy, const CurvatureOptions& options,
                                               const Map* sx_sigma, const Map* sy_sigma) {
+  static const cpu::Isa widest = cpu::widest();
+  return curvature_from_slopes(sx, sy, options, sx_sigma, sy_sigma, widest);
+}
+
+Expected<CurvatureMaps> curvature_from_slopes(const Map& sx, const Map& sy, const CurvatureOptions& options,
+                                              const Map* sx_sigma, const Map* sy_sigma, cpu::Isa isa) {
   if (Status s = check_slope_map(sx, "sx"); !s) return s.error();
   if (Status s = check_slope_map(sy, "sy"); !s) return s.error();
   if (!same_grid(sx.grid, sy.grid)) return invalid("sy", "is not on the grid of sx");
@@ -170,8 +281,10 @@ Expected<CurvatureMaps> curvature_from_slopes(const Map& sx, const Map& sy, cons
   for (std::size_t k = 0; k < n; ++k) valid[k] = std::isfinite(sx.v[k]) && std::isfinite(sy.v[k]);
   const RowInputs in{sx, sy, with_sigma ? sx_sigma : nullptr, with_sigma ? sy_sigma : nullptr, valid, h};
   const int ring = std::min(ny, 2 * h + 1);
-  std::vector<double> rows(static_cast<std::size_t>(ring) * static_cast<std::size_t>(nx) * kRowSums);
-  auto ring_row = [&](int jj) { return &rows[static_cast<std::size_t>(jj % ring) * static_cast<std::size_t>(nx) * kRowSums]; };
+  const std::size_t stride = static_cast<std::size_t>(nx);
+  std::vector<double> rows(static_cast<std::size_t>(ring) * stride * kRowSums);
+  auto ring_row = [&](int jj) { return &rows[static_cast<std::size_t>(jj % ring) * stride * kRowSums]; };
+  RowSamples samples(nx);
   int rows_summed = 0;
 
   CurvatureMaps out;
@@ -180,38 +293,18 @@ Expected<CurvatureMaps> curvature_from_slopes(const Map& sx, const Map& sy, cons
 
   // Pass 2 (along y) and the 3x3 solves. Model per slope map, in index
   // offsets (u, v) from the node: s = a + b u + c v.
-  enum { kN, kU, kV, kUU, kUV, kVV, kSx, kSxu, kSxv, kSy, kSyu, kSyv, kPxx, kPyy, kColSums };
-  std::vector<double> col(static_cast<std::size_t>(nx) * kColSums);
+  std::vector<double> col(stride * kColSums);
   std::size_t produced = 0;
   for (int j = 0; j < ny; ++j) {
     std::fill(col.begin(), col.end(), 0.0);
     const int lo = std::max(0, j - h), hi = std::min(ny - 1, j + h);
-    for (; rows_summed <= hi; ++rows_summed) row_sums(in, rows_summed, ring_row(rows_summed));
-    for (int jj = lo; jj <= hi; ++jj) {
-      const double d = jj - j;
-      const double* r = ring_row(jj);
-      for (int i = 0; i < nx; ++i, r += kRowSums) {
-        double* c = &col[static_cast<std::size_t>(i) * kColSums];
-        c[kN] += r[kC0];
-        c[kU] += r[kC1];
-        c[kV] += d * r[kC0];
-        c[kUU] += r[kC2];
-        c[kUV] += d * r[kC1];
-        c[kVV] += d * d * r[kC0];
-        c[kSx] += r[kX0];
-        c[kSxu] += r[kX1];
-        c[kSxv] += d * r[kX0];
-        c[kSy] += r[kY0];
-        c[kSyu] += r[kY1];
-        c[kSyv] += d * r[kY0];
-        c[kPxx] += r[kPx];
-        c[kPyy] += r[kPy];
-      }
-    }
+    for (; rows_summed <= hi; ++rows_summed) row_sums(in, rows_summed, samples, ring_row(rows_summed), isa);
+    for (int jj = lo; jj <= hi; ++jj) accumulate_column(ring_row(jj), jj - j, nx, with_sigma, col.data(), isa);
     for (int i = 0; i < nx; ++i) {
       const std::size_t k = g.index(i, j);
       if (!valid[k]) continue;
-      const double* c = &col[static_cast<std::size_t>(i) * kColSums];
+      double c[kColSums];
+      for (int which = 0; which < kColSums; ++which) c[which] = col[static_cast<std::size_t>(which) * stride + static_cast<std::size_t>(i)];
       if (c[kN] < min_samples) continue;
       // Normal matrix [[n, U, V], [U, UU, UV], [V, UV, VV]] by cofactors.
       const double a00 = c[kN], a01 = c[kU], a02 = c[kV], a11 = c[kUU], a12 = c[kUV], a22 = c[kVV];

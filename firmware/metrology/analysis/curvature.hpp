@@ -19,6 +19,7 @@
 
 #include <string>
 
+#include "metrology/core/isa.hpp"
 #include "metrology/core/grid.hpp"
 #include "base/status.hpp"
 
@@ -104,5 +105,9 @@ CurvatureNoiseGain curvature_noise_gain(const Grid& grid, const CurvatureOptions
 // grid, and kDegenerate "sx" when no node gets a value.
 Expected<CurvatureMaps> curvature_from_slopes(const Map& sx, const Map& sy, const CurvatureOptions& options = {},
                                               const Map* sx_sigma = nullptr, const Map* sy_sigma = nullptr);
+// The same with the window sums built for the given instruction set (the
+// one above: the widest this CPU runs); every set gives the same bits.
+Expected<CurvatureMaps> curvature_from_slopes(const Map& sx, const Map& sy, const CurvatureOptions& options,
+                                              const Map* sx_sigma, const Map* sy_sigma, cpu::Isa isa);
 
 }  // namespace pmd

@@ -2,7 +2,9 @@
 
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <random>
+#include <string>
 
 #include "metrology/analysis/curvature.hpp"
 #include "synth.hpp"
@@ -381,6 +383,48 @@ TEST(Curvature, NoiseFallsAsTheSquareOfTheResolution) {
     EXPECT_NEAR(measured / predicted, 1.0, 0.10) << resolution;
     std::printf("| %.1f | %d | %.4g | %.4g |\n", curvature_support_mm(window, 0.5), window, measured * 1e3, predicted * 1e3);
   }
+}
+
+// The window sums built per instruction set: every set this CPU runs
+// gives the baseline's bits on every map, with and without sigmas, on
+// slopes with noise and holes (so that invalid samples inside windows
+// count) and at two windows (5, and 11 near the limit of the rows held).
+TEST(Curvature, EveryInstructionSetGivesTheSameBits) {
+  const Grid g = Grid::centered(60.0, 0.5);
+  Map sx(g), sy(g), ux(g), uy(g);
+  std::mt19937 rng(4);
+  std::normal_distribution<double> noise(0.0, 2e-6);
+  for (int j = 0; j < g.ny; ++j)
+    for (int i = 0; i < g.nx; ++i) {
+      const double x = g.x(i), y = g.y(j);
+      if (x * x + y * y > 29.0 * 29.0 || (i * 5 + j * 3) % 17 == 0) continue;
+      sx(i, j) = x / 3000.0 + 1e-7 * x * y + noise(rng);
+      sy(i, j) = y / 4500.0 - 2e-7 * x * x + noise(rng);
+      ux(i, j) = 2e-6 * (1.0 + 0.1 * std::sin(0.3 * i));
+      uy(i, j) = 2e-6;
+    }
+  auto maps = [](const CurvatureMaps& c) {
+    return std::vector<const Map*>{&c.kx, &c.ky, &c.mean, &c.gaussian, &c.k1, &c.k2, &c.twist, &c.u.kx, &c.u.ky, &c.u.mean};
+  };
+  for (int window : {5, 11})
+    for (bool with_sigma : {false, true}) {
+      CurvatureOptions o;
+      o.window = window;
+      const Map* px = with_sigma ? &ux : nullptr;
+      const Map* py = with_sigma ? &uy : nullptr;
+      auto base = curvature_from_slopes(sx, sy, o, px, py, cpu::Isa::kBaseline);
+      ASSERT_TRUE(base.ok());
+      for (cpu::Isa isa : cpu::supported()) {
+        auto c = curvature_from_slopes(sx, sy, o, px, py, isa);
+        ASSERT_TRUE(c.ok());
+        const auto a = maps(*base), b = maps(*c);
+        for (std::size_t m = 0; m < a.size(); ++m) {
+          ASSERT_EQ(a[m]->v.size(), b[m]->v.size());
+          EXPECT_EQ(std::memcmp(a[m]->v.data(), b[m]->v.data(), sizeof(double) * a[m]->v.size()), 0)
+              << cpu::name(isa) << ", window " << window << (with_sigma ? ", sigmas" : "") << ", map " << m;
+        }
+      }
+    }
 }
 
 }  // namespace
