@@ -124,29 +124,11 @@ PMD_TARGET_AVX512 void accumulate_column_avx512(const double* r, double v, int n
 #endif
 
 void accumulate_row(const RowSamples& r, int h, int nx, bool with_sigma, double* out, cpu::Isa isa) {
-  switch (isa) {
-#if PMD_ISA_X86
-    case cpu::Isa::kAvx512:
-      return accumulate_row_avx512(r, h, nx, with_sigma, out);
-    case cpu::Isa::kAvx2:
-      return accumulate_row_avx2(r, h, nx, with_sigma, out);
-#endif
-    default:
-      return accumulate_row_baseline(r, h, nx, with_sigma, out);
-  }
+  PMD_DISPATCH(isa, accumulate_row, r, h, nx, with_sigma, out);
 }
 
 void accumulate_column(const double* r, double v, int nx, bool with_sigma, double* col, cpu::Isa isa) {
-  switch (isa) {
-#if PMD_ISA_X86
-    case cpu::Isa::kAvx512:
-      return accumulate_column_avx512(r, v, nx, with_sigma, col);
-    case cpu::Isa::kAvx2:
-      return accumulate_column_avx2(r, v, nx, with_sigma, col);
-#endif
-    default:
-      return accumulate_column_baseline(r, v, nx, with_sigma, col);
-  }
+  PMD_DISPATCH(isa, accumulate_column, r, v, nx, with_sigma, col);
 }
 
 // The offsets d run outside the nodes, from -h up, so that each node
@@ -242,8 +224,7 @@ CurvatureNoiseGain curvature_noise_gain(const Grid& grid, const CurvatureOptions
 
 Expected<CurvatureMaps> curvature_from_slopes(const Map& sx, const Map& sy, const CurvatureOptions& options,
                                               const Map* sx_sigma, const Map* sy_sigma) {
-  static const cpu::Isa widest = cpu::widest();
-  return curvature_from_slopes(sx, sy, options, sx_sigma, sy_sigma, widest);
+  return curvature_from_slopes(sx, sy, options, sx_sigma, sy_sigma, cpu::widest());
 }
 
 Expected<CurvatureMaps> curvature_from_slopes(const Map& sx, const Map& sy, const CurvatureOptions& options,

@@ -41,6 +41,9 @@ std::vector<Isa> supported() {
   return out;
 }
 
-Isa widest() { return supported().back(); }
+Isa widest() {
+  static const Isa found = supported().back();
+  return found;
+}
 
 }  // namespace pmd::cpu

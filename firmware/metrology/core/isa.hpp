@@ -15,7 +15,7 @@ enum class Isa { kBaseline, kSse42, kAvx2, kAvx512 };
 std::string_view name(Isa isa);
 std::vector<Isa> supported();  // by this CPU, narrowest first
 bool is_supported(Isa isa);
-Isa widest();                  // supported().back()
+Isa widest();                  // supported().back(), found once
 
 }  // namespace pmd::cpu
 
@@ -31,4 +31,28 @@ Isa widest();                  // supported().back()
 #define PMD_TARGET_AVX512 __attribute__((target("avx512f,avx512bw,avx512dq,avx512vl")))
 #else
 #define PMD_ISA_X86 0
+#endif
+
+// The body of a loop's dispatcher: returns name_avx512(...), name_avx2(...)
+// or, for the sets without a build of their own, name_baseline(...) (the
+// loops that have an SSE4.2 build, the decode's, keep a table of their
+// own).
+#if PMD_ISA_X86
+#define PMD_DISPATCH(isa, name, ...)           \
+  do {                                         \
+    switch (isa) {                             \
+      case ::pmd::cpu::Isa::kAvx512:           \
+        return name##_avx512(__VA_ARGS__);     \
+      case ::pmd::cpu::Isa::kAvx2:             \
+        return name##_avx2(__VA_ARGS__);       \
+      default:                                 \
+        return name##_baseline(__VA_ARGS__);   \
+    }                                          \
+  } while (0)
+#else
+#define PMD_DISPATCH(isa, name, ...) \
+  do {                               \
+    (void)(isa);                     \
+    return name##_baseline(__VA_ARGS__); \
+  } while (0)
 #endif

@@ -119,21 +119,11 @@ std::size_t max_supernode_rows(const SupernodalFactor& L) {
 }
 
 void solve_supernodal(const SupernodalFactor& L, const double* b, double* x, double* y, double* w, cpu::Isa isa) {
-  switch (isa) {
-#if PMD_ISA_X86
-    case cpu::Isa::kAvx512:
-      return solve_avx512(L, b, x, y, w);
-    case cpu::Isa::kAvx2:
-      return solve_avx2(L, b, x, y, w);
-#endif
-    default:  // SSE4.2 adds nothing to these loops
-      return solve_baseline(L, b, x, y, w);
-  }
+  PMD_DISPATCH(isa, solve, L, b, x, y, w);  // SSE4.2 adds nothing to these loops
 }
 
 void solve_supernodal(const SupernodalFactor& L, const double* b, double* x, double* y, double* w) {
-  static const cpu::Isa widest = cpu::widest();
-  solve_supernodal(L, b, x, y, w, widest);
+  solve_supernodal(L, b, x, y, w, cpu::widest());
 }
 
 }  // namespace pmd::integration_detail

@@ -143,42 +143,22 @@ Reflector reflector(const CameraModel& camera, const ScreenModel& screen) {
 
 void project_row(const Projector& p, const double* x, double y, const double* z, std::size_t n, double* px, double* py,
                  cpu::Isa isa) {
-  switch (isa) {
-#if PMD_ISA_X86
-    case cpu::Isa::kAvx512:
-      return project_avx512(p, x, y, z, n, px, py);
-    case cpu::Isa::kAvx2:
-      return project_avx2(p, x, y, z, n, px, py);
-#endif
-    default:
-      return project_baseline(p, x, y, z, n, px, py);
-  }
+  PMD_DISPATCH(isa, project, p, x, y, z, n, px, py);
 }
 
 void project_row(const Projector& p, const double* x, double y, const double* z, std::size_t n, double* px,
                  double* py) {
-  static const cpu::Isa widest = cpu::widest();
-  project_row(p, x, y, z, n, px, py, widest);
+  project_row(p, x, y, z, n, px, py, cpu::widest());
 }
 
 void slopes_row(const Reflector& r, const double* x, double y, const double* z, const double* u, const double* v,
                 const double* sag, std::size_t n, double* sx, double* sy, cpu::Isa isa) {
-  switch (isa) {
-#if PMD_ISA_X86
-    case cpu::Isa::kAvx512:
-      return slopes_avx512(r, x, y, z, u, v, sag, n, sx, sy);
-    case cpu::Isa::kAvx2:
-      return slopes_avx2(r, x, y, z, u, v, sag, n, sx, sy);
-#endif
-    default:
-      return slopes_baseline(r, x, y, z, u, v, sag, n, sx, sy);
-  }
+  PMD_DISPATCH(isa, slopes, r, x, y, z, u, v, sag, n, sx, sy);
 }
 
 void slopes_row(const Reflector& r, const double* x, double y, const double* z, const double* u, const double* v,
                 const double* sag, std::size_t n, double* sx, double* sy) {
-  static const cpu::Isa widest = cpu::widest();
-  slopes_row(r, x, y, z, u, v, sag, n, sx, sy, widest);
+  slopes_row(r, x, y, z, u, v, sag, n, sx, sy, cpu::widest());
 }
 
 }  // namespace pmd::reconstruction_detail

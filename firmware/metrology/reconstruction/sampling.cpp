@@ -166,6 +166,11 @@ PMD_TARGET_AVX512 void cubic_many_avx512(const float* u, const float* v, int wid
 }
 #endif
 
+void cubic_many(const float* u, const float* v, int width, int height, const double* px, const double* py,
+                std::size_t n, double* u_out, double* v_out, cpu::Isa isa) {
+  PMD_DISPATCH(isa, cubic_many, u, v, width, height, px, py, n, u_out, v_out);
+}
+
 }  // namespace
 
 bool sample_uv(const Image<float>& u, const Image<float>& v, double px, double py, double* u_out, double* v_out) {
@@ -199,7 +204,6 @@ bool sample_stencil(const Image<float>& u, const Image<float>& v, double px, dou
   return true;
 }
 
-
 void sample_uv_many(const Image<float>& u, const Image<float>& v, const double* px, const double* py, std::size_t n,
                     double* u_out, double* v_out, unsigned char* ok, cpu::Isa isa) {
   // Smaller than a 4 x 4 block, no point has the bicubic sums, and the
@@ -208,26 +212,14 @@ void sample_uv_many(const Image<float>& u, const Image<float>& v, const double* 
     for (std::size_t k = 0; k < n; ++k) ok[k] = sample_uv(u, v, px[k], py[k], &u_out[k], &v_out[k]) ? 1 : 0;
     return;
   }
-  switch (isa) {
-#if PMD_ISA_X86
-    case cpu::Isa::kAvx512:
-      cubic_many_avx512(u.data.data(), v.data.data(), u.width, u.height, px, py, n, u_out, v_out);
-      break;
-    case cpu::Isa::kAvx2:
-      cubic_many_avx2(u.data.data(), v.data.data(), u.width, u.height, px, py, n, u_out, v_out);
-      break;
-#endif
-    default:
-      cubic_many_baseline(u.data.data(), v.data.data(), u.width, u.height, px, py, n, u_out, v_out);
-  }
+  cubic_many(u.data.data(), v.data.data(), u.width, u.height, px, py, n, u_out, v_out, isa);
   for (std::size_t k = 0; k < n; ++k)
     ok[k] = std::isfinite(u_out[k]) || sample_uv(u, v, px[k], py[k], &u_out[k], &v_out[k]) ? 1 : 0;
 }
 
 void sample_uv_many(const Image<float>& u, const Image<float>& v, const double* px, const double* py, std::size_t n,
                     double* u_out, double* v_out, unsigned char* ok) {
-  static const cpu::Isa widest = cpu::widest();
-  sample_uv_many(u, v, px, py, n, u_out, v_out, ok, widest);
+  sample_uv_many(u, v, px, py, n, u_out, v_out, ok, cpu::widest());
 }
 
 }  // namespace pmd
